@@ -1,0 +1,28 @@
+# Two entry points, each self-contained: it builds .venv and installs avloc into it.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/avloc locate examples/thesis_error_propagation.json --format text
+
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/pytest -n 2 -q
+
+bench: $(STAMP)
+	$(BIN)/avloc bench locate
+	$(BIN)/avloc bench nav
+	$(BIN)/avloc bench vision
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,1 @@
+"""Navigation: geodesy and frame conventions, odometry, fusion, waypoint control. Pure."""

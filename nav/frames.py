@@ -1,0 +1,112 @@
+"""The one home of avloc's frame and angle conventions (see DESIGN.md, "Frames").
+
+- world: local ENU metres (x East, y North, z Up) from UTM in one fixed zone;
+- heading: degrees clockwise from (grid or true) north in [0, 360) at every interface;
+- yaw: radians counter-clockwise from East, inside only: yaw = radians(90 - heading);
+- body: x forward, y left, z up; pitch positive nose-up, roll positive right side down;
+- camera: OpenCV, x right, y down, z along the optical axis.
+
+Everyone converts through these functions; nobody re-derives them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+TWO_PI = 2.0 * math.pi
+
+# Columns are the camera axes expressed in the body frame:
+# camera x (right) = -body y, camera y (down) = -body z, camera z (optical axis) = body x.
+R_BODY_CAMERA: NDArray[np.float64] = np.array(
+    [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]
+)
+R_BODY_CAMERA.setflags(write=False)
+
+
+def wrap_angle_rad(angle_rad: ArrayLike) -> NDArray[np.float64] | float:
+    """Wrap to (-pi, pi]."""
+    a = np.asarray(angle_rad, dtype=float)
+    wrapped = np.pi - np.mod(np.pi - a, TWO_PI)
+    return float(wrapped) if wrapped.ndim == 0 else wrapped
+
+
+def wrap_deg_180(angle_deg: ArrayLike) -> NDArray[np.float64] | float:
+    """Wrap a heading difference to (-180, 180] degrees."""
+    a = np.asarray(angle_deg, dtype=float)
+    wrapped = 180.0 - np.mod(180.0 - a, 360.0)
+    return float(wrapped) if wrapped.ndim == 0 else wrapped
+
+
+def wrap_heading_deg(heading_deg: ArrayLike) -> NDArray[np.float64] | float:
+    """Wrap a heading to [0, 360) degrees."""
+    h = np.mod(np.asarray(heading_deg, dtype=float), 360.0)
+    h = np.where(h >= 360.0, 0.0, h)  # mod of a tiny negative can round up to 360
+    return float(h) if h.ndim == 0 else h
+
+
+def heading_deg_to_yaw_rad(heading_deg: ArrayLike) -> NDArray[np.float64] | float:
+    """Clockwise-from-north degrees to counter-clockwise-from-East radians, in (-pi, pi]."""
+    return wrap_angle_rad(np.radians(90.0 - np.asarray(heading_deg, dtype=float)))
+
+
+def yaw_rad_to_heading_deg(yaw_rad: ArrayLike) -> NDArray[np.float64] | float:
+    """Counter-clockwise-from-East radians to clockwise-from-north degrees, in [0, 360)."""
+    return wrap_heading_deg(90.0 - np.degrees(np.asarray(yaw_rad, dtype=float)))
+
+
+def heading_difference_deg(to_deg: ArrayLike, from_deg: ArrayLike) -> NDArray[np.float64] | float:
+    """Signed turn from `from_deg` to `to_deg`, in (-180, 180]: positive is clockwise."""
+    return wrap_deg_180(np.asarray(to_deg, dtype=float) - np.asarray(from_deg, dtype=float))
+
+
+def bearing_deg(d_east_m: ArrayLike, d_north_m: ArrayLike) -> NDArray[np.float64] | float:
+    """Heading (clockwise from north, [0, 360)) of the vector (d_east, d_north)."""
+    return wrap_heading_deg(np.degrees(np.arctan2(d_east_m, d_north_m)))
+
+
+def rot_x(angle_rad: float) -> NDArray[np.float64]:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(angle_rad: float) -> NDArray[np.float64]:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(angle_rad: float) -> NDArray[np.float64]:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rotation_world_body(yaw_rad: float, pitch_rad: float = 0.0, roll_rad: float = 0.0) -> NDArray:
+    """Rotation taking body-frame (FLU) vectors to ENU world vectors.
+
+    Z-Y-X order: yaw about Up, then pitch (positive nose-up, i.e. a negative rotation
+    about the left axis), then roll about forward (positive right side down).
+    """
+    return rot_z(yaw_rad) @ rot_y(-pitch_rad) @ rot_x(roll_rad)
+
+
+def rotation_body_mount(yaw_deg: float, pitch_deg: float, roll_deg: float) -> NDArray:
+    """Rotation of a camera mount relative to the body (FLU), from its configured angles.
+
+    The mount's yaw is added to the robot heading, so it is clockwise-positive (to the
+    right), i.e. a negative rotation about body Up; pitch is positive up, roll positive
+    right side down, as for the body.
+    """
+    return rotation_world_body(math.radians(-yaw_deg), math.radians(pitch_deg),
+                               math.radians(roll_deg))
+
+
+def rotation_world_camera(heading_deg: float, mount_yaw_deg: float = 0.0,
+                          mount_pitch_deg: float = 0.0, mount_roll_deg: float = 0.0,
+                          body_pitch_rad: float = 0.0, body_roll_rad: float = 0.0) -> NDArray:
+    """Rotation taking OpenCV camera-frame vectors to ENU world vectors."""
+    yaw = float(heading_deg_to_yaw_rad(heading_deg))
+    return (rotation_world_body(yaw, body_pitch_rad, body_roll_rad)
+            @ rotation_body_mount(mount_yaw_deg, mount_pitch_deg, mount_roll_deg)
+            @ R_BODY_CAMERA)

@@ -1,0 +1,1 @@
+"""Robot adapters: drivers, the simulated robot, the mission daemon and its run log."""

@@ -1,0 +1,82 @@
+"""`avloc`: one console script, one subcommand per tool.
+
+Each subcommand lives in its own module under tools/ exposing
+``configure(parser: argparse.ArgumentParser) -> None`` and ``run(args) -> int``.
+avloc's own errors (config.errors.AvlocError) become one line on stderr and their exit
+code: 2 for malformed input, 3 for degenerate geometry.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from collections.abc import Sequence
+from types import ModuleType
+
+from config.errors import AvlocError
+
+# (name, module, one-line help)
+COMMANDS: tuple[tuple[str, str, str], ...] = (
+    ("locate", "tools.locate", "triangulate a target from two or more views (JSON in, JSON out)"),
+    ("detect", "tools.detect", "find the target in images"),
+    ("calibrate", "tools.calibrate", "calibrate a camera: chessboard, focal length, DLT"),
+)
+BENCHES: tuple[tuple[str, str, str], ...] = (
+    ("locate", "tools.bench_locate", "time `locate`, single problems and batches"),
+    ("nav", "tools.bench_nav", "navigation accuracy and EKF cost on the simulated robot"),
+    ("vision", "tools.bench_vision", "detection rate, accuracy and speed on rendered images"),
+)
+
+
+def _module(name: str) -> ModuleType | None:
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as err:
+        if err.name == name:  # the tool is not part of this build; anything else is a bug
+            return None
+        raise
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="avloc", description="Locate a target by motion stereo from a ground robot.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, modname, help_text in COMMANDS:
+        module = _module(modname)
+        if module is None:
+            continue
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        module.configure(p)
+        p.set_defaults(handler=module.run)
+    bench = sub.add_parser("bench", help="benchmarks: print tables and write them to files")
+    bench_sub = bench.add_subparsers(dest="bench", metavar="BENCH", required=True)
+    for name, modname, help_text in BENCHES:
+        module = _module(modname)
+        if module is None:
+            continue
+        p = bench_sub.add_parser(name, help=help_text, description=help_text)
+        module.configure(p)
+        p.set_defaults(handler=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except AvlocError as err:
+        print(f"avloc {args.command}: error: {err}", file=sys.stderr)
+        return err.exit_code
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:
+        # stdout closed early (e.g. piped into `head`): not an error of ours.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

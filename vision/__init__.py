@@ -1,0 +1,1 @@
+"""Vision: camera model, detection, calibration, ranging, triangulation, uncertainty. Pure."""
