@@ -1,0 +1,25 @@
+"""The console script: every documented command is present and help works."""
+
+from __future__ import annotations
+
+import importlib
+
+import pytest
+
+from tools import cli
+
+
+@pytest.mark.parametrize("modname", [m for _, m, _ in cli.COMMANDS + cli.BENCHES])
+def test_every_registered_command_module_exists(modname: str) -> None:
+    module = importlib.import_module(modname)
+    assert callable(module.configure) and callable(module.run)
+
+
+def test_help_lists_commands(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        cli.main(["--help"])
+    assert info.value.code == 0
+    out = capsys.readouterr().out
+    for name, _, _ in cli.COMMANDS:
+        assert name in out
+    assert "bench" in out
