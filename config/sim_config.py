@@ -119,6 +119,9 @@ _GPS_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+_GPS_PRESET_KEYS = frozenset(k for preset in _GPS_PRESETS.values() for k in preset)
+
+
 class CompassConfig(_Model):
     """Magnetic heading at `rate_hz`: truth - declination + bias + noise + rare spikes."""
 
@@ -187,7 +190,10 @@ class SimConfig(_Model):
         data = self.model_dump()
         for key, value in sections.items():
             if isinstance(value, dict) and isinstance(data.get(key), dict):
-                data[key] = {**data[key], **value}
+                old = data[key]
+                if key == "gps" and "preset" in value:  # a new preset resets what it sets
+                    old = {k: v for k, v in old.items() if k not in _GPS_PRESET_KEYS}
+                data[key] = {**old, **value}
             else:
                 data[key] = value
         return sim_config_from_dict(data, "<with_changes>")
