@@ -85,3 +85,56 @@ def true_to_grid_heading_deg(heading_true_deg: float, easting_m: float, northing
 
     return float(wrap_heading_deg(heading_true_deg
                                   - grid_convergence_deg(easting_m, northing_m, zone)))
+
+
+def magnetic_to_true_heading_deg(heading_magnetic_deg: float, declination_deg: float) -> float:
+    """A magnetic heading made true by adding the declination (east positive), [0, 360)."""
+    from nav.frames import wrap_heading_deg
+
+    return float(wrap_heading_deg(heading_magnetic_deg + declination_deg))
+
+
+def compass_to_grid_heading_deg(heading_deg: float, declination_deg: float,
+                                convergence_deg: float, is_true: bool = False) -> float:
+    """A compass heading turned into a UTM grid heading, [0, 360).
+
+    Magnetic -> true by adding the declination (skipped when the reading `is_true`), then
+    true -> grid by subtracting the grid convergence (`grid_convergence_deg`).
+    """
+    from nav.frames import wrap_heading_deg
+
+    true_deg = heading_deg if is_true else heading_deg + declination_deg
+    return float(wrap_heading_deg(true_deg - convergence_deg))
+
+
+@dataclass(frozen=True)
+class LocalEnuFrame:
+    """The run's local ENU frame: UTM in one fixed zone, minus an origin (metres).
+
+    x = easting - origin_e_m, y = northing - origin_n_m; headings in this frame are grid
+    headings, so compass readings need `compass_to_grid_heading_deg` with
+    `convergence_deg` (taken at the origin: it changes by ~1e-5 deg per metre east).
+    """
+
+    zone: UtmZone
+    origin_e_m: float = 0.0
+    origin_n_m: float = 0.0
+
+    @classmethod
+    def at(cls, lat_deg: float, lon_deg: float, zone: UtmZone | None = None) -> LocalEnuFrame:
+        """A frame with its origin at a WGS84 point (zone: that point's, unless given)."""
+        zone = zone or zone_for(lat_deg, lon_deg)
+        e, n = latlon_to_utm(lat_deg, lon_deg, zone)
+        return cls(zone, e, n)
+
+    def to_local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        e, n = latlon_to_utm(lat_deg, lon_deg, self.zone)
+        return e - self.origin_e_m, n - self.origin_n_m
+
+    def to_latlon(self, x_m: float, y_m: float) -> tuple[float, float]:
+        return utm_to_latlon(x_m + self.origin_e_m, y_m + self.origin_n_m, self.zone)
+
+    @property
+    def convergence_deg(self) -> float:
+        """Grid convergence at the origin (true north -> grid north, clockwise)."""
+        return grid_convergence_deg(self.origin_e_m, self.origin_n_m, self.zone)

@@ -1,0 +1,44 @@
+# Navigation: which source drives the robot, odometry geometry and noise, the EKF.
+# Every noise is a 1-sigma value (DESIGN.md); headings in degrees, clockwise from north.
+nav:
+  source: ekf                     # encoders | gps_compass | ekf
+  odometry:
+    wheel_diameter_m: 0.30        # the thesis does not give it: measure yours
+    counts_per_rev: 16000         # encoder counts per motor revolution (thesis)
+    gear_ratio: 10.0              # motor revolutions per wheel revolution (thesis 10:1)
+    track_width_m: 0.55           # between the wheels' contact lines: measure yours
+    counter_bits: 32              # counter roll-over width; null if it never rolls over
+    max_wheel_speed_m_s: 5.0      # a faster-looking jump is a counter reset
+    sigma_wheel_per_sqrt_m: 0.01  # per wheel, grows with sqrt(distance)
+    sigma_slip_per_sqrt_m: 0.03   # terrain slip per wheel (grass with bumps)
+    sigma_turn_per_sqrt_rad: 0.02 # extra heading error per sqrt(rad) turned
+  ekf:
+    gps_update: kalman            # kalman | blend (the thesis's fixed weights, eqs. 3.25-3.27)
+    declination_deg: 0.0          # magnetic declination at the site, east positive
+    sigma_compass_deg: 0.25       # thesis compass 0.5 deg is a 2-sigma figure
+    max_predict_step_s: 0.05
+    max_sample_lag_s: 0.05
+    initial_sigma_position_m: 10.0
+    initial_sigma_heading_deg: 180.0
+    initial_sigma_speed_m_s: 0.5
+    initial_sigma_turn_rate_deg_s: 10.0
+    odometry_in_update: true
+    process:
+      sigma_heading_jerk_rad_s3: 2.0
+      sigma_path_jerk_m_s3: 1.0
+      sigma_lateral_m_per_sqrt_s: 0.02
+    gps:
+      sigma_default_m: 0.44       # thesis OmniSTAR at rest: 0.438 m east, 0.385 m north
+      min_sigma_m: 0.01
+      uere_by_quality_m: {1: 1.8, 2: 0.5, 3: 1.8, 4: 0.02, 5: 0.3, 6: 5.0, 8: 1.8, 9: 0.5}
+    gate:
+      enabled: true
+      probability: 0.999          # chi-square acceptance probability
+      gps_reset_after_s: 5.0      # only rejections for this long -> reset to GPS
+      gps_reset_radius_m: 50.0    # two consecutive fixes this far off -> reset now
+      compass_reset_after_s: 3.0
+      reset_inflation: 4.0        # sigma multiplier after a reset
+    blend:
+      psi_pos: 0.3                # the thesis gives no values for its weights
+      psi_head: 0.3
+      compass_max_age_s: 0.5

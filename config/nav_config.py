@@ -1,0 +1,146 @@
+"""Navigation configuration schemas (config/nav.yaml): odometry, noise, EKF, gating, source.
+
+Validated once into frozen pydantic dataclasses (unknown keys rejected, NaN/inf rejected);
+a bad value is an InputError naming the file and field, e.g.
+``nav.yaml: odometry.wheel_diameter_m: Input should be greater than 0 (got 0.0)``.
+Every noise is a 1-sigma value named `sigma_*` (DESIGN.md, "noise").
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import pydantic
+from pydantic.dataclasses import dataclass
+
+from config.loader import default_path, load_yaml, validate
+from nav.odometry import OdometryParams
+from vision.camera import STRICT_CONFIG
+
+NavSourceName = Literal["encoders", "gps_compass", "ekf"]
+
+
+@dataclass(config=STRICT_CONFIG, frozen=True)
+class OdometryConfig:
+    """Wheel geometry, encoder resolution and the odometry noise model (eqs. 3.4-3.7)."""
+
+    # The thesis does not give its wheel size or track; these defaults are placeholders.
+    wheel_diameter_m: float = pydantic.Field(default=0.30, gt=0)
+    counts_per_rev: float = pydantic.Field(default=16000.0, gt=0,
+                                           description="encoder counts per motor revolution")
+    gear_ratio: float = pydantic.Field(default=10.0, gt=0, description="motor revs per wheel rev")
+    track_width_m: float = pydantic.Field(default=0.55, gt=0)
+    counter_bits: int | None = pydantic.Field(default=32, ge=8, le=64,
+                                              description="counter roll-over width; null = none")
+    max_wheel_speed_m_s: float = pydantic.Field(default=5.0, gt=0,
+                                                description="faster = a counter reset")
+    sigma_wheel_per_sqrt_m: float = pydantic.Field(default=0.01, ge=0)
+    sigma_slip_per_sqrt_m: float = pydantic.Field(default=0.03, ge=0)
+    sigma_turn_per_sqrt_rad: float = pydantic.Field(default=0.02, ge=0)
+
+    def params(self) -> OdometryParams:
+        return OdometryParams(
+            wheel_diameter_m=self.wheel_diameter_m, counts_per_rev=self.counts_per_rev,
+            gear_ratio=self.gear_ratio, track_width_m=self.track_width_m,
+            counter_bits=self.counter_bits, max_wheel_speed_m_s=self.max_wheel_speed_m_s,
+            sigma_wheel_per_sqrt_m=self.sigma_wheel_per_sqrt_m,
+            sigma_slip_per_sqrt_m=self.sigma_slip_per_sqrt_m,
+            sigma_turn_per_sqrt_rad=self.sigma_turn_per_sqrt_rad)
+
+
+@dataclass(config=STRICT_CONFIG, frozen=True)
+class ProcessNoiseConfig:
+    """White-noise intensities driving the EKF's motion model (continuous time)."""
+
+    sigma_heading_jerk_rad_s3: float = pydantic.Field(default=2.0, gt=0)
+    sigma_path_jerk_m_s3: float = pydantic.Field(default=1.0, gt=0)
+    sigma_lateral_m_per_sqrt_s: float = pydantic.Field(default=0.02, ge=0,
+                                                       description="side slip / unmodelled")
+
+
+@dataclass(config=STRICT_CONFIG, frozen=True)
+class GpsNoiseConfig:
+    """How a fix's 1-sigma is chosen: GST sigma, else HDOP x UERE(quality), else default."""
+
+    sigma_default_m: float = pydantic.Field(default=0.44, gt=0,
+                                            description="thesis OmniSTAR at rest, east")
+    # User-equivalent range error per NMEA GGA fix quality (1 GPS, 2 DGPS, 4 RTK, 5 float).
+    uere_by_quality_m: dict[int, float] = pydantic.Field(
+        default_factory=lambda: {1: 1.8, 2: 0.5, 3: 1.8, 4: 0.02, 5: 0.3, 6: 5.0, 8: 1.8, 9: 0.5})
+    min_sigma_m: float = pydantic.Field(default=0.01, gt=0)
+
+    @pydantic.field_validator("uere_by_quality_m")
+    @classmethod
+    def _positive(cls, value: dict[int, float]) -> dict[int, float]:
+        for q, uere in value.items():
+            if not uere > 0:
+                raise ValueError(f"UERE for quality {q} must be > 0")
+        return value
+
+
+@dataclass(config=STRICT_CONFIG, frozen=True)
+class GateConfig:
+    """Chi-square innovation gates and the way out of a run of rejections."""
+
+    enabled: bool = True
+    probability: float = pydantic.Field(default=0.999, gt=0.5, lt=1.0,
+                                        description="chi-square acceptance probability")
+    gps_reset_after_s: float = pydantic.Field(default=5.0, gt=0,
+                                              description="GPS rejected this long -> reset")
+    gps_reset_radius_m: float = pydantic.Field(default=50.0, gt=0,
+                                               description="2 fixes this far -> reset now")
+    compass_reset_after_s: float = pydantic.Field(default=3.0, gt=0)
+    reset_inflation: float = pydantic.Field(default=4.0, ge=1.0,
+                                            description="sigma multiplier after a reset")
+
+
+@dataclass(config=STRICT_CONFIG, frozen=True)
+class BlendConfig:
+    """The thesis's fixed weights (eqs. 3.25-3.27); it gives no values, these are ours."""
+
+    psi_pos: float = pydantic.Field(default=0.3, ge=0.0, le=1.0)
+    psi_head: float = pydantic.Field(default=0.3, ge=0.0, le=1.0)
+    compass_max_age_s: float = pydantic.Field(default=0.5, gt=0)
+
+
+@dataclass(config=STRICT_CONFIG, frozen=True)
+class EkfConfig:
+    """The 8-state EKF (eqs. 3.17-3.24) and how GPS enters it."""
+
+    gps_update: Literal["kalman", "blend"] = "kalman"
+    # Compass readings are magnetic until this is added (DESIGN.md): degrees, east positive.
+    declination_deg: float = pydantic.Field(default=0.0, ge=-180.0, le=180.0)
+    sigma_compass_deg: float = pydantic.Field(default=0.25, gt=0,
+                                              description="thesis 0.5 deg is 2-sigma")
+    max_predict_step_s: float = pydantic.Field(default=0.05, gt=0)
+    max_sample_lag_s: float = pydantic.Field(default=0.05, ge=0,
+                                             description="older than the filter: rejected")
+    initial_sigma_position_m: float = pydantic.Field(default=10.0, gt=0)
+    initial_sigma_heading_deg: float = pydantic.Field(default=180.0, gt=0)
+    initial_sigma_speed_m_s: float = pydantic.Field(default=0.5, gt=0)
+    initial_sigma_turn_rate_deg_s: float = pydantic.Field(default=10.0, gt=0)
+    odometry_in_update: bool = True
+    process: ProcessNoiseConfig = pydantic.Field(default_factory=ProcessNoiseConfig)
+    gps: GpsNoiseConfig = pydantic.Field(default_factory=GpsNoiseConfig)
+    gate: GateConfig = pydantic.Field(default_factory=GateConfig)
+    blend: BlendConfig = pydantic.Field(default_factory=BlendConfig)
+
+
+@dataclass(config=STRICT_CONFIG, frozen=True)
+class NavConfig:
+    """The `nav:` section: which navigation source, and everything it needs."""
+
+    source: NavSourceName = "ekf"
+    odometry: OdometryConfig = pydantic.Field(default_factory=OdometryConfig)
+    ekf: EkfConfig = pydantic.Field(default_factory=EkfConfig)
+
+
+def load_nav(path: str | Path | None = None) -> NavConfig:
+    """The `nav:` section of a YAML file (default: the shipped config/nav.yaml)."""
+    return load_yaml(NavConfig, path or default_path("nav.yaml"), section="nav")
+
+
+def nav_config_from(data: object, source: str = "<nav config>") -> NavConfig:
+    """A NavConfig from plain data (a dict as in the `nav:` section)."""
+    return validate(NavConfig, data, source)

@@ -1,0 +1,516 @@
+"""The thesis's 8-state navigation EKF (eqs. 3.17-3.24) on filterpy, with GPS as a proper
+Kalman position update (or, selectably, the thesis's fixed-weight blend, eqs. 3.25-3.27).
+
+State (eq. 3.19, SI units, angles in radians, local ENU grid frame):
+
+    [x, y, theta, theta', theta'', du, du', du'']
+
+x, y: position (m, x East, y North of the run's LocalEnuFrame); theta: yaw (radians
+counter-clockwise from grid East, nav.frames); theta', theta'': its rate and acceleration;
+du: path length travelled since the last encoder update (m; what the encoders measure,
+eq. 3.20), du', du'': path speed and acceleration. The motion model is constant
+acceleration in heading and in path length, driven by white jerk, plus a small lateral
+(side-slip) diffusion; position moves along the chord at the mid-step heading.
+
+Measurements:
+- compass: the yaw, as a grid yaw. The reading is magnetic until `declination_deg` (east
+  positive) is added and then becomes a grid heading by subtracting the UTM grid
+  convergence passed to the filter (`nav.geodesy.compass_to_grid_heading_deg`; the caller
+  takes the convergence from `LocalEnuFrame.convergence_deg`). The residual is wrapped.
+- encoders (an OdometryStep): du directly, when the step starts where the last one ended,
+  else du' from the mean speed; theta' from the mean turn rate d_theta / dt. Noise from
+  the step's covariance. Odometry is not gated (it drives the motion; stops and starts
+  would otherwise be "outliers"), but its Mahalanobis distance is still reported.
+- GPS: x, y with the fix's own 1-sigma (`gps_sigma_m`: GST, else HDOP x UERE by fix
+  quality, else the configured default).
+
+Every update is gated first: the innovation and its covariance S = H P H^T + R give the
+squared Mahalanobis distance d^2 = y^T S^-1 y, compared with the chi-square quantile
+(filterpy has no gate of its own). Every call returns a GateDecision; nothing is logged
+here. A run of GPS rejections cannot lock the filter out: after `gps_reset_after_s` of
+nothing but rejections, or two consecutive fixes farther than `gps_reset_radius_m` from the
+estimate, the position is reset to the fix with an inflated covariance (likewise the
+heading after `compass_reset_after_s` of rejected compass readings). Samples that are not
+finite, duplicated, or older than the filter by more than `max_sample_lag_s` are rejected
+and counted; slightly late ones are applied at the filter's time and counted as late.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from config.nav_config import EkfConfig, GpsNoiseConfig
+from nav.frames import heading_deg_to_yaw_rad, wrap_angle_rad
+from nav.geodesy import compass_to_grid_heading_deg
+from nav.odometry import OdometryStep
+from nav.samples import CompassReading, GpsFix, PoseEstimate
+
+X, Y, TH, THD, THDD, DU, DUD, DUDD = range(8)
+DIM_X = 8
+_POSE = [X, Y, TH]
+# A sample is "the same one again" if its time matches the previous one of its sensor.
+_DUPLICATE_TOL_S = 1e-9
+_ALIGN_TOL_S = 1e-3
+
+
+@dataclass(frozen=True)
+class GateDecision:
+    """The outcome of one measurement: accepted or not, why, and its distance.
+
+    `mahalanobis` is the Mahalanobis distance sqrt(y^T S^-1 y) of the innovation (NaN when
+    the sample was refused before the gate); `threshold` the gate's distance limit.
+    reason: "accepted", "late" (accepted, applied at the filter time), "not_gated",
+    "init", "reset", "gate", "non_finite", "duplicate", "out_of_order", "no_fix", "stale".
+    """
+
+    accepted: bool
+    mahalanobis: float
+    reason: str
+    sensor: str = ""
+    t_s: float = math.nan
+    threshold: float = math.inf
+
+
+def gps_sigma_m(fix: GpsFix, noise: GpsNoiseConfig) -> tuple[float, float] | None:
+    """1-sigma (east, north) of a fix: GST sigma, else HDOP x UERE(quality), else default.
+
+    None when the fix quality says there is no fix (quality 0).
+    """
+    if fix.quality == 0:
+        return None
+    floor = noise.min_sigma_m
+    if fix.sigma_e_m is not None and fix.sigma_n_m is not None \
+            and math.isfinite(fix.sigma_e_m) and math.isfinite(fix.sigma_n_m) \
+            and fix.sigma_e_m > 0 and fix.sigma_n_m > 0:
+        return max(fix.sigma_e_m, floor), max(fix.sigma_n_m, floor)
+    uere = noise.uere_by_quality_m.get(int(fix.quality))
+    if fix.hdop is not None and math.isfinite(fix.hdop) and fix.hdop > 0 and uere is not None:
+        # HDOP scales a horizontal 1-sigma of UERE * HDOP; split equally over the axes.
+        sigma = max(uere * fix.hdop / math.sqrt(2.0), floor)
+        return sigma, sigma
+    return noise.sigma_default_m, noise.sigma_default_m
+
+
+def _ca_block(q: float, dt: float) -> NDArray[np.float64]:
+    """Discrete process noise of a constant-acceleration chain driven by white jerk."""
+    dt2 = dt * dt
+    dt3 = dt2 * dt
+    return q * np.array([[dt3 * dt2 / 20.0, dt2 * dt2 / 8.0, dt3 / 6.0],
+                         [dt2 * dt2 / 8.0, dt3 / 3.0, dt2 / 2.0],
+                         [dt3 / 6.0, dt2 / 2.0, dt]])
+
+
+def fixed_gain_update(x: NDArray[np.float64], p: NDArray[np.float64], residual: NDArray,
+                      h: NDArray[np.float64], gain: NDArray[np.float64],
+                      r: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    """x + K y with a fixed gain K and the Joseph covariance, valid for any gain.
+
+    This is the thesis's blend (eqs. 3.25-3.27): est = psi * meas + (1 - psi) * filt is a
+    Kalman-form update whose gain is psi on the blended states and zero elsewhere.
+    """
+    x_new = x + gain @ residual
+    i_kh = np.eye(x.shape[0]) - gain @ h
+    p_new = i_kh @ p @ i_kh.T + gain @ r @ gain.T
+    return x_new, 0.5 * (p_new + p_new.T)
+
+
+def _wrapped_residual_first(z: NDArray, hx: NDArray) -> NDArray:
+    y = np.subtract(z, hx)
+    y[0] = wrap_angle_rad(float(y[0]))
+    return y
+
+
+def _wrapped_residual_second(z: NDArray, hx: NDArray) -> NDArray:
+    y = np.subtract(z, hx)
+    y[1] = wrap_angle_rad(float(y[1]))
+    return y
+
+
+class _MotionEkf(ExtendedKalmanFilter):
+    """filterpy's EKF with the nonlinear state prediction of the motion model."""
+
+    dt_s = 0.0
+
+    def predict_x(self, u=0) -> None:  # noqa: ARG002 - filterpy's signature
+        x = self.x
+        dt = self.dt_s
+        s = x[DUD] * dt + 0.5 * x[DUDD] * dt * dt
+        mid = x[TH] + 0.5 * x[THD] * dt
+        new = x.copy()
+        new[X] += s * math.cos(mid)
+        new[Y] += s * math.sin(mid)
+        new[TH] = wrap_angle_rad(x[TH] + x[THD] * dt + 0.5 * x[THDD] * dt * dt)
+        new[THD] += x[THDD] * dt
+        new[DU] += s
+        new[DUD] += x[DUDD] * dt
+        self.x = new
+
+
+class NavFilter:
+    """8-state EKF over [x, y, theta, theta', theta'', du, du', du''] (module docstring)."""
+
+    def __init__(self, config: EkfConfig, initial: PoseEstimate | None = None,
+                 convergence_deg: float = 0.0) -> None:
+        self.config = config
+        self.convergence_deg = float(convergence_deg)
+        self._kf = _MotionEkf(dim_x=DIM_X, dim_z=1)
+        kf = self._kf
+        kf.x = np.zeros(DIM_X)
+        p = np.zeros((DIM_X, DIM_X))
+        sigma_turn = math.radians(config.initial_sigma_turn_rate_deg_s)
+        p[THD, THD] = sigma_turn ** 2
+        p[THDD, THDD] = (2.0 * sigma_turn) ** 2
+        p[DUD, DUD] = config.initial_sigma_speed_m_s ** 2
+        p[DUDD, DUDD] = (2.0 * config.initial_sigma_speed_m_s) ** 2
+        if initial is None:
+            self._t: float | None = None
+            p[X, X] = p[Y, Y] = config.initial_sigma_position_m ** 2
+            p[TH, TH] = math.radians(config.initial_sigma_heading_deg) ** 2
+            self._have_position = False
+        else:
+            self._t = float(initial.t_s)
+            kf.x[X], kf.x[Y] = initial.x_m, initial.y_m
+            kf.x[TH] = wrap_angle_rad(initial.yaw_rad)
+            cov = np.asarray(initial.covariance, dtype=float)
+            if cov.shape != (3, 3) or not np.all(np.isfinite(cov)) or np.all(cov == 0):
+                cov = np.diag([config.initial_sigma_position_m ** 2] * 2
+                              + [math.radians(config.initial_sigma_heading_deg) ** 2])
+            p[np.ix_(_POSE, _POSE)] = cov
+            self._have_position = True
+        kf.P = p
+        self._du_origin_t = self._t
+        self._q_heading = config.process.sigma_heading_jerk_rad_s3 ** 2
+        self._q_path = config.process.sigma_path_jerk_m_s3 ** 2
+        self._q_lateral = config.process.sigma_lateral_m_per_sqrt_s ** 2
+        self._var_compass = math.radians(config.sigma_compass_deg) ** 2
+        prob = config.gate.probability
+        self._gate_d = {m: math.sqrt(float(chi2.ppf(prob, m))) for m in (1, 2)}
+        self._last_t: dict[str, float] = {}
+        self._counts: dict[str, Counter[str]] = {
+            s: Counter() for s in ("predict", "compass", "odometry", "gps")}
+        self._reject_since: dict[str, float | None] = {"gps": None, "compass": None}
+        self._gps_far_count = 0
+        self._last_compass_yaw: tuple[float, float] | None = None  # (t_s, yaw) for the blend
+        self.last_decision: GateDecision | None = None
+
+    # ----------------------------------------------------------------------- queries
+    @property
+    def t_s(self) -> float | None:
+        """The filter's time (None before the first sample)."""
+        return self._t
+
+    @property
+    def state(self) -> NDArray[np.float64]:
+        return self._kf.x.copy()
+
+    @property
+    def covariance(self) -> NDArray[np.float64]:
+        return self._kf.P.copy()
+
+    def pose(self) -> PoseEstimate:
+        """Position and yaw (grid frame) with their 3x3 covariance, at the filter's time."""
+        x = self._kf.x
+        cov = self._kf.P[np.ix_(_POSE, _POSE)].copy()
+        return PoseEstimate(t_s=self._t if self._t is not None else 0.0, x_m=float(x[X]),
+                            y_m=float(x[Y]), yaw_rad=float(x[TH]), covariance=cov)
+
+    @property
+    def stats(self) -> dict[str, dict[str, int]]:
+        """Per sensor: accepted, rejected and resets, plus a count per reason (a snapshot)."""
+        out: dict[str, dict[str, int]] = {}
+        for sensor, counts in self._counts.items():
+            row = {"accepted": 0, "rejected": 0, "resets": 0}
+            row.update(counts)
+            out[sensor] = row
+        return out
+
+    def reset_stats(self) -> None:
+        for counts in self._counts.values():
+            counts.clear()
+
+    # ----------------------------------------------------------------------- predict
+    def _transition(self, dt: float) -> tuple[NDArray, NDArray]:
+        """Jacobian F of the motion model and its process noise Q for a step dt."""
+        x = self._kf.x
+        s = x[DUD] * dt + 0.5 * x[DUDD] * dt * dt
+        mid = x[TH] + 0.5 * x[THD] * dt
+        c, sn = math.cos(mid), math.sin(mid)
+        f = np.eye(DIM_X)
+        f[X, TH], f[Y, TH] = -s * sn, s * c
+        f[X, THD], f[Y, THD] = -0.5 * dt * s * sn, 0.5 * dt * s * c
+        f[X, DUD], f[Y, DUD], f[DU, DUD] = c * dt, sn * dt, dt
+        half_dt2 = 0.5 * dt * dt
+        f[X, DUDD], f[Y, DUDD], f[DU, DUDD] = c * half_dt2, sn * half_dt2, half_dt2
+        f[TH, THD], f[TH, THDD], f[THD, THDD] = dt, half_dt2, dt
+        f[DUD, DUDD] = dt
+        q = np.zeros((DIM_X, DIM_X))
+        q[TH:THDD + 1, TH:THDD + 1] = _ca_block(self._q_heading, dt)
+        # Path-length noise moves x, y along the heading and du with it.
+        qu = _ca_block(self._q_path, dt)
+        m = np.zeros((DIM_X, 3))
+        m[X, 0], m[Y, 0], m[DU, 0], m[DUD, 1], m[DUDD, 2] = c, sn, 1.0, 1.0, 1.0
+        q += m @ qu @ m.T
+        lateral = np.array([-sn, c])
+        q[X:Y + 1, X:Y + 1] += self._q_lateral * dt * np.outer(lateral, lateral)
+        return f, q
+
+    def predict_to(self, t_s: float) -> None:
+        """Propagate the state to time t_s (variable dt, sub-stepped); backwards is ignored."""
+        counts = self._counts["predict"]
+        if not (isinstance(t_s, int | float) and math.isfinite(t_s)):
+            counts["rejected"] += 1
+            counts["non_finite"] += 1
+            return
+        if self._t is None:
+            self._t = float(t_s)
+            self._du_origin_t = self._t
+            return
+        dt_total = t_s - self._t
+        if dt_total < 0.0:
+            counts["rejected"] += 1
+            counts["backwards"] += 1
+            return
+        if dt_total == 0.0:
+            return
+        n = max(1, math.ceil(dt_total / self.config.max_predict_step_s - 1e-9))
+        dt = dt_total / n
+        kf = self._kf
+        for _ in range(n):
+            kf.F, kf.Q = self._transition(dt)
+            kf.dt_s = dt
+            kf.predict()
+        kf.P = 0.5 * (kf.P + kf.P.T)
+        self._t = float(t_s)
+        counts["accepted"] += 1
+
+    # ----------------------------------------------------------------------- helpers
+    def _refuse(self, sensor: str, reason: str, t_s: float) -> GateDecision:
+        counts = self._counts[sensor]
+        counts["rejected"] += 1
+        counts[reason] += 1
+        decision = GateDecision(False, math.nan, reason, sensor, t_s)
+        self.last_decision = decision
+        return decision
+
+    def _admit(self, sensor: str, t_s: float, values: tuple[float, ...]) -> str | None:
+        """Pre-gate checks; returns a refusal reason, or None (and predicts to t_s)."""
+        if not all(isinstance(v, int | float) and math.isfinite(v) for v in (t_s, *values)):
+            return "non_finite"
+        last = self._last_t.get(sensor)
+        if last is not None and abs(t_s - last) <= _DUPLICATE_TOL_S:
+            return "duplicate"
+        if last is not None and t_s < last:
+            return "out_of_order"
+        if self._t is not None and t_s < self._t - self.config.max_sample_lag_s:
+            return "out_of_order"
+        self._last_t[sensor] = float(t_s)
+        if self._t is None or t_s > self._t:
+            self.predict_to(t_s)
+        return None
+
+    def _innovation(self, z: NDArray, hx: NDArray, h: NDArray, r: NDArray,
+                    residual: Callable[[NDArray, NDArray], NDArray]) -> tuple[NDArray, float]:
+        y = residual(z, hx)
+        p = self._kf.P
+        s = h @ p @ h.T + r
+        d2 = float(y @ np.linalg.solve(s, y))
+        return y, math.sqrt(max(d2, 0.0))
+
+    def _kalman_update(self, z: NDArray, hx: NDArray, h: NDArray, r: NDArray,
+                       residual: Callable[[NDArray, NDArray], NDArray]) -> None:
+        kf = self._kf
+        kf.update(z, HJacobian=lambda _x: h, Hx=lambda _x: hx, R=r, residual=residual)
+        kf.x[TH] = wrap_angle_rad(float(kf.x[TH]))
+        kf.P = 0.5 * (kf.P + kf.P.T)
+
+    def _accept(self, sensor: str, t_s: float, distance: float, threshold: float,
+                reason: str = "accepted") -> GateDecision:
+        counts = self._counts[sensor]
+        counts["accepted"] += 1
+        if reason != "accepted":
+            counts[reason] += 1
+        if self._t is not None and t_s < self._t and reason == "accepted":
+            counts["late"] += 1
+        if sensor in self._reject_since:
+            self._reject_since[sensor] = None
+        decision = GateDecision(True, distance, reason, sensor, t_s, threshold)
+        self.last_decision = decision
+        return decision
+
+    def _gate_reject(self, sensor: str, t_s: float, distance: float,
+                     threshold: float) -> GateDecision:
+        counts = self._counts[sensor]
+        counts["rejected"] += 1
+        counts["gate"] += 1
+        if self._reject_since.get(sensor) is None:
+            self._reject_since[sensor] = t_s
+        decision = GateDecision(False, distance, "gate", sensor, t_s, threshold)
+        self.last_decision = decision
+        return decision
+
+    def _reset_states(self, index: list[int], values: list[float], variances: list[float]) -> None:
+        kf = self._kf
+        for i, value, var in zip(index, values, variances, strict=True):
+            kf.x[i] = value
+            kf.P[i, :] = 0.0
+            kf.P[:, i] = 0.0
+            kf.P[i, i] = var
+        kf.x[TH] = wrap_angle_rad(float(kf.x[TH]))
+
+    # ----------------------------------------------------------------------- compass
+    def compass_yaw_rad(self, reading: CompassReading) -> float:
+        """The grid yaw a compass reading stands for (declination added, convergence off)."""
+        grid_deg = compass_to_grid_heading_deg(reading.heading_deg, self.config.declination_deg,
+                                               self.convergence_deg, reading.is_true)
+        return float(heading_deg_to_yaw_rad(grid_deg))
+
+    def update_compass(self, reading: CompassReading) -> GateDecision:
+        """A compass heading as a yaw measurement with a wrapped residual."""
+        t = reading.t_s
+        refusal = self._admit("compass", t, (reading.heading_deg,))
+        if refusal is not None:
+            return self._refuse("compass", refusal, t)
+        yaw = self.compass_yaw_rad(reading)
+        self._last_compass_yaw = (t, yaw)
+        h = np.zeros((1, DIM_X))
+        h[0, TH] = 1.0
+        z = np.array([yaw])
+        hx = np.array([self._kf.x[TH]])
+        r = np.array([[self._var_compass]])
+        _, distance = self._innovation(z, hx, h, r, _wrapped_residual_first)
+        threshold = self._gate_d[1]
+        gate = self.config.gate
+        if gate.enabled and distance > threshold:
+            since = self._reject_since["compass"]
+            if since is not None and t - since >= gate.compass_reset_after_s:
+                inflated = self._var_compass * gate.reset_inflation ** 2
+                self._reset_states([TH], [yaw], [inflated])
+                self._counts["compass"]["resets"] += 1
+                return self._accept("compass", t, distance, threshold, "reset")
+            return self._gate_reject("compass", t, distance, threshold)
+        self._kalman_update(z, hx, h, r, _wrapped_residual_first)
+        return self._accept("compass", t, distance, threshold)
+
+    # ----------------------------------------------------------------------- odometry
+    def update_odometry(self, step: OdometryStep) -> GateDecision:
+        """An encoder step: du (or the mean speed) and the mean turn rate (not gated)."""
+        t = step.t_s
+        cov = np.asarray(step.covariance, dtype=float)
+        values = (step.dt_s, step.d_center_m, step.d_theta_rad, *cov.ravel().tolist())
+        refusal = self._admit("odometry", t, values)
+        if refusal is None and not step.dt_s > 0.0:
+            refusal = "non_finite"
+        if refusal is not None:
+            return self._refuse("odometry", refusal, t)
+        if not self.config.odometry_in_update:
+            self._restart_du(t)
+            return self._accept("odometry", t, math.nan, math.inf, "not_gated")
+        dt = step.dt_s
+        x = self._kf.x
+        h = np.zeros((2, DIM_X))
+        aligned = (self._du_origin_t is not None
+                   and abs(t - dt - self._du_origin_t) <= _ALIGN_TOL_S)
+        if aligned:  # du accumulated over exactly this step: measure it (eq. 3.20)
+            h[0, DU] = 1.0
+            z0, hx0, scale0 = step.d_center_m, x[DU], 1.0
+        else:  # misaligned (a dropped reading): measure the mean speed instead
+            h[0, DUD], h[0, DUDD] = 1.0, -0.5 * dt
+            z0, hx0, scale0 = step.d_center_m / dt, x[DUD] - 0.5 * dt * x[DUDD], 1.0 / dt
+        h[1, THD], h[1, THDD] = 1.0, -0.5 * dt
+        z = np.array([z0, step.d_theta_rad / dt])
+        hx = np.array([hx0, x[THD] - 0.5 * dt * x[THDD]])
+        scale = np.diag([scale0, 1.0 / dt])
+        # Floor: a stationary step still has +-1 count of quantisation.
+        r = scale @ cov @ scale + np.diag([1e-10 * scale0 ** 2, 1e-10 / dt ** 2])
+        _, distance = self._innovation(z, hx, h, r, np.subtract)
+        self._kalman_update(z, hx, h, r, np.subtract)
+        self._restart_du(t)
+        return self._accept("odometry", t, distance, self._gate_d[2], "not_gated")
+
+    def _restart_du(self, t_s: float) -> None:
+        """du counts from this step on: zero it and its correlations (exact re-definition)."""
+        kf = self._kf
+        kf.x[DU] = 0.0
+        kf.P[DU, :] = 0.0
+        kf.P[:, DU] = 0.0
+        self._du_origin_t = max(t_s, self._t if self._t is not None else t_s)
+
+    # ----------------------------------------------------------------------- GPS
+    def update_gps_fix(self, fix: GpsFix,
+                       to_local: Callable[[float, float], tuple[float, float]]) -> GateDecision:
+        """A GpsFix through `to_local(lat, lon) -> (x, y)` (e.g. LocalEnuFrame.to_local)."""
+        if not all(isinstance(v, int | float) and math.isfinite(v)
+                   for v in (fix.t_s, fix.lat_deg, fix.lon_deg)):
+            return self._refuse("gps", "non_finite", fix.t_s)
+        sigmas = gps_sigma_m(fix, self.config.gps)
+        if sigmas is None:
+            return self._refuse("gps", "no_fix", fix.t_s)
+        e, n = to_local(fix.lat_deg, fix.lon_deg)
+        return self.update_gps(e, n, fix.t_s, sigmas[0], sigmas[1])
+
+    def update_gps(self, fix_e_m: float, fix_n_m: float, t_s: float, sigma_e_m: float,
+                   sigma_n_m: float) -> GateDecision:
+        """A position fix in the local frame with its 1-sigma per axis (m)."""
+        refusal = self._admit("gps", t_s, (fix_e_m, fix_n_m, sigma_e_m, sigma_n_m))
+        if refusal is None and not (sigma_e_m > 0 and sigma_n_m > 0):
+            refusal = "non_finite"
+        if refusal is not None:
+            return self._refuse("gps", refusal, t_s)
+        gate = self.config.gate
+        r = np.diag([sigma_e_m ** 2, sigma_n_m ** 2])
+        if not self._have_position:
+            self._have_position = True
+            self._reset_states([X, Y], [fix_e_m, fix_n_m], [r[0, 0], r[1, 1]])
+            return self._accept("gps", t_s, math.nan, self._gate_d[2], "init")
+        x = self._kf.x
+        h = np.zeros((2, DIM_X))
+        h[0, X] = h[1, Y] = 1.0
+        z = np.array([fix_e_m, fix_n_m])
+        hx = np.array([x[X], x[Y]])
+        _, distance = self._innovation(z, hx, h, r, np.subtract)
+        threshold = self._gate_d[2]
+        if gate.enabled and distance > threshold:
+            far = math.hypot(fix_e_m - x[X], fix_n_m - x[Y]) > gate.gps_reset_radius_m
+            self._gps_far_count = self._gps_far_count + 1 if far else 0
+            since = self._reject_since["gps"]
+            if self._gps_far_count >= 2 or (since is not None
+                                            and t_s - since >= gate.gps_reset_after_s):
+                inflation = gate.reset_inflation ** 2
+                self._reset_states([X, Y], [fix_e_m, fix_n_m],
+                                   [r[0, 0] * inflation, r[1, 1] * inflation])
+                self._gps_far_count = 0
+                self._counts["gps"]["resets"] += 1
+                return self._accept("gps", t_s, distance, threshold, "reset")
+            return self._gate_reject("gps", t_s, distance, threshold)
+        self._gps_far_count = 0
+        if self.config.gps_update == "blend":
+            self._blend(z, hx, h, r, t_s)
+        else:
+            self._kalman_update(z, hx, h, r, np.subtract)
+        return self._accept("gps", t_s, distance, threshold)
+
+    def _blend(self, z: NDArray, hx: NDArray, h: NDArray, r: NDArray, t_s: float) -> None:
+        """The thesis's correction step (eqs. 3.25-3.27) as a fixed-gain update."""
+        blend = self.config.blend
+        kf = self._kf
+        gain = np.zeros((DIM_X, 2))
+        gain[X, 0] = gain[Y, 1] = blend.psi_pos
+        kf.x, kf.P = fixed_gain_update(kf.x, kf.P, z - hx, h, gain, r)  # eqs. 3.25-3.26
+        last = self._last_compass_yaw
+        if last is not None and t_s - last[0] <= blend.compass_max_age_s and blend.psi_head > 0:
+            h_th = np.zeros((1, DIM_X))
+            h_th[0, TH] = 1.0
+            k_th = np.zeros((DIM_X, 1))
+            k_th[TH, 0] = blend.psi_head
+            y = np.array([wrap_angle_rad(last[1] - kf.x[TH])])
+            kf.x, kf.P = fixed_gain_update(kf.x, kf.P, y, h_th, k_th,
+                                           np.array([[self._var_compass]]))  # eq. 3.27
+        kf.x[TH] = wrap_angle_rad(float(kf.x[TH]))
