@@ -1,0 +1,644 @@
+"""`locate`: a target's world position, with an honest covariance, from N >= 2 views.
+
+A problem (the JSON of `avloc locate`, validated into `LocateProblem`) gives the camera,
+its mount, the sensors' 1-sigma noise and, per view, the GPS antenna's UTM easting and
+northing, the compass heading and the target's pixel. The target is triangulated by
+vision.triangulate.triangulate_views (midpoint, then Gauss-Newton on the reprojection
+error), and every input's noise -- each view's easting, northing, heading, pixel u and v,
+and the focal length when `sigma.focal_px` is given -- is propagated to the full 3x3
+covariance of the target in ENU and to the sigma of each range.
+
+Uncertainty (`uncertainty.method`):
+
+- ``linear``: first order, J Sigma J^T with J by central finite differences of the full
+  (refined) triangulation, steps scaled to each input's sigma (eqs. 6.1-6.5).
+- ``sigma_points``: the unscented transform.
+- ``monte_carlo``: seeded sampling, reported as the Gaussian-equivalent covariance whose
+  95 % ellipsoid holds 95 % of the propagated samples (vision.uncertainty.
+  calibrated_covariance); the horizontal ellipse and each range sigma are calibrated the
+  same way in their own dimensions.
+- ``auto`` (default): linear, unless the problem is too nonlinear for it. A first-order
+  covariance understates the error badly when the triangulation angle is small compared
+  with the angular noise (independent compass noise of 1 deg with a 2 m baseline at 20 m:
+  about 5 m predicted, far more in fact, with a long tail away from the cameras). The
+  unscented covariance is compared with the linear one (both through the linear
+  triangulation, which is cheap in a batch); if they differ by more than
+  `nonlinearity_threshold` in any direction (or a sigma point has no solution), the
+  problem is propagated by Monte Carlo instead. `nonlinearity` in the result is that
+  relative difference.
+
+Headings: the compass gives headings from true north, the triangulation needs them from
+the grid north of the easting/northing. With `utm` given, headings are taken as true
+(``heading_reference: "true"``, the default then) and turned into grid headings with the
+meridian convergence (nav.geodesy.true_to_grid_heading_deg), which is up to ~3 deg at a
+zone's edge. ``heading_reference: "grid"`` uses them as given. Without `utm` the
+convergence is unknown, headings are used as given, and "true" is refused.
+
+The numerics run in a local ENU frame whose origin is the first view's easting/northing
+(Up is above the ground at the antenna); the result is given back in UTM.
+Pure: no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import pydantic
+from numpy.typing import NDArray
+from pydantic.dataclasses import dataclass as checked_dataclass
+
+from config.errors import DegenerateGeometryError, InputError
+from nav.frames import heading_deg_to_yaw_rad, rotation_world_body, rotation_world_camera
+from nav.geodesy import UtmZone, true_to_grid_heading_deg, utm_to_latlon
+from vision import uncertainty as unc
+from vision.camera import STRICT_CONFIG, CameraModel
+from vision.pose import CameraMount, CameraPose
+from vision.triangulate import triangulate_points_batch, triangulate_views
+
+# Numbers in a problem must be JSON numbers: no "12.5" strings, no true/false.
+Number = Annotated[float, pydantic.Strict()]
+Sigma = Annotated[float, pydantic.Strict(), pydantic.Field(ge=0.0)]
+
+# A pixel may lie this fraction of the image's larger side outside the image (a target
+# on the edge, a detector's sub-pixel overshoot) before it is refused as malformed.
+PIXEL_MARGIN_FRACTION = 0.1
+
+# Default 1-sigma noise; config/sensors.yaml ships the same values (tests hold them equal).
+DEFAULT_SIGMA_POSITION_M = 0.5    # thesis Table 6.3: OmniSTAR 1 m (2-sigma, eq. 6.2)
+DEFAULT_SIGMA_HEADING_DEG = 0.25  # compass 0.5 deg (2-sigma, eq. 6.2)
+DEFAULT_SIGMA_PIXEL = 0.5         # target centre found to about half a pixel
+
+INPUTS_PER_VIEW = ("easting", "northing", "heading_deg", "u", "v")
+
+
+@checked_dataclass(config=STRICT_CONFIG, frozen=True)
+class SigmaSpec:
+    """1-sigma noise. position_m is the sigma of easting and of northing (independent, per
+    view); focal_px (optional) the sigma of the focal length fx and fy together."""
+
+    position_m: Sigma = DEFAULT_SIGMA_POSITION_M
+    heading_deg: Sigma = DEFAULT_SIGMA_HEADING_DEG
+    pixel: Sigma = DEFAULT_SIGMA_PIXEL
+    focal_px: Sigma | None = None
+
+
+@checked_dataclass(config=STRICT_CONFIG, frozen=True)
+class ViewSigma:
+    """A view's own noise; a field left out takes the problem's `sigma`."""
+
+    position_m: Sigma | None = None
+    heading_deg: Sigma | None = None
+    pixel: Sigma | None = None
+
+
+@checked_dataclass(config=STRICT_CONFIG, frozen=True)
+class ViewSpec:
+    """One view: antenna easting/northing (UTM m), heading (deg clockwise from north) and
+    the target's pixel (u, v) from the top-left."""
+
+    easting: Number
+    northing: Number
+    heading_deg: Number
+    pixel: tuple[Number, Number]
+    sigma: ViewSigma | None = None
+
+
+@checked_dataclass(config=STRICT_CONFIG, frozen=True)
+class UtmSpec:
+    zone: Annotated[int, pydantic.Strict(), pydantic.Field(ge=1, le=60)]
+    hemisphere: Literal["N", "S"] = "N"
+
+
+@checked_dataclass(config=STRICT_CONFIG, frozen=True)
+class UncertaintyOptions:
+    method: Literal["auto", "linear", "sigma_points", "monte_carlo"] = "auto"
+    samples: Annotated[int, pydantic.Strict(), pydantic.Field(ge=200, le=200_000)] = 2000
+    seed: Annotated[int, pydantic.Strict(), pydantic.Field(ge=0)] = 0
+    nonlinearity_threshold: Annotated[float, pydantic.Field(gt=0.0)] = 0.1
+    step_scale: Annotated[float, pydantic.Field(gt=0.0, le=1.0)] = 0.1
+
+
+@checked_dataclass(config=STRICT_CONFIG, frozen=True)
+class LocateProblem:
+    """One `avloc locate` problem (the JSON schema; see README)."""
+
+    camera: CameraModel
+    views: list[ViewSpec]
+    mount: CameraMount = field(default_factory=CameraMount)
+    sigma: SigmaSpec = field(default_factory=SigmaSpec)
+    utm: UtmSpec | None = None
+    heading_reference: Literal["true", "grid"] | None = None
+    min_angle_deg: Annotated[float, pydantic.Field(ge=0.0, le=90.0)] = 1.0
+    uncertainty: UncertaintyOptions = field(default_factory=UncertaintyOptions)
+
+
+_PROBLEM_ADAPTER = pydantic.TypeAdapter(LocateProblem)
+
+
+def parse_problem(data: Any, source: str = "problem") -> LocateProblem:
+    """Validate plain data (parsed JSON) into a LocateProblem; InputError naming the field.
+
+    Uses one cached TypeAdapter (building one per problem would dominate a batch).
+    """
+    from config.loader import format_validation_error
+
+    try:
+        problem = _PROBLEM_ADAPTER.validate_python(data)
+    except pydantic.ValidationError as err:
+        raise InputError(format_validation_error(err, source)) from None
+    check_problem(problem, source)
+    return problem
+
+
+def check_problem(problem: LocateProblem, source: str = "problem") -> None:
+    """The checks a schema cannot express: enough views, pixels inside the image."""
+    n = len(problem.views)
+    if n < 2:
+        raise InputError(f"{source}: views: need at least 2 views to triangulate (got {n})")
+    cam = problem.camera
+    margin_px = PIXEL_MARGIN_FRACTION * max(cam.width, cam.height)
+    inside = cam.contains([v.pixel for v in problem.views], margin_px=-margin_px)
+    for i, ok in enumerate(inside):
+        if not ok:
+            u, v = problem.views[i].pixel
+            raise InputError(
+                f"{source}: views[{i}].pixel: ({u:g}, {v:g}) lies more than {margin_px:g} px "
+                f"outside the {cam.width}x{cam.height} image")
+    if problem.heading_reference == "true" and problem.utm is None:
+        raise InputError(f"{source}: heading_reference: 'true' needs `utm` (the zone) to "
+                         "turn true headings into grid headings; give utm or use 'grid'")
+
+
+# --------------------------------------------------------------------------------------
+# The scene as a function of the noisy inputs
+# --------------------------------------------------------------------------------------
+
+def _rot_z_batch(angle_rad: NDArray[np.float64]) -> NDArray[np.float64]:
+    """rot_z (nav.frames) over an array of angles: (..., 3, 3)."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    r = np.zeros(angle_rad.shape + (3, 3))
+    r[..., 0, 0] = c
+    r[..., 0, 1] = -s
+    r[..., 1, 0] = s
+    r[..., 1, 1] = c
+    r[..., 2, 2] = 1.0
+    return r
+
+
+class Scene:
+    """The views of one problem as a batch function of their inputs.
+
+    An input row holds, per view, (easting, northing, heading_deg, u, v) with easting and
+    northing local (minus the origin) and the heading from grid north, then the focal
+    length's deviation in pixels when its sigma is given. Poses are rebuilt exactly as
+    vision.pose.camera_pose does: with no body pitch or roll, the world-from-camera
+    rotation at heading h is rot_z(yaw(h) - yaw(h0)) applied to the one at h0, and the
+    mount's lever arm turns with it.
+    """
+
+    def __init__(self, camera: CameraModel, mount: CameraMount,
+                 nominal: NDArray[np.float64], sigmas: NDArray[np.float64],
+                 origin_en: tuple[float, float], with_focal: bool) -> None:
+        self.camera = camera
+        self.mount = mount
+        self.nominal = nominal
+        self.sigmas = sigmas
+        self.origin_en = origin_en
+        self.with_focal = with_focal
+        self.n_views = (len(nominal) - int(with_focal)) // len(INPUTS_PER_VIEW)
+        views = nominal[: self.n_views * 5].reshape(self.n_views, 5)
+        self.heading0_deg = views[:, 2].copy()
+        self.yaw0 = np.asarray(heading_deg_to_yaw_rad(self.heading0_deg), dtype=float)
+        self.r0 = np.stack([rotation_world_camera(h, mount.yaw_deg, mount.pitch_deg,
+                                                  mount.roll_deg) for h in self.heading0_deg])
+        self.lever0 = np.stack([rotation_world_body(float(y)) @ mount.offset_body_m
+                                for y in self.yaw0])
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.nominal)
+
+    def input_names(self) -> list[str]:
+        names = [f"views[{i}].{k}" for i in range(self.n_views) for k in INPUTS_PER_VIEW]
+        return names + (["camera.focal_px"] if self.with_focal else [])
+
+    def geometry(self, rows: NDArray[np.float64]
+                 ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Camera centres (M, N, 3), world-from-camera rotations (M, N, 3, 3), pixels
+        (M, N, 2) and focal scales (M,) of input rows (M, n)."""
+        rows = np.atleast_2d(rows)
+        m, n = len(rows), self.n_views
+        v = rows[:, : n * 5].reshape(m, n, 5)
+        dyaw = np.asarray(heading_deg_to_yaw_rad(v[:, :, 2]), dtype=float) - self.yaw0
+        rz = _rot_z_batch(dyaw)
+        r_wc = rz @ self.r0
+        antenna = np.stack((v[:, :, 0], v[:, :, 1], np.zeros((m, n))), axis=-1)
+        centers = antenna + np.einsum("mnij,nj->mni", rz, self.lever0)
+        if self.with_focal:
+            scale = 1.0 + rows[:, -1] / self.camera.fx
+        else:
+            scale = np.ones(m)
+        return centers, r_wc, v[:, :, 3:5], scale
+
+    def _camera_rays(self, pixels: NDArray, scale: NDArray) -> NDArray:
+        """Unit rays in each camera frame (M, N, 3)."""
+        m, n = pixels.shape[:2]
+        cam = self.camera
+        if not cam.has_distortion or np.all(scale == 1.0):
+            xy = cam.normalized_from_pixels(pixels.reshape(-1, 2)).reshape(m, n, 2)
+            if not cam.has_distortion:
+                xy = xy / scale[:, None, None]
+        else:  # distortion depends on the focal length: one camera per focal scale
+            xy = np.empty((m, n, 2))
+            for s in np.unique(scale):
+                sel = scale == s
+                scaled = cam if s == 1.0 else cam.with_focal_scale(float(s))
+                xy[sel] = scaled.normalized_from_pixels(pixels[sel].reshape(-1, 2)) \
+                    .reshape(-1, n, 2)
+        rays = np.concatenate((xy, np.ones((m, n, 1))), axis=-1)
+        return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+
+    def outputs_linear(self, rows: NDArray[np.float64]) -> NDArray[np.float64]:
+        """[E, N, U, range_1..range_N] (M, 3 + N) by the linear (midpoint) triangulation,
+        vectorised; NaN rows where the rays meet behind a camera or are parallel."""
+        centers, r_wc, pixels, scale = self.geometry(rows)
+        dirs = np.einsum("mnij,mnj->mni", r_wc, self._camera_rays(pixels, scale))
+        points = triangulate_points_batch(centers, dirs)
+        to_target = points[:, None, :] - centers
+        depths = np.einsum("mni,mni->mn", to_target, r_wc[..., :, 2])
+        out = np.concatenate((points, np.linalg.norm(to_target, axis=-1)), axis=1)
+        bad = ~np.all(np.isfinite(out), axis=1) | np.any(~(depths > 0.0), axis=1)
+        out[bad] = np.nan
+        return out
+
+    def cameras_and_poses(self, row: NDArray[np.float64]
+                          ) -> tuple[list[CameraModel], list[CameraPose], NDArray]:
+        centers, r_wc, pixels, scale = self.geometry(row[None, :])
+        cam = self.camera if scale[0] == 1.0 else self.camera.with_focal_scale(float(scale[0]))
+        poses = [CameraPose(center_enu_m=centers[0, i], r_world_camera=r_wc[0, i])
+                 for i in range(self.n_views)]
+        return [cam] * self.n_views, poses, pixels[0]
+
+    def residuals_at(self, rows: NDArray[np.float64], points: NDArray[np.float64]
+                     ) -> NDArray[np.float64]:
+        """Observed minus projected pixels (M, P, 2N) of world points (P, 3) for input
+        rows (M, n)."""
+        centers, r_wc, pixels, scale = self.geometry(rows)
+        rel = points[None, :, None, :] - centers[:, None, :, :]          # (M, P, N, 3)
+        pc = np.einsum("mnji,mpnj->mpni", r_wc, rel)
+        xy = pc[..., :2] / pc[..., 2:3]
+        m, p, n = xy.shape[:3]
+        projected = np.empty((m, p, n, 2))
+        for s in np.unique(scale):
+            sel = scale == s
+            cam = self.camera if s == 1.0 else self.camera.with_focal_scale(float(s))
+            projected[sel] = cam.pixels_from_normalized(xy[sel].reshape(-1, 2)) \
+                .reshape(-1, p, n, 2)
+        return (pixels[:, None, :, :] - projected).reshape(m, p, 2 * n)
+
+    def _cost_gradients(self, rows: NDArray[np.float64], bases: NDArray[np.float64],
+                        h_x: float) -> NDArray[np.float64]:
+        """Gradient in X of half the squared reprojection error, (M, B, 3), at world
+        points `bases` (B, 3) for input rows (M, n): (dr/dX)^T r, dr/dX by central
+        differences with step h_x."""
+        offsets = np.vstack((np.zeros(3), np.eye(3) * h_x, -np.eye(3) * h_x))   # (7, 3)
+        pts = (bases[:, None, :] + offsets[None, :, :]).reshape(-1, 3)
+        res = self.residuals_at(rows, pts).reshape(len(rows), len(bases), 7, -1)
+        dr_dx = (res[:, :, 1:4] - res[:, :, 4:7]) / (2.0 * h_x)             # (M, B, 3, 2N)
+        return np.einsum("mbjk,mbk->mbj", dr_dx, res[:, :, 0])
+
+    def refined_jacobian(self, point: NDArray[np.float64], steps: NDArray[np.float64]
+                         ) -> NDArray[np.float64]:
+        """Jacobian (3 + N, n) of [E, N, U, ranges] of the refined triangulation.
+
+        The refined point X minimises c(X, x) = |r(X, x)|^2 / 2, r = observed - projected
+        pixels, so its gradient g = dc/dX vanishes there and, by the implicit function
+        theorem, dX/dx = -(dg/dX)^-1 dg/dx: a Newton step, including the residual's
+        curvature (which matters when GPS noise leaves pixels of residual). Every
+        derivative is a central finite difference (eq. 6.4 in central form) of the
+        measurement model, with the steps of the inputs scaled to their sigmas, all in
+        one vectorised batch. To first order this equals re-triangulating at each step
+        (`outputs_refined`), at a small fraction of the cost.
+        """
+        x0 = self.nominal
+        n_in = len(x0)
+        active = np.flatnonzero(steps > 0.0)
+        rows = np.repeat(x0[None, :], 1 + 2 * len(active), axis=0)
+        for k, i in enumerate(active):
+            rows[1 + 2 * k, i] += steps[i]
+            rows[2 + 2 * k, i] -= steps[i]
+        centers0 = self.geometry(x0[None, :])[0][0]
+        h_x = 1e-4 * max(float(np.max(np.linalg.norm(point - centers0, axis=1))), 1.0)
+        # dg/dX at x0: gradients at X +- h_x e_j
+        bases = point + np.vstack((np.eye(3), -np.eye(3))) * h_x
+        g_b = self._cost_gradients(x0[None, :], bases, h_x)[0]              # (6, 3)
+        hess = (g_b[:3] - g_b[3:]).T / (2.0 * h_x)
+        hess = 0.5 * (hess + hess.T)
+        # dg/dx_i: gradients at X for the perturbed rows
+        d_g = np.zeros((3, n_in))
+        if len(active):
+            g_r = self._cost_gradients(rows[1:], point[None, :], h_x)[:, 0]     # (2k, 3)
+            d_g[:, active] = ((g_r[0::2] - g_r[1::2]) / (2.0 * steps[active, None])).T
+        try:
+            d_point = -np.linalg.solve(hess, d_g)                              # (3, n)
+        except np.linalg.LinAlgError:
+            raise DegenerateGeometryError("locate: the reprojection error has no unique "
+                                          "minimum (singular Hessian)") from None
+        jac = np.zeros((3 + self.n_views, n_in))
+        jac[:3] = d_point
+        d_centers = np.zeros((self.n_views, 3, n_in))
+        if len(active):
+            c_rows = self.geometry(rows[1:])[0]
+            d_centers[:, :, active] = np.moveaxis(
+                (c_rows[0::2] - c_rows[1::2]) / (2.0 * steps[active, None, None]), 0, -1)
+        to_target = point - centers0
+        unit = to_target / np.linalg.norm(to_target, axis=1, keepdims=True)
+        for i in range(self.n_views):
+            jac[3 + i] = unit[i] @ (d_point - d_centers[i])
+        return jac
+
+    def outputs_refined(self, rows: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The same outputs by the full (refined) triangulation, one row at a time."""
+        rows = np.atleast_2d(rows)
+        out = np.full((len(rows), 3 + self.n_views), np.nan)
+        for k, row in enumerate(rows):
+            cams, poses, pixels = self.cameras_and_poses(row)
+            try:
+                tri = triangulate_views(cams, poses, pixels, min_angle_deg=0.0)
+            except DegenerateGeometryError:
+                continue
+            out[k, :3] = tri.point_enu_m
+            out[k, 3:] = tri.ranges_m
+        return out
+
+
+def build_scene(problem: LocateProblem) -> Scene:
+    """The nominal inputs and their sigmas, in the local frame and grid headings."""
+    first = problem.views[0]
+    origin = (float(first.easting), float(first.northing))
+    zone = UtmZone(problem.utm.zone, problem.utm.hemisphere) if problem.utm else None
+    reference = problem.heading_reference or ("true" if zone else "grid")
+    nominal: list[float] = []
+    sigmas: list[float] = []
+    g = problem.sigma
+    for view in problem.views:
+        heading = float(view.heading_deg)
+        if reference == "true" and zone is not None:
+            heading = true_to_grid_heading_deg(heading, view.easting, view.northing, zone)
+        nominal += [view.easting - origin[0], view.northing - origin[1], heading,
+                    view.pixel[0], view.pixel[1]]
+        own = view.sigma or ViewSigma()
+        pos = g.position_m if own.position_m is None else own.position_m
+        hdg = g.heading_deg if own.heading_deg is None else own.heading_deg
+        pix = g.pixel if own.pixel is None else own.pixel
+        sigmas += [pos, pos, hdg, pix, pix]
+    with_focal = bool(g.focal_px)
+    if with_focal:
+        nominal.append(0.0)
+        sigmas.append(float(g.focal_px))
+    return Scene(problem.camera, problem.mount, np.array(nominal, dtype=float),
+                 np.array(sigmas, dtype=float), origin, with_focal)
+
+
+# --------------------------------------------------------------------------------------
+# The result
+# --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class LocateResult:
+    easting: float
+    northing: float
+    up: float
+    covariance_enu: NDArray[np.float64]     # (3, 3) m^2
+    ellipse_95: unc.ErrorEllipse
+    ranges_m: NDArray[np.float64]           # (N,) camera centre -> target
+    range_sigma_m: NDArray[np.float64]      # (N,)
+    triangulation_angle_deg: float
+    reprojection_rms_px: float
+    covariance_method: str                  # "linear" | "sigma_points" | "monte_carlo"
+    nonlinearity: float | None              # relative linear-vs-sigma-point difference
+    heading_reference: str                  # "true" (converted to grid) or "grid"
+    point_local_enu_m: NDArray[np.float64]  # (3,) about origin_en
+    origin_en: tuple[float, float]
+    latitude: float | None = None
+    longitude: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready data (the `avloc locate` output)."""
+        out: dict[str, Any] = {
+            "easting": self.easting,
+            "northing": self.northing,
+            "up": self.up,
+        }
+        if self.latitude is not None:
+            out["latitude"] = self.latitude
+            out["longitude"] = self.longitude
+        out.update({
+            "covariance_enu": [[float(c) for c in row] for row in self.covariance_enu],
+            "ellipse_95": {"semi_major_m": self.ellipse_95.semi_major_m,
+                           "semi_minor_m": self.ellipse_95.semi_minor_m,
+                           "orientation_deg": self.ellipse_95.orientation_deg},
+            "ranges_m": [float(r) for r in self.ranges_m],
+            "range_sigma_m": [float(s) for s in self.range_sigma_m],
+            "triangulation_angle_deg": self.triangulation_angle_deg,
+            "reprojection_rms_px": self.reprojection_rms_px,
+            "covariance_method": self.covariance_method,
+            "nonlinearity": self.nonlinearity,
+            "heading_reference": self.heading_reference,
+        })
+        return out
+
+
+def _nonlinearity(lin_cov: NDArray, ut: unc.UnscentedPropagation, value: NDArray) -> float:
+    """Largest relative difference of the sigma-point sigma from the linear one over all
+    directions of the target position, or the sigma-point mean's shift from f(x) in
+    linear sigmas, whichever is larger; inf when a sigma point has no solution."""
+    if not ut.valid:
+        return math.inf
+    p_lin = lin_cov[:3, :3]
+    p_ut = ut.covariance[:3, :3]
+    reg = 1e-9 * max(float(np.trace(p_lin)), 1e-30) * np.eye(3)
+    # Generalised eigenvalues of (p_ut, p_lin): ratios of variances along any direction.
+    w, v = np.linalg.eigh(p_lin + reg)
+    whiten = v / np.sqrt(w)
+    ratios = np.linalg.eigvalsh(whiten.T @ (p_ut + reg) @ whiten)
+    spread = float(np.max(np.abs(np.sqrt(np.clip(ratios, 0.0, None)) - 1.0)))
+    shift = ut.mean[:3] - value[:3]
+    bias = float(math.sqrt(max(unc.mahalanobis_sq(shift, p_lin + reg)[0], 0.0)))
+    return max(spread, bias)
+
+
+def _sigmas_from_cov(cov: NDArray) -> NDArray:
+    return np.sqrt(np.clip(np.diag(cov), 0.0, None))
+
+
+def locate(problem: LocateProblem) -> LocateResult:
+    """Triangulate the target of `problem` and propagate its inputs' noise.
+
+    Raises DegenerateGeometryError (exit 3) when the views cannot locate the target, or
+    when the propagated noise leaves no bounded 95 % region; InputError (exit 2) for a
+    problem `check_problem` refuses.
+    """
+    check_problem(problem)
+    scene = build_scene(problem)
+    n = scene.n_views
+    cams, poses, pixels = scene.cameras_and_poses(scene.nominal)
+    tri = triangulate_views(cams, poses, pixels, min_angle_deg=problem.min_angle_deg)
+    opts = problem.uncertainty
+    cov_x = np.diag(scene.sigmas ** 2)
+    method = opts.method
+    nonlinearity: float | None = None
+
+    def linear(f: unc.BatchFunction) -> unc.LinearPropagation:
+        try:
+            return unc.linear_covariance(f, scene.nominal, cov_x, step_scale=opts.step_scale)
+        except ValueError:
+            raise DegenerateGeometryError(
+                "locate: the triangulation fails within a fraction of a sigma of the "
+                "measured inputs; the geometry is too close to degenerate") from None
+
+    if not np.any(scene.sigmas > 0.0):
+        cov_out = np.zeros((3 + n, 3 + n))
+        method, nonlinearity = "linear", 0.0
+    elif method in ("auto", "linear"):
+        steps = opts.step_scale * scene.sigmas
+        jac = scene.refined_jacobian(np.asarray(tri.point_enu_m, dtype=float), steps)
+        cov_out = jac @ cov_x @ jac.T
+        if method == "auto":
+            lin_fast = linear(scene.outputs_linear)
+            ut = unc.unscented(scene.outputs_linear, scene.nominal, cov_x)
+            nonlinearity = _nonlinearity(lin_fast.covariance, ut, lin_fast.value)
+            method = "monte_carlo" if nonlinearity > opts.nonlinearity_threshold else "linear"
+    elif method == "sigma_points":
+        ut = unc.unscented(scene.outputs_linear, scene.nominal, cov_x)
+        if not ut.valid:
+            raise DegenerateGeometryError(
+                "locate: some sigma points have no triangulation (the rays meet behind a "
+                "camera); use uncertainty.method 'monte_carlo'")
+        cov_out = ut.covariance
+
+    if method == "monte_carlo":
+        cov_out = _monte_carlo_cov(scene, cov_x, opts)
+
+    cov_enu = cov_out[:3, :3]
+    if method == "monte_carlo":
+        cov_en = cov_out[3 + n:, :2]          # calibrated in 2-D (see _monte_carlo_cov)
+        range_sigma = _sigmas_from_cov(cov_out[3:3 + n, 3:3 + n])
+    else:
+        cov_en = cov_enu[:2, :2]
+        range_sigma = _sigmas_from_cov(cov_out[3:3 + n, 3:3 + n])
+    point = tri.point_enu_m
+    easting = scene.origin_en[0] + float(point[0])
+    northing = scene.origin_en[1] + float(point[1])
+    lat = lon = None
+    if problem.utm is not None:
+        lat, lon = utm_to_latlon(easting, northing, UtmZone(problem.utm.zone,
+                                                            problem.utm.hemisphere))
+    reference = problem.heading_reference or ("true" if problem.utm else "grid")
+    return LocateResult(
+        easting=easting, northing=northing, up=float(point[2]),
+        covariance_enu=0.5 * (cov_enu + cov_enu.T),
+        ellipse_95=unc.error_ellipse(cov_en),
+        ranges_m=np.asarray(tri.ranges_m, dtype=float), range_sigma_m=range_sigma,
+        triangulation_angle_deg=float(tri.triangulation_angle_deg),
+        reprojection_rms_px=float(tri.reprojection_rms_px),
+        covariance_method=method,
+        nonlinearity=None if nonlinearity is None or not math.isfinite(nonlinearity)
+        else float(nonlinearity),
+        heading_reference=reference, point_local_enu_m=np.asarray(point, dtype=float),
+        origin_en=scene.origin_en, latitude=lat, longitude=lon)
+
+
+def _monte_carlo_cov(scene: Scene, cov_x: NDArray, opts: UncertaintyOptions) -> NDArray:
+    """Calibrated Monte Carlo covariances, packed as a (3 + N + 2, 3 + N) array: rows
+    0..2+N the output covariance (3-D block calibrated in 3-D, ranges each in 1-D, no
+    cross terms between them), the last two rows the horizontal 2x2 calibrated in 2-D."""
+    n = scene.n_views
+    rng = np.random.default_rng(opts.seed)
+    mc = unc.monte_carlo(scene.outputs_linear, scene.nominal, cov_x, rng, opts.samples)
+    center = scene.outputs_linear(scene.nominal[None, :])[0]
+    if not np.all(np.isfinite(center)):
+        raise DegenerateGeometryError("locate: the linear triangulation of the measured "
+                                      "inputs meets behind a camera")
+    dev = mc.samples - center
+    out = np.zeros((3 + n + 2, 3 + n))
+    try:
+        out[:3, :3], _ = unc.calibrated_covariance(dev[:, :3], 0.95)
+        for i in range(n):
+            out[3 + i, 3 + i] = unc.calibrated_covariance(dev[:, 3 + i], 0.95)[0][0, 0]
+        out[3 + n:, :2], _ = unc.calibrated_covariance(dev[:, :2], 0.95)
+    except ValueError:
+        raise DegenerateGeometryError(
+            f"locate: {1 - mc.valid_fraction:.0%} of the propagated samples put the target "
+            "behind a camera (rays diverging); no bounded 95 % region exists; move further "
+            "between views or reduce the noise") from None
+    return out
+
+
+def locate_data(data: Any, source: str = "problem") -> LocateResult:
+    """Validate plain data and locate it (what `avloc locate` does per problem)."""
+    return locate(parse_problem(data, source))
+
+
+def sigma_input_names(problem: LocateProblem) -> Sequence[str]:
+    """Names of the propagated inputs, in the order of the covariance (for reports)."""
+    return build_scene(problem).input_names()
+
+
+# --------------------------------------------------------------------------------------
+# Synthetic problems (tests, benchmarks, examples)
+# --------------------------------------------------------------------------------------
+
+def synthetic_problem(camera: CameraModel, target_enu_m: Sequence[float],
+                      views_en_heading: Sequence[tuple[float, float, float]], *,
+                      mount: CameraMount | None = None,
+                      origin_en: tuple[float, float] = (500_000.0, 4_000_000.0),
+                      sigma: SigmaSpec | None = None,
+                      rng: np.random.Generator | None = None,
+                      utm: UtmSpec | None = None) -> dict[str, Any]:
+    """Plain problem data (as JSON would give it) of a target at `target_enu_m` (local
+    ENU about `origin_en`) seen from views at local (east, north, grid heading_deg).
+
+    Pixels are exact projections; with `rng`, every input gets its sigma's Gaussian noise
+    (easting, northing, heading, pixel), as the sensors would add it. Headings are grid
+    headings (the problem says ``heading_reference: "grid"``). Raises ValueError if the
+    target is behind a camera.
+    """
+    mount = mount or CameraMount()
+    sigma = sigma or SigmaSpec()
+    from vision.pose import camera_pose
+
+    target = np.asarray(target_enu_m, dtype=float)
+    views = []
+    for east, north, heading in views_en_heading:
+        pose = camera_pose(east, north, heading, mount)
+        uv = camera.project(pose.to_camera(target[None, :]))[0]
+        e, n, h = east + origin_en[0], north + origin_en[1], heading
+        if rng is not None:
+            e += rng.normal(0.0, sigma.position_m)
+            n += rng.normal(0.0, sigma.position_m)
+            h += rng.normal(0.0, sigma.heading_deg)
+            uv = uv + rng.normal(0.0, sigma.pixel, 2)
+        views.append({"easting": float(e), "northing": float(n), "heading_deg": float(h),
+                      "pixel": [float(uv[0]), float(uv[1])]})
+    data: dict[str, Any] = {
+        "camera": {"fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy,
+                   "width": camera.width, "height": camera.height,
+                   "distortion": list(camera.distortion)},
+        "mount": {"forward_m": mount.forward_m, "left_m": mount.left_m, "up_m": mount.up_m,
+                  "yaw_deg": mount.yaw_deg, "pitch_deg": mount.pitch_deg,
+                  "roll_deg": mount.roll_deg},
+        "sigma": {"position_m": sigma.position_m, "heading_deg": sigma.heading_deg,
+                  "pixel": sigma.pixel},
+        "views": views,
+        "heading_reference": "grid",
+    }
+    if sigma.focal_px:
+        data["sigma"]["focal_px"] = sigma.focal_px
+    if utm is not None:
+        data["utm"] = {"zone": utm.zone, "hemisphere": utm.hemisphere}
+    return data
