@@ -1,0 +1,35 @@
+# Target detection (vision.detect.DetectConfig). `avloc detect --detector` overrides
+# `detector`. Thesis ch. 4: pattern matching (default) or Canny + circular Hough.
+detect:
+  detector: pattern
+  pattern:
+    threshold: local         # local | otsu | fixed (eq. 4.4)
+    fixed_threshold_dn: 90   # T for threshold: fixed
+    local_window_frac: 0.25  # local-mean window, fraction of the image width
+    local_ratio: 0.65        # dark = below this fraction of the local mean
+    min_diameter_px: 7.0
+    max_diameter_px: 600.0
+    expected_tolerance: 0.6  # accepted sizes about an expected diameter: /(1+t) .. *(1+t)
+    aspect_ratio_min: 0.2    # eq. 4.6, bounding box w/h
+    aspect_ratio_max: 5.0
+    bbox_fill_min: 0.4       # region area / bounding-box area
+    bbox_fill_max: 0.95
+    min_axis_ratio: 0.3      # minor/major axis: down to ~70 degrees obliquity
+    min_contrast_dn: 12.0
+    ncc_cross_min: 0.55      # eq. 4.7 over the disc (the lines)
+    ncc_rim_min: 0.8         # eq. 4.7 over the rim (the disc's outline)
+    template_blur_px: 0.7
+    max_candidates: 40
+    refine_iterations: 6
+  hough:
+    method: gradient         # gradient | gradient_alt (cv2.HOUGH_GRADIENT[_ALT])
+    median_blur_px: 5
+    dp: 1.0
+    canny_high: 100.0
+    accumulator_threshold: 18.0
+    min_radius_px: 4
+    max_radius_px: 0         # 0 = half the image
+    radius_tolerance: 0.35   # about an expected radius
+    min_dist_px: 0.0         # 0 = the minimum radius
+    min_edge_support: 0.0
+    max_candidates: 10
