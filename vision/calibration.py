@@ -145,6 +145,9 @@ class ChessboardCalibration:
     per_image_rms_px: tuple[float, ...]     # one per used image, in `used` order
     used: tuple[int, ...]
     not_found: tuple[int, ...]
+    # OpenCV's 1-sigma estimates of (fx, fy, cx, cy, k1, k2, p1, p2, k3) from the residuals
+    # (0 for a parameter held fixed, e.g. fy's ratio under fix_aspect_ratio)
+    sigma_intrinsics: tuple[float, ...]
     rvecs: tuple[tuple[float, float, float], ...]
     tvecs: tuple[tuple[float, float, float], ...]
 
@@ -216,16 +219,15 @@ def calibrate_chessboard(corners: Sequence[NDArray | None], pattern: tuple[int, 
     image_points = [np.asarray(corners[i], dtype=np.float32).reshape(-1, 1, 2) for i in used]
     flags = cv2.CALIB_FIX_ASPECT_RATIO if fix_aspect_ratio else 0
     try:
-        rms, k, dist, rvecs, tvecs = cv2.calibrateCamera(
+        rms, k, dist, rvecs, tvecs, std_int, _, per_view = cv2.calibrateCameraExtended(
             object_points, image_points, (width, height), np.eye(3), np.zeros(5),
             flags=flags, criteria=_CALIB_CRITERIA)
     except cv2.error as err:
         raise CalibrationRejected(f"OpenCV could not calibrate: {_cv_message(err)}") from None
     dist = np.asarray(dist, dtype=float).ravel()[:5]
-    per_image = []
-    for pts, rvec, tvec in zip(image_points, rvecs, tvecs, strict=True):
-        proj, _ = cv2.projectPoints(obj, rvec, tvec, k, dist)
-        per_image.append(float(np.sqrt(np.mean(np.sum((proj - pts) ** 2, axis=2)))))
+    # OpenCV's per-view error is the RMS over that view's corners, like the total.
+    per_image = [float(e) for e in np.ravel(per_view)]
+    sigmas = np.ravel(std_int).astype(float)[:9]
     values = [float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2]), *dist.tolist()]
     if not all(math.isfinite(v) for v in values) or k[0, 0] <= 0 or k[1, 1] <= 0:
         raise CalibrationRejected(f"calibration diverged (fx, fy, cx, cy, dist = {values})")
@@ -235,6 +237,7 @@ def calibrate_chessboard(corners: Sequence[NDArray | None], pattern: tuple[int, 
     result = ChessboardCalibration(
         camera=camera, rms_px=float(rms), per_image_rms_px=tuple(per_image), used=used,
         not_found=not_found,
+        sigma_intrinsics=tuple(float(v) for v in sigmas),
         rvecs=tuple(tuple(float(x) for x in np.ravel(r)) for r in rvecs),
         tvecs=tuple(tuple(float(x) for x in np.ravel(t)) for t in tvecs))
     check_calibration(result, limits)
