@@ -304,3 +304,14 @@ def containment_fraction(errors: ArrayLike, covariances: ArrayLike,
                          probability: float = 0.95) -> float:
     """Fraction of trials whose truth lies inside the `probability` ellipsoid."""
     return float(np.mean(contains(errors, covariances, probability)))
+
+
+def ellipse_contains(ellipse: ErrorEllipse, d_en_m: ArrayLike) -> NDArray[np.bool_]:
+    """Whether horizontal deviations (east, north) (M, 2) lie inside `ellipse` (about 0)."""
+    d = np.atleast_2d(np.asarray(d_en_m, dtype=float))
+    theta = math.radians(ellipse.orientation_deg)
+    major = np.array([math.sin(theta), math.cos(theta)])   # clockwise from north
+    minor = np.array([math.cos(theta), -math.sin(theta)])
+    a = max(ellipse.semi_major_m, 1e-300)
+    b = max(ellipse.semi_minor_m, 1e-300)
+    return (d @ major / a) ** 2 + (d @ minor / b) ** 2 <= 1.0

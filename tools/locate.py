@@ -1,0 +1,135 @@
+"""`avloc locate FILE`: triangulate a target from two or more views (JSON in, JSON out).
+
+FILE (or `-` for standard input) holds one problem (a JSON object) or a batch (a JSON
+list of problems); the output is one result object or a list in the same order. The
+problem schema and the result fields are documented in vision/locate.py and README.md.
+A problem's missing `sigma` fields come from config/sensors.yaml (`--sensors` for
+another file).
+
+Exit status:
+- 0: every problem located;
+- 2: malformed input (bad JSON, a missing / non-numeric / NaN field, a non-positive
+  focal length, a pixel far outside the image, one view only): one line on stderr that
+  names the field, no traceback;
+- 3: degenerate geometry (rays near parallel or meeting behind a camera, no bounded
+  95 % region).
+In a batch every problem is answered in place -- a failing one as {"error": "..."} --
+and the results are printed; the exit status is then 0 if all succeeded, else 2 if any
+problem was malformed, else 3. A summary line goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from config.errors import AvlocError, InputError
+from config.sensor_config import load_sensors
+from vision.locate import LocateResult, locate_data
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE",
+                        help="problem JSON (an object, or a list of objects for a batch); "
+                             "'-' reads standard input")
+    parser.add_argument("--format", choices=("json", "text"), default="json",
+                        help="json (default) or text for a person")
+    parser.add_argument("--sensors", metavar="YAML", default=None,
+                        help="default sigmas for problems that omit them "
+                             "(default: config/sensors.yaml)")
+
+
+def read_problems(file: str) -> tuple[Any, str]:
+    """Parsed JSON of FILE ('-' = stdin) and its name for messages."""
+    if file == "-":
+        source, text = "<stdin>", sys.stdin.read()
+    else:
+        source = file
+        try:
+            text = Path(file).read_text(encoding="utf-8")
+        except OSError as err:
+            raise InputError(f"{file}: cannot read: {err.strerror or err}") from None
+        except UnicodeDecodeError:
+            raise InputError(f"{file}: not UTF-8 text") from None
+    try:
+        # NaN/Infinity literals parse to floats here so the schema can name their field.
+        return json.loads(text), source
+    except json.JSONDecodeError as err:
+        raise InputError(f"{source}: invalid JSON at line {err.lineno}, column {err.colno}: "
+                         f"{err.msg}") from None
+
+
+def with_default_sigma(problem: Any, defaults: dict[str, Any]) -> Any:
+    """The problem with its missing `sigma` fields taken from `defaults`."""
+    if not isinstance(problem, dict):
+        return problem
+    sigma = problem.get("sigma")
+    if sigma is None:
+        return {**problem, "sigma": dict(defaults)}
+    if isinstance(sigma, dict):
+        return {**problem, "sigma": {**defaults, **sigma}}
+    return problem          # malformed: let the schema say so
+
+
+def _text(result: LocateResult, utm: Any) -> list[str]:
+    zone = ""
+    if isinstance(utm, dict) and "zone" in utm:
+        zone = f"  (UTM {utm['zone']}{utm.get('hemisphere', 'N')})"
+    e = result.ellipse_95
+    lines = [f"  target     E {result.easting:.3f}  N {result.northing:.3f}  "
+             f"U {result.up:.3f} m{zone}"]
+    if result.latitude is not None:
+        lines.append(f"             lat {result.latitude:.7f}  lon {result.longitude:.7f}")
+    lines.append(f"  95 % ellipse  {e.semi_major_m:.2f} m x {e.semi_minor_m:.2f} m, "
+                 f"major axis {e.orientation_deg:.1f} deg from north")
+    ranges = ", ".join(f"view {i + 1} {r:.2f} +- {s:.2f} m" for i, (r, s)
+                       in enumerate(zip(result.ranges_m, result.range_sigma_m, strict=True)))
+    lines.append(f"  ranges     {ranges}")
+    lines.append(f"  geometry   triangulation angle {result.triangulation_angle_deg:.2f} deg, "
+                 f"reprojection rms {result.reprojection_rms_px:.2f} px")
+    nl = "n/a" if result.nonlinearity is None else f"{result.nonlinearity:.3f}"
+    lines.append(f"  covariance {result.covariance_method} (nonlinearity {nl}; headings "
+                 f"{result.heading_reference})")
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    data, source = read_problems(args.file)
+    defaults = load_sensors(args.sensors).locate_sigma()
+    if isinstance(data, dict):
+        result = locate_data(with_default_sigma(data, defaults), source)
+        if args.format == "json":
+            print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
+        else:
+            print("\n".join([f"{source}:"] + _text(result, data.get("utm"))))
+        return 0
+    if not isinstance(data, list):
+        raise InputError(f"{source}: <top>: expected a problem object or a list of them "
+                         f"(got {type(data).__name__})")
+    outputs: list[dict[str, Any]] = []
+    text_lines: list[str] = []
+    codes: list[int] = []
+    for i, item in enumerate(data):
+        where = f"{source}[{i}]"
+        try:
+            result = locate_data(with_default_sigma(item, defaults), where)
+        except AvlocError as err:
+            msg = str(err) if str(err).startswith(where) else f"{where}: {err}"
+            outputs.append({"error": msg})
+            text_lines.append(f"problem {i}: error: {msg}")
+            codes.append(err.exit_code)
+            continue
+        outputs.append(result.to_dict())
+        text_lines += [f"problem {i}:"] + _text(result, item.get("utm"))
+    if args.format == "json":
+        print(json.dumps(outputs, indent=2, allow_nan=False))
+    else:
+        print("\n".join(text_lines))
+    if not codes:
+        return 0
+    print(f"avloc locate: {len(codes)} of {len(data)} problems failed "
+          f"(see their \"error\" entries)", file=sys.stderr)
+    return 2 if 2 in codes else max(codes)
