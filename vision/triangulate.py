@@ -34,6 +34,8 @@ from vision.pose import CameraPose
 # from the cameras (1e-12 of 100 m is 0.1 nm), or after _GN_MAX_ITER iterations.
 _GN_REL_STEP_TOL = 1e-12
 _GN_MAX_ITER = 30
+# Condition numbers above this are recomputed by LAPACK rather than in closed form.
+_PRECISE_CONDITION = 1e4
 
 
 @dataclass(frozen=True)
@@ -140,110 +142,221 @@ def two_view_depths_lstsq(ray1_norm: ArrayLike, ray2_norm: ArrayLike, R: ArrayLi
 
 
 # --------------------------------------------------------------------------------------
-# Projection with its Jacobian, vectorised over views
+# N views. The per-view arithmetic is written on Python floats: with the 2-10 views of a
+# problem that is several times faster than numpy on tiny arrays, and the uncertainty
+# code calls this hundreds of times per problem.
 # --------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class _Views:
-    """The per-view constants of a triangulation, stacked as arrays."""
+class _View:
+    """One view's constants as floats: centre, world->camera rotation (row-major), model."""
 
-    centers: NDArray   # (N, 3) camera centres, world
-    r_cw: NDArray      # (N, 3, 3) world -> camera rotations (R_wc transposed)
-    f: NDArray         # (N, 2) fx, fy
-    c: NDArray         # (N, 2) cx, cy
-    k: NDArray         # (N, 5) k1, k2, p1, p2, k3
+    center: tuple[float, float, float]
+    r_cw: tuple[float, ...]      # 9 entries of R_wc^T, row-major
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    k: tuple[float, float, float, float, float]   # k1, k2, p1, p2, k3
     distorted: bool
 
 
-def _stack_views(cameras: Sequence[CameraModel], poses: Sequence[CameraPose]) -> _Views:
-    centers = np.empty((len(poses), 3))
-    r_cw = np.empty((len(poses), 3, 3))
-    for i, pose in enumerate(poses):
-        centers[i] = pose.center_enu_m
-        r_cw[i] = np.asarray(pose.r_world_camera).T
-    f = np.array([(cam.fx, cam.fy) for cam in cameras], dtype=float)
-    c = np.array([(cam.cx, cam.cy) for cam in cameras], dtype=float)
-    k = np.array([cam.distortion for cam in cameras], dtype=float)
-    if not (np.all(np.isfinite(centers)) and np.all(np.isfinite(r_cw))):
-        raise InputError("triangulate: camera poses must be finite")
-    return _Views(centers, r_cw, f, c, k, bool(np.any(k != 0.0)))
+def _make_views(cameras: Sequence[CameraModel], poses: Sequence[CameraPose]) -> list[_View]:
+    views = []
+    for cam, pose in zip(cameras, poses, strict=True):
+        c = np.asarray(pose.center_enu_m, dtype=float)
+        r = np.asarray(pose.r_world_camera, dtype=float)
+        if c.shape != (3,) or r.shape != (3, 3):
+            raise InputError("triangulate: a pose needs a (3,) centre and a 3x3 rotation")
+        center = tuple(c.tolist())
+        r_cw = tuple(r.T.ravel().tolist())
+        if not math.isfinite(sum(center) + sum(r_cw)):     # NaN and inf propagate
+            raise InputError("triangulate: camera poses must be finite")
+        k = tuple(float(v) for v in cam.distortion)
+        views.append(_View(center, r_cw, float(cam.fx), float(cam.fy), float(cam.cx),
+                           float(cam.cy), k, any(v != 0.0 for v in k)))
+    return views
 
 
-def _project(views: _Views, point: NDArray, jacobian: bool = True
-             ) -> tuple[NDArray, NDArray | None, NDArray]:
-    """Pixels (N, 2) of a world point in every view, their Jacobian (N, 2, 3) with respect
-    to the point, and the depths (N,). OpenCV's Brown model (k1, k2, p1, p2, k3)."""
-    pc = np.einsum("nij,nj->ni", views.r_cw, point - views.centers)
-    z = pc[:, 2]
-    x = pc[:, 0] / z
-    y = pc[:, 1] / z
-    if views.distorted:
-        k1, k2, p1, p2, k3 = views.k.T
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+def _project_view(v: _View, px: float, py: float, pz: float, jacobian: bool = True
+                  ) -> tuple[float, float, float, tuple[float, ...] | None]:
+    """(u, v, depth, J) of world point (px, py, pz) in view v; J = d(u, v)/d(point) as 6
+    floats (row u then row v). OpenCV's Brown model (k1, k2, p1, p2, k3)."""
+    r0, r1, r2, r3, r4, r5, r6, r7, r8 = v.r_cw
+    dx, dy, dz = px - v.center[0], py - v.center[1], pz - v.center[2]
+    xc = r0 * dx + r1 * dy + r2 * dz
+    yc = r3 * dx + r4 * dy + r5 * dz
+    zc = r6 * dx + r7 * dy + r8 * dz
+    if zc <= 0.0:
+        return math.nan, math.nan, zc, None
+    iz = 1.0 / zc
+    x, y = xc * iz, yc * iz
+    if v.distorted:
+        k1, k2, p1, p2, k3 = v.k
+        r2_ = x * x + y * y
+        radial = 1.0 + r2_ * (k1 + r2_ * (k2 + r2_ * k3))
+        xy = x * y
+        xd = x * radial + 2.0 * p1 * xy + p2 * (r2_ + 2.0 * x * x)
+        yd = y * radial + p1 * (r2_ + 2.0 * y * y) + 2.0 * p2 * xy
     else:
         xd, yd = x, y
-    uv = np.column_stack((xd, yd)) * views.f + views.c
+    u = v.fx * xd + v.cx
+    w = v.fy * yd + v.cy
     if not jacobian:
-        return uv, None, z
-    # d(xd, yd)/d(x, y)
-    if views.distorted:
-        d_radial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r2
-        a = radial + 2.0 * x * x * d_radial + 2.0 * p1 * y + 6.0 * p2 * x
-        b = 2.0 * x * y * d_radial + 2.0 * p1 * x + 2.0 * p2 * y
-        d = radial + 2.0 * y * y * d_radial + 6.0 * p1 * y + 2.0 * p2 * x
+        return u, w, zc, None
+    if v.distorted:
+        d_radial = k1 + r2_ * (2.0 * k2 + 3.0 * k3 * r2_)     # d radial / d r^2
+        a = radial + 2.0 * x * x * d_radial + 2.0 * p1 * y + 6.0 * p2 * x   # d xd / d x
+        b = 2.0 * xy * d_radial + 2.0 * p1 * x + 2.0 * p2 * y             # d xd/dy = d yd/dx
+        d = radial + 2.0 * y * y * d_radial + 6.0 * p1 * y + 2.0 * p2 * x   # d yd / d y
     else:
-        a = d = np.ones_like(x)
-        b = np.zeros_like(x)
-    inv_z = 1.0 / z
-    # d(x, y)/d(pc) = [[1/z, 0, -x/z], [0, 1/z, -y/z]]; chain through the distortion and
-    # the focal lengths, then d(pc)/d(point) = r_cw.
-    fx, fy = views.f[:, 0], views.f[:, 1]
-    j = np.empty((len(z), 2, 3))
-    j[:, 0, 0] = fx * a * inv_z
-    j[:, 0, 1] = fx * b * inv_z
-    j[:, 0, 2] = -fx * (a * x + b * y) * inv_z
-    j[:, 1, 0] = fy * b * inv_z
-    j[:, 1, 1] = fy * d * inv_z
-    j[:, 1, 2] = -fy * (b * x + d * y) * inv_z
-    return uv, j @ views.r_cw, z
+        a, b, d = 1.0, 0.0, 1.0
+    # d(x, y)/d(camera point) = [[1/z, 0, -x/z], [0, 1/z, -y/z]], then the distortion,
+    # the focal lengths and d(camera point)/d(world point) = R_cw.
+    fu, fw = v.fx * iz, v.fy * iz
+    j00, j01, j02 = fu * a, fu * b, -fu * (a * x + b * y)
+    j10, j11, j12 = fw * b, fw * d, -fw * (b * x + d * y)
+    return u, w, zc, (j00 * r0 + j01 * r3 + j02 * r6, j00 * r1 + j01 * r4 + j02 * r7,
+                      j00 * r2 + j01 * r5 + j02 * r8, j10 * r0 + j11 * r3 + j12 * r6,
+                      j10 * r1 + j11 * r4 + j12 * r7, j10 * r2 + j11 * r5 + j12 * r8)
 
 
-# --------------------------------------------------------------------------------------
-# N views
-# --------------------------------------------------------------------------------------
-
-def _world_rays(cameras: Sequence[CameraModel], views: _Views, uv: NDArray) -> NDArray:
-    """Unit viewing rays (N, 3) in the world frame through the observed pixels."""
-    n = len(cameras)
+def _world_rays(cameras: Sequence[CameraModel], views: list[_View], uv: NDArray
+                ) -> list[tuple[float, float, float]]:
+    """Unit viewing rays in the world frame through the observed pixels."""
     first = cameras[0]
-    if all(cam is first for cam in cameras):
-        rays_c = first.rays_from_pixels(uv)          # one OpenCV call for all views
+    if first.has_distortion and all(cam is first for cam in cameras):
+        normalized = first.normalized_from_pixels(uv).tolist()   # one OpenCV call for all
     else:
-        rays_c = np.empty((n, 3))
-        for i, cam in enumerate(cameras):
-            rays_c[i] = cam.rays_from_pixels(uv[i])[0]
-    # R_wc @ ray == ray @ R_cw (row vectors)
-    return np.einsum("nji,nj->ni", views.r_cw, rays_c)
+        normalized = []
+        for cam, v, (pu, pv) in zip(cameras, views, uv.tolist(), strict=True):
+            if v.distorted:
+                normalized.append(cam.normalized_from_pixels((pu, pv))[0].tolist())
+            else:
+                normalized.append(((pu - v.cx) / v.fx, (pv - v.cy) / v.fy))
+    rays = []
+    for v, (x, y) in zip(views, normalized, strict=True):
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = v.r_cw
+        # R_wc @ (x, y, 1) with R_wc = R_cw^T
+        dx, dy, dz = r0 * x + r3 * y + r6, r1 * x + r4 * y + r7, r2 * x + r5 * y + r8
+        norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        rays.append((dx / norm, dy / norm, dz / norm))
+    return rays
 
 
-def _max_ray_angle_rad(directions: NDArray) -> float:
-    """Largest angle between any two of the (unit) directions, accurate near zero."""
-    cos = directions @ directions.T
-    i, j = np.unravel_index(np.argmin(cos), cos.shape)
-    a, b = directions[i], directions[j]
+def _max_angle_rad(directions: Sequence[tuple[float, float, float]]) -> float:
+    """Largest angle between any two unit directions (atan2 form: accurate near zero)."""
+    best = math.inf
+    pair = (directions[0], directions[1])
+    for i in range(len(directions)):
+        ai = directions[i]
+        for j in range(i + 1, len(directions)):
+            bj = directions[j]
+            dot = ai[0] * bj[0] + ai[1] * bj[1] + ai[2] * bj[2]
+            if dot < best:
+                best, pair = dot, (ai, bj)
+    a, b = pair
     cross = math.sqrt((a[1] * b[2] - a[2] * b[1]) ** 2 + (a[2] * b[0] - a[0] * b[2]) ** 2
                       + (a[0] * b[1] - a[1] * b[0]) ** 2)
-    return math.atan2(cross, float(cos[i, j]))
+    return math.atan2(cross, best)
 
 
-def _condition(matrix: NDArray) -> float:
-    eig = np.linalg.eigvalsh(matrix)
-    if not np.all(np.isfinite(eig)) or eig[0] <= 0.0:
+def _condition_sym3(h00: float, h01: float, h02: float, h11: float, h12: float,
+                    h22: float) -> float:
+    """Condition number (largest / smallest eigenvalue) of a symmetric 3x3 matrix; inf
+    unless positive definite.
+
+    The eigenvalues come in closed form (the trigonometric method), fast on floats. When
+    the two smallest nearly coincide its smallest eigenvalue is only good to ~1e-8 of the
+    largest, so above _PRECISE_CONDITION the answer is recomputed by LAPACK (eigvalsh)."""
+    q = (h00 + h11 + h22) / 3.0
+    p1 = h01 * h01 + h02 * h02 + h12 * h12
+    p2 = (h00 - q) ** 2 + (h11 - q) ** 2 + (h22 - q) ** 2 + 2.0 * p1
+    if not (math.isfinite(p2) and q > 0.0):
         return math.inf
-    return float(eig[-1] / eig[0])
+    if p2 <= 1e-30 * q * q:
+        return 1.0                      # a multiple of the identity
+    p = math.sqrt(p2 / 6.0)
+    b00, b11, b22 = (h00 - q) / p, (h11 - q) / p, (h22 - q) / p
+    b01, b02, b12 = h01 / p, h02 / p, h12 / p
+    det_b = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+             + b02 * (b01 * b12 - b11 * b02))
+    phi = math.acos(min(1.0, max(-1.0, 0.5 * det_b))) / 3.0
+    largest = q + 2.0 * p * math.cos(phi)
+    smallest = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    if smallest > 0.0 and largest / smallest < _PRECISE_CONDITION:
+        return largest / smallest
+    eig = np.linalg.eigvalsh(np.array([[h00, h01, h02], [h01, h11, h12], [h02, h12, h22]]))
+    return float(eig[-1] / eig[0]) if eig[0] > 0.0 else math.inf
+
+
+def _solve_sym3(h00: float, h01: float, h02: float, h11: float, h12: float, h22: float,
+                g0: float, g1: float, g2: float) -> tuple[float, float, float] | None:
+    """Solve a symmetric positive-definite 3x3 system by Cholesky; None if not SPD."""
+    if not h00 > 0.0:
+        return None
+    l00 = math.sqrt(h00)
+    l10, l20 = h01 / l00, h02 / l00
+    s11 = h11 - l10 * l10
+    if not s11 > 0.0:
+        return None
+    l11 = math.sqrt(s11)
+    l21 = (h12 - l20 * l10) / l11
+    s22 = h22 - l20 * l20 - l21 * l21
+    if not s22 > 0.0:
+        return None
+    l22 = math.sqrt(s22)
+    y0 = g0 / l00
+    y1 = (g1 - l10 * y0) / l11
+    y2 = (g2 - l20 * y0 - l21 * y1) / l22
+    x2 = y2 / l22
+    x1 = (y1 - l21 * x2) / l11
+    x0 = (y0 - l10 * x1 - l20 * x2) / l00
+    return x0, x1, x2
+
+
+def _reprojection(views: list[_View], uv: list[list[float]], point: tuple[float, float, float],
+                  jacobian: bool):
+    """Residuals (observed - reprojected), cost, depths, and, with `jacobian`, the normal
+    equations H = sum J^T J (6 unique entries) and g = sum J^T r (3)."""
+    px, py, pz = point
+    res, depths = [], []
+    cost = 0.0
+    h00 = h01 = h02 = h11 = h12 = h22 = g0 = g1 = g2 = 0.0
+    for v, (ou, ov) in zip(views, uv, strict=True):
+        u, w, z, j = _project_view(v, px, py, pz, jacobian)
+        depths.append(z)
+        ru, rv = ou - u, ov - w
+        res.append((ru, rv))
+        cost += ru * ru + rv * rv
+        if j is not None:
+            a0, a1, a2, b0, b1, b2 = j
+            h00 += a0 * a0 + b0 * b0
+            h01 += a0 * a1 + b0 * b1
+            h02 += a0 * a2 + b0 * b2
+            h11 += a1 * a1 + b1 * b1
+            h12 += a1 * a2 + b1 * b2
+            h22 += a2 * a2 + b2 * b2
+            g0 += a0 * ru + b0 * rv
+            g1 += a1 * ru + b1 * rv
+            g2 += a2 * ru + b2 * rv
+    return res, cost, depths, (h00, h01, h02, h11, h12, h22), (g0, g1, g2)
+
+
+def _check_in_front(depths: Sequence[float], what: str) -> None:
+    for i, z in enumerate(depths):
+        if not math.isfinite(z):
+            raise DegenerateGeometryError(f"triangulation: the {what} is not finite")
+        if z <= 0.0:
+            raise DegenerateGeometryError(
+                f"triangulation: the {what} lies behind camera {i} (depth {z:.3g} m); "
+                "the rays do not meet in front of the cameras")
+
+
+def _depths(views: list[_View], point: tuple[float, float, float]) -> list[float]:
+    px, py, pz = point
+    return [v.r_cw[6] * (px - v.center[0]) + v.r_cw[7] * (py - v.center[1])
+            + v.r_cw[8] * (pz - v.center[2]) for v in views]
 
 
 def triangulate_views(cameras: Sequence[CameraModel], poses: Sequence[CameraPose],
@@ -251,12 +364,14 @@ def triangulate_views(cameras: Sequence[CameraModel], poses: Sequence[CameraPose
                       refine: bool = True, max_condition: float = 1e8) -> Triangulation:
     """Triangulate one target seen at `pixels[i]` by `cameras[i]` at `poses[i]`.
 
-    Linear least squares on the undistorted viewing rays (midpoint method), then, if
-    `refine`, Gauss-Newton (with step halving) on the reprojection error in pixels through
-    each camera's full model with distortion. Raises InputError for malformed input and
+    Linear least squares on the undistorted viewing rays (midpoint method: the point that
+    minimises the sum of squared distances to the rays), then, if `refine`, Gauss-Newton
+    (with step halving) on the reprojection error in pixels through each camera's full
+    model with distortion. Raises InputError for malformed input and
     DegenerateGeometryError when the geometry cannot give an answer: fewer than 2 views,
     rays nearer parallel than `min_angle_deg`, a condition number of the normal equations
-    above `max_condition`, the point at or behind a camera, or a non-finite result.
+    (of the rays, and of the reprojection) above `max_condition`, the point at or behind a
+    camera, or a non-finite result.
     """
     n = len(cameras)
     if n != len(poses):
@@ -275,88 +390,91 @@ def triangulate_views(cameras: Sequence[CameraModel], poses: Sequence[CameraPose
             f"triangulation needs at least 2 views of the target (got {n})")
     if not (math.isfinite(min_angle_deg) and min_angle_deg >= 0.0):
         raise InputError(f"triangulate: min_angle_deg must be >= 0 (got {min_angle_deg})")
-    views = _stack_views(cameras, poses)
+    views = _make_views(cameras, poses)
 
     directions = _world_rays(cameras, views, uv)
-    if not np.all(np.isfinite(directions)):
+    if not all(math.isfinite(c) for d in directions for c in d):
         raise DegenerateGeometryError("triangulation: a pixel does not back-project to a ray "
                                       "(undistortion failed)")
-    ray_angle_deg = math.degrees(_max_ray_angle_rad(directions))
+    ray_angle_deg = math.degrees(_max_angle_rad(directions))
     if ray_angle_deg < min_angle_deg:
         raise DegenerateGeometryError(
             f"triangulation: viewing rays are near parallel ({ray_angle_deg:.3g} deg between "
             f"them, minimum {min_angle_deg:g} deg); move further between views")
-    a = n * np.eye(3) - directions.T @ directions
-    cond = _condition(a)
-    if cond > max_condition:
+
+    # Midpoint: A X = b with A = sum (I - d d^T), b = sum (I - d d^T) c.
+    a00 = a11 = a22 = float(n)
+    a01 = a02 = a12 = b0 = b1 = b2 = 0.0
+    for (d0, d1, d2), v in zip(directions, views, strict=True):
+        c0, c1, c2 = v.center
+        a00 -= d0 * d0
+        a01 -= d0 * d1
+        a02 -= d0 * d2
+        a11 -= d1 * d1
+        a12 -= d1 * d2
+        a22 -= d2 * d2
+        dc = d0 * c0 + d1 * c1 + d2 * c2
+        b0 += c0 - d0 * dc
+        b1 += c1 - d1 * dc
+        b2 += c2 - d2 * dc
+    cond = _condition_sym3(a00, a01, a02, a11, a12, a22)
+    point = None if cond > max_condition else _solve_sym3(a00, a01, a02, a11, a12, a22,
+                                                          b0, b1, b2)
+    if point is None:
         raise DegenerateGeometryError(
             f"triangulation: ill-conditioned ray system (condition {cond:.3g} > "
             f"{max_condition:.3g})")
-    b = views.centers.sum(axis=0) - directions.T @ np.einsum("ni,ni->n", directions,
-                                                             views.centers)
-    point = np.linalg.solve(a, b)
-    _check_in_front(views, point, "linear solution")
+    _check_in_front(_depths(views, point), "linear solution")
 
-    uv_hat, jac, depths = _project(views, point, jacobian=refine)
-    res = uv - uv_hat
-    cost = float(np.sum(res * res))
+    obs = uv.tolist()
+    res, cost, depths, h, g = _reprojection(views, obs, point, refine)
     if refine:
+        cond = _condition_sym3(*h)
+        if cond > max_condition:
+            raise DegenerateGeometryError(
+                f"triangulation: ill-conditioned reprojection normal equations "
+                f"(condition {cond:.3g} > {max_condition:.3g})")
         # Stop when a step is below _GN_REL_STEP_TOL of the distance to the cameras.
-        tol_m = _GN_REL_STEP_TOL * float(np.max(np.linalg.norm(point - views.centers, axis=1)))
-        for iteration in range(_GN_MAX_ITER):
-            h = np.einsum("nki,nkj->ij", jac, jac)
-            g = np.einsum("nki,nk->i", jac, res)
-            if iteration == 0:
-                cond = _condition(h)
-                if cond > max_condition:
-                    raise DegenerateGeometryError(
-                        f"triangulation: ill-conditioned reprojection normal equations "
-                        f"(condition {cond:.3g} > {max_condition:.3g})")
-            step = np.linalg.solve(h, g)
-            if float(np.linalg.norm(step)) <= tol_m:
-                point = point + step
-                uv_hat, jac, depths = _project(views, point, jacobian=False)
-                res = uv - uv_hat
-                cost = float(np.sum(res * res))
+        tol_m = _GN_REL_STEP_TOL * max(math.dist(point, v.center) for v in views)
+        for _iteration in range(_GN_MAX_ITER):
+            step = _solve_sym3(*h, *g)
+            if step is None:
+                raise DegenerateGeometryError(
+                    "triangulation: singular reprojection normal equations")
+            if math.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2) <= tol_m:
+                point = (point[0] + step[0], point[1] + step[1], point[2] + step[2])
+                res, cost, depths, h, g = _reprojection(views, obs, point, False)
                 break
             # Step halving keeps the point in front of the cameras and the cost falling.
             for _halving in range(12):
-                trial = point + step
-                uv_t, jac_t, depths_t = _project(views, trial)
-                res_t = uv - uv_t
-                cost_t = float(np.sum(res_t * res_t))
-                if np.all(depths_t > 0.0) and cost_t <= cost * (1.0 + 1e-12):
+                trial = (point[0] + step[0], point[1] + step[1], point[2] + step[2])
+                out = _reprojection(views, obs, trial, True)
+                if min(out[2]) > 0.0 and out[1] <= cost * (1.0 + 1e-12):
                     break
-                step = 0.5 * step
+                step = (0.5 * step[0], 0.5 * step[1], 0.5 * step[2])
             else:
                 break        # no descent along the Gauss-Newton direction: at the minimum
-            point, uv_hat, jac, depths, res, cost = trial, uv_t, jac_t, depths_t, res_t, cost_t
-    if not (np.all(np.isfinite(point)) and math.isfinite(cost)):
+            point = trial
+            res, cost, depths, h, g = out
+    if not (all(math.isfinite(c) for c in point) and math.isfinite(cost)):
         raise DegenerateGeometryError("triangulation: the solution is not finite")
-    _check_in_front(views, point, "solution")
+    _check_in_front(depths, "solution")
 
-    to_target = point - views.centers
-    ranges = np.linalg.norm(to_target, axis=1)
-    angle_deg = math.degrees(_max_ray_angle_rad(to_target / ranges[:, None]))
+    ranges, units = [], []
+    for v in views:
+        dx, dy, dz = point[0] - v.center[0], point[1] - v.center[1], point[2] - v.center[2]
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        ranges.append(r)
+        units.append((dx / r, dy / r, dz / r))
+    angle_deg = math.degrees(_max_angle_rad(units))
     if angle_deg < min_angle_deg:
         raise DegenerateGeometryError(
             f"triangulation: viewing rays at the target are near parallel ({angle_deg:.3g} deg,"
             f" minimum {min_angle_deg:g} deg); move further between views")
-    return Triangulation(point_enu_m=point, ranges_m=ranges, depths_m=depths,
+    return Triangulation(point_enu_m=np.array(point), ranges_m=np.array(ranges),
+                         depths_m=np.array(depths),
                          triangulation_angle_deg=angle_deg,
-                         reprojection_rms_px=math.sqrt(cost / n), residuals_px=res)
-
-
-def _check_in_front(views: _Views, point: NDArray, what: str) -> None:
-    depths = np.einsum("nj,nj->n", views.r_cw[:, 2, :], point - views.centers)
-    if not np.all(np.isfinite(depths)):
-        raise DegenerateGeometryError(f"triangulation: the {what} is not finite")
-    behind = np.flatnonzero(depths <= 0.0)
-    if behind.size:
-        i = int(behind[0])
-        raise DegenerateGeometryError(
-            f"triangulation: the {what} lies behind camera {i} (depth {depths[i]:.3g} m); "
-            "the rays do not meet in front of the cameras")
+                         reprojection_rms_px=math.sqrt(cost / n), residuals_px=np.array(res))
 
 
 def triangulate_points_batch(centers: ArrayLike, directions: ArrayLike) -> NDArray[np.float64]:

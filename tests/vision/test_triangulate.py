@@ -15,8 +15,9 @@ from vision.camera import CameraModel
 from vision.pose import CameraMount, CameraPose, camera_pose, relative_pose
 from vision.triangulate import (
     Triangulation,
-    _project,
-    _stack_views,
+    _condition_sym3,
+    _make_views,
+    _project_view,
     parallel_stereo,
     triangulate_points_batch,
     triangulate_views,
@@ -164,15 +165,38 @@ def test_triangulation_angle_is_the_widest_pair_at_the_target(scene):
 @given(scene=scenes(n_views=st.integers(2, 4), distortion=True, mount=True))
 def test_projection_and_its_jacobian_match_the_camera_model(scene):
     cameras, poses, target = scene
-    views = _stack_views(cameras, poses)
-    uv, jac, depths = _project(views, target)
-    np.testing.assert_allclose(uv, pixels_of(target, cameras, poses), atol=1e-9)
-    np.testing.assert_allclose(depths, [p.to_camera(target)[0, 2] for p in poses], rtol=1e-12)
+    expected = pixels_of(target, cameras, poses)
     step = 1e-5
-    for axis in range(3):
-        e = step * np.eye(3)[axis]
-        numeric = (_project(views, target + e)[0] - _project(views, target - e)[0]) / (2 * step)
-        np.testing.assert_allclose(jac[:, :, axis], numeric, rtol=1e-5, atol=1e-6)
+    for view, pose, px in zip(_make_views(cameras, poses), poses, expected, strict=True):
+        u, v, depth, jac = _project_view(view, *target)
+        np.testing.assert_allclose((u, v), px, atol=1e-9)
+        assert depth == pytest.approx(pose.to_camera(target)[0, 2], rel=1e-12)
+        for axis in range(3):
+            e = step * np.eye(3)[axis]
+            plus = _project_view(view, *(target + e), jacobian=False)
+            minus = _project_view(view, *(target - e), jacobian=False)
+            numeric = ((plus[0] - minus[0]) / (2 * step), (plus[1] - minus[1]) / (2 * step))
+            np.testing.assert_allclose((jac[axis], jac[3 + axis]), numeric, rtol=1e-5,
+                                       atol=1e-6)
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), log_cond=st.floats(0.0, 11.0, allow_nan=False),
+       scale=st.floats(1e-3, 1e6, allow_nan=False))
+def test_closed_form_condition_number_matches_numpy(seed, log_cond, scale):
+    rng = np.random.default_rng(seed)
+    q = random_rotation(rng)
+    eig = scale * np.array([1.0, 10 ** (log_cond * rng.uniform()), 10 ** log_cond])
+    m = q @ np.diag(eig) @ q.T
+    got = _condition_sym3(m[0, 0], m[0, 1], m[0, 2], m[1, 1], m[1, 2], m[2, 2])
+    assert got == pytest.approx(np.linalg.cond(m), rel=1e-3)
+
+
+def test_condition_number_of_singular_and_indefinite_matrices_is_infinite():
+    assert _condition_sym3(1.0, 0.0, 0.0, 1.0, 0.0, 0.0) == math.inf
+    assert _condition_sym3(1.0, 0.0, 0.0, -1.0, 0.0, 1.0) == math.inf
+    assert _condition_sym3(2.0, 0.0, 0.0, 2.0, 0.0, 2.0) == 1.0
+    assert _condition_sym3(np.nan, 0.0, 0.0, 1.0, 0.0, 1.0) == math.inf
 
 
 # ---- the linear batch -------------------------------------------------------------------
