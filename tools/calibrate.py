@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import importlib.util
 import io
 import json
 import math
@@ -87,6 +88,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--sigma-px", type=float, default=0.0,
                    help="1-sigma of one apparent-size measurement, px")
     p.add_argument("--pixel-pitch-um", type=float, help="pixel size, for the focal in mm")
+    p.add_argument("--detector", choices=("pattern", "hough"), default="pattern",
+                   help="how to measure the target in IMAGE files")
     p.add_argument("--json", action="store_true")
     p.set_defaults(method_run=_run_focal)
 
@@ -222,32 +225,29 @@ def _write_camera_yaml(path: Path, text: str) -> None:
 # ---------------------------------------------------------------------------- focal
 
 
-def _measure_sizes_px(images: list[str]) -> list[float]:
-    """Apparent diameter of the target in each image, from the detection module."""
-    try:
-        from vision import detect
-    except ModuleNotFoundError:
+def _measure_sizes_px(images: list[str], detector: str) -> list[float]:
+    """Apparent diameter of the target in each image, from vision.detect."""
+    if importlib.util.find_spec("vision.detect") is None:
         raise InputError("focal from images needs vision/detect.py, which this build lacks; "
-                         "measure the sizes and pass --size-px") from None
+                         "measure the sizes and pass --size-px")
     sizes = []
     for path in images:
-        img = cv2.imdecode(np.frombuffer(_read_bytes(path), np.uint8), cv2.IMREAD_COLOR)
+        img = cv2.imdecode(np.frombuffer(_read_bytes(path), np.uint8), cv2.IMREAD_GRAYSCALE)
         if img is None:
             raise InputError(f"{path}: not an image OpenCV can decode")
-        found = _detect_diameter_px(detect, img)
+        found = detect_diameter_px(img, detector)
         if found is None:
             raise InputError(f"{path}: target not found; pass its size with --size-px instead")
         sizes.append(found)
     return sizes
 
 
-def _detect_diameter_px(detect: Any, image: np.ndarray) -> float | None:
-    result = detect.detect(image)
-    if isinstance(result, list | tuple):
-        result = result[0] if result else None
-    if result is None or not getattr(result, "found", True):
-        return None
-    return float(result.diameter_px)
+def detect_diameter_px(image: np.ndarray, detector: str = "pattern") -> float | None:
+    """The best detection's apparent diameter (the major axis on an oblique view), px."""
+    from vision import detect
+
+    best = detect.detect(image, detector=detector).best
+    return None if best is None else float(best.diameter_px)
 
 
 def _read_bytes(path: str) -> bytes:
@@ -262,7 +262,7 @@ def _run_focal(args: argparse.Namespace) -> int:
         raise InputError("give either --size-px or IMAGE files, not both")
     if not args.size_px and not args.images:
         raise InputError("no shots: give the apparent sizes with --size-px or IMAGE files")
-    sizes = args.size_px or _measure_sizes_px(args.images)
+    sizes = args.size_px or _measure_sizes_px(args.images, args.detector)
     pitch_m = args.pixel_pitch_um * 1e-6 if args.pixel_pitch_um is not None else None
     est = focal_from_known_object(sizes, args.size_m, args.distance_m,
                                   sigma_size_m=args.sigma_size_m,

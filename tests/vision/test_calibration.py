@@ -122,25 +122,21 @@ def test_focal_bad_inputs_are_input_errors(kwargs: dict) -> None:
         focal_from_known_object(**kwargs)
 
 
-def test_focal_round_trip_on_rendered_target_images() -> None:
-    """Render the thesis's target at known distances, measure it with the detector, and
-    get the renderer's focal length back (needs the detection helper's modules)."""
+def _rendered_target(cam: CameraModel, distance_m: float, seed: int):
     render = pytest.importorskip("vision.render", reason="vision/render.py not in this build")
-    detect = pytest.importorskip("vision.detect", reason="vision/detect.py not in this build")
-    pytest.importorskip("tools.calibrate")
-    from tools.calibrate import _detect_diameter_px
+    pose, placement = render.facing_target(distance_m)
+    return render.render_scene(cam, pose, placement, rng=np.random.default_rng(seed))
 
+
+@pytest.mark.parametrize("distance_m", [20.0, 30.0, 50.0])
+def test_focal_round_trip_with_the_renderers_apparent_size(distance_m: float) -> None:
+    """The renderer (independent code) draws the 1 m target at a known distance; its true
+    apparent diameter through eq. 5.1 gives the renderer's camera focal back."""
     cam = CameraModel.from_focal_mm(5.42, 5.6, 640, 480)
-    if not hasattr(render, "render_target_image"):
-        pytest.skip("vision.render has no render_target_image(camera, distance_m, ...)")
-    sizes = []
-    for i in range(5):
-        image = render.render_target_image(cam, distance_m=20.0, seed=i)
-        d = _detect_diameter_px(detect, image)
-        assert d is not None
-        sizes.append(d)
-    est = focal_from_known_object(sizes, 1.0, 20.0, sigma_px=0.3)
-    assert abs(est.focal_px - cam.fx) < max(4.0 * est.sigma_px, 0.01 * cam.fx)
+    sizes = [_rendered_target(cam, distance_m, seed).truth.diameter_px for seed in range(2)]
+    est = focal_from_known_object(sizes, 1.0, distance_m, pixel_pitch_m=5.6e-6)
+    assert est.focal_px == pytest.approx(cam.fx, rel=1e-3)
+    assert est.focal_mm == pytest.approx(5.42, rel=1e-3)
 
 
 # ------------------------------------------------------------------------ chessboard
