@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -392,3 +394,56 @@ def test_non_finite_pose_is_an_input_error():
     bad = CameraPose(center_enu_m=np.array([np.nan, 0.0, 0.0]), r_world_camera=np.eye(3))
     with pytest.raises(InputError):
         triangulate_views([PLAIN] * 2, [side_by_side()[0], bad], [[300.0, 240.0]] * 2)
+
+
+# ---- real images: OpenCV's chessboard sequence -------------------------------------------
+
+CHESSBOARD = (Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "images"
+              / "opencv_stereo_chessboard")
+
+
+def test_real_chessboard_corners_triangulate_to_the_board():
+    """OpenCV's 13 left images of a 9x6 chessboard (25 mm squares), with the intrinsics,
+    distortion and per-view board poses of OpenCV's calibration sample: the board is the
+    world and the camera moves round it, i.e. motion stereo with 13 views. Each detected
+    corner, triangulated from all views, must land on the board's known corner."""
+    calib = CHESSBOARD / "left_intrinsics.yml"
+    if not calib.is_file():
+        pytest.skip(f"real chessboard data not found at {CHESSBOARD}")
+    fs = cv2.FileStorage(str(calib), cv2.FILE_STORAGE_READ)
+    k = fs.getNode("camera_matrix").mat()
+    cam = CameraModel(fx=k[0, 0], fy=k[1, 1], cx=k[0, 2], cy=k[1, 2],
+                      width=int(fs.getNode("image_width").real()),
+                      height=int(fs.getNode("image_height").real()),
+                      distortion=tuple(fs.getNode("distortion_coefficients").mat().ravel()))
+    extrinsics = fs.getNode("extrinsic_parameters").mat()
+    square_m = fs.getNode("square_size").real()
+    names = [f"left{i:02d}.jpg" for i in (1, 2, 3, 4, 5, 6, 7, 8, 9, 11, 12, 13, 14)]
+    assert extrinsics.shape == (len(names), 6)
+    board = np.array([[j * square_m, i * square_m, 0.0] for i in range(6) for j in range(9)])
+    poses, corners = [], []
+    for name, ext in zip(names, extrinsics, strict=True):
+        img = cv2.imread(str(CHESSBOARD / name), cv2.IMREAD_GRAYSCALE)
+        found, c = cv2.findChessboardCorners(img, (9, 6))
+        assert found, name
+        c = cv2.cornerSubPix(img, c, (11, 11), (-1, -1),
+                             (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+        r_cb, _ = cv2.Rodrigues(ext[:3])            # board -> camera
+        poses.append(CameraPose(center_enu_m=-r_cb.T @ ext[3:], r_world_camera=r_cb.T))
+        corners.append(c.reshape(-1, 2))
+    corners = np.array(corners)                     # (views, 54, 2)
+    errors_m, rms_px = [], []
+    for corner in range(len(board)):
+        tri = triangulate_views([cam] * len(poses), poses, corners[:, corner])
+        errors_m.append(np.linalg.norm(tri.point_enu_m - board[corner]))
+        rms_px.append(tri.reprojection_rms_px)
+    # Measured: max 0.52 mm, median 0.13 mm at 0.3-0.4 m; reprojection rms ~0.3 px,
+    # in line with the calibration's own 0.39 px.
+    assert max(errors_m) < 1e-3
+    assert float(np.median(errors_m)) < 0.3e-3
+    assert float(np.median(rms_px)) < 0.5
+    # Two views at a time, a few corners: still about a third of a millimetre typically.
+    pair_errors = [np.linalg.norm(triangulate_views(
+        [cam, cam], [poses[a], poses[b]], corners[[a, b], c]).point_enu_m - board[c])
+        for a in range(len(poses)) for b in range(a + 1, len(poses)) for c in (0, 26, 53)]
+    assert float(np.median(pair_errors)) < 0.6e-3
