@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/avloc locate examples/thesis_error_propagation.json --format text
+	$(BIN)/avloc locate examples/locate_demo.json --format text
 
 test: $(STAMP)
 	$(BIN)/ruff check .
