@@ -129,6 +129,51 @@ def test_a_different_camera_per_view(scene):
     assert_exact(result, target, poses)
 
 
+@settings(max_examples=25, deadline=None)
+@given(scene=scenes(n_views=st.integers(3, 5), mount=True))
+def test_mixed_distorted_and_plain_cameras(scene):
+    _, poses, target = scene
+    pool = [DISTORTED, PLAIN, DISTORTED.with_focal_scale(1.05), PLAIN.with_focal_scale(0.95)]
+    cameras = [pool[i % len(pool)] for i in range(len(poses))]
+    assume(all(bool(c.contains(c.project(p.to_camera(target)), 1.0)[0])
+               for c, p in zip(cameras, poses, strict=True)))
+    result = triangulate_views(cameras, poses, pixels_of(target, cameras, poses),
+                               min_angle_deg=0.5)
+    assert_exact(result, target, poses)
+
+
+def test_refined_estimate_has_the_cramer_rao_covariance():
+    """With Gaussian pixel noise the refined point is the maximum-likelihood estimate: its
+    scatter matches sigma^2 (J^T J)^-1 and its normalised squared error averages 3. The
+    linear (midpoint) step weighs rays in metres, not pixels, so with one view four times
+    further away than the other it is far from efficient."""
+    rng = np.random.default_rng(2024)
+    target = np.array([2.0, 12.0, 1.0])
+    poses = [camera_pose(e, n, float(bearing_deg(target[0] - e, target[1] - n)), MOUNT)
+             for e, n in ((-1.0, 8.0), (3.0, -30.0))]
+    cameras = [DISTORTED] * 2
+    truth_px = pixels_of(target, cameras, poses)
+    jac = np.vstack([np.reshape(_project_view(v, *target)[3], (2, 3))
+                     for v in _make_views(cameras, poses)])
+    sigma_px = 0.5
+    cov = sigma_px ** 2 * np.linalg.inv(jac.T @ jac)
+    trials = 1500
+    noise = rng.normal(0.0, sigma_px, (trials,) + truth_px.shape)
+
+    def errors(refine: bool) -> np.ndarray:
+        return np.array([triangulate_views(cameras, poses, truth_px + e, refine=refine)
+                         .point_enu_m - target for e in noise])
+
+    refined = errors(True)
+    nees = np.einsum("ki,ij,kj->k", refined, np.linalg.inv(cov), refined)
+    assert float(np.mean(nees)) == pytest.approx(3.0, abs=0.25)   # sd of the mean ~0.06
+    np.testing.assert_allclose(np.sqrt(np.diag(np.cov(refined.T))), np.sqrt(np.diag(cov)),
+                               rtol=0.08)
+    assert np.all(np.abs(refined.mean(axis=0)) < 4 * np.sqrt(np.diag(cov) / trials) + 1e-3)
+    linear = errors(False)
+    assert float(np.mean(np.einsum("ki,ij,kj->k", linear, np.linalg.inv(cov), linear))) > 6.0
+
+
 @settings(max_examples=40, deadline=None)
 @given(scene=scenes(n_views=st.integers(2, 5), distortion=True, mount=True),
        seed=st.integers(0, 2**31 - 1))
