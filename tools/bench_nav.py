@@ -39,7 +39,9 @@ from config.nav_config import EkfConfig, NavConfig, OdometryConfig
 from config.sim_config import SimConfig
 from nav.control import (
     ControllerConfig,
+    ManoeuvreConfig,
     Mode,
+    OpenLoopManoeuvre,
     WaypointController,
     heading_error_deg,
     heading_to_waypoint_deg,
@@ -347,14 +349,23 @@ def run_bench(quick: bool = False, seed: int = 1, nees_runs: int | None = None) 
             for source in SOURCES:
                 trace = run_route(route, source, slip, seed)
                 rows.append(summarise(route_name, route, source, slip, trace, radius))
+    manoeuvres = [run_manoeuvre(slip, distance, seed)
+                  for slip in slips for distance in ((5.0,) if quick else (2.0, 5.0, 10.0))]
     n_mc = nees_runs if nees_runs is not None else (3 if quick else 25)
     # Monte Carlo for NEES: the EKF on the square (a full circuit each), low slip.
     mc = [run_route(SQUARE, "ekf", "low", seed=1000 + k) for k in range(n_mc)]
-    payload: dict = {"rows": rows}
+    # The same with ideal sensors (white GPS, no compass spikes, no slip): what is left of
+    # the inconsistency then is the filter's own, not a mismatch with the sensor models.
+    ideal_cfg = SimConfig().with_changes(gps={"bias_variance_fraction": 0.0},
+                                         compass={"spike_rate_hz": 0.0})
+    mc_ideal = [run_route(SQUARE, "ekf", "none", seed=2000 + k, sim_config=ideal_cfg)
+                for k in range(max(2, n_mc // 2))]
+    payload: dict = {"rows": rows, "manoeuvre_rows": manoeuvres}
     payload.update(ekf_cost(300 if quick else 3000, seed))
     payload.update(nees(mc))
     payload["nees_setup"] = ("EKF closed loop on the 6 m square, slip low, seeds 1000..; "
                              "NEES at each GPS epoch after 2 s, averaged over runs")
+    payload["nees_ideal_sensors"] = nees(mc_ideal)
     payload["config"] = {"quick": quick, "seed": seed, "control_hz": 1.0 / CONTROL_DT_S,
                          "routes": {k: [list(p) for p in v] for k, v in routes.items()},
                          "arrival_radius_m": radius}
@@ -362,23 +373,60 @@ def run_bench(quick: bool = False, seed: int = 1, nees_runs: int | None = None) 
     return payload
 
 
+def run_manoeuvre(slip: str, distance_m: float, seed: int, turn_deg: float = 60.0) -> dict:
+    """The thesis's open-loop move (sec. 6.1) on encoder dead reckoning: what the encoders
+    say the baseline between the two views was, against the truth (cf. its Table 6.1)."""
+    sim = SimulatedRobot(SimConfig().with_changes(terrain={"slip": slip}), seed=seed)
+    start = sim.truth_pose()
+    nav = make_source(nav_config_for(sim, "encoders"), LocalEnuFrame(sim.zone, *sim.origin_en),
+                      start)
+    man = OpenLoopManoeuvre(ManoeuvreConfig(turn_deg=turn_deg, distance_m=distance_m))
+    while not man.done and sim.now_s() < 120.0:
+        for reading in sim.read_encoders():
+            nav.add(reading)
+        out = man.update(nav.pose(sim.now_s()), sim.now_s())
+        sim.command(out.command)
+        sim.step(CONTROL_DT_S)
+    truth = sim.truth
+    true_baseline = math.hypot(truth.x_m - start.x_m, truth.y_m - start.y_m)
+    result = man.result
+    encoder_baseline = result.baseline_m if result is not None else math.nan
+    return {
+        "slip": slip,
+        "turn_deg": turn_deg,
+        "distance_m": distance_m,
+        "done": man.done,
+        "encoder_baseline_m": encoder_baseline,
+        "true_baseline_m": true_baseline,
+        "baseline_error_pct": 100.0 * abs(encoder_baseline - true_baseline) / true_baseline,
+        "encoder_heading_change_deg": result.heading_change_deg if result else math.nan,
+        "true_heading_change_deg": heading_error_deg(truth.heading_deg, start.heading_deg),
+        "second_view_position_error_m": math.hypot(result.end.x_m - truth.x_m,
+                                                   result.end.y_m - truth.y_m)
+        if result else math.nan,
+    }
+
+
 def render(payload: dict) -> str:
     text = format_table(payload["rows"], COLUMNS,
                         title="Closed-loop waypoint navigation on the simulated robot")
+    text += "\n" + format_table(payload["manoeuvre_rows"],
+                                title="Open-loop manoeuvre on encoders (thesis 6.1, Table 6.1)")
     cost = [{k: payload[k] for k in ("ekf_predict_us", "ekf_update_us", "ekf_update_compass_us",
                                      "ekf_update_odometry_us", "ekf_update_gps_us",
                                      "ekf_cpu_fraction_50hz",
                                      "ekf_cpu_fraction_50hz_compass_50hz")}]
     text += "\n" + format_table(cost, title="EKF cost (median microseconds; CPU share at 50 Hz)")
     consistency = [{
-        "runs": payload["nees_runs"], "epochs": payload["nees_epochs"],
-        "nees_position_mean": payload["nees_position_mean"],
-        "position_band95": "[{:.3g}, {:.3g}]".format(*payload["nees_position_band95"]),
-        "position_in_band": payload["nees_position_in_band_fraction"],
-        "nees_heading_mean": payload["nees_heading_mean"],
-        "heading_band95": "[{:.3g}, {:.3g}]".format(*payload["nees_heading_band95"]),
-        "heading_in_band": payload["nees_heading_in_band_fraction"],
-    }]
+        "sensors": name, "runs": n["nees_runs"], "epochs": n["nees_epochs"],
+        "nees_position_mean": n["nees_position_mean"],
+        "position_band95": "[{:.3g}, {:.3g}]".format(*n["nees_position_band95"]),
+        "position_in_band": n["nees_position_in_band_fraction"],
+        "nees_heading_mean": n["nees_heading_mean"],
+        "heading_band95": "[{:.3g}, {:.3g}]".format(*n["nees_heading_band95"]),
+        "heading_in_band": n["nees_heading_in_band_fraction"],
+    } for name, n in (("default (slip low, GPS bias)", payload),
+                      ("ideal (white GPS, no spikes/slip)", payload["nees_ideal_sensors"]))]
     text += "\n" + format_table(consistency, title="EKF consistency (NEES; ideal: 2 and 1)")
     text += f"\n{payload['nees_setup']}. Wall time {payload['wall_time_s']:.1f} s.\n"
     return text
