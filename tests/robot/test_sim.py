@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from config.errors import InputError
 from config.sim_config import SimConfig, load_sim_config, sim_config_from_dict
@@ -280,3 +282,26 @@ def test_bad_command_and_step_are_input_errors():
         sim.step(-0.1)
     with pytest.raises(InputError, match="dt_s"):
         sim.step(float("inf"))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(0.0, 359.0))
+def test_constant_efforts_follow_the_closed_form_arc(left, right, heading_deg):
+    """Eq. 3.3 integrated exactly for constant wheel speeds (no lag, no slip)."""
+    sim = SimulatedRobot(_still(robot={"motor_time_constant_s": 0.0},
+                                initial={"heading_deg": heading_deg}))
+    duration = 3.0
+    sim.run_for(duration, WheelCommand(left, right), dt_s=0.1)
+    g = sim.config.robot
+    v_l, v_r = left * g.max_wheel_speed_mps, right * g.max_wheel_speed_mps
+    v, w = 0.5 * (v_l + v_r), (v_r - v_l) / g.track_width_m
+    yaw0 = math.radians(90.0 - heading_deg)
+    if abs(w) < 1e-9:
+        x, y = v * duration * math.cos(yaw0), v * duration * math.sin(yaw0)
+    else:
+        x = v / w * (math.sin(yaw0 + w * duration) - math.sin(yaw0))
+        y = -v / w * (math.cos(yaw0 + w * duration) - math.cos(yaw0))
+    truth = sim.truth
+    assert truth.x_m == pytest.approx(x, abs=1e-6)
+    assert truth.y_m == pytest.approx(y, abs=1e-6)
+    assert abs(math.remainder(truth.yaw_rad - (yaw0 + w * duration), 2 * math.pi)) < 1e-9
