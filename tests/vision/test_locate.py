@@ -1,0 +1,406 @@
+"""vision.locate: the problem schema, triangulation in the world, honest uncertainty."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from config.errors import DegenerateGeometryError, InputError
+from config.sensor_config import load_sensors
+from nav.geodesy import UtmZone, grid_convergence_deg, utm_to_latlon
+from vision import uncertainty as unc
+from vision.camera import CameraModel
+from vision.locate import (
+    SigmaSpec,
+    UtmSpec,
+    build_scene,
+    locate,
+    locate_data,
+    parse_problem,
+    synthetic_problem,
+)
+from vision.pose import CameraMount, camera_pose
+
+CAMERA = CameraModel(fx=968.0, fy=968.0, cx=319.5, cy=239.5, width=640, height=480)
+DISTORTED = CameraModel(fx=900.0, fy=910.0, cx=330.0, cy=235.0, width=640, height=480,
+                        distortion=(-0.25, 0.08, 0.001, -0.0005, 0.0))
+MAST = CameraMount(up_m=1.5)
+ORIGIN = (500_000.0, 4_000_000.0)
+
+
+# --------------------------------------------------------------------------------------
+# Random well-conditioned scenes
+# --------------------------------------------------------------------------------------
+
+@st.composite
+def scenes(draw, min_views: int = 2, max_views: int = 4):
+    """(camera, mount, target, views): a target 10-40 m ahead seen from 2-4 points spread
+    over a baseline that gives a triangulation angle of at least ~10 deg."""
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    camera = draw(st.sampled_from([CAMERA, DISTORTED]))
+    if draw(st.booleans()):
+        mount = CameraMount(forward_m=rng.uniform(-0.5, 0.5), left_m=rng.uniform(-0.3, 0.3),
+                            up_m=rng.uniform(0.5, 2.0), yaw_deg=rng.uniform(-20, 20),
+                            pitch_deg=rng.uniform(-5, 5), roll_deg=rng.uniform(-3, 3))
+    else:
+        mount = MAST
+    n = draw(st.integers(min_views, max_views))
+    dist = rng.uniform(10.0, 40.0)
+    bearing = rng.uniform(0.0, 360.0)
+    target = np.array([dist * math.sin(math.radians(bearing)),
+                       dist * math.cos(math.radians(bearing)), rng.uniform(-0.5, 1.5)])
+    views = []
+    baseline = dist * rng.uniform(0.3, 0.8)
+    for k in range(n):
+        # spread the viewpoints along a line across the line of sight
+        side = (k / (n - 1) - 0.5) * baseline
+        perp = math.radians(bearing + 90.0)
+        east = side * math.sin(perp) + rng.normal(0, 1.0)
+        north = side * math.cos(perp) + rng.normal(0, 1.0)
+        to_target = math.degrees(math.atan2(target[0] - east, target[1] - north))
+        heading = to_target - mount.yaw_deg + rng.uniform(-8, 8)
+        views.append((east, north, heading))
+    return camera, mount, target, views
+
+
+def _problem(scene, sigma: SigmaSpec | None = None, rng=None, **extra) -> dict:
+    camera, mount, target, views = scene
+    data = synthetic_problem(camera, target, views, mount=mount, origin_en=ORIGIN,
+                             sigma=sigma, rng=rng)
+    data.update(extra)
+    return data
+
+
+def _local_error(result, target) -> np.ndarray:
+    est = np.array([result.easting - ORIGIN[0], result.northing - ORIGIN[1], result.up])
+    return est - np.asarray(target)
+
+
+# --------------------------------------------------------------------------------------
+# Geometry
+# --------------------------------------------------------------------------------------
+
+@settings(max_examples=25, deadline=None)
+@given(scenes())
+def test_noise_free_views_locate_the_truth(scene) -> None:
+    result = locate_data(_problem(scene))
+    assert np.max(np.abs(_local_error(result, scene[2]))) < 1e-6
+    assert result.reprojection_rms_px < 1e-6
+    _, mount, target, views = scene
+    for (e, n, h), r in zip(views, result.ranges_m, strict=True):
+        centre = camera_pose(e, n, h, mount).center_enu_m
+        assert r == pytest.approx(np.linalg.norm(target - centre), rel=1e-9)
+
+
+@settings(max_examples=25, deadline=None)
+@given(scenes(), st.integers(0, 2**32 - 1))
+def test_batched_poses_equal_camera_pose(scene, seed: int) -> None:
+    """Scene.geometry rebuilds poses for perturbed inputs; it must agree with
+    vision.pose.camera_pose (the one home of the convention) for any heading."""
+    problem = parse_problem(_problem(scene))
+    sc = build_scene(problem)
+    rng = np.random.default_rng(seed)
+    rows = sc.nominal + rng.normal(size=(5, sc.n_inputs)) * np.tile([3, 3, 40, 5, 5],
+                                                                  sc.n_views)
+    centers, r_wc, pixels, _ = sc.geometry(rows)
+    for m in range(len(rows)):
+        for i in range(sc.n_views):
+            e, n, h = rows[m, 5 * i: 5 * i + 3]
+            pose = camera_pose(e, n, h, problem.mount)
+            np.testing.assert_allclose(centers[m, i], pose.center_enu_m, atol=1e-9)
+            np.testing.assert_allclose(r_wc[m, i], pose.r_world_camera, atol=1e-12)
+            np.testing.assert_array_equal(pixels[m, i], rows[m, 5 * i + 3: 5 * i + 5])
+
+
+@settings(max_examples=10, deadline=None)
+@given(scenes(min_views=2, max_views=3), st.booleans(), st.integers(0, 1000))
+def test_refined_jacobian_equals_retriangulating(scene, focal: bool, seed: int) -> None:
+    """The implicit-function Jacobian equals finite differences of re-running the full
+    triangulation at each step, even with GPS noise leaving pixels of residual."""
+    sigma = SigmaSpec(focal_px=8.0 if focal else None)
+    problem = parse_problem(_problem(scene, sigma, np.random.default_rng(seed)))
+    sc = build_scene(problem)
+    cams, poses, pixels = sc.cameras_and_poses(sc.nominal)
+    from vision.triangulate import triangulate_views
+
+    tri = triangulate_views(cams, poses, pixels)
+    jac = sc.refined_jacobian(tri.point_enu_m, 0.1 * sc.sigmas)
+    ref = unc.linear_covariance(sc.outputs_refined, sc.nominal, sc.sigmas, step_scale=0.05)
+    scale = np.abs(ref.jacobian).max(axis=1, keepdims=True)
+    np.testing.assert_allclose(jac / scale, ref.jacobian / scale, atol=2e-3)
+
+
+# --------------------------------------------------------------------------------------
+# Uncertainty: FD versus Monte Carlo, and coverage
+# --------------------------------------------------------------------------------------
+
+SMALL_NOISE = SigmaSpec(position_m=0.05, heading_deg=0.05, pixel=0.2, focal_px=2.0)
+
+
+@settings(max_examples=6, deadline=None)
+@given(scenes(min_views=2, max_views=3))
+def test_fd_covariance_agrees_with_monte_carlo(scene) -> None:
+    """Small noise: the first-order covariance matches a Monte Carlo of the full refined
+    triangulation within 10 % in every direction (sqrt of the generalised eigenvalues;
+    2000 samples give ~1.6 % sampling error per direction)."""
+    data = _problem(scene, SMALL_NOISE, uncertainty={"method": "linear"})
+    result = locate_data(data)
+    sc = build_scene(parse_problem(data))
+    mc = unc.monte_carlo(sc.outputs_refined, sc.nominal, sc.sigmas,
+                         np.random.default_rng(1), 2000)
+    assert mc.valid_fraction == 1.0
+    p_fd = result.covariance_enu
+    p_mc = mc.covariance[:3, :3]
+    w, v = np.linalg.eigh(p_fd)
+    whiten = v / np.sqrt(w)
+    ratios = np.sqrt(np.linalg.eigvalsh(whiten.T @ p_mc @ whiten))
+    assert np.all((ratios > 0.9) & (ratios < 1.1)), ratios
+    sd_mc = np.sqrt(np.diag(mc.covariance)[3:])
+    np.testing.assert_allclose(result.range_sigma_m, sd_mc, rtol=0.1)
+
+
+def _coverage(scene, sigma: SigmaSpec, trials: int, seed: int, method: str = "auto"):
+    rng = np.random.default_rng(seed)
+    in3 = in2 = 0
+    methods: dict[str, int] = {}
+    failed = 0
+    for _ in range(trials):
+        data = _problem(scene, sigma, rng, uncertainty={"method": method})
+        try:
+            result = locate_data(data)
+        except DegenerateGeometryError:
+            failed += 1            # counts as a miss: no region was reported
+            continue
+        methods[result.covariance_method] = methods.get(result.covariance_method, 0) + 1
+        err = _local_error(result, scene[2])
+        in3 += bool(unc.contains(err, result.covariance_enu)[0])
+        in2 += bool(unc.ellipse_contains(result.ellipse_95, err[:2])[0])
+    return in3 / trials, in2 / trials, methods, failed
+
+
+WELL_CONDITIONED = [
+    (CAMERA, MAST, np.array([6.0, 21.0, 0.3]), [(0.0, 0.0, 15.0), (8.0, 0.0, -5.0)]),
+    (DISTORTED, CameraMount(forward_m=0.3, left_m=-0.2, up_m=1.2, yaw_deg=10.0, pitch_deg=3.0),
+     np.array([-12.0, 25.0, 1.0]),
+     [(0.0, 0.0, -35.0), (-6.0, 3.0, -40.0), (5.0, 2.0, -45.0)]),
+]
+
+
+@pytest.mark.parametrize("index", [0, 1])
+def test_95_percent_regions_hold_the_truth_95_percent(index: int) -> None:
+    """2000 noisy trials with the thesis's noise (GPS 0.5 m, compass 0.25 deg, pixel
+    0.5): the 3-D ellipsoid (chi2 3 dof) and the horizontal ellipse each hold the truth
+    in 93-97 % of them (the binomial 1-sigma at 95 % is 0.5 %)."""
+    in3, in2, methods, failed = _coverage(WELL_CONDITIONED[index], SigmaSpec(), 2000, seed=5)
+    assert failed == 0
+    assert methods.get("linear", 0) >= 1900          # well conditioned: first order suffices
+    assert 0.93 <= in3 <= 0.97, in3
+    assert 0.93 <= in2 <= 0.97, in2
+
+
+SMALL_ANGLE = (CAMERA, MAST, np.array([0.0, 20.0, 0.0]),
+               [(-1.0, 0.0, 2.8624), (1.0, 0.0, -2.8624)])
+COMPASS_1DEG = SigmaSpec(position_m=0.0, heading_deg=1.0, pixel=0.5)
+
+
+def test_small_angle_is_detected_and_propagated_nonlinearly() -> None:
+    """2 m baseline, 20 m range, independent compass noise 1 deg: the first-order range
+    sigma is about 5 m; the actual error has a long tail away from the cameras (range ~
+    baseline / angle, and the angle's noise is a quarter of it); `auto` notices and
+    reports the Monte Carlo region instead, which is much larger."""
+    data = _problem(SMALL_ANGLE, COMPASS_1DEG)
+    lin = locate_data({**data, "uncertainty": {"method": "linear"}})
+    auto = locate_data(data)
+    assert 4.5 < lin.range_sigma_m[0] < 5.5
+    assert auto.covariance_method == "monte_carlo"
+    assert auto.nonlinearity is not None and auto.nonlinearity > 0.1
+    assert auto.ellipse_95.semi_major_m > 1.25 * lin.ellipse_95.semi_major_m
+    assert auto.range_sigma_m[0] > 1.25 * lin.range_sigma_m[0]
+    # the actual spread of the estimate: far beyond the 5 m the linear model predicts
+    rng = np.random.default_rng(0)
+    ranges = []
+    for _ in range(400):
+        try:
+            noisy = locate_data({**_problem(SMALL_ANGLE, COMPASS_1DEG, rng),
+                                 "uncertainty": {"method": "linear"}})
+        except DegenerateGeometryError:
+            continue
+        ranges.append(noisy.ranges_m[0])
+    err = np.asarray(ranges) - 20.0
+    # skewed: the far tail reaches twice as far as the linear 1.96 sigma, the near one not
+    assert np.quantile(err, 0.975) > 1.5 * 1.96 * lin.range_sigma_m[0]
+    assert -np.quantile(err, 0.025) < 1.96 * lin.range_sigma_m[0]
+    assert np.std(err) > lin.range_sigma_m[0]
+
+
+def test_small_angle_reported_ellipse_is_honest() -> None:
+    """1000 trials: the region `auto` reports holds the truth ~95 % of the time (a trial
+    refused as degenerate counts as a miss); the linear one does not."""
+    in3, in2, methods, failed = _coverage(SMALL_ANGLE, COMPASS_1DEG, 1000, seed=2)
+    assert methods.get("monte_carlo", 0) >= 950
+    assert failed <= 10
+    assert 0.93 <= in3 <= 0.97, in3
+    assert 0.93 <= in2 <= 0.97, in2
+    lin3, _, _, _ = _coverage(SMALL_ANGLE, COMPASS_1DEG, 1000, seed=2, method="linear")
+    assert lin3 < 0.93, lin3
+
+
+def test_monte_carlo_is_deterministic_per_seed() -> None:
+    data = _problem(SMALL_ANGLE, COMPASS_1DEG)
+    a = locate_data(data).to_dict()
+    b = locate_data(copy.deepcopy(data)).to_dict()
+    assert a == b
+    c = locate_data({**data, "uncertainty": {"seed": 1}}).to_dict()
+    assert c["ellipse_95"] != a["ellipse_95"]
+    assert c["ellipse_95"]["semi_major_m"] == pytest.approx(a["ellipse_95"]["semi_major_m"],
+                                                            rel=0.1)
+
+
+@pytest.mark.parametrize("method", ["linear", "sigma_points", "monte_carlo"])
+def test_methods_agree_on_well_conditioned_problem(method: str) -> None:
+    data = _problem(WELL_CONDITIONED[0], SigmaSpec())
+    ref = locate_data({**data, "uncertainty": {"method": "linear"}})
+    res = locate_data({**data, "uncertainty": {"method": method, "samples": 20000}})
+    assert res.covariance_method == method
+    assert res.ellipse_95.semi_major_m == pytest.approx(ref.ellipse_95.semi_major_m, rel=0.05)
+    np.testing.assert_allclose(res.range_sigma_m, ref.range_sigma_m, rtol=0.05)
+
+
+def test_zero_noise_gives_zero_covariance() -> None:
+    data = _problem(WELL_CONDITIONED[0], SigmaSpec(position_m=0.0, heading_deg=0.0,
+                                                   pixel=0.0))
+    result = locate_data(data)
+    assert np.all(result.covariance_enu == 0.0)
+    assert result.ellipse_95.semi_major_m == 0.0
+
+
+def test_per_view_sigma_overrides_and_focal_sigma() -> None:
+    data = _problem(WELL_CONDITIONED[0], SigmaSpec())
+    data["views"][1]["sigma"] = {"pixel": 3.0, "position_m": 0.0}
+    sc = build_scene(parse_problem(data))
+    np.testing.assert_array_equal(sc.sigmas, [0.5, 0.5, 0.25, 0.5, 0.5,
+                                              0.0, 0.0, 0.25, 3.0, 3.0])
+    base = locate_data(_problem(WELL_CONDITIONED[0], SigmaSpec()))
+    with_focal = locate_data(_problem(WELL_CONDITIONED[0], SigmaSpec(focal_px=30.0)))
+    assert np.all(with_focal.range_sigma_m > base.range_sigma_m)
+    zero_focal = _problem(WELL_CONDITIONED[0], SigmaSpec())
+    zero_focal["sigma"]["focal_px"] = 0.0
+    np.testing.assert_allclose(locate_data(zero_focal).covariance_enu, base.covariance_enu)
+
+
+def test_sensor_config_defaults_match_the_schema_defaults() -> None:
+    assert load_sensors().locate_sigma() == {"position_m": SigmaSpec().position_m,
+                                             "heading_deg": SigmaSpec().heading_deg,
+                                             "pixel": SigmaSpec().pixel}
+    assert SigmaSpec() == SigmaSpec(position_m=0.5, heading_deg=0.25, pixel=0.5)
+
+
+# --------------------------------------------------------------------------------------
+# UTM, headings
+# --------------------------------------------------------------------------------------
+
+def test_true_headings_are_turned_into_grid_headings() -> None:
+    """Far from the central meridian grid north is ~2 deg off true north: true headings
+    are converted (default with utm), and treating them as grid misplaces the target."""
+    zone = UtmZone(17, "N")
+    origin = (700_000.0, 4_500_000.0)
+    conv = grid_convergence_deg(*origin, zone)
+    assert abs(conv) > 1.0
+    camera, mount, target, views = WELL_CONDITIONED[0]
+    data = synthetic_problem(camera, target, views, mount=mount, origin_en=origin,
+                             utm=UtmSpec(zone=17))
+    for v in data["views"]:
+        v["heading_deg"] += grid_convergence_deg(v["easting"], v["northing"], zone)
+    del data["heading_reference"]
+    result = locate_data(data)
+    assert result.heading_reference == "true"
+    est = np.array([result.easting - origin[0], result.northing - origin[1], result.up])
+    assert np.max(np.abs(est - target)) < 1e-3
+    lat, lon = utm_to_latlon(result.easting, result.northing, zone)
+    assert (result.latitude, result.longitude) == pytest.approx((lat, lon), abs=1e-12)
+    as_grid = locate_data({**data, "heading_reference": "grid"})
+    assert np.hypot(as_grid.easting - result.easting, as_grid.northing - result.northing) > 0.3
+
+
+def test_no_utm_means_no_latlon_and_grid_headings() -> None:
+    result = locate_data(_problem(WELL_CONDITIONED[0]))
+    assert result.latitude is None and "latitude" not in result.to_dict()
+    data = _problem(WELL_CONDITIONED[0], heading_reference="true")
+    with pytest.raises(InputError, match="heading_reference"):
+        locate_data(data)
+
+
+# --------------------------------------------------------------------------------------
+# Bad input and degenerate geometry
+# --------------------------------------------------------------------------------------
+
+def _good() -> dict:
+    return _problem(WELL_CONDITIONED[0])
+
+
+@pytest.mark.parametrize("mutate, field", [
+    (lambda d: d["views"][1].pop("pixel"), r"views\[1\]\.pixel"),
+    (lambda d: d["views"][0].__setitem__("easting", "abc"), r"views\[0\]\.easting"),
+    (lambda d: d["views"][0].__setitem__("easting", "549793.6"), r"views\[0\]\.easting"),
+    (lambda d: d["views"][1].__setitem__("heading_deg", float("nan")),
+     r"views\[1\]\.heading_deg"),
+    (lambda d: d["views"][1].__setitem__("pixel", [1.0, 2.0, 3.0]), r"views\[1\]\.pixel"),
+    (lambda d: d["camera"].__setitem__("fx", 0.0), r"camera\.fx"),
+    (lambda d: d["camera"].__setitem__("fy", -968.0), r"camera\.fy"),
+    (lambda d: d["sigma"].__setitem__("pixel", -1.0), r"sigma\.pixel"),
+    (lambda d: d.__setitem__("extra", 1), r"extra"),
+    (lambda d: d.pop("camera"), r"camera"),
+    (lambda d: d["views"][0].__setitem__("pixel", [2000.0, 100.0]), r"views\[0\]\.pixel"),
+    (lambda d: d["views"][1].__setitem__("pixel", [300.0, -200.0]), r"views\[1\]\.pixel"),
+    (lambda d: d.__setitem__("views", d["views"][:1]), r"views: need at least 2"),
+    (lambda d: d.__setitem__("utm", {"zone": 61}), r"utm\.zone"),
+])
+def test_bad_input_names_the_field(mutate, field: str) -> None:
+    data = _good()
+    mutate(data)
+    with pytest.raises(InputError, match=field) as info:
+        locate_data(data, "p.json")
+    assert "\n" not in str(info.value)
+    assert str(info.value).startswith("p.json: ")
+
+
+def test_pixels_slightly_outside_are_accepted() -> None:
+    data = _good()
+    data["views"][0]["pixel"][0] = 640.0 + 20.0     # within the 10 % margin
+    locate_data(data)
+
+
+def test_degenerate_geometry() -> None:
+    # parallel rays: same heading, same pixel, side by side
+    data = _good()
+    for v in data["views"]:
+        v["heading_deg"] = 0.0
+        v["pixel"] = [319.5, 239.5]
+    with pytest.raises(DegenerateGeometryError):
+        locate_data(data)
+    # rays meeting behind the cameras
+    data = _good()
+    data["views"][0]["pixel"], data["views"][1]["pixel"] = (data["views"][1]["pixel"],
+                                                            data["views"][0]["pixel"])
+    data["views"][0]["heading_deg"] -= 30.0
+    data["views"][1]["heading_deg"] += 30.0
+    with pytest.raises(DegenerateGeometryError):
+        locate_data(data)
+
+
+def test_unbounded_region_is_refused() -> None:
+    """Noise so large that many sampled rays diverge: no bounded 95 % region exists."""
+    data = _problem(SMALL_ANGLE, SigmaSpec(position_m=0.0, heading_deg=3.0, pixel=0.5))
+    with pytest.raises(DegenerateGeometryError, match="bounded"):
+        locate_data(data)
+
+
+def test_locate_accepts_a_validated_problem() -> None:
+    problem = parse_problem(_good())
+    assert locate(problem).covariance_method in ("linear", "monte_carlo")
