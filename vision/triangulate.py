@@ -10,8 +10,11 @@ Three forms, from the thesis's simplest to the general one:
   viewing rays (the midpoint method: the point nearest all rays), then Gauss-Newton on
   the reprojection error in pixels through the full camera model (Brown distortion).
 
-`triangulate_points_batch` is the linear step alone, vectorised over many problems (for
-Monte Carlo): it does not refine.
+For many problems at once (Monte Carlo, sigma points): `triangulate_batch` is
+`triangulate_views` vectorised over M problems of one camera model (midpoint, then the same
+Gauss-Newton, same minimum), returning NaN instead of raising for degenerate draws;
+`triangulate_points_batch` is the linear (midpoint) step alone on given rays: it does not
+refine.
 
 Frames: world = local ENU of the poses (vision.pose), camera = OpenCV (x right, y down,
 z along the optical axis). A pose maps camera to world: X_w = R_wc X_c + C.
@@ -503,3 +506,136 @@ def triangulate_points_batch(centers: ArrayLike, directions: ArrayLike) -> NDArr
     out = np.linalg.solve(a, b[..., None])[..., 0]
     out[bad] = np.nan
     return out
+
+
+def _project_batch(camera: CameraModel, focal_scale: NDArray, r_cw: NDArray, centers: NDArray,
+                   points: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """Pixels (M, N, 2), Jacobians (M, N, 2, 3) w.r.t. the points and depths (M, N) of
+    points (M, 3) in M x N views of one camera model whose fx, fy are scaled per problem."""
+    pc = np.einsum("mnij,mnj->mni", r_cw, points[:, None, :] - centers)
+    z = pc[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        iz = 1.0 / z
+    x, y = pc[..., 0] * iz, pc[..., 1] * iz
+    if camera.has_distortion:
+        k1, k2, p1, p2, k3 = camera.distortion
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        d_radial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+        a = radial + 2.0 * x * x * d_radial + 2.0 * p1 * y + 6.0 * p2 * x
+        b = 2.0 * x * y * d_radial + 2.0 * p1 * x + 2.0 * p2 * y
+        d = radial + 2.0 * y * y * d_radial + 6.0 * p1 * y + 2.0 * p2 * x
+    else:
+        xd, yd, a, b, d = x, y, 1.0, 0.0, 1.0
+    fx = camera.fx * focal_scale[:, None]
+    fy = camera.fy * focal_scale[:, None]
+    uv = np.stack((fx * xd + camera.cx, fy * yd + camera.cy), axis=-1)
+    fu, fw = fx * iz, fy * iz
+    j = np.empty(z.shape + (2, 3))
+    j[..., 0, 0] = fu * a
+    j[..., 0, 1] = fu * b
+    j[..., 0, 2] = -fu * (a * x + b * y)
+    j[..., 1, 0] = fw * b
+    j[..., 1, 1] = fw * d
+    j[..., 1, 2] = -fw * (b * x + d * y)
+    return uv, j @ r_cw, z
+
+
+def triangulate_batch(camera: CameraModel, centers: ArrayLike, r_world_camera: ArrayLike,
+                      pixels: ArrayLike, *, focal_scale: ArrayLike | None = None,
+                      refine: bool = True, max_iterations: int = _GN_MAX_ITER
+                      ) -> NDArray[np.float64]:
+    """`triangulate_views` for M problems at once (Monte Carlo, sigma points), vectorised.
+
+    centers (M, N, 3) and r_world_camera (M, N, 3, 3): each view's pose (camera -> world);
+    pixels (M, N, 2): the observations; focal_scale (M,): fx and fy of `camera` multiplied
+    per problem (focal-length noise; default 1). Returns the points (M, 3): the midpoint
+    solution, then (if `refine`) Gauss-Newton with step halving on the reprojection error
+    through the full camera model, i.e. the same minimum as `triangulate_views`. No
+    geometry checks are made or errors raised (meant for perturbed inputs): a problem whose
+    rays are parallel, that ends behind a camera or that is not finite comes back NaN.
+    The initial rays of a distorted camera with focal_scale != 1 are approximate (the
+    nominal camera's undistortion, scaled); the refinement removes that.
+    """
+    c = np.asarray(centers, dtype=float)
+    r_wc = np.asarray(r_world_camera, dtype=float)
+    uv = np.asarray(pixels, dtype=float)
+    if c.ndim != 3 or c.shape[-1] != 3 or r_wc.shape != c.shape + (3,) \
+            or uv.shape != c.shape[:2] + (2,):
+        raise InputError("triangulate_batch: need centers (M, N, 3), r_world_camera "
+                         f"(M, N, 3, 3), pixels (M, N, 2) (got {c.shape}, {r_wc.shape}, "
+                         f"{uv.shape})")
+    m, n = c.shape[:2]
+    if n < 2:
+        raise DegenerateGeometryError("triangulation needs at least 2 views of the target")
+    scale = np.ones(m) if focal_scale is None else np.asarray(focal_scale, dtype=float)
+    if scale.shape != (m,):
+        raise InputError(f"triangulate_batch: focal_scale must be ({m},) (got {scale.shape})")
+    xy = camera.normalized_from_pixels(uv.reshape(-1, 2)).reshape(m, n, 2) / scale[:, None, None]
+    rays_c = np.concatenate((xy, np.ones((m, n, 1))), axis=-1)
+    points = triangulate_points_batch(c, np.einsum("mnij,mnj->mni", r_wc, rays_c))
+    r_cw = np.swapaxes(r_wc, -1, -2)
+    if refine:
+        with np.errstate(invalid="ignore", over="ignore"):
+            points = _refine_batch(camera, scale, r_cw, c, uv, points, max_iterations)
+    depths = np.einsum("mnj,mnj->mn", r_cw[..., 2, :], points[:, None, :] - c)
+    with np.errstate(invalid="ignore"):
+        bad = ~np.all(depths > 0.0, axis=1) | ~np.all(np.isfinite(points), axis=1)
+    points[bad] = np.nan
+    return points
+
+
+def _refine_batch(camera: CameraModel, scale: NDArray, r_cw: NDArray, centers: NDArray,
+                  uv: NDArray, points: NDArray, max_iterations: int) -> NDArray:
+    """Vectorised Gauss-Newton of `triangulate_batch`, with the single problem's rules:
+    step halving keeps the cost falling and the point in front; stop on a step below
+    _GN_REL_STEP_TOL of the distance to the cameras, or when no descent is found. Each
+    iteration works on the problems still moving only."""
+    points = points.copy()
+    idx = np.flatnonzero(np.all(np.isfinite(points), axis=1))
+    proj, jac, z = _project_batch(camera, scale[idx], r_cw[idx], centers[idx], points[idx])
+    idx_ok = np.all(z > 0.0, axis=1)       # a linear solution behind a camera is refused
+    idx, proj, jac = idx[idx_ok], proj[idx_ok], jac[idx_ok]
+    res = uv[idx] - proj
+    cost = np.sum(res * res, axis=(1, 2))
+    tol = _GN_REL_STEP_TOL * np.max(np.linalg.norm(points[idx, None, :] - centers[idx],
+                                                   axis=-1), axis=1)
+    for _ in range(max_iterations):
+        if idx.size == 0:
+            break
+        h = np.einsum("mnki,mnkj->mij", jac, jac)
+        g = np.einsum("mnki,mnk->mi", jac, res)
+        ok = np.all(np.isfinite(h), axis=(1, 2)) & (np.linalg.det(h) > 0.0)
+        h[~ok] = np.eye(3)
+        step = np.linalg.solve(h, g[..., None])[..., 0]
+        small = np.linalg.norm(step, axis=1) <= tol
+        finish = ok & small
+        points[idx[finish]] += step[finish]
+        keep = ok & ~small
+        idx, step, cost, tol = idx[keep], step[keep], cost[keep], tol[keep]
+        jac, res = jac[keep], res[keep]
+        # Step halving on the problems whose full step does not descend.
+        pending = np.arange(idx.size)
+        accepted = np.zeros(idx.size, dtype=bool)
+        for _halving in range(12):
+            if pending.size == 0:
+                break
+            sel = idx[pending]
+            trial = points[sel] + step[pending]
+            p_t, j_t, z_t = _project_batch(camera, scale[sel], r_cw[sel], centers[sel], trial)
+            r_t = uv[sel] - p_t
+            c_t = np.sum(r_t * r_t, axis=(1, 2))
+            good = np.all(z_t > 0.0, axis=1) & (c_t <= cost[pending] * (1.0 + 1e-12))
+            took = pending[good]
+            points[idx[took]] = trial[good]
+            jac[took], res[took], cost[took] = j_t[good], r_t[good], c_t[good]
+            accepted[took] = True
+            pending = pending[~good]
+            step[pending] *= 0.5
+        # No descent along the Gauss-Newton direction: at the minimum, stop.
+        idx, cost, tol, jac, res = (idx[accepted], cost[accepted], tol[accepted],
+                                    jac[accepted], res[accepted])
+    # Problems still moving after max_iterations keep their last (descending) point.
+    return points

@@ -21,6 +21,7 @@ from vision.triangulate import (
     _make_views,
     _project_view,
     parallel_stereo,
+    triangulate_batch,
     triangulate_points_batch,
     triangulate_views,
     two_view_depths,
@@ -273,6 +274,55 @@ def test_batch_rejects_bad_shapes():
         triangulate_points_batch(np.zeros((4, 2, 3)), np.zeros((4, 3, 3)))
     with pytest.raises(DegenerateGeometryError):
         triangulate_points_batch(np.zeros((4, 1, 3)), np.ones((4, 1, 3)))
+
+
+@pytest.mark.parametrize("camera", [PLAIN, DISTORTED], ids=["plain", "distorted"])
+def test_refined_batch_matches_triangulate_views_row_by_row(camera):
+    # Monte-Carlo-like draws: 1-degree compass noise, 0.5 m GPS noise, 2 % focal noise,
+    # 0.5 px pixel noise about a 2 m baseline at 20 m; a few draws are degenerate.
+    rng = np.random.default_rng(5)
+    target = np.array([3.0, 20.0, 0.5])
+    nominal = [camera_pose(0.0, 0.0, 10.0, MOUNT), camera_pose(2.0, 0.0, 5.0, MOUNT)]
+    truth_px = pixels_of(target, [camera] * 2, nominal)
+    centers, rotations, pixels, scales, expected = [], [], [], [], []
+    for _ in range(300):
+        poses = [camera_pose(e + rng.normal(0, 0.5), rng.normal(0, 0.5), h + rng.normal(0, 1.0),
+                             MOUNT) for e, h in ((0.0, 10.0), (2.0, 5.0))]
+        scale = 1.0 + rng.normal(0.0, 0.02)
+        px = truth_px + rng.normal(0.0, 0.5, (2, 2))
+        centers.append([p.center_enu_m for p in poses])
+        rotations.append([p.r_world_camera for p in poses])
+        pixels.append(px)
+        scales.append(scale)
+        cam = camera.with_focal_scale(scale)
+        try:
+            expected.append(triangulate_views([cam, cam], poses, px, min_angle_deg=0.0,
+                                              max_condition=math.inf).point_enu_m)
+        except DegenerateGeometryError:
+            expected.append([np.nan] * 3)
+    expected = np.array(expected)
+    out = triangulate_batch(camera, np.array(centers), np.array(rotations), np.array(pixels),
+                            focal_scale=np.array(scales))
+    assert out.shape == (300, 3)
+    assert 0 < np.count_nonzero(np.isnan(expected[:, 0])) < 60     # some degenerate draws
+    np.testing.assert_array_equal(np.isnan(out), np.isnan(expected))
+    np.testing.assert_allclose(out, expected, atol=1e-9, equal_nan=True)
+    linear = triangulate_batch(camera, np.array(centers), np.array(rotations), np.array(pixels),
+                               focal_scale=np.array(scales), refine=False)
+    good = ~np.isnan(expected[:, 0])
+    assert np.max(np.abs(linear[good] - expected[good])) > 1e-3   # refinement did something
+
+
+def test_refined_batch_rejects_bad_shapes():
+    c, r, px = np.zeros((4, 2, 3)), np.tile(np.eye(3), (4, 2, 1, 1)), np.zeros((4, 2, 2))
+    with pytest.raises(InputError):
+        triangulate_batch(PLAIN, c, r[:, :, :2], px)
+    with pytest.raises(InputError):
+        triangulate_batch(PLAIN, c, r, px[:3])
+    with pytest.raises(InputError):
+        triangulate_batch(PLAIN, c, r, px, focal_scale=np.ones(3))
+    with pytest.raises(DegenerateGeometryError):
+        triangulate_batch(PLAIN, c[:, :1], r[:, :1], px[:, :1])
 
 
 # ---- the thesis's two-view forms --------------------------------------------------------
