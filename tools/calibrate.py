@@ -34,6 +34,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import pydantic
 import yaml
 from pydantic.dataclasses import dataclass
 
@@ -42,6 +43,7 @@ from config.errors import InputError
 from config.loader import validate
 from nav.frames import bearing_deg
 from vision.calibration import (
+    MOUNT_NAMES,
     CalibrationLimits,
     CalibrationRejected,
     ChessboardCalibration,
@@ -50,7 +52,9 @@ from vision.calibration import (
     calibrate_dlt,
     find_chessboard_corners,
     focal_from_known_object,
+    mount_covariance,
     mount_from_camera_pose,
+    pose_from_control_points,
 )
 from vision.camera import STRICT_CONFIG, CameraModel
 from vision.pose import CameraMount
@@ -97,12 +101,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
     p.add_argument("points", type=Path, metavar="POINTS", help="control points, .json or .csv")
     p.add_argument("--camera", type=Path,
                    help="camera YAML whose distortion is removed from the pixels first")
+    p.add_argument("--known-intrinsics", action="store_true",
+                   help="take fx, fy, cx, cy and distortion from --camera and solve for the "
+                        "pose only (PnP; needs >= 4 points, far better attitude)")
     p.add_argument("--fix-skew", action="store_true", help="hold the skew at zero")
     p.add_argument("--max-rms-px", type=float, default=3.0,
                    help="refuse a fit with a larger RMS residual (a mismatched point?)")
     p.add_argument("--robot-easting-m", type=float)
     p.add_argument("--robot-northing-m", type=float)
     p.add_argument("--robot-heading-deg", type=float)
+    p.add_argument("--sigma-robot-position-m", type=float,
+                   help="1-sigma of the robot's surveyed easting and northing (each)")
+    p.add_argument("--sigma-robot-heading-deg", type=float,
+                   help="1-sigma of the robot's heading when the markers were shot")
     p.add_argument("--out", type=Path, help="write the camera mount YAML here (needs a pose)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(method_run=_run_dlt)
@@ -300,6 +311,8 @@ class RobotPose:
     easting_m: float
     northing_m: float
     heading_deg: float
+    sigma_position_m: float = pydantic.Field(default=0.0, ge=0.0)
+    sigma_heading_deg: float = pydantic.Field(default=0.0, ge=0.0)
 
 
 @dataclass(config=STRICT_CONFIG, frozen=True)
@@ -377,9 +390,14 @@ def _run_dlt(args: argparse.Namespace) -> int:
     data = read_control_points(args.points)
     world = np.array([[p.x, p.y, p.z] for p in data.points], dtype=float).reshape(-1, 3)
     pixels = np.array([[p.u, p.v] for p in data.points], dtype=float).reshape(-1, 2)
-    if args.camera is not None:
-        pixels = _undistort(load_camera(args.camera), pixels)
-    result = calibrate_dlt(world, pixels, fix_skew=args.fix_skew)
+    if args.known_intrinsics and args.camera is None:
+        raise InputError("--known-intrinsics needs --camera CAMERA.yaml")
+    if args.known_intrinsics:
+        result = pose_from_control_points(load_camera(args.camera), world, pixels)
+    else:
+        if args.camera is not None:
+            pixels = _undistort(load_camera(args.camera), pixels)
+        result = calibrate_dlt(world, pixels, fix_skew=args.fix_skew)
     if result.rms_px > args.max_rms_px:
         worst = int(np.argmax(np.linalg.norm(result.residuals_px, axis=1)))
         name = data.points[worst].name or f"#{worst + 1}"
@@ -387,11 +405,15 @@ def _run_dlt(args: argparse.Namespace) -> int:
             f"DLT residual RMS {result.rms_px:.2f} px exceeds {args.max_rms_px} px (worst "
             f"point {name}: {np.linalg.norm(result.residuals_px[worst]):.2f} px)")
     pose = _robot_pose(args, data)
-    mount = None
+    mount = mount_sigma = None
     if pose is not None:
-        mount = mount_from_camera_pose(result.pose, pose.easting_m, pose.northing_m,
-                                       pose.heading_deg, origin_en=data.origin_en,
-                                       reference_up_m=data.reference_up_m)
+        where = (pose.easting_m, pose.northing_m, pose.heading_deg, data.origin_en,
+                 data.reference_up_m)
+        mount = mount_from_camera_pose(result.pose, *where)
+        cov = mount_covariance(result, *where, sigma_position_m=pose.sigma_position_m,
+                               sigma_heading_deg=pose.sigma_heading_deg)
+        mount_sigma = dict(zip(MOUNT_NAMES, np.sqrt(np.clip(np.diag(cov), 0, None)).tolist(),
+                               strict=True))
     if args.out is not None:
         if mount is None:
             raise InputError("--out writes the camera mount, which needs the robot pose "
@@ -399,6 +421,7 @@ def _run_dlt(args: argparse.Namespace) -> int:
                              "-heading-deg)")
         _write_mount_yaml(args.out, mount, result)
     payload = dlt_payload(result, data, mount)
+    payload["mount_sigma"] = mount_sigma
     payload["out"] = str(args.out) if args.out else None
     _emit(payload, _dlt_text(payload), args.json)
     return 0
@@ -406,13 +429,19 @@ def _run_dlt(args: argparse.Namespace) -> int:
 
 def _robot_pose(args: argparse.Namespace, data: DltInput) -> RobotPose | None:
     given = (args.robot_easting_m, args.robot_northing_m, args.robot_heading_deg)
+    sigmas = {k: v for k, v in (("sigma_position_m", args.sigma_robot_position_m),
+                                ("sigma_heading_deg", args.sigma_robot_heading_deg))
+              if v is not None}
     if all(v is None for v in given):
-        return data.robot_pose
+        if data.robot_pose is None or not sigmas:
+            return data.robot_pose
+        return validate(RobotPose, {**dataclasses.asdict(data.robot_pose), **sigmas},
+                        "command line")
     if any(v is None for v in given):
         raise InputError("the robot pose needs all of --robot-easting-m, --robot-northing-m "
                          "and --robot-heading-deg")
-    return validate(RobotPose, dict(zip(("easting_m", "northing_m", "heading_deg"), given,
-                                        strict=True)), "command line")
+    return validate(RobotPose, {**dict(zip(("easting_m", "northing_m", "heading_deg"), given,
+                                           strict=True)), **sigmas}, "command line")
 
 
 def dlt_payload(result: DltCalibration, data: DltInput, mount: CameraMount | None
@@ -430,6 +459,8 @@ def dlt_payload(result: DltCalibration, data: DltInput, mount: CameraMount | Non
         "residuals_px": {(p.name or f"#{i + 1}"): r.tolist()
                          for i, (p, r) in enumerate(zip(data.points, result.residuals_px,
                                                         strict=True))},
+        "method": result.method,
+        "sigma": result.sigmas,
         "dlt_parameters": list(result.dlt_parameters),
         "mount": None if mount is None else dataclasses.asdict(mount),
     }
@@ -438,19 +469,22 @@ def dlt_payload(result: DltCalibration, data: DltInput, mount: CameraMount | Non
 
 def _dlt_text(p: dict[str, Any]) -> str:
     c = p["camera_center_m"]
-    lines = [f"DLT from {p['n_points']} control points: residual RMS {p['rms_px']:.3f} px "
-             f"(linear DLT {p['linear_rms_px']:.3f} px, {p['iterations']} Gauss-Newton "
-             "iterations)",
+    what = "DLT" if p["method"] == "dlt" else "PnP (known intrinsics)"
+    how = (f" (linear DLT {p['linear_rms_px']:.3f} px, {p['iterations']} Gauss-Newton "
+           "iterations)") if p["method"] == "dlt" else ""
+    lines = [f"{what} from {p['n_points']} control points: residual RMS {p['rms_px']:.3f} px"
+             + how,
              f"  fx {p['fx']:.2f}  fy {p['fy']:.2f}  cx {p['cx']:.2f}  cy {p['cy']:.2f}  "
              f"skew {p['skew']:.3f} px",
              f"  camera centre E {c[0]:.3f}  N {c[1]:.3f}  U {c[2]:.3f} m; optical axis "
              f"heading {p['optical_axis_heading_deg']:.2f} deg, elevation "
              f"{p['optical_axis_elevation_deg']:.2f} deg"]
-    m = p["mount"]
+    sig = p["sigma"]
+    lines.append("  1-sigma: " + "  ".join(f"{k} {v:.3g}" for k, v in sig.items() if v))
+    m, ms = p["mount"], p["mount_sigma"]
     if m is not None:
-        lines.append(f"  mount: forward {m['forward_m']:.3f}  left {m['left_m']:.3f}  up "
-                     f"{m['up_m']:.3f} m; yaw {m['yaw_deg']:.2f}  pitch {m['pitch_deg']:.2f}  "
-                     f"roll {m['roll_deg']:.2f} deg")
+        lines.append("  mount: " + "  ".join(f"{k} {m[k]:.3f} +/- {ms[k]:.3f}"
+                                             for k in MOUNT_NAMES))
     if p["out"]:
         lines.append(f"wrote {p['out']}")
     return "\n".join(lines) + "\n"

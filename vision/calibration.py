@@ -325,6 +325,12 @@ def render_chessboard(camera: CameraModel, rvec: ArrayLike, tvec: ArrayLike,
 # --------------------------------------------------------------------------------------
 
 
+# Order of DltCalibration.covariance: intrinsics (px), the rotation vector of R world ->
+# camera (rad), the camera centre in the world frame (m).
+PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "skew", "rot_x", "rot_y", "rot_z",
+                   "center_x", "center_y", "center_z")
+
+
 @dataclass(frozen=True)
 class DltCalibration:
     """Camera from control points. `pose` maps camera to world (X_w = R X_c + C)."""
@@ -338,8 +344,18 @@ class DltCalibration:
     rms_px: float                      # after Gauss-Newton, with R orthonormal
     linear_rms_px: float               # of the linear DLT alone
     residuals_px: NDArray[np.float64]  # (N, 2), observed - projected
-    dlt_parameters: tuple[float, ...]  # L1..L11 with L12 = 1 (seed 001 eq. 7)
+    dlt_parameters: tuple[float, ...]  # L1..L11 with L12 = 1 (seed 001 eq. 7); () for PnP
     iterations: int
+    # First-order covariance of PARAMETER_NAMES from the residuals: s^2 (J^T J)^-1 with
+    # s^2 = sum |e|^2 / (2N - free parameters); zero rows/columns for fixed parameters.
+    covariance: NDArray[np.float64]
+    method: str = "dlt"                # "dlt", or "pnp" with known intrinsics
+
+    @property
+    def sigmas(self) -> dict[str, float]:
+        """1-sigma of each of PARAMETER_NAMES (rotation vector in radians)."""
+        return dict(zip(PARAMETER_NAMES, np.sqrt(np.clip(np.diag(self.covariance), 0, None))
+                        .tolist(), strict=True))
 
     @property
     def matrix(self) -> NDArray[np.float64]:
@@ -540,10 +556,107 @@ def calibrate_dlt(points_world: ArrayLike, pixels: ArrayLike, *,
     residuals = uv - proj.reshape(-1, 2)
     lparams = (p / p[2, 3]).ravel()[:11] if abs(p[2, 3]) > 1e-12 * np.abs(p).max() else \
         (p / np.abs(p).max()).ravel()[:11]
+    free = np.ones(11, bool)
+    free[4] = not fix_skew
+    cov = _covariance(lambda q: _pinhole_pixels(q, world), _physical_vector(
+        np.array([fx, fy, cx, cy, skew]), pose), residuals, free, _scene_scale(world))
     return DltCalibration(fx=fx, fy=fy, cx=cx, cy=cy, skew=skew, pose=pose,
                           rms_px=_rms(residuals), linear_rms_px=_rms(linear_res),
                           residuals_px=residuals, dlt_parameters=tuple(float(v) for v in lparams),
-                          iterations=iters)
+                          iterations=iters, covariance=cov)
+
+
+def _physical_vector(intrinsics: NDArray, pose: CameraPose) -> NDArray:
+    rvec, _ = cv2.Rodrigues(np.ascontiguousarray(pose.r_world_camera.T))
+    return np.concatenate((intrinsics, rvec.ravel(), pose.center_enu_m))
+
+
+def _pinhole_pixels(q: NDArray, world: NDArray) -> NDArray:
+    """Pixels (N, 2) of the PARAMETER_NAMES vector q for an undistorted camera."""
+    fx, fy, cx, cy, s = q[:5]
+    r_cw, _ = cv2.Rodrigues(np.ascontiguousarray(q[5:8]))
+    xc = (world - q[8:11]) @ r_cw.T
+    x, y = xc[:, 0] / xc[:, 2], xc[:, 1] / xc[:, 2]
+    return np.column_stack((fx * x + s * y + cx, fy * y + cy))
+
+
+def _scene_scale(world: NDArray) -> float:
+    return float(np.linalg.norm(world - world.mean(axis=0), axis=1).mean())
+
+
+def _covariance(pixels_of, q: NDArray, residuals: NDArray, free: NDArray,
+                scale_m: float) -> NDArray:
+    """s^2 (J^T J)^-1 over the free parameters, J by central differences (eq. 6.4-6.5)."""
+    steps = np.concatenate((1e-6 * np.maximum(1.0, np.abs(q[:5])), np.full(3, 1e-7),
+                            np.full(3, 1e-7 * max(scale_m, 1e-3))))
+    cols = []
+    for i in np.flatnonzero(free):
+        up, down = q.copy(), q.copy()
+        up[i] += steps[i]
+        down[i] -= steps[i]
+        cols.append((pixels_of(up) - pixels_of(down)).ravel() / (2.0 * steps[i]))
+    jac = np.column_stack(cols)
+    dof = residuals.size - jac.shape[1]
+    cov = np.zeros((11, 11))
+    if dof <= 0:
+        cov[:] = np.nan  # exactly determined: the residuals say nothing about the noise
+        return cov
+    s2 = float(np.sum(residuals**2)) / dof
+    idx = np.flatnonzero(free)
+    try:
+        cov[np.ix_(idx, idx)] = s2 * np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        cov[np.ix_(idx, idx)] = np.inf
+    return cov
+
+
+def pose_from_control_points(camera: CameraModel, points_world: ArrayLike,
+                             pixels: ArrayLike) -> DltCalibration:
+    """Camera pose alone (6 parameters) from >= 4 control points when the intrinsics and
+    distortion are already known (e.g. from `calibrate_chessboard`): OpenCV's SQPnP, then
+    Levenberg-Marquardt on the reprojection error. With the intrinsics fixed the attitude
+    is several times better determined than by the 11-parameter DLT."""
+    world = np.asarray(points_world, dtype=float)
+    uv = np.asarray(pixels, dtype=float)
+    if world.ndim != 2 or world.shape[1] != 3 or uv.shape != (len(world), 2):
+        raise InputError(f"pnp: need world points (N, 3) and pixels (N, 2) "
+                         f"(got {world.shape} and {uv.shape})")
+    if not (np.all(np.isfinite(world)) and np.all(np.isfinite(uv))):
+        raise InputError("pnp: control points must be finite numbers")
+    if len(world) < 4:
+        raise DegenerateGeometryError(
+            f"pnp: need at least 4 control points for the camera pose (got {len(world)})")
+    centre = world.mean(axis=0)  # PnP in a local frame: UTM-sized numbers lose precision
+    local = world - centre
+    if np.linalg.svd(local, compute_uv=False)[1] < 1e-6 * max(_scene_scale(world), 1e-300):
+        raise DegenerateGeometryError("pnp: control points are collinear")
+    k, dist = camera.matrix, camera.dist_coeffs
+    ok, rvec, tvec = cv2.solvePnP(local, uv, k, dist, flags=cv2.SOLVEPNP_SQPNP)
+    if not ok:
+        raise DegenerateGeometryError("pnp: OpenCV found no pose for these control points")
+    rvec, tvec = cv2.solvePnPRefineLM(local, uv, k, dist, rvec, tvec, _CALIB_CRITERIA)
+    r_cw, _ = cv2.Rodrigues(rvec)
+    xc = local @ r_cw.T + tvec.ravel()
+    if np.any(xc[:, 2] <= 0.0):
+        raise DegenerateGeometryError("pnp: the pose puts control points behind the camera")
+    proj, _ = cv2.projectPoints(local, rvec, tvec, k, dist)
+    residuals = uv - proj.reshape(-1, 2)
+    pose = CameraPose(center_enu_m=-r_cw.T @ tvec.ravel() + centre, r_world_camera=r_cw.T)
+
+    def pixels_of(q: NDArray) -> NDArray:
+        r, _ = cv2.Rodrigues(np.ascontiguousarray(q[5:8]))
+        t = -r @ (q[8:11] - centre)
+        out, _ = cv2.projectPoints(local, np.ascontiguousarray(q[5:8]), t, k, dist)
+        return out.reshape(-1, 2)
+
+    free = np.zeros(11, bool)
+    free[5:] = True
+    q = _physical_vector(np.array([camera.fx, camera.fy, camera.cx, camera.cy, 0.0]), pose)
+    cov = _covariance(pixels_of, q, residuals, free, _scene_scale(world))
+    rms = _rms(residuals)
+    return DltCalibration(fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy, skew=0.0,
+                          pose=pose, rms_px=rms, linear_rms_px=rms, residuals_px=residuals,
+                          dlt_parameters=(), iterations=0, covariance=cov, method="pnp")
 
 
 def mount_from_camera_pose(pose: CameraPose, easting_m: float, northing_m: float,
@@ -569,3 +682,39 @@ def mount_from_camera_pose(pose: CameraPose, easting_m: float, northing_m: float
     return CameraMount(forward_m=float(offset[0]), left_m=float(offset[1]),
                        up_m=float(offset[2]), yaw_deg=float(wrap_deg_180(-math.degrees(a))),
                        pitch_deg=-math.degrees(b), roll_deg=float(wrap_deg_180(math.degrees(c))))
+
+
+MOUNT_NAMES = ("forward_m", "left_m", "up_m", "yaw_deg", "pitch_deg", "roll_deg")
+
+
+def mount_covariance(result: DltCalibration, easting_m: float, northing_m: float,
+                     heading_deg: float, origin_en: tuple[float, float] = (0.0, 0.0),
+                     reference_up_m: float = 0.0, *, sigma_position_m: float = 0.0,
+                     sigma_heading_deg: float = 0.0) -> NDArray[np.float64]:
+    """First-order covariance (eq. 6.1) of the mount (MOUNT_NAMES order) from the pose's
+    covariance and the robot pose's own 1-sigma (position per axis, heading) at the time:
+    J Sigma J^T with J by central differences (eqs. 6.4-6.5)."""
+    r_vec, _ = cv2.Rodrigues(np.ascontiguousarray(result.pose.r_world_camera.T))
+    x0 = np.concatenate((r_vec.ravel(), result.pose.center_enu_m,
+                         [easting_m, northing_m, heading_deg]))
+    cov_in = np.zeros((9, 9))
+    cov_in[:6, :6] = result.covariance[5:, 5:]
+    cov_in[6, 6] = cov_in[7, 7] = sigma_position_m**2
+    cov_in[8, 8] = sigma_heading_deg**2
+
+    def mount_vec(x: NDArray) -> NDArray:
+        r_cw, _ = cv2.Rodrigues(np.ascontiguousarray(x[:3]))
+        pose = CameraPose(center_enu_m=x[3:6], r_world_camera=r_cw.T)
+        m = mount_from_camera_pose(pose, x[6], x[7], x[8], origin_en, reference_up_m)
+        return np.array([getattr(m, name) for name in MOUNT_NAMES])
+
+    steps = np.array([1e-7] * 3 + [1e-6] * 5 + [1e-5])
+    jac = np.empty((6, 9))
+    for i in range(9):
+        up, down = x0.copy(), x0.copy()
+        up[i] += steps[i]
+        down[i] -= steps[i]
+        diff = mount_vec(up) - mount_vec(down)
+        diff[3:] = np.asarray(wrap_deg_180(diff[3:]))  # angles across +-180
+        jac[:, i] = diff / (2.0 * steps[i])
+    return jac @ cov_in @ jac.T

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import cv2
@@ -245,7 +246,39 @@ def test_dlt_csv_and_robot_pose_options(tmp_path: Path,
     code, out, err = run_cli(["calibrate", "dlt", str(src), "--robot-easting-m", "12",
                               "--robot-northing-m", "-3", "--robot-heading-deg", "300"], capsys)
     assert code == 0, err
-    assert "mount: forward 0.3" in out
+    assert "mount: forward_m 0.3" in out and "1-sigma: fx" in out
+
+
+def test_dlt_known_intrinsics_and_robot_pose_sigmas(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    world, pixels = _markers()
+    src = tmp_path / "markers.csv"
+    _write_csv(src, world, pixels)
+    cam_yaml = tmp_path / "camera.yaml"
+    cam = CameraModel.from_focal_mm(5.42, 5.6, 640, 480)
+    cam_yaml.write_text(f"camera:\n  fx: {cam.fx}\n  fy: {cam.fy}\n  cx: {cam.cx}\n"
+                        f"  cy: {cam.cy}\n  width: 640\n  height: 480\n")
+    pose = ["--robot-easting-m", "12", "--robot-northing-m", "-3", "--robot-heading-deg", "300"]
+    code, out, err = run_cli(["calibrate", "dlt", str(src), "--camera", str(cam_yaml),
+                              "--known-intrinsics", "--json", *pose], capsys)
+    assert code == 0, err
+    pnp = json.loads(out)
+    assert pnp["method"] == "pnp" and pnp["fx"] == cam.fx and pnp["sigma"]["fx"] == 0.0
+    code, out, _ = run_cli(["calibrate", "dlt", str(src), "--fix-skew", "--json", *pose], capsys)
+    dlt = json.loads(out)
+    # fixing the intrinsics pins the attitude far better (0.2 px noise, 14 markers 5-12 m)
+    assert pnp["mount_sigma"]["pitch_deg"] < dlt["mount_sigma"]["pitch_deg"] / 5
+    assert abs(pnp["mount"]["pitch_deg"] - MOUNT.pitch_deg) < 4 * pnp["mount_sigma"]["pitch_deg"]
+    # the robot's own position and heading uncertainty reach the mount
+    code, out, _ = run_cli(["calibrate", "dlt", str(src), "--camera", str(cam_yaml),
+                            "--known-intrinsics", "--json", *pose, "--sigma-robot-position-m",
+                            "0.05", "--sigma-robot-heading-deg", "0.5"], capsys)
+    noisy = json.loads(out)
+    assert noisy["mount_sigma"]["forward_m"] > 0.04
+    assert noisy["mount_sigma"]["yaw_deg"] == pytest.approx(
+        math.hypot(0.5, pnp["mount_sigma"]["yaw_deg"]), rel=0.05)
+    code, _, err = run_cli(["calibrate", "dlt", str(src), "--known-intrinsics"], capsys)
+    assert_one_line_error(code, err, 2, "--known-intrinsics needs --camera")
 
 
 def test_dlt_bad_inputs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from config.errors import DegenerateGeometryError, InputError
 from nav.frames import rot_x, rot_y, rot_z
 from vision.calibration import (
+    MOUNT_NAMES,
     CalibrationLimits,
     CalibrationRejected,
     ChessboardCalibration,
@@ -23,7 +24,9 @@ from vision.calibration import (
     check_calibration,
     find_chessboard_corners,
     focal_from_known_object,
+    mount_covariance,
     mount_from_camera_pose,
+    pose_from_control_points,
     render_chessboard,
 )
 from vision.camera import CameraModel
@@ -422,8 +425,13 @@ def test_dlt_with_noisy_points_is_within_the_noise_bound(seed: int, n_points: in
     truth = _truth_vector(cam, pose)
     err = _estimate_vector(res) - truth
     # each parameter within 6 of its own predicted sigmas (first-order Cramer-Rao)
-    bound = 6.0 * _predicted_sigmas(truth, world, sigma_px) + 1e-9
+    predicted = _predicted_sigmas(truth, world, sigma_px)
+    bound = 6.0 * predicted + 1e-9
     assert np.all(np.abs(err) < bound), (err / bound * 6.0).round(2)
+    # the sigmas the DLT reports (from its own residuals, >= 13 degrees of freedom) are the
+    # predicted ones up to the chi-square scatter of the residuals
+    ratio = np.array(list(res.sigmas.values())) / predicted
+    assert np.all((ratio > 0.4) & (ratio < 2.0)), ratio.round(2)
     r = res.pose.r_world_camera
     np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
 
@@ -520,3 +528,54 @@ def test_mount_from_surveyed_markers_end_to_end() -> None:
         assert abs(getattr(got, name) - getattr(mount, name)) < tol_m, name
     for name in ("yaw_deg", "pitch_deg", "roll_deg"):
         assert abs(getattr(got, name) - getattr(mount, name)) < tol_deg, name
+
+
+@settings(max_examples=20, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31), n_points=st.integers(4, 20))
+def test_pnp_recovers_the_pose_with_known_distorted_intrinsics(seed: int, n_points: int) -> None:
+    cam, pose, world, _ = _random_camera_and_points(seed, n_points)
+    distorted = CameraModel(fx=cam.fx, fy=cam.fy, cx=cam.cx, cy=cam.cy, width=640, height=480,
+                            distortion=(-0.2, 0.05, 0.001, -0.001, 0.0))
+    pixels = distorted.project(pose.to_camera(world))
+    res = pose_from_control_points(distorted, world, pixels)
+    # OpenCV's Levenberg-Marquardt stops a few micro-pixels from the exact pose
+    assert res.method == "pnp" and res.rms_px < 1e-4
+    np.testing.assert_allclose(res.pose.center_enu_m, pose.center_enu_m, atol=1e-4)
+    np.testing.assert_allclose(res.pose.r_world_camera, pose.r_world_camera, atol=1e-6)
+
+
+def test_pnp_refuses_too_few_or_collinear_points() -> None:
+    cam, _, world, pixels = _random_camera_and_points(8, 10)
+    with pytest.raises(DegenerateGeometryError, match="at least 4"):
+        pose_from_control_points(cam, world[:3], pixels[:3])
+    line = world[0] + np.outer(np.arange(6.0), [1.0, 2.0, 0.5])
+    with pytest.raises(DegenerateGeometryError, match="collinear"):
+        pose_from_control_points(cam, line, pixels[:6])
+
+
+@pytest.mark.parametrize("method", ["dlt", "pnp"])
+def test_mount_covariance_is_honest(method: str) -> None:
+    """Monte Carlo over pixel noise (0.3 px, 20 markers 5-15 m away): the mount's normalised
+    squared error (NEES, 6 dimensions) averages about 6 when the covariance is honest."""
+    rng = np.random.default_rng(21 if method == "dlt" else 22)
+    mount = CameraMount(forward_m=0.25, left_m=-0.1, up_m=1.5, yaw_deg=3.0, pitch_deg=-5.0,
+                        roll_deg=0.5)
+    e, n, heading = 12.0, 30.0, 57.0
+    pose = camera_pose(e, n, heading, mount)
+    cam = CameraModel.from_focal_mm(5.42, 5.6, 640, 480)
+    pts_cam = np.column_stack((rng.uniform(-2.5, 2.5, 20), rng.uniform(-1.5, 1.8, 20),
+                               rng.uniform(5.0, 15.0, 20)))
+    world = pts_cam @ pose.r_world_camera.T + pose.center_enu_m
+    clean = cam.project(pose.to_camera(world))
+    truth = np.array([getattr(mount, k) for k in MOUNT_NAMES])
+    nees = []
+    for _ in range(150):
+        pixels = clean + rng.normal(0.0, 0.3, clean.shape)
+        res = (calibrate_dlt(world, pixels, fix_skew=True) if method == "dlt"
+               else pose_from_control_points(cam, world, pixels))
+        got = mount_from_camera_pose(res.pose, e, n, heading)
+        d = np.array([getattr(got, k) for k in MOUNT_NAMES]) - truth
+        nees.append(d @ np.linalg.solve(mount_covariance(res, e, n, heading), d))
+    # E[NEES] = 6 (x dof/(dof-2) ~ 1.07 for the estimated noise level); the mean of 150 has
+    # a standard error of ~0.3
+    assert 4.8 < np.mean(nees) < 8.0, np.mean(nees)
