@@ -91,19 +91,26 @@ def assert_exact(result: Triangulation, target, poses) -> None:
     assert result.residuals_px.shape == (len(poses), 2)
 
 
-@settings(max_examples=60, deadline=None)
-@given(scene=scenes())
-def test_two_views_noise_free_triangulate_to_truth(scene):
-    cameras, poses, target = scene
+CASES = [(False, False), (True, False), (False, True), (True, True)]
+CASE_IDS = ["pinhole", "distortion", "mount", "distortion+mount"]
+
+
+@pytest.mark.parametrize(("distortion", "mount"), CASES, ids=CASE_IDS)
+@settings(max_examples=40, deadline=None)
+@given(data=st.data())
+def test_two_views_noise_free_triangulate_to_truth(distortion, mount, data):
+    cameras, poses, target = data.draw(scenes(distortion=distortion, mount=mount))
     result = triangulate_views(cameras, poses, pixels_of(target, cameras, poses),
                                min_angle_deg=0.5)
     assert_exact(result, target, poses)
 
 
-@settings(max_examples=60, deadline=None)
-@given(scene=scenes(n_views=st.integers(2, 6), distortion=True, mount=True))
-def test_n_views_with_distortion_and_mount_triangulate_to_truth(scene):
-    cameras, poses, target = scene
+@pytest.mark.parametrize(("distortion", "mount"), CASES, ids=CASE_IDS)
+@settings(max_examples=30, deadline=None)
+@given(data=st.data())
+def test_n_views_noise_free_triangulate_to_truth(distortion, mount, data):
+    cameras, poses, target = data.draw(scenes(n_views=st.integers(3, 8), distortion=distortion,
+                                              mount=mount))
     result = triangulate_views(cameras, poses, pixels_of(target, cameras, poses),
                                min_angle_deg=0.5)
     assert_exact(result, target, poses)
