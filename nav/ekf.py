@@ -318,10 +318,16 @@ class NavFilter:
 
     def _innovation(self, z: NDArray, hx: NDArray, h: NDArray, r: NDArray,
                     residual: Callable[[NDArray, NDArray], NDArray]) -> tuple[NDArray, float]:
+        """Residual y and Mahalanobis distance sqrt(y^T S^-1 y), S = H P H^T + R."""
         y = residual(z, hx)
-        p = self._kf.P
-        s = h @ p @ h.T + r
-        d2 = float(y @ np.linalg.solve(s, y))
+        s = h @ self._kf.P @ h.T + r
+        if y.shape[0] == 1:
+            d2 = float(y[0] * y[0] / s[0, 0])
+        else:  # 2x2: closed-form inverse, cheaper than a general solve at this size
+            a, b, c, d = s[0, 0], s[0, 1], s[1, 0], s[1, 1]
+            det = a * d - b * c
+            y0, y1 = float(y[0]), float(y[1])
+            d2 = (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / det
         return y, math.sqrt(max(d2, 0.0))
 
     def _kalman_update(self, z: NDArray, hx: NDArray, h: NDArray, r: NDArray,

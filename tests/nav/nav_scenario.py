@@ -1,0 +1,83 @@
+"""A synthetic drive for navigation tests: smooth truth and sensors with the filter's models.
+
+The truth is a smooth curvy drive (speed and turn rate sinusoids with random phases) plus
+a white lateral slip; the sensors follow the noise models the filter assumes: odometry
+steps with the OdometryParams noise, a white compass, white GPS with its reported sigma.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from nav.frames import yaw_rad_to_heading_deg
+from nav.odometry import OdometryParams, OdometryStep, step_from_wheels
+from nav.samples import CompassReading
+
+PARAMS = OdometryParams(wheel_diameter_m=0.3, counts_per_rev=16000, gear_ratio=10.0,
+                        track_width_m=0.55, counter_bits=32)
+
+
+@dataclass
+class Sample:
+    t_s: float
+    truth: tuple[float, float, float]  # x, y, yaw
+    step: OdometryStep
+    compass: CompassReading | None = None
+    gps: tuple[float, float, float, float] | None = None  # x, y, sigma_e, sigma_n
+
+
+@dataclass
+class Scenario:
+    samples: list[Sample] = field(default_factory=list)
+
+
+def drive(seed: int, duration_s: float = 40.0, rate_hz: float = 50.0, gps_hz: float = 2.0,
+          compass_every: int = 1, sigma_gps_m: tuple[float, float] = (0.44, 0.38),
+          sigma_compass_deg: float = 0.25, sigma_lateral: float = 0.02,
+          start: tuple[float, float, float] = (0.0, 0.0, 0.3),
+          params: OdometryParams = PARAMS, speed_m_s: float = 0.6,
+          turn_rad_s: float = 0.15) -> Scenario:
+    rng = np.random.default_rng(seed)
+    phase_v, phase_w = rng.uniform(0, 2 * math.pi, 2)
+    dt = 1.0 / rate_hz
+    x, y, yaw = start
+    out = Scenario()
+    gps_every = round(rate_hz / gps_hz)
+    sigma_c = math.radians(sigma_compass_deg)
+    n_steps = round(duration_s * rate_hz)
+    normals = rng.standard_normal((n_steps, 2)).tolist()
+    for k in range(1, n_steps + 1):
+        t = k * dt
+        tm = t - 0.5 * dt
+        v = speed_m_s + 0.25 * speed_m_s * math.sin(0.3 * tm + phase_v)
+        w = turn_rad_s * math.sin(0.2 * tm + phase_w)
+        du, dth = v * dt, w * dt
+        d_l = du - 0.5 * params.track_width_m * dth
+        d_r = du + 0.5 * params.track_width_m * dth
+        half = 0.5 * dth
+        chord = du * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)
+        x += chord * math.cos(yaw + half)
+        y += chord * math.sin(yaw + half)
+        lateral = rng.normal(0.0, sigma_lateral * math.sqrt(dt))
+        x -= lateral * math.sin(yaw + half)
+        y += lateral * math.cos(yaw + half)
+        yaw += dth
+        nominal = step_from_wheels(params, d_l, d_r, t, dt)
+        n0, n1 = normals[k - 1]
+        c = nominal.covariance  # 2x2 Cholesky by hand: this loop runs 10^5 times in tests
+        l00 = math.sqrt(c[0, 0])
+        l10 = c[1, 0] / l00 if l00 > 0 else 0.0
+        l11 = math.sqrt(max(c[1, 1] - l10 * l10, 0.0))
+        step = replace(nominal, d_center_m=du + l00 * n0, d_theta_rad=dth + l10 * n0 + l11 * n1)
+        sample = Sample(t, (x, y, yaw), step)
+        if k % compass_every == 0:
+            heading = yaw_rad_to_heading_deg(yaw + rng.normal(0.0, sigma_c))
+            sample.compass = CompassReading(t, float(heading), is_true=True)
+        if k % gps_every == 0:
+            sample.gps = (x + rng.normal(0, sigma_gps_m[0]), y + rng.normal(0, sigma_gps_m[1]),
+                          sigma_gps_m[0], sigma_gps_m[1])
+        out.samples.append(sample)
+    return out

@@ -1,0 +1,130 @@
+"""Properties of nav.frames: wrapping ranges, heading <-> yaw, rotations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from nav.frames import (
+    bearing_deg,
+    heading_deg_to_yaw_rad,
+    heading_difference_deg,
+    rotation_world_body,
+    rotation_world_camera,
+    wrap_angle_rad,
+    wrap_deg_180,
+    wrap_heading_deg,
+    yaw_rad_to_heading_deg,
+)
+
+ANGLES_DEG = st.floats(-7200.0, 7200.0, allow_nan=False)
+ANGLES_RAD = st.floats(-100.0, 100.0, allow_nan=False)
+SETTINGS = settings(max_examples=200, deadline=None)
+
+
+def _same_angle_rad(a: float, b: float, tol: float = 1e-9) -> bool:
+    return abs(math.remainder(a - b, 2.0 * math.pi)) <= tol
+
+
+@SETTINGS
+@given(ANGLES_RAD)
+def test_wrap_angle_rad_range_and_equivalence(a: float) -> None:
+    w = wrap_angle_rad(a)
+    assert -math.pi < w <= math.pi
+    assert _same_angle_rad(w, a)
+
+
+@SETTINGS
+@given(ANGLES_DEG)
+def test_wrap_deg_180_and_heading_ranges(a: float) -> None:
+    w = wrap_deg_180(a)
+    h = wrap_heading_deg(a)
+    assert -180.0 < w <= 180.0
+    assert 0.0 <= h < 360.0
+    assert abs(math.remainder(w - a, 360.0)) < 1e-9
+    assert abs(math.remainder(h - a, 360.0)) < 1e-9
+
+
+def test_wrap_boundaries() -> None:
+    assert wrap_angle_rad(math.pi) == math.pi
+    assert wrap_angle_rad(-math.pi) == math.pi
+    assert wrap_deg_180(-180.0) == 180.0
+    assert wrap_deg_180(180.0) == 180.0
+    assert wrap_heading_deg(360.0) == 0.0
+    assert wrap_heading_deg(-1e-15) == 0.0  # would round up to 360.0 without the guard
+    np.testing.assert_allclose(wrap_angle_rad(np.array([3 * math.pi, -3 * math.pi])),
+                               [math.pi, math.pi])
+
+
+@SETTINGS
+@given(st.floats(0.0, 360.0, exclude_max=True))
+def test_heading_yaw_round_trip(heading_deg: float) -> None:
+    yaw = heading_deg_to_yaw_rad(heading_deg)
+    assert -math.pi < yaw <= math.pi
+    back = yaw_rad_to_heading_deg(yaw)
+    assert 0.0 <= back < 360.0
+    assert abs(heading_difference_deg(back, heading_deg)) < 1e-9
+
+
+@SETTINGS
+@given(ANGLES_RAD)
+def test_yaw_heading_round_trip(yaw: float) -> None:
+    assert _same_angle_rad(heading_deg_to_yaw_rad(yaw_rad_to_heading_deg(yaw)), yaw)
+
+
+def test_heading_yaw_fixed_points() -> None:
+    # North is +y (yaw 90 deg), East is +x (yaw 0), clockwise heading = clockwise turn.
+    assert math.isclose(heading_deg_to_yaw_rad(0.0), math.pi / 2)
+    assert math.isclose(heading_deg_to_yaw_rad(90.0), 0.0, abs_tol=1e-15)
+    assert math.isclose(heading_deg_to_yaw_rad(270.0), math.pi)
+    assert math.isclose(yaw_rad_to_heading_deg(-math.pi / 2), 180.0)
+
+
+@SETTINGS
+@given(st.floats(0.0, 360.0, exclude_max=True), st.floats(0.0, 360.0, exclude_max=True))
+def test_heading_difference_is_the_short_turn(to_deg: float, from_deg: float) -> None:
+    d = heading_difference_deg(to_deg, from_deg)
+    assert -180.0 < d <= 180.0
+    assert abs(math.remainder(from_deg + d - to_deg, 360.0)) < 1e-9
+
+
+def test_heading_difference_short_way_across_north_and_south() -> None:
+    assert math.isclose(heading_difference_deg(-170.0, 170.0), 20.0)
+    assert math.isclose(heading_difference_deg(10.0, 350.0), 20.0)
+    assert math.isclose(heading_difference_deg(350.0, 10.0), -20.0)
+
+
+@SETTINGS
+@given(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3))
+def test_bearing_matches_yaw_of_the_vector(d_east: float, d_north: float) -> None:
+    if math.hypot(d_east, d_north) < 1e-6:
+        return
+    b = bearing_deg(d_east, d_north)
+    assert 0.0 <= b < 360.0
+    assert _same_angle_rad(heading_deg_to_yaw_rad(b), math.atan2(d_north, d_east), 1e-9)
+
+
+@SETTINGS
+@given(ANGLES_RAD, st.floats(-1.5, 1.5), st.floats(-3.0, 3.0))
+def test_rotation_world_body_is_a_rotation_with_forward_at_yaw(yaw, pitch, roll) -> None:
+    r = rotation_world_body(yaw, pitch, roll)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    assert math.isclose(np.linalg.det(r), 1.0, rel_tol=1e-12)
+    fwd = r @ np.array([1.0, 0.0, 0.0])
+    # Forward points along yaw, tilted up by a positive pitch.
+    np.testing.assert_allclose(fwd, [math.cos(yaw) * math.cos(pitch),
+                                     math.sin(yaw) * math.cos(pitch), math.sin(pitch)],
+                               atol=1e-12)
+
+
+@SETTINGS
+@given(st.floats(0.0, 360.0, exclude_max=True))
+def test_camera_optical_axis_points_along_heading(heading_deg: float) -> None:
+    axis = rotation_world_camera(heading_deg) @ np.array([0.0, 0.0, 1.0])
+    assert abs(axis[2]) < 1e-12
+    assert abs(heading_difference_deg(bearing_deg(axis[0], axis[1]), heading_deg)) < 1e-9
+    down = rotation_world_camera(heading_deg) @ np.array([0.0, 1.0, 0.0])
+    np.testing.assert_allclose(down, [0.0, 0.0, -1.0], atol=1e-12)

@@ -1,0 +1,245 @@
+"""Encoder odometry (eqs. 3.4-3.10) against closed forms; roll-over, resets, bad input."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from config.errors import InputError
+from config.nav_config import OdometryConfig, load_nav, nav_config_from
+from nav.frames import wrap_angle_rad
+from nav.odometry import (
+    EncoderOdometry,
+    OdometryParams,
+    integrate_pose,
+    integrate_pose_estimate,
+    step_from_wheels,
+)
+from nav.samples import EncoderReading, PoseEstimate
+
+PARAMS = OdometryParams(wheel_diameter_m=0.3, counts_per_rev=16000, gear_ratio=10.0,
+                        track_width_m=0.55, counter_bits=32)
+C_M = math.pi * 0.3 / (10.0 * 16000)
+
+
+def _drive(params: OdometryParams, per_step: list[tuple[int, int]], dt: float = 0.02,
+           start: tuple[int, int] = (0, 0)):
+    """Feed cumulative counts built from per-step increments; return the steps."""
+    odo = EncoderOdometry(params)
+    left, right = start
+    bits = params.counter_bits
+    wrap = (lambda c: c % (1 << bits)) if bits else (lambda c: c)
+    assert odo.update(EncoderReading(0.0, wrap(left), wrap(right))) is None
+    steps = []
+    for k, (dl, dr) in enumerate(per_step, start=1):
+        left += dl
+        right += dr
+        step = odo.update(EncoderReading(k * dt, wrap(left), wrap(right)))
+        assert step is not None
+        steps.append(step)
+    return odo, steps
+
+
+def _integrate(steps, x=0.0, y=0.0, yaw=0.0):
+    for step in steps:
+        x, y, yaw = integrate_pose(x, y, yaw, step)
+    return x, y, yaw
+
+
+def test_metres_per_count_is_eq_3_4() -> None:
+    assert PARAMS.metres_per_count == pytest.approx(C_M, rel=1e-15)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(-3000, 3000), st.integers(1, 200), st.floats(-math.pi, math.pi))
+def test_straight_line(counts: int, n_steps: int, yaw0: float) -> None:
+    odo, steps = _drive(PARAMS, [(counts, counts)] * n_steps)
+    x, y, yaw = _integrate(steps, 1.0, -2.0, yaw0)
+    dist = C_M * counts * n_steps
+    assert x == pytest.approx(1.0 + dist * math.cos(yaw0), abs=1e-9)
+    assert y == pytest.approx(-2.0 + dist * math.sin(yaw0), abs=1e-9)
+    assert abs(math.remainder(yaw - yaw0, 2 * math.pi)) < 1e-12
+    assert all(s.d_theta_rad == 0.0 for s in steps)
+    assert odo.stats["accepted"] == n_steps
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(1, 3000), st.integers(1, 300))
+def test_turn_in_place(counts: int, n_steps: int) -> None:
+    _, steps = _drive(PARAMS, [(-counts, counts)] * n_steps)
+    x, y, yaw = _integrate(steps)
+    turned = 2.0 * C_M * counts * n_steps / PARAMS.track_width_m  # eq. 3.7, left turn
+    assert abs(x) < 1e-12 and abs(y) < 1e-12
+    assert abs(math.remainder(yaw - turned, 2 * math.pi)) < 1e-9
+    assert steps[0].d_center_m == 0.0
+    # Slip makes a turn in place uncertain in heading even though it travels nowhere.
+    assert steps[0].covariance[1, 1] > 0.0
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(100, 3000), st.integers(100, 3000), st.integers(1, 200),
+       st.floats(-math.pi, math.pi))
+def test_arc_matches_the_circle(left: int, right: int, n_steps: int, yaw0: float) -> None:
+    _, steps = _drive(PARAMS, [(left, right)] * n_steps)
+    x, y, yaw = _integrate(steps, 0.0, 0.0, yaw0)
+    d_l, d_r = C_M * left * n_steps, C_M * right * n_steps
+    theta = (d_r - d_l) / PARAMS.track_width_m
+    s = 0.5 * (d_l + d_r)
+    if abs(theta) < 1e-9:
+        xe, ye = s * math.cos(yaw0), s * math.sin(yaw0)
+    else:
+        radius = s / theta  # signed: positive turning left, centre to the left
+        xe = radius * (math.sin(yaw0 + theta) - math.sin(yaw0))
+        ye = -radius * (math.cos(yaw0 + theta) - math.cos(yaw0))
+    assert x == pytest.approx(xe, abs=1e-7)
+    assert y == pytest.approx(ye, abs=1e-7)
+    assert abs(math.remainder(yaw - (yaw0 + theta), 2 * math.pi)) < 1e-9
+
+
+def test_thesis_end_heading_form_converges_to_the_arc() -> None:
+    # Eqs. 3.9-3.10 with theta_i and small steps approach the exact arc integration.
+    _, steps = _drive(PARAMS, [(1000, 1400)] * 2000)
+    x, y, yaw = 0.0, 0.0, 0.0
+    for step in steps:
+        yaw += step.d_theta_rad  # eq. 3.8
+        x += step.d_center_m * math.cos(yaw)  # eq. 3.9
+        y += step.d_center_m * math.sin(yaw)  # eq. 3.10
+    xa, ya, _ = _integrate(steps)
+    assert math.hypot(x - xa, y - ya) < 5e-3 * math.hypot(xa, ya) + 1e-3
+
+
+@pytest.mark.parametrize("bits", [16, 32])
+@pytest.mark.parametrize("direction", [1, -1])
+def test_counter_roll_over(bits: int, direction: int) -> None:
+    params = replace(PARAMS, counter_bits=bits)
+    start = (1 << bits) - 25 if direction > 0 else 25
+    odo, steps = _drive(params, [(10 * direction, 10 * direction)] * 6, start=(start, start))
+    assert [round(s.d_center_m / C_M) for s in steps] == [10 * direction] * 6
+    assert odo.stats["reset"] == 0
+
+
+def test_signed_counter_roll_over() -> None:
+    # A signed 16-bit counter goes from 32767 to -32768: still +1.
+    odo = EncoderOdometry(replace(PARAMS, counter_bits=16))
+    odo.update(EncoderReading(0.0, 32760, 32760))
+    step = odo.update(EncoderReading(0.02, -32766, -32766))
+    assert step is not None and round(step.d_center_m / C_M) == 10
+
+
+def test_counter_reset_is_detected_and_baseline_retaken() -> None:
+    odo = EncoderOdometry(PARAMS)
+    odo.update(EncoderReading(0.0, 5_000_000, 5_000_000))
+    assert odo.update(EncoderReading(0.02, 5_000_100, 5_000_100)) is not None
+    assert odo.update(EncoderReading(0.04, 3, 3)) is None  # controller rebooted
+    assert odo.stats["reset"] == 1 and odo.last_reason == "reset"
+    step = odo.update(EncoderReading(0.06, 103, 103))
+    assert step is not None and round(step.d_center_m / C_M) == 100
+
+
+def test_duplicates_out_of_order_and_invalid_are_counted_not_used() -> None:
+    odo = EncoderOdometry(PARAMS)
+    odo.update(EncoderReading(1.0, 0, 0))
+    assert odo.update(EncoderReading(1.0, 50, 50)) is None
+    assert odo.update(EncoderReading(0.5, 50, 50)) is None
+    assert odo.update(EncoderReading(math.nan, 50, 50)) is None
+    assert odo.update(EncoderReading(math.inf, 50, 50)) is None
+    assert odo.update(EncoderReading(1.1, 50.5, 50)) is None  # not a count
+    step = odo.update(EncoderReading(1.2, 100, 100))
+    assert step is not None
+    assert step.dt_s == pytest.approx(0.2)  # from the last accepted reading
+    assert round(step.d_center_m / C_M) == 100
+    stats = odo.stats
+    assert (stats["duplicate"], stats["out_of_order"], stats["invalid"]) == (1, 1, 3)
+    assert stats["accepted"] == 1
+
+
+def test_noise_model_grows_with_distance_and_is_psd() -> None:
+    short = step_from_wheels(PARAMS, 0.1, 0.12, 1.0, 0.1)
+    long = step_from_wheels(PARAMS, 1.0, 1.2, 1.0, 0.1)
+    for step in (short, long):
+        assert np.all(np.linalg.eigvalsh(step.covariance) >= -1e-18)
+    assert long.covariance[0, 0] == pytest.approx(10 * short.covariance[0, 0])
+    assert long.covariance[1, 1] > short.covariance[1, 1]
+    var_wheel = PARAMS.sigma_wheel_per_sqrt_m ** 2 + PARAMS.sigma_slip_per_sqrt_m ** 2
+    assert long.covariance[0, 0] == pytest.approx(0.25 * var_wheel * 2.2)
+
+
+def test_dead_reckoning_covariance_matches_monte_carlo() -> None:
+    rng = np.random.default_rng(7)
+    params = replace(PARAMS, sigma_turn_per_sqrt_rad=0.05)
+    n_steps, n_runs = 200, 4000
+    d_l, d_r = 0.02, 0.024  # a gentle left arc
+    var_wheel = params.sigma_wheel_per_sqrt_m ** 2 + params.sigma_slip_per_sqrt_m ** 2
+    nominal = step_from_wheels(params, d_l, d_r, 0.0, 0.02)
+    pose = PoseEstimate(0.0, 0.0, 0.0, 0.3, np.zeros((3, 3)))
+    for k in range(n_steps):
+        pose = integrate_pose_estimate(pose, replace(nominal, t_s=0.02 * (k + 1)))
+    # Vectorised truth: sample wheel and turn errors per step, integrate along the arc.
+    x = np.zeros(n_runs)
+    y = np.zeros(n_runs)
+    yaw = np.full(n_runs, 0.3)
+    for _ in range(n_steps):
+        el = d_l + rng.normal(0, math.sqrt(var_wheel * d_l), n_runs)
+        er = d_r + rng.normal(0, math.sqrt(var_wheel * d_r), n_runs)
+        du = 0.5 * (el + er)
+        dth = (er - el) / params.track_width_m + rng.normal(
+            0, params.sigma_turn_per_sqrt_rad * math.sqrt(abs(nominal.d_theta_rad)), n_runs)
+        half = 0.5 * dth
+        chord = du * np.sinc(half / math.pi)
+        x += chord * np.cos(yaw + half)
+        y += chord * np.sin(yaw + half)
+        yaw += dth
+    sample = np.cov(np.vstack([x, y, yaw]))
+    np.testing.assert_allclose(np.diag(sample), np.diag(pose.covariance), rtol=0.1)
+    # First order: the mean is off by the second-order heading-noise bias, a fraction of sigma.
+    sigma = np.sqrt(np.diag(pose.covariance))
+    assert abs(np.mean(x) - pose.x_m) < 0.25 * sigma[0]
+    assert abs(np.mean(y) - pose.y_m) < 0.25 * sigma[1]
+
+
+@pytest.mark.parametrize("field", ["wheel_diameter_m", "track_width_m", "counts_per_rev",
+                                   "gear_ratio"])
+@pytest.mark.parametrize("value", [0.0, -0.3, math.nan])
+def test_bad_params_raise_input_error_naming_the_field(field: str, value: float) -> None:
+    with pytest.raises(InputError, match=f"odometry.{field}"):
+        replace(PARAMS, **{field: value})
+
+
+@pytest.mark.parametrize("field", ["wheel_diameter_m", "track_width_m"])
+@pytest.mark.parametrize("value", [0, -1.5])
+def test_bad_config_raises_input_error_naming_file_and_field(tmp_path, field, value) -> None:
+    path = tmp_path / "nav.yaml"
+    path.write_text(f"nav:\n  odometry:\n    {field}: {value}\n", encoding="utf-8")
+    with pytest.raises(InputError, match=rf"nav.yaml: odometry\.{field}: .*greater than 0"):
+        load_nav(path)
+
+
+@pytest.mark.parametrize("data, where", [
+    ({"odometry": {"wheel_diameterr_m": 0.3}}, "odometry.wheel_diameterr_m"),
+    ({"source": "magic"}, "source"),
+    ({"ekf": {"gate": {"probability": 1.5}}}, "ekf.gate.probability"),
+    ({"ekf": {"sigma_compass_deg": float("nan")}}, "ekf.sigma_compass_deg"),
+    ({"ekf": {"gps": {"uere_by_quality_m": {1: -1.0}}}}, "ekf.gps.uere_by_quality_m"),
+])
+def test_bad_config_values(data, where) -> None:
+    with pytest.raises(InputError, match=rf"nav.yaml: {where}"):
+        nav_config_from(data, "nav.yaml")
+
+
+def test_shipped_config_loads_and_matches_the_defaults() -> None:
+    config = load_nav()
+    assert config == nav_config_from({})
+    assert config.odometry.params() == OdometryConfig().params()
+    assert config.odometry.params().metres_per_count == pytest.approx(C_M)
+
+
+def test_wrap_of_integrated_yaw() -> None:
+    _, steps = _drive(PARAMS, [(-3000, 3000)] * 100)
+    _, _, yaw = _integrate(steps)
+    assert -math.pi < yaw <= math.pi
+    assert yaw == pytest.approx(wrap_angle_rad(sum(s.d_theta_rad for s in steps)))
