@@ -271,13 +271,18 @@ def check_calibration(result: ChessboardCalibration, limits: CalibrationLimits) 
                                   f"[{limits.min_hfov_deg}, {limits.max_hfov_deg}]")
     # A radial polynomial fitted to too few or badly spread views can fold back on itself
     # inside the image: the distorted radius must grow with the true radius out to the
-    # corners, or the model maps two directions to one pixel.
+    # image corners, or the model maps two directions to one pixel (or none to a corner).
     k1, k2, _, _, k3 = cam.distortion
-    corner_r = math.hypot(max(cam.cx, cam.width - cam.cx) / cam.fx,
-                          max(cam.cy, cam.height - cam.cy) / cam.fy)
-    r = np.linspace(0.0, 1.2 * corner_r, 200)  # the undistorted radius reaches beyond
-    slope = 1.0 + 3.0 * k1 * r**2 + 5.0 * k2 * r**4 + 7.0 * k3 * r**6
-    if np.any(slope <= 0.0):
+    corners = np.array([[0.0, 0.0], [cam.width - 1.0, 0.0], [0.0, cam.height - 1.0],
+                        [cam.width - 1.0, cam.height - 1.0]])
+    with np.errstate(all="ignore"):
+        xy = cam.normalized_from_pixels(corners)
+        back = cam.pixels_from_normalized(xy)
+        folded = not np.all(np.isfinite(back)) or np.max(np.abs(back - corners)) > 0.5
+    if not folded:
+        r = np.linspace(0.0, float(np.max(np.linalg.norm(xy, axis=1))), 200)
+        folded = bool(np.any(1.0 + 3.0 * k1 * r**2 + 5.0 * k2 * r**4 + 7.0 * k3 * r**6 <= 0.0))
+    if folded:
         raise CalibrationRejected(
             f"radial distortion (k1 {k1:.3g}, k2 {k2:.3g}, k3 {k3:.3g}) folds back inside the "
             "image: spread the board over the whole field of view, or use more images")

@@ -250,7 +250,8 @@ def _result_with(camera: CameraModel) -> ChessboardCalibration:
     ({"cx": 500.0}, "principal point cx"),
     ({"cy": 10.0}, "principal point cy"),
     ({"fx": 50.0, "fy": 50.0}, "field of view"),
-    ({"distortion": (-1.2, 0.0, 0.0, 0.0, 0.0)}, "folds back"),
+    ({"distortion": (-1.2, 0.0, 0.0, 0.0, 0.0)}, "folds back"),    # no pixel reaches corners
+    ({"distortion": (0.0, 0.0, 0.0, 0.0, -3.0)}, "folds back"),    # k3 turns it round
 ])
 def test_check_calibration_refuses_implausible_parameters(changes: dict, message: str) -> None:
     base = {"fx": 700.0, "fy": 700.0, "cx": 320.0, "cy": 240.0, "width": 640, "height": 480}
@@ -449,6 +450,20 @@ def test_dlt_fix_skew_keeps_skew_zero_and_projects_like_the_dlt_parameters() -> 
     big_l = np.append(lin.dlt_parameters, 1.0).reshape(3, 4)
     h = np.column_stack((world, np.ones(len(world)))) @ big_l.T
     np.testing.assert_allclose(h[:, :2] / h[:, 2:3], pixels, atol=1e-6)
+
+
+def test_dlt_and_pnp_work_on_utm_sized_coordinates() -> None:
+    """Surveyed markers in UTM (easting ~5e5, northing ~5e6): the same answer, shifted."""
+    cam, _, world, pixels = _random_camera_and_points(3, 15)
+    noisy = pixels + np.random.default_rng(0).normal(0.0, 0.3, pixels.shape)
+    offset = np.array([512345.0, 5412345.0, 230.0])
+    for solve in (lambda w: calibrate_dlt(w, noisy),
+                  lambda w: pose_from_control_points(cam, w, noisy)):
+        local, utm = solve(world), solve(world + offset)
+        np.testing.assert_allclose(utm.pose.center_enu_m - offset, local.pose.center_enu_m,
+                                   atol=1e-6)
+        np.testing.assert_allclose(utm.pose.r_world_camera, local.pose.r_world_camera, atol=1e-9)
+        assert utm.sigmas["center_x"] == pytest.approx(local.sigmas["center_x"], rel=1e-3)
 
 
 def test_dlt_refuses_coplanar_points() -> None:
