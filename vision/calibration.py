@@ -9,11 +9,13 @@ the file reading):
   (OpenCV's Zhang calibration), checked against quality limits so that a poor
   calibration is refused instead of silently used. `find_chessboard_corners` finds the
   corners in one image; `render_chessboard` draws a synthetic board for tests.
-- `calibrate_dlt`: the direct linear transform of seeds 000 (eqs. 1-5) and 001 (eq. 7 and
-  2.3) from >= 6 non-coplanar control points: the 11 parameters by linear least squares
-  on normalised data, then Gauss-Newton on the reprojection error with the six rotation
-  constraints and an SVD orthogonalisation of R. `mount_from_camera_pose` turns the pose
-  it finds, with the robot's pose at the time, into the camera's mount on the robot.
+- `calibrate_dlt`: the direct linear transform of seeds 000 (eqs. 1-5) and 001 (eq. 7,
+  section 2.3) from >= 6 non-coplanar control points: the 11 parameters by linear least
+  squares on normalised data, then Gauss-Newton on the reprojection error with the six
+  rotation constraints and an SVD orthogonalisation of R, with a first-order covariance.
+  `pose_from_control_points` solves the pose alone when the intrinsics are known (PnP).
+  `mount_from_camera_pose` turns either pose, with the robot's pose at the time, into the
+  camera's mount on the robot; `mount_covariance` propagates both poses' uncertainty.
 """
 
 from __future__ import annotations
