@@ -182,6 +182,29 @@ def test_refined_estimate_has_the_cramer_rao_covariance():
     assert float(np.mean(np.einsum("ki,ij,kj->k", linear, np.linalg.inv(cov), linear))) > 6.0
 
 
+@settings(max_examples=30, deadline=None)
+@given(scene=scenes(n_views=st.integers(2, 5), distortion=True, mount=True),
+       seed=st.integers(0, 2**31 - 1))
+def test_noisy_solution_is_equivariant_and_order_free(scene, seed):
+    """Moving the whole world rigidly moves the answer with it, and the order of the
+    views does not matter (with noisy pixels, so the answer is a true least squares)."""
+    cameras, poses, target = scene
+    rng = np.random.default_rng(seed)
+    noisy = pixels_of(target, cameras, poses) + rng.normal(0.0, 1.0, (len(poses), 2))
+    base = triangulate_views(cameras, poses, noisy, min_angle_deg=0.5)
+    rot, shift = random_rotation(rng), rng.uniform(-1e3, 1e3, 3)
+    moved = [CameraPose(center_enu_m=rot @ p.center_enu_m + shift,
+                        r_world_camera=rot @ p.r_world_camera) for p in poses]
+    result = triangulate_views(cameras, moved, noisy, min_angle_deg=0.5)
+    np.testing.assert_allclose(result.point_enu_m, rot @ base.point_enu_m + shift, atol=1e-6)
+    np.testing.assert_allclose(result.ranges_m, base.ranges_m, rtol=1e-9)
+    order = rng.permutation(len(poses))
+    shuffled = triangulate_views([cameras[i] for i in order], [poses[i] for i in order],
+                                 noisy[order], min_angle_deg=0.5)
+    np.testing.assert_allclose(shuffled.point_enu_m, base.point_enu_m, atol=1e-9)
+    np.testing.assert_allclose(shuffled.residuals_px, base.residuals_px[order], atol=1e-7)
+
+
 @settings(max_examples=40, deadline=None)
 @given(scene=scenes(n_views=st.integers(2, 5), distortion=True, mount=True),
        seed=st.integers(0, 2**31 - 1))
