@@ -14,9 +14,11 @@ any order, optionally a `name` column; lines starting with '#' are comments. JSO
 ``{"points": [{"x": .., "y": .., "z": .., "u": .., "v": .., "name": ".."}, ...],
 "robot_pose": {"easting_m": .., "northing_m": .., "heading_deg": ..},
 "origin_en": [E0, N0], "reference_up_m": 0.0}`` (only "points" is required; a bare list
-of points is accepted too). World coordinates are local ENU (x East, y North, z Up) about
-origin_en, with z = 0 at the robot's reference point (its GPS antenna) unless
-reference_up_m says otherwise; the robot pose may also come from --robot-* options.
+of points is accepted too). World coordinates are ENU metres (x East, y North, z Up):
+either UTM easting/northing like the robot pose, or local about origin_en (the UTM
+easting/northing of the local frame's origin). z is 0 at the robot's reference point (the
+level camera_pose puts its GPS antenna at) unless reference_up_m gives that point's z
+(e.g. its ground height above sea level). The robot pose may also come from --robot-*.
 """
 
 from __future__ import annotations

@@ -234,6 +234,42 @@ def test_dlt_json_with_robot_pose_gives_mount(tmp_path: Path,
     assert mount.pitch_deg == pytest.approx(m["pitch_deg"])
 
 
+def test_dlt_json_bare_list_utm_markers_and_local_origin(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Markers surveyed in UTM with heights above sea level (reference_up_m = the robot's
+    ground height), or in a local frame about origin_en with the robot pose in UTM: the
+    same mount either way."""
+    world, pixels = _markers()
+    origin, up0 = (500000.0, 4100000.0), 87.5
+
+    def as_points(w: np.ndarray) -> list[dict]:
+        return [dict(zip("xyzuv", [*xyz, *uv], strict=True))
+                for xyz, uv in zip(w.tolist(), pixels.tolist(), strict=True)]
+
+    robot_utm = {**ROBOT, "easting_m": ROBOT["easting_m"] + origin[0],
+                 "northing_m": ROBOT["northing_m"] + origin[1]}
+    utm_world = world + [origin[0], origin[1], up0]
+    bare = tmp_path / "bare.json"
+    bare.write_text(json.dumps(as_points(utm_world)))
+    code, out, err = run_cli(["calibrate", "dlt", str(bare), "--json"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["camera_center_m"][1] > 4e6 and json.loads(out)["mount"] is None
+    utm = tmp_path / "utm.json"
+    utm.write_text(json.dumps({"points": as_points(utm_world), "robot_pose": robot_utm,
+                               "reference_up_m": up0}))
+    local = tmp_path / "local.json"
+    local.write_text(json.dumps({"points": as_points(world), "robot_pose": robot_utm,
+                                 "origin_en": list(origin)}))
+    mounts = []
+    for src in (utm, local):
+        code, out, err = run_cli(["calibrate", "dlt", str(src), "--json", "--fix-skew"], capsys)
+        assert code == 0, err
+        mounts.append(json.loads(out)["mount"])
+    for name in ("forward_m", "left_m", "up_m", "yaw_deg", "pitch_deg", "roll_deg"):
+        assert mounts[0][name] == pytest.approx(mounts[1][name], abs=1e-5), name
+        assert abs(mounts[0][name] - getattr(MOUNT, name)) < (0.1 if name[-1] == "m" else 1.0)
+
+
 def test_dlt_csv_and_robot_pose_options(tmp_path: Path,
                                         capsys: pytest.CaptureFixture[str]) -> None:
     world, pixels = _markers()
