@@ -6,13 +6,16 @@ chessboard  IMAGE... --pattern 9x6 --square-m 0.025 [--out camera.yaml] [--json]
 focal       --size-m 1.0 --distance-m 20 (--size-px 48.1 48.3 ... | IMAGE...) [--json]
             Focal length from an object of known size at a known distance (thesis eq. 5.1).
 dlt         POINTS.json|POINTS.csv [--json] [--out mount.yaml]
-            Intrinsics and pose from >= 6 non-coplanar control points (seeds 000, 001); with
-            the robot's pose, the camera mount (the `mount:` YAML load_mount reads).
+            Intrinsics and pose from >= 6 non-coplanar control points (seeds 000, 001), or
+            the pose alone with --camera CAMERA.yaml --known-intrinsics (PnP, >= 4 points);
+            with the robot's pose, the camera mount and its 1-sigma (the `mount:` YAML that
+            load_mount reads).
 
 DLT input. CSV: a header naming the columns x, y, z (world, metres) and u, v (pixels), in
 any order, optionally a `name` column; lines starting with '#' are comments. JSON:
 ``{"points": [{"x": .., "y": .., "z": .., "u": .., "v": .., "name": ".."}, ...],
-"robot_pose": {"easting_m": .., "northing_m": .., "heading_deg": ..},
+"robot_pose": {"easting_m": .., "northing_m": .., "heading_deg": .., "sigma_position_m": ..,
+"sigma_heading_deg": ..},
 "origin_en": [E0, N0], "reference_up_m": 0.0}`` (only "points" is required; a bare list
 of points is accepted too). World coordinates are ENU metres (x East, y North, z Up):
 either UTM easting/northing like the robot pose, or local about origin_en (the UTM
