@@ -9,7 +9,7 @@ control:
   turn_in_place_deg: 60.0       # heading error above which the robot turns on the spot
   resume_drive_deg: 20.0        # ... and drives again below this (hysteresis)
   min_turn_effort: 0.08
-  max_differential: 0.8
+  max_differential: 0.5           # caps the turn rate (about 95 deg/s on the sim robot)
   finish_line: true             # crossing the line through the waypoint also arrives
   finish_line_half_width_m: 5.0
   max_pose_age_s: 0.5           # stop when the pose is older than this

@@ -49,7 +49,10 @@ class ControllerConfig:
     turn_in_place_deg: float = Field(60.0, gt=0.0, le=180.0)  # |error| above: drive 0
     resume_drive_deg: float = Field(20.0, gt=0.0, le=180.0)   # ... until |error| below this
     min_turn_effort: float = Field(0.08, ge=0.0, le=1.0)  # overcome friction turning in place
-    max_differential: float = Field(0.8, gt=0.0, le=1.0)
+    # 0.5 turns in place at up to 2 x 0.5 x v_max / track (95 deg/s on the default sim
+    # robot): faster skid turns scrub on grass and whip a camera mast, and outrun the EKF's
+    # turn-rate model (the compass then gets gated at every corner).
+    max_differential: float = Field(0.5, gt=0.0, le=1.0)
     finish_line: bool = True  # also arrive on crossing the line through the waypoint
     finish_line_half_width_m: float | None = Field(5.0, gt=0.0)  # None: any lateral offset
     max_pose_age_s: float = Field(0.5, gt=0.0)       # older pose -> stop
