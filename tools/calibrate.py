@@ -331,7 +331,7 @@ class DltInput:
 def read_control_points(path: Path) -> DltInput:
     """Parse a DLT input file (format in this module's docstring)."""
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # spreadsheets often write a BOM
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(f"{path}: cannot read: {getattr(err, 'strerror', None) or err}") \
             from None

@@ -275,6 +275,7 @@ def test_dlt_csv_and_robot_pose_options(tmp_path: Path,
     world, pixels = _markers()
     src = tmp_path / "markers.csv"
     _write_csv(src, world, pixels)
+    src.write_bytes(b"\xef\xbb\xbf" + src.read_bytes())  # a spreadsheet's byte-order mark
     code, out, err = run_cli(["calibrate", "dlt", str(src), "--json"], capsys)
     assert code == 0, err
     res = json.loads(out)
