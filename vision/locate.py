@@ -119,7 +119,7 @@ class UncertaintyOptions:
     samples: Annotated[int, pydantic.Strict(), pydantic.Field(ge=200, le=200_000)] = 2000
     seed: Annotated[int, pydantic.Strict(), pydantic.Field(ge=0)] = 0
     nonlinearity_threshold: Annotated[float, pydantic.Field(gt=0.0)] = 0.1
-    step_scale: Annotated[float, pydantic.Field(gt=0.0, le=1.0)] = 0.1
+    step_scale: Annotated[float, pydantic.Field(gt=0.0, le=1.0)] = 0.01
 
 
 @checked_dataclass(config=STRICT_CONFIG, frozen=True)

@@ -130,7 +130,7 @@ def test_refined_jacobian_equals_retriangulating(scene, focal: bool, seed: int) 
     from vision.triangulate import triangulate_views
 
     tri = triangulate_views(cams, poses, pixels)
-    jac = sc.refined_jacobian(tri.point_enu_m, 0.1 * sc.sigmas)
+    jac = sc.refined_jacobian(tri.point_enu_m, 0.01 * sc.sigmas)
     ref = unc.linear_covariance(sc.outputs_refined, sc.nominal, sc.sigmas, step_scale=0.05)
     scale = np.abs(ref.jacobian).max(axis=1, keepdims=True)
     np.testing.assert_allclose(jac / scale, ref.jacobian / scale, atol=2e-3)
