@@ -10,13 +10,16 @@ covariance of the target in ENU and to the sigma of each range.
 
 Uncertainty (`uncertainty.method`):
 
-- ``linear``: first order, J Sigma J^T with J by central finite differences of the full
-  (refined) triangulation, steps scaled to each input's sigma (eqs. 6.1-6.5).
-- ``sigma_points``: the unscented transform.
-- ``monte_carlo``: seeded sampling, reported as the Gaussian-equivalent covariance whose
-  95 % ellipsoid holds 95 % of the propagated samples (vision.uncertainty.
-  calibrated_covariance); the horizontal ellipse and each range sigma are calibrated the
-  same way in their own dimensions.
+- ``linear``: first order, J Sigma J^T with J the Jacobian of the full (refined)
+  triangulation, by central finite differences with steps scaled to each input's sigma
+  (eqs. 6.1-6.5; `Scene.refined_jacobian`).
+- ``sigma_points``: the unscented transform (through the vectorised linear
+  triangulation, vision.triangulate.triangulate_points_batch).
+- ``monte_carlo``: seeded sampling (`uncertainty.samples`, `uncertainty.seed`; also
+  through the linear triangulation, which is within noise of the refined one), reported
+  as the Gaussian-equivalent covariance whose 95 % ellipsoid holds 95 % of the
+  propagated samples (vision.uncertainty.calibrated_covariance); the horizontal ellipse
+  and each range sigma are calibrated the same way in their own dimensions.
 - ``auto`` (default): linear, unless the problem is too nonlinear for it. A first-order
   covariance understates the error badly when the triangulation angle is small compared
   with the angular noise (independent compass noise of 1 deg with a 2 m baseline at 20 m:
@@ -52,6 +55,7 @@ from numpy.typing import NDArray
 from pydantic.dataclasses import dataclass as checked_dataclass
 
 from config.errors import DegenerateGeometryError, InputError
+from config.loader import format_validation_error
 from nav.frames import heading_deg_to_yaw_rad, rotation_world_body, rotation_world_camera
 from nav.geodesy import UtmZone, true_to_grid_heading_deg, utm_to_latlon
 from vision import uncertainty as unc
@@ -144,8 +148,6 @@ def parse_problem(data: Any, source: str = "problem") -> LocateProblem:
 
     Uses one cached TypeAdapter (building one per problem would dominate a batch).
     """
-    from config.loader import format_validation_error
-
     try:
         problem = _PROBLEM_ADAPTER.validate_python(data)
     except pydantic.ValidationError as err:
