@@ -185,6 +185,18 @@ class SimConfig(_Model):
     compass: CompassConfig = CompassConfig()
     terrain: TerrainConfig = TerrainConfig()
 
+    @pydantic.model_validator(mode="after")
+    def _sensors_within_step(self) -> SimConfig:
+        # Sensors fire on the integration grid: one faster than it would silently slow down.
+        limit_hz = 1.0 / self.integration_dt_s
+        for name, rate in (("encoders.rate_hz", self.encoders.rate_hz),
+                           ("gps.rate_hz", self.gps.rate_hz),
+                           ("compass.rate_hz", self.compass.rate_hz)):
+            if rate > limit_hz + 1e-9:
+                raise ValueError(f"{name} ({rate:g} Hz) is faster than 1 / integration_dt_s "
+                                 f"({limit_hz:g} Hz): lower it or the integration step")
+        return self
+
     def with_changes(self, **sections: Any) -> SimConfig:
         """A copy with some fields replaced, validated again (e.g. terrain={"slip": "high"})."""
         data = self.model_dump()

@@ -246,9 +246,11 @@ class SimulatedRobot:
             self._wheel_m[i] += self._rim[i] * h
         v = 0.5 * (self._ground[0] + self._ground[1])                         # eq. 3.1
         w = (self._ground[1] - self._ground[0]) / (g.track_width_m * sp.track_scale)  # 3.2
-        yaw_mid = self._yaw + 0.5 * w * h
-        self._x += v * h * math.cos(yaw_mid)
-        self._y += v * h * math.sin(yaw_mid)
+        half = 0.5 * w * h
+        # Exact for a step of constant wheel speeds: the chord of the arc at mid-heading.
+        chord = v * h * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
+        self._x += chord * math.cos(self._yaw + half)
+        self._y += chord * math.sin(self._yaw + half)
         self._yaw = float(wrap_angle_rad(self._yaw + w * h))
         self._path_m += abs(v) * h
         self._t += h

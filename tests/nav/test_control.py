@@ -170,6 +170,31 @@ def test_crossing_the_finish_line_counts_as_arrival():
     assert outs[-1].waypoint_index == 1
 
 
+@settings(max_examples=100, deadline=None)
+@given(st.floats(0.0, 360.0), st.floats(3.0, 50.0), st.floats(-4.9, 4.9),
+       st.floats(0.05, 0.5))
+def test_finish_line_fires_once_whatever_the_leg(bearing, length, lateral, step_m):
+    """Driving parallel to any leg, offset sideways, arrival happens exactly once, at the
+    first pose past the line through the waypoint."""
+    ux, uy = math.sin(math.radians(bearing)), math.cos(math.radians(bearing))
+    wp = (length * ux, length * uy)
+    cfg = ControllerConfig(arrival_radius_m=0.01, max_pose_age_s=1e9)
+    ctrl = WaypointController(cfg, [wp], start_en=(0.0, 0.0))
+    offset = (lateral * uy, -lateral * ux)  # perpendicular to the leg
+    arrivals = []
+    for k in range(int((length + 2.0) / step_m)):
+        along = k * step_m
+        x, y = along * ux + offset[0], along * uy + offset[1]
+        out = ctrl.update(_pose(x, y, bearing, float(k)), float(k))
+        if out.arrival is not None:
+            arrivals.append((along, out.arrival))
+    assert len(arrivals) == 1
+    along, arrival = arrivals[0]
+    if abs(lateral) > cfg.arrival_radius_m:
+        assert arrival.reason == "finish_line"
+        assert length - 1e-6 <= along < length + step_m + 1e-6
+
+
 def test_without_finish_line_or_too_far_aside_the_robot_turns_back():
     for cfg, x_m in ((ControllerConfig(finish_line=False), 2.0),
                      (ControllerConfig(finish_line_half_width_m=3.0), 4.0)):

@@ -162,6 +162,10 @@ def test_motor_lag_is_first_order_and_speed_is_limited():
     assert sim.truth.left_ground_mps <= v_max
 
 
+# Stationary long runs: a coarse integration step is exact when nothing moves.
+_COARSE = {"integration_dt_s": 0.05, "encoders": {"rate_hz": 10.0}}
+
+
 def _gps_errors(sim: SimulatedRobot) -> np.ndarray:
     fixes = sim.read_gps()
     local = np.array([sim.local_from_latlon(f.lat_deg, f.lon_deg) for f in fixes])
@@ -169,7 +173,7 @@ def _gps_errors(sim: SimulatedRobot) -> np.ndarray:
 
 
 def test_gps_noise_statistics_match_configured_sigmas():
-    cfg = _still(integration_dt_s=0.1, gps={"bias_tau_s": 5.0})
+    cfg = _still(**_COARSE, gps={"bias_tau_s": 5.0})
     sim = SimulatedRobot(cfg, seed=11)
     sim.run_for(3000.0, dt_s=0.5)
     err = _gps_errors(sim)
@@ -184,7 +188,7 @@ def test_gps_noise_statistics_match_configured_sigmas():
 
 
 def test_gps_white_noise_only_is_uncorrelated_and_reported():
-    cfg = _still(integration_dt_s=0.1, gps={"bias_variance_fraction": 0.0})
+    cfg = _still(**_COARSE, gps={"bias_variance_fraction": 0.0})
     sim = SimulatedRobot(cfg, seed=2)
     sim.run_for(1000.0, dt_s=0.5)
     fixes = sim.read_gps()
@@ -197,7 +201,7 @@ def test_gps_white_noise_only_is_uncorrelated_and_reported():
 
 
 def test_single_point_preset_is_1_8_m():
-    cfg = _still(integration_dt_s=0.1, gps={"preset": "single_point", "bias_tau_s": 5.0})
+    cfg = _still(**_COARSE, gps={"preset": "single_point", "bias_tau_s": 5.0})
     assert cfg.gps.sigma_e_m == 1.8 and cfg.gps.quality == 1
     sim = SimulatedRobot(cfg, seed=5)
     sim.run_for(2000.0, dt_s=0.5)
@@ -305,3 +309,8 @@ def test_constant_efforts_follow_the_closed_form_arc(left, right, heading_deg):
     assert truth.x_m == pytest.approx(x, abs=1e-6)
     assert truth.y_m == pytest.approx(y, abs=1e-6)
     assert abs(math.remainder(truth.yaw_rad - (yaw0 + w * duration), 2 * math.pi)) < 1e-9
+
+
+def test_sensor_faster_than_the_integration_step_is_rejected():
+    with pytest.raises(InputError, match=r"encoders\.rate_hz"):
+        sim_config_from_dict({"integration_dt_s": 0.05, "encoders": {"rate_hz": 50.0}})
