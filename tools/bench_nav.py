@@ -50,6 +50,7 @@ from nav.ekf import NavFilter
 from nav.frames import wrap_angle_rad
 from nav.geodesy import LocalEnuFrame
 from nav.odometry import EncoderOdometry
+from nav.samples import WheelCommand
 from nav.sources import make_source
 from robot.sim import SimulatedRobot
 from tools.benchio import format_table, write_report
@@ -331,6 +332,24 @@ def ekf_cost(n_steps: int, seed: int = 0) -> dict:
     }
 
 
+def sim_cost(sim_seconds: float, seed: int = 0) -> dict:
+    """How much faster than real time the simulator runs (50 Hz steps, all sensors)."""
+    sim = SimulatedRobot(SimConfig().with_changes(terrain={"slip": "high"}), seed=seed)
+    sim.command(WheelCommand(0.6, 0.4))
+    per_step = []
+    clock = time.perf_counter_ns
+    while sim.now_s() < sim_seconds:
+        t0 = clock()
+        sim.step(CONTROL_DT_S)
+        sim.read_encoders()
+        sim.read_compass()
+        sim.read_gps()
+        per_step.append(clock() - t0)
+    step_us = statistics.median(per_step) / 1e3
+    return {"sim_step_us": step_us,
+            "sim_realtime_factor": CONTROL_DT_S * 1e6 / step_us}
+
+
 COLUMNS = ("route", "source", "slip", "finished", "waypoints_reached", "arrival_error_m",
            "arrival_error_max_m", "cross_track_rms_m", "final_error_m", "nav_error_rms_m",
            "heading_overshoot_deg", "true_heading_overshoot_deg", "time_to_finish_s",
@@ -362,6 +381,7 @@ def run_bench(quick: bool = False, seed: int = 1, nees_runs: int | None = None) 
                 for k in range(max(2, n_mc // 2))]
     payload: dict = {"rows": rows, "manoeuvre_rows": manoeuvres}
     payload.update(ekf_cost(300 if quick else 3000, seed))
+    payload.update(sim_cost(10.0 if quick else 120.0, seed))
     payload.update(nees(mc))
     payload["nees_setup"] = ("EKF closed loop on the 6 m square, slip low, seeds 1000..; "
                              "NEES at each GPS epoch after 2 s, averaged over runs")
@@ -417,6 +437,8 @@ def render(payload: dict) -> str:
                                      "ekf_cpu_fraction_50hz",
                                      "ekf_cpu_fraction_50hz_compass_50hz")}]
     text += "\n" + format_table(cost, title="EKF cost (median microseconds; CPU share at 50 Hz)")
+    text += "\n" + format_table([{k: payload[k] for k in ("sim_step_us", "sim_realtime_factor")}],
+                                title="Simulator cost (median of 20 ms steps, sensors drained)")
     consistency = [{
         "sensors": name, "runs": n["nees_runs"], "epochs": n["nees_epochs"],
         "nees_position_mean": n["nees_position_mean"],

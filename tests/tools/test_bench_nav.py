@@ -30,7 +30,7 @@ def test_quick_json_has_the_required_keys(quick_payload):
     payload, _ = quick_payload
     for key in ("rows", "ekf_predict_us", "ekf_update_us", "nees_position_mean",
                 "nees_heading_mean", "nees_position_band95", "nees_heading_band95",
-                "ekf_cpu_fraction_50hz"):
+                "ekf_cpu_fraction_50hz", "sim_step_us", "sim_realtime_factor"):
         assert key in payload
     rows = payload["rows"]
     assert {r["source"] for r in rows} == {"encoders", "gps_compass", "ekf"}
