@@ -122,6 +122,16 @@ def fixed_gain_update(x: NDArray[np.float64], p: NDArray[np.float64], residual: 
     return x_new, 0.5 * (p_new + p_new.T)
 
 
+def _expected_abs(mean: float, var: float) -> float:
+    """E|d| for d ~ N(mean, var) (the folded normal mean)."""
+    if var <= 0.0:
+        return abs(mean)
+    sigma = math.sqrt(var)
+    u = mean / sigma
+    return (sigma * math.sqrt(2.0 / math.pi) * math.exp(-0.5 * u * u)
+            + mean * math.erf(u / math.sqrt(2.0)))
+
+
 def _wrapped_residual_first(z: NDArray, hx: NDArray) -> NDArray:
     y = np.subtract(z, hx)
     y[0] = wrap_angle_rad(float(y[0]))
@@ -431,8 +441,10 @@ class NavFilter:
             h[0, DUD], h[0, DUDD] = 1.0, -0.5 * dt
             z0, hx0, scale0 = step.d_center_m / dt, x[DUD] - 0.5 * dt * x[DUDD], 1.0 / dt
         h[1, THD], h[1, THDD] = 1.0, -0.5 * dt
+        turn_rate = x[THD] - 0.5 * dt * x[THDD]
         z = np.array([z0, step.d_theta_rad / dt])
-        hx = np.array([hx0, x[THD] - 0.5 * dt * x[THDD]])
+        hx = np.array([hx0, turn_rate])
+        cov = self._odometry_noise(step, aligned)
         scale = np.diag([scale0, 1.0 / dt])
         # Floor: a stationary step still has +-1 count of quantisation.
         r = scale @ cov @ scale + np.diag([1e-10 * scale0 ** 2, 1e-10 / dt ** 2])
@@ -440,6 +452,33 @@ class NavFilter:
         self._kalman_update(z, hx, h, r, np.subtract)
         self._restart_du(t)
         return self._accept("odometry", t, distance, self._gate_d[2], "not_gated")
+
+    def _odometry_noise(self, step: OdometryStep, aligned: bool) -> NDArray[np.float64]:
+        """The step's noise model evaluated at the expected |travel| under the prior.
+
+        The model's variance grows with |distance|; evaluated at the noisy measured
+        distance it would give long-looking steps less weight and bias the speed low, and
+        evaluated at the predicted mean it would vanish when the filter thinks it is
+        standing still. E|d| under the prior N(mu, sigma^2) does neither.
+        """
+        if step.params is None:
+            return np.asarray(step.covariance, dtype=float)
+        dt = step.dt_s
+        half_track = 0.5 * step.params.track_width_m
+        turn = np.zeros(DIM_X)  # heading change over the step, from the mean turn rate
+        turn[THD], turn[THDD] = dt, -0.5 * dt * dt
+        centre = np.zeros(DIM_X)
+        if aligned:
+            centre[DU] = 1.0
+        else:
+            centre[DUD], centre[DUDD] = dt, -0.5 * dt * dt
+        rows = np.vstack([centre - half_track * turn, centre + half_track * turn, turn])
+        x, p = self._kf.x, self._kf.P
+        mean = rows @ x
+        var = np.einsum("ij,jk,ik->i", rows, p, rows)
+        expected = [_expected_abs(m, v) for m, v in zip(mean.tolist(), var.tolist(),
+                                                       strict=True)]
+        return step.covariance_at(*expected)
 
     def _restart_du(self, t_s: float) -> None:
         """du counts from this step on: zero it and its correlations (exact re-definition)."""

@@ -80,25 +80,44 @@ class OdometryStep:
     d_center_m: float  # eq. 3.6
     d_theta_rad: float  # eq. 3.7, positive counter-clockwise (a left turn)
     covariance: NDArray[np.float64] = field(default_factory=lambda: np.zeros((2, 2)))
+    # The noise model the covariance came from, so a filter can re-evaluate it at its own
+    # predicted motion (weights that depend on the noisy measurement bias the estimate).
+    params: OdometryParams | None = field(default=None, compare=False, repr=False)
+
+    def covariance_at(self, abs_left_m: float, abs_right_m: float,
+                      abs_turn_rad: float) -> NDArray[np.float64]:
+        """The noise model's covariance for other (absolute) travels; this step's own
+        covariance when it carries no model."""
+        if self.params is None:
+            return np.asarray(self.covariance, dtype=float)
+        return noise_covariance(self.params, abs_left_m, abs_right_m, abs_turn_rad)
+
+
+def noise_covariance(params: OdometryParams, abs_left_m: float, abs_right_m: float,
+                     abs_turn_rad: float) -> NDArray[np.float64]:
+    """The noise model: 2x2 covariance over (d_center, d_theta) for wheel travels |dU_L,R|
+    and a heading change |dtheta| (the module docstring gives the terms)."""
+    track = params.track_width_m
+    var_wheel = params.sigma_wheel_per_sqrt_m ** 2 + params.sigma_slip_per_sqrt_m ** 2
+    var_l = var_wheel * abs_left_m
+    var_r = var_wheel * abs_right_m
+    # J diag(var_l, var_r) J^T with J = d(d_center, d_theta)/d(d_left, d_right).
+    return np.array([
+        [0.25 * (var_l + var_r), 0.5 * (var_r - var_l) / track],
+        [0.5 * (var_r - var_l) / track, (var_l + var_r) / track ** 2
+         + params.sigma_turn_per_sqrt_rad ** 2 * abs_turn_rad],
+    ])
 
 
 def step_from_wheels(params: OdometryParams, d_left_m: float, d_right_m: float, t_s: float,
                      dt_s: float) -> OdometryStep:
     """Eqs. 3.6-3.7 and the noise model for given wheel distances."""
-    track = params.track_width_m
-    var_wheel = params.sigma_wheel_per_sqrt_m ** 2 + params.sigma_slip_per_sqrt_m ** 2
-    var_l = var_wheel * abs(d_left_m)
-    var_r = var_wheel * abs(d_right_m)
     d_center = 0.5 * (d_right_m + d_left_m)
-    d_theta = (d_right_m - d_left_m) / track
-    # J diag(var_l, var_r) J^T with J = d(d_center, d_theta)/d(d_left, d_right).
-    cov = np.array([
-        [0.25 * (var_l + var_r), 0.5 * (var_r - var_l) / track],
-        [0.5 * (var_r - var_l) / track, (var_l + var_r) / track ** 2
-         + params.sigma_turn_per_sqrt_rad ** 2 * abs(d_theta)],
-    ])
+    d_theta = (d_right_m - d_left_m) / params.track_width_m
+    cov = noise_covariance(params, abs(d_left_m), abs(d_right_m), abs(d_theta))
     return OdometryStep(t_s=t_s, dt_s=dt_s, d_left_m=d_left_m, d_right_m=d_right_m,
-                        d_center_m=d_center, d_theta_rad=d_theta, covariance=cov)
+                        d_center_m=d_center, d_theta_rad=d_theta, covariance=cov,
+                        params=params)
 
 
 def _is_count(value: object) -> bool:
