@@ -495,25 +495,25 @@ def locate(problem: LocateProblem) -> LocateResult:
     method = opts.method
     nonlinearity: float | None = None
 
-    def linear(f: unc.BatchFunction) -> unc.LinearPropagation:
-        try:
-            return unc.linear_covariance(f, scene.nominal, cov_x, step_scale=opts.step_scale)
-        except ValueError:
-            raise DegenerateGeometryError(
-                "locate: the triangulation fails within a fraction of a sigma of the "
-                "measured inputs; the geometry is too close to degenerate") from None
-
     if not np.any(scene.sigmas > 0.0):
         cov_out = np.zeros((3 + n, 3 + n))
         method, nonlinearity = "linear", 0.0
     elif method in ("auto", "linear"):
         steps = opts.step_scale * scene.sigmas
         jac = scene.refined_jacobian(np.asarray(tri.point_enu_m, dtype=float), steps)
+        if not np.all(np.isfinite(jac)):
+            raise DegenerateGeometryError(
+                "locate: the triangulation has no derivative at the measured inputs; the "
+                "geometry is too close to degenerate")
         cov_out = jac @ cov_x @ jac.T
         if method == "auto":
-            lin_fast = linear(scene.outputs_linear)
             ut = unc.unscented(scene.outputs_linear, scene.nominal, cov_x)
-            nonlinearity = _nonlinearity(lin_fast.covariance, ut, lin_fast.value)
+            try:
+                lin_fast = unc.linear_covariance(scene.outputs_linear, scene.nominal, cov_x,
+                                                 step_scale=opts.step_scale)
+                nonlinearity = _nonlinearity(lin_fast.covariance, ut, lin_fast.value)
+            except ValueError:     # the linear triangulation fails near the inputs
+                nonlinearity = math.inf
             method = "monte_carlo" if nonlinearity > opts.nonlinearity_threshold else "linear"
     elif method == "sigma_points":
         ut = unc.unscented(scene.outputs_linear, scene.nominal, cov_x)
