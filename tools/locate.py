@@ -26,7 +26,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from config.errors import AvlocError, InputError
+from config.errors import AvlocError, DegenerateGeometryError, InputError
 from config.sensor_config import load_sensors
 from vision.locate import LocateResult, locate_data
 
@@ -100,7 +100,10 @@ def run(args: argparse.Namespace) -> int:
     data, source = read_problems(args.file)
     defaults = load_sensors(args.sensors).locate_sigma()
     if isinstance(data, dict):
-        result = locate_data(with_default_sigma(data, defaults), source)
+        try:
+            result = locate_data(with_default_sigma(data, defaults), source)
+        except DegenerateGeometryError as err:
+            raise DegenerateGeometryError(f"{source}: {err}") from None
         if args.format == "json":
             print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
         else:

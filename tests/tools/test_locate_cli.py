@@ -129,6 +129,7 @@ def test_degenerate_exits_3(tmp_path, capsys) -> None:
     code, out, err = run_cli(tmp_path, capsys, json.dumps(degenerate_problem()))
     assert code == 3 and out == ""
     assert len(err.strip().splitlines()) == 1 and "parallel" in err
+    assert "problem.json: triangulation" in err
 
 
 def test_batch_all_ok_in_order(tmp_path, capsys) -> None:
