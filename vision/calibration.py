@@ -556,7 +556,10 @@ def calibrate_dlt(points_world: ArrayLike, pixels: ArrayLike, *,
     refined[5:14] = r_ref.ravel()
     proj, xc = _project(refined, xn)
     if np.any(xc[:, 2] <= 0.0):
-        raise DegenerateGeometryError("dlt: refinement put control points behind the camera")
+        raise DegenerateGeometryError(
+            "dlt: no physical camera fits these control points (the best fit sees some behind "
+            "it): check each world point's pixel, add points (6 is the bare minimum for 11 "
+            "parameters) or solve with known intrinsics")
     t_ref = refined[14:17] / s - r_ref @ centre
     fx, fy, cx, cy, skew = (float(v) for v in refined[:5])
     pose = CameraPose(center_enu_m=-r_ref.T @ t_ref, r_world_camera=r_ref.T)
