@@ -192,6 +192,8 @@ def _run_chessboard(args: argparse.Namespace) -> int:
         "fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy,
         "distortion": list(cam.distortion), "rms_px": result.rms_px,
         "image_size": [cam.width, cam.height],
+        "sigma": dict(zip(("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"),
+                          result.sigma_intrinsics, strict=True)),
         "images_used": len(result.used),
         "per_image_rms_px": {args.images[i]: e for i, e in
                              zip(result.used, result.per_image_rms_px, strict=True)},
@@ -202,6 +204,9 @@ def _run_chessboard(args: argparse.Namespace) -> int:
              f"({cam.width}x{cam.height})",
              f"  fx {cam.fx:.3f}  fy {cam.fy:.3f}  cx {cam.cx:.3f}  cy {cam.cy:.3f} px",
              "  distortion k1 k2 p1 p2 k3: " + " ".join(f"{d:.6g}" for d in cam.distortion),
+             "  1-sigma (OpenCV): " + "  ".join(
+                 f"{k} {v:.3g}" for k, v in zip(("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2",
+                                                 "k3"), result.sigma_intrinsics, strict=True)),
              f"  RMS reprojection error {result.rms_px:.4f} px"]
     lines += [f"    {args.images[i]}: {e:.4f} px" for i, e in
               zip(result.used, result.per_image_rms_px, strict=True)]

@@ -72,6 +72,7 @@ def test_chessboard_json_and_camera_yaml(board_images: list[str], tmp_path: Path
     assert abs(res["cx"] - CAMERA.cx) < 4 and abs(res["cy"] - CAMERA.cy) < 4
     assert res["distortion"][0] == pytest.approx(CAMERA.distortion[0], abs=0.03)
     assert res["rms_px"] < 0.3
+    assert 0.0 < res["sigma"]["fx"] < 3.0 and abs(res["fx"] - CAMERA.fx) < 4 * res["sigma"]["fx"]
     assert res["not_found"] == [str(blank)]
     assert "blank.png" in err and "no 9x6 chessboard found" in err  # a warning, not a failure
     cam = load_camera(out_yaml)  # what avloc reads back is what was printed
