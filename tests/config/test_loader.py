@@ -34,7 +34,7 @@ GOOD = "camera: {fx: 900, fy: 900, cx: 320, cy: 240, width: 640, height: 480}\n"
         (GOOD.replace("fx: 900", "fx: -3"), "fx: Input should be greater than 0"),
         (GOOD.replace("fx: 900", "fx: .nan"), "fx: Input should be a finite number"),
         (GOOD.replace("fx: 900", "fx: abc"), "fx: Input should be a valid number"),
-        (GOOD.replace("width: 640", "width: 640, wdith: 3"), "wdith: Extra inputs"),
+        (GOOD.replace("width: 640", "width: 640, wdith: 3"), "wdith: Unexpected keyword argument"),
         (GOOD.replace(", height: 480", ""), "height: Field required"),
         ("camera: {fx: 900\n", "invalid YAML at line"),
         ("lens: {}\n", "missing top-level section 'camera'"),
