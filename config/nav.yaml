@@ -22,6 +22,8 @@ nav:
     initial_sigma_heading_deg: 180.0
     initial_sigma_speed_m_s: 0.5
     initial_sigma_turn_rate_deg_s: 10.0
+    initial_sigma_turn_accel_deg_s2: 20.0
+    initial_sigma_accel_m_s2: 1.0
     odometry_in_update: true
     process:
       sigma_heading_jerk_rad_s3: 2.0

@@ -120,6 +120,8 @@ class EkfConfig:
     initial_sigma_heading_deg: float = pydantic.Field(default=180.0, gt=0)
     initial_sigma_speed_m_s: float = pydantic.Field(default=0.5, gt=0)
     initial_sigma_turn_rate_deg_s: float = pydantic.Field(default=10.0, gt=0)
+    initial_sigma_turn_accel_deg_s2: float = pydantic.Field(default=20.0, gt=0)
+    initial_sigma_accel_m_s2: float = pydantic.Field(default=1.0, gt=0)
     odometry_in_update: bool = True
     process: ProcessNoiseConfig = pydantic.Field(default_factory=ProcessNoiseConfig)
     gps: GpsNoiseConfig = pydantic.Field(default_factory=GpsNoiseConfig)

@@ -177,9 +177,9 @@ class NavFilter:
         p = np.zeros((DIM_X, DIM_X))
         sigma_turn = math.radians(config.initial_sigma_turn_rate_deg_s)
         p[THD, THD] = sigma_turn ** 2
-        p[THDD, THDD] = (2.0 * sigma_turn) ** 2
+        p[THDD, THDD] = math.radians(config.initial_sigma_turn_accel_deg_s2) ** 2
         p[DUD, DUD] = config.initial_sigma_speed_m_s ** 2
-        p[DUDD, DUDD] = (2.0 * config.initial_sigma_speed_m_s) ** 2
+        p[DUDD, DUDD] = config.initial_sigma_accel_m_s2 ** 2
         if initial is None:
             self._t: float | None = None
             p[X, X] = p[Y, Y] = config.initial_sigma_position_m ** 2

@@ -1,8 +1,11 @@
-"""A synthetic drive for navigation tests: smooth truth and sensors with the filter's models.
+"""A synthetic drive for navigation tests: truth and sensors with the filter's models.
 
-The truth is a smooth curvy drive (speed and turn rate sinusoids with random phases) plus
-a white lateral slip; the sensors follow the noise models the filter assumes: odometry
-steps with the OdometryParams noise, a white compass, white GPS with its reported sigma.
+The truth is a curvy drive: speed and turn rate are sinusoids with random phases, plus
+(optionally) a random part driven by white jerk exactly as the filter's motion model
+assumes, plus a white lateral slip. The sensors follow the noise models the filter
+assumes: odometry steps with the OdometryParams noise, a white compass, white GPS with its
+reported sigma. With the sinusoids off and the jerks equal to the filter's process noise
+the truth is a draw from the filter's own model, which is what a NEES test needs.
 """
 
 from __future__ import annotations
@@ -39,9 +42,15 @@ def drive(seed: int, duration_s: float = 40.0, rate_hz: float = 50.0, gps_hz: fl
           sigma_compass_deg: float = 0.25, sigma_lateral: float = 0.02,
           start: tuple[float, float, float] = (0.0, 0.0, 0.3),
           params: OdometryParams = PARAMS, speed_m_s: float = 0.6,
-          turn_rad_s: float = 0.15) -> Scenario:
+          turn_rad_s: float = 0.15, speed_wobble: float = 0.25,
+          heading_jerk_rad_s3: float = 0.0, path_jerk_m_s3: float = 0.0,
+          initial_turn: tuple[float, float] = (0.0, 0.0)) -> Scenario:
     rng = np.random.default_rng(seed)
     phase_v, phase_w = rng.uniform(0, 2 * math.pi, 2)
+    # Random parts (rate, acceleration) of the turn rate and the speed, driven by white jerk.
+    turn = np.array(initial_turn, dtype=float)
+    accel = np.zeros(2)
+    jerk_rng = np.random.default_rng(seed + 10_000_019)
     dt = 1.0 / rate_hz
     x, y, yaw = start
     out = Scenario()
@@ -49,12 +58,18 @@ def drive(seed: int, duration_s: float = 40.0, rate_hz: float = 50.0, gps_hz: fl
     sigma_c = math.radians(sigma_compass_deg)
     n_steps = round(duration_s * rate_hz)
     normals = rng.standard_normal((n_steps, 2)).tolist()
+    chol_h = _ca_cholesky(heading_jerk_rad_s3, dt)
+    chol_u = _ca_cholesky(path_jerk_m_s3, dt)
     for k in range(1, n_steps + 1):
         t = k * dt
         tm = t - 0.5 * dt
-        v = speed_m_s + 0.25 * speed_m_s * math.sin(0.3 * tm + phase_v)
+        v = speed_m_s + speed_wobble * speed_m_s * math.sin(0.3 * tm + phase_v)
         w = turn_rad_s * math.sin(0.2 * tm + phase_w)
-        du, dth = v * dt, w * dt
+        # The random parts: the exact discrete constant-acceleration chain (increment, rate,
+        # acceleration) with its white-jerk noise, as nav.ekf models it.
+        dth_rand, turn = _ca_step(turn, chol_h, jerk_rng, dt)
+        du_rand, accel = _ca_step(accel, chol_u, jerk_rng, dt)
+        du, dth = v * dt + du_rand, w * dt + dth_rand
         d_l = du - 0.5 * params.track_width_m * dth
         d_r = du + 0.5 * params.track_width_m * dth
         half = 0.5 * dth
@@ -81,3 +96,26 @@ def drive(seed: int, duration_s: float = 40.0, rate_hz: float = 50.0, gps_hz: fl
                           sigma_gps_m[0], sigma_gps_m[1])
         out.samples.append(sample)
     return out
+
+
+def _ca_cholesky(q: float, dt: float) -> np.ndarray | None:
+    if q <= 0.0:
+        return None
+    dt2, dt3 = dt * dt, dt ** 3
+    cov = q * q * np.array([[dt3 * dt2 / 20.0, dt2 * dt2 / 8.0, dt3 / 6.0],
+                            [dt2 * dt2 / 8.0, dt3 / 3.0, dt2 / 2.0],
+                            [dt3 / 6.0, dt2 / 2.0, dt]])
+    return np.linalg.cholesky(cov)
+
+
+def _ca_step(rate_acc: np.ndarray, chol: np.ndarray | None, rng: np.random.Generator,
+             dt: float) -> tuple[float, np.ndarray]:
+    """One step of (increment, rate, acceleration) under white jerk: increment and new state."""
+    rate, acc = float(rate_acc[0]), float(rate_acc[1])
+    increment = rate * dt + 0.5 * acc * dt * dt
+    new = np.array([rate + acc * dt, acc])
+    if chol is not None:
+        noise = chol @ rng.standard_normal(3)
+        increment += noise[0]
+        new += noise[1:]
+    return increment, new
