@@ -5,22 +5,25 @@ detect:
   pattern:
     threshold: local         # local | otsu | fixed (eq. 4.4)
     fixed_threshold_dn: 90   # T for threshold: fixed
-    local_window_frac: 0.25  # local-mean window, fraction of the image width
-    local_ratio: 0.65        # dark = below this fraction of the local mean
+    local_window_frac: 0.25  # background (grey closing) window, fraction of width
+    local_ratio: 0.65        # dark = below this fraction of the background
     min_diameter_px: 7.0
     max_diameter_px: 600.0
     expected_tolerance: 0.6  # accepted sizes about an expected diameter: /(1+t) .. *(1+t)
     aspect_ratio_min: 0.2    # eq. 4.6, bounding box w/h
     aspect_ratio_max: 5.0
     bbox_fill_min: 0.4       # region area / bounding-box area
-    bbox_fill_max: 0.95
+    bbox_fill_max: 1.0
     min_axis_ratio: 0.3      # minor/major axis: down to ~70 degrees obliquity
     min_contrast_dn: 12.0
     ncc_cross_min: 0.55      # eq. 4.7 over the disc (the lines)
-    ncc_rim_min: 0.8         # eq. 4.7 over the rim (the disc's outline)
+    ncc_rim_min: 0.6         # eq. 4.7 over the rim (the disc's outline)
+    ncc_rim_min_large: 0.85  # the same for discs over 24 px (more pixels, less noise)
+    max_line_angle_error_deg: 15.0  # the lines must be equally spaced seen through the ellipse
+    max_line_extension: 0.35   # past the lines' ends: background, not line- or disc-like
     template_blur_px: 0.7
     max_candidates: 40
-    refine_iterations: 6
+    refine_iterations: 5
   hough:
     method: gradient         # gradient | gradient_alt (cv2.HOUGH_GRADIENT[_ALT])
     median_blur_px: 5

@@ -39,9 +39,9 @@ class PatternConfig:
     fixed_threshold_dn: int = pydantic.Field(default=90, ge=1, le=254,
                                              description="eq. 4.4 T for threshold=fixed")
     local_window_frac: float = pydantic.Field(default=0.25, gt=0, le=1,
-                                              description="local-mean window, fraction of width")
+                                              description="background window, fraction of width")
     local_ratio: float = pydantic.Field(default=0.65, gt=0, lt=1,
-                                        description="dark if below this ratio of the local mean")
+                                        description="dark if below this ratio of the background")
     min_diameter_px: float = pydantic.Field(default=7.0, ge=3)
     max_diameter_px: float = pydantic.Field(default=600.0, gt=0)
     expected_tolerance: float = pydantic.Field(default=0.6, gt=0, le=4,
@@ -51,19 +51,27 @@ class PatternConfig:
     aspect_ratio_max: float = pydantic.Field(default=5.0, gt=0)
     bbox_fill_min: float = pydantic.Field(default=0.4, gt=0, le=1,
                                           description="region area / bounding box area")
-    bbox_fill_max: float = pydantic.Field(default=0.95, gt=0, le=1)
+    bbox_fill_max: float = pydantic.Field(default=1.0, gt=0, le=1)
     min_axis_ratio: float = pydantic.Field(default=0.3, gt=0, le=1,
                                            description="minor/major axis (obliquity limit)")
     min_contrast_dn: float = pydantic.Field(default=12.0, ge=0,
                                             description="background minus disc level")
     ncc_cross_min: float = pydantic.Field(default=0.55, ge=-1, le=1,
                                           description="eq. 4.7 over the disc (the lines)")
-    ncc_rim_min: float = pydantic.Field(default=0.8, ge=-1, le=1,
+    ncc_rim_min: float = pydantic.Field(default=0.6, ge=-1, le=1,
                                         description="eq. 4.7 over the rim (the disc's shape)")
+    max_line_angle_error_deg: float = pydantic.Field(default=15.0, gt=0, le=90,
+                                                     description="lines' spacing, through "
+                                                     "the ellipse")
+    max_line_extension: float = pydantic.Field(default=0.35, gt=0,
+                                               description="brightness past the lines' ends, "
+                                               "fraction of line (or disc) contrast")
+    ncc_rim_min_large: float = pydantic.Field(default=0.85, ge=-1, le=1,
+                                              description="the same for discs over 24 px")
     template_blur_px: float = pydantic.Field(default=0.7, ge=0)
     max_candidates: int = pydantic.Field(default=40, ge=1,
                                          description="regions verified per image, by shape")
-    refine_iterations: int = pydantic.Field(default=6, ge=0)
+    refine_iterations: int = pydantic.Field(default=5, ge=0)
 
     @pydantic.model_validator(mode="after")
     def _ordered(self) -> PatternConfig:

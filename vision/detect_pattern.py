@@ -1,8 +1,8 @@
 """Pattern matching for the disc-with-crossing-lines target (thesis ch. 4, Fig. 4.5).
 
 1. Threshold (eq. 4.4): a pixel is "dark" if at or below T. T is fixed, or Otsu's, or
-   (default) a fraction of the local mean brightness, which follows the sky/grass split
-   and exposure changes.
+   (default) a fraction of the local background brightness (a grey-level closing wider
+   than the largest disc), which follows the sky/grass split and exposure changes.
 2. Particle analysis: connected dark regions with their area and bounding box (the
    region count of eq. 4.5 is what connected-component labelling returns), aspect ratio
    w/h (eq. 4.6) and fill, filtered to plausible discs. The bright lines cut the dark
@@ -31,36 +31,55 @@ from scipy.special import erf
 from vision.detect import Detection, PatternConfig
 from vision.target import TargetSpec
 
-_CLOSING_SIZES = (1, 3, 5, 9, 15, 25, 41, 69, 115)
+_LEVEL_D_LO, _LEVEL_D_HI = 8.0, 28.0  # disc diameters searched at each pyramid level, px
+
+
+def background(gray: NDArray[np.uint8], cfg: PatternConfig,
+               full_width_px: int | None = None) -> NDArray[np.uint8]:
+    """The local background brightness over a window wider than the largest disc,
+    computed on an image reduced to ~160 px wide and returned at that size."""
+    h, w = gray.shape
+    width = full_width_px or w
+    s = max(1, int(round(width / 160.0)))
+    small = cv2.resize(gray, (max(1, w // s), max(1, h // s)), interpolation=cv2.INTER_AREA)
+    win = max(3, int(cfg.local_window_frac * width / s) | 1)
+    win = min(win, (min(small.shape) - 1) | 1) if min(small.shape) > 3 else 1
+    if win < 3:
+        return small
+    # the median ignores dark discs and bright blobs but rounds off the sky/ground edge;
+    # a grey closing keeps that edge (and fills dark things in) but bright blobs bleed
+    # into it: the lower of the two has neither fault
+    median = cv2.medianBlur(small, win)
+    closed = cv2.morphologyEx(small, cv2.MORPH_CLOSE, np.ones((win, win), np.uint8),
+                              borderType=cv2.BORDER_REPLICATE)
+    # then a 3x3 minimum so that, once enlarged, the sky's level does not spill past the
+    # horizon onto the ground's first rows
+    return cv2.erode(np.minimum(median, closed), np.ones((3, 3), np.uint8),
+                     borderType=cv2.BORDER_REPLICATE)
 
 
 def dark_mask(gray: NDArray[np.uint8], cfg: PatternConfig,
-              full_width_px: int | None = None) -> NDArray[np.uint8]:
-    """Eq. 4.4: 1 where the pixel is dark (at or below the threshold), else 0."""
+              bg: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+    """Eq. 4.4: 1 where the pixel is dark (at or below the threshold), else 0.
+
+    `bg` is the local background (any size; resized to the image) for threshold=local."""
     if cfg.threshold == "fixed":
         return (gray <= cfg.fixed_threshold_dn).astype(np.uint8)
     if cfg.threshold == "otsu":
         _, mask = cv2.threshold(gray, 0, 1, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
         return mask
-    width = full_width_px or gray.shape[1]
-    win = max(15, int(cfg.local_window_frac * width) | 1)
-    mean = cv2.blur(gray, (win, win), borderType=cv2.BORDER_REFLECT)
-    return (gray.astype(np.float32) < np.float32(cfg.local_ratio) * mean).astype(np.uint8)
+    if bg is None:
+        bg = background(gray, cfg)
+    h, w = gray.shape
+    if bg.shape != (h, w):
+        bg = cv2.resize(bg, (w, h), interpolation=cv2.INTER_LINEAR)
+    return (gray.astype(np.float32) < np.float32(cfg.local_ratio) * bg).astype(np.uint8)
 
 
-def _scales(f_line: float, d_min: float, d_max: float) -> list[tuple[int, float, float]]:
-    """(closing size, min diameter, max diameter) per scale: size k closes lines of width
-    f*D when f*D + 2 <= k, and is not used for discs whose lines need less than half k."""
-    if f_line <= 0:
-        return [(1, d_min, d_max), (3, d_min, d_max)]
-    out = []
-    for k in _CLOSING_SIZES:
-        hi = (k - 2.0) / f_line if k > 1 else 0.0
-        lo = ((k - 1) / 2.0 - 2.0) / f_line
-        lo, hi = max(lo, d_min), min(hi, d_max)
-        if hi >= lo and hi > 0:
-            out.append((k, lo, hi))
-    return out
+def _quantile(x: NDArray, p: float) -> float:
+    """The p-quantile of a sample (nearest rank; faster than np.percentile)."""
+    k = min(len(x) - 1, max(0, int(round(p * (len(x) - 1)))))
+    return float(np.partition(x, k)[k])
 
 
 def _ncc(x: NDArray, y: NDArray) -> float:
@@ -82,57 +101,96 @@ class _Region:
         self.center, self.cov, self.bbox, self.shape_cost = center, cov, bbox, shape_cost
 
 
-def _regions(mask: NDArray[np.uint8], cfg: PatternConfig, f_line: float,
-             d_min: float, d_max: float) -> list[_Region]:
+def _level_mask(img: NDArray[np.uint8], bg: NDArray[np.uint8] | None, cfg: PatternConfig,
+                f_line: float, hi: float, erase: str) -> tuple[NDArray[np.uint8], int]:
+    """The dark mask of one pyramid level with the lines erased; and the filter size."""
+    k = int(math.ceil(f_line * hi)) + 1 if f_line > 0 else 1
+    k |= 1
+    if k > 1:
+        op = cv2.MORPH_ERODE if erase == "erode" else cv2.MORPH_OPEN
+        img = cv2.morphologyEx(img, op, np.ones((k, k), np.uint8))
+    mask = dark_mask(img, cfg, bg)
+    if f_line > 0:
+        # blur widens the lines beyond the filter: close what is left of them
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    if f_line > 0:
+        # the lines' crossing can survive the erosion as a bright hole: fill holes
+        pad = np.pad(mask, 1)
+        cv2.floodFill(pad, None, (0, 0), 2)
+        mask = np.where(pad[1:-1, 1:-1] == 0, 1, mask).astype(np.uint8)
+    return mask, k
+
+
+def _level_regions(img: NDArray[np.uint8], bg: NDArray[np.uint8], scale: int,
+                   cfg: PatternConfig, f_line: float, lo: float, hi: float,
+                   erase: str = "open") -> list[_Region]:
+    """Particle analysis at one pyramid level (`scale` full-res px per px), for discs of
+    `lo`..`hi` px at this level. A grey-level erosion (minimum filter) a little wider
+    than the lines first erases them, so the disc is one dark region rather than sectors
+    (a small disc's lines are blurred over most of it: only the minimum keeps it dark).
+    The region grows by half the filter; the verification refines it from the grey levels."""
+    mask, k = _level_mask(img, bg, cfg, f_line, hi, erase)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     out: list[_Region] = []
-    h, w = mask.shape
-    for k, lo, hi in _scales(f_line, d_min, d_max):
-        # large closings run on a reduced mask: same regions, a fraction of the cost
-        level = 0
-        while k / (2 ** (level + 1)) >= 3 and lo / (2 ** (level + 1)) >= 8:
-            level += 1
-        s = 2 ** level
-        m = mask
-        if s > 1:
-            m = cv2.resize(mask * np.uint8(255), (w // s, h // s), interpolation=cv2.INTER_AREA)
-            m = (m >= 128).astype(np.uint8)
-        ks = max(1, int(round(k / s)) | 1)
-        if ks > 1:
-            m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, np.ones((ks, ks), np.uint8))
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
-        if n <= 1:
+    if n <= 1:
+        return out
+    st = stats[1:].astype(np.float64)
+    bw, bh, area = st[:, 2], st[:, 3], st[:, 4]
+    size = np.maximum(bw, bh)
+    if erase == "erode":
+        size = size - (k - 1)  # the minimum filter grew the region by (k - 1) / 2 a side
+    ar = bw / bh  # eq. 4.6
+    fill = area / (bw * bh)
+    keep = ((size >= lo) & (size <= hi) & (ar >= cfg.aspect_ratio_min)
+            & (ar <= cfg.aspect_ratio_max) & (fill >= cfg.bbox_fill_min)
+            & (fill <= cfg.bbox_fill_max) & (bw >= 3) & (bh >= 3))
+    s = float(scale)
+    for i in np.nonzero(keep)[0]:
+        x, y, bwi, bhi = (int(v) for v in stats[i + 1, :4])
+        sub = (labels[y:y + bhi, x:x + bwi] == i + 1).astype(np.uint8)
+        mo = cv2.moments(sub, binaryImage=True)
+        m00 = mo["m00"]
+        if m00 <= 0:
             continue
-        st = stats[1:].astype(np.float64)
-        bw, bh, area = st[:, 2], st[:, 3], st[:, 4]
-        size = np.maximum(bw, bh) * s
-        ar = bw / bh  # eq. 4.6
-        fill = area / (bw * bh)
-        keep = ((size >= lo) & (size <= hi) & (ar >= cfg.aspect_ratio_min)
-                & (ar <= cfg.aspect_ratio_max) & (fill >= cfg.bbox_fill_min)
-                & (fill <= cfg.bbox_fill_max) & (bw >= 3 / s) & (bh >= 3 / s))
-        for i in np.nonzero(keep)[0]:
-            x, y, bwi, bhi = (int(v) for v in stats[i + 1, :4])
-            sub = (labels[y:y + bhi, x:x + bwi] == i + 1).astype(np.uint8)
-            mo = cv2.moments(sub, binaryImage=True)
-            m00 = mo["m00"]
-            if m00 <= 0:
-                continue
-            cov = np.array([[mo["mu20"], mo["mu11"]], [mo["mu11"], mo["mu02"]]]) / m00
-            lam = np.linalg.eigvalsh(cov)
-            if lam[0] <= 0:
-                continue
-            a, b = 2.0 * math.sqrt(lam[1]), 2.0 * math.sqrt(lam[0])
-            if b / a < cfg.min_axis_ratio * 0.8:
-                continue
-            ell_fill = m00 / (math.pi * a * b)
-            if not 0.75 <= ell_fill <= 1.12:
-                continue
-            # pixel (x, y) of the reduced mask covers full-res pixels s*x .. s*x + s - 1
-            cx = (x + mo["m10"] / m00 + 0.5) * s - 0.5
-            cy = (y + mo["m01"] / m00 + 0.5) * s - 0.5
-            out.append(_Region(np.array([cx, cy]), cov * s * s,
-                               (x * s, y * s, (x + bwi) * s, (y + bhi) * s),
-                               abs(ell_fill - 1.0)))
+        cov = np.array([[mo["mu20"], mo["mu11"]], [mo["mu11"], mo["mu02"]]]) / m00
+        lam = np.linalg.eigvalsh(cov)
+        if lam[0] <= 0:
+            continue
+        a, b = 2.0 * math.sqrt(lam[1]), 2.0 * math.sqrt(lam[0])
+        if b / a < cfg.min_axis_ratio * 0.8:
+            continue
+        ell_fill = m00 / (math.pi * a * b)
+        if not 0.75 <= ell_fill <= 1.12:
+            continue
+        # pixel (x, y) of a reduced image covers full-res pixels s*x .. s*x + s - 1
+        cx = (x + mo["m10"] / m00 + 0.5) * s - 0.5
+        cy = (y + mo["m01"] / m00 + 0.5) * s - 0.5
+        out.append(_Region(np.array([cx, cy]), cov * s * s,
+                           (x * s, y * s, (x + bwi) * s, (y + bhi) * s), abs(ell_fill - 1.0)))
+    return out
+
+
+def _regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_min: float,
+             d_max: float, full_width_px: int | None = None) -> list[_Region]:
+    """Candidate regions over an image pyramid: level L (2**L px per px) looks for discs
+    of _LEVEL_D_LO.._LEVEL_D_HI px there, so every level costs the same per pixel."""
+    bg = background(gray, cfg, full_width_px) if cfg.threshold == "local" else None
+    out: list[_Region] = []
+    img = gray
+    scale = 1
+    while True:
+        lo = (d_min if scale == 1 else _LEVEL_D_LO * scale) / scale
+        hi = _LEVEL_D_HI
+        if lo * scale > d_max or min(img.shape) < 8:
+            break
+        if hi * scale >= d_min:
+            # small discs (full resolution): their blurred lines need the minimum filter;
+            # larger ones keep their shape better with an opening
+            for erase in (("erode", "open") if scale == 1 and f_line > 0 else ("open",)):
+                out += _level_regions(img, bg, scale, cfg, f_line, max(lo, d_min / scale),
+                                      min(hi, d_max / scale), erase)
+        img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        scale *= 2
     return out
 
 
@@ -215,126 +273,233 @@ def _fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_wid
                 improved = True
                 break
             lam *= 10.0
-        if not improved or np.all(np.abs(delta[:2]) < 1e-3):
+        if not improved or (np.all(np.abs(delta[:2]) < 1e-3) and np.all(np.abs(delta[2:]) < 1e-4)):
             break
     return x[:2], x[2:], beta
 
 
-def _verify(grayf: NDArray[np.float32], region: _Region, spec: TargetSpec,
-            cfg: PatternConfig) -> Detection | None:
-    h, w = grayf.shape
+def _moment_ellipse(pix: NDArray, wgt: NDArray) -> tuple[NDArray, NDArray] | None:
+    m00 = float(wgt.sum())
+    if m00 <= 4.0:
+        return None
+    ctr = (wgt @ pix) / m00
+    d = pix - ctr
+    return ctr, (d * wgt[:, None]).T @ d / m00
+
+
+def _line_template(pix: NDArray, ctr: NDArray, e_mat: NDArray, q: NDArray, rq: NDArray,
+                   g: NDArray, spec: TargetSpec, sigma: float
+                   ) -> tuple[NDArray, NDArray, NDArray]:
+    """The lines seen through the ellipse p = ctr + E q: their image angles and half-widths
+    and the model image. The pattern's turn comes from the 2n-th angular harmonic of the
+    brightness (n lines, equally spaced, look the same every 180/n degrees)."""
+    n_lines = spec.line_count
+    harm = 2 * n_lines
+    sel = (rq < 0.85) & (rq > 0.2)
+    zw = g[sel] - g[sel].mean()
+    ang = harm * np.arctan2(q[sel, 1], q[sel, 0])
+    beta0 = math.atan2(float(zw @ np.sin(ang)), float(zw @ np.cos(ang))) / harm
+    hw_q = 0.5 * spec.line_width_m / spec.radius_m
+    e_inv_t = np.linalg.inv(e_mat).T
+    thetas, half_widths = [], []
+    for k in range(n_lines):
+        b = beta0 + k * math.pi / n_lines
+        d_img = e_mat @ np.array([math.cos(b), math.sin(b)])
+        thetas.append(math.atan2(d_img[1], d_img[0]))
+        gvec = e_inv_t @ np.array([-math.sin(b), math.cos(b)])
+        half_widths.append(hw_q / float(np.linalg.norm(gvec)))
+    thetas_a, hw_a = np.array(thetas), np.array(half_widths)
+    lines = _lines_model(pix, ctr, thetas_a, hw_a, sigma)
+    lines[rq > spec.line_reach] = 0.0
+    return thetas_a, hw_a, lines
+
+
+def lines_ext(pix: NDArray, c: NDArray, thetas: NDArray, half_widths: NDArray) -> NDArray:
+    """1 on the (unbounded) lines' axes bands, else 0."""
+    out = np.zeros(len(pix))
+    d = pix - c
+    for th, hw in zip(thetas, half_widths, strict=True):
+        dist = np.abs(-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1])
+        out = np.maximum(out, (dist <= max(0.5, hw)).astype(float))
+    return out
+
+
+def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
+            cfg: PatternConfig, trace: list | None = None) -> Detection | None:
+    """The candidate as a Detection, or None if it fails a test (`trace` collects why)."""
+
+    def reject(why: str) -> None:
+        if trace is not None:
+            trace.append(why)
+
+    h, w = gray.shape
     frame = _ellipse_frame(region.cov)
     if frame is None:
-        return None
+        return reject("degenerate region")
     e_mat = frame[0]
     c0 = region.center
-    a_semi = 0.5 * frame[1]
-    reach = 1.65 * a_semi + 2.0
+    reach = 0.5 * 1.65 * frame[1] + 2.0
     x0, x1 = max(0, int(c0[0] - reach)), min(w, int(c0[0] + reach) + 2)
     y0, y1 = max(0, int(c0[1] - reach)), min(h, int(c0[1] + reach) + 2)
     if x1 - x0 < 3 or y1 - y0 < 3:
-        return None
+        return reject("outside the image")
     gy, gx = np.mgrid[y0:y1, x0:x1]
     pix = np.column_stack((gx.ravel(), gy.ravel())).astype(np.float64)
-    g = grayf[y0:y1, x0:x1].ravel().astype(np.float64)
+    g = gray[y0:y1, x0:x1].ravel().astype(np.float64)
 
     def q_coords(center: NDArray, e: NDArray) -> tuple[NDArray, NDArray]:
         q = (pix - center) @ np.linalg.inv(e).T
         return q, np.hypot(q[:, 0], q[:, 1])
 
     q, rq = q_coords(c0, e_mat)
-    ring = (rq > 1.25) & (rq < 1.6)
-    core = rq < 0.85
-    if ring.sum() < 8 or core.sum() < 8:
-        return None
-    bg_level = float(np.median(g[ring]))
-    disc_level = float(np.percentile(g[core], 25))
-    contrast = bg_level - disc_level
-    if contrast < cfg.min_contrast_dn:
-        return None
-    line_level = float(np.percentile(g[core], 97))
-
-    # grey-level moments: the disc's coverage of each pixel, lines counted as disc
-    cover = np.clip((bg_level - g) / contrast, 0.0, 1.0)
-    bright = g > bg_level
-    wgt = np.where(rq < 0.75, 1.0, np.where(bright & (rq < 1.0), 1.0, cover))
-    wgt[rq >= 1.35] = 0.0
-    m00 = float(wgt.sum())
-    if m00 <= 4:
-        return None
-    ctr = (wgt @ pix) / m00
-    dp = pix - ctr
-    cov = (dp * wgt[:, None]).T @ dp / m00
-    frame2 = _ellipse_frame(cov)
-    if frame2 is None:
-        return None
-    e_mat, major, minor, angle = frame2
-    if minor / major < cfg.min_axis_ratio:
-        return None
-    q, rq = q_coords(ctr, e_mat)
-    a_semi, b_semi = 0.5 * major, 0.5 * minor
+    ph, pw = y1 - y0, x1 - x0
     ramp = math.sqrt(1.0 + (2.5 * cfg.template_blur_px) ** 2)
+    sigma = ramp / 2.5
+    if spec.has_lines:  # a quick look for the lines first: most regions have none
+        core = rq < 0.85
+        if core.sum() < 8:
+            return reject("too few pixels")
+        lines0 = _line_template(pix, c0, e_mat, q, rq, g, spec, sigma)[2]
+        ncc0 = _ncc(g[core], lines0[core])
+        if ncc0 < cfg.ncc_cross_min - 0.4:
+            return reject(f"cross ncc {ncc0:.2f} (first look)")
+    ctr, major = c0, frame[1]
+    for _ in range(2):  # levels and outline from the region, then from the outline
+        ring = (rq > 1.25) & (rq < 1.6)
+        core = rq < 0.85
+        if ring.sum() < 8 or core.sum() < 8:
+            return reject("too few pixels")
+        bg_level = _quantile(g[ring], 0.5)
+        disc_level = _quantile(g[core], 0.25)
+        contrast = bg_level - disc_level
+        if contrast < cfg.min_contrast_dn:
+            return reject(f"contrast {contrast:.1f} DN")
+        line_level = _quantile(g[core], 0.97)
+        if spec.has_lines and line_level - disc_level < 0.3 * contrast:
+            return reject("no bright lines on the disc")
 
-    # the lines' template through the ellipse: orientation from the 2n-th angular harmonic
+        # the disc's own outline: threshold the patch half-way between disc and background
+        # (unbiased for a blurred edge), close the lines' gaps, fill the crossing, and take
+        # the region under the centre; its moments give the ellipse
+        dark = (g < 0.5 * (bg_level + disc_level)) & (rq < 1.3)
+        patch_mask = dark.reshape(ph, pw).astype(np.uint8)
+        k = int(math.ceil(spec.line_width_fraction * major + 3.0)) | 1 if spec.has_lines else 1
+        if k > 1:
+            patch_mask = cv2.morphologyEx(patch_mask, cv2.MORPH_CLOSE, np.ones((k, k), np.uint8))
+            pad = np.pad(patch_mask, 1)
+            cv2.floodFill(pad, None, (0, 0), 2)
+            patch_mask = np.where(pad[1:-1, 1:-1] == 0, 1, patch_mask).astype(np.uint8)
+        n_lab, labels = cv2.connectedComponents(patch_mask, connectivity=8)
+        if n_lab <= 1:
+            return reject("no region at mid-level")
+        lab_img = labels.ravel()
+        near = lab_img[core & (lab_img > 0)]
+        if len(near) == 0:
+            return reject("no dark pixels at the centre")
+        lab = int(np.bincount(near).argmax())
+        mom = _moment_ellipse(pix, (lab_img == lab).astype(np.float64))
+        if mom is None:
+            return reject("empty region")
+        ctr, cov = mom
+        frame2 = _ellipse_frame(cov)
+        if frame2 is None:
+            return reject("degenerate ellipse")
+        e_mat, major, minor, angle = frame2
+        q, rq = q_coords(ctr, e_mat)
     lines = np.zeros(len(g))
+    thetas = half_widths = np.zeros(0)
+    if minor / major < cfg.min_axis_ratio:
+        return reject(f"axis ratio {minor / major:.2f}")
+    a_semi, b_semi = 0.5 * major, 0.5 * minor
     core = rq < 0.85
-    half_widths = np.zeros(0)
-    thetas = np.zeros(0)
+
+    ncc_cross = 1.0
     if spec.has_lines:
-        n_lines = spec.line_count
-        harm = 2 * n_lines
-        sel = core & (rq > 0.2)
-        zw = g[sel] - g[sel].mean()
-        z = complex(np.sum(zw * np.cos(harm * np.arctan2(q[sel, 1], q[sel, 0]))),
-                    np.sum(zw * np.sin(harm * np.arctan2(q[sel, 1], q[sel, 0]))))
-        beta0 = math.atan2(z.imag, z.real) / harm
-        hw_q = 0.5 * spec.line_width_m / spec.radius_m
-        e_inv_t = np.linalg.inv(e_mat).T
-        thetas, half_widths = [], []
-        for k in range(n_lines):
-            b = beta0 + k * math.pi / n_lines
-            d_img = e_mat @ np.array([math.cos(b), math.sin(b)])
-            thetas.append(math.atan2(d_img[1], d_img[0]))
-            gvec = e_inv_t @ np.array([-math.sin(b), math.cos(b)])
-            half_widths.append(hw_q / float(np.linalg.norm(gvec)))
-        thetas, half_widths = np.array(thetas), np.array(half_widths)
-        sigma = ramp / 2.5
-        lines = _lines_model(pix, ctr, thetas, half_widths, sigma)
-        lines[rq > spec.line_reach] = 0.0
+        thetas, half_widths, lines = _line_template(pix, ctr, e_mat, q, rq, g, spec, sigma)
         ncc_cross = _ncc(g[core], lines[core])
         if ncc_cross < cfg.ncc_cross_min - 0.25:
-            return None
-
-    # the rim: the image against the disc's antialiased outline, away from the lines
-    dist_px = (1.0 - rq) * np.hypot(*(pix - ctr).T) / np.maximum(rq, 1e-9)
-    disc_cov = np.clip(dist_px / ramp + 0.5, 0.0, 1.0)
-    band = (rq > 0.6) & (rq < 1.4) & (lines < 0.05)
-    ncc_rim = _ncc(g[band], -disc_cov[band])
-    if ncc_rim < cfg.ncc_rim_min:
-        return None
+            return reject(f"cross ncc {ncc_cross:.2f} (before the fit)")
 
     center, method = ctr, "ellipse"
-    score = ncc_rim
+    th_fit = thetas
     if spec.has_lines:
-        fit_sel = core
-        c_fit, th_fit, beta = _fit_lines(pix[fit_sel], g[fit_sel], ctr, thetas, half_widths,
-                                         sigma, cfg.refine_iterations)
+        # fit on the pixels near the lines (the rest only set the disc's level)
+        near_lines = core & (lines_ext(pix, ctr, thetas, half_widths + 3.0 * sigma + 2.0) > 0)
+        if near_lines.sum() < 12:
+            near_lines = core
+        c_fit, th_fit, beta = _fit_lines(pix[near_lines], g[near_lines], ctr, thetas,
+                                         half_widths, sigma, cfg.refine_iterations)
         if beta > 0 and np.hypot(*(c_fit - ctr)) < 0.35 * b_semi:
             center, method = c_fit, "lines"
             lines = _lines_model(pix, c_fit, th_fit, half_widths, sigma)
             lines[rq > spec.line_reach] = 0.0
+        else:
+            th_fit = thetas
+
+    # the rim: the image against the disc's antialiased outline, away from the lines,
+    # with the distance to the outline to first order, (1 - rq) / |grad rq|
+    # (the best of three sizes for small discs, whose moments are a pixel or so off)
+    band = (rq > 0.6) & (rq < 1.4) & (lines < 0.05)
+    grad = q[band] @ np.linalg.inv(e_mat) / np.maximum(rq[band], 1e-9)[:, None]
+    px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
+    ncc_rim = -1.0
+    for size in (0.92, 1.0, 1.08) if a_semi < 12 else (1.0,):
+        disc_cov = np.clip((size - rq[band]) * px_per_q / ramp + 0.5, 0.0, 1.0)
+        ncc_rim = max(ncc_rim, _ncc(g[band], -disc_cov))
+    rim_min = cfg.ncc_rim_min if a_semi < 12.0 else cfg.ncc_rim_min_large
+    if ncc_rim < rim_min:
+        return reject(f"rim ncc {ncc_rim:.2f} (cross {ncc_cross:.2f})")
+
+    score = ncc_rim
+    if spec.has_lines:
         ncc_cross = _ncc(g[core], lines[core])
-        if ncc_cross < cfg.ncc_cross_min or line_level - disc_level < 0.3 * contrast:
-            return None
+        if ncc_cross < cfg.ncc_cross_min:
+            return reject(f"cross ncc {ncc_cross:.2f} (rim {ncc_rim:.2f})")
+        # seen through the ellipse (undoing the foreshortening) the lines must be equally
+        # spaced in angle, as on the target
+        if spec.line_count > 1:
+            e_inv = np.linalg.inv(e_mat)
+            ang = np.sort([math.atan2(*(e_inv @ [math.cos(t), math.sin(t)])[::-1]) % math.pi
+                           for t in th_fit])
+            gaps = np.diff(np.concatenate((ang, [ang[0] + math.pi])))
+            worst = math.degrees(float(np.max(np.abs(gaps - math.pi / spec.line_count))))
+            if trace is not None:
+                trace.append(f"angles {np.degrees(ang).round(1)} worst {worst:.1f}")
+            if worst > cfg.max_line_angle_error_deg:
+                return reject(f"lines {worst:.0f} deg off their spacing")
+        # the lines end at the rim: just outside it, along them, is background, neither
+        # line-bright (crossing lines) nor disc-dark (the corners of a dark square)
+        r_all = np.hypot(*(pix - ctr).T) / np.maximum(rq, 1e-9)
+        out_px = (rq - 1.0) * r_all
+        ext_sel = ((out_px >= 1.5) & (out_px <= np.maximum(3.0, 0.3 * r_all))
+                   & (lines_ext(pix, center, th_fit, half_widths) > 0.5))
+        if ext_sel.sum() >= 4 and line_level > bg_level:
+            ext_mean = float(np.mean(g[ext_sel])) - bg_level
+            ext = ext_mean / ((line_level - bg_level) if ext_mean > 0 else contrast)
+            if trace is not None:
+                trace.append(f"ext {ext:.2f} n {ext_sel.sum()}")
+            if abs(ext) > cfg.max_line_extension:
+                return reject(f"lines do not end at the rim ({ext:.2f})")
         score = min(ncc_cross, ncc_rim)
-    # bounding box of the ellipse
-    ext = np.sqrt(np.sum(e_mat ** 2, axis=1))
+    if trace is not None:
+        trace.append(f"ok rim {ncc_rim:.2f} cross {ncc_cross:.2f} a {a_semi:.1f}")
+    ext = np.sqrt(np.sum(e_mat ** 2, axis=1))  # half extent of the ellipse along x, y
     bbox = (float(ctr[0] - ext[0]), float(ctr[1] - ext[1]),
             float(ctr[0] + ext[0]), float(ctr[1] + ext[1]))
     return Detection(center_px=np.asarray(center, dtype=float), diameter_px=float(major),
                      axes_px=(float(major), float(minor)), angle_deg=float(angle),
                      score=float(score), bbox=bbox, ellipse_center_px=np.asarray(ctr),
                      center_method=method)
+
+
+def _inside(p: NDArray, det: Detection, frac: float) -> bool:
+    """Whether point p lies within `frac` of the detection's ellipse."""
+    d = p - det.ellipse_center_px
+    t = math.radians(det.angle_deg)
+    u = d[0] * math.cos(t) + d[1] * math.sin(t)
+    v = -d[0] * math.sin(t) + d[1] * math.cos(t)
+    a, b = 0.5 * det.axes_px[0], 0.5 * det.axes_px[1]
+    return (u / a) ** 2 + (v / b) ** 2 < frac * frac
 
 
 def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec,
@@ -349,13 +514,14 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
         d_max = min(d_max, expected_diameter_px * (1.0 + tol))
         if d_max <= d_min:
             return []
-    mask = dark_mask(gray, cfg, full_width_px)
     f_line = spec.line_width_fraction if spec.has_lines else 0.0
-    regions = _dedupe(_regions(mask, cfg, f_line, d_min, d_max))[: cfg.max_candidates]
-    grayf = gray.astype(np.float32)
+    regions = _dedupe(_regions(gray, cfg, f_line, d_min, d_max, full_width_px))
+    regions = regions[: cfg.max_candidates]
     found: list[Detection] = []
     for r in regions:
-        det = _verify(grayf, r, spec, cfg)
+        if any(_inside(r.center, d, 0.5) for d in found):
+            continue  # the same disc, already verified from another level or filter
+        det = _verify(gray, r, spec, cfg)
         if det is None:
             continue
         if expected_diameter_px is not None and not d_min <= det.diameter_px <= d_max * 1.1:
