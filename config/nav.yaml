@@ -32,6 +32,8 @@ nav:
     gps:
       sigma_default_m: 0.44       # thesis OmniSTAR at rest: 0.438 m east, 0.385 m north
       min_sigma_m: 0.01
+      bias_variance_fraction: 0.6 # share of a fix's variance that is a slowly wandering bias
+      bias_tau_s: 60.0            # its correlation time
       uere_by_quality_m: {1: 1.8, 2: 0.5, 3: 1.8, 4: 0.02, 5: 0.3, 6: 5.0, 8: 1.8, 9: 0.5}
     gate:
       enabled: true

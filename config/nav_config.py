@@ -69,6 +69,11 @@ class GpsNoiseConfig:
     uere_by_quality_m: dict[int, float] = pydantic.Field(
         default_factory=lambda: {1: 1.8, 2: 0.5, 3: 1.8, 4: 0.02, 5: 0.3, 6: 5.0, 8: 1.8, 9: 0.5})
     min_sigma_m: float = pydantic.Field(default=0.01, gt=0)
+    # GPS error is mostly a slowly wandering bias (multipath, atmosphere), not white noise:
+    # this share of each fix's variance is modelled as a first-order Gauss-Markov bias with
+    # correlation time bias_tau_s (two extra filter states); 0 = white fixes.
+    bias_variance_fraction: float = pydantic.Field(default=0.6, ge=0.0, le=0.95)
+    bias_tau_s: float = pydantic.Field(default=60.0, gt=0)
 
     @pydantic.field_validator("uere_by_quality_m")
     @classmethod

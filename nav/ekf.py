@@ -8,7 +8,11 @@ State (eq. 3.19, SI units, angles in radians, local ENU grid frame):
 x, y: position (m, x East, y North of the run's LocalEnuFrame); theta: yaw (radians
 counter-clockwise from grid East, nav.frames); theta', theta'': its rate and acceleration;
 du: path length travelled since the last encoder update (m; what the encoders measure,
-eq. 3.20), du', du'': path speed and acceleration. The motion model is constant
+eq. 3.20), du', du'': path speed and acceleration. Two states are added to the thesis's
+eight: the GPS bias (east, north; first-order Gauss-Markov, `gps.bias_variance_fraction`
+of each fix's variance with correlation time `gps.bias_tau_s`) because a receiver's error
+is mostly slowly wandering, and averaging it as if white makes the covariance dishonest
+(set the fraction to 0 for white fixes; the states then stay at zero). The motion model is constant
 acceleration in heading and in path length, driven by white jerk, plus a small lateral
 (side-slip) diffusion; position moves along the chord at the mid-step heading.
 
@@ -53,8 +57,8 @@ from nav.geodesy import compass_to_grid_heading_deg
 from nav.odometry import OdometryStep
 from nav.samples import CompassReading, GpsFix, PoseEstimate
 
-X, Y, TH, THD, THDD, DU, DUD, DUDD = range(8)
-DIM_X = 8
+X, Y, TH, THD, THDD, DU, DUD, DUDD, BE, BN = range(10)
+DIM_X = 10
 _POSE = [X, Y, TH]
 # A sample is "the same one again" if its time matches the previous one of its sensor.
 _DUPLICATE_TOL_S = 1e-9
@@ -148,6 +152,7 @@ class _MotionEkf(ExtendedKalmanFilter):
     """filterpy's EKF with the nonlinear state prediction of the motion model."""
 
     dt_s = 0.0
+    bias_phi = 1.0
 
     def predict_x(self, u=0) -> None:  # noqa: ARG002 - filterpy's signature
         x = self.x
@@ -161,11 +166,14 @@ class _MotionEkf(ExtendedKalmanFilter):
         new[THD] += x[THDD] * dt
         new[DU] += s
         new[DUD] += x[DUDD] * dt
+        new[BE] *= self.bias_phi
+        new[BN] *= self.bias_phi
         self.x = new
 
 
 class NavFilter:
-    """8-state EKF over [x, y, theta, theta', theta'', du, du', du''] (module docstring)."""
+    """The thesis's 8-state EKF [x, y, theta, theta', theta'', du, du', du''] plus the GPS
+    bias [b_e, b_n] (module docstring)."""
 
     def __init__(self, config: EkfConfig, initial: PoseEstimate | None = None,
                  convergence_deg: float = 0.0) -> None:
@@ -195,6 +203,12 @@ class NavFilter:
                               + [math.radians(config.initial_sigma_heading_deg) ** 2])
             p[np.ix_(_POSE, _POSE)] = cov
             self._have_position = True
+        gps = config.gps
+        self._bias_fraction = gps.bias_variance_fraction
+        self._bias_tau_s = gps.bias_tau_s
+        # Stationary bias variance per axis, from the latest fix's sigma (default at first).
+        self._var_bias = [self._bias_fraction * gps.sigma_default_m ** 2] * 2
+        p[BE, BE], p[BN, BN] = self._var_bias
         kf.P = p
         self._du_origin_t = self._t
         self._q_heading = config.process.sigma_heading_jerk_rad_s3 ** 2
@@ -270,6 +284,11 @@ class NavFilter:
         q += m @ qu @ m.T
         lateral = np.array([-sn, c])
         q[X:Y + 1, X:Y + 1] += self._q_lateral * dt * np.outer(lateral, lateral)
+        if self._bias_fraction > 0.0:  # Gauss-Markov GPS bias
+            phi = math.exp(-dt / self._bias_tau_s)
+            f[BE, BE] = f[BN, BN] = phi
+            q[BE, BE] = (1.0 - phi * phi) * self._var_bias[0]
+            q[BN, BN] = (1.0 - phi * phi) * self._var_bias[1]
         return f, q
 
     def predict_to(self, t_s: float) -> None:
@@ -293,6 +312,7 @@ class NavFilter:
         n = max(1, math.ceil(dt_total / self.config.max_predict_step_s - 1e-9))
         dt = dt_total / n
         kf = self._kf
+        kf.bias_phi = math.exp(-dt / self._bias_tau_s)
         for _ in range(n):
             kf.F, kf.Q = self._transition(dt)
             kf.dt_s = dt
@@ -510,27 +530,30 @@ class NavFilter:
         if refusal is not None:
             return self._refuse("gps", refusal, t_s)
         gate = self.config.gate
-        r = np.diag([sigma_e_m ** 2, sigma_n_m ** 2])
+        frac = self._bias_fraction
+        self._var_bias = [frac * sigma_e_m ** 2, frac * sigma_n_m ** 2]
+        # The white part of the fix's variance; the rest is the bias state's.
+        r = np.diag([(1.0 - frac) * sigma_e_m ** 2, (1.0 - frac) * sigma_n_m ** 2])
         if not self._have_position:
             self._have_position = True
-            self._reset_states([X, Y], [fix_e_m, fix_n_m], [r[0, 0], r[1, 1]])
+            self._reset_to_fix(fix_e_m, fix_n_m, sigma_e_m, sigma_n_m, 1.0)
             return self._accept("gps", t_s, math.nan, self._gate_d[2], "init")
         x = self._kf.x
         h = np.zeros((2, DIM_X))
         h[0, X] = h[1, Y] = 1.0
+        h[0, BE] = h[1, BN] = 1.0
         z = np.array([fix_e_m, fix_n_m])
-        hx = np.array([x[X], x[Y]])
+        hx = np.array([x[X] + x[BE], x[Y] + x[BN]])
         _, distance = self._innovation(z, hx, h, r, np.subtract)
         threshold = self._gate_d[2]
         if gate.enabled and distance > threshold:
-            far = math.hypot(fix_e_m - x[X], fix_n_m - x[Y]) > gate.gps_reset_radius_m
+            far = math.hypot(fix_e_m - hx[0], fix_n_m - hx[1]) > gate.gps_reset_radius_m
             self._gps_far_count = self._gps_far_count + 1 if far else 0
             since = self._reject_since["gps"]
             if self._gps_far_count >= 2 or (since is not None
                                             and t_s - since >= gate.gps_reset_after_s):
-                inflation = gate.reset_inflation ** 2
-                self._reset_states([X, Y], [fix_e_m, fix_n_m],
-                                   [r[0, 0] * inflation, r[1, 1] * inflation])
+                self._reset_to_fix(fix_e_m, fix_n_m, sigma_e_m, sigma_n_m,
+                                   gate.reset_inflation ** 2)
                 self._gps_far_count = 0
                 self._counts["gps"]["resets"] += 1
                 return self._accept("gps", t_s, distance, threshold, "reset")
@@ -541,6 +564,16 @@ class NavFilter:
         else:
             self._kalman_update(z, hx, h, r, np.subtract)
         return self._accept("gps", t_s, distance, threshold)
+
+    def _reset_to_fix(self, fix_e_m: float, fix_n_m: float, sigma_e_m: float,
+                      sigma_n_m: float, inflation: float) -> None:
+        """Position := fix - bias, bias ~ its stationary law: x and b anti-correlated."""
+        self._reset_states([X, Y, BE, BN], [fix_e_m, fix_n_m, 0.0, 0.0],
+                           [inflation * sigma_e_m ** 2, inflation * sigma_n_m ** 2,
+                            *self._var_bias])
+        p = self._kf.P
+        p[X, BE] = p[BE, X] = -self._var_bias[0]
+        p[Y, BN] = p[BN, Y] = -self._var_bias[1]
 
     def _blend(self, z: NDArray, hx: NDArray, h: NDArray, r: NDArray, t_s: float) -> None:
         """The thesis's correction step (eqs. 3.25-3.27) as a fixed-gain update."""

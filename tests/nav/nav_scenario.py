@@ -44,7 +44,8 @@ def drive(seed: int, duration_s: float = 40.0, rate_hz: float = 50.0, gps_hz: fl
           params: OdometryParams = PARAMS, speed_m_s: float = 0.6,
           turn_rad_s: float = 0.15, speed_wobble: float = 0.25,
           heading_jerk_rad_s3: float = 0.0, path_jerk_m_s3: float = 0.0,
-          initial_turn: tuple[float, float] = (0.0, 0.0)) -> Scenario:
+          initial_turn: tuple[float, float] = (0.0, 0.0), gps_bias_fraction: float = 0.0,
+          gps_bias_tau_s: float = 60.0) -> Scenario:
     rng = np.random.default_rng(seed)
     phase_v, phase_w = rng.uniform(0, 2 * math.pi, 2)
     # Random parts (rate, acceleration) of the turn rate and the speed, driven by white jerk.
@@ -56,6 +57,13 @@ def drive(seed: int, duration_s: float = 40.0, rate_hz: float = 50.0, gps_hz: fl
     out = Scenario()
     gps_every = round(rate_hz / gps_hz)
     sigma_c = math.radians(sigma_compass_deg)
+    # GPS error: a Gauss-Markov bias (its share of the variance) plus white noise; the bias
+    # starts in its stationary law, as a receiver that has been running a while.
+    gps_rng = np.random.default_rng(seed + 20_000_003)
+    sigma_bias = [math.sqrt(gps_bias_fraction) * s for s in sigma_gps_m]
+    sigma_white = [math.sqrt(1.0 - gps_bias_fraction) * s for s in sigma_gps_m]
+    bias = [sb * gps_rng.standard_normal() for sb in sigma_bias]
+    phi = math.exp(-1.0 / (gps_hz * gps_bias_tau_s))
     n_steps = round(duration_s * rate_hz)
     normals = rng.standard_normal((n_steps, 2)).tolist()
     chol_h = _ca_cholesky(heading_jerk_rad_s3, dt)
@@ -92,7 +100,10 @@ def drive(seed: int, duration_s: float = 40.0, rate_hz: float = 50.0, gps_hz: fl
             heading = yaw_rad_to_heading_deg(yaw + rng.normal(0.0, sigma_c))
             sample.compass = CompassReading(t, float(heading), is_true=True)
         if k % gps_every == 0:
-            sample.gps = (x + rng.normal(0, sigma_gps_m[0]), y + rng.normal(0, sigma_gps_m[1]),
+            bias = [phi * b + math.sqrt(1.0 - phi * phi) * sb * gps_rng.standard_normal()
+                    for b, sb in zip(bias, sigma_bias, strict=True)]
+            sample.gps = (x + bias[0] + rng.normal(0, sigma_white[0]),
+                          y + bias[1] + rng.normal(0, sigma_white[1]),
                           sigma_gps_m[0], sigma_gps_m[1])
         out.samples.append(sample)
     return out

@@ -9,15 +9,17 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from config.nav_config import GpsNoiseConfig, nav_config_from
+from config.nav_config import EkfConfig, GpsNoiseConfig, nav_config_from
 from nav.ekf import DIM_X, NavFilter, fixed_gain_update, gps_sigma_m
 from nav.geodesy import LocalEnuFrame
 from nav.samples import CompassReading, GpsFix, PoseEstimate
 from tests.nav.nav_scenario import PARAMS, Scenario, drive
 
-# Process noise matched to the gentle synthetic drive (the defaults are for abrupt robots).
+# Process noise matched to the gentle synthetic drive (the defaults are for abrupt robots);
+# the drive's GPS is white unless a test asks for a bias.
 MATCHED = nav_config_from({"ekf": {"process": {"sigma_heading_jerk_rad_s3": 0.05,
-                                               "sigma_path_jerk_m_s3": 0.3}}}).ekf
+                                               "sigma_path_jerk_m_s3": 0.3},
+                                   "gps": {"bias_variance_fraction": 0.0}}}).ekf
 START = (0.0, 0.0, 0.3)
 
 
@@ -159,13 +161,20 @@ def test_coasts_through_a_10_s_gps_dropout_and_reconverges() -> None:
 # driven by white jerk of the configured intensity, initial rates from the prior.
 NEES_JERK = (0.01, 0.05)  # heading rad/s^3, path m/s^3
 NEES_PRIOR_DEG = (3.0, 0.5)  # turn rate deg/s, turn acceleration deg/s^2
-NEES_CONFIG = nav_config_from({"ekf": {
-    "process": {"sigma_heading_jerk_rad_s3": NEES_JERK[0], "sigma_path_jerk_m_s3": NEES_JERK[1]},
-    "initial_sigma_turn_rate_deg_s": NEES_PRIOR_DEG[0],
-    "initial_sigma_turn_accel_deg_s2": NEES_PRIOR_DEG[1]}}).ekf
+GPS_BIAS = (0.6, 60.0)  # variance fraction, correlation time (s)
 
 
-def _nees_runs(n_runs: int, duration_s: float, checks: list[float]):
+def _nees_config(bias_fraction: float) -> EkfConfig:
+    return nav_config_from({"ekf": {
+        "process": {"sigma_heading_jerk_rad_s3": NEES_JERK[0],
+                    "sigma_path_jerk_m_s3": NEES_JERK[1]},
+        "initial_sigma_turn_rate_deg_s": NEES_PRIOR_DEG[0],
+        "initial_sigma_turn_accel_deg_s2": NEES_PRIOR_DEG[1],
+        "gps": {"bias_variance_fraction": bias_fraction, "bias_tau_s": GPS_BIAS[1]}}}).ekf
+
+
+def _nees_runs(n_runs: int, duration_s: float, checks: list[float], bias_fraction: float = 0.0,
+               filter_bias_fraction: float | None = None):
     pos: dict[float, list[float]] = {c: [] for c in checks}
     head: dict[float, list[float]] = {c: [] for c in checks}
     signed: dict[float, list[float]] = {c: [] for c in checks}  # heading error / sigma
@@ -173,9 +182,15 @@ def _nees_runs(n_runs: int, duration_s: float, checks: list[float]):
         rng = np.random.default_rng(500 + run)
         initial_turn = (rng.normal(0.0, math.radians(NEES_PRIOR_DEG[0])),
                         rng.normal(0.0, math.radians(NEES_PRIOR_DEG[1])))
+        # The true start is a draw from the filter's prior (_honest_start) too.
+        prior = _honest_start()
+        start = tuple(rng.multivariate_normal([prior.x_m, prior.y_m, prior.yaw_rad],
+                                              prior.covariance))
         scenario = drive(seed=3000 + run, duration_s=duration_s, turn_rad_s=0.0,
                          speed_wobble=0.0, heading_jerk_rad_s3=NEES_JERK[0],
-                         path_jerk_m_s3=NEES_JERK[1], initial_turn=initial_turn)
+                         path_jerk_m_s3=NEES_JERK[1], initial_turn=initial_turn,
+                         gps_bias_fraction=bias_fraction, gps_bias_tau_s=GPS_BIAS[1],
+                         start=start)
 
         def check(s, filt):
             c = round(s.t_s, 6)
@@ -187,7 +202,9 @@ def _nees_runs(n_runs: int, duration_s: float, checks: list[float]):
                 head[c].append(eh * eh / p.covariance[2, 2])
                 signed[c].append(eh / math.sqrt(p.covariance[2, 2]))
 
-        _run(NavFilter(NEES_CONFIG, _honest_start()), scenario, on_sample=check)
+        config = _nees_config(bias_fraction if filter_bias_fraction is None
+                              else filter_bias_fraction)
+        _run(NavFilter(config, _honest_start()), scenario, on_sample=check)
     return pos, head, signed
 
 
@@ -214,6 +231,19 @@ def test_nees_of_position_and_heading_inside_the_95_percent_band() -> None:
     values = [v for c in checks for v in head[c]]
     low, high = _band(len(values), 1)
     assert low <= np.mean(values) <= high, (np.mean(values), low, high)
+
+
+def test_nees_with_a_wandering_gps_bias() -> None:
+    # GPS error 60 % slowly wandering bias (tau 60 s): modelled, the position NEES stays in
+    # the band; treated as white (fraction 0) the same runs are overconfident.
+    n_runs, checks = 40, [8.0, 16.0]
+    pos, _, _ = _nees_runs(n_runs, 16.0, checks, bias_fraction=GPS_BIAS[0])
+    low, high = _band(n_runs, 2)
+    for c in checks:
+        assert low <= np.mean(pos[c]) <= high, (c, np.mean(pos[c]), low, high)
+    white, _, _ = _nees_runs(20, 16.0, checks, bias_fraction=GPS_BIAS[0],
+                             filter_bias_fraction=0.0)
+    assert np.mean(white[16.0]) > _band(20, 2)[1]
 
 
 @pytest.mark.parametrize("mode", ["kalman", "blend"])

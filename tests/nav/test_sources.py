@@ -21,7 +21,7 @@ FRAME = LocalEnuFrame.at(52.0, 13.0)  # 2 deg west of the zone-33 meridian: conv
 
 def _config(source: str):
     return nav_config_from({"source": source, "ekf": {
-        "declination_deg": DECLINATION_DEG,
+        "declination_deg": DECLINATION_DEG, "gps": {"bias_variance_fraction": 0.0},
         "process": {"sigma_heading_jerk_rad_s3": 0.05, "sigma_path_jerk_m_s3": 0.3}}})
 
 
