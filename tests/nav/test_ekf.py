@@ -94,6 +94,25 @@ def test_gross_offset_resets_on_the_second_far_fix() -> None:
     assert decisions[1].t_s == pytest.approx(1.0)
 
 
+def test_overconfident_wrong_heading_is_reset_to_the_compass() -> None:
+    scenario = drive(seed=15, duration_s=10.0)
+    wrong = PoseEstimate(0.0, 0.0, 0.0, 0.3 + math.radians(40.0),
+                         np.diag([0.3 ** 2, 0.3 ** 2, math.radians(1.0) ** 2]))
+    f = NavFilter(MATCHED, wrong)
+    first_reset = {}
+
+    def watch(s, filt):
+        d = filt.last_decision
+        if d is not None and d.sensor == "compass" and d.reason == "reset":
+            first_reset.setdefault("t", d.t_s)
+
+    _run(f, scenario, on_sample=watch)
+    assert f.stats["compass"]["resets"] >= 1
+    after = MATCHED.gate.compass_reset_after_s
+    assert after <= first_reset["t"] <= after + 0.1
+    assert math.degrees(_errors(f, scenario.samples[-1].truth)[1]) < 1.0
+
+
 def test_rejects_a_20_m_gps_jump() -> None:
     scenario = drive(seed=7, duration_s=20.0)
     f = NavFilter(MATCHED, _honest_start())
