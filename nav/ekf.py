@@ -485,19 +485,25 @@ class NavFilter:
             return np.asarray(step.covariance, dtype=float)
         dt = step.dt_s
         half_track = 0.5 * step.params.track_width_m
-        turn = np.zeros(DIM_X)  # heading change over the step, from the mean turn rate
-        turn[THD], turn[THDD] = dt, -0.5 * dt * dt
-        centre = np.zeros(DIM_X)
-        if aligned:
-            centre[DU] = 1.0
-        else:
-            centre[DUD], centre[DUDD] = dt, -0.5 * dt * dt
-        rows = np.vstack([centre - half_track * turn, centre + half_track * turn, turn])
         x, p = self._kf.x, self._kf.P
-        mean = rows @ x
-        var = np.einsum("ij,jk,ik->i", rows, p, rows)
-        expected = [_expected_abs(m, v) for m, v in zip(mean.tolist(), var.tolist(),
-                                                       strict=True)]
+        # Centre travel c and heading change t of the step as a x_i + b x_j (scalar maths:
+        # this runs at 50 Hz and small numpy calls cost more than the arithmetic).
+        ci, ca, cj, cb = (DU, 1.0, DUD, 0.0) if aligned else (DUD, dt, DUDD, -0.5 * dt * dt)
+        ti, ta, tj, tb = THD, dt, THDD, -0.5 * dt * dt
+
+        def cov(i: int, a: float, j: int, b: float, k: int, c: float, m: int, d: float) -> float:
+            return (a * c * p[i, k] + a * d * p[i, m] + b * c * p[j, k] + b * d * p[j, m])
+
+        mean_c = ca * x[ci] + cb * x[cj]
+        mean_t = ta * x[ti] + tb * x[tj]
+        var_c = cov(ci, ca, cj, cb, ci, ca, cj, cb)
+        var_t = cov(ti, ta, tj, tb, ti, ta, tj, tb)
+        cov_ct = cov(ci, ca, cj, cb, ti, ta, tj, tb)
+        h2 = half_track * half_track * var_t
+        expected = (
+            _expected_abs(mean_c - half_track * mean_t, var_c - 2 * half_track * cov_ct + h2),
+            _expected_abs(mean_c + half_track * mean_t, var_c + 2 * half_track * cov_ct + h2),
+            _expected_abs(mean_t, var_t))
         return step.covariance_at(*expected)
 
     def _restart_du(self, t_s: float) -> None:
