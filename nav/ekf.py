@@ -3,40 +3,46 @@ Kalman position update (or, selectably, the thesis's fixed-weight blend, eqs. 3.
 
 State (eq. 3.19, SI units, angles in radians, local ENU grid frame):
 
-    [x, y, theta, theta', theta'', du, du', du'']
+    [x, y, theta, theta', theta'', du, du', du'', b_e, b_n]
 
 x, y: position (m, x East, y North of the run's LocalEnuFrame); theta: yaw (radians
 counter-clockwise from grid East, nav.frames); theta', theta'': its rate and acceleration;
 du: path length travelled since the last encoder update (m; what the encoders measure,
-eq. 3.20), du', du'': path speed and acceleration. Two states are added to the thesis's
-eight: the GPS bias (east, north; first-order Gauss-Markov, `gps.bias_variance_fraction`
-of each fix's variance with correlation time `gps.bias_tau_s`) because a receiver's error
-is mostly slowly wandering, and averaging it as if white makes the covariance dishonest
-(set the fraction to 0 for white fixes; the states then stay at zero). The motion model is constant
-acceleration in heading and in path length, driven by white jerk, plus a small lateral
-(side-slip) diffusion; position moves along the chord at the mid-step heading.
+eq. 3.20), du', du'': path speed and acceleration. b_e, b_n are added to the thesis's
+eight: the GPS receiver's slowly wandering error (first-order Gauss-Markov carrying
+`gps.bias_variance_fraction` of each fix's variance, correlation time `gps.bias_tau_s`);
+averaging such an error as if it were white makes the covariance dishonest. With the
+fraction 0 the two states stay at zero and the filter is the thesis's 8-state one.
 
-Measurements:
-- compass: the yaw, as a grid yaw. The reading is magnetic until `declination_deg` (east
-  positive) is added and then becomes a grid heading by subtracting the UTM grid
-  convergence passed to the filter (`nav.geodesy.compass_to_grid_heading_deg`; the caller
-  takes the convergence from `LocalEnuFrame.convergence_deg`). The residual is wrapped.
-- encoders (an OdometryStep): du directly, when the step starts where the last one ended,
-  else du' from the mean speed; theta' from the mean turn rate d_theta / dt. Noise from
-  the step's covariance. Odometry is not gated (it drives the motion; stops and starts
-  would otherwise be "outliers"), but its Mahalanobis distance is still reported.
-- GPS: x, y with the fix's own 1-sigma (`gps_sigma_m`: GST, else HDOP x UERE by fix
-  quality, else the configured default).
+Motion model: constant acceleration in heading and in path length driven by white jerk,
+a small lateral (side-slip) diffusion, position moving along the chord at the mid-step
+heading; predict_to sub-steps any gap (variable dt from the timestamps).
 
-Every update is gated first: the innovation and its covariance S = H P H^T + R give the
-squared Mahalanobis distance d^2 = y^T S^-1 y, compared with the chi-square quantile
-(filterpy has no gate of its own). Every call returns a GateDecision; nothing is logged
-here. A run of GPS rejections cannot lock the filter out: after `gps_reset_after_s` of
-nothing but rejections, or two consecutive fixes farther than `gps_reset_radius_m` from the
-estimate, the position is reset to the fix with an inflated covariance (likewise the
-heading after `compass_reset_after_s` of rejected compass readings). Samples that are not
-finite, duplicated, or older than the filter by more than `max_sample_lag_s` are rejected
-and counted; slightly late ones are applied at the filter's time and counted as late.
+Measurements, and where each conversion happens:
+- compass -> yaw, residual wrapped. The reading is magnetic until `declination_deg` (east
+  positive) is added, then becomes a grid heading by subtracting the UTM grid convergence
+  given to the filter (nav.geodesy.compass_to_grid_heading_deg, in compass_yaw_rad; the
+  caller takes the convergence from LocalEnuFrame.convergence_deg).
+- encoders (an OdometryStep) -> du directly when the step starts where the last one
+  ended, else du' from the mean speed; theta' from the mean turn rate d_theta / dt. The
+  noise model is evaluated at the expected travel under the prior (not at the noisy
+  measured one, which would weigh long-looking steps less and bias the speed low). Not
+  gated (it drives the motion; stops and starts would look like outliers), but its
+  Mahalanobis distance is still reported.
+- GPS (local x, y: LocalEnuFrame.to_local in update_gps_fix) -> x + b_e, y + b_n with the
+  fix's own 1-sigma (gps_sigma_m: GST, else HDOP x UERE by fix quality, else default).
+
+Every gated update computes the innovation y and S = H P H^T + R first, compares the
+Mahalanobis distance sqrt(y^T S^-1 y) with the chi-square quantile (filterpy has no gate
+of its own), and only then calls filterpy's update. Every call returns a GateDecision;
+nothing is logged here. A run of GPS rejections cannot lock the filter out: after
+`gps_reset_after_s` of nothing but rejections, or two consecutive fixes farther than
+`gps_reset_radius_m` from the estimate, the position is reset to the fix with an inflated
+covariance (likewise the heading after `compass_reset_after_s` of rejected compass
+readings). Samples that are not finite, duplicated, or older than the filter by more than
+`max_sample_lag_s` are rejected and counted; slightly late ones are applied at the
+filter's time and counted as late. GPS dropouts are coasted on odometry and compass, the
+covariance growing with the odometry noise model and the process noise.
 """
 
 from __future__ import annotations
@@ -139,12 +145,6 @@ def _expected_abs(mean: float, var: float) -> float:
 def _wrapped_residual_first(z: NDArray, hx: NDArray) -> NDArray:
     y = np.subtract(z, hx)
     y[0] = wrap_angle_rad(float(y[0]))
-    return y
-
-
-def _wrapped_residual_second(z: NDArray, hx: NDArray) -> NDArray:
-    y = np.subtract(z, hx)
-    y[1] = wrap_angle_rad(float(y[1]))
     return y
 
 
