@@ -10,8 +10,8 @@ nav:
     counter_bits: 32              # counter roll-over width; null if it never rolls over
     max_wheel_speed_m_s: 5.0      # a faster-looking jump is a counter reset
     sigma_wheel_per_sqrt_m: 0.01  # per wheel, grows with sqrt(distance)
-    sigma_slip_per_sqrt_m: 0.03   # terrain slip per wheel (grass with bumps)
-    sigma_turn_per_sqrt_rad: 0.02 # extra heading error per sqrt(rad) turned
+    sigma_slip_per_sqrt_m: 0.06   # terrain slip per wheel (grass with bumps)
+    sigma_turn_per_sqrt_rad: 0.05 # extra heading error per sqrt(rad) turned (skid scrub)
   ekf:
     gps_update: kalman            # kalman | blend (the thesis's fixed weights, eqs. 3.25-3.27)
     declination_deg: 0.0          # magnetic declination at the site, east positive
@@ -26,8 +26,8 @@ nav:
     initial_sigma_accel_m_s2: 1.0
     odometry_in_update: true
     process:
-      sigma_heading_jerk_rad_s3: 2.0
-      sigma_path_jerk_m_s3: 1.0
+      sigma_heading_jerk_rad_s3: 10.0  # turn-in-place starts and stops within ~0.15 s
+      sigma_path_jerk_m_s3: 5.0
       sigma_lateral_m_per_sqrt_s: 0.02
     gps:
       sigma_default_m: 0.44       # thesis OmniSTAR at rest: 0.438 m east, 0.385 m north

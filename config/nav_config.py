@@ -36,8 +36,8 @@ class OdometryConfig:
     max_wheel_speed_m_s: float = pydantic.Field(default=5.0, gt=0,
                                                 description="faster = a counter reset")
     sigma_wheel_per_sqrt_m: float = pydantic.Field(default=0.01, ge=0)
-    sigma_slip_per_sqrt_m: float = pydantic.Field(default=0.03, ge=0)
-    sigma_turn_per_sqrt_rad: float = pydantic.Field(default=0.02, ge=0)
+    sigma_slip_per_sqrt_m: float = pydantic.Field(default=0.06, ge=0)
+    sigma_turn_per_sqrt_rad: float = pydantic.Field(default=0.05, ge=0)
 
     def params(self) -> OdometryParams:
         return OdometryParams(
@@ -51,10 +51,15 @@ class OdometryConfig:
 
 @dataclass(config=STRICT_CONFIG, frozen=True)
 class ProcessNoiseConfig:
-    """White-noise intensities driving the EKF's motion model (continuous time)."""
+    """White-noise intensities driving the EKF's motion model (continuous time).
 
-    sigma_heading_jerk_rad_s3: float = pydantic.Field(default=2.0, gt=0)
-    sigma_path_jerk_m_s3: float = pydantic.Field(default=1.0, gt=0)
+    A skid-steer robot starts and stops turning in a motor time constant (~0.15 s), so the
+    turn rate must be free to change fast: a small heading jerk makes the filter lag every
+    turn-in-place and then reject good compass readings.
+    """
+
+    sigma_heading_jerk_rad_s3: float = pydantic.Field(default=10.0, gt=0)
+    sigma_path_jerk_m_s3: float = pydantic.Field(default=5.0, gt=0)
     sigma_lateral_m_per_sqrt_s: float = pydantic.Field(default=0.02, ge=0,
                                                        description="side slip / unmodelled")
 

@@ -45,8 +45,8 @@ class OdometryParams:
     counter_bits: int | None = 32  # roll-over width of the counters; None = no roll-over
     max_wheel_speed_m_s: float = 5.0  # a faster-looking step is a counter reset
     sigma_wheel_per_sqrt_m: float = 0.01
-    sigma_slip_per_sqrt_m: float = 0.03
-    sigma_turn_per_sqrt_rad: float = 0.02
+    sigma_slip_per_sqrt_m: float = 0.06  # grass with bumps (the thesis's terrain)
+    sigma_turn_per_sqrt_rad: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("wheel_diameter_m", "counts_per_rev", "gear_ratio", "track_width_m",

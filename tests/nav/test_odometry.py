@@ -171,7 +171,9 @@ def test_noise_model_grows_with_distance_and_is_psd() -> None:
 
 def test_dead_reckoning_covariance_matches_monte_carlo() -> None:
     rng = np.random.default_rng(7)
-    params = replace(PARAMS, sigma_turn_per_sqrt_rad=0.05)
+    # Noise small enough for first-order propagation to hold (heading sigma ~10 deg).
+    params = replace(PARAMS, sigma_wheel_per_sqrt_m=0.01, sigma_slip_per_sqrt_m=0.03,
+                     sigma_turn_per_sqrt_rad=0.05)
     n_steps, n_runs = 200, 4000
     d_l, d_r = 0.02, 0.024  # a gentle left arc
     var_wheel = params.sigma_wheel_per_sqrt_m ** 2 + params.sigma_slip_per_sqrt_m ** 2

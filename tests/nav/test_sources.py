@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 from config.nav_config import nav_config_from
 from nav.ekf import GateDecision
@@ -76,14 +77,20 @@ def test_make_source_picks_the_configured_one(name, cls) -> None:
 def test_all_three_sources_track_and_the_ekf_is_best() -> None:
     samples = _raw_samples(seed=31, duration_s=30.0)
     rms = {}
+    sources = {}
     for name in ("encoders", "gps_compass", "ekf"):
-        errors = _run(make_source(_config(name), FRAME, _start()), samples)
+        sources[name] = make_source(_config(name), FRAME, _start())
+        errors = _run(sources[name], samples)
         rms[name] = np.sqrt(np.mean(errors ** 2, axis=0))
     assert rms["gps_compass"][0] == pytest.approx(math.hypot(0.44, 0.38), rel=0.25)
     assert math.degrees(rms["gps_compass"][1]) == pytest.approx(0.25, rel=0.3)
     assert rms["ekf"][0] < 0.5 * rms["gps_compass"][0]
     assert rms["ekf"][1] < rms["gps_compass"][1]
-    assert rms["encoders"][0] < 2.0  # dead reckoning drifts but stays in the field
+    # Dead reckoning drifts, but inside its own growing covariance.
+    assert rms["encoders"][0] > rms["ekf"][0]
+    pose, truth = sources["encoders"].pose(), samples[-1][2]
+    err = np.array([pose.x_m - truth[0], pose.y_m - truth[1]])
+    assert err @ np.linalg.solve(pose.covariance[:2, :2], err) < chi2.ppf(0.999, 2)
 
 
 def test_ekf_source_places_the_frame_at_the_first_fix() -> None:
