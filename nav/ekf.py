@@ -3,7 +3,7 @@ Kalman position update (or, selectably, the thesis's fixed-weight blend, eqs. 3.
 
 State (eq. 3.19, SI units, angles in radians, local ENU grid frame):
 
-    [x, y, theta, theta', theta'', du, du', du'', b_e, b_n]
+    [x, y, theta, theta', theta'', du, du', du'', b_e, b_n, dtheta]
 
 x, y: position (m, x East, y North of the run's LocalEnuFrame); theta: yaw (radians
 counter-clockwise from grid East, nav.frames); theta', theta'': its rate and acceleration;
@@ -11,8 +11,11 @@ du: path length travelled since the last encoder update (m; what the encoders me
 eq. 3.20), du', du'': path speed and acceleration. b_e, b_n are added to the thesis's
 eight: the GPS receiver's slowly wandering error (first-order Gauss-Markov carrying
 `gps.bias_variance_fraction` of each fix's variance, correlation time `gps.bias_tau_s`);
-averaging such an error as if it were white makes the covariance dishonest. With the
-fraction 0 the two states stay at zero and the filter is the thesis's 8-state one.
+averaging such an error as if it were white makes the covariance dishonest. dtheta is
+the heading change since the last encoder update, the twin of du: with it the encoders'
+heading change is measured exactly, whatever the encoder rate (a turn-rate measurement
+leaves the heading to random-walk with the process noise between steps). With the bias
+fraction 0 the filter is the thesis's 8 states plus that bookkeeping twin.
 
 Motion model: constant acceleration in heading and in path length driven by white jerk,
 a small lateral (side-slip) diffusion, position moving along the chord at the mid-step
@@ -23,8 +26,8 @@ Measurements, and where each conversion happens:
   positive) is added, then becomes a grid heading by subtracting the UTM grid convergence
   given to the filter (nav.geodesy.compass_to_grid_heading_deg, in compass_yaw_rad; the
   caller takes the convergence from LocalEnuFrame.convergence_deg).
-- encoders (an OdometryStep) -> du directly when the step starts where the last one
-  ended, else du' from the mean speed; theta' from the mean turn rate d_theta / dt. The
+- encoders (an OdometryStep) -> du and dtheta directly when the step starts where the
+  last one ended, else the mean speed and turn rate (du', theta' at mid-step). The
   noise model is evaluated at the expected travel under the prior (not at the noisy
   measured one, which would weigh long-looking steps less and bias the speed low). Not
   gated (it drives the motion; stops and starts would look like outliers), but its
@@ -63,8 +66,8 @@ from nav.geodesy import compass_to_grid_heading_deg
 from nav.odometry import OdometryStep
 from nav.samples import CompassReading, GpsFix, PoseEstimate
 
-X, Y, TH, THD, THDD, DU, DUD, DUDD, BE, BN = range(10)
-DIM_X = 10
+X, Y, TH, THD, THDD, DU, DUD, DUDD, BE, BN, DTH = range(11)
+DIM_X = 11
 _POSE = [X, Y, TH]
 # A sample is "the same one again" if its time matches the previous one of its sensor.
 _DUPLICATE_TOL_S = 1e-9
@@ -165,6 +168,7 @@ class _MotionEkf(ExtendedKalmanFilter):
         new[TH] = wrap_angle_rad(x[TH] + x[THD] * dt + 0.5 * x[THDD] * dt * dt)
         new[THD] += x[THDD] * dt
         new[DU] += s
+        new[DTH] += x[THD] * dt + 0.5 * x[THDD] * dt * dt
         new[DUD] += x[DUDD] * dt
         new[BE] *= self.bias_phi
         new[BN] *= self.bias_phi
@@ -173,7 +177,7 @@ class _MotionEkf(ExtendedKalmanFilter):
 
 class NavFilter:
     """The thesis's 8-state EKF [x, y, theta, theta', theta'', du, du', du''] plus the GPS
-    bias [b_e, b_n] (module docstring)."""
+    bias [b_e, b_n] and the encoder heading change dtheta (module docstring)."""
 
     def __init__(self, config: EkfConfig, initial: PoseEstimate | None = None,
                  convergence_deg: float = 0.0) -> None:
@@ -274,9 +278,13 @@ class NavFilter:
         half_dt2 = 0.5 * dt * dt
         f[X, DUDD], f[Y, DUDD], f[DU, DUDD] = c * half_dt2, sn * half_dt2, half_dt2
         f[TH, THD], f[TH, THDD], f[THD, THDD] = dt, half_dt2, dt
+        f[DTH, THD], f[DTH, THDD] = dt, half_dt2
         f[DUD, DUDD] = dt
-        q = np.zeros((DIM_X, DIM_X))
-        q[TH:THDD + 1, TH:THDD + 1] = _ca_block(self._q_heading, dt)
+        # Heading noise moves theta and the heading change since the last encoder step alike.
+        qh = _ca_block(self._q_heading, dt)
+        mh = np.zeros((DIM_X, 3))
+        mh[TH, 0], mh[DTH, 0], mh[THD, 1], mh[THDD, 2] = 1.0, 1.0, 1.0, 1.0
+        q = mh @ qh @ mh.T
         # Path-length noise moves x, y along the heading and du with it.
         qu = _ca_block(self._q_path, dt)
         m = np.zeros((DIM_X, 3))
@@ -437,7 +445,7 @@ class NavFilter:
 
     # ----------------------------------------------------------------------- odometry
     def update_odometry(self, step: OdometryStep) -> GateDecision:
-        """An encoder step: du (or the mean speed) and the mean turn rate (not gated)."""
+        """An encoder step: du and dtheta (or mean speed and turn rate); not gated."""
         t = step.t_s
         cov = np.asarray(step.covariance, dtype=float)
         values = (step.dt_s, step.d_center_m, step.d_theta_rad, *cov.ravel().tolist())
@@ -454,20 +462,20 @@ class NavFilter:
         h = np.zeros((2, DIM_X))
         aligned = (self._du_origin_t is not None
                    and abs(t - dt - self._du_origin_t) <= _ALIGN_TOL_S)
-        if aligned:  # du accumulated over exactly this step: measure it (eq. 3.20)
-            h[0, DU] = 1.0
-            z0, hx0, scale0 = step.d_center_m, x[DU], 1.0
-        else:  # misaligned (a dropped reading): measure the mean speed instead
+        if aligned:  # du and dtheta accumulated over exactly this step: measure them (3.20)
+            h[0, DU] = h[1, DTH] = 1.0
+            z = np.array([step.d_center_m, step.d_theta_rad])
+            hx = np.array([x[DU], x[DTH]])
+            scale = 1.0
+        else:  # misaligned (a dropped reading): measure the mean speed and turn rate instead
             h[0, DUD], h[0, DUDD] = 1.0, -0.5 * dt
-            z0, hx0, scale0 = step.d_center_m / dt, x[DUD] - 0.5 * dt * x[DUDD], 1.0 / dt
-        h[1, THD], h[1, THDD] = 1.0, -0.5 * dt
-        turn_rate = x[THD] - 0.5 * dt * x[THDD]
-        z = np.array([z0, step.d_theta_rad / dt])
-        hx = np.array([hx0, turn_rate])
+            h[1, THD], h[1, THDD] = 1.0, -0.5 * dt
+            z = np.array([step.d_center_m, step.d_theta_rad]) / dt
+            hx = np.array([x[DUD] - 0.5 * dt * x[DUDD], x[THD] - 0.5 * dt * x[THDD]])
+            scale = 1.0 / dt
         cov = self._odometry_noise(step, aligned)
-        scale = np.diag([scale0, 1.0 / dt])
         # Floor: a stationary step still has +-1 count of quantisation.
-        r = scale @ cov @ scale + np.diag([1e-10 * scale0 ** 2, 1e-10 / dt ** 2])
+        r = (cov + np.diag([1e-10, 1e-10])) * (scale * scale)
         _, distance = self._innovation(z, hx, h, r, np.subtract)
         self._kalman_update(z, hx, h, r, np.subtract)
         self._restart_du(t)
@@ -488,8 +496,12 @@ class NavFilter:
         x, p = self._kf.x, self._kf.P
         # Centre travel c and heading change t of the step as a x_i + b x_j (scalar maths:
         # this runs at 50 Hz and small numpy calls cost more than the arithmetic).
-        ci, ca, cj, cb = (DU, 1.0, DUD, 0.0) if aligned else (DUD, dt, DUDD, -0.5 * dt * dt)
-        ti, ta, tj, tb = THD, dt, THDD, -0.5 * dt * dt
+        if aligned:
+            ci, ca, cj, cb = DU, 1.0, DUD, 0.0
+            ti, ta, tj, tb = DTH, 1.0, THD, 0.0
+        else:
+            ci, ca, cj, cb = DUD, dt, DUDD, -0.5 * dt * dt
+            ti, ta, tj, tb = THD, dt, THDD, -0.5 * dt * dt
 
         def cov(i: int, a: float, j: int, b: float, k: int, c: float, m: int, d: float) -> float:
             return (a * c * p[i, k] + a * d * p[i, m] + b * c * p[j, k] + b * d * p[j, m])
@@ -507,11 +519,13 @@ class NavFilter:
         return step.covariance_at(*expected)
 
     def _restart_du(self, t_s: float) -> None:
-        """du counts from this step on: zero it and its correlations (exact re-definition)."""
+        """du and dtheta count from this step on: zero them and their correlations (an exact
+        re-definition of two bookkeeping states, not a loss of information)."""
         kf = self._kf
-        kf.x[DU] = 0.0
-        kf.P[DU, :] = 0.0
-        kf.P[:, DU] = 0.0
+        for i in (DU, DTH):
+            kf.x[i] = 0.0
+            kf.P[i, :] = 0.0
+            kf.P[:, i] = 0.0
         self._du_origin_t = max(t_s, self._t if self._t is not None else t_s)
 
     # ----------------------------------------------------------------------- GPS
