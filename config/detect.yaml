@@ -7,6 +7,7 @@ detect:
     fixed_threshold_dn: 90   # T for threshold: fixed
     local_window_frac: 0.25  # background (grey closing) window, fraction of width
     local_ratio: 0.65        # dark = below this fraction of the background
+    presmooth_px: 0.0        # Gaussian sigma before the threshold (noise)
     min_diameter_px: 7.0
     max_diameter_px: 600.0
     expected_tolerance: 0.6  # accepted sizes about an expected diameter: /(1+t) .. *(1+t)
@@ -16,11 +17,13 @@ detect:
     bbox_fill_max: 1.0
     min_axis_ratio: 0.3      # minor/major axis: down to ~70 degrees obliquity
     min_contrast_dn: 12.0
-    ncc_cross_min: 0.55      # eq. 4.7 over the disc (the lines)
+    ncc_cross_min: 0.7       # eq. 4.7 over the disc (the lines)
+    min_rim_inliers: 0.8     # fraction of the rim's points within ~1 px of the ellipse
     ncc_rim_min: 0.6         # eq. 4.7 over the rim (the disc's outline)
-    ncc_rim_min_large: 0.85  # the same for discs over 24 px (more pixels, less noise)
+    ncc_rim_min_large: 0.7   # the same for discs over 24 px (more pixels, less noise)
     max_line_angle_error_deg: 15.0  # the lines must be equally spaced seen through the ellipse
-    max_line_extension: 0.35   # past the lines' ends: background, not line- or disc-like
+    max_line_extension: 0.25   # past the lines' ends: background (not line-bright; not
+                             # disc-dark beyond half this)
     template_blur_px: 0.7
     max_candidates: 40
     refine_iterations: 5

@@ -42,6 +42,8 @@ class PatternConfig:
                                               description="background window, fraction of width")
     local_ratio: float = pydantic.Field(default=0.65, gt=0, lt=1,
                                         description="dark if below this ratio of the background")
+    presmooth_px: float = pydantic.Field(default=0.0, ge=0, le=5,
+                                         description="Gaussian sigma before thresholding")
     min_diameter_px: float = pydantic.Field(default=7.0, ge=3)
     max_diameter_px: float = pydantic.Field(default=600.0, gt=0)
     expected_tolerance: float = pydantic.Field(default=0.6, gt=0, le=4,
@@ -56,17 +58,21 @@ class PatternConfig:
                                            description="minor/major axis (obliquity limit)")
     min_contrast_dn: float = pydantic.Field(default=12.0, ge=0,
                                             description="background minus disc level")
-    ncc_cross_min: float = pydantic.Field(default=0.55, ge=-1, le=1,
+    ncc_cross_min: float = pydantic.Field(default=0.7, ge=-1, le=1,
                                           description="eq. 4.7 over the disc (the lines)")
+    min_rim_inliers: float = pydantic.Field(default=0.8, ge=0, le=1,
+                                            description="rim points within ~1 px of the "
+                                            "fitted ellipse, fraction")
     ncc_rim_min: float = pydantic.Field(default=0.6, ge=-1, le=1,
                                         description="eq. 4.7 over the rim (the disc's shape)")
     max_line_angle_error_deg: float = pydantic.Field(default=15.0, gt=0, le=90,
                                                      description="lines' spacing, through "
                                                      "the ellipse")
-    max_line_extension: float = pydantic.Field(default=0.35, gt=0,
+    max_line_extension: float = pydantic.Field(default=0.25, gt=0,
                                                description="brightness past the lines' ends, "
-                                               "fraction of line (or disc) contrast")
-    ncc_rim_min_large: float = pydantic.Field(default=0.85, ge=-1, le=1,
+                                               "fraction of line contrast (half that of "
+                                               "disc contrast on the dark side)")
+    ncc_rim_min_large: float = pydantic.Field(default=0.7, ge=-1, le=1,
                                               description="the same for discs over 24 px")
     template_blur_px: float = pydantic.Field(default=0.7, ge=0)
     max_candidates: int = pydantic.Field(default=40, ge=1,

@@ -22,10 +22,14 @@ def detect_hough(gray: NDArray[np.uint8], cfg: HoughConfig,
                  expected_diameter_px: float | None = None) -> list[Detection]:
     h, w = gray.shape
     img = cv2.medianBlur(gray, cfg.median_blur_px) if cfg.median_blur_px else gray
+    r_keep = (0.0, math.inf)
     if expected_diameter_px is not None and expected_diameter_px > 0:
+        # OpenCV's radius estimate misses circles when the range is narrow: search twice as
+        # wide, then keep the radii within the tolerance
         r = expected_diameter_px / 2.0
-        r_min = max(1, int(math.floor(r * (1 - cfg.radius_tolerance))))
-        r_max = max(r_min + 1, int(math.ceil(r * (1 + cfg.radius_tolerance))))
+        r_keep = (r * (1 - cfg.radius_tolerance), r * (1 + cfg.radius_tolerance))
+        r_min = max(1, int(math.floor(r * (1 - 2 * cfg.radius_tolerance))))
+        r_max = max(r_min + 1, int(math.ceil(r * (1 + 2 * cfg.radius_tolerance))))
     else:
         r_min = cfg.min_radius_px
         r_max = cfg.max_radius_px or max(r_min + 1, min(h, w) // 2)
@@ -45,6 +49,8 @@ def detect_hough(gray: NDArray[np.uint8], cfg: HoughConfig,
     for cx, cy, r in circles.reshape(-1, circles.shape[-1])[:, :3]:
         u = np.clip(np.rint(cx + r * np.cos(t)).astype(int), 0, w - 1)
         v = np.clip(np.rint(cy + r * np.sin(t)).astype(int), 0, h - 1)
+        if not r_keep[0] <= r <= r_keep[1]:
+            continue
         support = float((edges[v, u] > 0).mean())
         if support < cfg.min_edge_support:
             continue

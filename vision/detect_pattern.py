@@ -106,6 +106,8 @@ def _level_mask(img: NDArray[np.uint8], bg: NDArray[np.uint8] | None, cfg: Patte
     """The dark mask of one pyramid level with the lines erased; and the filter size."""
     k = int(math.ceil(f_line * hi)) + 1 if f_line > 0 else 1
     k |= 1
+    if cfg.presmooth_px > 0:  # sensor noise would otherwise speckle the mask
+        img = cv2.GaussianBlur(img, (0, 0), cfg.presmooth_px)
     if k > 1:
         op = cv2.MORPH_ERODE if erase == "erode" else cv2.MORPH_OPEN
         img = cv2.morphologyEx(img, op, np.ones((k, k), np.uint8))
@@ -314,14 +316,103 @@ def _line_template(pix: NDArray, ctr: NDArray, e_mat: NDArray, q: NDArray, rq: N
     return thetas_a, hw_a, lines
 
 
+def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_mat: NDArray,
+                 level: float, n_rays: int = 72
+                 ) -> tuple[NDArray, NDArray, float, float, float, float] | None:
+    """The rim as an ellipse through the points where rays from `ctr` (spread through the
+    current ellipse `e_mat`) first cross `level` going out of the dark disc; rays that
+    start bright (on a line) or never cross are dropped, and points far from the fitted
+    ellipse are rejected twice (grass or clutter touching the disc). Returns the centre,
+    E, the axes, the angle and the fraction of the rim points on the ellipse (a square's
+    corners and sides are not)."""
+    t = np.linspace(0.0, 2.0 * math.pi, n_rays, endpoint=False)
+    dirs = (e_mat @ np.vstack((np.cos(t), np.sin(t)))).T  # px per unit of q along each ray
+    s = np.arange(0.55, 1.6, 0.03)  # along each ray, in units of the current radius
+    px = ctr[0] + dirs[:, 0:1] * s[None, :] - x0
+    py = ctr[1] + dirs[:, 1:2] * s[None, :] - y0
+    prof = cv2.remap(patch, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
+    dark = prof < level
+    pts = []
+    for i in range(n_rays):
+        if not dark[i, :4].all():  # the ray starts on a line or off the disc
+            continue
+        out = np.nonzero(~dark[i])[0]
+        if len(out) == 0:
+            continue
+        j = int(out[0])
+        a, b = prof[i, j - 1], prof[i, j]
+        f = (level - a) / (b - a) if b != a else 0.5
+        sj = s[j - 1] + f * (s[j] - s[j - 1])
+        pts.append(ctr + dirs[i] * sj)
+    if len(pts) < 8:
+        return None
+    p = np.asarray(pts, dtype=np.float64)
+    keep = np.ones(len(p), dtype=bool)
+    for _ in range(3):
+        if keep.sum() < 6:
+            return None
+        (ecx, ecy), (w_ax, h_ax), ang = cv2.fitEllipse(p[keep].astype(np.float32))
+        if not (w_ax > 0 and h_ax > 0):
+            return None
+        c = np.array([ecx, ecy])
+        th = math.radians(ang)
+        rot = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+        e_new = rot @ np.diag([w_ax / 2.0, h_ax / 2.0])
+        q = (p - c) @ np.linalg.inv(e_new).T
+        resid = np.hypot(q[:, 0], q[:, 1]) - 1.0
+        tol = max(0.06, 1.0 / (0.5 * min(w_ax, h_ax)))  # ~1 px
+        new_keep = np.abs(resid) < tol
+        if new_keep.sum() == keep.sum() and np.all(new_keep == keep):
+            break
+        keep = new_keep
+    c, e_new, major, minor, angle = _ellipse_frame_axes(c, w_ax, h_ax, ang)
+    return c, e_new, major, minor, angle, float(keep.mean())
+
+
+def _ellipse_frame_axes(c: NDArray, w_ax: float, h_ax: float, ang_deg: float
+                        ) -> tuple[NDArray, NDArray, float, float, float]:
+    """(centre, E, major, minor, major-axis angle) from cv2.fitEllipse's output."""
+    th = math.radians(ang_deg)
+    u = np.array([math.cos(th), math.sin(th)])
+    v = np.array([-math.sin(th), math.cos(th)])
+    if w_ax >= h_ax:
+        e = np.column_stack((u * w_ax / 2.0, v * h_ax / 2.0))
+        return c, e, float(w_ax), float(h_ax), ang_deg % 180.0
+    e = np.column_stack((v * h_ax / 2.0, u * w_ax / 2.0))
+    return c, e, float(h_ax), float(w_ax), (ang_deg + 90.0) % 180.0
+
+
 def lines_ext(pix: NDArray, c: NDArray, thetas: NDArray, half_widths: NDArray) -> NDArray:
     """1 on the (unbounded) lines' axes bands, else 0."""
     out = np.zeros(len(pix))
     d = pix - c
     for th, hw in zip(thetas, half_widths, strict=True):
         dist = np.abs(-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1])
-        out = np.maximum(out, (dist <= max(0.5, hw)).astype(float))
+        out = np.maximum(out, (dist <= max(1.0, hw)).astype(float))
     return out
+
+
+def _line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq: NDArray,
+                    thetas: NDArray, half_widths: NDArray) -> float | None:
+    """Median over the lines' arms of (mean grey on the arm's continuation just past the
+    rim) - (mean grey beside it at the same distance), DN; None if too few pixels."""
+    r_all = np.hypot(*(pix - ctr).T) / np.maximum(rq, 1e-9)
+    out_px = (rq - 1.0) * r_all
+    band = (out_px >= 2.0) & (out_px <= np.maximum(4.0, 0.35 * r_all))
+    d = pix[band] - center
+    gb = g[band]
+    diffs = []
+    for th, hw in zip(thetas, half_widths, strict=True):
+        along = math.cos(th) * d[:, 0] + math.sin(th) * d[:, 1]
+        across = np.abs(-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1])
+        on = across <= max(1.0, hw)
+        side = (across > max(1.0, hw) + 1.5) & (across <= max(1.0, hw) + 1.5 + max(3.0, 2 * hw))
+        for sign in (1.0, -1.0):
+            arm = (sign * along) > 0
+            if (on & arm).sum() >= 2 and (side & arm).sum() >= 4:
+                diffs.append(float(gb[on & arm].mean() - gb[side & arm].mean()))
+    return float(np.median(diffs)) if len(diffs) >= 2 else None
 
 
 def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
@@ -352,7 +443,7 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
         return q, np.hypot(q[:, 0], q[:, 1])
 
     q, rq = q_coords(c0, e_mat)
-    ph, pw = y1 - y0, x1 - x0
+    patch = gray[y0:y1, x0:x1].astype(np.float32)
     ramp = math.sqrt(1.0 + (2.5 * cfg.template_blur_px) ** 2)
     sigma = ramp / 2.5
     if spec.has_lines:  # a quick look for the lines first: most regions have none
@@ -369,7 +460,7 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
         core = rq < 0.85
         if ring.sum() < 8 or core.sum() < 8:
             return reject("too few pixels")
-        bg_level = _quantile(g[ring], 0.5)
+        bg_level = _quantile(g[ring], 0.3)  # the darker side: ground, not sky
         disc_level = _quantile(g[core], 0.25)
         contrast = bg_level - disc_level
         if contrast < cfg.min_contrast_dn:
@@ -378,36 +469,19 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
         if spec.has_lines and line_level - disc_level < 0.3 * contrast:
             return reject("no bright lines on the disc")
 
-        # the disc's own outline: threshold the patch half-way between disc and background
-        # (unbiased for a blurred edge), close the lines' gaps, fill the crossing, and take
-        # the region under the centre; its moments give the ellipse
-        dark = (g < 0.5 * (bg_level + disc_level)) & (rq < 1.3)
-        patch_mask = dark.reshape(ph, pw).astype(np.uint8)
-        k = int(math.ceil(spec.line_width_fraction * major + 3.0)) | 1 if spec.has_lines else 1
-        if k > 1:
-            patch_mask = cv2.morphologyEx(patch_mask, cv2.MORPH_CLOSE, np.ones((k, k), np.uint8))
-            pad = np.pad(patch_mask, 1)
-            cv2.floodFill(pad, None, (0, 0), 2)
-            patch_mask = np.where(pad[1:-1, 1:-1] == 0, 1, patch_mask).astype(np.uint8)
-        n_lab, labels = cv2.connectedComponents(patch_mask, connectivity=8)
-        if n_lab <= 1:
-            return reject("no region at mid-level")
-        lab_img = labels.ravel()
-        near = lab_img[core & (lab_img > 0)]
-        if len(near) == 0:
-            return reject("no dark pixels at the centre")
-        lab = int(np.bincount(near).argmax())
-        mom = _moment_ellipse(pix, (lab_img == lab).astype(np.float64))
-        if mom is None:
-            return reject("empty region")
-        ctr, cov = mom
-        frame2 = _ellipse_frame(cov)
-        if frame2 is None:
-            return reject("degenerate ellipse")
-        e_mat, major, minor, angle = frame2
+        # the disc's own outline: where rays from the centre cross the level half-way
+        # between disc and background (unbiased for a blurred edge), fitted robustly
+        fit = _rim_ellipse(patch, x0, y0, ctr, e_mat, 0.5 * (bg_level + disc_level))
+        if fit is None:
+            return reject("no rim found")
+        ctr, e_mat, major, minor, angle, inliers = fit
         q, rq = q_coords(ctr, e_mat)
     lines = np.zeros(len(g))
     thetas = half_widths = np.zeros(0)
+    if major < cfg.min_diameter_px:
+        return reject(f"too small ({major:.1f} px)")
+    if inliers < cfg.min_rim_inliers:
+        return reject(f"rim not elliptical ({inliers:.2f} of its points on the ellipse)")
     if minor / major < cfg.min_axis_ratio:
         return reject(f"axis ratio {minor / major:.2f}")
     a_semi, b_semi = 0.5 * major, 0.5 * minor
@@ -467,18 +541,17 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
                 trace.append(f"angles {np.degrees(ang).round(1)} worst {worst:.1f}")
             if worst > cfg.max_line_angle_error_deg:
                 return reject(f"lines {worst:.0f} deg off their spacing")
-        # the lines end at the rim: just outside it, along them, is background, neither
-        # line-bright (crossing lines) nor disc-dark (the corners of a dark square)
-        r_all = np.hypot(*(pix - ctr).T) / np.maximum(rq, 1e-9)
-        out_px = (rq - 1.0) * r_all
-        ext_sel = ((out_px >= 1.5) & (out_px <= np.maximum(3.0, 0.3 * r_all))
-                   & (lines_ext(pix, center, th_fit, half_widths) > 0.5))
-        if ext_sel.sum() >= 4 and line_level > bg_level:
-            ext_mean = float(np.mean(g[ext_sel])) - bg_level
-            ext = ext_mean / ((line_level - bg_level) if ext_mean > 0 else contrast)
+        # the lines end at the rim: just outside it, along them, is the same background as
+        # beside them, neither line-bright (crossing lines) nor disc-dark (the corners of
+        # a dark square); arm by arm, against the pixels either side, the median arm
+        ext = _line_extension(pix, g, ctr, center, rq, th_fit, half_widths) \
+            if b_semi >= 6.0 else None  # (too few pixels past a small disc's rim)
+        if ext is not None:
+            scale = line_level - bg_level if ext > 0 else contrast
+            ext = ext / scale if scale > 5 else 0.0
             if trace is not None:
-                trace.append(f"ext {ext:.2f} n {ext_sel.sum()}")
-            if abs(ext) > cfg.max_line_extension:
+                trace.append(f"ext {ext:.2f}")
+            if ext > cfg.max_line_extension or ext < -0.5 * cfg.max_line_extension:
                 return reject(f"lines do not end at the rim ({ext:.2f})")
         score = min(ncc_cross, ncc_rim)
     if trace is not None:

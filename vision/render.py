@@ -193,9 +193,10 @@ def make_background(camera: CameraModel, camera_pose: CameraPose, options: Scene
         t = (math.cos(a) * (xx - w / 2) + math.sin(a) * (yy - h / 2)) / max(w, h) + 0.5
         lo, hi = sorted(rng.uniform(0.1, 0.8, size=2))
         return (lo + (hi - lo) * t).astype(np.float32).clip(0, 1)
+    fine = cv2.GaussianBlur(rng.standard_normal((h, w), dtype=np.float32), (0, 0), 0.8 * scale)
     grass = (0.22 + 0.04 * rng.standard_normal()
-             + _fbm(rng, h, w, (90 * scale, 22 * scale, 5 * scale, 1.5 * scale),
-                    (0.10, 0.08, 0.06, 0.04)))
+             + _fbm(rng, h, w, (90 * scale, 22 * scale, 5 * scale), (0.10, 0.08, 0.06))
+             + 0.025 * fine / max(float(fine.std()), 1e-6))
     sky = 0.72 + 0.08 * rng.random() + _fbm(rng, h, w, (150 * scale, 40 * scale), (0.12, 0.05))
     if kind == "grass":
         return grass.clip(0.02, 1).astype(np.float32)
@@ -318,22 +319,31 @@ def _occlude(radiance: NDArray[np.float32], coverage: NDArray[np.float32],
 
 # ---------------------------------------------------------------------------- distractors
 
-def _blend_mask(radiance: NDArray[np.float32], m8: NDArray[np.uint8], value: float) -> None:
-    """Blend `value` into `radiance` through an antialiased 8-bit coverage mask."""
-    ys, xs = np.nonzero(m8)
-    if len(ys) == 0:
-        return
-    sl = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
-    m = m8[sl].astype(np.float32) / 255.0
-    radiance[sl] = radiance[sl] * (1 - m) + value * m
-
-
 _SHIFT = 4
 _ONE = 1 << _SHIFT
 
 
-def _fix(v: float) -> int:
-    return int(round(v * _ONE))
+class _Patch:
+    """A small 8-bit coverage mask around (cx, cy) to draw one shape into (antialiased,
+    sub-pixel coordinates), then blend into the radiance image."""
+
+    def __init__(self, shape: tuple[int, int], cx: float, cy: float, size: float):
+        h, w = shape
+        half = size / 2.0 + 5.0
+        self.x0, self.y0 = max(0, int(cx - half)), max(0, int(cy - half))
+        self.x1, self.y1 = min(w, int(cx + half) + 1), min(h, int(cy + half) + 1)
+        self.mask = np.zeros((max(1, self.y1 - self.y0), max(1, self.x1 - self.x0)), np.uint8)
+
+    def pt(self, x: float, y: float) -> tuple[int, int]:
+        return int(round((x - self.x0) * _ONE)), int(round((y - self.y0) * _ONE))
+
+    def pts(self, xy: NDArray) -> NDArray[np.int32]:
+        return np.round((xy - [self.x0, self.y0]) * _ONE).astype(np.int32)
+
+    def blend(self, radiance: NDArray[np.float32], value: float) -> None:
+        m = self.mask[: self.y1 - self.y0, : self.x1 - self.x0].astype(np.float32) / 255.0
+        sl = (slice(self.y0, self.y1), slice(self.x0, self.x1))
+        radiance[sl] = radiance[sl] * (1 - m) + value * m
 
 
 def _draw_distractors(radiance: NDArray[np.float32], options: SceneOptions,
@@ -361,10 +371,10 @@ def _draw_distractors(radiance: NDArray[np.float32], options: SceneOptions,
         if c is None:
             continue
         ratio, ang = float(rng.uniform(0.5, 1.0)), float(rng.uniform(0, 180))
-        m8 = np.zeros((h, w), np.uint8)
-        cv2.ellipse(m8, (_fix(c[0]), _fix(c[1])), (_fix(d / 2), _fix(d / 2 * ratio)), ang,
+        p = _Patch((h, w), c[0], c[1], d)
+        cv2.ellipse(p.mask, p.pt(*c), (int(d / 2 * _ONE), int(d / 2 * ratio * _ONE)), ang,
                     0, 360, 255, -1, aa, _SHIFT)
-        _blend_mask(radiance, m8, spec.disc_reflectance * float(rng.uniform(0.8, 1.5)))
+        p.blend(radiance, spec.disc_reflectance * float(rng.uniform(0.8, 1.5)))
         drawn.append({"kind": "plain_disc", "center_px": c, "size_px": d})
     for _ in range(options.dark_blobs):
         d = float(rng.uniform(6, 60))
@@ -375,10 +385,9 @@ def _draw_distractors(radiance: NDArray[np.float32], options: SceneOptions,
         ang = np.sort(rng.uniform(0, 2 * math.pi, k))
         rad = d / 2 * rng.uniform(0.35, 1.0, k)
         pts = np.column_stack((c[0] + rad * np.cos(ang), c[1] + rad * np.sin(ang)))
-        pts_fix = np.round(pts * _ONE).astype(np.int32)
-        m8 = np.zeros((h, w), np.uint8)
-        cv2.fillPoly(m8, [pts_fix], 255, aa, _SHIFT)
-        _blend_mask(radiance, m8, float(rng.uniform(0.02, 0.12)))
+        p = _Patch((h, w), c[0], c[1], d)
+        cv2.fillPoly(p.mask, [p.pts(pts)], 255, aa, _SHIFT)
+        p.blend(radiance, float(rng.uniform(0.02, 0.12)))
         drawn.append({"kind": "dark_blob", "center_px": c, "size_px": d})
     for _ in range(options.bright_circles):
         d = float(rng.uniform(8, 80))
@@ -386,9 +395,9 @@ def _draw_distractors(radiance: NDArray[np.float32], options: SceneOptions,
         if c is None:
             continue
         thick = -1 if rng.random() < 0.5 else int(rng.integers(1, 4))
-        m8 = np.zeros((h, w), np.uint8)
-        cv2.circle(m8, (_fix(c[0]), _fix(c[1])), _fix(d / 2), 255, thick, aa, _SHIFT)
-        _blend_mask(radiance, m8, float(rng.uniform(0.75, 0.95)))
+        p = _Patch((h, w), c[0], c[1], d + 4)
+        cv2.circle(p.mask, p.pt(*c), int(d / 2 * _ONE), 255, thick, aa, _SHIFT)
+        p.blend(radiance, float(rng.uniform(0.75, 0.95)))
         drawn.append({"kind": "bright_circle", "center_px": c, "size_px": d})
     for _ in range(options.crossing_lines):
         d = float(rng.uniform(15, 100))
@@ -399,18 +408,17 @@ def _draw_distractors(radiance: NDArray[np.float32], options: SceneOptions,
             half = d / 2 * 0.7
             sq = np.array([[c[0] - half, c[1] - half], [c[0] + half, c[1] - half],
                            [c[0] + half, c[1] + half], [c[0] - half, c[1] + half]])
-            sq_fix = np.round(sq * _ONE).astype(np.int32)
-            m8 = np.zeros((h, w), np.uint8)
-            cv2.fillPoly(m8, [sq_fix], 255, aa, _SHIFT)
-            _blend_mask(radiance, m8, spec.disc_reflectance)
+            p = _Patch((h, w), c[0], c[1], d)
+            cv2.fillPoly(p.mask, [p.pts(sq)], 255, aa, _SHIFT)
+            p.blend(radiance, spec.disc_reflectance)
         a0 = float(rng.uniform(0, math.pi))
         thick = int(rng.integers(1, 5))
         for a in (a0, a0 + rng.uniform(0.6, 1.6)):
             dx, dy = math.cos(a) * d / 2, math.sin(a) * d / 2
-            p1, p2 = (_fix(c[0] - dx), _fix(c[1] - dy)), (_fix(c[0] + dx), _fix(c[1] + dy))
-            m8 = np.zeros((h, w), np.uint8)
-            cv2.line(m8, p1, p2, 255, thick, aa, _SHIFT)
-            _blend_mask(radiance, m8, spec.line_reflectance)
+            p = _Patch((h, w), c[0], c[1], d + 6)
+            cv2.line(p.mask, p.pt(c[0] - dx, c[1] - dy), p.pt(c[0] + dx, c[1] + dy), 255, thick,
+                     aa, _SHIFT)
+            p.blend(radiance, spec.line_reflectance)
         drawn.append({"kind": "crossing_lines", "center_px": c, "size_px": d})
     return drawn
 

@@ -67,7 +67,7 @@ class TargetSpec:
         """Fraction of the disc's area the lines cover (0 for a plain disc)."""
         if not self.has_lines:
             return 0.0
-        xy = _unit_grid(201) * self.radius_m
+        xy = _unit_grid(800) * self.radius_m
         inside, line = membership(self, xy)
         return float(line[inside].mean())
 

@@ -1,0 +1,46 @@
+"""`avloc bench vision --quick`: the rows, the files, the thesis comparison."""
+
+from __future__ import annotations
+
+import json
+
+from tools import cli
+from tools.bench_vision import make_plan, thesis_rows
+
+REQUIRED = {"detector", "distance_m", "obliquity_deg", "resolution", "clutter", "noise",
+            "detection_rate", "false_positive_rate", "center_rms_px", "diameter_error_pct",
+            "ms_per_frame"}
+
+
+def test_quick_bench_json(tmp_path, capsys) -> None:
+    code = cli.main(["bench", "vision", "--quick", "--json", "--out", str(tmp_path)])
+    out, _ = capsys.readouterr()
+    assert code == 0
+    rows = json.loads(out)
+    plan = make_plan(True, None, None)
+    cells = len(plan.distances_m) * len(plan.obliquities_deg) * len(plan.conditions)
+    assert len(rows) == 2 * cells
+    for r in rows:
+        assert REQUIRED <= set(r)
+        assert 0.0 <= r["detection_rate"] <= 1.0 and 0.0 <= r["false_positive_rate"] <= 1.0
+        assert r["ms_per_frame"] > 0 and r["frames"] == plan.frames["640x480"]
+    assert {r["detector"] for r in rows} == {"pattern", "hough"}
+    # pattern matching finds the clean, straight-on, 20 m target
+    clean = [r for r in rows if r["detector"] == "pattern" and r["distance_m"] == 20.0
+             and r["obliquity_deg"] == 0.0 and r["noise"] == "low"]
+    assert clean[0]["detection_rate"] == 1.0 and clean[0]["center_rms_px"] < 0.3
+    assert json.loads((tmp_path / "bench_vision.json").read_text()) == rows
+    text = (tmp_path / "bench_vision.md").read_text()
+    assert "Table 4.1" in text and "thesis_pattern" in text
+
+
+def test_thesis_table_lines_up_with_table_4_1() -> None:
+    rows = [{"detector": d, "resolution": "640x480", "distance_m": 20.0, "obliquity_deg": 0.0,
+             "noise": "low", "clutter": "none", "frames": 4, "detection_rate": rate,
+             "center_rms_px": 0.1, "diameter_error_pct": 1.0, "false_positive_rate": 0.0,
+             "negatives": 3, "ms_per_frame": ms}
+            for d, rate, ms in (("pattern", 1.0, 5.0), ("hough", 0.5, 2.0))]
+    table = thesis_rows(rows)
+    assert table[0] == {"distance_m": 20.0, "thesis_hough": "No", "thesis_pattern": "Yes",
+                        "avloc_pattern": "4/4", "avloc_hough": "2/4"}
+    assert table[-1]["thesis_pattern"] == "~50 ms" and table[-1]["avloc_pattern"] == "5.0 ms"

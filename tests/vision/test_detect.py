@@ -1,0 +1,230 @@
+"""vision/detect: both detectors on rendered scenes (with truth) and on real photos."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from config.detect_config import load_detect_config
+from config.errors import InputError
+from config.loader import validate
+from vision.camera import CameraModel
+from vision.detect import DetectConfig, HoughConfig, PatternConfig, as_gray, detect
+from vision.render import SceneOptions, facing_target, render_scene
+from vision.target import TargetSpec
+
+CAM = CameraModel.from_focal_mm(5.4, 5.6, 640, 480)
+CAM_HI = CameraModel.from_focal_mm(5.4, 2.8, 1280, 960)
+REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "images" \
+    / "circles_real"
+OUTDOOR = SceneOptions(noise_sigma_dn=2.0, blur_sigma_px=0.5)
+
+
+def scene(dist, obliq=0.0, *, camera=CAM, seed=0, options=OUTDOOR, lateral=0.0, roll=20.0,
+          up=0.7):
+    pose, placement = facing_target(dist, obliq, lateral_m=lateral, roll_deg=roll,
+                                    center_up_m=up)
+    return render_scene(camera, pose, placement, options, np.random.default_rng(seed))
+
+
+def assert_found(frame, result, center_tol_px, diam_tol=0.06):
+    t = frame.truth
+    assert result.found, "target not found"
+    best = result.best
+    err = float(np.hypot(*(best.center_px - t.center_px)))
+    assert err < center_tol_px, f"centre off by {err:.3f} px"
+    assert best.diameter_px == pytest.approx(t.diameter_px, rel=diam_tol)
+    assert best.center_method == "lines"
+    x0, y0, x1, y1 = best.bbox
+    assert x0 < t.center_px[0] < x1 and y0 < t.center_px[1] < y1
+
+
+@pytest.mark.parametrize("dist,tol", [(20.0, 0.15), (30.0, 0.15), (50.0, 0.2), (80.0, 0.3),
+                                      (100.0, 0.4)])
+def test_pattern_finds_the_target_straight_on(dist, tol) -> None:
+    frame = scene(dist, seed=int(dist), lateral=0.1 * dist)
+    result = detect(frame.image, "pattern")
+    assert_found(frame, result, tol, diam_tol=0.06 if dist < 80 else 0.12)
+    assert result.best.score > 0.7
+
+
+@pytest.mark.parametrize("dist,obliq", [(20.0, 30.0), (30.0, -60.0), (50.0, 60.0),
+                                        (80.0, 30.0)])
+def test_pattern_finds_oblique_targets(dist, obliq) -> None:
+    frame = scene(dist, obliq, seed=3, roll=35.0)
+    result = detect(frame.image, "pattern")
+    assert_found(frame, result, 0.3, diam_tol=0.08)
+    # the ellipse is foreshortened; the line crossing, not the ellipse centre, is the
+    # projected centre (the ellipse's centre is biased on an oblique view)
+    t = frame.truth
+    ratio = result.best.axes_px[1] / result.best.axes_px[0]
+    assert ratio == pytest.approx(t.axes_px[1] / t.axes_px[0], abs=0.08)
+
+
+def test_line_crossing_beats_the_ellipse_centre_when_oblique_and_close() -> None:
+    pose, placement = facing_target(4.0, 60.0, center_up_m=1.5, lateral_m=0.5)
+    frame = render_scene(CAM, pose, placement, OUTDOOR, np.random.default_rng(1))
+    t = frame.truth
+    bias = float(np.hypot(*(t.ellipse_center_px - t.center_px)))
+    assert bias > 1.0  # the perspective bias of the ellipse centre is real here
+    best = detect(frame.image, "pattern").best
+    assert float(np.hypot(*(best.center_px - t.center_px))) < 0.3 * bias
+    assert float(np.hypot(*(best.ellipse_center_px - t.ellipse_center_px))) < 1.0
+
+
+def test_pattern_at_high_resolution_and_with_noise() -> None:
+    frame = scene(50.0, 30.0, camera=CAM_HI, seed=4)
+    assert_found(frame, detect(frame.image, "pattern"), 0.2)
+    noisy = SceneOptions(noise_sigma_dn=4.0, shot_noise=0.2, blur_sigma_px=0.8,
+                         jpeg_quality=80, exposure=0.8)
+    frame = scene(30.0, 0.0, seed=5, options=noisy)
+    assert_found(frame, detect(frame.image, "pattern"), 0.3)
+
+
+def test_partially_occluded_target_is_found() -> None:
+    for seed in range(3):
+        frame = scene(20.0, seed=seed, options=SceneOptions(occlusion_fraction=0.15))
+        assert 0.03 < frame.truth.occluded_fraction < 0.3
+        result = detect(frame.image, "pattern")
+        assert result.found
+        assert float(np.hypot(*(result.best.center_px - frame.truth.center_px))) < 1.0
+
+
+def test_no_detection_on_target_free_scenes_with_distractors() -> None:
+    pose, _ = facing_target(30.0)
+    options = SceneOptions(plain_discs=3, dark_blobs=3, bright_circles=2, crossing_lines=1,
+                           noise_sigma_dn=2.0)
+    for seed in range(8):
+        frame = render_scene(CAM, pose, None, options, np.random.default_rng(100 + seed))
+        result = detect(frame.image, "pattern")
+        assert not result.found, f"false positive {result.best}"
+        assert result.best is None and result.candidates == ()
+
+
+def test_plain_black_disc_is_not_the_target() -> None:
+    plain = TargetSpec(line_count=0)
+    for dist in (20.0, 40.0):  # 48 and 24 px: the cross would be 5 and 2.4 px wide
+        pose, placement = facing_target(dist, roll_deg=10.0, center_up_m=0.7, spec=plain)
+        frame = render_scene(CAM, pose, placement, OUTDOOR, np.random.default_rng(2))
+        assert not detect(frame.image, "pattern").found
+        # ... while the plain-disc target spec finds it
+        found = detect(frame.image, "pattern", target=plain)
+        assert found.found and found.best.center_method == "ellipse"
+        assert float(np.hypot(*(found.best.center_px - frame.truth.center_px))) < 0.5
+
+
+def test_roi_and_expected_diameter() -> None:
+    frame = scene(30.0, seed=6, lateral=4.0)
+    t = frame.truth
+    full = detect(frame.image, "pattern")
+    x0, y0, x1, y1 = t.bbox
+    roi = (x0 - 20, y0 - 20, x1 + 20, y1 + 20)
+    crop = detect(frame.image, "pattern", roi=roi)
+    # (the local background is estimated over the crop, so the levels differ a little)
+    np.testing.assert_allclose(crop.best.center_px, full.best.center_px, atol=0.02)
+    elsewhere = (0, 0, 100, 100) if t.center_px[0] > 200 else (500, 0, 640, 100)
+    assert not detect(frame.image, "pattern", roi=elsewhere).found
+    assert not detect(frame.image, "pattern", roi=(5, 5, 6, 6)).found  # degenerate ROI
+    sized = detect(frame.image, "pattern", expected_diameter_px=t.diameter_px)
+    assert sized.found and sized.best.diameter_px == pytest.approx(t.diameter_px, rel=0.05)
+    assert not detect(frame.image, "pattern", expected_diameter_px=4 * t.diameter_px).found
+
+
+def test_colour_and_float_images_are_accepted() -> None:
+    frame = scene(30.0, seed=11)
+    bgr = cv2.cvtColor(frame.image, cv2.COLOR_GRAY2BGR)
+    a = detect(bgr, "pattern").best
+    b = detect(frame.image.astype(np.float32) / 255.0, "pattern").best
+    np.testing.assert_allclose(a.center_px, b.center_px, atol=0.05)
+    np.testing.assert_array_equal(as_gray(bgr), frame.image)
+    with pytest.raises(ValueError):
+        as_gray(np.zeros((4, 4, 2)))
+    with pytest.raises(ValueError):
+        detect(frame.image, "sift")
+
+
+def test_hough_finds_a_large_clean_disc() -> None:
+    frame = scene(20.0, seed=8)
+    result = detect(frame.image, "hough")
+    assert result.found
+    t = frame.truth
+    errs = [float(np.hypot(*(d.center_px - t.center_px))) for d in result.candidates]
+    assert min(errs) < 2.0
+    best = result.candidates[int(np.argmin(errs))]
+    assert best.diameter_px == pytest.approx(t.diameter_px, rel=0.1)
+    assert best.center_method == "circle" and 0.0 <= best.score <= 1.0
+    sized = detect(frame.image, "hough", expected_diameter_px=t.diameter_px)
+    assert any(float(np.hypot(*(d.center_px - t.center_px))) < 2.0 for d in sized.candidates)
+    for d in sized.candidates:
+        assert 0.6 * t.diameter_px <= d.diameter_px <= 1.4 * t.diameter_px
+
+
+def test_hough_sees_any_circle_including_plain_discs() -> None:
+    # the thesis's caveat: Hough assumes the target is the only circle around
+    pose, _ = facing_target(30.0)
+    frame = render_scene(CAM, pose, None, SceneOptions(plain_discs=3),
+                         np.random.default_rng(9))
+    result = detect(frame.image, "hough")
+    assert result.found
+    centres = np.array([d["center_px"] for d in frame.distractors])
+    near = [np.min(np.hypot(*(centres - c.center_px).T)) for c in result.candidates]
+    assert min(near) < 3.0
+
+
+def _real(name: str) -> np.ndarray:
+    path = REAL / name
+    if not path.exists():
+        pytest.skip(f"real test image {path} is absent (../shared/realdata)")
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    assert img is not None
+    return img
+
+
+def test_hough_on_opencv_smarties_photo() -> None:
+    img = _real("smarties.png")
+    # OpenCV's houghcircles sample settings: median 5, dp 1, minDist 10, 100/30, r 1..30
+    cfg = DetectConfig(hough=HoughConfig(median_blur_px=5, canny_high=100,
+                                         accumulator_threshold=30, min_radius_px=1,
+                                         max_radius_px=30, min_dist_px=10, max_candidates=50))
+    result = detect(img, "hough", cfg)
+    assert 9 <= len(result.candidates) <= 16  # ~15 sweets; OpenCV's sample finds about 12
+    radii = np.array([d.diameter_px / 2 for d in result.candidates])
+    assert np.all((radii > 15) & (radii <= 30))  # the sweets are ~20-28 px in radius
+
+
+def test_hough_on_coins_photo() -> None:
+    img = _real("skimage_coins.png")
+    cfg = DetectConfig(hough=HoughConfig(min_radius_px=10, max_radius_px=40,
+                                         accumulator_threshold=30, min_dist_px=20,
+                                         max_candidates=60))
+    result = detect(img, "hough", cfg)
+    assert 12 <= len(result.candidates) <= 40
+
+
+@pytest.mark.parametrize("name", ["smarties.png", "board.jpg", "stuff.jpg",
+                                  "skimage_coins.png"])
+def test_pattern_finds_no_target_in_real_photos(name) -> None:
+    img = _real(name)
+    assert not detect(img, "pattern").found
+
+
+def test_detect_config_loads_and_rejects_unknown_keys(tmp_path) -> None:
+    assert load_detect_config() == DetectConfig()
+    bad = tmp_path / "detect.yaml"
+    bad.write_text("detect:\n  pattern:\n    treshold: otsu\n", encoding="utf-8")
+    with pytest.raises(InputError, match="treshold"):
+        load_detect_config(bad)
+    with pytest.raises(InputError, match="max_diameter_px"):
+        validate(PatternConfig, {"min_diameter_px": 50, "max_diameter_px": 20}, "x")
+    with pytest.raises(InputError, match="median_blur_px"):
+        validate(HoughConfig, {"median_blur_px": 4}, "x")
+
+
+@pytest.mark.parametrize("threshold", ["otsu", "fixed"])
+def test_other_thresholds_work_on_a_simple_scene(threshold) -> None:
+    frame = scene(30.0, seed=10, options=SceneOptions(background="flat", noise_sigma_dn=2.0))
+    cfg = DetectConfig(pattern=PatternConfig(threshold=threshold, fixed_threshold_dn=80))
+    assert_found(frame, detect(frame.image, "pattern", cfg), 0.2)
