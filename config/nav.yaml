@@ -25,6 +25,8 @@ nav:
     initial_sigma_turn_accel_deg_s2: 20.0
     initial_sigma_accel_m_s2: 1.0
     odometry_in_update: true
+    sigma_odometry_scale: 0.03    # encoders read (1 + k) x true travel / turn; k learnt
+    sigma_odometry_scale_drift_per_sqrt_s: 0.002
     process:
       sigma_heading_jerk_rad_s3: 10.0  # turn-in-place starts and stops within ~0.15 s
       sigma_path_jerk_m_s3: 5.0

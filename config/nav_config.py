@@ -133,6 +133,11 @@ class EkfConfig:
     initial_sigma_turn_accel_deg_s2: float = pydantic.Field(default=20.0, gt=0)
     initial_sigma_accel_m_s2: float = pydantic.Field(default=1.0, gt=0)
     odometry_in_update: bool = True
+    # The encoders read (1 + k) times the true travel (slip on grass, tyre wear) and turn
+    # (track width, skid scrub): two filter states, learnt against GPS and compass, with
+    # this initial 1-sigma and random-walk drift; 0 = no scale states.
+    sigma_odometry_scale: float = pydantic.Field(default=0.03, ge=0, lt=0.5)
+    sigma_odometry_scale_drift_per_sqrt_s: float = pydantic.Field(default=0.002, ge=0)
     process: ProcessNoiseConfig = pydantic.Field(default_factory=ProcessNoiseConfig)
     gps: GpsNoiseConfig = pydantic.Field(default_factory=GpsNoiseConfig)
     gate: GateConfig = pydantic.Field(default_factory=GateConfig)

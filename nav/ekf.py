@@ -3,7 +3,7 @@ Kalman position update (or, selectably, the thesis's fixed-weight blend, eqs. 3.
 
 State (eq. 3.19, SI units, angles in radians, local ENU grid frame):
 
-    [x, y, theta, theta', theta'', du, du', du'', b_e, b_n, dtheta]
+    [x, y, theta, theta', theta'', du, du', du'', b_e, b_n, dtheta, k_u, k_theta]
 
 x, y: position (m, x East, y North of the run's LocalEnuFrame); theta: yaw (radians
 counter-clockwise from grid East, nav.frames); theta', theta'': its rate and acceleration;
@@ -14,8 +14,13 @@ eight: the GPS receiver's slowly wandering error (first-order Gauss-Markov carry
 averaging such an error as if it were white makes the covariance dishonest. dtheta is
 the heading change since the last encoder update, the twin of du: with it the encoders'
 heading change is measured exactly, whatever the encoder rate (a turn-rate measurement
-leaves the heading to random-walk with the process noise between steps). With the bias
-fraction 0 the filter is the thesis's 8 states plus that bookkeeping twin.
+leaves the heading to random-walk with the process noise between steps). k_u, k_theta:
+the encoders read (1 + k) times the true travel and heading change (mean slip on grass,
+tyre wear, an effective track width that differs from the nominal one); random walks
+learnt against GPS and compass. Systematic slip is what made the thesis give up its EKF
+(sec. 3.7); modelled, it is estimated instead of silently biasing dead reckoning. With
+`sigma_odometry_scale` 0 and the bias fraction 0 the filter is the thesis's 8 states
+plus the dtheta bookkeeping twin.
 
 Motion model: constant acceleration in heading and in path length driven by white jerk,
 a small lateral (side-slip) diffusion, position moving along the chord at the mid-step
@@ -66,8 +71,8 @@ from nav.geodesy import compass_to_grid_heading_deg
 from nav.odometry import OdometryStep
 from nav.samples import CompassReading, GpsFix, PoseEstimate
 
-X, Y, TH, THD, THDD, DU, DUD, DUDD, BE, BN, DTH = range(11)
-DIM_X = 11
+X, Y, TH, THD, THDD, DU, DUD, DUDD, BE, BN, DTH, KS, KT = range(13)
+DIM_X = 13
 _POSE = [X, Y, TH]
 # A sample is "the same one again" if its time matches the previous one of its sensor.
 _DUPLICATE_TOL_S = 1e-9
@@ -177,7 +182,8 @@ class _MotionEkf(ExtendedKalmanFilter):
 
 class NavFilter:
     """The thesis's 8-state EKF [x, y, theta, theta', theta'', du, du', du''] plus the GPS
-    bias [b_e, b_n] and the encoder heading change dtheta (module docstring)."""
+    bias [b_e, b_n], the encoder heading change dtheta and the encoder scale errors
+    [k_u, k_theta] (module docstring)."""
 
     def __init__(self, config: EkfConfig, initial: PoseEstimate | None = None,
                  convergence_deg: float = 0.0) -> None:
@@ -213,6 +219,9 @@ class NavFilter:
         # Stationary bias variance per axis, from the latest fix's sigma (default at first).
         self._var_bias = [self._bias_fraction * gps.sigma_default_m ** 2] * 2
         p[BE, BE], p[BN, BN] = self._var_bias
+        p[KS, KS] = p[KT, KT] = config.sigma_odometry_scale ** 2
+        self._q_scale = (config.sigma_odometry_scale_drift_per_sqrt_s ** 2
+                         if config.sigma_odometry_scale > 0 else 0.0)
         kf.P = p
         self._du_origin_t = self._t
         self._q_heading = config.process.sigma_heading_jerk_rad_s3 ** 2
@@ -292,6 +301,7 @@ class NavFilter:
         q += m @ qu @ m.T
         lateral = np.array([-sn, c])
         q[X:Y + 1, X:Y + 1] += self._q_lateral * dt * np.outer(lateral, lateral)
+        q[KS, KS] = q[KT, KT] = self._q_scale * dt  # random-walk encoder scale errors
         if self._bias_fraction > 0.0:  # Gauss-Markov GPS bias
             phi = math.exp(-dt / self._bias_tau_s)
             f[BE, BE] = f[BN, BN] = phi
@@ -462,17 +472,22 @@ class NavFilter:
         h = np.zeros((2, DIM_X))
         aligned = (self._du_origin_t is not None
                    and abs(t - dt - self._du_origin_t) <= _ALIGN_TOL_S)
+        # The encoders read (1 + k) times the true travel and turn.
+        gain_u, gain_t = 1.0 + x[KS], 1.0 + x[KT]
         if aligned:  # du and dtheta accumulated over exactly this step: measure them (3.20)
-            h[0, DU] = h[1, DTH] = 1.0
+            true_u, true_t = x[DU], x[DTH]
+            h[0, DU], h[1, DTH] = gain_u, gain_t
             z = np.array([step.d_center_m, step.d_theta_rad])
-            hx = np.array([x[DU], x[DTH]])
             scale = 1.0
         else:  # misaligned (a dropped reading): measure the mean speed and turn rate instead
-            h[0, DUD], h[0, DUDD] = 1.0, -0.5 * dt
-            h[1, THD], h[1, THDD] = 1.0, -0.5 * dt
+            true_u = x[DUD] - 0.5 * dt * x[DUDD]
+            true_t = x[THD] - 0.5 * dt * x[THDD]
+            h[0, DUD], h[0, DUDD] = gain_u, -0.5 * dt * gain_u
+            h[1, THD], h[1, THDD] = gain_t, -0.5 * dt * gain_t
             z = np.array([step.d_center_m, step.d_theta_rad]) / dt
-            hx = np.array([x[DUD] - 0.5 * dt * x[DUDD], x[THD] - 0.5 * dt * x[THDD]])
             scale = 1.0 / dt
+        h[0, KS], h[1, KT] = true_u, true_t
+        hx = np.array([gain_u * true_u, gain_t * true_t])
         cov = self._odometry_noise(step, aligned)
         # Floor: a stationary step still has +-1 count of quantisation.
         r = (cov + np.diag([1e-10, 1e-10])) * (scale * scale)

@@ -45,7 +45,8 @@ def drive(seed: int, duration_s: float = 40.0, rate_hz: float = 50.0, gps_hz: fl
           turn_rad_s: float = 0.15, speed_wobble: float = 0.25,
           heading_jerk_rad_s3: float = 0.0, path_jerk_m_s3: float = 0.0,
           initial_turn: tuple[float, float] = (0.0, 0.0), gps_bias_fraction: float = 0.0,
-          gps_bias_tau_s: float = 60.0) -> Scenario:
+          gps_bias_tau_s: float = 60.0,
+          odometry_scale: tuple[float, float] = (0.0, 0.0)) -> Scenario:
     rng = np.random.default_rng(seed)
     phase_v, phase_w = rng.uniform(0, 2 * math.pi, 2)
     # Random parts (rate, acceleration) of the turn rate and the speed, driven by white jerk.
@@ -94,7 +95,9 @@ def drive(seed: int, duration_s: float = 40.0, rate_hz: float = 50.0, gps_hz: fl
         l00 = math.sqrt(c[0, 0])
         l10 = c[1, 0] / l00 if l00 > 0 else 0.0
         l11 = math.sqrt(max(c[1, 1] - l10 * l10, 0.0))
-        step = replace(nominal, d_center_m=du + l00 * n0, d_theta_rad=dth + l10 * n0 + l11 * n1)
+        # The encoders read (1 + k) times the true travel and turn (slip, track error).
+        step = replace(nominal, d_center_m=(1.0 + odometry_scale[0]) * du + l00 * n0,
+                       d_theta_rad=(1.0 + odometry_scale[1]) * dth + l10 * n0 + l11 * n1)
         sample = Sample(t, (x, y, yaw), step)
         if k % compass_every == 0:
             heading = yaw_rad_to_heading_deg(yaw + rng.normal(0.0, sigma_c))

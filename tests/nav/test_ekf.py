@@ -181,6 +181,7 @@ def test_coasts_through_a_10_s_gps_dropout_and_reconverges() -> None:
 NEES_JERK = (0.01, 0.05)  # heading rad/s^3, path m/s^3
 NEES_PRIOR_DEG = (3.0, 0.5)  # turn rate deg/s, turn acceleration deg/s^2
 GPS_BIAS = (0.6, 60.0)  # variance fraction, correlation time (s)
+ODOMETRY_SCALE_SIGMA = 0.03  # encoder distance / turn scale errors, drawn per run
 
 
 def _nees_config(bias_fraction: float) -> EkfConfig:
@@ -189,7 +190,36 @@ def _nees_config(bias_fraction: float) -> EkfConfig:
                     "sigma_path_jerk_m_s3": NEES_JERK[1]},
         "initial_sigma_turn_rate_deg_s": NEES_PRIOR_DEG[0],
         "initial_sigma_turn_accel_deg_s2": NEES_PRIOR_DEG[1],
+        "sigma_odometry_scale": ODOMETRY_SCALE_SIGMA,
+        "sigma_odometry_scale_drift_per_sqrt_s": 0.0,  # the drive's scale errors are constant
         "gps": {"bias_variance_fraction": bias_fraction, "bias_tau_s": GPS_BIAS[1]}}}).ekf
+
+
+def test_encoder_scale_errors_are_learnt_from_gps() -> None:
+    # Encoders reading 5 % long (slip) and turns 4 % short (track width): the distance
+    # scale is learnt against GPS; both stay consistent with their covariance; a 10 s GPS
+    # dropout then coasts better than without the scale states.
+    from nav.ekf import KS, KT
+
+    scale = (0.05, -0.04)
+    results = {}
+    for sigma in (0.03, 0.0):
+        cfg = MATCHED.__class__(**{**MATCHED.__dict__, "sigma_odometry_scale": sigma})
+        scenario = drive(seed=16, duration_s=70.0, odometry_scale=scale)
+        f = NavFilter(cfg, _honest_start())
+        errors: dict[float, float] = {}
+
+        def record(s, filt, errors=errors):
+            errors[round(s.t_s, 2)] = _errors(filt, s.truth)[0]
+
+        _run(f, scenario, gps_ok=lambda t: not 60.0 < t < 70.0, on_sample=record)
+        results[sigma] = (f, errors)
+    f, errors = results[0.03]
+    p = f.covariance
+    for i, true in ((KS, scale[0]), (KT, scale[1])):
+        assert abs(f.state[i] - true) < 3.0 * math.sqrt(p[i, i])
+    assert math.sqrt(p[KS, KS]) < 0.5 * 0.03  # learnt, not just the prior
+    assert errors[70.0] < results[0.0][1][70.0]
 
 
 def _nees_runs(n_runs: int, duration_s: float, checks: list[float], bias_fraction: float = 0.0,
@@ -205,11 +235,12 @@ def _nees_runs(n_runs: int, duration_s: float, checks: list[float], bias_fractio
         prior = _honest_start()
         start = tuple(rng.multivariate_normal([prior.x_m, prior.y_m, prior.yaw_rad],
                                               prior.covariance))
+        scale = tuple(rng.normal(0.0, ODOMETRY_SCALE_SIGMA, 2))
         scenario = drive(seed=3000 + run, duration_s=duration_s, turn_rad_s=0.0,
                          speed_wobble=0.0, heading_jerk_rad_s3=NEES_JERK[0],
                          path_jerk_m_s3=NEES_JERK[1], initial_turn=initial_turn,
                          gps_bias_fraction=bias_fraction, gps_bias_tau_s=GPS_BIAS[1],
-                         start=start)
+                         start=start, odometry_scale=scale)
 
         def check(s, filt):
             c = round(s.t_s, 6)

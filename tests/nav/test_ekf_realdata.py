@@ -26,8 +26,8 @@ DATA = (Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata"
 SIGMA_FIX_M = 1.5
 DROPOUT_S = (100.0, 130.0)
 # The data set states 0.05 m/s and 0.002 rad/s for its odometry; against its own ground
-# truth the errors over 1-10 s windows are about 4x that (plus a ~1 % speed scale error and
-# a ~0.001 rad/s yaw-rate bias), so the variances are inflated 16x.
+# truth the errors over 1-10 s windows are about 4x that (plus a ~1 % speed scale error,
+# which the filter's scale states learn), so the variances are inflated 16x.
 ODOMETRY_VARIANCE_INFLATION = 16.0
 
 
@@ -78,11 +78,10 @@ def test_dead_reckoning_of_the_real_drive_drifts(drive) -> None:
     assert 0.01 * path_m < errors[-1] < 0.15 * path_m  # the end: percent-level drift
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_ekf_on_real_odometry_with_simulated_fixes(drive, seed: int) -> None:
-    odo, xy = drive
+def _run_ekf(odo: np.ndarray, xy: np.ndarray, seed: int, scale_sigma: float = 0.03):
     rng = np.random.default_rng(seed)
-    config = nav_config_from({"ekf": {"gps": {"bias_variance_fraction": 0.0}}}).ekf
+    config = nav_config_from({"ekf": {"gps": {"bias_variance_fraction": 0.0},
+                                      "sigma_odometry_scale": scale_sigma}}).ekf
     f = NavFilter(config)  # no initial pose: position from the first fix, heading unknown
     rows = []
     for k, step in _steps(odo, ODOMETRY_VARIANCE_INFLATION):
@@ -92,17 +91,27 @@ def test_ekf_on_real_odometry_with_simulated_fixes(drive, seed: int) -> None:
             f.update_gps(xy[k, 0] + rng.normal(0.0, SIGMA_FIX_M),
                          xy[k, 1] + rng.normal(0.0, SIGMA_FIX_M), t, SIGMA_FIX_M, SIGMA_FIX_M)
         p = f.pose()
+        e = np.array([p.x_m - xy[k, 0], p.y_m - xy[k, 1]])
         moving = odo[k, 1] > 2.0
         yaw_err = math.remainder(p.yaw_rad - _truth_yaw(xy, k), 2 * math.pi) if moving \
             else math.nan
-        rows.append((t, math.hypot(p.x_m - xy[k, 0], p.y_m - xy[k, 1]),
-                     math.sqrt(p.covariance[0, 0] + p.covariance[1, 1]), yaw_err))
+        rows.append((t, float(np.linalg.norm(e)),
+                     math.sqrt(p.covariance[0, 0] + p.covariance[1, 1]), yaw_err,
+                     float(e @ np.linalg.solve(p.covariance[:2, :2], e))))
     r = np.array(rows)
     t = r[:, 0]
-    in_gap = (t > DROPOUT_S[0]) & (t < DROPOUT_S[1])
     settled = (t > 30.0) & ~((t > DROPOUT_S[0]) & (t < DROPOUT_S[1] + 5.0))
+    return f, r, settled
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_ekf_on_real_odometry_with_simulated_fixes(drive, seed: int) -> None:
+    odo, xy = drive
+    f, r, settled = _run_ekf(odo, xy, seed)
+    t = r[:, 0]
+    in_gap = (t > DROPOUT_S[0]) & (t < DROPOUT_S[1])
     # Better than the raw fixes (2D rms 1.5 * sqrt(2) = 2.1 m) once settled.
-    assert math.sqrt(np.mean(r[settled, 1] ** 2)) < 0.75 * SIGMA_FIX_M * math.sqrt(2.0)
+    assert math.sqrt(np.mean(r[settled, 1] ** 2)) < 0.6 * SIGMA_FIX_M * math.sqrt(2.0)
     # The heading is found from motion alone within 20 s and stays within a few degrees.
     heading = r[(t > 20.0) & ~in_gap, 3]
     assert math.degrees(math.sqrt(np.nanmean(heading ** 2))) < 3.0
@@ -110,5 +119,19 @@ def test_ekf_on_real_odometry_with_simulated_fixes(drive, seed: int) -> None:
     gap = r[in_gap]
     assert gap[-1, 2] > 2.0 * gap[0, 2]
     assert gap[-1, 1] < 4.0
+    assert gap[-1, 1] < 3.0 * gap[-1, 2]
+    # Not overconfident: the time-averaged NEES of a run stays near 2 (it is ~11 without
+    # the encoder scale states, see below). Samples within a run are correlated, so this
+    # is a sanity bound, not a chi-square band.
+    assert np.mean(r[settled, 4]) < 4.0
     stats = f.stats["gps"]
     assert stats["resets"] == 0 and stats["rejected"] <= 3
+
+
+def test_real_odometry_scale_error_needs_the_scale_states(drive) -> None:
+    odo, xy = drive
+    _, with_scale, settled = _run_ekf(odo, xy, seed=0)
+    _, without, _ = _run_ekf(odo, xy, seed=0, scale_sigma=0.0)
+    assert np.mean(without[settled, 4]) > 2.0 * np.mean(with_scale[settled, 4])
+    assert np.sqrt(np.mean(without[settled, 1] ** 2)) > np.sqrt(
+        np.mean(with_scale[settled, 1] ** 2))
