@@ -65,6 +65,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
+from config.errors import InputError
 from config.nav_config import EkfConfig, GpsNoiseConfig
 from nav.frames import heading_deg_to_yaw_rad, wrap_angle_rad
 from nav.geodesy import compass_to_grid_heading_deg
@@ -187,6 +188,17 @@ class NavFilter:
 
     def __init__(self, config: EkfConfig, initial: PoseEstimate | None = None,
                  convergence_deg: float = 0.0) -> None:
+        """`initial`: a known start pose (its covariance, or the configured initial sigmas
+        when it is all zero); None = position from the first GPS fix, heading unknown.
+        `convergence_deg`: UTM grid convergence of the run's frame, for the compass."""
+        if initial is not None and not all(
+                math.isfinite(v) for v in (initial.t_s, initial.x_m, initial.y_m,
+                                           initial.yaw_rad)):
+            raise InputError(f"initial pose: t_s, x_m, y_m, yaw_rad must be finite "
+                             f"(got {initial.t_s}, {initial.x_m}, {initial.y_m}, "
+                             f"{initial.yaw_rad})")
+        if not math.isfinite(convergence_deg):
+            raise InputError(f"convergence_deg: must be finite (got {convergence_deg})")
         self.config = config
         self.convergence_deg = float(convergence_deg)
         self._kf = _MotionEkf(dim_x=DIM_X, dim_z=1)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from config.errors import InputError
 from config.nav_config import EkfConfig, GpsNoiseConfig, nav_config_from
 from nav.ekf import DIM_X, NavFilter, fixed_gain_update, gps_sigma_m
 from nav.geodesy import LocalEnuFrame
@@ -367,6 +368,13 @@ def test_non_finite_samples_are_rejected_and_counted(bad: float) -> None:
     assert f.stats["predict"]["non_finite"] == 1
     np.testing.assert_array_equal(f.state, x0)
     np.testing.assert_array_equal(f.covariance, p0)
+
+
+def test_non_finite_initial_pose_is_an_input_error() -> None:
+    with pytest.raises(InputError, match="initial pose"):
+        NavFilter(MATCHED, replace(_honest_start(), x_m=math.nan))
+    with pytest.raises(InputError, match="convergence_deg"):
+        NavFilter(MATCHED, convergence_deg=math.inf)
 
 
 def test_backwards_duplicate_and_late_samples() -> None:
