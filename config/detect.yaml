@@ -22,8 +22,8 @@ detect:
     ncc_rim_min: 0.6         # eq. 4.7 over the rim (the disc's outline)
     ncc_rim_min_large: 0.7   # the same for discs over 24 px (more pixels, less noise)
     max_line_angle_error_deg: 15.0  # the lines must be equally spaced seen through the ellipse
-    max_line_extension: 0.25   # past the lines' ends: background (not line-bright; not
-                             # disc-dark beyond half this)
+    max_line_extension: 0.25   # past the lines' ends as beside them: neither line-bright
+                             # nor disc-dark
     template_blur_px: 0.7
     max_candidates: 40
     refine_iterations: 5

@@ -44,6 +44,8 @@ class PatternConfig:
                                         description="dark if below this ratio of the background")
     presmooth_px: float = pydantic.Field(default=0.0, ge=0, le=5,
                                          description="Gaussian sigma before thresholding")
+    small_closing_px: int = pydantic.Field(default=3, ge=1, le=9,
+                                           description="closing of small discs' masks")
     min_diameter_px: float = pydantic.Field(default=7.0, ge=3)
     max_diameter_px: float = pydantic.Field(default=600.0, gt=0)
     expected_tolerance: float = pydantic.Field(default=0.6, gt=0, le=4,
@@ -69,9 +71,9 @@ class PatternConfig:
                                                      description="lines' spacing, through "
                                                      "the ellipse")
     max_line_extension: float = pydantic.Field(default=0.25, gt=0,
-                                               description="brightness past the lines' ends, "
-                                               "fraction of line contrast (half that of "
-                                               "disc contrast on the dark side)")
+                                               description="brightness past the lines' ends "
+                                               "less beside them, fraction of the line "
+                                               "(or, darker, the disc) contrast")
     ncc_rim_min_large: float = pydantic.Field(default=0.7, ge=-1, le=1,
                                               description="the same for discs over 24 px")
     template_blur_px: float = pydantic.Field(default=0.7, ge=0)

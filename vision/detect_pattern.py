@@ -32,6 +32,7 @@ from vision.detect import Detection, PatternConfig
 from vision.target import TargetSpec
 
 _LEVEL_D_LO, _LEVEL_D_HI = 8.0, 28.0  # disc diameters searched at each pyramid level, px
+_SMALL_D_HI = 16.0  # full-resolution discs up to this size get the small-target filter
 
 
 def background(gray: NDArray[np.uint8], cfg: PatternConfig,
@@ -114,7 +115,8 @@ def _level_mask(img: NDArray[np.uint8], bg: NDArray[np.uint8] | None, cfg: Patte
     mask = dark_mask(img, cfg, bg)
     if f_line > 0:
         # blur widens the lines beyond the filter: close what is left of them
-        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+        kc = cfg.small_closing_px if erase == "erode" else 3
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((kc, kc), np.uint8))
     if f_line > 0:
         # the lines' crossing can survive the erosion as a bright hole: fill holes
         pad = np.pad(mask, 1)
@@ -188,9 +190,14 @@ def _regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_min: 
         if hi * scale >= d_min:
             # small discs (full resolution): their blurred lines need the minimum filter;
             # larger ones keep their shape better with an opening
-            for erase in (("erode", "open") if scale == 1 and f_line > 0 else ("open",)):
-                out += _level_regions(img, bg, scale, cfg, f_line, max(lo, d_min / scale),
-                                      min(hi, d_max / scale), erase)
+            lo_l, hi_l = max(lo, d_min / scale), min(hi, d_max / scale)
+            if scale == 1 and f_line > 0:
+                small_hi = min(hi_l, _SMALL_D_HI)
+                if small_hi >= lo_l:
+                    out += _level_regions(img, bg, scale, cfg, f_line, lo_l, small_hi, "erode")
+                lo_l = max(lo_l, 0.75 * _SMALL_D_HI)
+            if hi_l >= lo_l:
+                out += _level_regions(img, bg, scale, cfg, f_line, lo_l, hi_l, "open")
         img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
         scale *= 2
     return out
@@ -240,13 +247,17 @@ def _fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_wid
     """Least-squares fit of the crossing point and line angles to the grey levels:
     g ~ alpha + beta * lines(c, thetas). Returns (centre, angles, beta)."""
     x = np.concatenate((c0, thetas0))
-    basis_one = np.ones(len(pts))
+
+    g_mean = float(g.mean())
+    g_c = g - g_mean
 
     def residual(p: NDArray) -> tuple[NDArray, float]:
+        # the grey levels' best affine map of the model (alpha + beta * model), closed form
         m = _lines_model(pts, p[:2], p[2:], half_widths, sigma)
-        a_mat = np.column_stack((basis_one, m))
-        coef, *_ = np.linalg.lstsq(a_mat, g, rcond=None)
-        return g - a_mat @ coef, float(coef[1])
+        m_c = m - m.mean()
+        den = float(m_c @ m_c)
+        beta = float(m_c @ g_c) / den if den > 0 else 0.0
+        return g_c - beta * m_c, beta
 
     r, beta = residual(x)
     cost = float(r @ r)
@@ -290,11 +301,12 @@ def _moment_ellipse(pix: NDArray, wgt: NDArray) -> tuple[NDArray, NDArray] | Non
 
 
 def _line_template(pix: NDArray, ctr: NDArray, e_mat: NDArray, q: NDArray, rq: NDArray,
-                   g: NDArray, spec: TargetSpec, sigma: float
+                   g: NDArray, spec: TargetSpec, sigma: float, fast: bool = False
                    ) -> tuple[NDArray, NDArray, NDArray]:
     """The lines seen through the ellipse p = ctr + E q: their image angles and half-widths
     and the model image. The pattern's turn comes from the 2n-th angular harmonic of the
-    brightness (n lines, equally spaced, look the same every 180/n degrees)."""
+    brightness (n lines, equally spaced, look the same every 180/n degrees). `fast`: a
+    linear ramp for the blurred edge instead of erf (for a first look)."""
     n_lines = spec.line_count
     harm = 2 * n_lines
     sel = (rq < 0.85) & (rq > 0.2)
@@ -311,7 +323,14 @@ def _line_template(pix: NDArray, ctr: NDArray, e_mat: NDArray, q: NDArray, rq: N
         gvec = e_inv_t @ np.array([-math.sin(b), math.cos(b)])
         half_widths.append(hw_q / float(np.linalg.norm(gvec)))
     thetas_a, hw_a = np.array(thetas), np.array(half_widths)
-    lines = _lines_model(pix, ctr, thetas_a, hw_a, sigma)
+    if fast:
+        d = pix - ctr
+        lines = np.zeros(len(pix))
+        for th, hw in zip(thetas_a, hw_a, strict=True):
+            dist = np.abs(-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1])
+            lines = np.maximum(lines, np.clip((hw - dist) / (2.5 * sigma) + 0.5, 0.0, 1.0))
+    else:
+        lines = _lines_model(pix, ctr, thetas_a, hw_a, sigma)
     lines[rq > spec.line_reach] = 0.0
     return thetas_a, hw_a, lines
 
@@ -450,8 +469,9 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
         core = rq < 0.85
         if core.sum() < 8:
             return reject("too few pixels")
-        lines0 = _line_template(pix, c0, e_mat, q, rq, g, spec, sigma)[2]
-        ncc0 = _ncc(g[core], lines0[core])
+        lines0 = _line_template(pix[core], c0, e_mat, q[core], rq[core], g[core], spec, sigma,
+                                fast=True)[2]
+        ncc0 = _ncc(g[core], lines0)
         if ncc0 < cfg.ncc_cross_min - 0.4:
             return reject(f"cross ncc {ncc0:.2f} (first look)")
     ctr, major = c0, frame[1]
@@ -551,7 +571,7 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
             ext = ext / scale if scale > 5 else 0.0
             if trace is not None:
                 trace.append(f"ext {ext:.2f}")
-            if ext > cfg.max_line_extension or ext < -0.5 * cfg.max_line_extension:
+            if abs(ext) > cfg.max_line_extension:
                 return reject(f"lines do not end at the rim ({ext:.2f})")
         score = min(ncc_cross, ncc_rim)
     if trace is not None:
