@@ -78,6 +78,7 @@ _POSE = [X, Y, TH]
 # A sample is "the same one again" if its time matches the previous one of its sensor.
 _DUPLICATE_TOL_S = 1e-9
 _ALIGN_TOL_S = 1e-3
+_MAX_SUBSTEPS = 200
 
 
 @dataclass(frozen=True)
@@ -339,7 +340,10 @@ class NavFilter:
             return
         if dt_total == 0.0:
             return
-        n = max(1, math.ceil(dt_total / self.config.max_predict_step_s - 1e-9))
+        # Sub-steps for the linearisation, capped so a long pause (a replay gap) stays cheap;
+        # over such a gap the covariance is huge anyway.
+        n = min(_MAX_SUBSTEPS, max(1, math.ceil(dt_total / self.config.max_predict_step_s
+                                                - 1e-9)))
         dt = dt_total / n
         kf = self._kf
         kf.bias_phi = math.exp(-dt / self._bias_tau_s)

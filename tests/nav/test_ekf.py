@@ -370,6 +370,18 @@ def test_non_finite_samples_are_rejected_and_counted(bad: float) -> None:
     np.testing.assert_array_equal(f.covariance, p0)
 
 
+def test_a_long_pause_is_coasted_with_a_large_but_finite_covariance() -> None:
+    f, scenario = _settled_filter()
+    before = f.pose().covariance
+    f.predict_to(f.t_s + 3600.0)  # an hour without samples
+    after = f.pose().covariance
+    assert np.all(np.isfinite(f.state)) and np.all(np.isfinite(after))
+    assert after[0, 0] > 100.0 * before[0, 0]
+    last = scenario.samples[-1]
+    d = f.update_gps(*last.gps[:2], f.t_s + 0.5, *last.gps[2:])
+    assert d.accepted  # the first fix after the pause is taken, not gated out
+
+
 def test_non_finite_initial_pose_is_an_input_error() -> None:
     with pytest.raises(InputError, match="initial pose"):
         NavFilter(MATCHED, replace(_honest_start(), x_m=math.nan))
