@@ -39,26 +39,24 @@ def _module(name: str) -> ModuleType | None:
         raise
 
 
+def _add_commands(subparsers: argparse._SubParsersAction,
+                  table: tuple[tuple[str, str, str], ...]) -> None:
+    for name, modname, help_text in table:
+        module = _module(modname)
+        if module is None:
+            continue
+        p = subparsers.add_parser(name, help=help_text, description=help_text)
+        module.configure(p)
+        p.set_defaults(handler=module.run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="avloc", description="Locate a target by motion stereo from a ground robot.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name, modname, help_text in COMMANDS:
-        module = _module(modname)
-        if module is None:
-            continue
-        p = sub.add_parser(name, help=help_text, description=help_text)
-        module.configure(p)
-        p.set_defaults(handler=module.run)
+    _add_commands(sub, COMMANDS)
     bench = sub.add_parser("bench", help="benchmarks: print tables and write them to files")
-    bench_sub = bench.add_subparsers(dest="bench", metavar="BENCH", required=True)
-    for name, modname, help_text in BENCHES:
-        module = _module(modname)
-        if module is None:
-            continue
-        p = bench_sub.add_parser(name, help=help_text, description=help_text)
-        module.configure(p)
-        p.set_defaults(handler=module.run)
+    _add_commands(bench.add_subparsers(dest="bench", metavar="BENCH", required=True), BENCHES)
     return parser
 
 
