@@ -6,7 +6,7 @@ nav:
     wheel_diameter_m: 0.30        # the thesis does not give it: measure yours
     counts_per_rev: 16000         # encoder counts per motor revolution (thesis)
     gear_ratio: 10.0              # motor revolutions per wheel revolution (thesis 10:1)
-    track_width_m: 0.55           # between the wheels' contact lines: measure yours
+    track_width_m: 0.60           # between the wheels' contact lines: measure yours
     counter_bits: 32              # counter roll-over width; null if it never rolls over
     max_wheel_speed_m_s: 5.0      # a faster-looking jump is a counter reset
     sigma_wheel_per_sqrt_m: 0.01  # per wheel, grows with sqrt(distance)
@@ -14,7 +14,7 @@ nav:
     sigma_turn_per_sqrt_rad: 0.05 # extra heading error per sqrt(rad) turned (skid scrub)
   ekf:
     gps_update: kalman            # kalman | blend (the thesis's fixed weights, eqs. 3.25-3.27)
-    declination_deg: 0.0          # magnetic declination at the site, east positive
+    declination_deg: -7.5         # at the site, east positive (-7.5: the simulator's site)
     sigma_compass_deg: 0.25       # thesis compass 0.5 deg is a 2-sigma figure
     max_predict_step_s: 0.05
     max_sample_lag_s: 0.05

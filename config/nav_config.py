@@ -30,7 +30,7 @@ class OdometryConfig:
     counts_per_rev: float = pydantic.Field(default=16000.0, gt=0,
                                            description="encoder counts per motor revolution")
     gear_ratio: float = pydantic.Field(default=10.0, gt=0, description="motor revs per wheel rev")
-    track_width_m: float = pydantic.Field(default=0.55, gt=0)
+    track_width_m: float = pydantic.Field(default=0.60, gt=0)
     counter_bits: int | None = pydantic.Field(default=32, ge=8, le=64,
                                               description="counter roll-over width; null = none")
     max_wheel_speed_m_s: float = pydantic.Field(default=5.0, gt=0,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import pyproj
 
@@ -134,7 +134,9 @@ class LocalEnuFrame:
     def to_latlon(self, x_m: float, y_m: float) -> tuple[float, float]:
         return utm_to_latlon(x_m + self.origin_e_m, y_m + self.origin_n_m, self.zone)
 
-    @property
+    @cached_property
     def convergence_deg(self) -> float:
-        """Grid convergence at the origin (true north -> grid north, clockwise)."""
+        """Grid convergence at the origin (true north -> grid north, clockwise).
+
+        Cached: it is asked for at every compass reading and costs two projections."""
         return grid_convergence_deg(self.origin_e_m, self.origin_n_m, self.zone)

@@ -178,7 +178,9 @@ class GpsCompassSource(_Base):
             yaw, var_yaw = 0.0, math.pi ** 2
         else:
             yaw, var_yaw = self._yaw[1], math.radians(self.config.ekf.sigma_compass_deg) ** 2
-            t = max(t, self._yaw[0])
+            # The pose is as old as its older part: a GPS dropout must make it stale
+            # even while the compass keeps reporting.
+            t = min(t, self._yaw[0])
         return PoseEstimate(t, x, y, yaw, np.diag([sx * sx, sy * sy, var_yaw]))
 
 

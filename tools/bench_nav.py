@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import chi2
 
-from config.nav_config import EkfConfig, NavConfig, OdometryConfig
+from config.nav_config import EkfConfig, GpsNoiseConfig, NavConfig, OdometryConfig
 from config.sim_config import SimConfig
 from nav.control import (
     ControllerConfig,
@@ -79,8 +79,11 @@ def nav_config_for(sim: SimulatedRobot, source: str) -> NavConfig:
     odometry = OdometryConfig(wheel_diameter_m=g.wheel_diameter_m,
                               counts_per_rev=float(g.counts_per_rev), gear_ratio=g.gear_ratio,
                               track_width_m=g.track_width_m, counter_bits=g.counter_bits)
+    # A user who knows the receiver is white (the "ideal" rows) says so: bias share 0.
+    gps = GpsNoiseConfig(bias_variance_fraction=sim.config.gps.bias_variance_fraction,
+                         bias_tau_s=sim.config.gps.bias_tau_s)
     ekf = EkfConfig(declination_deg=sim.config.compass.declination_deg,
-                    sigma_compass_deg=sim.config.compass.sigma_deg)
+                    sigma_compass_deg=sim.config.compass.sigma_deg, gps=gps)
     return NavConfig(source=source, odometry=odometry, ekf=ekf)
 
 

@@ -235,7 +235,8 @@ def test_bad_config_values(data, where) -> None:
 
 def test_shipped_config_loads_and_matches_the_defaults() -> None:
     config = load_nav()
-    assert config == nav_config_from({})
+    # The shipped file is the code's defaults plus the simulator site's declination.
+    assert config == nav_config_from({"ekf": {"declination_deg": -7.5}})
     assert config.odometry.params() == OdometryConfig().params()
     assert config.odometry.params().metres_per_count == pytest.approx(C_M)
 

@@ -141,3 +141,14 @@ def test_encoder_source_counts_bad_readings_and_ignores_other_sensors() -> None:
     assert source.stats["encoders"]["rejected"] == 2
     with pytest.raises(TypeError):
         source.add("not a sample")
+
+
+def test_gps_compass_pose_ages_with_its_last_fix_while_the_compass_goes_on() -> None:
+    """A GPS dropout must make the unfiltered pose stale, so the controller stops instead of
+    driving blind on a frozen position that fresh compass readings would make look new."""
+    source = make_source(_config("gps_compass"), FRAME)
+    lat, lon = FRAME.to_latlon(3.0, 4.0)
+    source.add(GpsFix(1.0, lat, lon, quality=1, hdop=1.0))
+    for k in range(1, 101):  # 10 s of compass at 10 Hz, no fix
+        source.add(CompassReading(1.0 + 0.1 * k, 45.0))
+    assert source.pose().t_s == pytest.approx(1.0)
