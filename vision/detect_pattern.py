@@ -32,7 +32,6 @@ from vision.detect import Detection, PatternConfig
 from vision.target import TargetSpec
 
 _LEVEL_D_LO, _LEVEL_D_HI = 8.0, 28.0  # disc diameters searched at each pyramid level, px
-_SMALL_D_HI = 16.0  # full-resolution discs up to this size get the small-target filter
 
 
 def background(gray: NDArray[np.uint8], cfg: PatternConfig,
@@ -71,10 +70,18 @@ def dark_mask(gray: NDArray[np.uint8], cfg: PatternConfig,
         return mask
     if bg is None:
         bg = background(gray, cfg)
-    h, w = gray.shape
-    if bg.shape != (h, w):
-        bg = cv2.resize(bg, (w, h), interpolation=cv2.INTER_LINEAR)
-    return (gray.astype(np.float32) < np.float32(cfg.local_ratio) * bg).astype(np.uint8)
+    return (cv2.compare(gray, _threshold_image(bg, gray.shape, cfg), cv2.CMP_LT) // 255)
+
+
+def _threshold_image(bg: NDArray[np.uint8], shape: tuple[int, int],
+                     cfg: PatternConfig) -> NDArray[np.uint8]:
+    """T of eq. 4.4 per pixel for threshold=local: a fraction of the local background."""
+    h, w = shape
+    thr = np.clip(np.ceil(np.float32(cfg.local_ratio) * bg.astype(np.float32)), 0, 255)
+    thr = thr.astype(np.uint8)
+    if thr.shape != (h, w):
+        thr = cv2.resize(thr, (w, h), interpolation=cv2.INTER_LINEAR)
+    return thr
 
 
 def _quantile(x: NDArray, p: float) -> float:
@@ -102,9 +109,10 @@ class _Region:
         self.center, self.cov, self.bbox, self.shape_cost = center, cov, bbox, shape_cost
 
 
-def _level_mask(img: NDArray[np.uint8], bg: NDArray[np.uint8] | None, cfg: PatternConfig,
+def _level_mask(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, cfg: PatternConfig,
                 f_line: float, hi: float, erase: str) -> tuple[NDArray[np.uint8], int]:
-    """The dark mask of one pyramid level with the lines erased; and the filter size."""
+    """The dark mask of one pyramid level with the lines erased (`thr`: the threshold
+    image for threshold=local, else None); and the filter size."""
     k = int(math.ceil(f_line * hi)) + 1 if f_line > 0 else 1
     k |= 1
     if cfg.presmooth_px > 0:  # sensor noise would otherwise speckle the mask
@@ -112,20 +120,25 @@ def _level_mask(img: NDArray[np.uint8], bg: NDArray[np.uint8] | None, cfg: Patte
     if k > 1:
         op = cv2.MORPH_ERODE if erase == "erode" else cv2.MORPH_OPEN
         img = cv2.morphologyEx(img, op, np.ones((k, k), np.uint8))
-    mask = dark_mask(img, cfg, bg)
+    if thr is not None:
+        mask = cv2.compare(img, thr, cv2.CMP_LT) // 255
+    else:
+        mask = dark_mask(img, cfg)
     if f_line > 0:
         # blur widens the lines beyond the filter: close what is left of them
         kc = cfg.small_closing_px if erase == "erode" else 3
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((kc, kc), np.uint8))
-    if f_line > 0:
-        # the lines' crossing can survive the erosion as a bright hole: fill holes
-        pad = np.pad(mask, 1)
-        cv2.floodFill(pad, None, (0, 0), 2)
-        mask = np.where(pad[1:-1, 1:-1] == 0, 1, mask).astype(np.uint8)
     return mask, k
 
 
-def _level_regions(img: NDArray[np.uint8], bg: NDArray[np.uint8], scale: int,
+def _fill_holes(mask: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """The mask with its enclosed holes filled (flood fill of the outside)."""
+    pad = cv2.copyMakeBorder(mask, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    cv2.floodFill(pad, None, (0, 0), 2)
+    return mask | (cv2.compare(pad[1:-1, 1:-1], 0, cv2.CMP_EQ) // 255)
+
+
+def _level_regions(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, scale: int,
                    cfg: PatternConfig, f_line: float, lo: float, hi: float,
                    erase: str = "open") -> list[_Region]:
     """Particle analysis at one pyramid level (`scale` full-res px per px), for discs of
@@ -133,8 +146,9 @@ def _level_regions(img: NDArray[np.uint8], bg: NDArray[np.uint8], scale: int,
     than the lines first erases them, so the disc is one dark region rather than sectors
     (a small disc's lines are blurred over most of it: only the minimum keeps it dark).
     The region grows by half the filter; the verification refines it from the grey levels."""
-    mask, k = _level_mask(img, bg, cfg, f_line, hi, erase)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    mask, k = _level_mask(img, thr, cfg, f_line, hi, erase)
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+        mask, 8, cv2.CV_32S, cv2.CCL_BBDT)
     out: list[_Region] = []
     if n <= 1:
         return out
@@ -152,6 +166,8 @@ def _level_regions(img: NDArray[np.uint8], bg: NDArray[np.uint8], scale: int,
     for i in np.nonzero(keep)[0]:
         x, y, bwi, bhi = (int(v) for v in stats[i + 1, :4])
         sub = (labels[y:y + bhi, x:x + bwi] == i + 1).astype(np.uint8)
+        if f_line > 0:  # the lines' crossing can survive the filter as a bright hole
+            sub = _fill_holes(sub)
         mo = cv2.moments(sub, binaryImage=True)
         m00 = mo["m00"]
         if m00 <= 0:
@@ -191,13 +207,10 @@ def _regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_min: 
             # small discs (full resolution): their blurred lines need the minimum filter;
             # larger ones keep their shape better with an opening
             lo_l, hi_l = max(lo, d_min / scale), min(hi, d_max / scale)
-            if scale == 1 and f_line > 0:
-                small_hi = min(hi_l, _SMALL_D_HI)
-                if small_hi >= lo_l:
-                    out += _level_regions(img, bg, scale, cfg, f_line, lo_l, small_hi, "erode")
-                lo_l = max(lo_l, 0.75 * _SMALL_D_HI)
+            thr = _threshold_image(bg, img.shape, cfg) if bg is not None else None
             if hi_l >= lo_l:
-                out += _level_regions(img, bg, scale, cfg, f_line, lo_l, hi_l, "open")
+                for erase in (("erode", "open") if scale == 1 and f_line > 0 else ("open",)):
+                    out += _level_regions(img, thr, scale, cfg, f_line, lo_l, hi_l, erase)
         img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
         scale *= 2
     return out
@@ -352,21 +365,18 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
     prof = cv2.remap(patch, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
     dark = prof < level
-    pts = []
-    for i in range(n_rays):
-        if not dark[i, :4].all():  # the ray starts on a line or off the disc
-            continue
-        out = np.nonzero(~dark[i])[0]
-        if len(out) == 0:
-            continue
-        j = int(out[0])
-        a, b = prof[i, j - 1], prof[i, j]
-        f = (level - a) / (b - a) if b != a else 0.5
-        sj = s[j - 1] + f * (s[j] - s[j - 1])
-        pts.append(ctr + dirs[i] * sj)
-    if len(pts) < 8:
+    bright = ~dark
+    j = np.argmax(bright, axis=1)  # the first sample past the rim on each ray
+    # keep rays that start dark (not on a line nor off the disc) and do cross the level
+    ok = dark[:, :4].all(axis=1) & bright[np.arange(n_rays), j]
+    if ok.sum() < 8:
         return None
-    p = np.asarray(pts, dtype=np.float64)
+    rows = np.nonzero(ok)[0]
+    j = j[rows]
+    a, b = prof[rows, j - 1].astype(np.float64), prof[rows, j].astype(np.float64)
+    f = np.where(b != a, (level - a) / np.where(b != a, b - a, 1.0), 0.5)
+    sj = s[j - 1] + f * (s[j] - s[j - 1])
+    p = ctr + dirs[rows] * sj[:, None]
     keep = np.ones(len(p), dtype=bool)
     for _ in range(3):
         if keep.sum() < 6:
@@ -448,6 +458,28 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
         return reject("degenerate region")
     e_mat = frame[0]
     c0 = region.center
+    ramp = math.sqrt(1.0 + (2.5 * cfg.template_blur_px) ** 2)
+    sigma = ramp / 2.5
+    if spec.has_lines:  # a quick look for the lines first, over the disc only: most
+        # regions have none
+        r_in = 0.5 * 0.85 * frame[1] + 1.0
+        xa, xb = max(0, int(c0[0] - r_in)), min(w, int(c0[0] + r_in) + 2)
+        ya, yb = max(0, int(c0[1] - r_in)), min(h, int(c0[1] + r_in) + 2)
+        if xb - xa < 3 or yb - ya < 3:
+            return reject("outside the image")
+        gy0, gx0 = np.mgrid[ya:yb, xa:xb]
+        pix0 = np.column_stack((gx0.ravel(), gy0.ravel())).astype(np.float64)
+        q0 = (pix0 - c0) @ np.linalg.inv(e_mat).T
+        rq0 = np.hypot(q0[:, 0], q0[:, 1])
+        core0 = rq0 < 0.85
+        if core0.sum() < 8:
+            return reject("too few pixels")
+        g0 = gray[ya:yb, xa:xb].ravel()[core0].astype(np.float64)
+        lines0 = _line_template(pix0[core0], c0, e_mat, q0[core0], rq0[core0], g0, spec,
+                                sigma, fast=True)[2]
+        ncc0 = _ncc(g0, lines0)
+        if ncc0 < cfg.ncc_cross_min - 0.4:
+            return reject(f"cross ncc {ncc0:.2f} (first look)")
     reach = 0.5 * 1.65 * frame[1] + 2.0
     x0, x1 = max(0, int(c0[0] - reach)), min(w, int(c0[0] + reach) + 2)
     y0, y1 = max(0, int(c0[1] - reach)), min(h, int(c0[1] + reach) + 2)
@@ -463,17 +495,6 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
 
     q, rq = q_coords(c0, e_mat)
     patch = gray[y0:y1, x0:x1].astype(np.float32)
-    ramp = math.sqrt(1.0 + (2.5 * cfg.template_blur_px) ** 2)
-    sigma = ramp / 2.5
-    if spec.has_lines:  # a quick look for the lines first: most regions have none
-        core = rq < 0.85
-        if core.sum() < 8:
-            return reject("too few pixels")
-        lines0 = _line_template(pix[core], c0, e_mat, q[core], rq[core], g[core], spec, sigma,
-                                fast=True)[2]
-        ncc0 = _ncc(g[core], lines0)
-        if ncc0 < cfg.ncc_cross_min - 0.4:
-            return reject(f"cross ncc {ncc0:.2f} (first look)")
     ctr, major = c0, frame[1]
     for _ in range(2):  # levels and outline from the region, then from the outline
         ring = (rq > 1.25) & (rq < 1.6)
