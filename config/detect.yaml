@@ -20,10 +20,10 @@ detect:
     ncc_cross_min: 0.7       # eq. 4.7 over the disc (the lines)
     min_rim_inliers: 0.8     # fraction of the rim's points within ~1 px of the ellipse
     ncc_rim_min: 0.6         # eq. 4.7 over the rim (the disc's outline)
-    ncc_rim_min_large: 0.7   # the same for discs over 24 px (more pixels, less noise)
+    ncc_rim_min_large: 0.5   # the same for discs over 24 px, whose rim-ray fit is reliable
     max_line_angle_error_deg: 15.0  # the lines must be equally spaced seen through the ellipse
-    max_line_extension: 0.25   # past the lines' ends as beside them: neither line-bright
-                             # nor disc-dark
+    max_line_extension: 0.25   # past the lines' ends as beside them: not line-bright (nor
+                             # disc-dark beyond twice this)
     template_blur_px: 0.7
     max_candidates: 40
     refine_iterations: 5

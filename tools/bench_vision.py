@@ -14,8 +14,8 @@ blobs, 2 pairs of crossing lines, half of them on dark squares, 2 bright circles
 A detection counts when the best candidate's centre is within max(2 px, D/4) of the
 truth. False positives: any detection on target-free images of the same condition.
 Centre error: RMS over the counted detections, px; diameter error: RMS, % of the true
-apparent diameter (major axis). Time: median per frame of `detect` alone, with OpenCV on
-one thread (cv2.setNumThreads(1)).
+apparent diameter (major axis). Time: median CPU time per frame of `detect` alone, with
+OpenCV on one thread (cv2.setNumThreads(1)), so one core.
 """
 
 from __future__ import annotations
@@ -160,9 +160,11 @@ class _Cell:
 
 
 def _timed_detect(image: np.ndarray, detector: str, config: DetectConfig) -> tuple[Any, float]:
-    t0 = time.perf_counter()
+    """The result and the CPU time it took, ms (one thread: robust to other processes on a
+    shared machine, unlike wall-clock time)."""
+    t0 = time.process_time()
     result = detect(image, detector, config)
-    return result, (time.perf_counter() - t0) * 1e3
+    return result, (time.process_time() - t0) * 1e3
 
 
 def run_bench(plan: Plan, config: DetectConfig, seed: int = 0,

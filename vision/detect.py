@@ -73,8 +73,9 @@ class PatternConfig:
     max_line_extension: float = pydantic.Field(default=0.25, gt=0,
                                                description="brightness past the lines' ends "
                                                "less beside them, fraction of the line "
-                                               "(or, darker, the disc) contrast")
-    ncc_rim_min_large: float = pydantic.Field(default=0.7, ge=-1, le=1,
+                                               "contrast (darker: twice this of the "
+                                               "disc's)")
+    ncc_rim_min_large: float = pydantic.Field(default=0.5, ge=-1, le=1,
                                               description="the same for discs over 24 px")
     template_blur_px: float = pydantic.Field(default=0.7, ge=0)
     max_candidates: int = pydantic.Field(default=40, ge=1,

@@ -554,13 +554,26 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
     # the rim: the image against the disc's antialiased outline, away from the lines,
     # with the distance to the outline to first order, (1 - rq) / |grad rq|
     # (the best of three sizes for small discs, whose moments are a pixel or so off)
+    # The background may differ around the rim (sky above the horizon, grass below): the
+    # model takes each of 8 sectors' own background level from the ring outside.
     band = (rq > 0.6) & (rq < 1.4) & (lines < 0.05)
     grad = q[band] @ np.linalg.inv(e_mat) / np.maximum(rq[band], 1e-9)[:, None]
     px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
+    n_sec = 8
+    sector = ((np.arctan2(q[:, 1], q[:, 0]) + math.pi) / (2 * math.pi) * n_sec).astype(int)
+    sector = np.minimum(sector, n_sec - 1)
+    ring = (rq > 1.2) & (rq < 1.6) & (lines < 0.05)
+    sec_bg = np.full(n_sec, bg_level)
+    for k_s in range(n_sec):
+        vals = g[ring & (sector == k_s)]
+        if len(vals) >= 3:
+            sec_bg[k_s] = float(np.median(vals))
+    bg_band = sec_bg[sector[band]]
     ncc_rim = -1.0
     for size in (0.92, 1.0, 1.08) if a_semi < 12 else (1.0,):
         disc_cov = np.clip((size - rq[band]) * px_per_q / ramp + 0.5, 0.0, 1.0)
-        ncc_rim = max(ncc_rim, _ncc(g[band], -disc_cov))
+        model = disc_level + (bg_band - disc_level) * (1.0 - disc_cov)
+        ncc_rim = max(ncc_rim, _ncc(g[band], model))
     rim_min = cfg.ncc_rim_min if a_semi < 12.0 else cfg.ncc_rim_min_large
     if ncc_rim < rim_min:
         return reject(f"rim ncc {ncc_rim:.2f} (cross {ncc_cross:.2f})")
@@ -592,7 +605,7 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
             ext = ext / scale if scale > 5 else 0.0
             if trace is not None:
                 trace.append(f"ext {ext:.2f}")
-            if abs(ext) > cfg.max_line_extension:
+            if ext > cfg.max_line_extension or ext < -2.0 * cfg.max_line_extension:
                 return reject(f"lines do not end at the rim ({ext:.2f})")
         score = min(ncc_cross, ncc_rim)
     if trace is not None:
