@@ -179,6 +179,40 @@ def test_focal_bad_arguments(extra: list[str], fragment: str,
     assert_one_line_error(code, err, 2, fragment)
 
 
+def test_focal_from_rendered_images_through_the_detector(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """IMAGE files -> vision.detect -> eq. 5.1: the CLI measures each image with the detector
+    and averages exactly as focal_from_known_object does on those sizes."""
+    render = pytest.importorskip("vision.render", reason="vision/render.py not in this build")
+    pytest.importorskip("vision.detect", reason="vision/detect.py not in this build")
+    from tools.calibrate import detect_diameter_px
+    from vision.calibration import focal_from_known_object
+
+    cam = CameraModel.from_focal_mm(5.42, 5.6, 640, 480)
+    paths, sizes = [], []
+    for seed in range(3):
+        pose, placement = render.facing_target(20.0)
+        frame = render.render_scene(cam, pose, placement, rng=np.random.default_rng(seed))
+        path = tmp_path / f"target{seed}.png"
+        cv2.imwrite(str(path), frame.image)
+        paths.append(str(path))
+        sizes.append(detect_diameter_px(frame.image))
+    if None in sizes:
+        pytest.fail(f"detector missed the 20 m target in a clean frame: {sizes}")
+    code, out, err = run_cli(["calibrate", "focal", "--size-m", "1", "--distance-m", "20",
+                              "--pixel-pitch-um", "5.6", "--json", *paths], capsys)
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["size_px"] == pytest.approx(sizes)
+    assert res["focal_px"] == pytest.approx(focal_from_known_object(sizes, 1.0, 20.0).focal_px)
+    assert res["focal_px"] == pytest.approx(cam.fx, rel=0.05)  # the detector's bias is ~2 %
+    blank = tmp_path / "empty.png"
+    cv2.imwrite(str(blank), np.full((480, 640), 128, np.uint8))
+    code, _, err = run_cli(["calibrate", "focal", "--size-m", "1", "--distance-m", "20",
+                            str(blank)], capsys)
+    assert_one_line_error(code, err, 2, "empty.png: target not found")
+
+
 def test_focal_unreadable_image(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     pytest.importorskip("vision.detect", reason="vision/detect.py not in this build")
     fake = tmp_path / "shot.jpg"

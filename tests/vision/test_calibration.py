@@ -142,6 +142,28 @@ def test_focal_round_trip_with_the_renderers_apparent_size(distance_m: float) ->
     assert est.focal_mm == pytest.approx(5.42, rel=1e-3)
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "vision.detect under-measures the apparent diameter by ~0.8 px on these clean frames "
+    "(47.6 px for a true 48.39 at 20 m, 31.5 for 32.26 at 30 m; measured 2026-12-12), so "
+    "eq. 5.1 through it is 1.7-2.4 % low; remove this mark when the detector is unbiased"))
+@pytest.mark.parametrize("distance_m", [20.0, 30.0])
+def test_focal_round_trip_on_rendered_target_images(distance_m: float) -> None:
+    """Rendered straight-on images of the 1 m target measured by the detector: eq. 5.1
+    recovers the renderer's focal length within 1 % (what ranging by eq. 5.2 needs to stay
+    near the thesis's 2 %), i.e. the detector's diameter is unbiased to ~0.3-0.5 px."""
+    pytest.importorskip("vision.detect", reason="vision/detect.py not in this build")
+    from tools.calibrate import detect_diameter_px
+
+    cam = CameraModel.from_focal_mm(5.42, 5.6, 640, 480)
+    sizes = []
+    for seed in range(5):
+        d = detect_diameter_px(_rendered_target(cam, distance_m, seed).image)
+        assert d is not None, f"target not detected at {distance_m} m (seed {seed})"
+        sizes.append(d)
+    est = focal_from_known_object(sizes, 1.0, distance_m)
+    assert est.focal_px == pytest.approx(cam.fx, rel=0.01)
+
+
 # ------------------------------------------------------------------------ chessboard
 
 TRUE_CAMERA = CameraModel(fx=700.0, fy=703.0, cx=322.0, cy=236.5, width=640, height=480,
