@@ -613,6 +613,10 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
     ext = np.sqrt(np.sum(e_mat ** 2, axis=1))  # half extent of the ellipse along x, y
     bbox = (float(ctr[0] - ext[0]), float(ctr[1] - ext[1]),
             float(ctr[0] + ext[0]), float(ctr[1] + ext[1]))
+    if bbox[0] < -0.5 or bbox[1] < -0.5 or bbox[2] > w - 0.5 or bbox[3] > h - 0.5:
+        # cut by the image's edge: its outline and size cannot be checked (and an edge
+        # row can mimic one)
+        return reject("not wholly inside the image")
     return Detection(center_px=np.asarray(center, dtype=float), diameter_px=float(major),
                      axes_px=(float(major), float(minor)), angle_deg=float(angle),
                      score=float(score), bbox=bbox, ellipse_center_px=np.asarray(ctr),
