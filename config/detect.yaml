@@ -24,6 +24,7 @@ detect:
     max_line_angle_error_deg: 15.0  # the lines must be equally spaced seen through the ellipse
     max_line_extension: 0.25   # past the lines' ends as beside them: not line-bright (nor
                              # disc-dark beyond twice this)
+    camera_gamma: 2.2        # the camera response (grey = light^(1/gamma)), for the rim
     template_blur_px: 0.7
     max_candidates: 40
     refine_iterations: 5

@@ -77,6 +77,8 @@ class PatternConfig:
                                                "disc's)")
     ncc_rim_min_large: float = pydantic.Field(default=0.5, ge=-1, le=1,
                                               description="the same for discs over 24 px")
+    camera_gamma: float = pydantic.Field(default=2.2, ge=1, le=3,
+                                         description="grey = light ** (1/gamma); 1 = linear")
     template_blur_px: float = pydantic.Field(default=0.7, ge=0)
     max_candidates: int = pydantic.Field(default=40, ge=1,
                                          description="regions verified per image, by shape")

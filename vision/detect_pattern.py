@@ -512,7 +512,12 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
 
         # the disc's own outline: where rays from the centre cross the level half-way
         # between disc and background (unbiased for a blurred edge), fitted robustly
-        fit = _rim_ellipse(patch, x0, y0, ctr, e_mat, 0.5 * (bg_level + disc_level))
+        # half-way in light, not in grey levels: a camera's gamma would otherwise pull the
+        # crossing of a blurred edge towards the dark side (by ~0.3 sigma of the blur)
+        gam = cfg.camera_gamma
+        mid = 255.0 * (0.5 * ((disc_level / 255.0) ** gam + (bg_level / 255.0) ** gam)) \
+            ** (1.0 / gam)
+        fit = _rim_ellipse(patch, x0, y0, ctr, e_mat, mid)
         if fit is None:
             return reject("no rim found")
         ctr, e_mat, major, minor, angle, inliers = fit
