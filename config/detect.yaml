@@ -18,7 +18,7 @@ detect:
     min_axis_ratio: 0.3      # minor/major axis: down to ~70 degrees obliquity
     min_contrast_dn: 12.0
     ncc_cross_min: 0.7       # eq. 4.7 over the disc (the lines)
-    min_rim_inliers: 0.8     # fraction of the rim's points within ~1 px of the ellipse
+    min_rim_inliers: 0.75    # fraction of the rim's points within ~1 px of the ellipse
     ncc_rim_min: 0.6         # eq. 4.7 over the rim (the disc's outline)
     ncc_rim_min_large: 0.5   # the same for discs over 24 px, whose rim-ray fit is reliable
     max_line_angle_error_deg: 15.0  # the lines must be equally spaced seen through the ellipse

@@ -62,7 +62,7 @@ class PatternConfig:
                                             description="background minus disc level")
     ncc_cross_min: float = pydantic.Field(default=0.7, ge=-1, le=1,
                                           description="eq. 4.7 over the disc (the lines)")
-    min_rim_inliers: float = pydantic.Field(default=0.8, ge=0, le=1,
+    min_rim_inliers: float = pydantic.Field(default=0.75, ge=0, le=1,
                                             description="rim points within ~1 px of the "
                                             "fitted ellipse, fraction")
     ncc_rim_min: float = pydantic.Field(default=0.6, ge=-1, le=1,
