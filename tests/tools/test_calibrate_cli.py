@@ -205,7 +205,7 @@ def test_focal_from_rendered_images_through_the_detector(
     res = json.loads(out)
     assert res["size_px"] == pytest.approx(sizes)
     assert res["focal_px"] == pytest.approx(focal_from_known_object(sizes, 1.0, 20.0).focal_px)
-    assert res["focal_px"] == pytest.approx(cam.fx, rel=0.05)  # the detector's bias is ~2 %
+    assert res["focal_px"] == pytest.approx(cam.fx, rel=0.01)
     blank = tmp_path / "empty.png"
     cv2.imwrite(str(blank), np.full((480, 640), 128, np.uint8))
     code, _, err = run_cli(["calibrate", "focal", "--size-m", "1", "--distance-m", "20",

@@ -142,10 +142,6 @@ def test_focal_round_trip_with_the_renderers_apparent_size(distance_m: float) ->
     assert est.focal_mm == pytest.approx(5.42, rel=1e-3)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "vision.detect under-measures the apparent diameter by ~0.8 px on these clean frames "
-    "(47.6 px for a true 48.39 at 20 m, 31.5 for 32.26 at 30 m; measured 2026-12-12), so "
-    "eq. 5.1 through it is 1.7-2.4 % low; remove this mark when the detector is unbiased"))
 @pytest.mark.parametrize("distance_m", [20.0, 30.0])
 def test_focal_round_trip_on_rendered_target_images(distance_m: float) -> None:
     """Rendered straight-on images of the 1 m target measured by the detector: eq. 5.1
