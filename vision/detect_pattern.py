@@ -1,22 +1,28 @@
 """Pattern matching for the disc-with-crossing-lines target (thesis ch. 4, Fig. 4.5).
 
-1. Threshold (eq. 4.4): a pixel is "dark" if at or below T. T is fixed, or Otsu's, or
-   (default) a fraction of the local background brightness (a grey-level closing wider
-   than the largest disc), which follows the sky/grass split and exposure changes.
-2. Particle analysis: connected dark regions with their area and bounding box (the
-   region count of eq. 4.5 is what connected-component labelling returns), aspect ratio
-   w/h (eq. 4.6) and fill, filtered to plausible discs. The bright lines cut the dark
-   disc into sectors, so the dark mask is first closed with a square a little wider
-   than the lines at each scale of interest (on a reduced image for the large scales).
-3. For each surviving region: the ellipse from its (grey-level refined) moments; the
-   template (the target seen through that ellipse, i.e. scaled and warped to the region,
-   which handles oblique views) with the lines' orientation taken from the 2n-th
-   angular harmonic of the brightness; then the normalised cross-correlation (eq. 4.7)
-   of the image with the template, over the rim (the disc's outline) and over the disc
-   (the lines), each above its threshold. A plain black disc fails the second.
+1. Threshold (eq. 4.4): a pixel is "dark" if below T. T is fixed, or Otsu's, or
+   (default) a fraction of the local background (the lower of a median and a grey
+   closing over a window wider than the largest disc, on a reduced image), which
+   follows the sky/grass split, bright blobs and exposure changes.
+2. Particle analysis over an image pyramid (level L looks for 8-28 px discs at 2**L px
+   per px): a grey erosion or opening a little wider than the lines erases them first
+   so the disc is one dark region, not four sectors; connected regions (their count is
+   eq. 4.5), area, bounding box and aspect ratio w/h (eq. 4.6), fill and moment
+   ellipse, filtered to plausible discs.
+3. Each region is verified: a first look correlates (eq. 4.7) the disc with the lines'
+   template (the target seen through the region's ellipse, i.e. scaled and warped to
+   it, so oblique views work; the pattern's turn from the 2n-th angular harmonic).
+   Then the rim: rays from the centre find where the grey level crosses half-way (in
+   light) between disc and background; a robust ellipse fit through those points gives
+   the outline, and too few points on it (a square, clutter touching the disc) rejects
+   the region. The lines are fitted (below), their template is correlated again, they
+   must be equally spaced seen through the ellipse and must stop at the rim; the rim
+   itself is correlated against an antialiased outline. A plain black disc fails the
+   lines; a cross on a dark square fails the rim.
 4. The centre is the crossing of the lines, fitted by least squares to the grey levels
-   inside the disc (the line positions and angles of a blurred-bar model); the diameter
-   is the major axis of the refined ellipse.
+   around them (a blurred-bar model, centre and angles free): a line crossing maps
+   exactly under perspective, an ellipse's centre does not. The diameter is the major
+   axis of the rim ellipse.
 """
 
 from __future__ import annotations
@@ -304,15 +310,6 @@ def _fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_wid
     return x[:2], x[2:], beta
 
 
-def _moment_ellipse(pix: NDArray, wgt: NDArray) -> tuple[NDArray, NDArray] | None:
-    m00 = float(wgt.sum())
-    if m00 <= 4.0:
-        return None
-    ctr = (wgt @ pix) / m00
-    d = pix - ctr
-    return ctr, (d * wgt[:, None]).T @ d / m00
-
-
 def _line_template(pix: NDArray, ctr: NDArray, e_mat: NDArray, q: NDArray, rq: NDArray,
                    g: NDArray, spec: TargetSpec, sigma: float, fast: bool = False
                    ) -> tuple[NDArray, NDArray, NDArray]:
@@ -412,7 +409,7 @@ def _ellipse_frame_axes(c: NDArray, w_ax: float, h_ax: float, ang_deg: float
     return c, e, float(h_ax), float(w_ax), (ang_deg + 90.0) % 180.0
 
 
-def lines_ext(pix: NDArray, c: NDArray, thetas: NDArray, half_widths: NDArray) -> NDArray:
+def _lines_band(pix: NDArray, c: NDArray, thetas: NDArray, half_widths: NDArray) -> NDArray:
     """1 on the (unbounded) lines' axes bands, else 0."""
     out = np.zeros(len(pix))
     d = pix - c
@@ -544,7 +541,7 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
     th_fit = thetas
     if spec.has_lines:
         # fit on the pixels near the lines (the rest only set the disc's level)
-        near_lines = core & (lines_ext(pix, ctr, thetas, half_widths + 3.0 * sigma + 2.0) > 0)
+        near_lines = core & (_lines_band(pix, ctr, thetas, half_widths + 3.0 * sigma + 2.0) > 0)
         if near_lines.sum() < 12:
             near_lines = core
         c_fit, th_fit, beta = _fit_lines(pix[near_lines], g[near_lines], ctr, thetas,
