@@ -23,7 +23,7 @@ import numpy as np
 
 from config.errors import AvlocError
 from config.sensor_config import load_sensors
-from tools.benchio import format_table, write_report
+from tools.benchio import format_table, publish
 from tools.locate import with_default_sigma
 from vision.camera import CameraModel
 from vision.locate import SigmaSpec, locate_data, synthetic_problem
@@ -107,10 +107,5 @@ def run(args: argparse.Namespace) -> int:
     title = "avloc locate timing" + (" (quick)" if args.quick else "")
     text = format_table(rows, title=title)
     payload = {"bench": "locate", "quick": bool(args.quick), "seed": args.seed, "rows": rows}
-    path = write_report("bench_locate", text, payload, args.out)
-    if args.json:
-        print(json.dumps(payload, indent=2))
-    else:
-        print(text)
-        print(f"written to {path}")
+    publish("bench_locate", text, payload, args.out, args.json)
     return 0

@@ -25,7 +25,6 @@ and the resulting fraction of one core at 50 Hz.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import statistics
 import time
@@ -53,7 +52,7 @@ from nav.odometry import EncoderOdometry
 from nav.samples import WheelCommand
 from nav.sources import make_source
 from robot.sim import SimulatedRobot
-from tools.benchio import format_table, write_report
+from tools.benchio import format_table, publish
 
 CONTROL_DT_S = 0.02  # 50 Hz, the thesis's filter rate
 SOURCES = ("encoders", "gps_compass", "ekf")
@@ -475,10 +474,5 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--nees-runs: must be >= 1 (got {args.nees_runs})")
     payload = run_bench(quick=args.quick, seed=args.seed, nees_runs=args.nees_runs)
     text = render(payload)
-    path = write_report("nav", text, payload, args.out)
-    if args.json:
-        print(json.dumps(payload))
-    else:
-        print(text)
-        print(f"written to {path}")
+    publish("nav", text, payload, args.out, args.json)
     return 0

@@ -54,3 +54,15 @@ def write_report(name: str, text: str, payload: Any, out_dir: str | Path | None 
     (directory / f"{name}.json").write_text(json.dumps(payload, indent=2) + "\n",
                                             encoding="utf-8")
     return md
+
+
+def publish(name: str, text: str, payload: Any, out_dir: str | Path | None,
+            as_json: bool) -> Path:
+    """Write the report files, then print the JSON payload (`--json`) or the table."""
+    path = write_report(name, text, payload, out_dir)
+    if as_json:
+        print(json.dumps(payload, indent=1))
+    else:
+        print(text)
+        print(f"written to {path}")
+    return path
