@@ -110,3 +110,15 @@ def rotation_world_camera(heading_deg: float, mount_yaw_deg: float = 0.0,
     return (rotation_world_body(yaw, body_pitch_rad, body_roll_rad)
             @ rotation_body_mount(mount_yaw_deg, mount_pitch_deg, mount_roll_deg)
             @ R_BODY_CAMERA)
+
+
+def mount_angles_from_rotation(r_body_mount: NDArray) -> tuple[float, float, float]:
+    """(yaw_deg, pitch_deg, roll_deg) of a mount rotation: the inverse of
+    `rotation_body_mount` (yaw clockwise-positive, pitch up, roll right side down)."""
+    r = np.asarray(r_body_mount, dtype=float)
+    # rotation_body_mount = Rz(-yaw) Ry(-pitch) Rx(roll): read the Z-Y-X angles back.
+    z = math.atan2(r[1, 0], r[0, 0])
+    y = math.asin(float(np.clip(-r[2, 0], -1.0, 1.0)))
+    x = math.atan2(r[2, 1], r[2, 2])
+    return (float(wrap_deg_180(-math.degrees(z))), -math.degrees(y),
+            float(wrap_deg_180(math.degrees(x))))

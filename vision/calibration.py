@@ -33,6 +33,7 @@ from config.errors import DegenerateGeometryError, InputError
 from nav.frames import (
     R_BODY_CAMERA,
     heading_deg_to_yaw_rad,
+    mount_angles_from_rotation,
     rotation_world_body,
     wrap_deg_180,
 )
@@ -683,15 +684,12 @@ def mount_from_camera_pose(pose: CameraPose, easting_m: float, northing_m: float
     r_wb = rotation_world_body(yaw)
     antenna = np.array([easting_m - origin_en[0], northing_m - origin_en[1], reference_up_m])
     offset = r_wb.T @ (np.asarray(pose.center_enu_m, dtype=float) - antenna)
-    # Invert rotation_world_camera = R_wb(yaw) R_bm(mount) R_BODY_CAMERA, then
-    # R_bm = rotation_world_body(-mount_yaw, mount_pitch, mount_roll) = Rz Ry(-pitch) Rx.
+    # Invert rotation_world_camera = R_wb(yaw) R_bm(mount) R_BODY_CAMERA.
     r_bm = r_wb.T @ pose.r_world_camera @ R_BODY_CAMERA.T
-    a = math.atan2(r_bm[1, 0], r_bm[0, 0])
-    b = math.asin(float(np.clip(-r_bm[2, 0], -1.0, 1.0)))
-    c = math.atan2(r_bm[2, 1], r_bm[2, 2])
+    yaw_deg, pitch_deg, roll_deg = mount_angles_from_rotation(r_bm)
     return CameraMount(forward_m=float(offset[0]), left_m=float(offset[1]),
-                       up_m=float(offset[2]), yaw_deg=float(wrap_deg_180(-math.degrees(a))),
-                       pitch_deg=-math.degrees(b), roll_deg=float(wrap_deg_180(math.degrees(c))))
+                       up_m=float(offset[2]), yaw_deg=yaw_deg, pitch_deg=pitch_deg,
+                       roll_deg=roll_deg)
 
 
 MOUNT_NAMES = ("forward_m", "left_m", "up_m", "yaw_deg", "pitch_deg", "roll_deg")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -128,3 +129,12 @@ def test_camera_optical_axis_points_along_heading(heading_deg: float) -> None:
     assert abs(heading_difference_deg(bearing_deg(axis[0], axis[1]), heading_deg)) < 1e-9
     down = rotation_world_camera(heading_deg) @ np.array([0.0, 1.0, 0.0])
     np.testing.assert_allclose(down, [0.0, 0.0, -1.0], atol=1e-12)
+
+
+@given(st.floats(-179.0, 179.0), st.floats(-89.0, 89.0), st.floats(-179.0, 179.0))
+def test_mount_angles_invert_rotation_body_mount(yaw_deg: float, pitch_deg: float,
+                                                 roll_deg: float) -> None:
+    from nav.frames import mount_angles_from_rotation, rotation_body_mount
+
+    back = mount_angles_from_rotation(rotation_body_mount(yaw_deg, pitch_deg, roll_deg))
+    assert back == pytest.approx((yaw_deg, pitch_deg, roll_deg), abs=1e-6)
