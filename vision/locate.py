@@ -13,22 +13,27 @@ Uncertainty (`uncertainty.method`):
 - ``linear``: first order, J Sigma J^T with J the Jacobian of the full (refined)
   triangulation, by central finite differences with steps scaled to each input's sigma
   (eqs. 6.1-6.5; `Scene.refined_jacobian`).
-- ``sigma_points``: the unscented transform (through the vectorised linear
-  triangulation, vision.triangulate.triangulate_points_batch).
-- ``monte_carlo``: seeded sampling (`uncertainty.samples`, `uncertainty.seed`; also
-  through the linear triangulation, which is within noise of the refined one), reported
-  as the Gaussian-equivalent covariance whose 95 % ellipsoid holds 95 % of the
-  propagated samples (vision.uncertainty.calibrated_covariance); the horizontal ellipse
-  and each range sigma are calibrated the same way in their own dimensions.
+- ``sigma_points``: the unscented transform, through the same refined triangulation
+  vectorised (vision.triangulate.triangulate_batch; `Scene.outputs_batch`).
+- ``monte_carlo``: seeded sampling (`uncertainty.samples`, `uncertainty.seed`), also
+  through the refined triangulation, reported as the Gaussian-equivalent covariance (about
+  the reported estimate) whose 95 % ellipsoid holds 95 % of the propagated samples
+  (vision.uncertainty.calibrated_covariance); the horizontal ellipse and each range sigma
+  are calibrated the same way in their own dimensions.
 - ``auto`` (default): linear, unless the problem is too nonlinear for it. A first-order
   covariance understates the error badly when the triangulation angle is small compared
   with the angular noise (independent compass noise of 1 deg with a 2 m baseline at 20 m:
   about 5 m predicted, far more in fact, with a long tail away from the cameras). The
-  unscented covariance is compared with the linear one (both through the linear
-  triangulation, which is cheap in a batch); if they differ by more than
-  `nonlinearity_threshold` in any direction (or a sigma point has no solution), the
-  problem is propagated by Monte Carlo instead. `nonlinearity` in the result is that
-  relative difference.
+  unscented covariance of the refined triangulation is compared with the linear one that
+  would be reported; if they differ by more than `nonlinearity_threshold` in any
+  direction (or a sigma point has no solution), the problem is propagated by Monte Carlo
+  instead. `nonlinearity` in the result is that relative difference.
+
+Every method propagates the estimator that is reported. The midpoint (linear)
+triangulation alone is not a stand-in for it: when one view is several times further
+from the target than another, the midpoint weights the far ray's metres of miss like the
+near one's and its error spread differs from the refined estimate's (`outputs_linear`,
+kept for comparisons).
 
 Headings: the compass gives headings from true north, the triangulation needs them from
 the grid north of the easting/northing. With `utm` given, headings are taken as true
@@ -61,7 +66,7 @@ from nav.geodesy import UtmZone, true_to_grid_heading_deg, utm_to_latlon
 from vision import uncertainty as unc
 from vision.camera import STRICT_CONFIG, CameraModel
 from vision.pose import CameraMount, CameraPose
-from vision.triangulate import triangulate_points_batch, triangulate_views
+from vision.triangulate import triangulate_batch, triangulate_points_batch, triangulate_views
 
 # Numbers in a problem must be JSON numbers: no "12.5" strings, no true/false.
 Number = Annotated[float, pydantic.Strict()]
@@ -264,9 +269,26 @@ class Scene:
         rays = np.concatenate((xy, np.ones((m, n, 1))), axis=-1)
         return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
 
+    def outputs_batch(self, rows: NDArray[np.float64]) -> NDArray[np.float64]:
+        """[E, N, U, range_1..range_N] (M, 3 + N) by the full (refined) triangulation, the
+        estimator `locate` reports, vectorised (vision.triangulate.triangulate_batch:
+        midpoint, then Gauss-Newton on the reprojection error, focal noise as a scale of
+        fx and fy exactly as `cameras_and_poses` applies it). NaN rows where the rays meet
+        behind a camera, are parallel, or the solution is not finite."""
+        centers, r_wc, pixels, scale = self.geometry(rows)
+        points = triangulate_batch(self.camera, centers, r_wc, pixels,
+                                   focal_scale=scale if self.with_focal else None,
+                                   refine=True)
+        ranges = np.linalg.norm(points[:, None, :] - centers, axis=-1)
+        out = np.concatenate((points, ranges), axis=1)
+        out[~np.all(np.isfinite(out), axis=1)] = np.nan
+        return out
+
     def outputs_linear(self, rows: NDArray[np.float64]) -> NDArray[np.float64]:
-        """[E, N, U, range_1..range_N] (M, 3 + N) by the linear (midpoint) triangulation,
-        vectorised; NaN rows where the rays meet behind a camera or are parallel."""
+        """The same outputs by the linear (midpoint) triangulation alone, vectorised; NaN
+        rows where the rays meet behind a camera or are parallel. Not what `locate`
+        reports (its bias and spread differ when the views' ranges differ); kept for
+        comparisons."""
         centers, r_wc, pixels, scale = self.geometry(rows)
         dirs = np.einsum("mnij,mnj->mni", r_wc, self._camera_rays(pixels, scale))
         points = triangulate_points_batch(centers, dirs)
@@ -494,6 +516,9 @@ def locate(problem: LocateProblem) -> LocateResult:
     cov_x = np.diag(scene.sigmas ** 2)
     method = opts.method
     nonlinearity: float | None = None
+    # The reported estimate's outputs [E, N, U, ranges]: the centre of every propagation.
+    value = np.concatenate((np.asarray(tri.point_enu_m, dtype=float),
+                            np.asarray(tri.ranges_m, dtype=float)))
 
     if not np.any(scene.sigmas > 0.0):
         cov_out = np.zeros((3 + n, 3 + n))
@@ -507,16 +532,13 @@ def locate(problem: LocateProblem) -> LocateResult:
                 "geometry is too close to degenerate")
         cov_out = jac @ cov_x @ jac.T
         if method == "auto":
-            ut = unc.unscented(scene.outputs_linear, scene.nominal, cov_x)
-            try:
-                lin_fast = unc.linear_covariance(scene.outputs_linear, scene.nominal, cov_x,
-                                                 step_scale=opts.step_scale)
-                nonlinearity = _nonlinearity(lin_fast.covariance, ut, lin_fast.value)
-            except ValueError:     # the linear triangulation fails near the inputs
-                nonlinearity = math.inf
+            # Sigma points through the same refined estimator, compared with the very
+            # covariance that would be reported (so both describe one estimator).
+            ut = unc.unscented(scene.outputs_batch, scene.nominal, cov_x)
+            nonlinearity = _nonlinearity(cov_out, ut, value)
             method = "monte_carlo" if nonlinearity > opts.nonlinearity_threshold else "linear"
     elif method == "sigma_points":
-        ut = unc.unscented(scene.outputs_linear, scene.nominal, cov_x)
+        ut = unc.unscented(scene.outputs_batch, scene.nominal, cov_x)
         if not ut.valid:
             raise DegenerateGeometryError(
                 "locate: some sigma points have no triangulation (the rays meet behind a "
@@ -524,7 +546,7 @@ def locate(problem: LocateProblem) -> LocateResult:
         cov_out = ut.covariance
 
     if method == "monte_carlo":
-        cov_out = _monte_carlo_cov(scene, cov_x, opts)
+        cov_out = _monte_carlo_cov(scene, cov_x, opts, value)
 
     cov_enu = cov_out[:3, :3]
     if method == "monte_carlo":
@@ -555,17 +577,16 @@ def locate(problem: LocateProblem) -> LocateResult:
         origin_en=scene.origin_en, latitude=lat, longitude=lon)
 
 
-def _monte_carlo_cov(scene: Scene, cov_x: NDArray, opts: UncertaintyOptions) -> NDArray:
-    """Calibrated Monte Carlo covariances, packed as a (3 + N + 2, 3 + N) array: rows
-    0..2+N the output covariance (3-D block calibrated in 3-D, ranges each in 1-D, no
-    cross terms between them), the last two rows the horizontal 2x2 calibrated in 2-D."""
+def _monte_carlo_cov(scene: Scene, cov_x: NDArray, opts: UncertaintyOptions,
+                     value: NDArray) -> NDArray:
+    """Calibrated Monte Carlo covariances of the refined estimator's outputs about the
+    reported `value` (3 + N,), packed as a (3 + N + 2, 3 + N) array: rows 0..2+N the
+    output covariance (3-D block calibrated in 3-D, ranges each in 1-D, no cross terms
+    between them), the last two rows the horizontal 2x2 calibrated in 2-D."""
     n = scene.n_views
     rng = np.random.default_rng(opts.seed)
-    mc = unc.monte_carlo(scene.outputs_linear, scene.nominal, cov_x, rng, opts.samples)
-    center = scene.outputs_linear(scene.nominal[None, :])[0]
-    if not np.all(np.isfinite(center)):
-        raise DegenerateGeometryError("locate: the linear triangulation of the measured "
-                                      "inputs meets behind a camera")
+    mc = unc.monte_carlo(scene.outputs_batch, scene.nominal, cov_x, rng, opts.samples)
+    center = value
     dev = mc.samples - center
     out = np.zeros((3 + n + 2, 3 + n))
     try:
