@@ -83,6 +83,25 @@ class PatternConfig:
     max_candidates: int = pydantic.Field(default=40, ge=1,
                                          description="regions verified per image, by shape")
     refine_iterations: int = pydantic.Field(default=5, ge=0)
+    small_max_diameter_px: float = pydantic.Field(default=16.0, ge=0,
+                                                  description="discs up to this size also "
+                                                  "get the small-disc path (0 = off)")
+    small_min_contrast_dn: float = pydantic.Field(default=8.0, ge=0,
+                                                  description="small-disc candidates: "
+                                                  "darkest parts against the sides")
+    small_candidates: int = pydantic.Field(default=8, ge=0,
+                                           description="small-disc candidates verified")
+    small_ncc_min: float = pydantic.Field(default=0.8, ge=-1, le=1,
+                                          description="eq. 4.7, whole target model in "
+                                          "linear light")
+    small_max_disc_ratio: float = pydantic.Field(default=0.6, gt=0, le=1,
+                                                 description="disc / background light")
+    small_min_line_ratio: float = pydantic.Field(default=1.1, ge=0,
+                                                 description="a small disc's lines / "
+                                                 "background light (white lines)")
+    small_max_corner: float = pydantic.Field(default=0.12, gt=0,
+                                             description="darkness just outside a small "
+                                             "disc's rim, fraction of its contrast")
 
     @pydantic.model_validator(mode="after")
     def _ordered(self) -> PatternConfig:

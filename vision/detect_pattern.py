@@ -660,9 +660,214 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
         if expected_diameter_px is not None and not d_min <= det.diameter_px <= d_max * 1.1:
             continue
         found.append(det)
+    d_hi_small = min(d_max, cfg.small_max_diameter_px)
+    # the small-disc path only when the particle analysis found nothing: it is the
+    # costlier one per candidate
+    if spec.has_lines and cfg.small_candidates > 0 and d_hi_small >= d_min and not found:
+        d_px = expected_diameter_px or math.sqrt(max(d_min, 8.0) * d_hi_small)
+        d_px = min(max(d_px, d_min), d_hi_small)
+        for c, _ in _small_candidates(gray, cfg, d_px):
+            if any(_inside(c, d, 1.0) for d in found):
+                continue
+            det = _verify_small(gray, c, np.eye(2) * 0.5 * d_px, spec, cfg)
+            if det is None or not d_min <= det.diameter_px <= d_max * 1.1:
+                continue
+            found.append(det)
     found.sort(key=lambda d: -d.score)
     kept: list[Detection] = []
     for d in found:  # the same disc found at two scales: keep the better
         if all(np.hypot(*(d.center_px - k.center_px)) > 0.25 * k.axes_px[1] for k in kept):
             kept.append(d)
     return kept
+
+
+# ---------------------------------------------------------------- small discs (< ~16 px)
+# At 80-100 m the 1 m disc is 10-12 px across and its 0.1 m lines, blurred and lifted by
+# the camera's gamma, cover most of it: the dark mask of the disc falls apart and the rim
+# cannot be traced. Small discs get their own candidates (local contrast of the darkest
+# parts against the darkest of four sides, which a horizon does not mimic) and their own
+# verification: the whole target model, fitted in linear light.
+
+def _small_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float
+                      ) -> list[tuple[NDArray, float]]:
+    """(centre, contrast DN) of the strongest local-contrast peaks for discs of ~d_px."""
+    k_e = 5 if d_px >= 9 else 3  # the erosion erases the (blurred) lines, keeps the corners
+    ero = cv2.erode(gray, np.ones((k_e, k_e), np.uint8))
+    k_in = max(3, int(round(0.6 * d_px)) | 1)
+    inner = cv2.blur(ero, (k_in, k_in))  # uint8 throughout: fast
+    off = int(round(0.5 * d_px + 0.5 * k_in + 1))
+    h, w = gray.shape
+    pad = cv2.copyMakeBorder(inner, off, off, off, off, cv2.BORDER_REPLICATE)
+    lo = np.minimum(np.minimum(pad[off:off + h, 2 * off:], pad[off:off + h, :w]),
+                    np.minimum(pad[2 * off:, off:off + w], pad[:h, off:off + w]))
+    smooth = cv2.blur(gray, (3, 3))
+    # dark against all four sides, and with bright lines inside (the crossing): a dark
+    # blob, grass or the ground under the horizon have not both
+    score = np.minimum(cv2.subtract(lo, inner),
+                       cv2.subtract(cv2.dilate(smooth, np.ones((3, 3), np.uint8)), inner))
+    peak = (score >= cv2.dilate(score, np.ones((5, 5), np.uint8))) \
+        & (score > cfg.small_min_contrast_dn)
+    ys, xs = np.nonzero(peak)
+    if len(xs) == 0:
+        return []
+    v = score[ys, xs]
+    out = []
+    for i in np.argsort(-v)[: cfg.small_candidates]:
+        # start from the crossing: the brightest smoothed pixel near the peak
+        xa, ya = max(0, xs[i] - 2), max(0, ys[i] - 2)
+        win = smooth[ya:ys[i] + 3, xa:xs[i] + 3]
+        j = np.unravel_index(int(np.argmax(win)), win.shape)
+        out.append((np.array([float(xa + j[1]), float(ya + j[0])]), float(v[i])))
+    return out
+
+
+def _small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray,
+               e_mat: NDArray, spec: TargetSpec, sigma: float, ramp: float,
+               fast: bool = False) -> tuple[float, NDArray, NDArray, float, float, float] | None:
+    """The target model fitted in linear light through the ellipse p = ctr + E q:
+    (ncc, thetas, half_widths, disc level / background, line level / background,
+    mean residual just outside the rim / disc contrast), or None. `bg`: each pixel's
+    background light (from around the disc). `fast`: a linear ramp for the lines."""
+    q = (pix - ctr) @ np.linalg.inv(e_mat).T
+    rq = np.hypot(q[:, 0], q[:, 1])
+    use = rq < 1.6
+    if use.sum() < 30:
+        return None
+    thetas, hws, lines = _line_template(pix, ctr, e_mat, q, rq, g, spec, sigma, fast)
+    grad = q @ np.linalg.inv(e_mat) / np.maximum(rq, 1e-9)[:, None]
+    px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
+    disc = np.clip((1.0 - rq) * px_per_q / ramp + 0.5, 0.0, 1.0)
+    # lin ~ (1 - disc) bg + disc (a + b lines): a and b by least squares
+    y = (lin - (1.0 - disc) * bg)[use]
+    a1, a2 = disc[use], (disc * lines)[use]
+    m = np.array([[a1 @ a1, a1 @ a2], [a1 @ a2, a2 @ a2]])
+    if abs(np.linalg.det(m)) < 1e-12:
+        return None
+    a, b = np.linalg.solve(m, np.array([a1 @ y, a2 @ y]))
+    model = (1.0 - disc) * bg + disc * (a + b * lines)
+    ncc = _ncc(lin[use], model[use])
+    bg_all = float(bg[use].mean())
+    # just outside the rim the model is background: a dark square's corners are not
+    out = (rq > 1.15) & (rq < 1.5)
+    corner = float((lin[out] - model[out]).mean()) / max(bg_all - a, 1e-6) \
+        if out.sum() >= 8 else 0.0
+    return ncc, thetas, hws, a / max(bg_all, 1e-6), (a + b) / max(bg_all, 1e-6), corner
+
+
+def _verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
+                  spec: TargetSpec, cfg: PatternConfig, trace: list | None = None
+                  ) -> Detection | None:
+    """A small candidate (centre, ellipse E) as a Detection, or None."""
+
+    def reject(why: str) -> None:
+        if trace is not None:
+            trace.append(why)
+
+    h, w = gray.shape
+    a0 = float(np.max(np.linalg.svd(e_mat0, compute_uv=False)))
+    reach = 1.25 * 1.6 * a0 + 3.0
+    x0, x1 = max(0, int(center[0] - reach)), min(w, int(center[0] + reach) + 2)
+    y0, y1 = max(0, int(center[1] - reach)), min(h, int(center[1] + reach) + 2)
+    if x1 - x0 < 5 or y1 - y0 < 5:
+        return reject("outside the image")
+    gy, gx = np.mgrid[y0:y1, x0:x1]
+    pix = np.column_stack((gx.ravel(), gy.ravel())).astype(np.float64)
+    g = gray[y0:y1, x0:x1].ravel().astype(np.float64)
+    lin = (g / 255.0) ** cfg.camera_gamma
+    ramp = math.sqrt(1.0 + (2.5 * cfg.template_blur_px) ** 2)
+    sigma = ramp / 2.5
+    # the background of each of 8 sectors from a ring outside the disc (sky above the
+    # horizon, grass below differ)
+    d = pix - center
+    r_px = np.hypot(d[:, 0], d[:, 1])
+    n_sec = 8
+    sector = np.minimum(((np.arctan2(d[:, 1], d[:, 0]) + math.pi) / (2 * math.pi)
+                         * n_sec).astype(int), n_sec - 1)
+    ring = (r_px > 1.4 * a0) & (r_px < 1.4 * a0 + 3.0)
+    if ring.sum() < 16:
+        return reject("too few pixels")
+    sec_bg = np.full(n_sec, float(np.median(lin[ring])))
+    for k in range(n_sec):
+        vals = lin[ring & (sector == k)]
+        if len(vals) >= 2:
+            sec_bg[k] = float(np.median(vals))
+    bg = sec_bg[sector]
+
+    def shape(scale: float, ratio: float, ang: float) -> NDArray:
+        u = np.array([math.cos(ang), math.sin(ang)])
+        v = np.array([-u[1], u[0]])
+        return np.column_stack((u * a0 * scale, v * a0 * scale * ratio))
+
+    best = None
+    ctr = np.asarray(center, dtype=float)
+    # the size, then the shape (obliquity), then the size again and the centre
+    cands = [(1.0, 1.0, 0.0)]
+    for stage in range(4):
+        for s, r, an in cands:
+            e = shape(s, r, an)
+            fit = _small_fit(lin, pix, g, bg, ctr, e, spec, sigma, ramp, stage == 0)
+            if fit is not None and (best is None or fit[0] > best[0]):
+                best = (fit[0], e, fit, (s, r, an))
+        if best is None:
+            return reject("no fit")
+        if stage == 0:  # a first look (a linear ramp for the lines' edges)
+            if best[0] < cfg.small_ncc_min - 0.15:
+                return reject(f"small ncc {best[0]:.2f} (first look)")
+            best = None
+            cands = [(f, 1.0, 0.0) for f in (0.8, 1.0, 1.2)]
+            continue
+        s, r, an = best[3]
+        if stage == 1:
+            cands = [(s, rr, aa) for rr in (0.85, 0.65)
+                     for aa in np.radians((0.0, 45.0, 90.0, 135.0))]
+        elif stage == 2:
+            cands = [(s * f, r, an) for f in (0.93, 1.07)]
+            # the centre: the lines' crossing fitted to the grey levels
+            _, _, fit = best[:3]
+            thetas, hws = fit[1], fit[2]
+            e = best[1]
+            q = (pix - ctr) @ np.linalg.inv(e).T
+            core = np.hypot(q[:, 0], q[:, 1]) < 0.85
+            near = core & (_lines_band(pix, ctr, thetas, hws + 3.0 * sigma + 2.0) > 0)
+            if near.sum() >= 12:
+                c_fit, _, beta = _fit_lines(pix[near], g[near], ctr, thetas, hws, sigma,
+                                            cfg.refine_iterations)
+                if beta > 0 and np.hypot(*(c_fit - ctr)) < 0.35 * a0 * r:
+                    ctr = c_fit
+                    best = None
+                    cands.append((s, r, an))
+    ncc, e_mat, fit, _ = best
+    _, thetas, hws, disc_ratio, line_ratio, corner = fit
+    if ncc < cfg.small_ncc_min:
+        return reject(f"small ncc {ncc:.2f}")
+    if disc_ratio > cfg.small_max_disc_ratio:
+        return reject(f"disc not dark ({disc_ratio:.2f} of the background)")
+    if line_ratio < max(cfg.small_min_line_ratio, 2.0 * max(disc_ratio, 0.05)):
+        return reject(f"lines not bright ({line_ratio:.2f})")
+    if corner < -cfg.small_max_corner:
+        return reject(f"dark outside the rim ({corner:.2f})")
+    if spec.line_count > 1:
+        e_inv = np.linalg.inv(e_mat)
+        ang = np.sort([math.atan2(*(e_inv @ [math.cos(t), math.sin(t)])[::-1]) % math.pi
+                       for t in thetas])
+        gaps = np.diff(np.concatenate((ang, [ang[0] + math.pi])))
+        worst = math.degrees(float(np.max(np.abs(gaps - math.pi / spec.line_count))))
+        if worst > cfg.max_line_angle_error_deg:
+            return reject(f"lines {worst:.0f} deg off their spacing")
+    sv = np.linalg.svd(e_mat, compute_uv=False)
+    major, minor = 2.0 * float(sv[0]), 2.0 * float(sv[1])
+    if major < cfg.min_diameter_px:
+        return reject(f"too small ({major:.1f} px)")
+    u = np.linalg.svd(e_mat)[0][:, 0]
+    angle = math.degrees(math.atan2(u[1], u[0])) % 180.0
+    ext = np.sqrt(np.sum(e_mat ** 2, axis=1))
+    bbox = (float(ctr[0] - ext[0]), float(ctr[1] - ext[1]),
+            float(ctr[0] + ext[0]), float(ctr[1] + ext[1]))
+    if bbox[0] < -0.5 or bbox[1] < -0.5 or bbox[2] > w - 0.5 or bbox[3] > h - 0.5:
+        return reject("not wholly inside the image")
+    if trace is not None:
+        trace.append(f"ok small ncc {ncc:.2f} disc {disc_ratio:.2f} lines {line_ratio:.2f} "
+                     f"corner {corner:.2f}")
+    return Detection(center_px=np.asarray(ctr, dtype=float), diameter_px=major,
+                     axes_px=(major, minor), angle_deg=angle, score=float(ncc), bbox=bbox,
+                     ellipse_center_px=np.asarray(ctr, dtype=float), center_method="lines")
