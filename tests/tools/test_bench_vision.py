@@ -44,3 +44,38 @@ def test_thesis_table_lines_up_with_table_4_1() -> None:
     assert table[0] == {"distance_m": 20.0, "thesis_hough": "No", "thesis_pattern": "Yes",
                         "avloc_pattern": "4/4", "avloc_hough": "2/4"}
     assert table[-1]["thesis_pattern"] == "~50 ms" and table[-1]["avloc_pattern"] == "5.0 ms"
+
+
+def test_small_disc_path_finds_the_benchmarks_distant_targets() -> None:
+    # the benchmark's own 100 m high-noise scenes (another seed than the benchmark's):
+    # the disc is ~9.6 px and its blurred lines cover most of it; the small-disc path
+    # (model fitted in linear light) must find clearly more than particle analysis alone
+    import dataclasses
+
+    import numpy as np
+
+    from config.detect_config import load_detect_config
+    from tools import bench_vision as bv
+    from vision.detect import DetectConfig, detect
+    from vision.render import facing_target, render_scene
+    from vision.target import TargetSpec
+
+    cfg = load_detect_config()
+    off = DetectConfig(pattern=dataclasses.replace(cfg.pattern, small_max_diameter_px=0.0))
+    cam = bv.camera_for("640x480")
+    rng = np.random.default_rng(12345)
+    pose0, _ = facing_target(50.0, camera_height_m=bv.CAMERA_HEIGHT_M)
+    backgrounds = bv._backgrounds(cam, pose0, rng)[:4]
+    hits = hits_off = 0
+    for k in range(24):
+        pose, placement = bv._scene(cam, 100.0, 30.0 * (k % 2), rng, TargetSpec())
+        opts = bv._options("high", "none", backgrounds[k % 4], rng)
+        frame = render_scene(cam, pose, placement, opts, rng)
+        for c, on in ((cfg, True), (off, False)):
+            best = detect(frame.image, "pattern", c).best
+            ok = best is not None \
+                and float(np.hypot(*(best.center_px - frame.truth.center_px))) < 0.5
+            hits += ok and on
+            hits_off += ok and not on
+    assert hits >= 16, f"{hits}/24 found at 100 m (without the small-disc path {hits_off})"
+    assert hits >= hits_off + 3, f"{hits} vs {hits_off} without the small-disc path"

@@ -228,3 +228,16 @@ def test_other_thresholds_work_on_a_simple_scene(threshold) -> None:
     frame = scene(30.0, seed=10, options=SceneOptions(background="flat", noise_sigma_dn=2.0))
     cfg = DetectConfig(pattern=PatternConfig(threshold=threshold, fixed_threshold_dn=80))
     assert_found(frame, detect(frame.image, "pattern", cfg), 0.2)
+
+
+
+def test_small_crossing_lines_on_dark_squares_are_not_targets() -> None:
+    # the small-disc path's outline check: a cross on a dark square is not a disc
+    pose, _ = facing_target(50.0)
+    found = 0
+    for seed in range(10):
+        opts = SceneOptions(noise_sigma_dn=2.0, blur_sigma_px=0.5, crossing_lines=6,
+                            dark_blobs=3)
+        frame = render_scene(CAM, pose, None, opts, np.random.default_rng(500 + seed))
+        found += detect(frame.image, "pattern").found
+    assert found == 0
