@@ -165,13 +165,14 @@ def test_fd_covariance_agrees_with_monte_carlo(scene) -> None:
     np.testing.assert_allclose(result.range_sigma_m, sd_mc, rtol=0.1)
 
 
-def _coverage(scene, sigma: SigmaSpec, trials: int, seed: int, method: str = "auto"):
+def _coverage(scene, sigma: SigmaSpec, trials: int, seed: int, method: str = "auto",
+              **options):
     rng = np.random.default_rng(seed)
     in3 = in2 = 0
     methods: dict[str, int] = {}
     failed = 0
     for _ in range(trials):
-        data = _problem(scene, sigma, rng, uncertainty={"method": method})
+        data = _problem(scene, sigma, rng, uncertainty={"method": method, **options})
         try:
             result = locate_data(data)
         except DegenerateGeometryError:
@@ -406,3 +407,65 @@ def test_unbounded_region_is_refused() -> None:
 def test_locate_accepts_a_validated_problem() -> None:
     problem = parse_problem(_good())
     assert locate(problem).covariance_method in ("linear", "monte_carlo")
+
+
+# --------------------------------------------------------------------------------------
+# Views at very different ranges: every method describes the reported (refined) estimate
+# --------------------------------------------------------------------------------------
+
+def _aimed(target: np.ndarray, points_en, offset_deg: float) -> list[tuple[float, float, float]]:
+    """Views at local (east, north) headed at the target, turned by offset_deg."""
+    return [(e, n, math.degrees(math.atan2(target[0] - e, target[1] - n)) + offset_deg)
+            for e, n in points_en]
+
+
+FAR_TARGET = np.array([0.0, 40.0, 0.3])
+# ranges 40.0, 8.5 and 36.4 m (4.7x); a distorted camera with focal-length noise too
+UNEQUAL_THREE = (DISTORTED, MAST, FAR_TARGET,
+                 _aimed(FAR_TARGET, [(0.0, 0.0), (6.0, 34.0), (-10.0, 5.0)], 3.0))
+# ranges 40.0 and 9.9 m (4.0x)
+UNEQUAL_TWO = (CAMERA, MAST, FAR_TARGET, _aimed(FAR_TARGET, [(0.0, 0.0), (7.0, 33.0)], -3.0))
+UNEQUAL = {"three_views": (UNEQUAL_THREE, SigmaSpec(focal_px=5.0)),
+           "two_views": (UNEQUAL_TWO, SigmaSpec())}
+
+
+def test_unequal_range_scenes_are_what_they_claim() -> None:
+    for (_camera, mount, target, views), _ in UNEQUAL.values():
+        centres = [camera_pose(e, n, h, mount).center_enu_m for e, n, h in views]
+        ranges = np.linalg.norm(target - np.array(centres), axis=1)
+        assert ranges.max() / ranges.min() >= 4.0
+
+
+@pytest.mark.parametrize("name", sorted(UNEQUAL))
+def test_unequal_ranges_linear_region_holds_the_truth(name: str) -> None:
+    """One view 4-4.7x further than another, thesis noise: first order is adequate for
+    the refined estimate (wide triangulation angle), `auto` keeps it, and the 95 %
+    ellipsoid and ellipse each hold the truth in 93-97 % of 1500 trials."""
+    scene, sigma = UNEQUAL[name]
+    in3, in2, methods, failed = _coverage(scene, sigma, 1500, seed=11)
+    assert failed == 0
+    assert methods.get("linear", 0) >= 0.97 * 1500, methods
+    assert 0.93 <= in3 <= 0.97, in3
+    assert 0.93 <= in2 <= 0.97, in2
+
+
+@pytest.mark.parametrize("name", sorted(UNEQUAL))
+@pytest.mark.parametrize("method", ["monte_carlo", "sigma_points"])
+def test_unequal_ranges_sampled_regions_describe_the_reported_estimate(name: str,
+                                                                       method: str) -> None:
+    """The sampled methods propagate the refined triangulation that is reported. Through
+    the midpoint triangulation instead (as before), the 3-D ellipsoid held the truth in
+    only ~62-76 % of trials here (NEES 6-9 against 3): the midpoint's Up spread is not
+    the refined estimate's. Now 93-97 % (Monte Carlo: 1000 samples a problem to keep it
+    quick; its 2-view coverage sits near 0.94, measured 0.942 over 1500 trials at the
+    default 2000 samples, the per-problem calibration's own sampling noise)."""
+    scene, sigma = UNEQUAL[name]
+    trials = {"monte_carlo": 400 if name == "three_views" else 800,
+              "sigma_points": 600}[method]
+    options = {"samples": 1000} if method == "monte_carlo" else {}
+    in3, in2, methods, failed = _coverage(scene, sigma, trials, seed=11, method=method,
+                                          **options)
+    assert failed == 0
+    assert methods == {method: trials}
+    assert 0.93 <= in3 <= 0.97, in3
+    assert 0.93 <= in2 <= 0.97, in2
