@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import functools
 import math
 
 import numpy as np
@@ -165,25 +166,40 @@ def test_fd_covariance_agrees_with_monte_carlo(scene) -> None:
     np.testing.assert_allclose(result.range_sigma_m, sd_mc, rtol=0.1)
 
 
-def _coverage(scene, sigma: SigmaSpec, trials: int, seed: int, method: str = "auto",
-              **options):
+def _trials(scene, sigma: SigmaSpec, trials: int, seed: int, method: str = "auto",
+            **options) -> dict:
+    """Locate `trials` noisy copies of `scene`; per answered trial the error (local ENU),
+    the error of view 0's range, and whether the reported ellipsoid, horizontal ellipse
+    and range interval (+-1.96 sigma) hold the truth."""
     rng = np.random.default_rng(seed)
-    in3 = in2 = 0
-    methods: dict[str, int] = {}
-    failed = 0
+    rec: dict = {"err": [], "range_err": [], "in3": [], "in2": [], "in_range": [],
+                 "methods": {}, "failed": 0}
+    camera, mount, target, views = scene
+    true_range = float(np.linalg.norm(target - camera_pose(*views[0], mount).center_enu_m))
     for _ in range(trials):
         data = _problem(scene, sigma, rng, uncertainty={"method": method, **options})
         try:
             result = locate_data(data)
         except DegenerateGeometryError:
-            failed += 1            # refused (exit 3): no region reported, counted apart
+            rec["failed"] += 1     # refused (exit 3): no region reported, counted apart
             continue
-        methods[result.covariance_method] = methods.get(result.covariance_method, 0) + 1
-        err = _local_error(result, scene[2])
-        in3 += bool(unc.contains(err, result.covariance_enu)[0])
-        in2 += bool(unc.ellipse_contains(result.ellipse_95, err[:2])[0])
-    answered = trials - failed
-    return in3 / answered, in2 / answered, methods, failed
+        rec["methods"][result.covariance_method] = \
+            rec["methods"].get(result.covariance_method, 0) + 1
+        err = _local_error(result, target)
+        range_err = result.ranges_m[0] - true_range
+        rec["err"].append(err)
+        rec["range_err"].append(range_err)
+        rec["in3"].append(bool(unc.contains(err, result.covariance_enu)[0]))
+        rec["in2"].append(bool(unc.ellipse_contains(result.ellipse_95, err[:2])[0]))
+        rec["in_range"].append(abs(range_err) <= 1.96 * result.range_sigma_m[0])
+    return {k: np.asarray(v) if isinstance(v, list) else v for k, v in rec.items()}
+
+
+def _coverage(scene, sigma: SigmaSpec, trials: int, seed: int, method: str = "auto",
+              **options):
+    rec = _trials(scene, sigma, trials, seed, method, **options)
+    return float(np.mean(rec["in3"])), float(np.mean(rec["in2"])), rec["methods"], \
+        rec["failed"]
 
 
 WELL_CONDITIONED = [
@@ -241,17 +257,64 @@ def test_small_angle_is_detected_and_propagated_nonlinearly() -> None:
     assert np.std(err) > lin.range_sigma_m[0]
 
 
+@functools.cache
+def _small_angle_auto_trials() -> dict:
+    """1000 seeded noisy copies of the small-angle scene located with `auto` (shared by
+    the tests below: each trial runs a Monte Carlo, so they are run once)."""
+    return _trials(SMALL_ANGLE, COMPASS_1DEG, 1000, seed=2)
+
+
 def test_small_angle_reported_ellipse_is_honest() -> None:
     """1000 trials: the region `auto` reports holds the truth ~95 % of the time; the
     linear one does not. Under 1.5 % of the trials are refused as unbounded (exit 3;
     their noise drew the rays nearly parallel); coverage is over the answered ones."""
-    in3, in2, methods, failed = _coverage(SMALL_ANGLE, COMPASS_1DEG, 1000, seed=2)
+    rec = _small_angle_auto_trials()
+    in3, in2 = float(np.mean(rec["in3"])), float(np.mean(rec["in2"]))
+    methods, failed = rec["methods"], rec["failed"]
     assert methods.get("monte_carlo", 0) >= 950
     assert failed <= 15
     assert 0.93 <= in3 <= 0.97, in3
     assert 0.93 <= in2 <= 0.97, in2
     lin3, _, _, _ = _coverage(SMALL_ANGLE, COMPASS_1DEG, 1000, seed=2, method="linear")
     assert lin3 < 0.93, lin3
+
+
+def test_small_angle_figures_of_the_issue() -> None:
+    """The issue: "independent compass noise of 1 deg with a 2 m baseline at 20 m: about
+    5 m predicted, about 13 m real". Measured here for that set-up (compass 1 deg per view,
+    pixel 0.5, no GPS noise; GPS and pixel noise are not in the statement, and GPS 0.5 m
+    would make the prediction 8.7 m, not 5):
+
+    - predicted: the first-order range sigma is 5.0 m (1.96 sigma = 9.7 m);
+    - real, 2000 trials: the core is first order (68 % half-width ~5.2 m) but the far
+      tail is not: the central 95 % of the range error spans about -6.5 .. +17..19 m, a
+      half-width of ~12-13 m (12.7 m in theory: range ~ baseline / angle and the angle's
+      noise is 24.7 % of it; 12.6 m over 20000 trials, where the symmetric 95 % bound of
+      |error| is 13.7 m). The standard deviation (~7 m, what was measured before) is not
+      a stable figure: the error has a 1/x tail, no finite variance.
+
+    So "13 m" is the real 95 % half-width set against the predicted 1-sigma; like for like
+    it is 9.7 m predicted against ~12.5 m real (95 %), and the far side is 2x the linear
+    one. The reported (Monte Carlo) range sigma is honest: +-1.96 sigma (~13.6 m) is close
+    to the symmetric 95 % bound of the real error and holds it in 93-97 % of trials."""
+    nominal = _problem(SMALL_ANGLE, COMPASS_1DEG)
+    lin = locate_data({**nominal, "uncertainty": {"method": "linear"}})
+    auto = locate_data(nominal)
+    assert 4.8 < lin.range_sigma_m[0] < 5.1
+    real = _trials(SMALL_ANGLE, COMPASS_1DEG, 2000, seed=0, method="linear")
+    assert real["failed"] == 0
+    err = real["range_err"]
+    q025, q16, q84, q975 = np.quantile(err, [0.025, 0.16, 0.84, 0.975])
+    assert 4.5 < (q84 - q16) / 2 < 5.8                   # the core: first order holds
+    assert 11.0 < (q975 - q025) / 2 < 14.5               # the issue's "about 13 m"
+    assert -7.5 < q025 < -5.5 and 16.0 < q975 < 21.0     # skewed away from the cameras
+    assert np.mean(real["in_range"]) < 0.94              # linear +-1.96 sigma: too short
+    # What `auto` reports, and its honesty over the shared 1000 auto trials.
+    assert auto.covariance_method == "monte_carlo"
+    bound95 = float(np.quantile(np.abs(err), 0.95))
+    assert 1.96 * auto.range_sigma_m[0] == pytest.approx(bound95, rel=0.15)
+    rec = _small_angle_auto_trials()
+    assert 0.93 <= np.mean(rec["in_range"]) <= 0.97, np.mean(rec["in_range"])
 
 
 def test_monte_carlo_is_deterministic_per_seed() -> None:
