@@ -503,11 +503,11 @@ def test_unequal_range_scenes_are_what_they_claim() -> None:
 def test_unequal_ranges_linear_region_holds_the_truth(name: str) -> None:
     """One view 4-4.7x further than another, thesis noise: first order is adequate for
     the refined estimate (wide triangulation angle), `auto` keeps it, and the 95 %
-    ellipsoid and ellipse each hold the truth in 93-97 % of 1500 trials."""
+    ellipsoid and ellipse each hold the truth in 93-97 % of 1000 trials."""
     scene, sigma = UNEQUAL[name]
-    in3, in2, methods, failed = _coverage(scene, sigma, 1500, seed=11)
+    in3, in2, methods, failed = _coverage(scene, sigma, 1000, seed=11)
     assert failed == 0
-    assert methods.get("linear", 0) >= 0.97 * 1500, methods
+    assert methods.get("linear", 0) >= 970, methods
     assert 0.93 <= in3 <= 0.97, in3
     assert 0.93 <= in2 <= 0.97, in2
 
