@@ -137,6 +137,24 @@ def test_refined_jacobian_equals_retriangulating(scene, focal: bool, seed: int) 
     np.testing.assert_allclose(jac / scale, ref.jacobian / scale, atol=2e-3)
 
 
+@settings(max_examples=10, deadline=None)
+@given(scenes(min_views=2, max_views=4), st.booleans(), st.integers(0, 1000))
+def test_batch_outputs_equal_the_reported_triangulation(scene, focal: bool, seed: int) -> None:
+    """What sigma points and Monte Carlo propagate (`outputs_batch`, vectorised) is the
+    estimator `locate` reports (`outputs_refined`: triangulate_views row by row), focal
+    noise included (with distortion too), for perturbed inputs."""
+    sigma = SigmaSpec(focal_px=8.0 if focal else None)
+    rng = np.random.default_rng(seed)
+    sc = build_scene(parse_problem(_problem(scene, sigma, rng)))
+    rows = sc.nominal + rng.standard_normal((8, sc.n_inputs)) * sc.sigmas
+    batch = sc.outputs_batch(rows)
+    single = sc.outputs_refined(rows)
+    ok = np.all(np.isfinite(single), axis=1)
+    assert np.sum(ok) >= 6
+    np.testing.assert_array_equal(np.isfinite(batch[:, 0]), ok)
+    np.testing.assert_allclose(batch[ok], single[ok], atol=1e-6)
+
+
 # --------------------------------------------------------------------------------------
 # Uncertainty: FD versus Monte Carlo, and coverage
 # --------------------------------------------------------------------------------------
