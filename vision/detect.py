@@ -83,6 +83,9 @@ class PatternConfig:
     max_candidates: int = pydantic.Field(default=40, ge=1,
                                          description="regions verified per image, by shape")
     refine_iterations: int = pydantic.Field(default=5, ge=0)
+    split_px: int = pydantic.Field(default=2, ge=0, le=5,
+                                   description="binary erosion that parts a disc from "
+                                   "dark things touching it (0 = off)")
     small_max_diameter_px: float = pydantic.Field(default=16.0, ge=0,
                                                   description="discs up to this size also "
                                                   "get the small-disc path (0 = off)")

@@ -41,14 +41,24 @@ _LEVEL_D_LO, _LEVEL_D_HI = 8.0, 28.0  # disc diameters searched at each pyramid 
 
 
 def background(gray: NDArray[np.uint8], cfg: PatternConfig,
-               full_width_px: int | None = None) -> NDArray[np.uint8]:
+               full_width_px: int | None = None, max_disc_px: float | None = None,
+               small: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
     """The local background brightness over a window wider than the largest disc,
-    computed on an image reduced to ~160 px wide and returned at that size."""
+    computed on an image reduced to ~160 px wide (`small`, if already made) and returned
+    at that size. `max_disc_px`: the largest disc looked for, whose window (3 diameters,
+    at most `local_window_frac` of the width) can then be smaller: a window much wider
+    than the disc lets the sky's level (and bright things') spill past the horizon onto
+    the ground, where a disc just under the horizon then merges with the grass."""
     h, w = gray.shape
     width = full_width_px or w
     s = max(1, int(round(width / 160.0)))
-    small = cv2.resize(gray, (max(1, w // s), max(1, h // s)), interpolation=cv2.INTER_AREA)
-    win = max(3, int(cfg.local_window_frac * width / s) | 1)
+    if small is None:
+        small = cv2.resize(gray, (max(1, w // s), max(1, h // s)),
+                           interpolation=cv2.INTER_AREA)
+    win_px = cfg.local_window_frac * width
+    if max_disc_px is not None:
+        win_px = min(win_px, 3.0 * max_disc_px)
+    win = max(3, int(win_px / s) | 1)
     win = min(win, (min(small.shape) - 1) | 1) if min(small.shape) > 3 else 1
     if win < 3:
         return small
@@ -153,6 +163,25 @@ def _level_regions(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, scale:
     (a small disc's lines are blurred over most of it: only the minimum keeps it dark).
     The region grows by half the filter; the verification refines it from the grey levels."""
     mask, k = _level_mask(img, thr, cfg, f_line, hi, erase)
+    out = _mask_regions(mask, scale, cfg, f_line, lo, hi, (k - 1) if erase == "erode" else 0,
+                        0)
+    if cfg.split_px > 0 and erase == "open":
+        # a disc touching something dark (grass under the horizon, a dark square next to
+        # it) is one region with it; a binary erosion cuts the thin join (the region is
+        # then grown back by the erosion)
+        e = cfg.split_px
+        eroded = cv2.erode(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
+                                                           (2 * e + 1, 2 * e + 1)))
+        out += _mask_regions(eroded, scale, cfg, f_line, lo, hi,
+                             (k - 1) if erase == "erode" else 0, e)
+    return out
+
+
+def _mask_regions(mask: NDArray[np.uint8], scale: int, cfg: PatternConfig, f_line: float,
+                  lo: float, hi: float, grown_px: int, eroded_px: int) -> list[_Region]:
+    """Connected regions of a level's dark mask that may be discs of `lo`..`hi` px; the
+    mask's regions are `grown_px` wider (a minimum filter) or `eroded_px` a side smaller
+    (a binary erosion) than the dark pixels."""
     n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
         mask, 8, cv2.CV_32S, cv2.CCL_BBDT)
     out: list[_Region] = []
@@ -160,9 +189,7 @@ def _level_regions(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, scale:
         return out
     st = stats[1:].astype(np.float64)
     bw, bh, area = st[:, 2], st[:, 3], st[:, 4]
-    size = np.maximum(bw, bh)
-    if erase == "erode":
-        size = size - (k - 1)  # the minimum filter grew the region by (k - 1) / 2 a side
+    size = np.maximum(bw, bh) - grown_px + 2 * eroded_px
     ar = bw / bh  # eq. 4.6
     fill = area / (bw * bh)
     keep = ((size >= lo) & (size <= hi) & (ar >= cfg.aspect_ratio_min)
@@ -179,14 +206,18 @@ def _level_regions(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, scale:
         if m00 <= 0:
             continue
         cov = np.array([[mo["mu20"], mo["mu11"]], [mo["mu11"], mo["mu02"]]]) / m00
-        lam = np.linalg.eigvalsh(cov)
+        lam, vec = np.linalg.eigh(cov)
         if lam[0] <= 0:
             continue
         a, b = 2.0 * math.sqrt(lam[1]), 2.0 * math.sqrt(lam[0])
-        if b / a < cfg.min_axis_ratio * 0.8:
-            continue
         ell_fill = m00 / (math.pi * a * b)
         if not 0.75 <= ell_fill <= 1.12:
+            continue
+        if eroded_px:  # grow each semi-axis back by the erosion: a = 2 sqrt(lambda)
+            lam = (np.sqrt(lam) + 0.5 * eroded_px) ** 2
+            cov = vec @ np.diag(lam) @ vec.T
+            a, b = 2.0 * math.sqrt(lam[1]), 2.0 * math.sqrt(lam[0])
+        if b / a < cfg.min_axis_ratio * 0.8:
             continue
         # pixel (x, y) of a reduced image covers full-res pixels s*x .. s*x + s - 1
         cx = (x + mo["m10"] / m00 + 0.5) * s - 0.5
@@ -200,7 +231,12 @@ def _regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_min: 
              d_max: float, full_width_px: int | None = None) -> list[_Region]:
     """Candidate regions over an image pyramid: level L (2**L px per px) looks for discs
     of _LEVEL_D_LO.._LEVEL_D_HI px there, so every level costs the same per pixel."""
-    bg = background(gray, cfg, full_width_px) if cfg.threshold == "local" else None
+    local = cfg.threshold == "local"
+    h, w = gray.shape
+    s_bg = max(1, int(round((full_width_px or w) / 160.0)))
+    small = cv2.resize(gray, (max(1, w // s_bg), max(1, h // s_bg)),
+                       interpolation=cv2.INTER_AREA) if local else None
+    bg_cache: dict[int, NDArray[np.uint8]] = {}
     out: list[_Region] = []
     img = gray
     scale = 1
@@ -213,7 +249,15 @@ def _regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_min: 
             # small discs (full resolution): their blurred lines need the minimum filter;
             # larger ones keep their shape better with an opening
             lo_l, hi_l = max(lo, d_min / scale), min(hi, d_max / scale)
-            thr = _threshold_image(bg, img.shape, cfg) if bg is not None else None
+            # the background over a window fitted to this level's largest disc
+            thr = None
+            if local:
+                win_key = min(cfg.local_window_frac * (full_width_px or w), 3.0 * hi_l * scale)
+                win_key = int(win_key / s_bg) | 1
+                if win_key not in bg_cache:  # the same window for all the larger levels
+                    bg_cache[win_key] = background(gray, cfg, full_width_px, hi_l * scale,
+                                                   small)
+                thr = _threshold_image(bg_cache[win_key], img.shape, cfg)
             if hi_l >= lo_l:
                 for erase in (("erode", "open") if scale == 1 and f_line > 0 else ("open",)):
                     out += _level_regions(img, thr, scale, cfg, f_line, lo_l, hi_l, erase)
@@ -223,14 +267,27 @@ def _regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_min: 
 
 
 def _dedupe(regions: list[_Region]) -> list[_Region]:
+    """The regions without repeats (the same place and size), best shape first."""
     regions = sorted(regions, key=lambda r: r.shape_cost)
-    kept: list[_Region] = []
-    for r in regions:
-        rad = 2.0 * math.sqrt(max(np.linalg.eigvalsh(r.cov)[0], 1e-9))
-        if all(np.hypot(*(r.center - q.center)) > 0.3 * rad
-               or abs(math.log(np.trace(r.cov) / np.trace(q.cov))) > 0.5 for q in kept):
-            kept.append(r)
-    return kept
+    if not regions:
+        return []
+    covs = np.array([r.cov for r in regions])
+    tr = covs[:, 0, 0] + covs[:, 1, 1]
+    det = covs[:, 0, 0] * covs[:, 1, 1] - covs[:, 0, 1] ** 2
+    lam_min = 0.5 * tr - np.sqrt(np.maximum(0.25 * tr * tr - det, 0.0))
+    rad = 2.0 * np.sqrt(np.maximum(lam_min, 1e-9))
+    log_tr = np.log(np.maximum(tr, 1e-12))
+    ctr = np.array([r.center for r in regions])
+    kept: list[int] = []
+    for i in range(len(regions)):
+        if kept:
+            k = np.array(kept)
+            same = (np.hypot(*(ctr[k] - ctr[i]).T) <= 0.3 * rad[i]) \
+                & (np.abs(log_tr[i] - log_tr[k]) <= 0.5)
+            if same.any():
+                continue
+        kept.append(i)
+    return [regions[i] for i in kept]
 
 
 def _ellipse_frame(cov: NDArray) -> tuple[NDArray, float, float, float] | None:
@@ -773,6 +830,8 @@ def _verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
     gy, gx = np.mgrid[y0:y1, x0:x1]
     pix = np.column_stack((gx.ravel(), gy.ravel())).astype(np.float64)
     g = gray[y0:y1, x0:x1].ravel().astype(np.float64)
+    inside = np.hypot(pix[:, 0] - center[0], pix[:, 1] - center[1]) < reach
+    pix, g = pix[inside], g[inside]  # (the square's corners are never used)
     lin = (g / 255.0) ** cfg.camera_gamma
     ramp = math.sqrt(1.0 + (2.5 * cfg.template_blur_px) ** 2)
     sigma = ramp / 2.5
@@ -786,11 +845,12 @@ def _verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
     ring = (r_px > 1.4 * a0) & (r_px < 1.4 * a0 + 3.0)
     if ring.sum() < 16:
         return reject("too few pixels")
-    sec_bg = np.full(n_sec, float(np.median(lin[ring])))
+    sec_bg = np.full(n_sec, _quantile(lin[ring], 0.5))
+    ring_sec, ring_lin = sector[ring], lin[ring]
     for k in range(n_sec):
-        vals = lin[ring & (sector == k)]
+        vals = ring_lin[ring_sec == k]
         if len(vals) >= 2:
-            sec_bg[k] = float(np.median(vals))
+            sec_bg[k] = _quantile(vals, 0.5)
     bg = sec_bg[sector]
 
     def shape(scale: float, ratio: float, ang: float) -> NDArray:
@@ -811,7 +871,9 @@ def _verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
         if best is None:
             return reject("no fit")
         if stage == 0:  # a first look (a linear ramp for the lines' edges)
-            if best[0] < cfg.small_ncc_min - 0.15:
+            if trace is not None:
+                trace.append(f"first look {best[0]:.3f}")
+            if best[0] < cfg.small_ncc_min - 0.2:
                 return reject(f"small ncc {best[0]:.2f} (first look)")
             best = None
             cands = [(f, 1.0, 0.0) for f in (0.8, 1.0, 1.2)]
