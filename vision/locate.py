@@ -25,7 +25,8 @@ Uncertainty (`uncertainty.method`):
   with the angular noise (independent compass noise of 1 deg with a 2 m baseline at 20 m:
   about 5 m predicted, far more in fact, with a long tail away from the cameras). The
   unscented covariance of the refined triangulation is compared with the linear one that
-  would be reported; if they differ by more than `nonlinearity_threshold` in any
+  would be reported (the sigma points' spread about the reported estimate, so a shift
+  of their mean counts too); if they differ by more than `nonlinearity_threshold` in any
   direction (or a sigma point has no solution), the problem is propagated by Monte Carlo
   instead. `nonlinearity` in the result is that relative difference.
 
@@ -478,22 +479,26 @@ class LocateResult:
 
 
 def _nonlinearity(lin_cov: NDArray, ut: unc.UnscentedPropagation, value: NDArray) -> float:
-    """Largest relative difference of the sigma-point sigma from the linear one over all
-    directions of the target position, or the sigma-point mean's shift from f(x) in
-    linear sigmas, whichever is larger; inf when a sigma point has no solution."""
+    """Largest relative difference, over all directions of the target position, of the
+    sigma points' root-mean-square deviation about the reported estimate `value` from the
+    linear sigma; inf when a sigma point has no solution.
+
+    The second moment is taken about the estimate (the centre of the reported region),
+    so a shift b of the sigma-point mean (in linear sigmas) counts as the sigma growth
+    sqrt(1 + b^2) - 1 it causes there: a 0.1-sigma bias (which costs a 95 % region
+    0.06 % of coverage) is 0.5 %, not 10 %, while a 10 % spread costs ~5 %.
+    """
     if not ut.valid:
         return math.inf
     p_lin = lin_cov[:3, :3]
-    p_ut = ut.covariance[:3, :3]
+    shift = ut.mean[:3] - value[:3]
+    p_ut = ut.covariance[:3, :3] + np.outer(shift, shift)
     reg = 1e-9 * max(float(np.trace(p_lin)), 1e-30) * np.eye(3)
     # Generalised eigenvalues of (p_ut, p_lin): ratios of variances along any direction.
     w, v = np.linalg.eigh(p_lin + reg)
     whiten = v / np.sqrt(w)
     ratios = np.linalg.eigvalsh(whiten.T @ (p_ut + reg) @ whiten)
-    spread = float(np.max(np.abs(np.sqrt(np.clip(ratios, 0.0, None)) - 1.0)))
-    shift = ut.mean[:3] - value[:3]
-    bias = float(math.sqrt(max(unc.mahalanobis_sq(shift, p_lin + reg)[0], 0.0)))
-    return max(spread, bias)
+    return float(np.max(np.abs(np.sqrt(np.clip(ratios, 0.0, None)) - 1.0)))
 
 
 def _sigmas_from_cov(cov: NDArray) -> NDArray:

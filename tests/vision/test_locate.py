@@ -335,6 +335,32 @@ def test_small_angle_figures_of_the_issue() -> None:
     assert 0.93 <= np.mean(rec["in_range"]) <= 0.97, np.mean(rec["in_range"])
 
 
+def test_nonlinearity_weighs_a_mean_shift_by_the_spread_it_causes() -> None:
+    """The detector compares the sigma points' second moment about the reported estimate
+    with the linear covariance: a mean shift of b linear sigmas counts as a sigma growth
+    of sqrt(1 + b^2) - 1 along it (0.1 sigma: 0.5 %, harmless to a 95 % region), a
+    spread difference at face value."""
+    from vision.locate import _nonlinearity
+
+    lin = np.diag([4.0, 1.0, 0.25, 9.0])
+    value = np.array([1.0, 2.0, 3.0, 20.0])
+
+    def ut(shift_sigmas: np.ndarray, scale: float) -> unc.UnscentedPropagation:
+        mean = value.copy()
+        mean[:3] += shift_sigmas * np.sqrt(np.diag(lin)[:3])
+        return unc.UnscentedPropagation(mean=mean, covariance=lin * scale ** 2, valid=True)
+
+    assert _nonlinearity(lin, ut(np.zeros(3), 1.0), value) == pytest.approx(0.0, abs=1e-6)
+    assert _nonlinearity(lin, ut(np.array([0.0, 0.1, 0.0]), 1.0), value) == \
+        pytest.approx(math.sqrt(1.01) - 1.0, rel=1e-3)
+    assert _nonlinearity(lin, ut(np.array([0.0, 0.0, 0.6]), 1.0), value) == \
+        pytest.approx(math.sqrt(1.36) - 1.0, rel=1e-3)
+    assert _nonlinearity(lin, ut(np.zeros(3), 1.2), value) == pytest.approx(0.2, rel=1e-3)
+    assert _nonlinearity(lin, ut(np.zeros(3), 0.8), value) == pytest.approx(0.2, rel=1e-3)
+    invalid = unc.UnscentedPropagation(mean=value, covariance=lin, valid=False)
+    assert _nonlinearity(lin, invalid, value) == math.inf
+
+
 def test_monte_carlo_is_deterministic_per_seed() -> None:
     data = _problem(SMALL_ANGLE, COMPASS_1DEG)
     a = locate_data(data).to_dict()
