@@ -28,11 +28,12 @@ detect:
     template_blur_px: 0.7
     max_candidates: 40
     refine_iterations: 5
+    split_px: 2              # binary erosion parting a disc (>= 16 px) from thin dark joins
     # small discs (80-100 m at 640x480), tried when the particle analysis finds nothing:
     # local-contrast candidates and the whole target model fitted in linear light
     small_max_diameter_px: 16.0  # 0 turns the small-disc path off
-    small_min_contrast_dn: 8.0   # candidates: darkest parts against the four sides, DN
-    small_candidates: 8          # verified per image
+    small_min_contrast_dn: 14.0  # candidates: darkest parts against the four sides, DN
+    small_candidates: 6          # verified per image
     small_ncc_min: 0.8           # eq. 4.7 of the fitted model
     small_max_disc_ratio: 0.6    # disc light / background light
     small_min_line_ratio: 1.1    # lines' light / background light (white lines)

@@ -89,10 +89,10 @@ class PatternConfig:
     small_max_diameter_px: float = pydantic.Field(default=16.0, ge=0,
                                                   description="discs up to this size also "
                                                   "get the small-disc path (0 = off)")
-    small_min_contrast_dn: float = pydantic.Field(default=8.0, ge=0,
+    small_min_contrast_dn: float = pydantic.Field(default=14.0, ge=0,
                                                   description="small-disc candidates: "
                                                   "darkest parts against the sides")
-    small_candidates: int = pydantic.Field(default=8, ge=0,
+    small_candidates: int = pydantic.Field(default=6, ge=0,
                                            description="small-disc candidates verified")
     small_ncc_min: float = pydantic.Field(default=0.8, ge=-1, le=1,
                                           description="eq. 4.7, whole target model in "

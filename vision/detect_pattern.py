@@ -165,7 +165,7 @@ def _level_regions(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, scale:
     mask, k = _level_mask(img, thr, cfg, f_line, hi, erase)
     out = _mask_regions(mask, scale, cfg, f_line, lo, hi, (k - 1) if erase == "erode" else 0,
                         0)
-    if cfg.split_px > 0 and erase == "open":
+    if cfg.split_px > 0 and erase == "open" and scale >= 2:  # (small discs: their own path)
         # a disc touching something dark (grass under the horizon, a dark square next to
         # it) is one region with it; a binary erosion cuts the thin join (the region is
         # then grown back by the erosion)
@@ -880,6 +880,13 @@ def _verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
             continue
         s, r, an = best[3]
         if stage == 1:
+            # the size known: the tests that the shape will not change, before the costly
+            # shape search and centre fit
+            _, _, _, disc1, line1, _ = best[2]
+            if best[0] < cfg.small_ncc_min - 0.1:
+                return reject(f"small ncc {best[0]:.2f} (sized)")
+            if disc1 > cfg.small_max_disc_ratio + 0.1 or line1 < cfg.small_min_line_ratio - 0.1:
+                return reject(f"disc {disc1:.2f} lines {line1:.2f} of the background (sized)")
             cands = [(s, rr, aa) for rr in (0.85, 0.65)
                      for aa in np.radians((0.0, 45.0, 90.0, 135.0))]
         elif stage == 2:
