@@ -5,7 +5,10 @@ Scenarios (synthetic, seeded; each problem gets its own sensor noise):
   compass 0.25 deg, pixel 0.5): the `auto` method keeps the first-order covariance;
 - three_view_linear: the same plus a third view;
 - small_angle_fallback: 2 views 2 m apart, target 20 m away, compass 1 deg: `auto`
-  finds the problem too nonlinear and falls back to Monte Carlo (2000 samples).
+  finds the problem too nonlinear and falls back to Monte Carlo (2000 samples, each
+  through the refined triangulation, the estimator that is reported);
+- unequal_ranges_linear: 3 views at 40, 8.5 and 36 m from the target (one 4.7x further
+  than another), thesis noise: `auto` keeps the first-order covariance.
 
 Single: each problem timed on its own (validation + locate + JSON encoding), median and
 p90. Batch: the whole list through the same code path as `avloc locate` on a JSON list
@@ -42,6 +45,11 @@ SCENARIOS: dict[str, dict[str, Any]] = {
     "small_angle_fallback": {"target": (0.0, 20.0, 0.0),
                              "views": ((-1.0, 0.0, 2.8624), (1.0, 0.0, -2.8624)),
                              "sigma": SigmaSpec(position_m=0.0, heading_deg=1.0, pixel=0.5)},
+    # headings: the bearing to the target (0, 40) plus 3 deg
+    "unequal_ranges_linear": {"target": (0.0, 40.0, 0.3),
+                              "views": ((0.0, 0.0, 3.0), (6.0, 34.0, -42.0),
+                                        (-10.0, 5.0, 18.9455)),
+                              "sigma": SigmaSpec()},
 }
 
 

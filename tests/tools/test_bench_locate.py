@@ -11,10 +11,12 @@ def test_quick_bench_writes_report(tmp_path, capsys) -> None:
     assert cli.main(["bench", "locate", "--quick", "--json", "--out", str(tmp_path)]) == 0
     payload = json.loads(capsys.readouterr().out)
     rows = {r["scenario"]: r for r in payload["rows"]}
-    assert set(rows) == {"two_view_linear", "three_view_linear", "small_angle_fallback"}
+    assert set(rows) == {"two_view_linear", "three_view_linear", "small_angle_fallback",
+                         "unequal_ranges_linear"}
     # each path is the one it claims to time
     assert rows["two_view_linear"]["methods"] == "linear 20"
     assert rows["small_angle_fallback"]["methods"] == "monte_carlo 20"
+    assert rows["unequal_ranges_linear"]["methods"] == "linear 20"
     for r in rows.values():
         assert r["single_median_ms"] > 0 and r["single_p90_ms"] >= r["single_median_ms"]
         assert r["batch_n"] == 20 and r["batch_total_s"] > 0
