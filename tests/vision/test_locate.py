@@ -543,6 +543,44 @@ def test_unequal_range_scenes_are_what_they_claim() -> None:
         assert ranges.max() / ranges.min() >= 4.0
 
 
+# ranges 40 and 9 m, 4 deg apart at the target: the near view sits almost on the far ray
+_NEAR_ON_RAY = (-9.0 * math.sin(math.radians(4.0)), 40.0 - 9.0 * math.cos(math.radians(4.0)))
+UNEQUAL_NARROW = (CAMERA, MAST, FAR_TARGET, _aimed(FAR_TARGET, [(0.0, 0.0), _NEAR_ON_RAY], 2.0))
+
+
+def test_unequal_ranges_narrow_angle_falls_back() -> None:
+    """Ranges 40 and 9 m at a 4 deg triangulation angle, thesis noise: first order holds
+    the truth in only ~87 % (3-D) of trials, and `auto` notices in every trial (Monte
+    Carlo, or refused as unbounded when over 5 % of its samples diverge). With the sigma
+    points through the midpoint triangulation (before), `auto` fell back in only 53 of
+    these 199 trials (over 800 trials its answered regions held the truth in 0.86 in 3-D).
+    Measured now over 800 trials at the default 2000 samples: 15 % refused, the answered
+    Monte Carlo regions hold the truth in 0.968 (3-D) and 0.981 (2-D): conservative
+    here. This test runs Monte Carlo with 200 samples: the selection does not depend on
+    them."""
+    rng = np.random.default_rng(4)
+    in3_linear = []
+    fell_back = 0
+    for _ in range(200):
+        data = _problem(UNEQUAL_NARROW, SigmaSpec(), rng)
+        try:
+            lin = locate_data({**data, "uncertainty": {"method": "linear"}})
+        except DegenerateGeometryError:
+            continue              # the measured rays themselves are degenerate (~0.4 %)
+        in3_linear.append(bool(unc.contains(_local_error(lin, FAR_TARGET),
+                                            lin.covariance_enu)[0]))
+        try:
+            auto = locate_data({**data, "uncertainty": {"samples": 200}})
+        except DegenerateGeometryError as err:
+            assert "bounded" in str(err)
+            fell_back += 1
+            continue
+        fell_back += auto.covariance_method == "monte_carlo"
+    assert len(in3_linear) >= 196
+    assert np.mean(in3_linear) < 0.91, np.mean(in3_linear)
+    assert fell_back >= 0.98 * len(in3_linear), fell_back
+
+
 @pytest.mark.parametrize("name", sorted(UNEQUAL))
 def test_unequal_ranges_linear_region_holds_the_truth(name: str) -> None:
     """One view 4-4.7x further than another, thesis noise: first order is adequate for
