@@ -2,13 +2,16 @@
 
 1. Threshold (eq. 4.4): a pixel is "dark" if below T. T is fixed, or Otsu's, or
    (default) a fraction of the local background (the lower of a median and a grey
-   closing over a window wider than the largest disc, on a reduced image), which
-   follows the sky/grass split, bright blobs and exposure changes.
+   closing over a window of ~3 of each pyramid level's largest discs, on a reduced
+   image), which follows the sky/grass split, bright blobs and exposure changes; a
+   narrower window keeps the sky's level from spilling under the horizon.
 2. Particle analysis over an image pyramid (level L looks for 8-28 px discs at 2**L px
    per px): a grey erosion or opening a little wider than the lines erases them first
    so the disc is one dark region, not four sectors; connected regions (their count is
    eq. 4.5), area, bounding box and aspect ratio w/h (eq. 4.6), fill and moment
-   ellipse, filtered to plausible discs.
+   ellipse, filtered to plausible discs; the mask is also eroded a little (and the
+   regions grown back) so that a disc of 16 px or more joined to something dark by a
+   thin bridge (grass under the horizon, a neighbour) is found on its own.
 3. Each region is verified: a first look correlates (eq. 4.7) the disc with the lines'
    template (the target seen through the region's ellipse, i.e. scaled and warped to
    it, so oblique views work; the pattern's turn from the 2n-th angular harmonic).
@@ -23,6 +26,14 @@
    around them (a blurred-bar model, centre and angles free): a line crossing maps
    exactly under perspective, an ellipse's centre does not. The diameter is the major
    axis of the rim ellipse.
+5. Small discs (<= 16 px: 80-100 m at 640 x 480), when the above finds nothing: their
+   blurred lines, lifted by the camera's gamma, cover most of the disc, so the dark
+   mask falls apart. Candidates are local-contrast peaks (the grey-eroded centre darker
+   than the darkest of four sides, which a horizon does not mimic, with bright lines
+   inside); each is verified by fitting the whole target model (background per sector,
+   dark disc, lines turned by the angular harmonic) in linear light over a few sizes and
+   shapes, the crossing by the line fit of step 4: its correlation (eq. 4.7), a dark
+   disc, bright lines, nothing dark just outside the rim, equally spaced lines.
 """
 
 from __future__ import annotations
