@@ -734,7 +734,7 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
     if spec.has_lines and cfg.small_candidates > 0 and d_hi_small >= d_min and not found:
         d_px = expected_diameter_px or math.sqrt(max(d_min, 8.0) * d_hi_small)
         d_px = min(max(d_px, d_min), d_hi_small)
-        for c, _ in _small_candidates(gray, cfg, d_px):
+        for c, _ in _small_candidates(gray, cfg, d_px, spec.line_count):
             if any(_inside(c, d, 1.0) for d in found):
                 continue
             det = _verify_small(gray, c, np.eye(2) * 0.5 * d_px, spec, cfg)
@@ -756,8 +756,8 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
 # parts against the darkest of four sides, which a horizon does not mimic) and their own
 # verification: the whole target model, fitted in linear light.
 
-def _small_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float
-                      ) -> list[tuple[NDArray, float]]:
+def _small_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
+                      n_lines: int = 2) -> list[tuple[NDArray, float]]:
     """(centre, contrast DN) of the strongest local-contrast peaks for discs of ~d_px."""
     k_e = 5 if d_px >= 9 else 3  # the erosion erases the (blurred) lines, keeps the corners
     ero = cv2.erode(gray, np.ones((k_e, k_e), np.uint8))
@@ -779,14 +779,32 @@ def _small_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float
     if len(xs) == 0:
         return []
     v = score[ys, xs]
-    out = []
-    for i in np.argsort(-v)[: cfg.small_candidates]:
+    centers, vals = [], []
+    for i in np.argsort(-v)[: 8 * cfg.small_candidates]:
         # start from the crossing: the brightest smoothed pixel near the peak
         xa, ya = max(0, xs[i] - 2), max(0, ys[i] - 2)
         win = smooth[ya:ys[i] + 3, xa:xs[i] + 3]
         j = np.unravel_index(int(np.argmax(win)), win.shape)
-        out.append((np.array([float(xa + j[1]), float(ya + j[0])]), float(v[i])))
-    return out
+        centers.append((float(xa + j[1]), float(ya + j[0])))
+        vals.append(float(v[i]))
+    ctr = np.array(centers)
+    # rank by the cross's signature: on a ring inside the disc the lines and the dark
+    # sectors alternate, a 2n-th angular harmonic holding much of the ring's variance
+    # (grass and blobs have little); times the contrast
+    n_ang = 16
+    t = np.linspace(0.0, 2.0 * math.pi, n_ang, endpoint=False)
+    r_ring = max(2.0, 0.3 * d_px)
+    mx = (ctr[:, 0:1] + r_ring * np.cos(t)[None, :]).astype(np.float32)
+    my = (ctr[:, 1:2] + r_ring * np.sin(t)[None, :]).astype(np.float32)
+    ring = cv2.remap(gray, mx, my, cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+    ring -= ring.mean(axis=1, keepdims=True)
+    harm = 2 * max(1, n_lines)
+    f = ring @ np.exp(-1j * harm * t)
+    power = np.sum(ring ** 2, axis=1) + 1e-9
+    share = 2.0 * np.abs(f) ** 2 / (n_ang * power)  # fraction of the ring's variance
+    rank = np.argsort(-(np.asarray(vals) * share))
+    return [(ctr[i], vals[i]) for i in rank[: cfg.small_candidates]]
 
 
 def _small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray,
@@ -872,7 +890,7 @@ def _verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
     best = None
     ctr = np.asarray(center, dtype=float)
     # the size, then the shape (obliquity), then the size again and the centre
-    cands = [(1.0, 1.0, 0.0)]
+    cands = [(0.85, 1.0, 0.0), (1.05, 1.0, 0.0)]
     for stage in range(4):
         for s, r, an in cands:
             e = shape(s, r, an)
