@@ -34,6 +34,7 @@ detect:
     small_max_diameter_px: 16.0  # 0 turns the small-disc path off
     small_min_contrast_dn: 14.0  # candidates: darkest parts against the four sides, DN
     small_candidates: 6          # verified per image
+    small_min_share: 0.25        # candidates: the cross's angular harmonic's share of a ring
     small_ncc_min: 0.8           # eq. 4.7 of the fitted model
     small_max_disc_ratio: 0.6    # disc light / background light
     small_min_line_ratio: 1.1    # lines' light / background light (white lines)

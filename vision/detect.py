@@ -94,6 +94,9 @@ class PatternConfig:
                                                   "darkest parts against the sides")
     small_candidates: int = pydantic.Field(default=6, ge=0,
                                            description="small-disc candidates verified")
+    small_min_share: float = pydantic.Field(default=0.25, ge=0, le=1,
+                                            description="small-disc candidates: the cross's "
+                                            "angular-harmonic share of a ring's variance")
     small_ncc_min: float = pydantic.Field(default=0.8, ge=-1, le=1,
                                           description="eq. 4.7, whole target model in "
                                           "linear light")

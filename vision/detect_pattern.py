@@ -791,11 +791,15 @@ def _small_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
     # rank by the cross's signature: on a ring inside the disc the lines and the dark
     # sectors alternate, a 2n-th angular harmonic holding much of the ring's variance
     # (grass and blobs have little); times the contrast
+    # (the best of the 3 x 3 ring centres about the start: it may be a pixel off)
     n_ang = 16
     t = np.linspace(0.0, 2.0 * math.pi, n_ang, endpoint=False)
     r_ring = max(2.0, 0.3 * d_px)
-    mx = (ctr[:, 0:1] + r_ring * np.cos(t)[None, :]).astype(np.float32)
-    my = (ctr[:, 1:2] + r_ring * np.sin(t)[None, :]).astype(np.float32)
+    off = np.array([(dx, dy) for dy in (-1.0, 0.0, 1.0) for dx in (-1.0, 0.0, 1.0)])
+    cx = (ctr[:, None, 0] + off[None, :, 0]).reshape(-1, 1)
+    cy = (ctr[:, None, 1] + off[None, :, 1]).reshape(-1, 1)
+    mx = (cx + r_ring * np.cos(t)[None, :]).astype(np.float32)
+    my = (cy + r_ring * np.sin(t)[None, :]).astype(np.float32)
     ring = cv2.remap(gray, mx, my, cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
     ring -= ring.mean(axis=1, keepdims=True)
@@ -803,8 +807,19 @@ def _small_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
     f = ring @ np.exp(-1j * harm * t)
     power = np.sum(ring ** 2, axis=1) + 1e-9
     share = 2.0 * np.abs(f) ** 2 / (n_ang * power)  # fraction of the ring's variance
+    share = share.reshape(len(ctr), len(off)).max(axis=1)
     rank = np.argsort(-(np.asarray(vals) * share))
-    return [(ctr[i], vals[i]) for i in rank[: cfg.small_candidates]]
+    rank = rank[share[rank] >= cfg.small_min_share]  # (a cheap test before the costly fit)
+    # several contrast peaks of one disc lead to the same crossing: verify each place once
+    # (a repeat would only cost a verification and crowd out another candidate)
+    min_sep_px = max(1.5, 0.2 * d_px)
+    kept: list[int] = []
+    for i in rank:
+        if all(np.hypot(*(ctr[i] - ctr[k])) > min_sep_px for k in kept):
+            kept.append(int(i))
+            if len(kept) >= cfg.small_candidates:
+                break
+    return [(ctr[i], vals[i]) for i in kept]
 
 
 def _small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray,
