@@ -766,28 +766,34 @@ def _small_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
     off = int(round(0.5 * d_px + 0.5 * k_in + 1))
     h, w = gray.shape
     pad = cv2.copyMakeBorder(inner, off, off, off, off, cv2.BORDER_REPLICATE)
-    lo = np.minimum(np.minimum(pad[off:off + h, 2 * off:], pad[off:off + h, :w]),
-                    np.minimum(pad[2 * off:, off:off + w], pad[:h, off:off + w]))
+    lo = cv2.min(cv2.min(pad[off:off + h, 2 * off:], pad[off:off + h, :w]),
+                 cv2.min(pad[2 * off:, off:off + w], pad[:h, off:off + w]))
     smooth = cv2.blur(gray, (3, 3))
     # dark against all four sides, and with bright lines inside (the crossing): a dark
     # blob, grass or the ground under the horizon have not both
-    score = np.minimum(cv2.subtract(lo, inner),
-                       cv2.subtract(cv2.dilate(smooth, np.ones((3, 3), np.uint8)), inner))
-    peak = (score >= cv2.dilate(score, np.ones((5, 5), np.uint8))) \
-        & (score > cfg.small_min_contrast_dn)
-    ys, xs = np.nonzero(peak)
-    if len(xs) == 0:
+    score = cv2.min(cv2.subtract(lo, inner),
+                    cv2.subtract(cv2.dilate(smooth, np.ones((3, 3), np.uint8)), inner))
+    # (OpenCV throughout: np.nonzero over a whole frame's mask costs ~0.5 ms)
+    peak = cv2.bitwise_and(cv2.compare(score, cv2.dilate(score, np.ones((5, 5), np.uint8)),
+                                       cv2.CMP_GE),
+                           cv2.compare(score, float(cfg.small_min_contrast_dn), cv2.CMP_GT))
+    nz = cv2.findNonZero(peak)
+    if nz is None:
         return []
+    nz = nz.reshape(-1, 2)
+    xs, ys = nz[:, 0], nz[:, 1]
     v = score[ys, xs]
-    centers, vals = [], []
-    for i in np.argsort(-v)[: 8 * cfg.small_candidates]:
-        # start from the crossing: the brightest smoothed pixel near the peak
-        xa, ya = max(0, xs[i] - 2), max(0, ys[i] - 2)
-        win = smooth[ya:ys[i] + 3, xa:xs[i] + 3]
-        j = np.unravel_index(int(np.argmax(win)), win.shape)
-        centers.append((float(xa + j[1]), float(ya + j[0])))
-        vals.append(float(v[i]))
-    ctr = np.array(centers)
+    top = np.argsort(-v)[: 8 * cfg.small_candidates]
+    xs, ys, vals = xs[top], ys[top], v[top].astype(float)
+    # start from the crossing: the brightest smoothed pixel of the 5 x 5 about the peak
+    # (the first in row order; off-image pixels never win)
+    spad = cv2.copyMakeBorder(smooth, 2, 2, 2, 2, cv2.BORDER_CONSTANT, value=0)
+    spad = spad.astype(np.int16)
+    spad[:2], spad[-2:], spad[:, :2], spad[:, -2:] = -1, -1, -1, -1
+    dy, dx = np.mgrid[0:5, 0:5]
+    win = spad[ys[:, None] + dy.ravel()[None, :], xs[:, None] + dx.ravel()[None, :]]
+    j = np.argmax(win, axis=1)
+    ctr = np.column_stack((xs + dx.ravel()[j] - 2, ys + dy.ravel()[j] - 2)).astype(float)
     # rank by the cross's signature: on a ring inside the disc the lines and the dark
     # sectors alternate, a 2n-th angular harmonic holding much of the ring's variance
     # (grass and blobs have little); times the contrast
