@@ -65,6 +65,10 @@ class PatternConfig:
     min_rim_inliers: float = pydantic.Field(default=0.75, ge=0, le=1,
                                             description="rim points within ~1 px of the "
                                             "fitted ellipse, fraction")
+    max_rim_squareness: float = pydantic.Field(default=0.055, gt=0,
+                                               description="4th angular harmonic of the "
+                                               "rim's radius (a square's corners), fraction "
+                                               "of the radius, discs of 14 px or more")
     ncc_rim_min: float = pydantic.Field(default=0.6, ge=-1, le=1,
                                         description="eq. 4.7 over the rim (the disc's shape)")
     max_line_angle_error_deg: float = pydantic.Field(default=15.0, gt=0, le=90,

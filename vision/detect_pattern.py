@@ -49,6 +49,7 @@ from vision.detect import Detection, PatternConfig
 from vision.target import TargetSpec
 
 _LEVEL_D_LO, _LEVEL_D_HI = 8.0, 28.0  # disc diameters searched at each pyramid level, px
+_SQUARE_TEST_MIN_PX = 14.0  # discs this large or more get the rim's squareness test
 
 
 def background(gray: NDArray[np.uint8], cfg: PatternConfig,
@@ -420,8 +421,9 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
     current ellipse `e_mat`) first cross `level` going out of the dark disc; rays that
     start bright (on a line) or never cross are dropped, and points far from the fitted
     ellipse are rejected twice (grass or clutter touching the disc). Returns the centre,
-    E, the axes, the angle and the fraction of the rim points on the ellipse (a square's
-    corners and sides are not)."""
+    E, the axes, the angle, the fraction of the rim points on the ellipse (a square's
+    corners and sides are not) and the amplitude of the 4th angular harmonic of the rim
+    points' radius about the ellipse, in units of its radius (a square's corners)."""
     t = np.linspace(0.0, 2.0 * math.pi, n_rays, endpoint=False)
     dirs = (e_mat @ np.vstack((np.cos(t), np.sin(t)))).T  # px per unit of q along each ray
     s = np.arange(0.55, 1.6, 0.03)  # along each ray, in units of the current radius
@@ -460,8 +462,19 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
         if new_keep.sum() == keep.sum() and np.all(new_keep == keep):
             break
         keep = new_keep
+    # a square's outline swells on its diagonals (corners ~41 % further than the sides):
+    # the 4th angular harmonic of the rim's radius about the fitted ellipse, all rim points
+    # but gross outliers (a disc's is noise; the inlier count alone misses a blurred small
+    # square, whose corners are under a pixel off a circle)
+    near = np.abs(resid) < 0.35
+    if near.sum() >= 8:
+        phi = np.arctan2(q[near, 1], q[near, 0])
+        r_n = resid[near] - resid[near].mean()
+        squareness = 2.0 * abs(complex(np.mean(r_n * np.exp(-4j * phi))))
+    else:
+        squareness = 0.0
     c, e_new, major, minor, angle = _ellipse_frame_axes(c, w_ax, h_ax, ang)
-    return c, e_new, major, minor, angle, float(keep.mean())
+    return c, e_new, major, minor, angle, float(keep.mean()), squareness
 
 
 def _ellipse_frame_axes(c: NDArray, w_ax: float, h_ax: float, ang_deg: float
@@ -585,7 +598,7 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
         fit = _rim_ellipse(patch, x0, y0, ctr, e_mat, mid)
         if fit is None:
             return reject("no rim found")
-        ctr, e_mat, major, minor, angle, inliers = fit
+        ctr, e_mat, major, minor, angle, inliers, squareness = fit
         q, rq = q_coords(ctr, e_mat)
     lines = np.zeros(len(g))
     thetas = half_widths = np.zeros(0)
@@ -593,6 +606,11 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
         return reject(f"too small ({major:.1f} px)")
     if inliers < cfg.min_rim_inliers:
         return reject(f"rim not elliptical ({inliers:.2f} of its points on the ellipse)")
+    # a square's corners (below ~14 px the rim's noise is as large: no test there)
+    if trace is not None:
+        trace.append(f"squareness {squareness:.3f}")
+    if major >= _SQUARE_TEST_MIN_PX and squareness > cfg.max_rim_squareness:
+        return reject(f"rim square ({squareness:.3f} 4th harmonic of its radius)")
     if minor / major < cfg.min_axis_ratio:
         return reject(f"axis ratio {minor / major:.2f}")
     a_semi, b_semi = 0.5 * major, 0.5 * minor

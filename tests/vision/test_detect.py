@@ -241,3 +241,58 @@ def test_small_crossing_lines_on_dark_squares_are_not_targets() -> None:
         frame = render_scene(CAM, pose, None, opts, np.random.default_rng(500 + seed))
         found += detect(frame.image, "pattern").found
     assert found == 0
+
+
+def _drawn(shape: str, size_px: float, angle_deg: float, cross_deg: float = 90.0,
+           seed: int = 0) -> np.ndarray:
+    """A dark disc or square of `size_px` with two white lines crossing at its centre
+    (`cross_deg` apart), drawn at 8x and reduced (antialiased), blurred, with noise."""
+    ss, n = 8, 96
+    big = np.full((n * ss, n * ss), 170, np.uint8)
+    c = np.array([n * ss / 2.0 + 3.0, n * ss / 2.0 - 2.0])  # pixel (387, 382) of the 8x
+    half = 0.5 * size_px * ss
+    if shape == "disc":
+        cv2.circle(big, tuple(int(v) for v in c), int(half), 25, -1)
+    else:
+        t = np.radians(angle_deg + np.array([45.0, 135.0, 225.0, 315.0]))
+        corners = c + np.sqrt(2.0) * half * np.column_stack((np.cos(t), np.sin(t)))
+        cv2.fillConvexPoly(big, corners.astype(np.int32), 25)
+    for a in (angle_deg, angle_deg + cross_deg):
+        d = np.array([np.cos(np.radians(a)), np.sin(np.radians(a))]) * half
+        cv2.line(big, tuple((c - d).astype(int)), tuple((c + d).astype(int)), 235,
+                 max(1, int(0.1 * size_px * ss)))
+    img = cv2.resize(big, (n, n), interpolation=cv2.INTER_AREA).astype(float)
+    img = cv2.GaussianBlur(img, (0, 0), 0.6)
+    img += np.random.default_rng(seed).normal(0.0, 2.0, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("size_px", [16.0, 19.0, 23.0])
+def test_crossing_lines_on_a_dark_square_are_not_a_disc(size_px) -> None:
+    # the rim's 4th angular harmonic: a square's corners stand out from the fitted
+    # ellipse, a disc's rim does not (the same lines on a disc of the same size are found)
+    for k, angle in enumerate((0.0, 20.0, 35.0)):
+        for cross in (90.0, 65.0):
+            square = _drawn("square", size_px, angle, cross, seed=k)
+            assert not detect(square, "pattern").found, (size_px, angle, cross)
+        disc = _drawn("disc", size_px, angle, seed=k)
+        result = detect(disc, "pattern")
+        assert result.found, (size_px, angle)
+        centre = (np.array([387.0, 382.0]) + 0.5) / 8.0 - 0.5  # in the reduced image
+        assert float(np.hypot(*(result.best.center_px - centre))) < 0.5
+
+
+@pytest.mark.parametrize("size_px", [16.0, 23.0])
+def test_rim_squareness_separates_a_square_from_a_disc(size_px) -> None:
+    from vision.detect_pattern import _rim_ellipse
+
+    centre = (np.array([387.0, 382.0]) + 0.5) / 8.0 - 0.5
+    for k, angle in enumerate((0.0, 20.0, 35.0)):
+        sq = {}
+        for shape in ("square", "disc"):
+            img = _drawn(shape, size_px, angle, seed=k).astype(np.float32)
+            fit = _rim_ellipse(img, 0, 0, centre, np.eye(2) * 0.5 * size_px, 97.5)
+            assert fit is not None
+            sq[shape] = fit[-1]
+        # corners ~41 % further than the sides (blurred: less) against a round rim
+        assert sq["disc"] < 0.02 < 0.05 < sq["square"], (angle, sq)
