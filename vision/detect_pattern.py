@@ -49,7 +49,7 @@ from vision.detect import Detection, PatternConfig
 from vision.target import TargetSpec
 
 _LEVEL_D_LO, _LEVEL_D_HI = 8.0, 28.0  # disc diameters searched at each pyramid level, px
-_SQUARE_TEST_MIN_PX = 14.0  # discs this large or more get the rim's squareness test
+_SQUARE_TEST_MIN_PX = 14.0  # discs of this mean diameter get the rim's squareness test
 
 
 def background(gray: NDArray[np.uint8], cfg: PatternConfig,
@@ -606,10 +606,11 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
         return reject(f"too small ({major:.1f} px)")
     if inliers < cfg.min_rim_inliers:
         return reject(f"rim not elliptical ({inliers:.2f} of its points on the ellipse)")
-    # a square's corners (below ~14 px the rim's noise is as large: no test there)
+    # a square's corners (below a mean diameter of ~14 px, e.g. a 19 px disc seen at 60
+    # degrees, the rim's noise is as large: no test there)
     if trace is not None:
-        trace.append(f"squareness {squareness:.3f}")
-    if major >= _SQUARE_TEST_MIN_PX and squareness > cfg.max_rim_squareness:
+        trace.append(f"squareness {squareness:.3f} axes {major:.1f} {minor:.1f}")
+    if math.sqrt(major * minor) >= _SQUARE_TEST_MIN_PX and squareness > cfg.max_rim_squareness:
         return reject(f"rim square ({squareness:.3f} 4th harmonic of its radius)")
     if minor / major < cfg.min_axis_ratio:
         return reject(f"axis ratio {minor / major:.2f}")
