@@ -829,9 +829,11 @@ def _small_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
                      borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
     ring -= ring.mean(axis=1, keepdims=True)
     harm = 2 * max(1, n_lines)
-    f = ring @ np.exp(-1j * harm * t)
+    # (elementwise, not a matrix product: a BLAS product this size may start threads, whose
+    # spinning costs more CPU time than the product)
+    f2 = np.sum(ring * np.cos(harm * t), axis=1) ** 2 + np.sum(ring * np.sin(harm * t), axis=1) ** 2
     power = np.sum(ring ** 2, axis=1) + 1e-9
-    share = 2.0 * np.abs(f) ** 2 / (n_ang * power)  # fraction of the ring's variance
+    share = 2.0 * f2 / (n_ang * power)  # fraction of the ring's variance
     share = share.reshape(len(ctr), len(off)).max(axis=1)
     rank = np.argsort(-(np.asarray(vals) * share))
     rank = rank[share[rank] >= cfg.small_min_share]  # (a cheap test before the costly fit)
