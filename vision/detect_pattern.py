@@ -18,8 +18,11 @@
    Then the rim: rays from the centre find where the grey level crosses half-way (in
    light) between disc and background; a robust ellipse fit through those points gives
    the outline, and too few points on it (a square, clutter touching the disc) rejects
-   the region. The lines are fitted (below), their template is correlated again, they
-   must be equally spaced seen through the ellipse and must stop at the rim; the rim
+   the region; so does a rim whose radius about the ellipse has a 4th angular harmonic
+   over 5.5 % (a small dark square's corners, blurred to within a pixel of a circle;
+   tested from a mean diameter of 14 px). The lines are fitted (below), their template
+   is correlated again, they must be equally spaced seen through the ellipse and must
+   stop at the rim; the rim
    itself is correlated against an antialiased outline. A plain black disc fails the
    lines; a cross on a dark square fails the rim.
 4. The centre is the crossing of the lines, fitted by least squares to the grey levels
@@ -30,7 +33,9 @@
    blurred lines, lifted by the camera's gamma, cover most of the disc, so the dark
    mask falls apart. Candidates are local-contrast peaks (the grey-eroded centre darker
    than the darkest of four sides, which a horizon does not mimic, with bright lines
-   inside); each is verified by fitting the whole target model (background per sector,
+   inside), each place once, and only where the cross's angular harmonic holds a
+   quarter of a ring's variance (most grass and blob peaks fall there, unverified);
+   each is verified by fitting the whole target model (background per sector,
    dark disc, lines turned by the angular harmonic) in linear light over a few sizes and
    shapes, the crossing by the line fit of step 4: its correlation (eq. 4.7), a dark
    disc, bright lines, nothing dark just outside the rim, equally spaced lines.
