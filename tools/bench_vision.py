@@ -21,7 +21,6 @@ OpenCV on one thread (cv2.setNumThreads(1)), so one core.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from collections.abc import Iterable
@@ -32,7 +31,7 @@ import cv2
 import numpy as np
 
 from config.detect_config import load_detect_config
-from tools.benchio import format_table, write_report
+from tools.benchio import format_table, publish
 from vision.camera import CameraModel
 from vision.detect import DETECTORS, DetectConfig, detect
 from vision.pose import CameraPose
@@ -315,10 +314,5 @@ def run(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - t0
     text = report(rows, plan) + f"\nRun time {elapsed:.0f} s (`avloc bench vision" \
         + (" --quick" if args.quick else "") + "`).\n"
-    path = write_report("bench_vision", text, rows, args.out)
-    if args.json:
-        print(json.dumps(rows, indent=1))
-    else:
-        print(text)
-        print(f"(written to {path})")
+    publish("bench_vision", text, rows, args.out, args.json)
     return 0
