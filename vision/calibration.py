@@ -394,12 +394,22 @@ def _normalizer(points: NDArray) -> NDArray:
     return t
 
 
-def _check_control_points(world: NDArray, pixels: NDArray) -> None:
-    if world.ndim != 2 or world.shape[1] != 3 or pixels.shape != (len(world), 2):
-        raise InputError(f"dlt: need world points (N, 3) and pixels (N, 2) "
-                         f"(got {world.shape} and {pixels.shape})")
-    if not (np.all(np.isfinite(world)) and np.all(np.isfinite(pixels))):
-        raise InputError("dlt: control points must be finite numbers")
+def _control_point_arrays(points_world: ArrayLike, pixels: ArrayLike,
+                          method: str) -> tuple[NDArray, NDArray]:
+    """World points (N, 3) and pixels (N, 2) as float arrays, or an InputError."""
+    world = np.asarray(points_world, dtype=float)
+    uv = np.asarray(pixels, dtype=float)
+    if world.ndim != 2 or world.shape[1] != 3 or uv.shape != (len(world), 2):
+        raise InputError(f"{method}: need world points (N, 3) and pixels (N, 2) "
+                         f"(got {world.shape} and {uv.shape})")
+    if not (np.all(np.isfinite(world)) and np.all(np.isfinite(uv))):
+        raise InputError(f"{method}: control points must be finite numbers")
+    return world, uv
+
+
+def _dlt_control_points(points_world: ArrayLike,
+                        pixels: ArrayLike) -> tuple[NDArray, NDArray]:
+    world, uv = _control_point_arrays(points_world, pixels, "dlt")
     if len(world) < 6:
         raise DegenerateGeometryError(
             f"dlt: need at least 6 control points for the 11 DLT parameters (got {len(world)})")
@@ -408,8 +418,9 @@ def _check_control_points(world: NDArray, pixels: NDArray) -> None:
         raise DegenerateGeometryError(
             "dlt: control points are coplanar (or collinear): the DLT needs points off one "
             f"plane (relative thickness {spread[2] / max(spread[0], 1e-300):.2g})")
-    if np.linalg.svd(pixels - pixels.mean(axis=0), compute_uv=False)[1] < 1e-9:
+    if np.linalg.svd(uv - uv.mean(axis=0), compute_uv=False)[1] < 1e-9:
         raise DegenerateGeometryError("dlt: the control points' pixels are all on one line")
+    return world, uv
 
 
 def _linear_dlt(world: NDArray, pixels: NDArray) -> NDArray:
@@ -529,9 +540,7 @@ def calibrate_dlt(points_world: ArrayLike, pixels: ArrayLike, *,
     pixels (N, 2). Remove lens distortion from the pixels first if it matters (the DLT
     model has none, seed 000). fix_skew holds the skew at 0 during refinement.
     """
-    world = np.asarray(points_world, dtype=float)
-    uv = np.asarray(pixels, dtype=float)
-    _check_control_points(world, uv)
+    world, uv = _dlt_control_points(points_world, pixels)
     p = _linear_dlt(world, uv)
     h = np.column_stack((world, np.ones(len(world)))) @ p.T
     if np.all(h[:, 2] < 0.0):
@@ -627,13 +636,7 @@ def pose_from_control_points(camera: CameraModel, points_world: ArrayLike,
     distortion are already known (e.g. from `calibrate_chessboard`): OpenCV's SQPnP, then
     Levenberg-Marquardt on the reprojection error. With the intrinsics fixed the attitude
     is several times better determined than by the 11-parameter DLT."""
-    world = np.asarray(points_world, dtype=float)
-    uv = np.asarray(pixels, dtype=float)
-    if world.ndim != 2 or world.shape[1] != 3 or uv.shape != (len(world), 2):
-        raise InputError(f"pnp: need world points (N, 3) and pixels (N, 2) "
-                         f"(got {world.shape} and {uv.shape})")
-    if not (np.all(np.isfinite(world)) and np.all(np.isfinite(uv))):
-        raise InputError("pnp: control points must be finite numbers")
+    world, uv = _control_point_arrays(points_world, pixels, "pnp")
     if len(world) < 4:
         raise DegenerateGeometryError(
             f"pnp: need at least 4 control points for the camera pose (got {len(world)})")
