@@ -1,7 +1,8 @@
-"""Load YAML/JSON into validated, frozen models with errors that name the file and field.
+"""Read YAML files into validated, frozen models with errors that name the file and field.
 
-Every configuration file and every JSON problem goes through `validate` so that an error
-reads, on one line: ``camera.yaml: camera.fx: must be > 0 (got -3)``.
+Every configuration file goes through `load_yaml` (and `config.errors.validate`) so that
+an error reads, on one line: ``camera.yaml: camera.fx: must be > 0 (got -3)``.
+File I/O and YAML live here, above nav/ and vision/: only robot/ and tools/ import it.
 """
 
 from __future__ import annotations
@@ -10,37 +11,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
-import pydantic
 import yaml
 
-from config.errors import InputError
+from config.errors import InputError, validate
 
 T = TypeVar("T")
 
 DEFAULT_DIR = Path(__file__).resolve().parent
-
-
-def format_validation_error(err: pydantic.ValidationError, source: str) -> str:
-    """The first problem of a pydantic error as ``source: a.b[2].c: message (got x)``."""
-    first = err.errors()[0]
-    loc = ""
-    for part in first.get("loc", ()):
-        loc += f"[{part}]" if isinstance(part, int) else (f".{part}" if loc else str(part))
-    msg = first.get("msg", "invalid value")
-    msg = msg.removeprefix("Value error, ")
-    got = first.get("input")
-    shown = "" if first.get("type") == "missing" or isinstance(got, Mapping) else f" (got {got!r})"
-    n_more = len(err.errors()) - 1
-    more = f" [+{n_more} more]" if n_more else ""
-    return f"{source}: {loc or '<top>'}: {msg}{shown}{more}"
-
-
-def validate(model: type[T], data: Any, source: str) -> T:
-    """Build `model` (a pydantic model or pydantic dataclass) from plain data."""
-    try:
-        return pydantic.TypeAdapter(model).validate_python(data)
-    except pydantic.ValidationError as err:
-        raise InputError(format_validation_error(err, source)) from None
 
 
 def read_yaml(path: str | Path) -> Any:

@@ -27,17 +27,14 @@ import pydantic
 from pydantic import Field
 from pydantic.dataclasses import dataclass as checked_dataclass
 
-from config.errors import InputError
+from config.errors import STRICT_CONFIG, InputError
 from nav.frames import bearing_deg, heading_difference_deg, wrap_heading_deg
 from nav.samples import PoseEstimate, WheelCommand
-
-# Same as vision.camera.STRICT_CONFIG; not imported, to keep nav/ free of OpenCV.
-_STRICT = pydantic.ConfigDict(extra="forbid", allow_inf_nan=False)
 
 STOP = WheelCommand(0.0, 0.0)
 
 
-@checked_dataclass(config=_STRICT, frozen=True)
+@checked_dataclass(config=STRICT_CONFIG, frozen=True)
 class ControllerConfig:
     """Gains and thresholds of the waypoint controller (config/control.yaml `control:`)."""
 
@@ -254,7 +251,7 @@ class WaypointController:
 # ---- the thesis's open-loop manoeuvre (section 6.1) ----------------------------------------
 
 
-@checked_dataclass(config=_STRICT, frozen=True)
+@checked_dataclass(config=STRICT_CONFIG, frozen=True)
 class ManoeuvreConfig:
     """Turn `turn_deg` (clockwise positive), drive `distance_m`, turn back `turn_back_deg`
     (default: back to the starting heading), then settle: the second view is taken there.

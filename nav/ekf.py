@@ -1,7 +1,8 @@
-"""The thesis's 8-state navigation EKF (eqs. 3.17-3.24) on filterpy, with GPS as a proper
-Kalman position update (or, selectably, the thesis's fixed-weight blend, eqs. 3.25-3.27).
+"""The navigation EKF on filterpy: the thesis's 8 states (eqs. 3.17-3.24) grown to 13
+(DIM_X), with GPS as a proper Kalman position update (or, selectably, the thesis's
+fixed-weight blend, eqs. 3.25-3.27).
 
-State (eq. 3.19, SI units, angles in radians, local ENU grid frame):
+State (eq. 3.19 plus five, SI units, angles in radians, local ENU grid frame):
 
     [x, y, theta, theta', theta'', du, du', du'', b_e, b_n, dtheta, k_u, k_theta]
 
@@ -42,15 +43,16 @@ Measurements, and where each conversion happens:
 
 Every gated update computes the innovation y and S = H P H^T + R first, compares the
 Mahalanobis distance sqrt(y^T S^-1 y) with the chi-square quantile (filterpy has no gate
-of its own), and only then calls filterpy's update. Every call returns a GateDecision;
-nothing is logged here. A run of GPS rejections cannot lock the filter out: after
-`gps_reset_after_s` of nothing but rejections, or two consecutive fixes farther than
-`gps_reset_radius_m` from the estimate, the position is reset to the fix with an inflated
-covariance (likewise the heading after `compass_reset_after_s` of rejected compass
-readings). Samples that are not finite, duplicated, or older than the filter by more than
-`max_sample_lag_s` are rejected and counted; slightly late ones are applied at the
-filter's time and counted as late. GPS dropouts are coasted on odometry and compass, the
-covariance growing with the odometry noise model and the process noise.
+of its own; `gate_distance` has the quantile in closed form for 1 and 2 dof), and only
+then calls filterpy's update. Every call returns a GateDecision; nothing is logged here.
+A run of GPS rejections cannot lock the filter out: after `gps_reset_after_s` of nothing
+but rejections, or two consecutive fixes farther than `gps_reset_radius_m` from the
+estimate, the position is reset to the fix with an inflated covariance (likewise the
+heading after `compass_reset_after_s` of rejected compass readings). Samples that are not
+finite, duplicated, or older than the filter by more than `max_sample_lag_s` are rejected
+and counted; slightly late ones are applied at the filter's time and counted as late. GPS
+dropouts are coasted on odometry and compass, the covariance growing with the odometry
+noise model and the process noise.
 """
 
 from __future__ import annotations
@@ -59,16 +61,16 @@ import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from config.errors import InputError
-from config.nav_config import EkfConfig, GpsNoiseConfig
 from nav.frames import heading_deg_to_yaw_rad, wrap_angle_rad
 from nav.geodesy import compass_to_grid_heading_deg
+from nav.nav_config import EkfConfig, GpsNoiseConfig
 from nav.odometry import OdometryStep
 from nav.samples import CompassReading, GpsFix, PoseEstimate
 
@@ -117,6 +119,21 @@ def gps_sigma_m(fix: GpsFix, noise: GpsNoiseConfig) -> tuple[float, float] | Non
         sigma = max(uere * fix.hdop / math.sqrt(2.0), floor)
         return sigma, sigma
     return noise.sigma_default_m, noise.sigma_default_m
+
+
+def gate_distance(probability: float, dof: int) -> float:
+    """The Mahalanobis distance within which a chi-square(dof) variable lies with
+    `probability`: sqrt of the quantile, in closed form for the filter's 1 and 2 dof.
+
+    1 dof: the quantile of |N(0, 1)|; 2 dof: the chi-square(2) CDF is 1 - exp(-q / 2).
+    """
+    if not 0.0 < probability < 1.0:
+        raise InputError(f"gate probability must be in (0, 1) (got {probability})")
+    if dof == 1:
+        return NormalDist().inv_cdf(0.5 + 0.5 * probability)
+    if dof == 2:
+        return math.sqrt(-2.0 * math.log1p(-probability))
+    raise ValueError(f"gate_distance has closed forms for 1 and 2 dof only (got {dof})")
 
 
 def _ca_block(q: float, dt: float) -> NDArray[np.float64]:
@@ -242,7 +259,7 @@ class NavFilter:
         self._q_lateral = config.process.sigma_lateral_m_per_sqrt_s ** 2
         self._var_compass = math.radians(config.sigma_compass_deg) ** 2
         prob = config.gate.probability
-        self._gate_d = {m: math.sqrt(float(chi2.ppf(prob, m))) for m in (1, 2)}
+        self._gate_d = {m: gate_distance(prob, m) for m in (1, 2)}
         self._last_t: dict[str, float] = {}
         self._counts: dict[str, Counter[str]] = {
             s: Counter() for s in ("predict", "compass", "odometry", "gps")}

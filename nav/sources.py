@@ -1,10 +1,15 @@
-"""The thesis's three navigation sources behind one interface, selected by config.
+"""The thesis's three navigation sources behind one interface (NavSource), selected by config.
 
-- "encoders": dead reckoning from the wheel encoders only (eqs. 3.4-3.10), with the
-  odometry noise model propagated into a growing covariance; compass and GPS ignored.
-- "gps_compass": the latest GPS fix and the latest compass heading, unfiltered (the
-  thesis's OmniSTAR mode, sec. 3.6); covariance from the fix's sigma and the compass sigma.
-- "ekf": encoders, compass and GPS fused by nav.ekf.NavFilter.
+These are pose sources (samples in, pose out), not drivers: the drivers that produce the
+samples are robot/interfaces.py's GpsSource, CompassSource and EncoderSource.
+
+- "encoders" (DeadReckoningSource): dead reckoning from the wheel encoders only
+  (eqs. 3.4-3.10), with the odometry noise model propagated into a growing covariance;
+  compass and GPS ignored.
+- "gps_compass" (GpsCompassSource): the latest GPS fix and the latest compass heading,
+  unfiltered (the thesis's OmniSTAR mode, sec. 3.6); covariance from the fix's sigma and
+  the compass sigma.
+- "ekf" (EkfSource): encoders, compass and GPS fused by nav.ekf.NavFilter.
 
 Each source takes samples (`add`, or `add_encoder` / `add_compass` / `add_gps`) and gives a
 PoseEstimate (x, y, yaw in the run's LocalEnuFrame, grid yaw) with its 3x3 covariance.
@@ -21,10 +26,10 @@ from typing import Protocol
 
 import numpy as np
 
-from config.nav_config import NavConfig
 from nav.ekf import GateDecision, NavFilter, gps_sigma_m
 from nav.frames import heading_deg_to_yaw_rad
 from nav.geodesy import LocalEnuFrame, compass_to_grid_heading_deg
+from nav.nav_config import NavConfig
 from nav.odometry import EncoderOdometry, integrate_pose_estimate
 from nav.samples import CompassReading, EncoderReading, GpsFix, PoseEstimate
 
@@ -102,7 +107,7 @@ class _Base:
         return out
 
 
-class EncoderSource(_Base):
+class DeadReckoningSource(_Base):
     """Dead reckoning from the encoders only, from a known start pose."""
 
     name = "encoders"
@@ -232,7 +237,8 @@ class EkfSource(_Base):
         return out
 
 
-_SOURCES = {"encoders": EncoderSource, "gps_compass": GpsCompassSource, "ekf": EkfSource}
+_SOURCES = {"encoders": DeadReckoningSource, "gps_compass": GpsCompassSource,
+            "ekf": EkfSource}
 
 
 def make_source(config: NavConfig, frame: LocalEnuFrame | None = None,

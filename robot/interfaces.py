@@ -5,6 +5,8 @@ simulated one. Sources are polled: each `read_*` returns, oldest first, every sa
 arrived since the previous call and never blocks (an empty list when nothing is new).
 Samples are the frozen, timestamped dataclasses of nav/samples.py; `t_s` is on the
 backend's monotonic clock (`Clock.now_s`), simulated time in the simulator.
+These are drivers (they produce samples); nav/sources.py's NavSource classes are the
+pose sources that consume them.
 """
 
 from __future__ import annotations

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from config.errors import InputError
-from config.sim_config import SimConfig
 from nav.frames import (
     heading_deg_to_yaw_rad,
     wrap_angle_rad,
@@ -34,6 +33,7 @@ from nav.frames import (
 )
 from nav.geodesy import UtmZone, grid_convergence_deg, latlon_to_utm, utm_to_latlon, zone_for
 from nav.samples import CompassReading, EncoderReading, GpsFix, PoseEstimate, WheelCommand
+from robot.sim_config import SimConfig
 
 _EPS_S = 1e-9
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -31,6 +33,10 @@ def test_pure_package_imports_no_adapters(path: Path) -> None:
         else:
             names = []
         for name in names:
+            assert not (name.startswith("config") and name != "config.errors"), (
+                f"{path.relative_to(ROOT)}:{node.lineno} imports {name}: nav/ and vision/ "
+                "import nothing from config/ but config.errors (schemas live beside their "
+                "code; robot/ and tools/ load the files)")
             assert name.split(".")[0] not in FORBIDDEN_IMPORTS, (
                 f"{path.relative_to(ROOT)}:{node.lineno} imports {name}: nav/ and vision/ "
                 "must stay pure (no I/O, clocks or adapters)")
@@ -42,3 +48,24 @@ def test_pure_package_imports_no_adapters(path: Path) -> None:
 
 def test_there_are_pure_modules_to_check() -> None:
     assert len(_modules()) >= 6
+
+
+def _loaded_after_import(module: str, watched: tuple[str, ...]) -> list[str]:
+    """Which of `watched` a fresh interpreter has loaded after `import module`."""
+    code = (f"import sys, {module}; "
+            f"print(' '.join(m for m in {watched!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60, check=True)
+    return out.stdout.split()
+
+
+@pytest.mark.parametrize("module", ["nav.ekf", "nav.sources", "nav.control", "nav.nav_config"])
+def test_nav_loads_neither_opencv_nor_yaml(module: str) -> None:
+    # Indirect imports count: nav/ once reached OpenCV and YAML through config/ schemas.
+    assert _loaded_after_import(module, ("cv2", "yaml", "config.loader", "vision")) == []
+
+
+def test_the_leaf_module_imports_nothing_of_avloc() -> None:
+    loaded = _loaded_after_import("config.errors", ("nav", "vision", "robot", "tools",
+                                                    "config.loader", "config.compose", "yaml"))
+    assert loaded == []

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from config.compose import load_sensors
 from config.errors import AvlocError
-from config.sensor_config import load_sensors
 from tools.benchio import format_table, publish
 from tools.locate import with_default_sigma
 from vision.camera import CameraModel

@@ -34,8 +34,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import chi2
 
-from config.nav_config import EkfConfig, GpsNoiseConfig, NavConfig, OdometryConfig
-from config.sim_config import SimConfig
 from nav.control import (
     ControllerConfig,
     ManoeuvreConfig,
@@ -48,10 +46,12 @@ from nav.control import (
 from nav.ekf import NavFilter
 from nav.frames import wrap_angle_rad
 from nav.geodesy import LocalEnuFrame
+from nav.nav_config import EkfConfig, GpsNoiseConfig, NavConfig, OdometryConfig
 from nav.odometry import EncoderOdometry
 from nav.samples import WheelCommand
 from nav.sources import make_source
 from robot.sim import SimulatedRobot
+from robot.sim_config import SimConfig
 from tools.benchio import format_table, publish
 
 CONTROL_DT_S = 0.02  # 50 Hz, the thesis's filter rate

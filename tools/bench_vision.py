@@ -30,7 +30,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from config.detect_config import load_detect_config
+from config.compose import load_detect_config
 from tools.benchio import format_table, publish
 from vision.camera import CameraModel
 from vision.detect import DETECTORS, DetectConfig, detect

@@ -2,7 +2,7 @@
 
 chessboard  IMAGE... --pattern 9x6 --square-m 0.025 [--out camera.yaml] [--json]
             Intrinsics + distortion (OpenCV). Writes the `camera:` YAML that
-            config.camera_config.load_camera reads; refuses a poor calibration (exit 3).
+            config.compose.load_camera reads; refuses a poor calibration (exit 3).
 focal       --size-m 1.0 --distance-m 20 (--size-px 48.1 48.3 ... | IMAGE...) [--json]
             Focal length from an object of known size at a known distance (thesis eq. 5.1).
 dlt         POINTS.json|POINTS.csv [--json] [--out mount.yaml]
@@ -43,9 +43,8 @@ import pydantic
 import yaml
 from pydantic.dataclasses import dataclass
 
-from config.camera_config import load_camera, load_mount
-from config.errors import InputError
-from config.loader import validate
+from config.compose import load_camera, load_mount
+from config.errors import STRICT_CONFIG, InputError, validate
 from nav.frames import bearing_deg
 from vision.calibration import (
     MOUNT_NAMES,
@@ -61,7 +60,7 @@ from vision.calibration import (
     mount_from_camera_pose,
     pose_from_control_points,
 )
-from vision.camera import STRICT_CONFIG, CameraModel
+from vision.camera import CameraModel
 from vision.pose import CameraMount
 
 

@@ -23,7 +23,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from config.detect_config import load_detect_config, load_target
+from config.compose import load_detect_config, load_target
 from config.errors import InputError
 from vision.detect import DETECTORS, DetectionResult, detect
 

@@ -26,8 +26,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from config.compose import load_sensors
 from config.errors import AvlocError, DegenerateGeometryError, InputError
-from config.sensor_config import load_sensors
 from vision.locate import LocateResult, locate_data
 
 

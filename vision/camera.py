@@ -18,7 +18,7 @@ import pydantic
 from numpy.typing import ArrayLike, NDArray
 from pydantic.dataclasses import dataclass
 
-STRICT_CONFIG = pydantic.ConfigDict(extra="forbid", allow_inf_nan=False)
+from config.errors import STRICT_CONFIG
 
 # Iterate undistortion to convergence: OpenCV's default is a fixed 5 iterations, which
 # leaves sub-pixel errors towards the corners of a strongly distorted image.

@@ -25,7 +25,7 @@ import pydantic
 from numpy.typing import NDArray
 from pydantic.dataclasses import dataclass as checked_dataclass
 
-from vision.camera import STRICT_CONFIG
+from config.errors import STRICT_CONFIG
 from vision.target import TargetSpec
 
 DETECTORS = ("pattern", "hough")

@@ -60,12 +60,16 @@ import pydantic
 from numpy.typing import NDArray
 from pydantic.dataclasses import dataclass as checked_dataclass
 
-from config.errors import DegenerateGeometryError, InputError
-from config.loader import format_validation_error
+from config.errors import (
+    STRICT_CONFIG,
+    DegenerateGeometryError,
+    InputError,
+    format_validation_error,
+)
 from nav.frames import heading_deg_to_yaw_rad, rotation_world_body, rotation_world_camera
 from nav.geodesy import UtmZone, true_to_grid_heading_deg, utm_to_latlon
 from vision import uncertainty as unc
-from vision.camera import STRICT_CONFIG, CameraModel
+from vision.camera import CameraModel
 from vision.pose import CameraMount, CameraPose
 from vision.triangulate import triangulate_batch, triangulate_points_batch, triangulate_views
 

@@ -19,8 +19,8 @@ import pydantic
 from numpy.typing import NDArray
 from pydantic.dataclasses import dataclass as checked_dataclass
 
+from config.errors import STRICT_CONFIG
 from nav.frames import heading_deg_to_yaw_rad, rotation_world_body, rotation_world_camera
-from vision.camera import STRICT_CONFIG
 
 
 @checked_dataclass(config=STRICT_CONFIG, frozen=True)

@@ -19,7 +19,7 @@ import pydantic
 from numpy.typing import ArrayLike, NDArray
 from pydantic.dataclasses import dataclass
 
-from vision.camera import STRICT_CONFIG
+from config.errors import STRICT_CONFIG
 
 
 @dataclass(config=STRICT_CONFIG, frozen=True)

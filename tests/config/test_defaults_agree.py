@@ -6,8 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from config.nav_config import load_nav
-from config.sim_config import load_sim_config
+from config.compose import load_nav, load_sim_config
 
 
 def test_nav_defaults_match_the_simulated_robot() -> None:

@@ -6,9 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from config.camera_config import load_camera, load_mount
-from config.errors import InputError
-from config.loader import validate
+from config.compose import load_camera, load_mount
+from config.errors import InputError, validate
 from vision.camera import CameraModel
 
 

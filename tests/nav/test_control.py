@@ -8,10 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from config.control_config import load_controller_config, load_manoeuvre_config
-from config.errors import InputError
-from config.loader import validate
-from config.sim_config import SimConfig
+from config.compose import load_controller_config, load_manoeuvre_config
+from config.errors import InputError, validate
 from nav.control import (
     STOP,
     ControllerConfig,
@@ -28,6 +26,7 @@ from nav.frames import heading_deg_to_yaw_rad, heading_difference_deg
 from nav.odometry import EncoderOdometry, OdometryParams, integrate_pose
 from nav.samples import PoseEstimate
 from robot.sim import SimulatedRobot
+from robot.sim_config import SimConfig
 
 SQUARE = [(0.0, 6.0), (6.0, 6.0), (6.0, 0.0), (0.0, 0.0)]
 

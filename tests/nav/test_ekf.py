@@ -10,9 +10,9 @@ import pytest
 from scipy.stats import chi2
 
 from config.errors import InputError
-from config.nav_config import EkfConfig, GpsNoiseConfig, nav_config_from
 from nav.ekf import DIM_X, NavFilter, fixed_gain_update, gps_sigma_m
 from nav.geodesy import LocalEnuFrame
+from nav.nav_config import EkfConfig, GpsNoiseConfig, nav_config_from
 from nav.samples import CompassReading, GpsFix, PoseEstimate
 from tests.nav.nav_scenario import PARAMS, Scenario, drive
 

@@ -10,8 +10,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from config.nav_config import nav_config_from
 from nav.ekf import NavFilter
+from nav.nav_config import nav_config_from
 from nav.odometry import step_from_wheels
 from nav.samples import CompassReading, PoseEstimate
 from tests.nav.nav_scenario import PARAMS

@@ -16,9 +16,9 @@ import numpy as np
 import pyproj
 import pytest
 
-from config.nav_config import nav_config_from
 from nav.ekf import NavFilter
 from nav.geodesy import LocalEnuFrame
+from nav.nav_config import nav_config_from
 from nav.odometry import OdometryStep, integrate_pose
 
 DATA = (Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata"

@@ -10,9 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from config.compose import load_nav
 from config.errors import InputError
-from config.nav_config import OdometryConfig, load_nav, nav_config_from
 from nav.frames import wrap_angle_rad
+from nav.nav_config import OdometryConfig, nav_config_from
 from nav.odometry import (
     EncoderOdometry,
     OdometryParams,

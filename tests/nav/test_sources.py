@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from config.nav_config import nav_config_from
 from nav.ekf import GateDecision
 from nav.frames import heading_deg_to_yaw_rad, wrap_heading_deg
 from nav.geodesy import LocalEnuFrame
+from nav.nav_config import nav_config_from
 from nav.samples import CompassReading, EncoderReading, GpsFix, PoseEstimate
-from nav.sources import EkfSource, EncoderSource, GpsCompassSource, make_source
+from nav.sources import DeadReckoningSource, EkfSource, GpsCompassSource, make_source
 from tests.nav.nav_scenario import PARAMS, drive
 
 DECLINATION_DEG = 4.0
@@ -67,7 +67,7 @@ def _run(source, samples):
     return np.array(errors)
 
 
-@pytest.mark.parametrize("name, cls", [("encoders", EncoderSource),
+@pytest.mark.parametrize("name, cls", [("encoders", DeadReckoningSource),
                                        ("gps_compass", GpsCompassSource), ("ekf", EkfSource)])
 def test_make_source_picks_the_configured_one(name, cls) -> None:
     source = make_source(_config(name), FRAME, _start())

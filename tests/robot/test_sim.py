@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from config.compose import load_sim_config
 from config.errors import InputError
-from config.sim_config import SimConfig, load_sim_config, sim_config_from_dict
 from nav.frames import heading_difference_deg, wrap_heading_deg
 from nav.odometry import EncoderOdometry, OdometryParams
 from nav.samples import WheelCommand
@@ -23,6 +23,7 @@ from robot.interfaces import (
     RobotBackend,
 )
 from robot.sim import SimulatedRobot
+from robot.sim_config import SimConfig, sim_config_from_dict
 
 
 def _config(**sections) -> SimConfig:

@@ -54,7 +54,7 @@ def test_small_disc_path_finds_the_benchmarks_distant_targets() -> None:
 
     import numpy as np
 
-    from config.detect_config import load_detect_config
+    from config.compose import load_detect_config
     from tools import bench_vision as bv
     from vision.detect import DetectConfig, detect
     from vision.render import facing_target, render_scene

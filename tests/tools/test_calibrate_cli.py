@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from config.camera_config import load_camera, load_mount
+from config.compose import load_camera, load_mount
 from tools import cli
 from vision.calibration import render_chessboard
 from vision.camera import CameraModel

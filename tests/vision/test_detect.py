@@ -8,9 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from config.detect_config import load_detect_config
-from config.errors import InputError
-from config.loader import validate
+from config.compose import load_detect_config
+from config.errors import InputError, validate
 from vision.camera import CameraModel
 from vision.detect import DetectConfig, HoughConfig, PatternConfig, as_gray, detect
 from vision.render import SceneOptions, facing_target, render_scene

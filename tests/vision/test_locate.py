@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from config.compose import load_sensors
 from config.errors import DegenerateGeometryError, InputError
-from config.sensor_config import load_sensors
 from nav.geodesy import UtmZone, grid_convergence_deg, utm_to_latlon
 from vision import uncertainty as unc
 from vision.camera import CameraModel

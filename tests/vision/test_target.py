@@ -9,9 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from config.detect_config import load_target
-from config.errors import InputError
-from config.loader import validate
+from config.compose import load_target
+from config.errors import InputError, validate
 from vision.target import TargetSpec, membership, reflectance, template
 
 

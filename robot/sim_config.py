@@ -1,21 +1,20 @@
 """Schema of the simulated robot (config/sim.yaml): geometry, motors, sensors, terrain.
 
-Every noise is a 1-sigma value (DESIGN.md, "noise"). Loading goes through
-config.loader so a bad value is one line naming the file and the field, e.g.
-``sim.yaml: robot.wheel_diameter_m: Input should be greater than 0 (got 0)``.
+Every noise is a 1-sigma value (DESIGN.md, "noise"). Loading it from a file is
+config.compose.load_sim_config; a bad value is one line naming the file and the field,
+e.g. ``sim.yaml: robot.wheel_diameter_m: Input should be greater than 0 (got 0)``.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Literal
 
 import pydantic
 from pydantic import Field
 
-from config.loader import default_path, load_yaml, validate
+from config.errors import STRICT_CONFIG, validate
 
-_STRICT = pydantic.ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+_STRICT = pydantic.ConfigDict(**STRICT_CONFIG, frozen=True)
 
 SlipLevel = Literal["none", "low", "high"]
 GpsPreset = Literal["omnistar", "single_point", "custom"]
@@ -215,7 +214,3 @@ def sim_config_from_dict(data: Any, source: str = "<sim config>") -> SimConfig:
     """Validate plain data (e.g. the `sim:` section of a YAML file) as a SimConfig."""
     return validate(SimConfig, data if data is not None else {}, source)
 
-
-def load_sim_config(path: str | Path | None = None) -> SimConfig:
-    """The `sim:` section of a YAML file (default: the shipped config/sim.yaml)."""
-    return load_yaml(SimConfig, path or default_path("sim.yaml"), section="sim")

@@ -1,22 +1,21 @@
 """Navigation configuration schemas (config/nav.yaml): odometry, noise, EKF, gating, source.
 
 Validated once into frozen pydantic dataclasses (unknown keys rejected, NaN/inf rejected);
-a bad value is an InputError naming the file and field, e.g.
+loading from a file is config.compose.load_nav. A bad value is an InputError naming the
+file and field, e.g.
 ``nav.yaml: odometry.wheel_diameter_m: Input should be greater than 0 (got 0.0)``.
 Every noise is a 1-sigma value named `sigma_*` (DESIGN.md, "noise").
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Literal
 
 import pydantic
 from pydantic.dataclasses import dataclass
 
-from config.loader import default_path, load_yaml, validate
+from config.errors import STRICT_CONFIG, validate
 from nav.odometry import OdometryParams
-from vision.camera import STRICT_CONFIG
 
 NavSourceName = Literal["encoders", "gps_compass", "ekf"]
 
@@ -116,7 +115,7 @@ class BlendConfig:
 
 @dataclass(config=STRICT_CONFIG, frozen=True)
 class EkfConfig:
-    """The 8-state EKF (eqs. 3.17-3.24) and how GPS enters it."""
+    """The EKF (nav/ekf.py, after eqs. 3.17-3.24) and how GPS enters it."""
 
     gps_update: Literal["kalman", "blend"] = "kalman"
     # Compass readings are magnetic until this is added (DESIGN.md): degrees, east positive.
@@ -151,11 +150,6 @@ class NavConfig:
     source: NavSourceName = "ekf"
     odometry: OdometryConfig = pydantic.Field(default_factory=OdometryConfig)
     ekf: EkfConfig = pydantic.Field(default_factory=EkfConfig)
-
-
-def load_nav(path: str | Path | None = None) -> NavConfig:
-    """The `nav:` section of a YAML file (default: the shipped config/nav.yaml)."""
-    return load_yaml(NavConfig, path or default_path("nav.yaml"), section="nav")
 
 
 def nav_config_from(data: object, source: str = "<nav config>") -> NavConfig:

@@ -1,20 +1,18 @@
 """Sensor noise for uncertainty propagation (config/sensors.yaml).
 
 Every value is a 1-sigma (DESIGN.md, "noise"). `avloc locate` takes a problem's missing
-`sigma` fields from here.
+`sigma` fields from here; loading from a file is config.compose.load_sensors.
 """
 
 from __future__ import annotations
 
 from dataclasses import field
-from pathlib import Path
 from typing import Any
 
 import pydantic
 from pydantic.dataclasses import dataclass
 
-from config.loader import default_path, load_yaml
-from vision.camera import STRICT_CONFIG
+from config.errors import STRICT_CONFIG
 
 
 @dataclass(config=STRICT_CONFIG, frozen=True)
@@ -48,7 +46,3 @@ class SensorNoise:
             out["focal_px"] = self.camera.sigma_focal_px
         return out
 
-
-def load_sensors(path: str | Path | None = None) -> SensorNoise:
-    """The `sensors:` section of a YAML file (default: the shipped config/sensors.yaml)."""
-    return load_yaml(SensorNoise, path or default_path("sensors.yaml"), section="sensors")
