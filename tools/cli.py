@@ -22,6 +22,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("locate", "tools.locate", "triangulate a target from two or more views (JSON in, JSON out)"),
     ("detect", "tools.detect", "find the target in images"),
     ("calibrate", "tools.calibrate", "calibrate a camera: chessboard, focal length, DLT"),
+    ("run", "tools.run", "run a mission: see, drive, see again, locate (--sim or hardware)"),
 )
 BENCHES: tuple[tuple[str, str, str], ...] = (
     ("locate", "tools.bench_locate", "time `locate`, single problems and batches"),

@@ -1,0 +1,309 @@
+"""The deterministic heart of a mission: a time-ordered event stream in, estimates out.
+
+Everything that turns inputs into estimates lives here, and nothing else: the navigation
+source (nav.sources: encoders, GPS + compass, or the EKF), the target detector
+(vision.detect) and the triangulation with its covariance (vision.locate). The daemon
+(robot/mission.py) feeds it live, from the drivers; replay (robot/replay.py) feeds it the
+same events from a run log. Given the same settings and the same events in the same order,
+it computes the same numbers, bit for bit: it reads no clock, draws no random number it
+does not seed, and keeps no state outside itself.
+
+Events, each a method:
+- `add_sample(GpsFix | CompassReading | EncoderReading)`: a sensor sample;
+- `tick(t_s)`: a control tick; the navigation source is asked for its pose at t_s (the
+  EKF predicts up to it, so the ticks are part of the stream);
+- `add_capture(Capture)`: a camera frame (encoded bytes, exactly as logged); the target
+  is detected in it and, if found, a view is formed with the pose at the frame's time;
+- `locate()`: triangulate the views so far.
+
+The navigation source is created at the first valid GPS fix, which also places the run's
+LocalEnuFrame (UTM in the fix's zone); dead reckoning (`nav.source: encoders`) starts
+from that fix and the latest compass heading, the thesis's "known starting position".
+A second, encoder-only dead reckoning from (0, 0, north) runs beside it for open-loop
+manoeuvres, which only need relative motion.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+
+from config.errors import DegenerateGeometryError, InputError
+from nav.ekf import gps_sigma_m
+from nav.frames import heading_deg_to_yaw_rad, yaw_rad_to_heading_deg
+from nav.geodesy import LocalEnuFrame, compass_to_grid_heading_deg
+from nav.samples import CompassReading, EncoderReading, GpsFix, PoseEstimate
+from nav.sources import EncoderSource, NavSource, make_source
+from robot.mission_settings import MissionSettings
+from vision.detect import Detection, detect
+from vision.locate import LocateResult, locate, parse_problem
+from vision.ranging import range_from_known_size
+
+Sample = GpsFix | CompassReading | EncoderReading
+
+
+@dataclass(frozen=True)
+class Capture:
+    """One camera frame as the camera delivered it: encoded bytes (JPEG or PNG) and the
+    time it was exposed, on the backend's clock."""
+
+    t_s: float
+    format: str  # "jpeg" | "png"
+    data: bytes
+    frame_id: str = "camera"
+
+
+@dataclass(frozen=True)
+class View:
+    """A capture in which the target was found, with the pose it was taken from."""
+
+    index: int                 # capture number in the run (0-based)
+    t_s: float
+    x_m: float                 # local ENU of the antenna
+    y_m: float
+    easting: float
+    northing: float
+    heading_deg: float         # grid heading of the robot
+    pixel: tuple[float, float]
+    diameter_px: float
+    sigma_position_m: float
+    sigma_heading_deg: float
+    range_prior_m: float
+    range_prior_sigma_m: float
+    bearing_deg: float         # grid bearing of the target's ray (heading + pixel offset)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+
+@dataclass(frozen=True)
+class CaptureOutcome:
+    index: int
+    t_s: float
+    detection: Detection | None
+    view: View | None
+    reason: str  # "found" | "not_found" | "no_pose" | "unreadable"
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"capture": self.index, "t_s": self.t_s,
+                               "found": self.detection is not None, "reason": self.reason}
+        if self.detection is not None:
+            out.update(self.detection.to_dict())
+        if self.view is not None:
+            out["view"] = self.view.to_dict()
+        return out
+
+
+@dataclass
+class LocateOutcome:
+    result: LocateResult | None
+    views: int
+    error: str | None = None   # why there is no result
+    data: dict[str, Any] = field(default_factory=dict)  # result.to_dict() + views
+
+
+def decode_capture(capture: Capture) -> np.ndarray | None:
+    """The grey image of a capture, or None when its bytes do not decode."""
+    buf = np.frombuffer(capture.data, dtype=np.uint8)
+    if buf.size == 0:
+        return None
+    image = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+    return image
+
+
+def _finite(*values: float) -> bool:
+    return all(isinstance(v, int | float) and math.isfinite(v) for v in values)
+
+
+class MissionCore:
+    """Navigation + detection + triangulation over one event stream (deterministic)."""
+
+    def __init__(self, settings: MissionSettings) -> None:
+        self.settings = settings
+        self.frame: LocalEnuFrame | None = None
+        self.nav: NavSource | None = None
+        zero = PoseEstimate(0.0, 0.0, 0.0, float(heading_deg_to_yaw_rad(0.0)), np.zeros((3, 3)))
+        self.odometry = EncoderSource(settings.nav, None, zero)
+        self.pose: PoseEstimate | None = None
+        self.odometry_pose: PoseEstimate = zero
+        self.last_compass: CompassReading | None = None
+        self.first_fix: GpsFix | None = None
+        self.captures = 0
+        self.views: list[View] = []
+        self.outcomes: list[CaptureOutcome] = []
+        self.results: list[LocateOutcome] = []
+        self.events = 0
+
+    # ---- events --------------------------------------------------------------------------
+    def add_sample(self, sample: Sample) -> None:
+        self.events += 1
+        if isinstance(sample, EncoderReading):
+            self.odometry.add_encoder(sample)
+            if self.nav is not None:
+                self.nav.add_encoder(sample)
+        elif isinstance(sample, CompassReading):
+            if _finite(sample.t_s, sample.heading_deg):
+                self.last_compass = sample
+            if self.nav is not None:
+                self.nav.add_compass(sample)
+        elif isinstance(sample, GpsFix):
+            if self.nav is None:
+                self._start_nav(sample)
+            if self.nav is not None:
+                self.nav.add_gps(sample)
+        else:
+            raise TypeError(f"not a sensor sample: {type(sample).__name__}")
+
+    def _start_nav(self, fix: GpsFix) -> None:
+        cfg = self.settings.nav
+        if not _finite(fix.t_s, fix.lat_deg, fix.lon_deg):
+            return
+        sigmas = gps_sigma_m(fix, cfg.ekf.gps)
+        if sigmas is None:
+            return
+        if cfg.source == "encoders" and self.last_compass is None:
+            return  # dead reckoning needs a starting heading too
+        self.frame = LocalEnuFrame.at(fix.lat_deg, fix.lon_deg)
+        self.first_fix = fix
+        initial = None
+        if cfg.source == "encoders":
+            c = self.last_compass
+            assert c is not None
+            grid_deg = compass_to_grid_heading_deg(c.heading_deg, cfg.ekf.declination_deg,
+                                                   self.frame.convergence_deg, c.is_true)
+            var_yaw = math.radians(cfg.ekf.sigma_compass_deg) ** 2
+            initial = PoseEstimate(fix.t_s, 0.0, 0.0, float(heading_deg_to_yaw_rad(grid_deg)),
+                                   np.diag([sigmas[0] ** 2, sigmas[1] ** 2, var_yaw]))
+        self.nav = make_source(cfg, self.frame, initial)
+
+    def tick(self, t_s: float) -> PoseEstimate | None:
+        """The navigation pose at control tick `t_s` (None before the first fix)."""
+        self.events += 1
+        self.odometry_pose = self.odometry.pose()
+        if self.nav is None:
+            self.pose = None
+            return None
+        self.pose = self.nav.pose(t_s)
+        return self.pose
+
+    @property
+    def ready(self) -> bool:
+        """A fix and a heading, both settled: the mission can start."""
+        if self.pose is None or self.last_compass is None:
+            return False
+        cov = np.asarray(self.pose.covariance, dtype=float)
+        if not np.all(np.isfinite(cov)):
+            return False
+        start = self.settings.mission.start
+        sigma_pos = math.sqrt(max(float(np.linalg.eigvalsh(cov[:2, :2])[-1]), 0.0))
+        sigma_head = math.degrees(math.sqrt(max(float(cov[2, 2]), 0.0)))
+        return sigma_pos <= start.max_sigma_position_m and \
+            sigma_head <= start.max_sigma_heading_deg
+
+    def add_capture(self, capture: Capture) -> CaptureOutcome:
+        self.events += 1
+        index = self.captures
+        self.captures += 1
+        image = decode_capture(capture)
+        if image is None:
+            outcome = CaptureOutcome(index, capture.t_s, None, None, "unreadable")
+            self.outcomes.append(outcome)
+            return outcome
+        s = self.settings
+        found = detect(image, s.detect.detector, s.detect, s.target)
+        det = found.best
+        if det is None:
+            outcome = CaptureOutcome(index, capture.t_s, None, None, "not_found")
+        else:
+            pose = self.nav.pose(capture.t_s) if self.nav is not None else None
+            if pose is None or not _finite(pose.x_m, pose.y_m, pose.yaw_rad) or self.frame is None:
+                outcome = CaptureOutcome(index, capture.t_s, det, None, "no_pose")
+            else:
+                view = self._view(index, capture.t_s, pose, det)
+                self.views.append(view)
+                outcome = CaptureOutcome(index, capture.t_s, det, view, "found")
+        self.outcomes.append(outcome)
+        return outcome
+
+    def _view(self, index: int, t_s: float, pose: PoseEstimate, det: Detection) -> View:
+        s = self.settings
+        assert self.frame is not None
+        if s.mission.view_sigma == "nav":
+            cov = np.asarray(pose.covariance, dtype=float)
+            sigma_pos = math.sqrt(max(float(np.linalg.eigvalsh(cov[:2, :2]).max()), 0.0))
+            sigma_head = math.degrees(math.sqrt(max(float(cov[2, 2]), 0.0)))
+        else:
+            sigma_pos = s.sensors.gps.sigma_position_m
+            sigma_head = s.sensors.compass.sigma_heading_deg
+        u, v = float(det.center_px[0]), float(det.center_px[1])
+        range_m, range_sigma = range_from_known_size(
+            s.target.diameter_m, det.diameter_px, s.camera,
+            sigma_size_px=s.mission.baseline.range_prior_sigma_fraction * det.diameter_px,
+            pixel=(u, v))
+        heading = pose.heading_deg
+        ray = s.camera.normalized_from_pixels(np.array([[u, v]]))[0]
+        bearing = float(yaw_rad_to_heading_deg(heading_deg_to_yaw_rad(
+            heading + s.mount.yaw_deg + math.degrees(math.atan(float(ray[0]))))))
+        return View(index=index, t_s=t_s, x_m=pose.x_m, y_m=pose.y_m,
+                    easting=self.frame.origin_e_m + pose.x_m,
+                    northing=self.frame.origin_n_m + pose.y_m, heading_deg=heading,
+                    pixel=(u, v), diameter_px=float(det.diameter_px),
+                    sigma_position_m=sigma_pos, sigma_heading_deg=sigma_head,
+                    range_prior_m=float(range_m), range_prior_sigma_m=float(range_sigma),
+                    bearing_deg=bearing)
+
+    def problem(self, views: Sequence[View] | None = None) -> dict[str, Any]:
+        """The `avloc locate` problem of the views (plain data, as its JSON)."""
+        s = self.settings
+        assert self.frame is not None
+        views = self.views if views is None else views
+        cam = s.camera
+        sigma: dict[str, Any] = s.sensors.locate_sigma()
+        m = s.mount
+        return {
+            "camera": {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy,
+                       "width": cam.width, "height": cam.height,
+                       "distortion": list(cam.distortion)},
+            "mount": {"forward_m": m.forward_m, "left_m": m.left_m, "up_m": m.up_m,
+                      "yaw_deg": m.yaw_deg, "pitch_deg": m.pitch_deg, "roll_deg": m.roll_deg},
+            "sigma": sigma,
+            "views": [{"easting": v.easting, "northing": v.northing,
+                       "heading_deg": v.heading_deg, "pixel": [v.pixel[0], v.pixel[1]],
+                       "sigma": {"position_m": v.sigma_position_m,
+                                 "heading_deg": v.sigma_heading_deg}} for v in views],
+            "utm": {"zone": self.frame.zone.zone, "hemisphere": self.frame.zone.hemisphere},
+            "heading_reference": "grid",
+        }
+
+    def locate(self) -> LocateOutcome:
+        """Triangulate all views so far (a LocateOutcome with `error` when it cannot)."""
+        self.events += 1
+        n = len(self.views)
+        if n < 2:
+            outcome = LocateOutcome(None, n, f"{n} view(s): at least 2 are needed")
+        else:
+            try:
+                result = locate(parse_problem(self.problem(), "mission views"))
+            except (DegenerateGeometryError, InputError) as err:
+                outcome = LocateOutcome(None, n, str(err))
+            else:
+                data = result.to_dict()
+                data["views"] = n
+                data["local_east_m"] = float(result.easting - self.frame.origin_e_m)
+                data["local_north_m"] = float(result.northing - self.frame.origin_n_m)
+                outcome = LocateOutcome(result, n, None, data)
+        self.results.append(outcome)
+        return outcome
+
+    @property
+    def latest(self) -> LocateOutcome | None:
+        """The most recent locate with a result."""
+        for outcome in reversed(self.results):
+            if outcome.result is not None:
+                return outcome
+        return None

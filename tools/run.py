@@ -1,0 +1,276 @@
+"""`avloc run [MISSION.yaml]`: the mission daemon (robot/mission.py) from the command line.
+
+Configuration: every section (camera, mount, nav, control + manoeuvre, detect, target,
+sensors, mission, sim) comes from config/'s default files; `--config-dir DIR` takes any of
+those files from DIR instead; MISSION.yaml (a `mission:` section, and optionally any other
+section) overrides both; `--set dotted.key=value` and the option flags override last. A
+bad field fails at start with one line naming the file and the field (exit 2).
+
+Backend: `--sim` (the simulated robot and camera, in simulated time: much faster than
+real time; `--realtime` paces it to the wall clock), or the hardware flags
+`--gps URL --compass URL --motors URL --camera URL`, or `--mavlink URL --camera URL`.
+
+Output: a run folder (`--out DIR`, default runs/<UTC time>) with result.json,
+target.geojson, plot.png, captures/ and the run log; the result on stdout (one JSON
+object with `--json`, else a short text); progress on stderr unless `--json`.
+Exit status: 0 located within tolerance; 4 the mission ended without meeting its goal
+(target not found, budget spent, a fail-safe; the reason is printed and in result.json);
+1 an unexpected error (motors stopped first); 2 bad configuration; 130/143 SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from config.errors import InputError
+from config.loader import default_path, read_yaml
+from robot.mission import EXIT_ERROR, Mission, MissionInterrupted, MissionOutcome
+from robot.mission_report import json_ready, write_report
+from robot.mission_settings import (
+    SECTIONS,
+    MissionSettings,
+    apply_overrides,
+    parse_override,
+    settings_from_dict,
+    validate_section,
+)
+
+# file -> the sections it holds
+FILES: dict[str, tuple[str, ...]] = {
+    "camera.yaml": ("camera",), "mount.yaml": ("mount",), "nav.yaml": ("nav",),
+    "control.yaml": ("control", "manoeuvre"), "detect.yaml": ("detect",),
+    "target.yaml": ("target",), "sensors.yaml": ("sensors",), "mission.yaml": ("mission",),
+    "sim.yaml": ("sim",),
+}
+
+
+def _sections_of(path: Path, wanted: tuple[str, ...] | None) -> dict[str, Any]:
+    data = read_yaml(path)
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise InputError(f"{path}: expected a mapping of sections at the top")
+    if wanted is None:  # a mission file: any known section
+        unknown = [k for k in data if k not in SECTIONS]
+        if unknown:
+            raise InputError(f"{path}: unknown section '{unknown[0]}' (known: "
+                             f"{', '.join(SECTIONS)})")
+        return {k: validate_section(k, v, str(path)) for k, v in data.items()}
+    out = {}
+    for name in wanted:
+        if name not in data:
+            raise InputError(f"{path}: missing top-level section '{name}'")
+        out[name] = validate_section(name, data[name], str(path))
+    return out
+
+
+def load_settings(config_dir: str | Path | None = None, mission_file: str | Path | None = None,
+                  overrides: list[str] | None = None) -> MissionSettings:
+    """The mission's settings: defaults <- --config-dir files <- MISSION.yaml <- --set."""
+    directory = Path(config_dir) if config_dir is not None else None
+    if directory is not None and not directory.is_dir():
+        raise InputError(f"--config-dir {directory}: not a directory")
+    values: dict[str, Any] = {}
+    for filename, sections in FILES.items():
+        path = default_path(filename)
+        if directory is not None and (directory / filename).is_file():
+            path = directory / filename
+        if not path.is_file():
+            continue  # a default the build does not ship: the schema's defaults
+        values.update(_sections_of(path, sections))
+    if mission_file is not None:
+        values.update(_sections_of(Path(mission_file), None))
+    for name, schema in SECTIONS.items():
+        if name not in values:
+            values[name] = validate_section(name, {}, f"<default {schema.__name__}>")
+    settings = MissionSettings(**values)
+    if overrides:
+        data = apply_overrides(settings.to_dict(), [parse_override(o) for o in overrides])
+        settings = settings_from_dict(data, "--set")
+    return settings
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("mission", nargs="?", metavar="MISSION.yaml",
+                        help="mission file (default: config/mission.yaml)")
+    parser.add_argument("--config-dir", metavar="DIR",
+                        help="take camera/mount/nav/control/detect/target/sensors/mission/sim "
+                             ".yaml from DIR where present")
+    backend = parser.add_argument_group("backend (one of)")
+    backend.add_argument("--sim", action="store_true",
+                         help="the built-in simulated robot and camera (simulated time)")
+    backend.add_argument("--gps", metavar="URL", help="NMEA GPS port (serial URL)")
+    backend.add_argument("--compass", metavar="URL", help="compass port (serial URL)")
+    backend.add_argument("--motors", metavar="URL", help="motor controller port (serial URL)")
+    backend.add_argument("--camera", metavar="URL", help="camera: device, file or MJPEG URL")
+    backend.add_argument("--mavlink", metavar="URL",
+                         help="MAVLink rover (e.g. udpin:0.0.0.0:14550)")
+    parser.add_argument("--realtime", action="store_true",
+                        help="with --sim: pace simulated time to the wall clock")
+    parser.add_argument("--seed", type=int, help="simulator seed (sim.seed)")
+    parser.add_argument("--target-east", type=float, metavar="M",
+                        help="simulated target, metres east of the start")
+    parser.add_argument("--target-north", type=float, metavar="M",
+                        help="simulated target, metres north of the start")
+    parser.add_argument("--preset", metavar="NAME",
+                        help="simulated GPS preset: omnistar (thesis) | single_point")
+    parser.add_argument("--mode", choices=("closed_loop", "open_loop"),
+                        help="acquisition: closed loop (GPS+compass/EKF waypoints) or open "
+                             "loop (encoder turn-drive-turn-back)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a setting by its dotted key (repeatable), e.g. "
+                             "nav.source=gps_compass")
+    parser.add_argument("--out", metavar="DIR", help="run folder (default: runs/<UTC time>)")
+    parser.add_argument("--live", action="store_true",
+                        help="also serve the run on a Foxglove WebSocket (127.0.0.1)")
+    parser.add_argument("--json", action="store_true",
+                        help="print the result as one JSON object; no progress")
+
+
+def settings_for_args(args: argparse.Namespace) -> MissionSettings:
+    overrides = list(args.set)
+    if args.seed is not None:
+        overrides.append(f"sim.seed={args.seed}")
+    if args.target_east is not None:
+        overrides.append(f"mission.simulation.target_east_m={args.target_east}")
+    if args.target_north is not None:
+        overrides.append(f"mission.simulation.target_north_m={args.target_north}")
+    if args.mode is not None:
+        overrides.append(f"mission.mode={args.mode}")
+    settings = load_settings(args.config_dir, args.mission, overrides)
+    if args.preset is not None:
+        if args.preset not in ("omnistar", "single_point", "custom"):
+            raise InputError(f"--preset {args.preset!r}: expected omnistar, single_point or "
+                             "custom")
+        assert settings.sim is not None
+        settings = settings.replace(sim=settings.sim.with_changes(gps={"preset": args.preset}))
+    return settings
+
+
+def default_run_dir() -> Path:
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    base = Path("runs") / stamp
+    path, k = base, 1
+    while path.exists():
+        k += 1
+        path = base.with_name(f"{stamp}-{k}")
+    return path
+
+
+class _Signals:
+    """SIGINT/SIGTERM raise MissionInterrupted in the loop; afterwards they are only noted
+    (the report is still written)."""
+
+    def __init__(self) -> None:
+        self.pending: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def _raise(self, signum: int, frame: Any) -> None:
+        raise MissionInterrupted(signum)
+
+    def _note(self, signum: int, frame: Any) -> None:
+        self.pending = signum
+
+    def arm(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._raise)
+
+    def defer(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._note)
+
+    def restore(self) -> None:
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+
+
+def _text_summary(result: Mapping[str, Any], log_path: Path | None) -> str:
+    lines = []
+    if "easting" in result:
+        zone = result.get("utm", {})
+        lines.append(f"target: easting {result['easting']:.2f} m, northing "
+                     f"{result['northing']:.2f} m (UTM {zone.get('zone', '?')}"
+                     f"{zone.get('hemisphere', '')}), up {result['up']:.2f} m")
+        if result.get("latitude") is not None:
+            lines.append(f"        lat {result['latitude']:.7f}, lon {result['longitude']:.7f}")
+        e = result["ellipse_95"]
+        lines.append(f"95 % ellipse: semi-major {e['semi_major_m']:.2f} m, semi-minor "
+                     f"{e['semi_minor_m']:.2f} m, orientation {e['orientation_deg']:.1f} deg "
+                     f"({result['covariance_method']})")
+        if "error_m" in result:
+            inside = "inside" if result.get("inside_ellipse_95") else "OUTSIDE"
+            lines.append(f"error against the simulator's truth: {result['error_m']:.2f} m "
+                         f"({inside} the 95 % ellipse)")
+    else:
+        lines.append("no target location")
+    for p in result.get("plans", []):
+        achieved = p.get("achieved_semi_major_m")
+        lines.append(f"view {p['view']}: predicted semi-major {p['predicted_semi_major_m']:.2f} m"
+                     f", achieved {'-' if achieved is None else f'{achieved:.2f} m'}")
+    lines.append(f"status: {result['status']} ({result['reason']}); {result['views']} views, "
+                 f"{result['path_m']:.1f} m driven, {result['duration_s']:.1f} s")
+    files = result.get("files", {})
+    lines.append(f"run folder: {result['run_dir']}")
+    for key in ("plot", "geojson"):
+        if key in files:
+            lines.append(f"  {key}: {files[key]}")
+    if log_path is not None:
+        lines.append(f"  log: {log_path}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    settings = settings_for_args(args)
+    hardware = [args.gps, args.compass, args.motors, args.mavlink]
+    if args.sim and any(hardware):
+        raise InputError("--sim and hardware ports are exclusive: choose one backend")
+    if not args.sim:
+        if not any(hardware):
+            raise InputError("no backend: give --sim, or --gps/--compass/--motors/--camera, "
+                             "or --mavlink with --camera")
+        raise InputError("hardware backends (serial drivers, MAVLink) are not part of this "
+                         "build yet; use --sim")
+    from robot.mission_sim import build_sim
+
+    rig = build_sim(settings, realtime=args.realtime)
+    run_dir = Path(args.out) if args.out else default_run_dir()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    quiet = args.json
+
+    def progress(text: str) -> None:
+        if not quiet:
+            print(text, file=sys.stderr, flush=True)
+
+    signals = _Signals()
+    signals.arm()
+    try:
+        mission = Mission(settings, rig.robot, rig.camera, rig.pacer, sink=None,
+                          progress=progress, truth=rig.truth_pose_utm)
+        outcome: MissionOutcome = mission.run()
+    finally:
+        signals.defer()
+    try:
+        result = write_report(run_dir, outcome, truth_utm=rig.target_utm,
+                              plot=settings.mission.report.plot,
+                              annotate=settings.mission.report.annotate)
+    finally:
+        signals.restore()
+    if args.json:
+        print(json.dumps(json_ready(result), indent=1))
+    else:
+        print(_text_summary(result, None))
+    if outcome.status == "error":
+        print(f"avloc run: error: {outcome.reason}", file=sys.stderr)
+        return EXIT_ERROR
+    if outcome.exit_code and not args.json and outcome.status != "interrupted":
+        print(f"avloc run: mission {outcome.status}: {outcome.reason}", file=sys.stderr)
+    if signals.pending is not None and outcome.status != "interrupted":
+        return 128 + signals.pending
+    return outcome.exit_code
