@@ -12,8 +12,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# The main job: a whole mission (see, drive, see again, locate) on the simulated robot.
 demo: $(STAMP)
-	$(BIN)/avloc locate examples/locate_demo.json --format text
+	$(BIN)/avloc run --sim --out runs/demo
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -67,6 +67,7 @@ TOPIC_STATE = "/mission/state"
 TOPIC_CONFIG = "/mission/config"
 TOPIC_PLAN = "/mission/plan"
 TOPIC_TRUTH = "/sim/truth"
+TOPIC_TRUTH_TARGET = "/sim/target"  # the simulated target's UTM position, once at the start
 SAMPLE_TOPICS = {GpsFix: TOPIC_GPS, CompassReading: TOPIC_COMPASS, EncoderReading: TOPIC_ENCODERS}
 
 EXIT_OK = 0
@@ -193,7 +194,8 @@ class Mission:
     def __init__(self, settings: MissionSettings, backend: RobotBackend, camera: Camera,
                  pacer: Pacer, sink: EventSink | None = None,
                  progress: Callable[[str], None] | None = None,
-                 truth: Callable[[], tuple[float, float, float]] | None = None) -> None:
+                 truth: Callable[[], tuple[float, float, float]] | None = None,
+                 truth_target: tuple[float, float, float] | None = None) -> None:
         self.settings = settings
         self.cfg = settings.mission
         self.backend = backend
@@ -202,6 +204,7 @@ class Mission:
         self.sink = sink if sink is not None else MemorySink()
         self.progress = progress or (lambda text: None)
         self.truth = truth
+        self.truth_target = truth_target
         self.core = MissionCore(settings)
         self.dt_s = 1.0 / self.cfg.control_rate_hz
         cam = settings.camera
@@ -242,6 +245,9 @@ class Mission:
         self.t0 = self.now = self.backend.now_s()
         self.state_since_s = self.t0
         self.sink.write(TOPIC_CONFIG, self.t0, self.settings.to_dict())
+        if self.truth_target is not None:
+            e, n, u = self.truth_target
+            self.sink.write(TOPIC_TRUTH_TARGET, self.t0, {"easting": e, "northing": n, "up": u})
         self._enter(State.WAIT_READY, "mission started: waiting for a GPS fix and a heading")
         try:
             while True:
@@ -446,7 +452,7 @@ class Mission:
             return
         self.sink.write(TOPIC_IMAGE, capture.t_s, capture)
         outcome = self.core.add_capture(capture)
-        self.sink.write(TOPIC_DETECTION, capture.t_s, outcome.to_dict())
+        self.sink.write(TOPIC_DETECTION, capture.t_s, outcome)
         self.captures.append((capture, outcome))
         views = len(self.core.views)
         if outcome.view is not None:

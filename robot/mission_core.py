@@ -19,8 +19,8 @@ Events, each a method:
 The navigation source is created at the first valid GPS fix, which also places the run's
 LocalEnuFrame (UTM in the fix's zone); dead reckoning (`nav.source: encoders`) starts
 from that fix and the latest compass heading, the thesis's "known starting position".
-A second, encoder-only dead reckoning from (0, 0, north) runs beside it for open-loop
-manoeuvres, which only need relative motion.
+In open-loop mode a second, encoder-only dead reckoning from (0, 0, north) runs beside it
+for the manoeuvre, which only needs relative motion.
 """
 
 from __future__ import annotations
@@ -128,7 +128,10 @@ class MissionCore:
         self.frame: LocalEnuFrame | None = None
         self.nav: NavSource | None = None
         zero = PoseEstimate(0.0, 0.0, 0.0, float(heading_deg_to_yaw_rad(0.0)), np.zeros((3, 3)))
-        self.odometry = EncoderSource(settings.nav, None, zero)
+        # Relative dead reckoning for the open-loop manoeuvre only (it costs a tenth of
+        # the EKF's time; closed loop never reads it).
+        self.odometry: EncoderSource | None = (EncoderSource(settings.nav, None, zero)
+                                               if settings.mission.mode == "open_loop" else None)
         self.pose: PoseEstimate | None = None
         self.odometry_pose: PoseEstimate = zero
         self.last_compass: CompassReading | None = None
@@ -143,7 +146,8 @@ class MissionCore:
     def add_sample(self, sample: Sample) -> None:
         self.events += 1
         if isinstance(sample, EncoderReading):
-            self.odometry.add_encoder(sample)
+            if self.odometry is not None:
+                self.odometry.add_encoder(sample)
             if self.nav is not None:
                 self.nav.add_encoder(sample)
         elif isinstance(sample, CompassReading):
@@ -184,7 +188,8 @@ class MissionCore:
     def tick(self, t_s: float) -> PoseEstimate | None:
         """The navigation pose at control tick `t_s` (None before the first fix)."""
         self.events += 1
-        self.odometry_pose = self.odometry.pose()
+        if self.odometry is not None:
+            self.odometry_pose = self.odometry.pose()
         if self.nav is None:
             self.pose = None
             return None

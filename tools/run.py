@@ -154,6 +154,23 @@ def settings_for_args(args: argparse.Namespace) -> MissionSettings:
     return settings
 
 
+def open_log(run_dir: Path, settings: MissionSettings, clock: Any, *, block: bool = False,
+             live: bool = False) -> tuple[Any, Any]:
+    """The run's MCAP log (robot/runlog.py) and the mission's sink writing to it.
+
+    `block`: in simulated time the daemon outpaces any disk, so the log waits for room
+    rather than drop a message (replay needs every one); on hardware it never blocks."""
+    from robot import runlog
+    from robot.mission_log import RunLogSink
+
+    metadata = {"command": "avloc run", "settings": settings.to_dict()}
+    kwargs: dict[str, Any] = {"clock": clock, "live": live}
+    if block:
+        kwargs["block"] = True
+    log = runlog.RunLog.open(run_dir, metadata, **kwargs)
+    return log, RunLogSink(log, settings.detect.detector)
+
+
 def default_run_dir() -> Path:
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     base = Path("runs") / stamp
@@ -252,7 +269,8 @@ def run(args: argparse.Namespace) -> int:
     signals.arm()
     try:
         mission = Mission(settings, rig.robot, rig.camera, rig.pacer, sink=None,
-                          progress=progress, truth=rig.truth_pose_utm)
+                          progress=progress, truth=rig.truth_pose_utm,
+                          truth_target=rig.target_utm)
         outcome: MissionOutcome = mission.run()
     finally:
         signals.defer()

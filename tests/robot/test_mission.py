@@ -29,7 +29,7 @@ def _run(overrides=(), silent=None, camera=None, pacer_hook=None):
         pacer = HookPacer()
     sink = MemorySink()
     mission = Mission(settings, backend, camera or rig.camera, pacer, sink=sink,
-                      truth=rig.truth_pose_utm)
+                      truth=rig.truth_pose_utm, truth_target=rig.target_utm)
     outcome = mission.run()
     result = build_result(outcome, __import__("pathlib").Path("unused"), rig.target_utm)
     return outcome, result, backend, sink
