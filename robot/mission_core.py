@@ -38,7 +38,7 @@ from nav.ekf import gps_sigma_m
 from nav.frames import heading_deg_to_yaw_rad, yaw_rad_to_heading_deg
 from nav.geodesy import LocalEnuFrame, compass_to_grid_heading_deg
 from nav.samples import CompassReading, EncoderReading, GpsFix, PoseEstimate
-from nav.sources import EncoderSource, NavSource, make_source
+from nav.sources import DeadReckoningSource, NavSource, make_source
 from robot.mission_settings import MissionSettings
 from vision.detect import Detection, detect
 from vision.locate import LocateResult, locate, parse_problem
@@ -130,7 +130,7 @@ class MissionCore:
         zero = PoseEstimate(0.0, 0.0, 0.0, float(heading_deg_to_yaw_rad(0.0)), np.zeros((3, 3)))
         # Relative dead reckoning for the open-loop manoeuvre only (it costs a tenth of
         # the EKF's time; closed loop never reads it).
-        self.odometry: EncoderSource | None = (EncoderSource(settings.nav, None, zero)
+        self.odometry: DeadReckoningSource | None = (DeadReckoningSource(settings.nav, None, zero)
                                                if settings.mission.mode == "open_loop" else None)
         self.pose: PoseEstimate | None = None
         self.odometry_pose: PoseEstimate = zero

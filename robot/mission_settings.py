@@ -18,16 +18,15 @@ from typing import Any
 import pydantic
 import yaml
 
-from config.errors import InputError
-from config.loader import format_validation_error
-from config.nav_config import NavConfig
-from config.sensor_config import SensorNoise
-from config.sim_config import SimConfig
+from config.errors import InputError, format_validation_error
 from nav.control import ControllerConfig, ManoeuvreConfig
+from nav.nav_config import NavConfig
 from robot.mission_config import MissionConfig
+from robot.sim_config import SimConfig
 from vision.camera import CameraModel
 from vision.detect import DetectConfig
 from vision.pose import CameraMount
+from vision.sensor_config import SensorNoise
 from vision.target import TargetSpec
 
 # section name -> schema; the order is the order of the stored dict

@@ -175,7 +175,7 @@ class SimRig:
 
 def build_sim(settings: MissionSettings, realtime: bool = False) -> SimRig:
     """The simulated robot, camera and pacer for `settings` (its `sim` section)."""
-    from config.sim_config import SimConfig
+    from robot.sim_config import SimConfig
 
     sim_cfg = settings.sim if settings.sim is not None else SimConfig()
     robot = SimulatedRobot(sim_cfg)
