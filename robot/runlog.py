@@ -77,6 +77,7 @@ TOPIC_DETECTION = "/avloc/detection"
 TOPIC_LOCATE = "/avloc/locate"
 TOPIC_STATE = "/avloc/state"
 TOPIC_EVENT = "/avloc/event"
+TOPIC_TICK = "/avloc/tick"
 FG_GPS = "/gps"
 FG_IMAGE = "/camera/image"
 FG_DETECTIONS = "/detections"
@@ -196,10 +197,18 @@ class Event:
 
 
 @dataclass(frozen=True)
+class Tick:
+    """A control-loop tick: the time the loop asked navigation for a pose (a replay input)."""
+
+    t_s: float
+
+
+@dataclass(frozen=True)
 class LogRecord:
     """One message in log-time order: `kind` names the type of `value`."""
 
-    kind: str  # gps compass encoders command waypoints capture pose detection locate state event
+    # gps compass encoders tick command waypoints capture pose detection locate state event
+    kind: str
     log_time_ns: int
     value: Any
 
@@ -307,6 +316,7 @@ _SCHEMAS: dict[str, tuple[str, dict]] = {
     TOPIC_LOCATE: ("avloc.LocateResult", {"t_s": _NUMBER, "result": {"type": "object"}}),
     TOPIC_STATE: ("avloc.StateChange", {"t_s": _NUMBER, "state": _STR, "reason": _STR}),
     TOPIC_EVENT: ("avloc.Event", {"t_s": _NUMBER, "name": _STR, "data": {}}),
+    TOPIC_TICK: ("avloc.Tick", {"t_s": _NUMBER}),
 }
 
 
@@ -460,6 +470,10 @@ class RunLog:
 
     def log_encoders(self, reading: EncoderReading) -> None:
         self._put("encoders", reading)
+
+    def log_tick(self, t_s: float) -> None:
+        """A control tick (the loop asked for a pose at t_s): replay repeats it in order."""
+        self._put("tick", Tick(float(t_s)))
 
     def log_command(self, cmd: WheelCommand, t_s: float) -> None:
         self._put("command", Command(float(t_s), cmd))
@@ -668,6 +682,8 @@ class RunLog:
             self._log_json(TOPIC_COMPASS, t, p)
         elif k == "encoders":
             self._log_json(TOPIC_ENCODERS, t, p)
+        elif k == "tick":
+            self._log_json(TOPIC_TICK, t, p)
         elif k == "command":
             self._log_json(TOPIC_COMMAND, t, {"t_s": p.t_s, "left": p.command.left,
                                               "right": p.command.right})
@@ -825,7 +841,7 @@ def read_run(path: str | Path, kinds: Sequence[str] | None = None) -> RunContent
 
     A missing or unreadable file raises RunLogError (offset 0).
     """
-    reader = _Reader(log_path(path), kinds)
+    reader = RunReader(log_path(path), kinds)
     records = list(reader.iter_records())
     return RunContents(reader.path, reader.metadata, records, reader.attachments,
                        reader.damage, reader.closed_cleanly)
@@ -834,7 +850,7 @@ def read_run(path: str | Path, kinds: Sequence[str] | None = None) -> RunContent
 def iter_run(path: str | Path, kinds: Sequence[str] | None = None,
              strict: bool = True) -> Iterator[LogRecord]:
     """Stream the records in log-time order; at damage, raise RunLogError (strict) or stop."""
-    reader = _Reader(log_path(path), kinds)
+    reader = RunReader(log_path(path), kinds)
     yield from reader.iter_records()
     if strict and reader.damage is not None:
         raise reader.damage
@@ -842,7 +858,7 @@ def iter_run(path: str | Path, kinds: Sequence[str] | None = None,
 
 def read_metadata(path: str | Path) -> dict[str, str]:
     """The `avloc` metadata (format_version, utc_start_ns, and what the run stored)."""
-    reader = _Reader(log_path(path), kinds=())
+    reader = RunReader(log_path(path), kinds=())
     for _ in reader.iter_records():
         pass
     if not reader.metadata and reader.damage is not None:
@@ -850,9 +866,15 @@ def read_metadata(path: str | Path) -> dict[str, str]:
     return reader.metadata
 
 
-class _Reader:
-    def __init__(self, path: Path, kinds: Sequence[str] | None) -> None:
-        self.path = path
+class RunReader:
+    """Streams a log: iterate for the records (log-time order), then look at `damage`.
+
+    `metadata` fills as the file is read (it comes first in an avloc log); `damage` is None
+    after a complete read of an intact, cleanly closed log.
+    """
+
+    def __init__(self, path: str | Path, kinds: Sequence[str] | None = None) -> None:
+        self.path = log_path(path)
         self.kinds = None if kinds is None else frozenset(kinds)
         self.metadata: dict[str, str] = {}
         self.attachments: dict[str, bytes] = {}
@@ -864,6 +886,9 @@ class _Reader:
         self._pending_image: tuple[int, bytes, str] | None = None
         self._last_log_time = -1
         self._meta_names: set[str] = set()
+
+    def __iter__(self) -> Iterator[LogRecord]:
+        return self.iter_records()
 
     def iter_records(self) -> Iterator[LogRecord]:
         try:
@@ -1113,7 +1138,7 @@ def _numbers(v: Any, n: int | None, what: str) -> list[float]:
     return out
 
 
-def _dec_gps(o: dict, _r: _Reader) -> GpsFix:
+def _dec_gps(o: dict, _r: RunReader) -> GpsFix:
     return GpsFix(t_s=_float(o, "t_s"), lat_deg=_float(o, "lat_deg"),
                   lon_deg=_float(o, "lon_deg"), alt_m=_float(o, "alt_m"),
                   quality=_int(o, "quality"), num_satellites=_int(o, "num_satellites"),
@@ -1121,22 +1146,26 @@ def _dec_gps(o: dict, _r: _Reader) -> GpsFix:
                   sigma_n_m=_num(o, "sigma_n_m", True), utc_s=_num(o, "utc_s", True))
 
 
-def _dec_compass(o: dict, _r: _Reader) -> CompassReading:
+def _dec_compass(o: dict, _r: RunReader) -> CompassReading:
     return CompassReading(t_s=_float(o, "t_s"), heading_deg=_float(o, "heading_deg"),
                           is_true=_bool(o, "is_true", False))
 
 
-def _dec_encoders(o: dict, _r: _Reader) -> EncoderReading:
+def _dec_encoders(o: dict, _r: RunReader) -> EncoderReading:
     return EncoderReading(t_s=_float(o, "t_s"), left_counts=_int(o, "left_counts"),
                           right_counts=_int(o, "right_counts"))
 
 
-def _dec_command(o: dict, _r: _Reader) -> Command:
+def _dec_tick(o: dict, _r: RunReader) -> Tick:
+    return Tick(_float(o, "t_s"))
+
+
+def _dec_command(o: dict, _r: RunReader) -> Command:
     return Command(_float(o, "t_s"), WheelCommand(left=_float(o, "left"),
                                                   right=_float(o, "right")))
 
 
-def _dec_waypoints(o: dict, _r: _Reader) -> Waypoints:
+def _dec_waypoints(o: dict, _r: RunReader) -> Waypoints:
     wps = o.get("waypoints")
     if not isinstance(wps, list):
         raise TypeError("field 'waypoints' is not a list")
@@ -1144,7 +1173,7 @@ def _dec_waypoints(o: dict, _r: _Reader) -> Waypoints:
     return Waypoints(_float(o, "t_s"), route, _str(o, "reason", ""))  # type: ignore[arg-type]
 
 
-def _dec_capture(o: dict, r: _Reader) -> Capture:
+def _dec_capture(o: dict, r: RunReader) -> Capture:
     pending = r._pending_image
     index = _int(o, "index")
     if pending is None:
@@ -1156,7 +1185,7 @@ def _dec_capture(o: dict, r: _Reader) -> Capture:
     return Capture(_float(o, "t_s"), index, _str(o, "format", fmt), data)
 
 
-def _dec_pose(o: dict, _r: _Reader) -> PoseLogged:
+def _dec_pose(o: dict, _r: RunReader) -> PoseLogged:
     cov = o.get("covariance")
     if not isinstance(cov, list) or len(cov) != 3:
         raise TypeError("field 'covariance' is not a 3x3 matrix")
@@ -1166,7 +1195,7 @@ def _dec_pose(o: dict, _r: _Reader) -> PoseLogged:
     return PoseLogged(pose, _str(o, "source", ""))
 
 
-def _dec_detection(o: dict, _r: _Reader) -> DetectionLogged:
+def _dec_detection(o: dict, _r: RunReader) -> DetectionLogged:
     cands = o.get("candidates")
     if not isinstance(cands, list):
         raise TypeError("field 'candidates' is not a list")
@@ -1189,30 +1218,32 @@ def _dec_detection(o: dict, _r: _Reader) -> DetectionLogged:
                                            candidates=tuple(dets)))
 
 
-def _dec_locate(o: dict, _r: _Reader) -> LocateLogged:
+def _dec_locate(o: dict, _r: RunReader) -> LocateLogged:
     res = o.get("result")
     if not isinstance(res, dict):
         raise TypeError("field 'result' is not an object")
     return LocateLogged(_float(o, "t_s"), res)
 
 
-def _dec_state(o: dict, _r: _Reader) -> StateChange:
+def _dec_state(o: dict, _r: RunReader) -> StateChange:
     return StateChange(_float(o, "t_s"), _str(o, "state"), _str(o, "reason", ""))
 
 
-def _dec_event(o: dict, _r: _Reader) -> Event:
+def _dec_event(o: dict, _r: RunReader) -> Event:
     return Event(_float(o, "t_s"), _str(o, "name"), o.get("data"))
 
 
-_DECODERS: dict[str, Callable[[dict, _Reader], Any]] = {
+_DECODERS: dict[str, Callable[[dict, RunReader], Any]] = {
     "gps": _dec_gps, "compass": _dec_compass, "encoders": _dec_encoders,
-    "command": _dec_command, "waypoints": _dec_waypoints, "capture": _dec_capture,
+    "tick": _dec_tick, "command": _dec_command, "waypoints": _dec_waypoints,
+    "capture": _dec_capture,
     "pose": _dec_pose, "detection": _dec_detection, "locate": _dec_locate,
     "state": _dec_state, "event": _dec_event,
 }
 _KIND_OF_TOPIC: dict[str, str] = {
     TOPIC_GPS: "gps", TOPIC_COMPASS: "compass", TOPIC_ENCODERS: "encoders",
-    TOPIC_COMMAND: "command", TOPIC_WAYPOINTS: "waypoints", TOPIC_CAPTURE: "capture",
+    TOPIC_TICK: "tick", TOPIC_COMMAND: "command", TOPIC_WAYPOINTS: "waypoints",
+    TOPIC_CAPTURE: "capture",
     TOPIC_POSE: "pose", TOPIC_DETECTION: "detection", TOPIC_LOCATE: "locate",
     TOPIC_STATE: "state", TOPIC_EVENT: "event",
 }

@@ -30,7 +30,9 @@ from robot.runlog import (
     PoseLogged,
     RunLog,
     RunLogError,
+    RunReader,
     StateChange,
+    Tick,
     Waypoints,
     iter_run,
     read_metadata,
@@ -88,10 +90,12 @@ def write_everything(run_dir: Path, n: int = 200, seed: int = 0) -> tuple[list, 
                             np.array([[next(floats) for _ in range(3)] for _ in range(3)]))
         cmd = WheelCommand(next(floats), next(floats))
         log.log_encoders(enc)
+        log.log_tick(clock.t_s)
         log.log_compass(comp)
         log.log_pose(pose, source="ekf")
         log.log_command(cmd, clock.t_s)
-        logged += [("encoders", enc), ("compass", comp), ("pose", pose), ("command", cmd)]
+        logged += [("encoders", enc), ("tick", clock.t_s), ("compass", comp), ("pose", pose),
+                   ("command", cmd)]
         if i % 25 == 0:
             fix = GpsFix(next(floats), next(floats), next(floats), next(floats), quality=2,
                          num_satellites=11, hdop=next(floats), sigma_e_m=None,
@@ -151,6 +155,8 @@ def test_every_kind_reads_back_exactly_and_in_call_order(tmp_path: Path) -> None
             for name in ("t_s", "x_m", "y_m", "yaw_rad"):
                 assert _same(getattr(got.pose, name), getattr(want, name))
             assert got.pose.covariance.tobytes() == want.covariance.tobytes()
+        elif kind == "tick":
+            assert got == Tick(want)
         elif kind == "command":
             assert isinstance(got, Command)
             assert _same(got.command.left, want.left) and _same(got.command.right, want.right)
@@ -185,6 +191,10 @@ def test_kinds_filter_and_streaming(tmp_path: Path) -> None:
     gps = [r.value for r in iter_run(tmp_path / "run" / LOG_NAME, kinds=["gps"])]
     assert gps == [v for k, v in logged if k == "gps"]
     assert read_metadata(tmp_path / "run")["seed"] == "0"
+    reader = RunReader(tmp_path / "run")
+    kinds = Counter(r.kind for r in reader)
+    assert kinds["tick"] == 60 and reader.damage is None and reader.closed_cleanly
+    assert reader.metadata["seed"] == "0"
 
 
 def test_non_finite_values_round_trip(tmp_path: Path) -> None:
