@@ -349,13 +349,16 @@ class RunLog:
     def __init__(self, path: Path | None, metadata: Mapping[str, Any] | None,
                  clock: Callable[[], float], live: bool | int, utc_start_ns: int | None,
                  queue_size: int, max_pending_image_bytes: int, flush_interval_s: float,
-                 png_compression: int, chunk_size: int, fsync: bool) -> None:
+                 png_compression: int, chunk_size: int, fsync: bool,
+                 block_timeout_s: float | None) -> None:
         self.path = path
         self._clock = clock
         self._clock_start_s = float(clock())
         self._utc_start_ns = int(time.time_ns() if utc_start_ns is None else utc_start_ns)
         self._last_log_time_ns = -1
         self._lock = threading.Lock()
+        self._space = threading.Condition(self._lock)  # signalled as the writer drains
+        self._block_timeout_s = block_timeout_s
         # SimpleQueue (C, lock-free put) bounded by our own count: cheaper than Queue.put
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._queue_size = queue_size
@@ -400,8 +403,15 @@ class RunLog:
         self._server = None
         if live is not False and live is not None:
             port = 0 if live is True else int(live)
-            self._server = foxglove.start_server(
-                name="avloc", host="127.0.0.1", port=port, context=self._ctx)
+            try:
+                self._server = foxglove.start_server(
+                    name="avloc", host="127.0.0.1", port=port, context=self._ctx)
+            except Exception as err:  # port taken, no permission: nothing left open
+                if self._writer is not None:
+                    self._writer.close()
+                if self._sync_fd is not None:
+                    os.close(self._sync_fd)
+                raise RunLogWriteError(f"live server on 127.0.0.1:{port}: {err}") from err
         self._make_channels()
         self._thread = threading.Thread(target=self._run, name="avloc-runlog", daemon=True)
         self._thread.start()
@@ -414,12 +424,16 @@ class RunLog:
              utc_start_ns: int | None = None, queue_size: int = 20000,
              max_pending_image_bytes: int = 256 << 20, flush_interval_s: float = 0.5,
              png_compression: int = 1, chunk_size: int = 1 << 20,
-             fsync: bool = True) -> RunLog:
+             fsync: bool = True, block: bool = False,
+             block_timeout_s: float = 30.0) -> RunLog:
         """Start logging to `run_dir/log.mcap` (None: live only) and/or a live server.
 
         `clock`: the run's clock (the backend's `now_s`); `live`: True (a free port) or a
         port number to also serve the channels on ws://127.0.0.1:PORT (see `live_port`).
         `metadata` values that are not strings are stored as JSON.
+        `block`: when the queue is full, wait (up to `block_timeout_s`, then drop) instead
+        of dropping at once -- for simulated runs that produce faster than real time and
+        must lose nothing; hardware runs keep the default (the control loop never waits).
         """
         if run_dir is None and (live is False or live is None):
             raise InputError("RunLog.open: give a run folder, live=True, or both")
@@ -428,7 +442,7 @@ class RunLog:
             raise InputError(f"{path}: a run log is already there (choose a new run folder)")
         return cls(path, metadata, clock, live, utc_start_ns, queue_size,
                    max_pending_image_bytes, flush_interval_s, png_compression, chunk_size,
-                   fsync)
+                   fsync, block_timeout_s if block else None)
 
     def _make_channels(self) -> None:
         ctx = self._ctx
@@ -563,9 +577,10 @@ class RunLog:
             self._dropped += 1
             return
         with self._lock:
-            if (self._pending >= self._queue_size or (
-                    nbytes and self._pending_image_bytes + nbytes
-                    > self._max_pending_image_bytes)):
+            if self._full(nbytes) and not (
+                    self._block_timeout_s is not None and self._space.wait_for(
+                        lambda: not self._full(nbytes) or self._error is not None,
+                        self._block_timeout_s) and self._error is None):
                 self._dropped += 1
                 return
             now_ns = self._utc_start_ns + round((self._clock() - self._clock_start_s) * 1e9)
@@ -576,6 +591,11 @@ class RunLog:
             if self._pending > self._max_depth:
                 self._max_depth = self._pending
             self._queue.put(_Item(kind, log_time_ns, payload, nbytes, time.monotonic()))
+
+    def _full(self, nbytes: int) -> bool:
+        return self._pending >= self._queue_size or bool(
+            nbytes and self._pending > 0
+            and self._pending_image_bytes + nbytes > self._max_pending_image_bytes)
 
     # ---- writer thread --------------------------------------------------------------
 
@@ -621,6 +641,7 @@ class RunLog:
                     with self._lock:
                         self._pending -= 1
                         self._pending_image_bytes -= item.nbytes
+                        self._space.notify_all()
                     now = time.monotonic()
                     if (now - oldest_s >= self._flush_interval_s
                             and now - last_flush_s >= spacing_s):
@@ -638,9 +659,11 @@ class RunLog:
                     self._max_unflushed_age_s = max(self._max_unflushed_age_s,
                                                     last_flush_s - oldest_s)
                     oldest_s = None
-            except Exception as err:  # disk full, closed folder, encoder bug: stop writing
+            except Exception as err:  # disk full, closed folder: stop writing
                 self._error = err
                 oldest_s = None
+                with self._lock:
+                    self._space.notify_all()
 
     def _flush(self) -> None:
         if self._writer is None or self._error is not None:
@@ -1247,3 +1270,147 @@ _KIND_OF_TOPIC: dict[str, str] = {
     TOPIC_POSE: "pose", TOPIC_DETECTION: "detection", TOPIC_LOCATE: "locate",
     TOPIC_STATE: "state", TOPIC_EVENT: "event",
 }
+
+
+# --------------------------------------------------------------------------------------
+# Measurements for the mission benchmark (tools/ prints them; no timing asserted in tests)
+
+
+def measure_write_rate(run_dir: str | Path, sim_seconds: float = 30.0, *,
+                       encoder_hz: float = 50.0, compass_hz: float = 50.0,
+                       gps_hz: float = 2.0, control_hz: float = 50.0, frame_hz: float = 1.0,
+                       frame_shape: tuple[int, ...] = (480, 640), seed: int = 0
+                       ) -> dict[str, Any]:
+    """Log `sim_seconds` of a run's traffic as fast as the caller can and time it.
+
+    Per simulated second: encoders, compass and GPS at their rates, a tick, a pose and a
+    command per control step, and frames (PNG-encoded by the writer thread). Reports the
+    caller's cost per call (what the control loop pays), the writer's sustained rate and
+    how many times real time that is, and the oldest a message got before it was on disk.
+    """
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:frame_shape[0], 0:frame_shape[1]]
+    base = (96 + 64 * np.sin(xx / 37.0) * np.cos(yy / 23.0)).astype(np.float64)
+    events: list[tuple[float, int, str]] = []
+    for name, hz in (("enc", encoder_hz), ("compass", compass_hz), ("gps", gps_hz),
+                     ("control", control_hz), ("frame", frame_hz)):
+        if hz > 0:
+            n = int(sim_seconds * hz)
+            events += [(i / hz, i, name) for i in range(n)]
+    events.sort()
+    clock = [0.0]
+    cost_s: list[float] = []
+    perf = time.perf_counter
+    t_start = perf()
+    log = RunLog.open(run_dir, {"benchmark": "write_rate"}, clock=lambda: clock[0])
+    calls = 0
+    for t, i, name in events:
+        clock[0] = t
+        if name == "frame":
+            noisy = base + rng.normal(0.0, 4.0, base.shape)
+            frame = np.clip(noisy, 0, 255).astype(np.uint8)
+            t0 = perf()
+            log.log_capture(t, frame)
+            cost_s.append(perf() - t0)
+            calls += 1
+            continue
+        t0 = perf()
+        if name == "enc":
+            log.log_encoders(EncoderReading(t, 37 * i, 41 * i))
+        elif name == "compass":
+            log.log_compass(CompassReading(t, (0.37 * i) % 360.0))
+        elif name == "gps":
+            log.log_gps(GpsFix(t, 45.0 + 1e-7 * i, 7.0, 120.0, 1, 9, 0.9, 0.45, 0.4))
+        else:
+            log.log_tick(t)
+            log.log_pose(PoseEstimate(t, 0.01 * i, 0.02 * i, 0.001 * i, np.eye(3) * 0.01))
+            log.log_command(WheelCommand(0.5, 0.45), t)
+        cost_s.append(perf() - t0)
+        calls += 3 if name == "control" else 1
+    t_enqueued = perf()
+    stats = log.close()
+    t_done = perf()
+    wall_s = t_done - t_start
+    costs = np.array(cost_s) * 1e6
+    sensor_rate = encoder_hz + compass_hz + gps_hz + 3 * control_hz + frame_hz
+    return {
+        "sim_seconds": sim_seconds,
+        "messages": stats.messages,
+        "dropped": stats.dropped,
+        "required_msgs_per_s": sensor_rate,
+        "written_msgs_per_s": stats.messages / wall_s,
+        "multiple_of_real_time": sim_seconds / wall_s,
+        "bytes": stats.bytes_written,
+        "mb_per_s": stats.bytes_written / wall_s / 1e6,
+        "caller_us_median": float(np.median(costs)),
+        "caller_us_p99": float(np.percentile(costs, 99)),
+        "caller_us_max": float(costs.max()),
+        "enqueue_wall_s": t_enqueued - t_start,
+        "drain_after_close_s": t_done - t_enqueued,
+        "flushes": stats.flushes,
+        "max_unflushed_age_s": stats.max_unflushed_age_s,
+    }
+
+
+_KILL_CHILD = """
+import sys, time
+from nav.samples import CompassReading, EncoderReading, GpsFix
+from robot.runlog import RunLog
+log = RunLog.open(sys.argv[1], {"child": "1"}, clock=time.monotonic)
+t0 = time.monotonic()
+i = 0
+while True:  # 50 Hz encoders and compass, 2 Hz GPS, in real time, until killed
+    t = time.monotonic()
+    log.log_encoders(EncoderReading(t, i, 2 * i))
+    log.log_compass(CompassReading(t, (i * 0.5) % 360.0))
+    if i % 25 == 0:
+        log.log_gps(GpsFix(t, 45.0 + i * 1e-7, 7.0, sigma_e_m=0.4, sigma_n_m=0.4))
+    print(repr(t), flush=True)
+    i += 1
+    time.sleep(max(0.0, t0 + i * 0.02 - time.monotonic()))
+"""
+
+
+def measure_kill_loss(run_dir: str | Path, run_for_s: float = 2.5,
+                      timeout_s: float = 60.0) -> dict[str, Any]:
+    """SIGKILL a process logging 50 Hz sensors in real time; how much of its log survives.
+
+    The child prints each sample's time once logged; after `run_for_s` of samples it is
+    killed, and `lost_s` is the last printed time minus the last encoder time read back.
+    """
+    import signal
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.Popen([sys.executable, "-c", _KILL_CHILD, str(run_dir)], cwd=root,
+                            stdout=subprocess.PIPE, text=True)
+    printed: list[float] = []
+    try:
+        deadline = time.monotonic() + timeout_s
+        assert proc.stdout is not None
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            printed.append(float(line))
+            if printed[-1] - printed[0] >= run_for_s:
+                break
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait(10)
+        if proc.stdout is not None:
+            proc.stdout.close()
+    contents = read_run(run_dir)
+    enc = contents.of_kind("encoders")
+    return {
+        "samples_logged": len(printed),
+        "samples_read": len(enc),
+        "logged_s": printed[-1] - printed[0] if printed else 0.0,
+        "lost_s": (printed[-1] - enc[-1].t_s) if printed and enc else float("inf"),
+        "counts_contiguous": [r.left_counts for r in enc] == list(range(len(enc))),
+        "damage": None if contents.damage is None else str(contents.damage),
+        "truncated": bool(contents.damage is not None and contents.damage.truncated),
+        "metadata": contents.metadata,
+    }

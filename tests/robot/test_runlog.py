@@ -3,12 +3,7 @@ cut by SIGKILL still reads; damaged logs read up to the damage and say where."""
 
 from __future__ import annotations
 
-import os
-import signal
 import struct
-import subprocess
-import sys
-import textwrap
 import time
 from collections import Counter
 from pathlib import Path
@@ -35,12 +30,12 @@ from robot.runlog import (
     Tick,
     Waypoints,
     iter_run,
+    measure_kill_loss,
+    measure_write_rate,
     read_metadata,
     read_run,
 )
 from vision.detect import Detection, DetectionResult
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 class FakeClock:
@@ -224,6 +219,18 @@ def test_log_calls_never_block_and_a_full_queue_drops_and_counts(tmp_path: Path)
     assert worst_s < 0.5, "a log call waited (it must never wait for the disk)"
 
 
+def test_block_mode_waits_for_space_and_loses_nothing(tmp_path: Path) -> None:
+    clock = FakeClock()
+    log = RunLog.open(tmp_path / "r", clock=clock, queue_size=8, block=True)
+    for i in range(3000):  # a simulated run: far faster than the writer, must lose nothing
+        clock.t_s = i * 0.02
+        log.log_encoders(EncoderReading(clock.t_s, i, i))
+    stats = log.close()
+    assert stats.dropped == 0 and stats.messages == 3000 and stats.max_queue_depth <= 8
+    counts = [r.value.left_counts for r in read_run(tmp_path / "r").records]
+    assert counts == list(range(3000))
+
+
 def test_open_refuses_an_existing_log_and_nothing_to_write(tmp_path: Path) -> None:
     RunLog.open(tmp_path / "r").close()
     with pytest.raises(InputError, match="already there"):
@@ -234,56 +241,17 @@ def test_open_refuses_an_existing_log_and_nothing_to_write(tmp_path: Path) -> No
 
 # ---- crash safety -------------------------------------------------------------------
 
-CHILD = textwrap.dedent("""
-    import sys, time
-    from nav.samples import CompassReading, EncoderReading, GpsFix
-    from robot.runlog import RunLog
-    log = RunLog.open(sys.argv[1], {"child": "1"}, clock=time.monotonic)
-    t0 = time.monotonic()
-    i = 0
-    while True:  # 50 Hz encoders and compass, 2 Hz GPS, in real time, until killed
-        t = time.monotonic()
-        log.log_encoders(EncoderReading(t, i, 2 * i))
-        log.log_compass(CompassReading(t, (i * 0.5) % 360.0))
-        if i % 25 == 0:
-            log.log_gps(GpsFix(t, 45.0 + i * 1e-7, 7.0, sigma_e_m=0.4, sigma_n_m=0.4))
-        print(repr(t), flush=True)
-        i += 1
-        time.sleep(max(0.0, t0 + i * 0.02 - time.monotonic()))
-""")
-
-
 def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
     run = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(run)], cwd=ROOT,
-                            stdout=subprocess.PIPE, text=True)
-    try:
-        printed: list[float] = []
-        deadline = time.monotonic() + 30
-        assert proc.stdout is not None
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if not line:
-                break
-            printed.append(float(line))
-            if printed[-1] - printed[0] >= 2.5:  # 2.5 s of data logged
-                break
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        proc.kill()
-        proc.wait(10)
-    assert len(printed) > 100, "the child did not get going"
+    m = measure_kill_loss(run, run_for_s=2.5)
+    assert m["samples_logged"] > 100, "the child did not get going"
+    assert m["truncated"] and m["metadata"]["child"] == "1"
+    assert m["samples_read"] > 0, "nothing survived the kill"
+    assert m["lost_s"] <= 1.0, f"the kill lost {m['lost_s']:.2f} s of data"
+    assert m["counts_contiguous"]  # what survived is what was logged, from the start
     contents = read_run(run)
-    assert contents.damage is not None and contents.damage.truncated
     assert not contents.closed_cleanly
-    assert contents.metadata["child"] == "1"
-    enc = contents.of_kind("encoders")
-    assert enc, "nothing survived the kill"
-    lost_s = printed[-1] - enc[-1].t_s
-    assert lost_s <= 1.0, f"the kill lost {lost_s:.2f} s of data"
-    # what survived is exactly what was logged, from the start, with no gap
-    counts = [r.left_counts for r in enc]
-    assert counts == list(range(len(counts)))
+    assert contents.damage is not None
     assert contents.damage.offset_bytes <= (run / LOG_NAME).stat().st_size
 
 
@@ -416,3 +384,12 @@ def test_counter_kinds_of_a_typical_run(tmp_path: Path) -> None:
     log.close()
     counts = Counter(r.kind for r in read_run(tmp_path / "run").records)
     assert counts["encoders"] == 50 and counts["capture"] == 3 and counts["detection"] == 4
+
+
+def test_write_rate_measurement_reports_what_it_wrote(tmp_path: Path) -> None:
+    m = measure_write_rate(tmp_path / "bench", sim_seconds=2.0, frame_shape=(48, 64))
+    # 2 s: 100 encoder + 100 compass + 4 GPS + 100 x (tick, pose, command) + 2 frames
+    assert m["messages"] + m["dropped"] == 100 + 100 + 4 + 300 + 2
+    assert m["required_msgs_per_s"] == 50 + 50 + 2 + 150 + 1
+    assert len(read_run(tmp_path / "bench").records) == m["messages"]
+    assert m["multiple_of_real_time"] > 0 and m["caller_us_median"] > 0
