@@ -358,6 +358,8 @@ class RunLog:
         self._last_log_time_ns = -1
         self._lock = threading.Lock()
         self._space = threading.Condition(self._lock)  # signalled as the writer drains
+        self._wake = threading.Event()  # wakes the writer early: close, or a blocked caller
+        self._poll_s = min(0.02, flush_interval_s / 4)
         self._block_timeout_s = block_timeout_s
         # SimpleQueue (C, lock-free put) bounded by our own count: cheaper than Queue.put
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -550,6 +552,7 @@ class RunLog:
         if not self._closed:
             self._closed = True
             self._queue.put(_STOP)
+            self._wake.set()
             self._thread.join(timeout_s)
             if self._thread.is_alive():
                 self._error = self._error or RunLogWriteError(
@@ -577,6 +580,8 @@ class RunLog:
             self._dropped += 1
             return
         with self._lock:
+            if self._full(nbytes) and self._block_timeout_s is not None:
+                self._wake.set()
             if self._full(nbytes) and not (
                     self._block_timeout_s is not None and self._space.wait_for(
                         lambda: not self._full(nbytes) or self._error is not None,
@@ -607,8 +612,10 @@ class RunLog:
         return int(ns)
 
     def _run(self) -> None:
+        # The writer wakes every poll_s and drains the queue, rather than waiting on it:
+        # a put then never has to wake a thread, so the caller's cost stays a few us.
         # oldest_s: when the oldest message not yet in a closed chunk was queued; a chunk
-        # is closed once it is flush_interval_s old, so a kill loses at most that much.
+        # is closed once it is flush_interval_s old, so a kill loses at most about that.
         # When behind (a backlog of old messages), flush no more often than every quarter
         # interval: a flush per message would only fall further behind.
         oldest_s: float | None = None
@@ -616,15 +623,15 @@ class RunLog:
         spacing_s = self._flush_interval_s / 4
         stop = False
         while not stop:
-            wait = self._flush_interval_s if oldest_s is None else max(
-                0.0, oldest_s + self._flush_interval_s - time.monotonic(),
-                last_flush_s + spacing_s - time.monotonic())
+            self._wake.wait(self._poll_s)
+            self._wake.clear()
             try:
-                item = self._queue.get(timeout=wait)
-            except queue.Empty:
-                item = None
-            try:
-                while item is not None:
+                done = done_bytes = 0
+                while True:
+                    try:
+                        item = self._queue.get_nowait()
+                    except queue.Empty:
+                        break
                     if item is _STOP:
                         stop = True
                         break
@@ -638,18 +645,16 @@ class RunLog:
                             # one message that cannot be encoded: count it, keep logging
                             self._failed += 1
                             self._failure = f"{item.kind}: {type(err).__name__}: {err}"
-                    with self._lock:
-                        self._pending -= 1
-                        self._pending_image_bytes -= item.nbytes
-                        self._space.notify_all()
+                    done += 1
+                    done_bytes += item.nbytes
+                    if done >= 256 or done_bytes:
+                        self._release(done, done_bytes)
+                        done = done_bytes = 0
                     now = time.monotonic()
                     if (now - oldest_s >= self._flush_interval_s
                             and now - last_flush_s >= spacing_s):
                         break
-                    try:
-                        item = self._queue.get_nowait()
-                    except queue.Empty:
-                        item = None
+                self._release(done, done_bytes)
                 now = time.monotonic()
                 if oldest_s is not None and (stop or (
                         now - oldest_s >= self._flush_interval_s
@@ -662,8 +667,14 @@ class RunLog:
             except Exception as err:  # disk full, closed folder: stop writing
                 self._error = err
                 oldest_s = None
-                with self._lock:
-                    self._space.notify_all()
+                self._release(0, 0)
+
+    def _release(self, done: int, done_bytes: int) -> None:
+        """Give back queue room for `done` written messages and wake blocked callers."""
+        with self._lock:
+            self._pending -= done
+            self._pending_image_bytes -= done_bytes
+            self._space.notify_all()
 
     def _flush(self) -> None:
         if self._writer is None or self._error is not None:
@@ -1279,14 +1290,15 @@ _KIND_OF_TOPIC: dict[str, str] = {
 def measure_write_rate(run_dir: str | Path, sim_seconds: float = 30.0, *,
                        encoder_hz: float = 50.0, compass_hz: float = 50.0,
                        gps_hz: float = 2.0, control_hz: float = 50.0, frame_hz: float = 1.0,
-                       frame_shape: tuple[int, ...] = (480, 640), seed: int = 0
-                       ) -> dict[str, Any]:
-    """Log `sim_seconds` of a run's traffic as fast as the caller can and time it.
+                       frame_shape: tuple[int, ...] = (480, 640), seed: int = 0,
+                       real_time: bool = False) -> dict[str, Any]:
+    """Log `sim_seconds` of a run's traffic, as fast as the caller can (or `real_time`).
 
     Per simulated second: encoders, compass and GPS at their rates, a tick, a pose and a
     command per control step, and frames (PNG-encoded by the writer thread). Reports the
     caller's cost per call (what the control loop pays), the writer's sustained rate and
-    how many times real time that is, and the oldest a message got before it was on disk.
+    how many times real time that is, and the oldest a message got before it was on disk
+    (with `real_time`, what a SIGKILL would lose at the sensors' true rates).
     """
     rng = np.random.default_rng(seed)
     yy, xx = np.mgrid[0:frame_shape[0], 0:frame_shape[1]]
@@ -1306,6 +1318,10 @@ def measure_write_rate(run_dir: str | Path, sim_seconds: float = 30.0, *,
     calls = 0
     for t, i, name in events:
         clock[0] = t
+        if real_time:
+            ahead_s = t_start + t - perf()
+            if ahead_s > 0:
+                time.sleep(ahead_s)
         if name == "frame":
             noisy = base + rng.normal(0.0, 4.0, base.shape)
             frame = np.clip(noisy, 0, 255).astype(np.uint8)
@@ -1335,6 +1351,7 @@ def measure_write_rate(run_dir: str | Path, sim_seconds: float = 30.0, *,
     sensor_rate = encoder_hz + compass_hz + gps_hz + 3 * control_hz + frame_hz
     return {
         "sim_seconds": sim_seconds,
+        "real_time": real_time,
         "messages": stats.messages,
         "dropped": stats.dropped,
         "required_msgs_per_s": sensor_rate,
