@@ -1042,17 +1042,19 @@ class RunReader:
                 raise _Bad("a message before the avloc metadata: not an avloc run log")
             # Message: channel u16, sequence u32, log_time u64, publish_time u64, data
             channel_id, _, log_time, _ = _MESSAGE_HEAD.unpack_from(body)
-            return self._message(channel_id, log_time, bytes(body[22:]))
+            return self._message(channel_id, log_time, body[22:])
         return None
 
-    def _message(self, channel_id: int, log_time: int, data: bytes) -> LogRecord | None:
+    def _message(self, channel_id: int, log_time: int, data: bytes | memoryview
+                 ) -> LogRecord | None:
         if channel_id not in self._channels:
             raise _Bad(f"a message on unknown channel {channel_id}")
         topic, _, schema_id = self._channels[channel_id]
         if topic == FG_IMAGE:
             if self.kinds is not None and "capture" not in self.kinds:
                 return None
-            self._pending_image = (log_time, *self._decode_image(channel_id, schema_id, data))
+            self._pending_image = (log_time, *self._decode_image(channel_id, schema_id,
+                                                                  bytes(data)))
             return None
         kind = _KIND_OF_TOPIC.get(topic)
         if kind is None or (self.kinds is not None and kind not in self.kinds):
@@ -1061,7 +1063,7 @@ class RunReader:
             raise _Bad(f"log time goes backwards on {topic}")
         self._last_log_time = log_time
         try:
-            obj = json.loads(data)
+            obj = json.loads(bytes(data))
         except (ValueError, UnicodeDecodeError) as err:
             raise _Bad(f"{topic}: the message is not JSON ({err})") from None
         if not isinstance(obj, dict):
