@@ -61,6 +61,7 @@ from vision.detect import Detection, DetectionResult
 
 FORMAT_VERSION: Final = 1
 LOG_NAME: Final = "log.mcap"
+LAYOUT_NAME: Final = "foxglove-layout.json"  # import it in Foxglove beside the log
 METADATA_NAME: Final = "avloc"
 CLOSE_METADATA_NAME: Final = "avloc.close"
 PROFILE: Final = "avloc"
@@ -401,6 +402,7 @@ class RunLog:
                 meta[str(key)] = value if isinstance(value, str) else json.dumps(_plain(value))
             self._writer.write_metadata(METADATA_NAME, meta)
             self._writer.flush()
+            (path.parent / LAYOUT_NAME).write_text(foxglove_layout() + "\n", encoding="utf-8")
             self._sync_fd = os.open(path, os.O_RDONLY)
         self._server = None
         if live is not False and live is not None:
@@ -774,6 +776,28 @@ class RunLog:
                                     media_type=media_type, data=data)
         else:  # pragma: no cover - every kind above is produced by a log_* method
             raise AssertionError(f"unknown log item {k}")
+
+
+def foxglove_layout() -> str:
+    """A Foxglove layout for a run: the map (GPS path, target), the captures with the
+    detections drawn on them, the state changes, and the fused pose over time."""
+    import foxglove.layouts as fl
+
+    def split(direction: str, *panels: Any) -> Any:
+        return fl.SplitContainer(direction=direction,  # type: ignore[arg-type]
+                                 items=[fl.SplitItem(content=p) for p in panels])
+
+    image = fl.ImagePanel(title="captures", config=fl.ImageConfig(image_mode=fl.ImageModeConfig(
+        image_topic=FG_IMAGE, annotations={FG_DETECTIONS: fl.ImageAnnotationSettings(
+            visible=True)})))
+    mapped = fl.MapPanel(title="path and target", config=fl.MapConfig(follow_topic=FG_GPS))
+    states = fl.LogPanel(title="mission state", config=fl.LogConfig(topic_to_render=FG_STATE))
+    pose = fl.PlotPanel(title="fused pose (m, local ENU)", config=fl.PlotConfig(paths=[
+        fl.PlotSeries(value=f"{TOPIC_POSE}.x_m", label="x (east)"),
+        fl.PlotSeries(value=f"{TOPIC_POSE}.y_m", label="y (north)")]))
+    layout = fl.Layout(content=split("column", split("row", mapped, image),
+                                     split("row", states, pose)))
+    return layout.to_json()
 
 
 def _encode_png(image: np.ndarray, params: list[int]) -> bytes:

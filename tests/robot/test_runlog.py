@@ -3,6 +3,7 @@ cut by SIGKILL still reads; damaged logs read up to the damage and say where."""
 
 from __future__ import annotations
 
+import json
 import struct
 import time
 from collections import Counter
@@ -15,8 +16,14 @@ import pytest
 from config.errors import InputError
 from nav.samples import CompassReading, EncoderReading, GpsFix, PoseEstimate, WheelCommand
 from robot.runlog import (
+    FG_DETECTIONS,
+    FG_GPS,
+    FG_IMAGE,
+    FG_STATE,
     FORMAT_VERSION,
+    LAYOUT_NAME,
     LOG_NAME,
+    TOPIC_POSE,
     Capture,
     Command,
     DetectionLogged,
@@ -178,6 +185,15 @@ def test_every_kind_reads_back_exactly_and_in_call_order(tmp_path: Path) -> None
             assert got.waypoints[0] == (1 / 3, 2.0)
         elif kind == "event":
             assert got == Event(got.t_s, "truth", {"easting": 1.25, "tags": ["a", 1]})
+
+
+def test_a_foxglove_layout_is_written_beside_the_log(tmp_path: Path) -> None:
+    RunLog.open(tmp_path / "r").close()
+    layout = json.loads((tmp_path / "r" / LAYOUT_NAME).read_text())
+    text = json.dumps(layout)
+    for topic in (FG_GPS, FG_IMAGE, FG_DETECTIONS, FG_STATE, TOPIC_POSE):
+        assert f'"{topic}' in text
+    assert layout["content"]["type"] == "split"
 
 
 def test_kinds_filter_and_streaming(tmp_path: Path) -> None:
