@@ -1,0 +1,150 @@
+"""NMEA decoder unit tests: framing split anywhere, vetting rules, counted rejections."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from robot.nmea import REASONS, NmeaDecoder, NmeaHeading, NmeaPosition
+from robot.nmea_config import NmeaConfig
+
+
+def sentence(body: str, lower: bool = False) -> bytes:
+    xor = 0
+    for ch in body.encode("ascii"):
+        xor ^= ch
+    cs = f"{xor:02x}" if lower else f"{xor:02X}"
+    return f"${body}*{cs}\r\n".encode("ascii")
+
+
+GGA = "GPGGA,123519.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"
+RMC = "GPRMC,123519.00,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W,A"
+GST = "GPGST,123519.00,0.5,1.2,0.8,45.0,0.61,0.42,1.5"
+STREAM = (sentence(GST) + sentence(GGA) + sentence(RMC) + sentence("HCHDG,101.1,2.0,W,3.0,E")
+          + sentence("GPHDT,274.07,T") + sentence("GNTHS,244.28,A") + sentence("APHDM,218.6,M")
+          + sentence(GGA.replace("123519", "123520").replace("4807.038", "4807.040")))
+
+
+def _decode(data: bytes, **cfg: object) -> tuple[list, NmeaDecoder]:
+    dec = NmeaDecoder(NmeaConfig(**cfg))
+    return dec.feed(data) + dec.flush(), dec
+
+
+def test_a_stream_decodes_into_fixes_and_headings() -> None:
+    out, dec = _decode(STREAM)
+    fixes = [r for r in out if isinstance(r, NmeaPosition)]
+    heads = [r for r in out if isinstance(r, NmeaHeading)]
+    assert len(fixes) == 2  # the RMC repeats the first GGA's epoch
+    first = fixes[0]
+    assert first.lat_deg == pytest.approx(48 + 7.038 / 60, abs=1e-12)
+    assert first.lon_deg == pytest.approx(11 + 31.0 / 60, abs=1e-12)
+    assert (first.quality, first.num_satellites, first.hdop, first.alt_m) == (1, 8, 0.9, 545.4)
+    assert (first.sigma_lat_m, first.sigma_lon_m) == (0.61, 0.42)
+    fix = first.to_fix(12.5)
+    assert (fix.t_s, fix.sigma_e_m, fix.sigma_n_m) == (12.5, 0.42, 0.61)
+    # Date from the RMC: the second fix has an absolute UTC time.
+    assert fixes[1].iso_time() == "1994-03-23T12:35:20.000Z"
+    assert fixes[1].speed_mps == pytest.approx(22.4 * 1852 / 3600)
+    assert [(h.sentence, h.is_true) for h in heads] == [
+        ("HDG", False), ("HDT", True), ("THS", True), ("HDM", False)]
+    assert heads[0].heading_deg == pytest.approx(99.1)  # 101.1 - 2.0 W deviation
+    assert heads[0].to_reading(3.0).is_true is False
+    assert not dec.rejected
+
+
+def test_hdg_with_variation_gives_true_heading_when_configured() -> None:
+    out, _ = _decode(sentence("HCHDG,359.0,,,3.0,E"), hdg_apply_variation=True)
+    assert out[0].is_true and out[0].heading_deg == pytest.approx(2.0)
+
+
+@given(st.lists(st.integers(0, len(STREAM)), max_size=12))
+def test_split_anywhere_gives_the_same_records(cuts: list[int]) -> None:
+    whole, _ = _decode(STREAM)
+    dec = NmeaDecoder()
+    out: list = []
+    bounds = [0, *sorted(cuts), len(STREAM)]
+    for a, b in zip(bounds, bounds[1:], strict=False):
+        out += dec.feed(STREAM[a:b])
+    assert out + dec.flush() == whole
+
+
+def test_lower_case_checksum_accepted_missing_refused_by_default() -> None:
+    out, _ = _decode(sentence(GGA, lower=True))
+    assert len(out) == 1
+    bare = f"${GGA}\r\n".encode()
+    out, dec = _decode(bare)
+    assert out == [] and dec.rejected["no_checksum"] == 1
+    out, _ = _decode(bare, require_checksum=False)
+    assert len(out) == 1
+
+
+@pytest.mark.parametrize(("body", "reason"), [
+    (GGA.replace(",1,08,", ",0,08,"), "no_fix_quality"),
+    (GGA.replace(",1,08,", ",1,00,"), "no_satellites"),
+    (RMC.replace(",A,4807", ",V,4807"), "no_fix_status"),
+    (RMC.replace(",W,A", ",W,N"), "no_fix_mode"),
+    ("GPGLL,4807.038,N,01131.000,E,123519,V,N", "no_fix_status"),
+    ("GPGGA,123519,,,,,1,08,0.9,,M,,M,,", "empty_fields"),
+    ("GPRMC,,V,,,,,,,,,,N", "no_fix_status"),
+    ("GPGGA,123519,4807.038,N,18131.000,E,1,08,0.9,1,M,1,M,,", "bad_coordinates"),
+    ("GPGGA,123519,4867.038,N,01131.000,E,1,08,0.9,1,M,1,M,,", "bad_coordinates"),
+    ("GPGGA,123519,4807.038,X,01131.000,E,1,08,0.9,1,M,1,M,,", "bad_coordinates"),
+    (GGA.replace("GPGGA", "WIGGA"), "talker"),
+    ("GNGNS,120213.000,5957.0062,N,01100.6429,E,NNN,11,1.3,168.9,39.5,,,", "no_fix_mode"),
+    ("GNGNS,120213.000,5957.0062,N,01100.6429,E,NDD,11,1.3,168.9,39.5,,,V", "no_fix_status"),
+    ("GPHDT,,T", "empty_fields"),
+    ("GNTHS,244.28,V", "no_fix_status"),
+    ("GPGGA,12x519,4807.038,N,01131.000,E,1,08,0.9,1,M,1,M,,", "malformed"),
+])
+def test_no_fix_cases_are_refused_by_reason(body: str, reason: str) -> None:
+    out, dec = _decode(sentence(body))
+    assert out == []
+    assert dict(dec.rejected) == {reason: 1}
+
+
+def test_gga_repeating_its_time_is_stale() -> None:
+    moved = GGA.replace("4807.038", "4807.050")
+    out, dec = _decode(sentence(GGA) + sentence(moved))
+    assert len(out) == 1 and dec.rejected["stale_gga"] == 1
+
+
+@pytest.mark.parametrize(("data", "reason"), [
+    (b"hello world\r\n", "garbage"),
+    (b"$GPGGA,1\x00\x01\xff,2*00\r\n", "binary"),
+    (sentence("GPGSV," + "1" * 100), "too_long"),
+    (sentence(GGA)[:30] + sentence(RMC), "truncated"),
+    (sentence(GGA).replace(b"*", b"*0"), "malformed"),
+    (sentence(GGA)[:-4] + b"00\r\n", "checksum"),
+])
+def test_garbage_is_counted_by_reason(data: bytes, reason: str) -> None:
+    _, dec = _decode(data)
+    assert dec.rejected[reason] == 1
+
+
+def test_a_line_that_never_ends_is_dropped_once() -> None:
+    dec = NmeaDecoder()
+    for _ in range(50):
+        assert dec.feed(b"$GPGSV" + b"x" * 40) == []
+    assert dec.feed(b"tail\r\n" + sentence(GGA)) != []
+    assert dec.rejected["too_long"] == 1
+
+
+def test_a_gap_drops_the_partial_sentence() -> None:
+    dec = NmeaDecoder()
+    whole = sentence(GGA)
+    dec.feed(whole[:25])
+    dec.break_stream()
+    out = dec.feed(whole[25:] + sentence(RMC))
+    assert [r.sentence for r in out] == ["RMC"]  # never the two halves joined
+    assert dec.rejected["gap"] == 1
+
+
+@given(st.binary(max_size=400))
+def test_decoder_is_total(data: bytes) -> None:
+    dec = NmeaDecoder()
+    dec.feed(data)
+    dec.flush()
+    assert set(dec.rejected) <= set(REASONS)
+    assert sum(dec.rejected.values()) + sum(dec.ignored.values()) + sum(
+        dec.accepted.values()) == dec.sentences
