@@ -234,6 +234,11 @@ class NmeaDecoder:
         self._gps_talkers = frozenset(self.config.gps_talkers)
         self._last_gga_time: float | None = None
         self._last_emitted: tuple[float | None, float, float] | None = None
+        self._last_gga_fix_time: float | None = None  # UTC time of the last valid GGA/GNS
+        self._last_rmc_time: float | None = None      # ... of the last valid RMC/GLL
+        self._last_gga_fix: tuple[float, float, float] | None = None
+        self._gga_follows_rmc = False  # this receiver sends its epoch's GGA after the RMC
+        self._awaiting_gga: float | None = None  # an RMC epoch held back for its GGA
         self._date: tuple[date, float] | None = None  # latest date with its time of day
         self._gst: tuple[float | None, float | None, float | None] | None = None
         self._velocity: tuple[float | None, float | None, float | None] | None = None
@@ -480,14 +485,11 @@ class NmeaDecoder:
         if talker not in self._gps_talkers:
             raise _Reject("talker")
         self._note_time(t)
-        key = (t, lat, lon)
-        if t is not None and self._last_emitted is not None and self._last_emitted == key:
-            # The same epoch's position again (GGA, then RMC, then GLL): one fix per epoch.
+        if self.config.one_fix_per_epoch and t is not None and self._merged(kind, t, lat, lon):
             self.same_epoch += 1
             self.accepted[kind] += 1
-            self._last_emitted = key
             return None
-        self._last_emitted = key
+        self._last_emitted = (t, lat, lon)
         sig_lat = sig_lon = None
         if self._gst is not None and self._aux_fresh(self._gst[0], t):
             sig_lat, sig_lon = self._gst[1], self._gst[2]
@@ -511,6 +513,38 @@ class NmeaDecoder:
         if mode == "V":  # A autonomous, E estimated, M manual, S simulator, V not valid
             raise _Reject("no_fix_status")
         return self._heading_record("THS", talker, heading, True)
+
+    def _merged(self, kind: str, t: float, lat: float, lon: float) -> bool:
+        """True when this position belongs to an epoch whose fix comes from another sentence.
+
+        GGA/GNS carry quality, satellites and altitude, so they make the epoch's fix; an
+        RMC or GLL only when the receiver sends no GGA for that epoch, or one with another
+        position (some receivers label sentences of different epochs with one time:
+        bundg_zeus_9.log). A repeat of the epoch's time and position is merged. A
+        receiver that sends RMC before GGA is learnt from the first epoch where a GGA
+        follows its RMC; after that its RMC is held back for the GGA (if the GGA then
+        fails to come, the pattern is unlearnt at the next epoch: that epoch has no fix).
+        """
+        here = (t, lat, lon)
+        if kind in ("GGA", "GNS"):
+            if here == self._last_gga_fix:
+                return True
+            self._last_gga_fix = here
+            self._last_gga_fix_time = t
+            if self._last_rmc_time == t:
+                self._gga_follows_rmc = True
+            self._awaiting_gga = None
+            return False
+        previous_rmc, self._last_rmc_time = self._last_rmc_time, t
+        if here == self._last_gga_fix:
+            return True
+        if self._gga_follows_rmc:
+            if self._awaiting_gga is None or self._awaiting_gga == t:
+                self._awaiting_gga = t
+                return True
+            self._gga_follows_rmc = False  # the last epoch's GGA never came
+            self._awaiting_gga = None
+        return previous_rmc == t and self._last_emitted == here
 
     def _heading(self, kind: str, talker: str, msg: pynmea2.NMEASentence) -> NmeaHeading:
         heading = _float(_field(msg, "heading"))

@@ -32,3 +32,8 @@ class NmeaConfig(pydantic.BaseModel):
     # is at most this much older than the fix's (GST often follows its GGA: the previous
     # epoch's sigma is the best one available when the fix is delivered).
     aux_max_age_s: float = Field(2.0, ge=0.0)
+    # One fix per epoch: a receiver sending GGA (or GNS) gets its fixes from those (they
+    # carry quality, satellites, altitude); RMC/GLL then only add speed, course and the
+    # date. RMC/GLL give fixes when no valid GGA/GNS came within aux_max_age_s. False:
+    # every valid position sentence is a fix (what gpsd's per-sentence reports show).
+    one_fix_per_epoch: bool = True

@@ -23,6 +23,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("detect", "tools.detect", "find the target in images"),
     ("calibrate", "tools.calibrate", "calibrate a camera: chessboard, focal length, DLT"),
     ("run", "tools.run", "run a mission: see, drive, see again, locate (--sim or hardware)"),
+    ("nmea", "tools.nmea", "decode an NMEA log or a live GPS/compass port, one line per fix"),
 )
 BENCHES: tuple[tuple[str, str, str], ...] = (
     ("locate", "tools.bench_locate", "time `locate`, single problems and batches"),

@@ -31,8 +31,11 @@ TOL_DEG = 1e-9  # gpsd prints 9 decimals
 pytestmark = pytest.mark.skipif(not DATA.is_dir(), reason=f"{DATA} absent (shared data)")
 
 
-def _config(name: str) -> NmeaConfig:
-    return NmeaConfig(max_body_chars=96) if name in LONG_LINES else NmeaConfig()
+def _config(name: str, per_sentence: bool = True) -> NmeaConfig:
+    """per_sentence: every valid position sentence is a fix, as gpsd reports them (the
+    default config merges the sentences of one epoch into one fix: tested below)."""
+    return NmeaConfig(max_body_chars=96 if name in LONG_LINES else 82,
+                      one_fix_per_epoch=not per_sentence)
 
 
 def _log_lines(name: str) -> list[bytes]:
@@ -58,8 +61,8 @@ def _gpsd_positions(name: str) -> set[tuple[float, float]]:
 
 
 @functools.cache
-def _decode_by_line(name: str) -> tuple[tuple[bytes, list], ...]:
-    decoder = NmeaDecoder(_config(name))
+def _decode_by_line(name: str, per_sentence: bool = True) -> tuple[tuple[bytes, list], ...]:
+    decoder = NmeaDecoder(_config(name, per_sentence))
     out = [(line, decoder.feed(line + b"\n")) for line in _log_lines(name)]
     out.append((b"", decoder.flush()))
     return tuple(out)
@@ -78,13 +81,14 @@ def test_every_gpsd_position_comes_out(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", LOGS)
-def test_nothing_gpsd_rejects_comes_out_as_a_fix(name: str) -> None:
+@pytest.mark.parametrize("per_sentence", [True, False])
+def test_nothing_gpsd_rejects_comes_out_as_a_fix(name: str, per_sentence: bool) -> None:
     rejected = set()
     for sentence, reports in _chk_blocks(name):
         tpv = [r for r in reports if r.get("class") == "TPV"]
         if tpv and all(r.get("mode", 0) <= 1 for r in tpv):
             rejected.add(sentence.lstrip("$"))
-    bad = [line for line, recs in _decode_by_line(name)
+    bad = [line for line, recs in _decode_by_line(name, per_sentence)
            if any(isinstance(r, NmeaPosition) for r in recs)
            and line.decode("latin-1").strip().lstrip("$") in rejected]
     assert not bad, f"{name}: fixes from sentences gpsd rejected: {bad[:3]}"
@@ -116,6 +120,28 @@ def test_the_logs_cover_what_the_issue_names() -> None:
                     talkers.add(r.talker)
     assert {"GGA", "RMC", "GLL", "GNS", "HDT", "THS", "HDM", "HDG"} <= kinds
     assert {"GP", "GN", "GL"} <= talkers
+
+
+@pytest.mark.parametrize("name", ["ublox-zed-f9p-nmea.log", "nmea-rtk.log", "haicom-305N.log"])
+def test_one_fix_per_epoch_by_default(name: str) -> None:
+    """Receivers that send GGA + RMC (+ GLL) per epoch: one fix per epoch, from the GGA,
+    carrying the RMC's speed and course and GST's sigmas."""
+    per_sentence = [r for _, recs in _decode_by_line(name) for r in recs
+                    if isinstance(r, NmeaPosition)]
+    merged = [r for _, recs in _decode_by_line(name, False) for r in recs
+              if isinstance(r, NmeaPosition)]
+    epochs = {r.utc_time_s for r in per_sentence}
+    # The first epoch may give two (the RMC-before-GGA order is learnt from it).
+    first = merged[0].utc_time_s
+    later = [r for r in merged if r.utc_time_s != first]
+    assert {r.utc_time_s for r in merged} == epochs
+    assert len(later) == len(epochs) - 1 and len(merged) < len(per_sentence)
+    assert {r.sentence for r in later} == {"GGA"}
+    assert all(r.num_satellites for r in later)
+    # Speed comes from the last RMC within aux_max_age_s (none after a break in the log).
+    assert sum(r.speed_mps is not None for r in later) >= 0.95 * len(later)
+    if name.startswith("ublox"):
+        assert all(r.sigma_lat_m is not None for r in later)
 
 
 def test_long_rtk_lines_are_refused_by_default_and_counted() -> None:

@@ -1,0 +1,110 @@
+"""NMEA GPS and compass drivers: a SerialLink feeding a NmeaDecoder (robot/nmea.py).
+
+`NmeaReceiver` implements robot.interfaces.GpsSource and CompassSource: a GNSS receiver
+(GGA/RMC/GST...), a compass (HDG/HDM/HDT/THS) or a dual-antenna receiver that gives both.
+Every sample is stamped on the host monotonic clock when the bytes that completed its
+sentence arrived; `read_gps()`/`read_compass()` return what came since the last call and
+never block. `NmeaGps` and `NmeaCompass` are the same driver under the name of its role.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+from nav.samples import CompassReading, GpsFix
+from robot.nmea import NmeaDecoder, NmeaHeading, NmeaPosition
+from robot.nmea_config import NmeaConfig
+from robot.serial_link import Clock, LinkStats, SerialLink
+
+DEFAULT_QUEUE_LIMIT = 10_000  # samples held for a caller that stopped reading
+
+
+@dataclass(frozen=True)
+class NmeaStats:
+    link: LinkStats
+    sentences: int
+    fixes: int
+    headings: int
+    rejected: dict[str, int]
+    ignored: int
+    overflowed: int  # samples dropped because nobody read them
+
+
+class NmeaReceiver:
+    """GpsSource + CompassSource over one NMEA serial port (any pyserial URL)."""
+
+    def __init__(self, url: str, *, baudrate: int = 4800, config: NmeaConfig | None = None,
+                 clock: Clock = time.monotonic, queue_limit: int = DEFAULT_QUEUE_LIMIT,
+                 **link_options: float) -> None:
+        self._decoder = NmeaDecoder(config)
+        self._lock = threading.Lock()
+        self._fixes: list[GpsFix] = []
+        self._headings: list[CompassReading] = []
+        self._n_fixes = 0
+        self._n_headings = 0
+        self._overflowed = 0
+        self._queue_limit = queue_limit
+        self.link = SerialLink(url, self._on_data, baudrate=baudrate, on_gap=self._on_gap,
+                               clock=clock, name=f"nmea {url}", **link_options)
+
+    def start(self) -> NmeaReceiver:
+        self.link.start()
+        return self
+
+    def stop(self, timeout_s: float = 2.0) -> bool:
+        return self.link.stop(timeout_s)
+
+    def __enter__(self) -> NmeaReceiver:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # ---- the reader thread's side ---------------------------------------------------------
+    def _on_data(self, data: bytes, t_s: float) -> None:
+        with self._lock:
+            for record in self._decoder.feed(data):
+                if isinstance(record, NmeaPosition):
+                    self._push(self._fixes, record.to_fix(t_s))
+                    self._n_fixes += 1
+                elif isinstance(record, NmeaHeading):
+                    self._push(self._headings, record.to_reading(t_s))
+                    self._n_headings += 1
+
+    def _push(self, queue: list, sample: object) -> None:
+        if len(queue) >= self._queue_limit:
+            del queue[0]
+            self._overflowed += 1
+        queue.append(sample)
+
+    def _on_gap(self) -> None:
+        with self._lock:
+            self._decoder.break_stream()
+
+    # ---- GpsSource / CompassSource --------------------------------------------------------
+    def read_gps(self) -> list[GpsFix]:
+        with self._lock:
+            out, self._fixes = self._fixes, []
+        return out
+
+    def read_compass(self) -> list[CompassReading]:
+        with self._lock:
+            out, self._headings = self._headings, []
+        return out
+
+    @property
+    def stats(self) -> NmeaStats:
+        with self._lock:
+            d = self._decoder
+            return NmeaStats(self.link.stats, d.sentences, self._n_fixes, self._n_headings,
+                             dict(d.rejected), sum(d.ignored.values()), self._overflowed)
+
+
+class NmeaGps(NmeaReceiver):
+    """A GNSS receiver on an NMEA port (robot.interfaces.GpsSource)."""
+
+
+class NmeaCompass(NmeaReceiver):
+    """A compass on an NMEA port (robot.interfaces.CompassSource); 4800 baud is the norm."""

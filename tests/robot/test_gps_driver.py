@@ -1,0 +1,120 @@
+"""NMEA GPS/compass driver over real pseudo-terminals and loop://: samples, faults, stop."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from config.errors import InputError
+from robot.gps import NmeaCompass, NmeaGps, NmeaReceiver
+from robot.interfaces import CompassSource, GpsSource
+from robot.pty_port import PtyPort
+from robot.serial_link import SerialLink
+from tests.robot.test_nmea import GGA, sentence
+
+
+def gga_at(k: int) -> bytes:
+    hh, mm, ss = 12, 30 + k // 60, k % 60
+    return sentence(GGA.replace("123519.00", f"{hh:02d}{mm:02d}{ss:02d}.00")
+                    .replace("4807.038", f"4807.{k:03d}"))
+
+
+def _wait(pred, timeout_s: float = 3.0) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return pred()
+
+
+def test_protocols_are_implemented() -> None:
+    assert isinstance(NmeaReceiver.__new__(NmeaReceiver), GpsSource)
+    assert isinstance(NmeaCompass.__new__(NmeaCompass), CompassSource)
+
+
+def test_fixes_over_a_pty_are_stamped_at_receipt(tmp_path) -> None:
+    with PtyPort(tmp_path / "gps") as dev, NmeaGps(dev.path, baudrate=4800) as gps:
+        got = []
+        for k in range(5):
+            before = time.monotonic()
+            dev.write(gga_at(k))
+            assert _wait(lambda n=k: len(got) > n or bool(got.extend(gps.read_gps())))
+            assert before <= got[-1].t_s <= time.monotonic()
+        assert [round((f.lat_deg - 48) * 60, 3) for f in got] == [7.0 + k / 1000 for k in
+                                                                  range(5)]
+        assert gps.read_gps() == []  # nothing new: empty, never blocking
+        stats = gps.stats
+        assert stats.fixes == 5 and stats.rejected == {}
+
+
+def test_read_never_blocks_while_the_reader_is_busy(tmp_path) -> None:
+    with PtyPort() as dev, NmeaGps(dev.path) as gps:
+        t0 = time.monotonic()
+        for _ in range(200):
+            gps.read_gps()
+            gps.read_compass()
+        assert time.monotonic() - t0 < 0.5
+
+
+def test_unplug_is_a_gap_and_the_link_comes_back(tmp_path) -> None:
+    dev = PtyPort(tmp_path / "gps")
+    gps = NmeaGps(dev.path, reopen_initial_s=0.02, reopen_max_s=0.1).start()
+    try:
+        dev.write(gga_at(0))
+        assert _wait(lambda: gps.stats.fixes == 1)
+        dev.write(gga_at(1)[:20])          # half a sentence, then the cable goes
+        time.sleep(0.1)
+        dev.unplug()
+        assert _wait(lambda: gps.stats.link.gaps == 1)
+        time.sleep(0.2)
+        dev.replug()
+        assert _wait(lambda: gps.stats.link.reopens == 1)
+        time.sleep(0.05)
+        dev.write(gga_at(1)[20:] + gga_at(2))   # the rest of the old one must not join
+        assert _wait(lambda: gps.stats.fixes == 2)
+        fixes = gps.read_gps()
+        assert [round((f.lat_deg - 48) * 60, 3) for f in fixes] == [7.0, 7.002]
+        stats = gps.stats
+        assert stats.rejected.get("gap") == 1
+        assert stats.link.open_failures >= 1
+    finally:
+        assert gps.stop(timeout_s=2.0)
+        dev.close()
+
+
+def test_garbage_and_bad_checksums_are_counted_valid_ones_still_come(tmp_path) -> None:
+    with PtyPort() as dev, NmeaReceiver(dev.path) as rx:
+        bad = bytearray(gga_at(1))
+        bad[10] ^= 0x01  # a digit of the time: the checksum no longer matches
+        dev.write(b"\x00\xff\xfe garbage\r\n" + bytes(bad) + gga_at(2)
+                  + sentence("HCHDG,90.0,,,,") + sentence("GPHDT,91.5,T"))
+        assert _wait(lambda: rx.stats.fixes == 1 and rx.stats.headings == 2)
+        rej = rx.stats.rejected
+        assert rej.get("checksum") == 1 and rej.get("garbage", 0) + rej.get("binary", 0) >= 1
+        heads = rx.read_compass()
+        assert [(h.heading_deg, h.is_true) for h in heads] == [(90.0, False), (91.5, True)]
+
+
+def test_loop_url_works_unchanged() -> None:
+    got: list[bytes] = []
+    link = SerialLink("loop://", lambda data, t: got.append(data)).start()
+    try:
+        link.write(gga_at(3))
+        assert _wait(lambda: b"".join(got) == gga_at(3))
+    finally:
+        assert link.stop()
+
+
+def test_a_missing_port_is_a_clear_error_naming_it() -> None:
+    with pytest.raises(InputError, match="/dev/does-not-exist: cannot open"):
+        NmeaGps("/dev/does-not-exist").start()
+
+
+def test_stop_joins_the_thread() -> None:
+    with PtyPort() as dev:
+        gps = NmeaGps(dev.path).start()
+        assert gps.stop(timeout_s=1.0)
+        assert not [t for t in threading.enumerate() if t.name == f"nmea {dev.path}"]
