@@ -179,6 +179,9 @@ class RoboClawDriver:
         for k in range(n):
             if k:
                 self.stats.retries += 1
+                # Let a late reply to the failed attempt land before the input is cleared:
+                # read as the next request's reply it would desynchronise the conversation.
+                time.sleep(min(self.config.timeout_s, 0.02))
             data = self._attempt(request, command)
             if data is not None:
                 self._consecutive[command] = 0

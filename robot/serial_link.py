@@ -180,3 +180,13 @@ class SerialLink:
             if data:
                 self._bytes += len(data)
                 self._on_data(bytes(data), self._clock())
+
+
+def scaled_clock(rate: float) -> Clock:
+    """rate x the host monotonic clock: the clock of a client of a rig that runs its
+    simulation at `rate` times real time (robot/hil.py), so intervals are simulated s."""
+    if not (rate > 0.0 and rate == rate):
+        raise InputError(f"clock rate must be > 0 (got {rate})")
+    if rate == 1.0:
+        return time.monotonic
+    return lambda: rate * time.monotonic()

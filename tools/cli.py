@@ -24,6 +24,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("calibrate", "tools.calibrate", "calibrate a camera: chessboard, focal length, DLT"),
     ("run", "tools.run", "run a mission: see, drive, see again, locate (--sim or hardware)"),
     ("nmea", "tools.nmea", "decode an NMEA log or a live GPS/compass port, one line per fix"),
+    ("hil", "tools.hil", "hardware in the loop: the simulated robot on real serial ports"),
 )
 BENCHES: tuple[tuple[str, str, str], ...] = (
     ("locate", "tools.bench_locate", "time `locate`, single problems and batches"),

@@ -18,7 +18,8 @@ from tools.cli import main
 
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "nmea_gpsd"
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"{DATA} absent (shared data)")
-AVLOC = [sys.executable, "-m", "tools.cli"]
+from tests.robot.test_hil import TOOL  # noqa: E402
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -107,7 +108,7 @@ def test_a_live_port_streams_until_sigint_then_summarises() -> None:
         stop = threading.Event()
         feeder = threading.Thread(target=_serve, args=(dev, sentence(GGA), stop))
         feeder.start()
-        proc = subprocess.Popen([*AVLOC, "nmea", dev.path, "--json"], cwd=REPO,
+        proc = subprocess.Popen([*TOOL, "tools.nmea", dev.path, "--json"], cwd=REPO,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             first = proc.stdout.readline()

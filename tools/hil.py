@@ -1,0 +1,153 @@
+"""`avloc hil`: the simulated robot on real serial ports, until SIGINT/SIGTERM.
+
+The first line on stdout is one JSON object naming the endpoints (the strings a client
+passes to pyserial): {"gps": "/dev/pts/N", "compass": ..., "motors": ..., "mavlink": ...,
+"camera": ..., "links": {...}, "rate": r, "target": {...}, ...}. `links` are stable paths
+(symlinks) that survive an injected unplug, when the pty itself is replaced. At the end
+one JSON line of statistics goes to stderr (what was sent, every fault injected).
+
+Settings: config/hil.yaml (--config), the robot: config/sim.yaml (--sim); flags override.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from typing import Any
+
+from config.errors import InputError
+from config.loader import default_path, read_yaml, validate
+from config.sim_config import load_sim_config
+from robot.hil import HilRig, sim_for_rig
+from robot.hil_config import HilConfig
+
+
+def _window(text: str) -> dict[str, float]:
+    try:
+        at, dur = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected AT_S:FOR_S (got {text!r})") from None
+    return {"at_s": at, "for_s": dur}
+
+
+def _unplug(text: str) -> dict[str, Any]:
+    try:
+        port, at, dur = text.split(":")
+        return {"port": port, "at_s": float(at), "for_s": float(dur)}
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected PORT:AT_S:FOR_S, PORT gps|compass|motors (got {text!r})") from None
+
+
+def _jump(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(":")]
+    except ValueError:
+        values = []
+    if len(values) != 4:
+        raise argparse.ArgumentTypeError(f"expected AT_S:FOR_S:D_EAST_M:D_NORTH_M (got {text!r})")
+    return values
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    a = parser.add_argument
+    a("--config", metavar="YAML", default=None, help="rig settings (default config/hil.yaml)")
+    a("--sim", metavar="YAML", default=None, help="the robot (default config/sim.yaml)")
+    a("--rate", type=float, default=None, help="simulated seconds per real second")
+    a("--lat", type=float, default=None, help="start latitude, degrees")
+    a("--lon", type=float, default=None, help="start longitude, degrees")
+    a("--heading", type=float, default=None, help="start heading, degrees from north")
+    a("--target-range", type=float, default=None, metavar="M", help="target range ahead")
+    a("--target-bearing", type=float, default=None, metavar="DEG",
+      help="target bearing off the start heading")
+    a("--target-east", type=float, default=None, metavar="M")
+    a("--target-north", type=float, default=None, metavar="M")
+    a("--compass-sentence", choices=("HDG", "HDM", "HDT", "THS"), default=None)
+    a("--truth-dir", metavar="DIR", default=None,
+      help="write truth.json (target, origin, the robot's true path) there at the end")
+    a("--duration", type=float, default=None, metavar="S",
+      help="stop after S real seconds (default: until SIGINT/SIGTERM)")
+    f = parser.add_argument_group("faults (times in simulated seconds)")
+    b = f.add_argument
+    b("--seed", type=int, default=None, help="fault random seed")
+    for stream in ("gps", "compass"):
+        b(f"--{stream}-garbage", type=float, default=None, metavar="P",
+          help=f"probability of noise bytes before a {stream} sentence")
+        b(f"--{stream}-bad-checksum", type=float, default=None, metavar="P")
+        b(f"--{stream}-drop", type=float, default=None, metavar="P")
+        b(f"--{stream}-latency", type=float, default=None, metavar="S")
+    b("--gps-dropout", type=_window, action="append", default=[], metavar="AT:FOR")
+    b("--gps-jump", type=_jump, action="append", default=[], metavar="AT:FOR:DE:DN")
+    b("--compass-spike-rate", type=float, default=None, metavar="HZ")
+    b("--unplug", type=_unplug, action="append", default=[], metavar="PORT:AT:FOR")
+    b("--motors-lost-reply", type=float, default=None, metavar="P")
+    b("--motors-bad-crc", type=float, default=None, metavar="P")
+    b("--camera-stall", type=_window, action="append", default=[], metavar="AT:FOR")
+
+
+def _set(d: dict[str, Any], path: str, value: Any) -> None:
+    if value is None:
+        return
+    *head, last = path.split(".")
+    for key in head:
+        d = d.setdefault(key, {})
+    d[last] = value
+
+
+def rig_config(args: argparse.Namespace) -> HilConfig:
+    path = args.config or default_path("hil.yaml")
+    data = read_yaml(path) or {}
+    if not isinstance(data, dict) or "hil" not in data:
+        raise InputError(f"{path}: missing top-level section 'hil'")
+    cfg: dict[str, Any] = dict(data["hil"] or {})
+    _set(cfg, "rate", args.rate)
+    _set(cfg, "start.lat_deg", args.lat)
+    _set(cfg, "start.lon_deg", args.lon)
+    _set(cfg, "start.heading_deg", args.heading)
+    _set(cfg, "target.range_m", args.target_range)
+    _set(cfg, "target.bearing_deg", args.target_bearing)
+    _set(cfg, "target.east_m", args.target_east)
+    _set(cfg, "target.north_m", args.target_north)
+    _set(cfg, "compass.sentence", args.compass_sentence)
+    _set(cfg, "faults.seed", args.seed)
+    for stream in ("gps", "compass"):
+        for flag, key in (("garbage", "garbage_rate"), ("bad_checksum", "bad_checksum_rate"),
+                          ("drop", "drop_rate"), ("latency", "latency_s")):
+            _set(cfg, f"faults.{stream}.{key}", getattr(args, f"{stream}_{flag}"))
+    faults = cfg.setdefault("faults", {})
+    for key, extra in (("gps_dropouts", args.gps_dropout), ("gps_jumps", args.gps_jump),
+                       ("unplug", args.unplug), ("camera_stalls", args.camera_stall)):
+        if extra:
+            faults[key] = [*(faults.get(key) or []), *extra]
+    _set(cfg, "faults.compass_spike_rate_hz", args.compass_spike_rate)
+    _set(cfg, "faults.motors_lost_reply_rate", args.motors_lost_reply)
+    _set(cfg, "faults.motors_bad_crc_rate", args.motors_bad_crc)
+    return validate(HilConfig, cfg, str(path))
+
+
+def run(args: argparse.Namespace) -> int:
+    config = rig_config(args)
+    if args.duration is not None and not args.duration > 0:
+        raise InputError(f"--duration: must be > 0 (got {args.duration})")
+    sim = sim_for_rig(config, load_sim_config(args.sim))
+    rig = HilRig(config, sim)
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda *_: stop.set())
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        endpoints = rig.start()
+        print(json.dumps(endpoints), flush=True)
+        if args.duration is not None:
+            timer = threading.Timer(args.duration, stop.set)
+            timer.daemon = True
+            timer.start()
+        rig.run(stop)
+    finally:
+        rig.close(truth_dir=args.truth_dir)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    print(json.dumps(rig.stats.as_dict()), file=sys.stderr, flush=True)
+    return 0
