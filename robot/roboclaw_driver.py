@@ -59,6 +59,7 @@ class RoboClawDriver:
         self._readings: list[EncoderReading] = []
         self.stats = RoboClawStats()
         self.version = ""
+        self._io_lock = threading.Lock()  # one conversation at a time on the wire
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._thread: threading.Thread | None = None
@@ -130,6 +131,12 @@ class RoboClawDriver:
         with self._lock:
             out, self._readings = self._readings, []
         return out
+
+    def read_encoders_now(self) -> EncoderReading | None:
+        """One encoder read right now, between the worker's cycles (None if it failed):
+        for tools that measure the round trip."""
+        with self._io_lock:
+            return self._read_encoders()
 
     # ---- the wire -------------------------------------------------------------------------
     def _on_data(self, data: bytes, t_s: float) -> None:
@@ -242,12 +249,13 @@ class RoboClawDriver:
                     if not self._watchdog_tripped:
                         self._watchdog_tripped = True
                         self.stats.watchdog_stops += 1
-            if not self._send_duty(left, right):
-                self._check_failures()
-            reading = self._read_encoders()
-            if reading is None:
-                self._check_failures()
-            else:
+            with self._io_lock:
+                if not self._send_duty(left, right):
+                    self._check_failures()
+                reading = self._read_encoders()
+                if reading is None:
+                    self._check_failures()
+            if reading is not None:
                 with self._lock:
                     self._readings.append(reading)
                     if len(self._readings) > 10_000:

@@ -30,6 +30,7 @@ BENCHES: tuple[tuple[str, str, str], ...] = (
     ("locate", "tools.bench_locate", "time `locate`, single problems and batches"),
     ("nav", "tools.bench_nav", "navigation accuracy and EKF cost on the simulated robot"),
     ("vision", "tools.bench_vision", "detection rate, accuracy and speed on rendered images"),
+    ("io", "tools.bench_io", "NMEA decode rate and RoboClaw round trip on a pty"),
 )
 
 
