@@ -230,6 +230,7 @@ class RigStats:
     motors: MotorStats = field(default_factory=MotorStats)
     unplugs: dict[str, int] = field(default_factory=dict)
     gps_no_fix_epochs: int = 0
+    camera_stalls: int = 0
     sim_time_s: float = 0.0
     wall_time_s: float = 0.0
     max_lag_s: float = 0.0  # how far the simulation fell behind rate x real time
@@ -289,6 +290,20 @@ class HilRig:
         self._truth_path: list[tuple[float, float, float, float]] = []
         self._t0_wall: float | None = None
         self.extra_endpoints: dict[str, Any] = {}
+        self.vehicle: Any = None       # a MAVLink vehicle fed the same GPS fixes (attach_*)
+        self.camera_server: Any = None  # an MJPEG server with a stall(bool) hook
+        self._stalled = False
+
+    def attach_vehicle(self, vehicle: Any, connection: str) -> None:
+        """A MAVLink vehicle (robot/mavlink_vehicle.py, pull_sensors=False) on this sim:
+        it gets every GPS fix and compass reading the rig takes from the simulator."""
+        self.vehicle = vehicle
+        self.extra_endpoints["mavlink"] = connection
+
+    def attach_camera(self, server: Any, url: str) -> None:
+        """An MJPEG server of the simulated camera; camera_stalls call server.stall()."""
+        self.camera_server = server
+        self.extra_endpoints["camera"] = url
 
     # ---- endpoints ------------------------------------------------------------------------
     def target_enu(self) -> tuple[float, float, float]:
@@ -343,6 +358,16 @@ class HilRig:
             elif t_sim >= u.at_s + u.for_s and key in self._unplugged and not port.plugged:
                 port.replug()
 
+    def _apply_stalls(self, t_sim: float) -> None:
+        if self.camera_server is None:
+            return
+        stalled = any(w.at_s <= t_sim < w.at_s + w.for_s for w in self.config.faults.camera_stalls)
+        if stalled != self._stalled:
+            self._stalled = stalled
+            self.camera_server.stall(stalled)
+            if stalled:
+                self.stats.camera_stalls += 1
+
     def _in_dropout(self, t_sim: float) -> bool:
         return any(w.at_s <= t_sim < w.at_s + w.for_s for w in self.config.faults.gps_dropouts)
 
@@ -354,6 +379,11 @@ class HilRig:
             headings: list[CompassReading] = self.sim.read_compass()
             self.sim.read_encoders()  # the RoboClaw answers from the counters themselves
             truth = self.sim.truth
+        if self.vehicle is not None:
+            for fix in fixes:
+                self.vehicle.feed_gps(fix)
+            for h in headings:
+                self.vehicle.feed_compass(h)
         declination = self.sim.config.compass.declination_deg
         speed = 0.5 * (truth.left_ground_mps + truth.right_ground_mps)
         course = float(wrap_heading_deg(truth.heading_deg + self.sim.convergence_deg))
@@ -420,6 +450,7 @@ class HilRig:
                     t_sim = self.sim.now_s()
                 self.stats.max_lag_s = max(self.stats.max_lag_s, target - t_sim)
                 self._apply_unplugs(t_sim)
+                self._apply_stalls(t_sim)
                 self._emit(now)
                 next_tick += tick
                 if next_tick < now:

@@ -144,12 +144,16 @@ def _int32(raw: int) -> int:
 
 def decode_encoder(data: bytes) -> tuple[int, int]:
     """Commands 16/17: (count as a signed 32-bit register, status byte)."""
+    if len(data) < 5:
+        raise ReplyError("short", f"{len(data)} bytes")
     raw, status = struct.unpack(">IB", data[:5])
     return _int32(raw), status
 
 
 def decode_encoders(data: bytes) -> tuple[int, int]:
     """Command 78: (M1 count, M2 count), signed 32-bit registers."""
+    if len(data) < 8:
+        raise ReplyError("short", f"{len(data)} bytes")
     m1, m2 = struct.unpack(">II", data[:8])
     return _int32(m1), _int32(m2)
 

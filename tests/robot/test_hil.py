@@ -233,3 +233,19 @@ def test_avloc_hil_prints_its_endpoints_and_stops_on_sigterm(tmp_path) -> None:
     truth = json.loads((tmp_path / "truth.json").read_text())
     assert truth["target_enu_m"][1] == pytest.approx(20.0) and truth["path"]
     assert not Path(ep["gps"]).exists() or Path(ep["gps"]).resolve() != Path(ep["gps"])
+
+
+def test_a_bad_rig_setting_is_one_line_naming_the_field(tmp_path) -> None:
+    import argparse
+
+    from config.errors import InputError
+    from tools import hil as hil_tool
+
+    parser = argparse.ArgumentParser()
+    hil_tool.configure(parser)
+    with pytest.raises(InputError, match=r"hil\.yaml: rate: .*greater than 0"):
+        hil_tool.rig_config(parser.parse_args(["--rate", "-1"]))
+    bad = tmp_path / "rig.yaml"
+    bad.write_text("hil:\n  faults:\n    unplug: [{port: usb, at_s: 1, for_s: 1}]\n")
+    with pytest.raises(InputError, match=r"rig\.yaml: faults\.unplug\[0\]\.port"):
+        hil_tool.rig_config(parser.parse_args(["--config", str(bad)]))
