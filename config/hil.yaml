@@ -22,6 +22,12 @@ hil:
   motors:
     address: 0x80
     full_speed_duty: 32767   # duty that means effort 1.0 (M1 left, M2 right)
+  mavlink:
+    enabled: true            # GUIDED-mode rover on 127.0.0.1 UDP ("mavlink" in the JSON line)
+  camera:
+    enabled: true            # simulated camera (config/camera.yaml, mount.yaml) as HTTP MJPEG
+    rate_hz: 10.0            # a 640x480 render takes ~36 ms
+    jpeg_quality: 90
   utc_start: null            # ISO 8601 UTC of simulated t = 0; null = the wall clock
   faults:
     seed: 0

@@ -90,6 +90,16 @@ class Window(_Model):
     for_s: float = Field(gt=0.0)
 
 
+class MavlinkConfig(_Model):
+    enabled: bool = True   # a GUIDED-mode rover on 127.0.0.1 UDP (robot/mavlink_vehicle.py)
+
+
+class CameraConfig(_Model):
+    enabled: bool = True   # the simulated camera as HTTP MJPEG on 127.0.0.1 (robot/mjpeg.py)
+    rate_hz: float = Field(10.0, gt=0.0, le=60.0)  # ~36 ms a render at 640x480
+    jpeg_quality: int = Field(90, ge=1, le=100)
+
+
 class FaultConfig(_Model):
     seed: int = 0
     gps: StreamFaults = StreamFaults()
@@ -114,6 +124,8 @@ class HilConfig(_Model):
     gps: NmeaPortConfig = NmeaPortConfig()
     compass: CompassPortConfig = CompassPortConfig()
     motors: MotorsPortConfig = MotorsPortConfig()
+    mavlink: MavlinkConfig = MavlinkConfig()
+    camera: CameraConfig = CameraConfig()
     faults: FaultConfig = FaultConfig()
     # UTC of simulated time 0 in the NMEA sentences (ISO 8601); None: the wall clock.
     utc_start: str | None = None

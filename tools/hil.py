@@ -66,6 +66,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     a("--target-east", type=float, default=None, metavar="M")
     a("--target-north", type=float, default=None, metavar="M")
     a("--compass-sentence", choices=("HDG", "HDM", "HDT", "THS"), default=None)
+    a("--no-mavlink", action="store_true", help="no MAVLink vehicle")
+    a("--no-camera", action="store_true", help="no MJPEG camera")
+    a("--camera", metavar="YAML", default=None, help="camera model (default config/camera.yaml)")
+    a("--mount", metavar="YAML", default=None, help="camera mount (default config/mount.yaml)")
     a("--truth-dir", metavar="DIR", default=None,
       help="write truth.json (target, origin, the robot's true path) there at the end")
     a("--duration", type=float, default=None, metavar="S",
@@ -125,7 +129,56 @@ def rig_config(args: argparse.Namespace) -> HilConfig:
     _set(cfg, "faults.compass_spike_rate_hz", args.compass_spike_rate)
     _set(cfg, "faults.motors_lost_reply_rate", args.motors_lost_reply)
     _set(cfg, "faults.motors_bad_crc_rate", args.motors_bad_crc)
+    if args.no_mavlink:
+        _set(cfg, "mavlink.enabled", False)
+    if args.no_camera:
+        _set(cfg, "camera.enabled", False)
     return validate(HilConfig, cfg, str(path))
+
+
+def _optional(module: str) -> Any:
+    """mavcam's modules (MAVLink vehicle, camera, MJPEG server), None if not in this build."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as err:
+        if err.name == module:
+            return None
+        raise
+
+
+def attach_mavlink(rig: HilRig) -> Any:
+    mod = _optional("robot.mavlink_vehicle")
+    if mod is None or not rig.config.mavlink.enabled:
+        return None
+    # The rig steps the simulation and fans the samples out; the vehicle drives the wheels
+    # only in GUIDED/HOLD (in MANUAL the RoboClaw port does).
+    vehicle = mod.MavlinkVehicle(rig.sim, lock=rig.sim_lock, step_robot=False,
+                                 time_scale=rig.config.rate, pull_sensors=False)
+    rig.attach_vehicle(vehicle, vehicle.start())
+    return vehicle
+
+
+def attach_camera(rig: HilRig, camera_path: str | None, mount_path: str | None) -> Any:
+    cam_mod, mjpeg = _optional("robot.camera"), _optional("robot.mjpeg")
+    if cam_mod is None or mjpeg is None or not rig.config.camera.enabled:
+        return None
+    import math
+
+    from config.camera_config import load_camera, load_mount
+    from config.detect_config import load_target
+    from vision.render import TargetPlacement
+
+    e, n, up = rig.target_enu()
+    facing = math.degrees(math.atan2(-e, -n))  # its face looks back at the start
+    target = TargetPlacement.standing(e, n, facing, center_up_m=up, spec=load_target())
+    cam = cam_mod.SimulatedCamera.from_robot(rig.sim, load_camera(camera_path),
+                                             load_mount(mount_path), target, lock=rig.sim_lock)
+    server = mjpeg.MjpegServer(cam.render_image, rate_hz=rig.config.camera.rate_hz,
+                               jpeg_quality=rig.config.camera.jpeg_quality)
+    rig.attach_camera(server, server.start())
+    return server
 
 
 def run(args: argparse.Namespace) -> int:
@@ -137,7 +190,10 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set())
                 for s in (signal.SIGINT, signal.SIGTERM)}
+    vehicle = server = None
     try:
+        vehicle = attach_mavlink(rig)
+        server = attach_camera(rig, args.camera, args.mount)
         endpoints = rig.start()
         print(json.dumps(endpoints), flush=True)
         if args.duration is not None:
@@ -146,6 +202,9 @@ def run(args: argparse.Namespace) -> int:
             timer.start()
         rig.run(stop)
     finally:
+        for part in (vehicle, server):
+            if part is not None:
+                part.stop()
         rig.close(truth_dir=args.truth_dir)
         for s, handler in previous.items():
             signal.signal(s, handler)

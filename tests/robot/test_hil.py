@@ -191,6 +191,8 @@ def test_a_port_that_disappears_comes_back(rig) -> None:
         while time.monotonic() < end:
             motors.command(WheelCommand(0.1, 0.1))
             time.sleep(0.05)
+        r.stop.set()  # the rig first: then everything it wrote can be drained
+        r.thread.join(5.0)
         (fixes,) = _drain(time.monotonic() + 0.2, (gps.read_gps, 0))
         g, m = gps.stats, motors.stats
     finally:
@@ -203,7 +205,9 @@ def test_a_port_that_disappears_comes_back(rig) -> None:
     # Fixes before and after the unplug (2 Hz over ~9 simulated s, 2 s of them dark).
     gaps = [b.t_s - a.t_s for a, b in zip(fixes, fixes[1:], strict=False)]
     assert len(fixes) >= 8 and max(gaps) > 0.3
-    assert len(fixes) >= r.rig.stats.gps.samples_written - 1
+    # What the rig wrote while the client had not yet reopened (back-off <= 0.1 s, and
+    # pyserial flushes its input when it opens) is lost: a couple of epochs at most.
+    assert len(fixes) >= r.rig.stats.gps.samples_written - 3
 
 
 def test_avloc_hil_prints_its_endpoints_and_stops_on_sigterm(tmp_path) -> None:
@@ -249,3 +253,41 @@ def test_a_bad_rig_setting_is_one_line_naming_the_field(tmp_path) -> None:
     bad.write_text("hil:\n  faults:\n    unplug: [{port: usb, at_s: 1, for_s: 1}]\n")
     with pytest.raises(InputError, match=r"rig\.yaml: faults\.unplug\[0\]\.port"):
         hil_tool.rig_config(parser.parse_args(["--config", str(bad)]))
+
+
+def test_rig_serves_mavlink_and_the_camera_when_built_in() -> None:
+    from tools import hil as hil_tool
+
+    if hil_tool._optional("robot.mavlink_vehicle") is None or hil_tool._optional(
+            "robot.mjpeg") is None:
+        pytest.skip("mavcam's MAVLink vehicle / MJPEG camera are not in this build")
+    import cv2
+    from pymavlink import mavutil
+
+    r = Running(HilConfig(rate=1.0))
+    vehicle = hil_tool.attach_mavlink(r.rig)
+    server = hil_tool.attach_camera(r.rig, None, None)
+    try:
+        ep = r.rig.endpoints()
+        assert ep["mavlink"].startswith("udpout:127.0.0.1:")
+        assert ep["camera"].startswith("http://127.0.0.1:")
+        conn = mavutil.mavlink_connection(ep["mavlink"])
+        try:
+            deadline = time.monotonic() + 10.0
+            beat = None
+            while beat is None and time.monotonic() < deadline:
+                conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+                beat = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            assert beat is not None
+        finally:
+            conn.close()
+        cap = cv2.VideoCapture(ep["camera"])
+        try:
+            ok, frame = cap.read()
+        finally:
+            cap.release()
+        assert ok and frame.shape[0] > 100
+    finally:
+        vehicle.stop()
+        server.stop()
+        r.close()
