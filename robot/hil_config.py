@@ -14,7 +14,9 @@ from typing import Literal
 import pydantic
 from pydantic import Field
 
-_STRICT = pydantic.ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+from config.errors import STRICT_CONFIG
+
+_STRICT = pydantic.ConfigDict(**STRICT_CONFIG, frozen=True)
 
 
 class _Model(pydantic.BaseModel):

@@ -8,7 +8,9 @@ from __future__ import annotations
 import pydantic
 from pydantic import Field
 
-_STRICT = pydantic.ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+from config.errors import STRICT_CONFIG
+
+_STRICT = pydantic.ConfigDict(**STRICT_CONFIG, frozen=True)
 
 # GPS, GLONASS, Galileo, BeiDou (old BD and NMEA 4.11 GB), QZSS, NavIC, combined GNSS.
 DEFAULT_GPS_TALKERS = ("GP", "GN", "GL", "GA", "BD", "GB", "GQ", "GI")

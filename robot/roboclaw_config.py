@@ -11,9 +11,10 @@ from typing import Literal
 import pydantic
 from pydantic import Field
 
+from config.errors import STRICT_CONFIG
 from robot.roboclaw import DEFAULT_ADDRESS, DUTY_MAX
 
-_STRICT = pydantic.ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+_STRICT = pydantic.ConfigDict(**STRICT_CONFIG, frozen=True)
 
 
 class RoboClawConfig(pydantic.BaseModel):

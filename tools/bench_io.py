@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from config.sim_config import SimConfig
 from nav.samples import GpsFix
 from robot.hil import HilRig, gga, gst, rmc, sim_for_rig
 from robot.hil_config import HilConfig
@@ -26,6 +25,7 @@ from robot.nmea import NmeaDecoder
 from robot.nmea_config import NmeaConfig
 from robot.roboclaw_config import RoboClawConfig
 from robot.roboclaw_driver import RoboClawDriver
+from robot.sim_config import SimConfig
 from tools.benchio import format_table, publish
 
 GPSD_LOGS = Path(__file__).resolve().parents[1] / ".." / "shared" / "realdata" / "nmea_gpsd"

@@ -18,9 +18,9 @@ import sys
 import threading
 from typing import Any
 
-from config.errors import InputError
-from config.loader import default_path, read_yaml, validate
-from config.sim_config import load_sim_config
+from config.compose import load_camera, load_mount, load_sim_config, load_target
+from config.errors import InputError, validate
+from config.loader import default_path, read_yaml
 from robot.hil import HilRig, sim_for_rig
 from robot.hil_config import HilConfig
 
@@ -166,8 +166,6 @@ def attach_camera(rig: HilRig, camera_path: str | None, mount_path: str | None) 
         return None
     import math
 
-    from config.camera_config import load_camera, load_mount
-    from config.detect_config import load_target
     from vision.render import TargetPlacement
 
     e, n, up = rig.target_enu()

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import pytest
 
-from config.sim_config import SimConfig
 from nav.samples import WheelCommand
 from robot.gps import NmeaCompass, NmeaGps
 from robot.hil import HilRig, compass_sentence, gga, no_fix, sim_for_rig
@@ -22,6 +21,7 @@ from robot.nmea import NmeaDecoder, NmeaPosition
 from robot.roboclaw_config import RoboClawConfig
 from robot.roboclaw_driver import RoboClawDriver
 from robot.serial_link import scaled_clock
+from robot.sim_config import SimConfig
 
 REPO = Path(__file__).resolve().parents[2]
 # One subcommand in a fresh interpreter, without importing every other tool (fast on a
