@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean reference-run
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,14 @@ bench: $(STAMP)
 	$(BIN)/avloc bench locate
 	$(BIN)/avloc bench nav
 	$(BIN)/avloc bench vision
+
+# The run under tests/data/ whose replay must reproduce its stored result; regenerate it
+# only when a change is meant to alter results (and say so in the commit).
+reference-run: $(STAMP)
+	rm -rf tests/data/reference_run
+	$(BIN)/avloc run --sim --seed 0 --target-east 3 --target-north 12 \
+	    --set mission.report.plot=false --set mission.report.annotate=false \
+	    --out tests/data/reference_run --json > /dev/null
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -226,10 +226,12 @@ def write_plot(path: Path, outcome: MissionOutcome, result: Mapping[str, Any]) -
 
 def write_report(run_dir: Path, outcome: MissionOutcome,
                  truth_utm: tuple[float, float, float] | None = None,
-                 plot: bool = True, annotate: bool = True) -> dict[str, Any]:
+                 plot: bool = True, annotate: bool = True,
+                 extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Write result.json, target.geojson, plot.png and captures/; return the result."""
     run_dir.mkdir(parents=True, exist_ok=True)
     result = build_result(outcome, run_dir, truth_utm)
+    result.update(extra or {})
     files: dict[str, str] = {}
     if write_geojson(run_dir / "target.geojson", result):
         files["geojson"] = str(run_dir / "target.geojson")

@@ -4,8 +4,8 @@ the pacer that steps simulated time, and fault injection for tests.
 SimCamera renders the target (vision.render) from the simulator's TRUE pose and mount,
 and hands the daemon a JPEG as a real camera would; the daemon never sees the truth.
 SimPacer advances the simulator by a control period instead of sleeping, so a mission
-runs much faster than real time; `realtime=True` also sleeps to keep pace with the wall
-clock (to watch a run live).
+runs much faster than real time; `realtime=RATE` also sleeps to keep RATE simulated seconds
+per wall second (to watch a run live).
 """
 
 from __future__ import annotations
@@ -76,9 +76,10 @@ class SimCamera:
 
 
 class SimPacer:
-    """Steps the simulator by each control period (optionally at the wall clock's pace)."""
+    """Steps the simulator by each control period; with `realtime` (simulated seconds per
+    wall second) it also sleeps to keep that pace."""
 
-    def __init__(self, sim: SimulatedRobot, realtime: bool = False) -> None:
+    def __init__(self, sim: SimulatedRobot, realtime: float | None = None) -> None:
         self.sim = sim
         self.realtime = realtime
         self._wall0: float | None = None
@@ -89,7 +90,8 @@ class SimPacer:
         if self.realtime:
             if self._wall0 is None:
                 self._wall0 = time.monotonic()
-            ahead = (self.sim.now_s() - self._sim0) - (time.monotonic() - self._wall0)
+            ahead = (self.sim.now_s() - self._sim0) / self.realtime \
+                - (time.monotonic() - self._wall0)
             if ahead > 0.0:
                 time.sleep(ahead)
 
@@ -173,7 +175,7 @@ class SimRig:
                 self.robot.origin_en[1] + self.target.north_m, self.target.center_up_m)
 
 
-def build_sim(settings: MissionSettings, realtime: bool = False) -> SimRig:
+def build_sim(settings: MissionSettings, realtime: float | None = None) -> SimRig:
     """The simulated robot, camera and pacer for `settings` (its `sim` section)."""
     from robot.sim_config import SimConfig
 

@@ -22,6 +22,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("locate", "tools.locate", "triangulate a target from two or more views (JSON in, JSON out)"),
     ("detect", "tools.detect", "find the target in images"),
     ("calibrate", "tools.calibrate", "calibrate a camera: chessboard, focal length, DLT"),
+    ("replay", "tools.replay", "re-run navigation and vision on logged runs (--set, --workers)"),
     ("run", "tools.run", "run a mission: see, drive, see again, locate (--sim or hardware)"),
     ("nmea", "tools.nmea", "decode an NMEA log or a live GPS/compass port, one line per fix"),
     ("hil", "tools.hil", "hardware in the loop: the simulated robot on real serial ports"),
@@ -29,6 +30,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
 BENCHES: tuple[tuple[str, str, str], ...] = (
     ("locate", "tools.bench_locate", "time `locate`, single problems and batches"),
     ("nav", "tools.bench_nav", "navigation accuracy and EKF cost on the simulated robot"),
+    ("mission", "tools.bench_mission", "simulated missions: wall time, replay, log, accuracy"),
     ("vision", "tools.bench_vision", "detection rate, accuracy and speed on rendered images"),
     ("io", "tools.bench_io", "NMEA decode rate and RoboClaw round trip on a pty"),
 )

@@ -112,8 +112,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     backend.add_argument("--camera", metavar="URL", help="camera: device, file or MJPEG URL")
     backend.add_argument("--mavlink", metavar="URL",
                          help="MAVLink rover (e.g. udpin:0.0.0.0:14550)")
-    parser.add_argument("--realtime", action="store_true",
-                        help="with --sim: pace simulated time to the wall clock")
+    parser.add_argument("--realtime", nargs="?", type=float, const=1.0, default=None,
+                        metavar="RATE",
+                        help="with --sim: pace simulated time to the wall clock (RATE "
+                             "simulated seconds per second, default 1)")
     parser.add_argument("--seed", type=int, help="simulator seed (sim.seed)")
     parser.add_argument("--target-east", type=float, metavar="M",
                         help="simulated target, metres east of the start")
@@ -257,6 +259,8 @@ def run(args: argparse.Namespace) -> int:
                          "build yet; use --sim")
     from robot.mission_sim import build_sim
 
+    if args.realtime is not None and not args.realtime > 0:
+        raise InputError(f"--realtime: RATE must be > 0 (got {args.realtime})")
     rig = build_sim(settings, realtime=args.realtime)
     run_dir = Path(args.out) if args.out else default_run_dir()
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -266,25 +270,34 @@ def run(args: argparse.Namespace) -> int:
         if not quiet:
             print(text, file=sys.stderr, flush=True)
 
+    log, sink = open_log(run_dir, settings, rig.robot.now_s, block=True, live=args.live)
+    if args.live and log.live_port is not None:
+        progress(f"live: Foxglove WebSocket on ws://127.0.0.1:{log.live_port}")
     signals = _Signals()
     signals.arm()
     try:
-        mission = Mission(settings, rig.robot, rig.camera, rig.pacer, sink=None,
+        mission = Mission(settings, rig.robot, rig.camera, rig.pacer, sink=sink,
                           progress=progress, truth=rig.truth_pose_utm,
                           truth_target=rig.target_utm)
         outcome: MissionOutcome = mission.run()
     finally:
         signals.defer()
     try:
+        stats = log.close()
         result = write_report(run_dir, outcome, truth_utm=rig.target_utm,
                               plot=settings.mission.report.plot,
-                              annotate=settings.mission.report.annotate)
+                              annotate=settings.mission.report.annotate,
+                              extra={"log": {"path": str(run_dir / "log.mcap"),
+                                             "messages": stats.messages,
+                                             "dropped": stats.dropped,
+                                             "bytes": stats.bytes_written}})
     finally:
         signals.restore()
+    log_path = run_dir / "log.mcap"
     if args.json:
         print(json.dumps(json_ready(result), indent=1))
     else:
-        print(_text_summary(result, None))
+        print(_text_summary(result, log_path))
     if outcome.status == "error":
         print(f"avloc run: error: {outcome.reason}", file=sys.stderr)
         return EXIT_ERROR
