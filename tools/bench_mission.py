@@ -6,7 +6,8 @@
 - replay speed: the same runs replayed from their logs (robot.replay), as a multiple of
   the run's simulated duration (aim >= 1000x);
 - log write rate: messages per second of run time per topic, against the sensors' rates,
-  and the writer's throughput and drops;
+  and the writer's throughput and drops; the writer's capacity flat out and at real-time
+  pace (caller cost per call, oldest unflushed message), and what a SIGKILL loses;
 - accuracy: located horizontal error and 95 % ellipse coverage (the truth inside the
   reported ellipse) over seeded missions, closed and open loop (>= 20 each in full mode).
 
@@ -135,6 +136,31 @@ def _accuracy_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def _log_capacity(tmp: str, quick: bool) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """What the run log sustains beyond one mission's traffic (robot.runlog's measurements):
+    its writer flat out and at real-time pace on the sensors' rates (50 Hz encoders,
+    compass and control, 2 Hz GPS, 1 Hz 640x480 PNG frames), and what SIGKILLs of a
+    process logging in real time lose."""
+    from robot import runlog
+
+    keys = ("sim_seconds", "messages", "dropped", "required_msgs_per_s", "written_msgs_per_s",
+            "multiple_of_real_time", "mb_per_s", "caller_us_median", "caller_us_p99",
+            "caller_us_max", "flushes", "max_unflushed_age_s")
+    capacity = []
+    for label, sim_s, real_time in (("flat out", 10.0 if quick else 30.0, False),
+                                    ("real time", 3.0 if quick else 10.0, True)):
+        m = runlog.measure_write_rate(Path(tmp) / f"capacity-{label.replace(' ', '-')}",
+                                      sim_seconds=sim_s, real_time=real_time)
+        capacity.append({"pace": label, **{k: m[k] for k in keys}})
+    kills = []
+    for i, after_s in enumerate((2.3,) if quick else (2.1, 2.3, 2.45)):
+        m = runlog.measure_kill_loss(Path(tmp) / f"kill-{i}", run_for_s=after_s)
+        kills.append({"kill_after_s": after_s, "samples_logged": m["samples_logged"],
+                      "samples_read": m["samples_read"], "lost_s": m["lost_s"],
+                      "contiguous": m["counts_contiguous"], "truncated": m["truncated"]})
+    return capacity, kills
+
+
 def run(args: argparse.Namespace) -> int:
     seeds = args.seeds if args.seeds is not None else (3 if args.quick else 20)
     timing_seeds = (100,) if args.quick else (100, 101, 102)
@@ -145,6 +171,7 @@ def run(args: argparse.Namespace) -> int:
         # 2. replay speed of those runs (from their logs)
         replays = [_replay(t["run_dir"]) for t in timing]
         rates = _log_rates(timing[0]["run_dir"], timing[0]["sim_s"])
+        capacity, kills = _log_capacity(tmp, args.quick)
         # 3. accuracy over seeded missions, closed and open loop (in parallel, no log)
         jobs = [(s, mode, None, False) for mode in MODES for s in range(seeds)]
         with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
@@ -170,10 +197,13 @@ def run(args: argparse.Namespace) -> int:
         "\n", format_table(timing_rows, title="whole missions (closed loop, log written)"),
         "\n", format_table(replay_rows, title="replay of those runs from their logs"),
         "\n", format_table(rates, title="log: messages per second of run vs sensor rates"),
+        "\n", format_table(capacity, title="log write capacity (robot.runlog.measure_write_rate)"),
+        "\n", format_table(kills, title="log after SIGKILL (robot.runlog.measure_kill_loss)"),
         "\n", format_table(accuracy, title=f"accuracy over {seeds} seeded missions per mode"),
     ])
     payload = {"summary": summary, "timing": timing_rows, "replay": replay_rows,
-               "log_rates": rates, "accuracy": accuracy,
+               "log_rates": rates, "log_capacity": capacity, "log_kill": kills,
+               "accuracy": accuracy,
                "missions": [{k: v for k, v in r.items() if k != "counts"} for r in results]}
     publish("mission", text, payload, args.out, args.json)
     return 0
