@@ -162,9 +162,8 @@ def open_log(run_dir: Path, settings: MissionSettings, clock: Any, *, block: boo
 
     `block`: in simulated time the daemon outpaces any disk, so the log waits for room
     rather than drop a message (replay needs every one); on hardware it never blocks."""
-    from robot.mission_log import RunLogSink
-
     from robot import runlog
+    from robot.mission_log import RunLogSink
 
     metadata = {"command": "avloc run", "settings": settings.to_dict()}
     kwargs: dict[str, Any] = {"clock": clock, "live": live}
