@@ -20,6 +20,11 @@ def test_bench_io_publishes(tmp_path, capsys, monkeypatch) -> None:
     monkeypatch.setattr(bench_io, "bench_roboclaw", lambda n: {
         "bench": "roboclaw_round_trip", "input": "stub for the table only", "requests": n,
         "failed": 0, "median_ms": 1.0, "p95_ms": 1.0, "max_ms": 1.0})
+    real = bench_io._gpsd_bytes()
+    if real is not None:  # the real logs, cut short: this tests the report, not the speed
+        monkeypatch.setattr(bench_io, "_gpsd_bytes", lambda: real[:20000])
+    monkeypatch.setattr(bench_io, "_rig_bytes", lambda: bench_io.gst(
+        bench_io.GpsFix(0.0, 42.0, -83.0), 1e9) * 50)
     args = bench_io.argparse.Namespace(quick=True, json=True, out=str(tmp_path))
     assert bench_io.run(args) == 0
     payload = json.loads((tmp_path / "io.json").read_text())
