@@ -291,3 +291,34 @@ def test_rig_serves_mavlink_and_the_camera_when_built_in() -> None:
         vehicle.stop()
         server.stop()
         r.close()
+
+
+def test_serial_robot_backend_over_the_rig(rig) -> None:
+    from robot.interfaces import RobotBackend
+    from robot.serial_backend import SerialRobot
+
+    r = rig()
+    ep = r.endpoints
+    robot = SerialRobot(ep["gps"], ep["compass"], ep["motors"], clock=scaled_clock(RATE))
+    assert isinstance(robot, RobotBackend)
+    with robot:
+        end = time.monotonic() + 1.0
+        fixes, heads, encs = [], [], []
+        while time.monotonic() < end:
+            robot.command(WheelCommand(0.3, -0.3))  # turn on the spot
+            fixes += robot.read_gps()
+            heads += robot.read_compass()
+            encs += robot.read_encoders()
+            time.sleep(0.05)
+        assert fixes and heads and encs
+        assert encs[-1].left_counts > 0 > encs[-1].right_counts
+    assert r.rig.motors.duty == [0, 0]
+    assert abs(r.rig.sim.truth.heading_deg - 0.0) > 5.0  # it turned
+
+
+def test_serial_robot_names_the_port_that_fails() -> None:
+    from config.errors import InputError
+    from robot.serial_backend import SerialRobot
+
+    with pytest.raises(InputError, match="/dev/no-gps"):
+        SerialRobot("/dev/no-gps", None, "loop://").start()
