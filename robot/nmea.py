@@ -61,6 +61,7 @@ _HANDLED = _POSITION_TYPES | _HEADING_TYPES | _AUX_TYPES
 # FAA mode indicator -> GGA-style quality.
 _MODE_QUALITY = {"A": 1, "D": 2, "P": 3, "R": 4, "F": 5, "E": 6, "M": 7, "S": 8}
 _SPLIT = re.compile(rb"(?=[$!])")
+_NON_PRINTABLE = re.compile(rb"[^\x20-\x7e]")
 _HEX = frozenset(b"0123456789abcdefABCDEF")
 
 
@@ -329,7 +330,7 @@ class NmeaDecoder:
     # ---- one sentence ---------------------------------------------------------------------
     def _sentence(self, piece: bytes, cut: bool) -> NmeaRecord | None:
         text = piece.rstrip(b" \t")
-        if any(b < 0x20 or b > 0x7E for b in text):
+        if _NON_PRINTABLE.search(text):
             raise _Reject("binary")
         star = text.find(b"*")
         if star < 0:
