@@ -96,20 +96,6 @@ class SimPacer:
                 time.sleep(ahead)
 
 
-class RealtimePacer:
-    """Sleeps to the next control period on the monotonic clock (hardware backends)."""
-
-    def __init__(self) -> None:
-        self._next: float | None = None
-
-    def wait(self, dt_s: float) -> None:
-        now = time.monotonic()
-        self._next = now + dt_s if self._next is None else self._next + dt_s
-        if self._next < now:  # fell behind (a long capture): don't try to catch up
-            self._next = now
-        time.sleep(max(0.0, self._next - now))
-
-
 class FaultyBackend:
     """A backend wrapper that silences sensors from given times (fault injection).
 

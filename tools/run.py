@@ -26,6 +26,7 @@ import signal
 import sys
 import time
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -106,12 +107,23 @@ def configure(parser: argparse.ArgumentParser) -> None:
     backend = parser.add_argument_group("backend (one of)")
     backend.add_argument("--sim", action="store_true",
                          help="the built-in simulated robot and camera (simulated time)")
+    backend.add_argument("--hil", nargs="?", type=float, const=2.0, default=None,
+                         metavar="RATE",
+                         help="start the hardware-in-the-loop rig (`avloc hil`, simulated robot "
+                              "on ptys, camera over MJPEG) at RATE x real time (default 2) and "
+                              "run the mission through avloc's real drivers")
+    backend.add_argument("--hil-option", action="append", default=[], metavar="OPT",
+                         help="an extra `avloc hil` option (repeatable), e.g. "
+                              "--hil-option=--gps-garbage=0.05")
     backend.add_argument("--gps", metavar="URL", help="NMEA GPS port (serial URL)")
     backend.add_argument("--compass", metavar="URL", help="compass port (serial URL)")
     backend.add_argument("--motors", metavar="URL", help="motor controller port (serial URL)")
     backend.add_argument("--camera", metavar="URL", help="camera: device, file or MJPEG URL")
     backend.add_argument("--mavlink", metavar="URL",
                          help="MAVLink rover (e.g. udpin:0.0.0.0:14550)")
+    parser.add_argument("--clock-rate", type=float, default=1.0, metavar="RATE",
+                        help="with hardware ports: simulated seconds per second of a rig "
+                             "(the drivers' clock is RATE x monotonic)")
     parser.add_argument("--realtime", nargs="?", type=float, const=1.0, default=None,
                         metavar="RATE",
                         help="with --sim: pace simulated time to the wall clock (RATE "
@@ -245,53 +257,153 @@ def _text_summary(result: Mapping[str, Any], log_path: Path | None) -> str:
     return "\n".join(lines)
 
 
+@dataclass
+class _Backend:
+    robot: Any
+    camera: Any
+    pacer: Any
+    truth_pose: Any = None            # () -> (easting, northing, heading) when simulated
+    truth_target: tuple[float, float, float] | None = None
+    clock: Any = None
+    closers: list[Any] = field(default_factory=list)
+
+    def close(self) -> None:
+        for close in reversed(self.closers):
+            try:
+                close()
+            except Exception:  # every part gets closed
+                pass
+        self.closers = []
+
+
+def _start_rig(args: argparse.Namespace, settings: MissionSettings) -> tuple[Any, dict[str, Any]]:
+    """`avloc hil` as a child process; its endpoints (the first line it prints)."""
+    import subprocess
+
+    s = settings.mission.simulation
+    cmd = [sys.executable, "-m", "tools.cli", "hil", "--rate", repr(args.hil),
+           "--target-east", repr(s.target_east_m), "--target-north", repr(s.target_north_m),
+           "--no-mavlink", *args.hil_option]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline() if proc.stdout is not None else ""
+    try:
+        endpoints = json.loads(line)
+    except json.JSONDecodeError:
+        proc.kill()
+        _, err = proc.communicate(timeout=10)
+        last = (err or "").strip().splitlines()[-1:] or ["no output"]
+        raise InputError(f"--hil: the rig did not start: {last[0]}") from None
+    return proc, endpoints
+
+
+def _stop_rig(proc: Any) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.communicate(timeout=20)
+        except Exception:
+            proc.kill()
+            proc.communicate()
+
+
+def open_backend(args: argparse.Namespace, settings: MissionSettings) -> _Backend:
+    hardware = [args.gps, args.compass, args.motors, args.mavlink]
+    chosen = sum([bool(args.sim), args.hil is not None, any(hardware)])
+    if chosen > 1:
+        raise InputError("choose one backend: --sim, --hil, or hardware ports")
+    if chosen == 0:
+        raise InputError("no backend: give --sim, --hil, or --gps/--compass/--motors/--camera")
+    if args.sim:
+        if args.realtime is not None and not args.realtime > 0:
+            raise InputError(f"--realtime: RATE must be > 0 (got {args.realtime})")
+        from robot.mission_sim import build_sim
+
+        rig = build_sim(settings, realtime=args.realtime)
+        return _Backend(rig.robot, rig.camera, rig.pacer, rig.truth_pose_utm, rig.target_utm,
+                        rig.robot.now_s)
+    if args.mavlink:
+        raise InputError("--mavlink: the MAVLink backend is not wired into `avloc run` in "
+                         "this build; use --sim, --hil or serial ports")
+    from robot.mission_hw import FrameCamera, RealtimePacer, SerialBackend, open_camera_source
+    from robot.serial_link import scaled_clock
+
+    backend = _Backend(None, None, None)
+    try:
+        if args.hil is not None:
+            if not args.hil > 0:
+                raise InputError(f"--hil: RATE must be > 0 (got {args.hil})")
+            proc, ends = _start_rig(args, settings)
+            backend.closers.append(lambda: _stop_rig(proc))
+            rate = float(args.hil)
+            gps, compass, motors, camera = ends["gps"], ends["compass"], ends["motors"], \
+                ends.get("camera")
+            if not camera:
+                raise InputError("--hil: the rig has no camera in this build (robot/camera.py, "
+                                 "robot/mjpeg.py)")
+            utm, t = ends["utm"], ends["target"]
+            backend.truth_target = (utm["origin_easting_m"] + t["east_m"],
+                                    utm["origin_northing_m"] + t["north_m"], t["up_m"])
+        else:
+            if not (args.gps and args.motors and args.camera):
+                raise InputError("hardware needs --gps URL, --motors URL and --camera URL "
+                                 "(--compass URL unless the GPS port also gives headings)")
+            rate = float(args.clock_rate)
+            gps, compass, motors, camera = args.gps, args.compass, args.motors, args.camera
+        clock = scaled_clock(rate)
+        backend.clock = clock
+        source = open_camera_source(camera)
+        backend.closers.append(source.close)
+        robot = SerialBackend(gps, compass, motors, clock)
+        backend.closers.append(robot.close)
+        backend.robot, backend.camera = robot, FrameCamera(source, clock)
+        backend.pacer = RealtimePacer(rate)
+    except BaseException:
+        backend.close()
+        raise
+    return backend
+
+
 def run(args: argparse.Namespace) -> int:
     settings = settings_for_args(args)
-    hardware = [args.gps, args.compass, args.motors, args.mavlink]
-    if args.sim and any(hardware):
-        raise InputError("--sim and hardware ports are exclusive: choose one backend")
-    if not args.sim:
-        if not any(hardware):
-            raise InputError("no backend: give --sim, or --gps/--compass/--motors/--camera, "
-                             "or --mavlink with --camera")
-        raise InputError("hardware backends (serial drivers, MAVLink) are not part of this "
-                         "build yet; use --sim")
-    from robot.mission_sim import build_sim
-
-    if args.realtime is not None and not args.realtime > 0:
-        raise InputError(f"--realtime: RATE must be > 0 (got {args.realtime})")
-    rig = build_sim(settings, realtime=args.realtime)
-    run_dir = Path(args.out) if args.out else default_run_dir()
-    run_dir.mkdir(parents=True, exist_ok=True)
     quiet = args.json
 
     def progress(text: str) -> None:
         if not quiet:
             print(text, file=sys.stderr, flush=True)
 
-    log, sink = open_log(run_dir, settings, rig.robot.now_s, block=True, live=args.live)
-    if args.live and log.live_port is not None:
-        progress(f"live: Foxglove WebSocket on ws://127.0.0.1:{log.live_port}")
-    signals = _Signals()
-    signals.arm()
+    run_dir = Path(args.out) if args.out else default_run_dir()
+    if (run_dir / "log.mcap").exists():
+        raise InputError(f"{run_dir}: a run is already there (choose a new --out)")
+    backend = open_backend(args, settings)
     try:
-        mission = Mission(settings, rig.robot, rig.camera, rig.pacer, sink=sink,
-                          progress=progress, truth=rig.truth_pose_utm,
-                          truth_target=rig.target_utm)
-        outcome: MissionOutcome = mission.run()
+        run_dir.mkdir(parents=True, exist_ok=True)
+        log, sink = open_log(run_dir, settings, backend.clock, block=bool(args.sim),
+                             live=args.live)
+        if args.live and log.live_port is not None:
+            progress(f"live: Foxglove WebSocket on ws://127.0.0.1:{log.live_port}")
+        signals = _Signals()
+        signals.arm()
+        try:
+            mission = Mission(settings, backend.robot, backend.camera, backend.pacer, sink=sink,
+                              progress=progress, truth=backend.truth_pose,
+                              truth_target=backend.truth_target)
+            outcome: MissionOutcome = mission.run()
+        finally:
+            signals.defer()
+            backend.close()  # motors stopped (again), ports closed, the rig stopped
+        try:
+            stats = log.close()
+            result = write_report(run_dir, outcome, truth_utm=backend.truth_target,
+                                  plot=settings.mission.report.plot,
+                                  annotate=settings.mission.report.annotate,
+                                  extra={"log": {"path": str(run_dir / "log.mcap"),
+                                                 "messages": stats.messages,
+                                                 "dropped": stats.dropped,
+                                                 "bytes": stats.bytes_written}})
+        finally:
+            signals.restore()
     finally:
-        signals.defer()
-    try:
-        stats = log.close()
-        result = write_report(run_dir, outcome, truth_utm=rig.target_utm,
-                              plot=settings.mission.report.plot,
-                              annotate=settings.mission.report.annotate,
-                              extra={"log": {"path": str(run_dir / "log.mcap"),
-                                             "messages": stats.messages,
-                                             "dropped": stats.dropped,
-                                             "bytes": stats.bytes_written}})
-    finally:
-        signals.restore()
+        backend.close()
     log_path = run_dir / "log.mcap"
     if args.json:
         print(json.dumps(json_ready(result), indent=1))
