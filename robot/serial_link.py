@@ -80,6 +80,7 @@ class SerialLink:
         self._gaps = 0
         self._reopens = 0
         self._open_failures = 0
+        self.callback_errors = 0
         self._last_error: str | None = None
 
     # ---- lifecycle ------------------------------------------------------------------------
@@ -179,7 +180,11 @@ class SerialLink:
                 continue
             if data:
                 self._bytes += len(data)
-                self._on_data(bytes(data), self._clock())
+                try:
+                    self._on_data(bytes(data), self._clock())
+                except Exception as err:  # noqa: BLE001 - a consumer's bug must not end the link
+                    self.callback_errors += 1
+                    self._last_error = f"on_data: {type(err).__name__}: {err}"
 
 
 def scaled_clock(rate: float) -> Clock:

@@ -118,3 +118,22 @@ def test_stop_joins_the_thread() -> None:
         gps = NmeaGps(dev.path).start()
         assert gps.stop(timeout_s=1.0)
         assert not [t for t in threading.enumerate() if t.name == f"nmea {dev.path}"]
+
+
+def test_a_failing_consumer_does_not_end_the_link() -> None:
+    calls: list[bytes] = []
+
+    def consumer(data: bytes, t: float) -> None:
+        calls.append(data)
+        if len(calls) == 1:
+            raise RuntimeError("consumer bug")
+
+    link = SerialLink("loop://", consumer).start()
+    try:
+        link.write(b"a")
+        assert _wait(lambda: len(calls) == 1)
+        link.write(b"b")
+        assert _wait(lambda: len(calls) == 2)
+        assert link.callback_errors == 1 and "consumer bug" in link.stats.last_error
+    finally:
+        assert link.stop()
