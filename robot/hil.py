@@ -430,22 +430,30 @@ class HilRig:
         self.write_truth()
         return self.endpoints()
 
+    def _motors_loop(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            self._serve_motors(0.05)
+
     def run(self, stop: threading.Event) -> None:
-        """Advance the simulation and serve the ports until `stop` is set."""
+        """Advance the simulation and serve the ports until `stop` is set. The RoboClaw
+        port has its own thread, so a reply never waits for a simulation step."""
         if self._t0_wall is None:
             self.start()
         t0 = self._t0_wall
         tick = 1.0 / self.config.tick_hz
         next_tick = time.monotonic()
-        while not stop.is_set():
-            now = time.monotonic()
-            if now >= next_tick:
+        motors = threading.Thread(target=self._motors_loop, args=(stop,),
+                                  name="hil-roboclaw", daemon=True)
+        motors.start()
+        try:
+            while not stop.is_set():
+                now = time.monotonic()
                 target = self.config.rate * (now - t0)
                 with self.sim_lock:
                     behind = target - self.sim.now_s()
                     if behind > 0.0:
-                        # Bounded work per tick: a slow machine lags instead of stalling the
-                        # ports (the lag is reported).
+                        # Bounded work per tick: a slow machine lags instead of stalling
+                        # the ports (the lag is reported).
                         self.sim.step(min(behind, 0.25))
                     t_sim = self.sim.now_s()
                 self.stats.max_lag_s = max(self.stats.max_lag_s, target - t_sim)
@@ -455,7 +463,10 @@ class HilRig:
                 next_tick += tick
                 if next_tick < now:
                     next_tick = now + tick
-            self._serve_motors(max(0.0, min(tick, next_tick - time.monotonic())))
+                stop.wait(max(0.0, next_tick - time.monotonic()))
+        finally:
+            stop.set()
+            motors.join(2.0)
         self.stats.sim_time_s = self.sim.now_s()
         self.stats.wall_time_s = time.monotonic() - t0
 
