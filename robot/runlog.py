@@ -33,6 +33,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import numbers
 import os
 import queue
 import struct
@@ -88,6 +89,7 @@ FG_TARGET = "/target"
 FG_STATE = "/state"
 
 WORLD_FRAME = "enu"
+_VIEW_POSE_PERIOD_S = 0.1
 BODY_FRAME = "base_link"
 CAMERA_FRAME = "camera"
 
@@ -277,8 +279,11 @@ def _json_bytes(obj: Any) -> bytes:
     """
     if is_dataclass(obj) and not isinstance(obj, type):
         obj = obj.__dict__
-    return json.dumps(obj, separators=(",", ":"), allow_nan=True,
-                      default=_json_default).encode("utf-8")
+    return _ENCODER.encode(obj).encode("utf-8")
+
+
+# one encoder for all messages: json.dumps with options builds a new one per call
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=True, default=_json_default)
 
 
 _NUMBER = {"type": "number"}
@@ -382,6 +387,7 @@ class RunLog:
         self._error: BaseException | None = None
         self._closed = False
         self._capture_stamp_ns: dict[int, int] = {}
+        self._last_view_pose_t_s = -math.inf
 
         self._ctx = foxglove.Context()
         self._writer = None
@@ -706,21 +712,32 @@ class RunLog:
                 self._server.stop()
                 self._server = None
 
-    def _log_json(self, topic: str, log_time_ns: int, obj: Mapping[str, Any]) -> None:
-        self._json[topic].log(_json_bytes(obj), log_time=log_time_ns)
+    def _checked(self, kind: str, obj: Any) -> Any:
+        """Refuse (ValueError: counted in `failed`) a sample the reader would refuse: one
+        bad field written would end every later read of the log at that message."""
+        for name, want in _FIELD_TYPES[kind]:
+            value = getattr(obj, name)
+            if not _is_type(value, want):
+                raise ValueError(f"{type(obj).__name__}.{name} = {value!r} is not {want}")
+        return obj
+
+    def _log_json(self, topic: str, log_time_ns: int, obj: Any) -> None:
+        # the channel's base: the Python wrapper only re-checks the type of bytes we built
+        self._json[topic].base.log(_json_bytes(obj), log_time_ns, None)
 
     def _write(self, item: _Item) -> None:
         k, t, p = item.kind, item.log_time_ns, item.payload
         if k == "gps":
-            self._log_json(TOPIC_GPS, t, p)
+            self._log_json(TOPIC_GPS, t, self._checked(k, p))
             self._fg_gps.log(_gps_fix_message(p, self._stamp_ns(p.t_s)), log_time=t)
         elif k == "compass":
-            self._log_json(TOPIC_COMPASS, t, p)
+            self._log_json(TOPIC_COMPASS, t, self._checked(k, p))
         elif k == "encoders":
-            self._log_json(TOPIC_ENCODERS, t, p)
+            self._log_json(TOPIC_ENCODERS, t, self._checked(k, p))
         elif k == "tick":
-            self._log_json(TOPIC_TICK, t, p)
+            self._log_json(TOPIC_TICK, t, self._checked(k, p))
         elif k == "command":
+            self._checked(k, p.command)
             self._log_json(TOPIC_COMMAND, t, {"t_s": p.t_s, "left": p.command.left,
                                               "right": p.command.right})
         elif k == "waypoints":
@@ -736,10 +753,17 @@ class RunLog:
             self._log_json(TOPIC_CAPTURE, t, {"t_s": t_s, "index": index, "format": fmt,
                                               "bytes": len(data)})
         elif k == "pose":
-            pose = p.pose
+            pose = self._checked(k, p.pose)
+            if pose.covariance.shape != (3, 3):
+                raise ValueError(f"pose covariance of shape {pose.covariance.shape}, not 3x3")
             self._log_json(TOPIC_POSE, t, {"t_s": pose.t_s, "x_m": pose.x_m, "y_m": pose.y_m,
                                            "yaw_rad": pose.yaw_rad,
-                                           "covariance": pose.covariance, "source": p.source})
+                                           "covariance": pose.covariance.tolist(),
+                                           "source": p.source})
+            # /pose and /tf are for the eye: at most 10 Hz (every pose is in /avloc/pose)
+            if abs(pose.t_s - self._last_view_pose_t_s) < _VIEW_POSE_PERIOD_S:
+                return
+            self._last_view_pose_t_s = pose.t_s
             stamp = _ts(self._stamp_ns(pose.t_s))
             position = fm.Vector3(x=_finite(pose.x_m), y=_finite(pose.y_m), z=0.0)
             orientation = _yaw_quaternion(pose.yaw_rad)
@@ -798,6 +822,29 @@ def foxglove_layout() -> str:
     layout = fl.Layout(content=split("column", split("row", mapped, image),
                                      split("row", states, pose)))
     return layout.to_json()
+
+
+_REAL, _INTEGER, _BOOL_T, _OPT_REAL = "a number", "an integer", "a boolean", "a number or None"
+_FIELD_TYPES: dict[str, tuple[tuple[str, str], ...]] = {
+    "gps": (("t_s", _REAL), ("lat_deg", _REAL), ("lon_deg", _REAL), ("alt_m", _REAL),
+            ("quality", _INTEGER), ("num_satellites", _INTEGER), ("hdop", _OPT_REAL),
+            ("sigma_e_m", _OPT_REAL), ("sigma_n_m", _OPT_REAL), ("utc_s", _OPT_REAL)),
+    "compass": (("t_s", _REAL), ("heading_deg", _REAL), ("is_true", _BOOL_T)),
+    "encoders": (("t_s", _REAL), ("left_counts", _INTEGER), ("right_counts", _INTEGER)),
+    "tick": (("t_s", _REAL),),
+    "command": (("left", _REAL), ("right", _REAL)),
+    "pose": (("t_s", _REAL), ("x_m", _REAL), ("y_m", _REAL), ("yaw_rad", _REAL)),
+}
+
+
+def _is_type(value: Any, want: str) -> bool:
+    if isinstance(value, (bool, np.bool_)):
+        return want == _BOOL_T
+    if want == _INTEGER:
+        return isinstance(value, numbers.Integral)
+    if want == _OPT_REAL and value is None:
+        return True
+    return want in (_REAL, _OPT_REAL) and isinstance(value, numbers.Real)
 
 
 def _encode_png(image: np.ndarray, params: list[int]) -> bytes:
@@ -1265,7 +1312,9 @@ def _dec_detection(o: dict, _r: RunReader) -> DetectionLogged:
             raise TypeError("a candidate is not an object")
         axes = _numbers(c.get("axes_px"), 2, "axes_px")
         bbox = _numbers(c.get("bbox"), 4, "bbox")
-        dets.append(Detection(
+        # number fields Detection gained later (e.g. diameter_sigma_px), when logged
+        extra = {name: _float(c, name) for name in _DETECTION_EXTRA_NUMBERS if name in c}
+        dets.append(Detection(**extra,
             center_px=np.array(_numbers(c.get("center_px"), 2, "center_px")),
             diameter_px=_float(c, "diameter_px"), axes_px=(axes[0], axes[1]),
             angle_deg=_float(c, "angle_deg"), score=_float(c, "score"),
@@ -1276,6 +1325,13 @@ def _dec_detection(o: dict, _r: RunReader) -> DetectionLogged:
     return DetectionLogged(_float(o, "t_s"), _int(o, "capture_index"),
                            DetectionResult(detector=_str(o, "detector", ""),
                                            candidates=tuple(dets)))
+
+
+_DETECTION_BASE = frozenset({"center_px", "diameter_px", "axes_px", "angle_deg", "score",
+                             "bbox", "ellipse_center_px", "center_method"})
+_DETECTION_EXTRA_NUMBERS = tuple(
+    f.name for f in fields(Detection) if f.name not in _DETECTION_BASE
+    and f.type in ("float", float))
 
 
 def _dec_locate(o: dict, _r: RunReader) -> LocateLogged:

@@ -174,8 +174,8 @@ def test_every_kind_reads_back_exactly_and_in_call_order(tmp_path: Path) -> None
             index, result = want
             assert isinstance(got, DetectionLogged) and got.capture_index == index
             assert got.result.detector == result.detector
-            assert [c.to_dict() for c in got.result.candidates] == [
-                c.to_dict() for c in result.candidates]
+            assert json.dumps([c.to_dict() for c in got.result.candidates]) == json.dumps(
+                [c.to_dict() for c in result.candidates])  # (NaN fields compare as text)
         elif kind == "locate":
             assert isinstance(got, LocateLogged) and got.result == want
         elif kind == "state":
@@ -216,6 +216,20 @@ def test_non_finite_values_round_trip(tmp_path: Path) -> None:
     (rec,) = read_run(tmp_path / "r").records
     assert np.isnan(rec.value.pose.x_m) and rec.value.pose.y_m == float("inf")
     assert np.isnan(rec.value.pose.covariance).all()
+
+
+def test_a_sample_the_reader_would_refuse_is_not_written(tmp_path: Path) -> None:
+    log = RunLog.open(tmp_path / "r", clock=FakeClock())
+    log.log_encoders(EncoderReading(1.0, 1, 2))
+    log.log_encoders(EncoderReading(2.0, None, 2))  # a driver bug: a count missing
+    log.log_compass(CompassReading(3.0, "north"))  # a heading that is no number
+    log.log_pose(PoseEstimate(4.0, 1.0, 2.0, 0.0, np.eye(2)))  # wrong covariance shape
+    log.log_encoders(EncoderReading(np.float64(5.0), np.int64(3), 4))  # numpy is fine
+    stats = log.close()
+    assert stats.failed == 3 and "covariance" in stats.failure
+    contents = read_run(tmp_path / "r")
+    assert contents.damage is None  # everything after the bad samples still reads
+    assert [r.value.left_counts for r in contents.records] == [1, 3]
 
 
 def test_log_calls_never_block_and_a_full_queue_drops_and_counts(tmp_path: Path) -> None:
