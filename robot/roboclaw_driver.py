@@ -132,6 +132,12 @@ class RoboClawDriver:
             out, self._readings = self._readings, []
         return out
 
+    def reset_encoders(self) -> bool:
+        """Command 20: both counters to zero (True when the controller acknowledged)."""
+        with self._io_lock:
+            return self._transaction(rc.reset_packet(self.config.address),
+                                     rc.RESET_ENCODERS) is not None
+
     def read_encoders_now(self) -> EncoderReading | None:
         """One encoder read right now, between the worker's cycles (None if it failed):
         for tools that measure the round trip."""

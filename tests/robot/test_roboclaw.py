@@ -174,6 +174,15 @@ def test_driver_maps_wheels_signs_and_full_speed(served) -> None:
     assert s.motors.duty == [0, 0]  # close() stops the motors
 
 
+def test_reset_and_immediate_read(served) -> None:
+    s = served()
+    with RoboClawDriver(s.port.path) as drv:
+        assert drv.read_encoders_now().left_counts == 100
+        assert drv.reset_encoders()
+        reading = drv.read_encoders_now()
+        assert (reading.left_counts, reading.right_counts) == (0, 0)
+
+
 def test_watchdog_stops_a_robot_nobody_commands(served) -> None:
     s = served()
     with RoboClawDriver(s.port.path, RoboClawConfig(watchdog_s=0.2)) as drv:
