@@ -11,7 +11,11 @@ pose sources that consume them.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
 
 from nav.samples import CompassReading, EncoderReading, GpsFix, WheelCommand
 
@@ -58,3 +62,32 @@ class DriveSink(Protocol):
 @runtime_checkable
 class RobotBackend(Clock, GpsSource, CompassSource, EncoderSource, DriveSink, Protocol):
     """Everything a mission needs from one robot."""
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One camera image and the moment it was captured, on the backend's clock.
+
+    For a stream, `t_s` is when the frame arrived (the exposure was earlier by the
+    transport latency; `avloc bench io` measures it); for the simulated camera it is the
+    simulated time of the pose the image was rendered from. `seq` counts the source's
+    frames (gaps mean frames the source dropped or a reader skipped as stale).
+    """
+
+    t_s: float
+    image: NDArray[np.uint8]  # (H, W) grey, or (H, W, 3) BGR
+    seq: int = 0
+    source: str = ""
+
+
+@runtime_checkable
+class CameraSource(Protocol):
+    def capture(self, timeout_s: float | None = None) -> Frame:
+        """A frame taken no earlier than this call (a stream's older, buffered frames are
+        never returned). Blocks up to `timeout_s` (None: the source's default), then
+        raises an AvlocError whose one-line message names the camera."""
+        ...
+
+    def close(self) -> None:
+        """Release the device or connection and stop any reader thread."""
+        ...

@@ -26,6 +26,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("run", "tools.run", "run a mission: see, drive, see again, locate (--sim or hardware)"),
     ("nmea", "tools.nmea", "decode an NMEA log or a live GPS/compass port, one line per fix"),
     ("hil", "tools.hil", "hardware in the loop: the simulated robot on real serial ports"),
+    ("camera", "tools.camera", "check a camera: capture frames from a device, URL, file or folder"),
 )
 BENCHES: tuple[tuple[str, str, str], ...] = (
     ("locate", "tools.bench_locate", "time `locate`, single problems and batches"),
