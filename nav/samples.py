@@ -71,3 +71,52 @@ class PoseEstimate:
         from nav.frames import yaw_rad_to_heading_deg
 
         return float(yaw_rad_to_heading_deg(self.yaw_rad))
+
+
+@dataclass(frozen=True)
+class AttitudeReading:
+    """A vehicle's attitude as its autopilot reports it (MAVLink ATTITUDE), degrees.
+
+    heading_deg is clockwise from north in [0, 360) (true north unless not `is_true`);
+    pitch positive nose up, roll positive right side down.
+    """
+
+    t_s: float
+    roll_deg: float
+    pitch_deg: float
+    heading_deg: float
+    is_true: bool = True
+
+
+@dataclass(frozen=True)
+class VehiclePosition:
+    """An autopilot's own fused position (MAVLink GLOBAL_POSITION_INT): not a raw fix."""
+
+    t_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float               # above mean sea level
+    relative_alt_m: float      # above the home position
+    velocity_north_mps: float
+    velocity_east_mps: float
+    velocity_down_mps: float
+    heading_deg: float | None = None  # clockwise from true north; None when unknown
+
+
+@dataclass(frozen=True)
+class GroundSpeedReading:
+    """Speed over ground and heading as a HUD shows them (MAVLink VFR_HUD)."""
+
+    t_s: float
+    ground_speed_mps: float
+    heading_deg: float  # clockwise from true north, whole degrees
+    throttle_pct: float
+
+
+@dataclass(frozen=True)
+class WheelDistanceReading:
+    """Cumulative distance travelled by each wheel, metres (MAVLink WHEEL_DISTANCE)."""
+
+    t_s: float
+    distances_m: tuple[float, ...]
+

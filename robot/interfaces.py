@@ -60,6 +60,30 @@ class DriveSink(Protocol):
 
 
 @runtime_checkable
+class WaypointDrive(Protocol):
+    """A vehicle that steers itself to a point (an autopilot in GUIDED mode): the daemon
+    gives waypoints instead of wheel efforts and watches GpsSource for the arrival."""
+
+    def goto(self, lat_deg: float, lon_deg: float) -> None:
+        """Drive to this WGS84 point. Returns once the vehicle has accepted it; raises an
+        AvlocError naming the vehicle if it refuses or does not answer in time."""
+        ...
+
+    def hold(self) -> None:
+        """Stop where it is (the vehicle's hold mode)."""
+        ...
+
+
+@runtime_checkable
+class TargetReporter(Protocol):
+    def report_target(self, lat_deg: float, lon_deg: float, alt_m: float,
+                      h_acc_m: float, v_acc_m: float, text: str | None = None) -> None:
+        """Tell the vehicle (and its ground station) where the located target is, with
+        its 1-sigma horizontal and vertical accuracy in metres."""
+        ...
+
+
+@runtime_checkable
 class RobotBackend(Clock, GpsSource, CompassSource, EncoderSource, DriveSink, Protocol):
     """Everything a mission needs from one robot."""
 

@@ -27,6 +27,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("nmea", "tools.nmea", "decode an NMEA log or a live GPS/compass port, one line per fix"),
     ("hil", "tools.hil", "hardware in the loop: the simulated robot on real serial ports"),
     ("camera", "tools.camera", "check a camera: capture frames from a device, URL, file or folder"),
+    ("mavlink", "tools.mavlink", "check an autopilot link (or a .tlog): telemetry as JSON lines"),
 )
 BENCHES: tuple[tuple[str, str, str], ...] = (
     ("locate", "tools.bench_locate", "time `locate`, single problems and batches"),
