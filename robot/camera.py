@@ -8,6 +8,10 @@
   triangulation). A stream that stops delivering is an error after `timeout_s`; the
   grabber reopens it with back-off, so the stream can come back. A video file is read
   frame by frame instead (a file has no "now").
+- `MjpegCamera`: an HTTP(S) MJPEG stream read directly (the default for http URLs), so
+  that the grabber can drain the socket and decode only the newest frame: frames that
+  queued while the process was not scheduled are skipped, where OpenCV's reader would
+  hand them out one by one as if just arrived (`avloc bench io` measures both).
 - `FolderCamera`: the images of a folder in name order, one per capture.
 - `SimulatedCamera`: vision.render draws the target from the simulated robot's pose
   through the camera mount (config/mount.yaml), stamped with the simulated time.
@@ -17,15 +21,18 @@ Every failure is a `CameraError` (an InputError, exit 2) with one line naming th
 
 from __future__ import annotations
 
+import base64
+import contextlib
 import math
 import os
+import select
 import socket
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from urllib.parse import urlsplit
+from urllib.parse import unquote, urlsplit
 
 import cv2
 import numpy as np
@@ -94,7 +101,49 @@ def probe_url(url: str, timeout_s: float) -> None:
                           f"{reason}") from None
 
 
-class StreamCamera:
+class _LiveSource:
+    """What the stream readers share: the newest frame, and the wait for a fresh one."""
+
+    name: str
+    timeout_s: float
+    _clock: Callable[[], float]
+    _cond: threading.Condition
+    _latest: Frame | None
+    _closed: bool
+    _failure: str | None
+
+    def _wait_fresh(self, timeout_s: float | None) -> Frame:
+        """The newest frame once one has arrived after this call (shared by the readers)."""
+        timeout = self.timeout_s if timeout_s is None else float(timeout_s)
+        t_request = self._clock()
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                if self._closed:
+                    raise CameraError(f"camera {self.name}: closed")
+                latest = self._latest
+                if latest is not None and latest.t_s > t_request:
+                    return latest
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    why = (self._failure or "stream stalled").removeprefix(
+                        f"camera {self.name}: ")
+                    raise CameraError(f"camera {self.name}: no new frame within "
+                                      f"{timeout:g} s ({why})")
+                self._cond.wait(remaining)
+
+    def _set_failure(self, message: str) -> None:
+        with self._cond:
+            self._failure = message
+            self._cond.notify_all()
+
+    def _sleep_unless_closed(self, seconds: float) -> bool:
+        with self._cond:
+            self._cond.wait_for(lambda: self._closed, timeout=seconds)
+            return self._closed
+
+
+class StreamCamera(_LiveSource):
     """OpenCV VideoCapture source; see the module docstring for the freshness rule.
 
     `source`: a device index, a video file path, or an http(s)/rtsp URL.
@@ -203,37 +252,11 @@ class StreamCamera:
         if cap is not None:
             cap.release()
 
-    def _set_failure(self, message: str) -> None:
-        with self._cond:
-            self._failure = message
-            self._cond.notify_all()
-
-    def _sleep_unless_closed(self, seconds: float) -> bool:
-        with self._cond:
-            self._cond.wait_for(lambda: self._closed, timeout=seconds)
-            return self._closed
-
     # ---- CameraSource -------------------------------------------------------------------
     def capture(self, timeout_s: float | None = None) -> Frame:
-        timeout = self.timeout_s if timeout_s is None else float(timeout_s)
         if not self._live:
             return self._read_file_frame()
-        t_request = self._clock()
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while True:
-                if self._closed:
-                    raise CameraError(f"camera {self.name}: closed")
-                latest = self._latest
-                if latest is not None and latest.t_s > t_request:
-                    return latest
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    why = (self._failure or "stream stalled").removeprefix(
-                        f"camera {self.name}: ")
-                    raise CameraError(f"camera {self.name}: no new frame within "
-                                      f"{timeout:g} s ({why})")
-                self._cond.wait(remaining)
+        return self._wait_fresh(timeout_s)
 
     def _read_file_frame(self) -> Frame:
         cap = self._cap
@@ -257,6 +280,233 @@ class StreamCamera:
         self._cap = None
 
     def __enter__(self) -> StreamCamera:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class MjpegCamera(_LiveSource):
+    """An HTTP(S) MJPEG stream (multipart/x-mixed-replace) read without OpenCV's reader,
+    so that the grabber can drain: each time the socket is readable it takes everything
+    the kernel holds, keeps only the newest complete JPEG, stamps its arrival and decodes
+    that one alone. Frames that queued while this process was not scheduled are thus
+    skipped instead of being handed out one by one as if they had just arrived (which
+    OpenCV's FFmpeg reader does: `avloc bench io` measures both).
+
+    Same freshness rule, timeouts, reconnection and errors as StreamCamera. The URL may
+    carry `user:password@` (HTTP Basic, as Axis cameras take it).
+    """
+
+    def __init__(self, url: str, *, grayscale: bool = True,
+                 timeout_s: float = DEFAULT_TIMEOUT_S, open_timeout_s: float = 5.0,
+                 clock: Callable[[], float] = monotonic_s,
+                 reconnect_backoff_s: tuple[float, float] = (0.2, 2.0),
+                 max_frame_bytes: int = 16 << 20) -> None:
+        parts = urlsplit(url)
+        if parts.scheme not in ("http", "https") or not parts.hostname:
+            raise CameraError(f"camera {url}: not an http(s) URL")
+        if not (timeout_s > 0 and open_timeout_s > 0):
+            raise CameraError(f"camera {url}: timeouts must be > 0")
+        self.name = url
+        self.url = url
+        self.grayscale = grayscale
+        self.timeout_s = float(timeout_s)
+        self.open_timeout_s = float(open_timeout_s)
+        self.max_frame_bytes = int(max_frame_bytes)
+        self._clock = clock
+        self._backoff = reconnect_backoff_s
+        self.frames_read = 0
+        self.frames_skipped = 0   # the first after each connection
+        self.frames_drained = 0   # complete frames dropped because a newer one was there
+        self.reconnects = 0
+        self._cond = threading.Condition()
+        self._latest: Frame | None = None
+        self._closed = False
+        self._failure: str | None = None
+        self._sock, self._boundary, self._buf = self._open()
+        self._thread = threading.Thread(target=self._grab_loop, daemon=True,
+                                        name=f"mjpeg-grabber {url}")
+        self._thread.start()
+
+    # ---- HTTP ---------------------------------------------------------------------------
+    def _open(self) -> tuple[socket.socket, bytes, bytearray]:
+        parts = urlsplit(self.url)
+        port = parts.port or (443 if parts.scheme == "https" else 80)
+        host = parts.hostname or ""
+        try:
+            sock = socket.create_connection((host, port), timeout=self.open_timeout_s)
+        except TimeoutError:
+            raise CameraError(f"camera {self.url}: no answer from {host}:{port} within "
+                              f"{self.open_timeout_s:g} s") from None
+        except OSError as err:
+            raise CameraError(f"camera {self.url}: cannot connect to {host}:{port}: "
+                              f"{err.strerror or err}") from None
+        try:
+            if parts.scheme == "https":
+                import ssl
+
+                sock = ssl.create_default_context().wrap_socket(sock, server_hostname=host)
+            path = (parts.path or "/") + (f"?{parts.query}" if parts.query else "")
+            head = [f"GET {path} HTTP/1.1", f"Host: {parts.netloc.rsplit('@', 1)[-1]}",
+                    "Accept: multipart/x-mixed-replace, image/jpeg", "Connection: close"]
+            if parts.username is not None:
+                token = base64.b64encode(f"{unquote(parts.username)}:"
+                                         f"{unquote(parts.password or '')}".encode()).decode()
+                head.append(f"Authorization: Basic {token}")
+            sock.sendall(("\r\n".join(head) + "\r\n\r\n").encode("latin-1"))
+            buf = bytearray()
+            while b"\r\n\r\n" not in buf:
+                chunk = sock.recv(65536)
+                if not chunk or len(buf) > 65536:
+                    raise CameraError(f"camera {self.url}: no HTTP response header")
+                buf += chunk
+            header, _, rest = bytes(buf).partition(b"\r\n\r\n")
+            lines = header.decode("latin-1").split("\r\n")
+            status = lines[0].split(" ", 2)
+            if len(status) < 2 or status[1] != "200":
+                raise CameraError(f"camera {self.url}: HTTP {' '.join(status[1:]) or '?'}")
+            fields = {k.strip().lower(): v.strip() for k, _, v in
+                      (line.partition(":") for line in lines[1:])}
+            ctype = fields.get("content-type", "")
+            boundary = next((p.split("=", 1)[1].strip().strip('"') for p in ctype.split(";")
+                             if p.strip().lower().startswith("boundary=")), None)
+            if not ctype.lower().startswith("multipart/") or not boundary:
+                raise CameraError(f"camera {self.url}: not an MJPEG stream "
+                                  f"(Content-Type: {ctype or 'none'})")
+        except CameraError:
+            sock.close()
+            raise
+        except OSError as err:
+            sock.close()
+            raise CameraError(f"camera {self.url}: {err.strerror or err}") from None
+        sock.settimeout(None)
+        sock.setblocking(False)
+        marker = b"--" + boundary.removeprefix("--").encode("latin-1")
+        return sock, marker, bytearray(rest)
+
+    def _parts(self, buf: bytearray) -> list[bytes]:
+        """Complete JPEG bodies at the front of `buf` (consumed from it)."""
+        out = []
+        marker = self._boundary
+        while True:
+            start = buf.find(marker)
+            if start < 0:
+                del buf[:max(0, len(buf) - len(marker))]
+                return out
+            head_end = buf.find(b"\r\n\r\n", start)
+            if head_end < 0:
+                del buf[:start]
+                return out
+            headers = bytes(buf[start + len(marker):head_end]).decode("latin-1").lower()
+            body = head_end + 4
+            length = None
+            for line in headers.split("\r\n"):
+                if line.startswith("content-length:"):
+                    with contextlib.suppress(ValueError):
+                        length = int(line.split(":", 1)[1])
+            if length is not None and 0 <= length <= self.max_frame_bytes:
+                if len(buf) < body + length:
+                    del buf[:start]
+                    return out
+                out.append(bytes(buf[body:body + length]))
+                del buf[:body + length]
+                continue
+            end = buf.find(marker, body)  # no length: up to the next boundary
+            if end < 0:
+                if len(buf) - body > self.max_frame_bytes:
+                    del buf[:body]  # runaway part: drop it
+                else:
+                    del buf[:start]
+                return out
+            out.append(bytes(buf[body:end]).rstrip(b"\r\n"))
+            del buf[:end]
+
+    # ---- grabber ------------------------------------------------------------------------
+    def _grab_loop(self) -> None:
+        sock: socket.socket | None = self._sock
+        buf = self._buf
+        skip = 1
+        backoff = self._backoff[0]
+        while True:
+            with self._cond:
+                if self._closed:
+                    break
+            if sock is None:
+                try:
+                    sock, self._boundary, buf = self._open()
+                    self.reconnects += 1
+                    skip, backoff = 1, self._backoff[0]
+                except CameraError as err:
+                    self._set_failure(str(err))
+                    if self._sleep_unless_closed(backoff):
+                        break
+                    backoff = min(self._backoff[1], 2.0 * backoff)
+                    continue
+            ready, _, _ = select.select([sock], [], [], min(self.timeout_s, 0.25))
+            if not ready:
+                if self._silent_for() > self.timeout_s:
+                    self._drop(sock, "stream stopped delivering frames")
+                    sock = None
+                continue
+            ended = False
+            try:
+                while True:  # drain everything the kernel holds now
+                    chunk = sock.recv(1 << 20)
+                    if not chunk:
+                        ended = True
+                        break
+                    buf += chunk
+            except (BlockingIOError, InterruptedError):
+                pass
+            except OSError:
+                ended = True
+            t = self._clock()
+            self._last_data_s = time.monotonic()
+            jpegs = self._parts(buf)
+            if jpegs:
+                while skip > 0 and jpegs:
+                    jpegs.pop(0)
+                    skip -= 1
+                    self.frames_skipped += 1
+            if jpegs:
+                self.frames_drained += len(jpegs) - 1
+                flag = cv2.IMREAD_GRAYSCALE if self.grayscale else cv2.IMREAD_COLOR
+                image = cv2.imdecode(np.frombuffer(jpegs[-1], np.uint8), flag)
+                if image is not None:
+                    with self._cond:
+                        self.frames_read += 1
+                        self._latest = Frame(t, image, self.frames_read, self.name)
+                        self._failure = None
+                        self._cond.notify_all()
+            if ended:
+                self._drop(sock, "the server closed the stream")
+                sock = None
+        if sock is not None:
+            sock.close()
+
+    _last_data_s = 0.0
+
+    def _silent_for(self) -> float:
+        if not self._last_data_s:
+            self._last_data_s = time.monotonic()
+        return time.monotonic() - self._last_data_s
+
+    def _drop(self, sock: socket.socket, why: str) -> None:
+        sock.close()
+        self._last_data_s = 0.0
+        self._set_failure(f"camera {self.name}: {why}")
+
+    def capture(self, timeout_s: float | None = None) -> Frame:
+        return self._wait_fresh(timeout_s)
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+        self._thread.join(self.timeout_s + 2.0 * self.open_timeout_s + 1.0)
+
+    def __enter__(self) -> MjpegCamera:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -391,14 +641,17 @@ def _with_background(options: SceneOptions, background: NDArray[np.float32]) -> 
     return replace(options, background_radiance=background)
 
 
-def open_camera(spec: str, *, grayscale: bool = True,
-                timeout_s: float = DEFAULT_TIMEOUT_S) -> StreamCamera | FolderCamera:
-    """A camera from a command-line string: a device index ("0"), an http(s)/rtsp URL,
-    a folder of images, or a video file."""
+def open_camera(spec: str, *, grayscale: bool = True, timeout_s: float = DEFAULT_TIMEOUT_S,
+                opencv: bool = False) -> StreamCamera | MjpegCamera | FolderCamera:
+    """A camera from a command-line string: a device index ("0"), an http(s) MJPEG URL
+    (MjpegCamera; `opencv=True` reads it with OpenCV instead), an rtsp URL, a folder of
+    images, or a video file."""
     text = spec.strip()
     if text.isdigit():
         return StreamCamera(int(text), grayscale=grayscale, timeout_s=timeout_s)
     scheme = urlsplit(text).scheme.lower()
+    if scheme in ("http", "https") and not opencv:
+        return MjpegCamera(text, grayscale=grayscale, timeout_s=timeout_s)
     if scheme in STREAM_SCHEMES:
         return StreamCamera(text, grayscale=grayscale, timeout_s=timeout_s)
     if "://" in text:

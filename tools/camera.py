@@ -29,6 +29,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--interval", type=float, default=0.0, metavar="S",
                         help="pause between captures (default 0)")
     parser.add_argument("--color", action="store_true", help="keep BGR instead of grey")
+    parser.add_argument("--opencv", action="store_true",
+                        help="read an http MJPEG URL with OpenCV instead of avloc's reader")
     parser.add_argument("--save", metavar="DIR", default=None, help="write frames as PNG here")
 
 
@@ -38,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
     save = Path(args.save) if args.save else None
     if save is not None:
         save.mkdir(parents=True, exist_ok=True)
-    camera = open_camera(args.source, grayscale=not args.color, timeout_s=args.timeout)
+    camera = open_camera(args.source, grayscale=not args.color, timeout_s=args.timeout,
+                         opencv=args.opencv)
     try:
         for i in range(args.frames):
             if i and args.interval:

@@ -16,6 +16,7 @@ from nav.samples import WheelCommand
 from robot.camera import (
     CameraError,
     FolderCamera,
+    MjpegCamera,
     SimulatedCamera,
     StreamCamera,
     open_camera,
@@ -69,11 +70,14 @@ def test_opencv_videocapture_reads_the_stream(counter_stream) -> None:
     assert counts[-1] <= source.count
 
 
-def test_capture_is_never_older_than_the_request(counter_stream) -> None:
+@pytest.mark.parametrize("reader", [MjpegCamera, StreamCamera])
+def test_capture_is_never_older_than_the_request(counter_stream, reader) -> None:
     server, source, url = counter_stream
     rng = np.random.default_rng(1)
-    with StreamCamera(url, timeout_s=2.0) as camera:
+    superseded = 0
+    with reader(url, timeout_s=2.0) as camera:
         assert isinstance(camera, CameraSource)
+        previous = 0
         for _ in range(25):
             time.sleep(float(rng.uniform(0.0, 0.07)))
             newest_at_request, _ = source.latest()
@@ -81,15 +85,24 @@ def test_capture_is_never_older_than_the_request(counter_stream) -> None:
             frame = camera.capture()
             assert isinstance(frame, Frame)
             assert frame.t_s > t_request  # arrived after it was asked for
-            # ... and is not a frame that had already been superseded when asked for
-            assert read_counter(frame.image) >= newest_at_request
+            count = read_counter(frame.image)
+            assert count > previous  # never the same or an older frame twice
+            previous = count
+            superseded += count < newest_at_request
             assert frame.image.ndim == 2  # grey by default
         assert camera.frames_read >= 25
+    if reader is MjpegCamera:
+        # Drained: never a frame that had already been superseded when asked for.
+        # (OpenCV's reader can return one when this process was starved of CPU while
+        # frames queued; `avloc bench io` counts them.)
+        assert superseded == 0
 
 
-def test_stall_is_an_error_within_the_timeout_and_the_stream_comes_back(counter_stream) -> None:
+@pytest.mark.parametrize("reader", [MjpegCamera, StreamCamera])
+def test_stall_is_an_error_within_the_timeout_and_the_stream_comes_back(counter_stream,
+                                                                        reader) -> None:
     server, source, url = counter_stream
-    with StreamCamera(url, timeout_s=0.5) as camera:
+    with reader(url, timeout_s=0.5) as camera:
         camera.capture()
         server.stall(True)
         time.sleep(0.1)  # let the frame in flight land
@@ -106,8 +119,9 @@ def test_stall_is_an_error_within_the_timeout_and_the_stream_comes_back(counter_
 def test_refused_url_is_one_line_error_and_exit_2(capsys) -> None:
     url = f"http://127.0.0.1:{_free_port()}/video.mjpg"
     t0 = time.monotonic()
-    with pytest.raises(CameraError, match="Connection refused"):
-        StreamCamera(url)
+    for reader in (MjpegCamera, StreamCamera):
+        with pytest.raises(CameraError, match="Connection refused"):
+            reader(url)
     assert time.monotonic() - t0 < 3.0
     assert avloc_main(["camera", url, "--frames", "1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -214,3 +228,12 @@ def test_simulated_camera_served_as_mjpeg_is_detected() -> None:
         assert math.dist(found.center_px, truth.center_px) < 1.5  # through JPEG q90
     finally:
         server.stop()
+
+
+def test_mjpeg_reader_refuses_what_is_not_an_mjpeg_stream(counter_stream) -> None:
+    server, source, url = counter_stream
+    base = url.rsplit("/", 1)[0]
+    with pytest.raises(CameraError, match="HTTP 404"):
+        MjpegCamera(base + "/nothing")
+    with pytest.raises(CameraError, match=r"not an MJPEG stream \(Content-Type: image/jpeg\)"):
+        MjpegCamera(base + "/snapshot.jpg")
