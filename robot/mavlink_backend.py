@@ -401,7 +401,7 @@ class MavlinkBackend:
             self._conn = mavutil.mavlink_connection(
                 self.connection, baud=cfg.baud, source_system=cfg.source_system,
                 source_component=cfg.source_component, dialect=DIALECT, autoreconnect=False,
-                robust_parsing=True)
+                robust_parsing=True, retries=0)  # tcp: pymavlink's retries print and sleep
         except Exception as err:  # noqa: BLE001 - pymavlink raises many kinds here
             detail = getattr(err, "strerror", None) or str(err) or type(err).__name__
             raise self._fail(f"cannot open: {detail}") from None
