@@ -37,7 +37,7 @@ import pydantic
 from pydantic import Field
 from pydantic.dataclasses import dataclass as checked_dataclass
 
-from config.errors import InputError
+from config.errors import STRICT_CONFIG, InputError
 from nav.frames import wrap_heading_deg
 from nav.samples import (
     AttitudeReading,
@@ -66,14 +66,13 @@ _ESSENTIAL = {"gps_raw": "GPS_RAW_INT", "global_position": "GLOBAL_POSITION_INT"
               "attitude": "ATTITUDE", "vfr_hud": "VFR_HUD"}
 _UINT16_UNKNOWN = 65535
 QUEUE_LENGTH = 2000  # samples kept per unread stream (100 s of ATTITUDE at 20 Hz)
-_STRICT = pydantic.ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class MavlinkError(InputError):
     """The vehicle did not answer, refused a command or the link was lost (exit 2)."""
 
 
-@checked_dataclass(config=_STRICT, frozen=True)
+@checked_dataclass(config=STRICT_CONFIG, frozen=True)
 class MavlinkConfig:
     """How avloc talks to the autopilot (robot-side schema: a `mavlink:` YAML section)."""
 

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from config.camera_config import load_camera, load_mount
+from config.compose import load_camera, load_mount
 from robot.camera import MjpegCamera, SimulatedCamera, StreamCamera
 from robot.mavlink_backend import MavlinkBackend, mavlink2
 from robot.mavlink_vehicle import MavlinkVehicle

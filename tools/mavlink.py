@@ -19,8 +19,8 @@ import time
 from collections import Counter
 from typing import Any
 
-from config.errors import InputError
-from config.loader import read_yaml, validate
+from config.errors import InputError, validate
+from config.loader import read_yaml
 from nav.samples import (
     AttitudeReading,
     GpsFix,

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from config.camera_config import load_camera, load_mount
+from config.compose import load_camera, load_mount
 from nav.samples import WheelCommand
 from robot.camera import (
     CameraError,
