@@ -187,11 +187,21 @@ class MavlinkVehicle:
             try:
                 self._receive_all(now)
                 if self.step_robot:
-                    with self._robot_lock:
-                        self.robot.step((now - last) * self.time_scale)
+                    # The autopilot's loop runs at control_rate_hz of simulated time, even
+                    # when this thread was late (a loaded machine) or time_scale > 1:
+                    # control on big steps would overshoot every turn.
+                    remaining = (now - last) * self.time_scale
+                    while remaining > 1e-9:
+                        h = min(self.period_s, remaining)
+                        with self._robot_lock:
+                            self.robot.step(h)
+                        remaining -= h
+                        self._pull_sensors()
+                        self._control(now)
+                else:
+                    self._pull_sensors()
+                    self._control(now)
                 last = now
-                self._pull_sensors()
-                self._control(now)
                 self._send_due(now)
             except Exception as err:  # noqa: BLE001 - report, stop the wheels, go on
                 self.error = f"{type(err).__name__}: {err}"

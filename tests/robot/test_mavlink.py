@@ -265,3 +265,30 @@ def test_real_ardupilot_tlog_gives_the_position_and_attitude_it_holds() -> None:
     hud = by_kind["VFR_HUD"]
     assert len(hud) == len(_csv_rows("VFR_HUD"))
     assert abs(hud[0].heading_deg - got[0].heading_deg) < 1.0
+
+
+def test_vehicle_drives_on_its_own_ekf_estimate() -> None:
+    from config.compose import load_nav
+    from nav.geodesy import LocalEnuFrame
+    from nav.sources import make_source
+
+    robot = SimulatedRobot(seed=2)
+    origin = robot.config.origin
+    nav = make_source(load_nav(), LocalEnuFrame.at(origin.lat_deg, origin.lon_deg, robot.zone))
+    # 2x real time: the EKF takes every encoder, compass and GPS sample (50/20/2 Hz).
+    veh = MavlinkVehicle(robot, time_scale=2.0, nav_source=nav)
+    veh.start()
+    e0, n0 = robot.origin_en
+    try:
+        with MavlinkBackend(veh.connection_string, FAST) as backend:
+            backend.arm()
+            backend.goto(*utm_to_latlon(e0 - 2.0, n0 + 4.0, robot.zone))
+            deadline = time.monotonic() + 20.0
+            while not veh.arrived and time.monotonic() < deadline:
+                time.sleep(0.05)
+    finally:
+        veh.stop()
+    assert veh.error is None and veh.arrived
+    # Arrived by its estimate (1 m radius); the truth is within the radius plus the
+    # EKF's error with OmniSTAR-class GPS (0.44/0.39 m 1-sigma).
+    assert veh.distance_to_target_m() < 1.0 + 1.5
