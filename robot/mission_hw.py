@@ -1,8 +1,7 @@
-"""The hardware side of a mission: avloc's serial drivers and a camera as one backend.
+"""The hardware side of a mission: the camera and the pacer.
 
-`SerialBackend` is robot.interfaces.RobotBackend over the NMEA GPS and compass drivers
-(robot/gps.py) and the RoboClaw motor controller (robot/roboclaw_driver.py), all stamped
-by one clock (`robot.serial_link.scaled_clock(rate)` against a rig that runs its
+The robot itself is robot.serial_backend.SerialRobot (NMEA GPS and compass, RoboClaw),
+stamped by one clock (`robot.serial_link.scaled_clock(rate)` against a rig that runs its
 simulation at `rate` x real time, so every interval the daemon measures is simulated
 seconds). `FrameCamera` adapts a robot.interfaces.CameraSource (robot/camera.py: a device,
 a file or an MJPEG URL) to the daemon's camera: each frame PNG-encoded (lossless, so the
@@ -19,64 +18,7 @@ from typing import Any
 import cv2
 
 from config.errors import InputError
-from nav.samples import CompassReading, EncoderReading, GpsFix, WheelCommand
 from robot.mission_core import Capture
-
-
-class SerialBackend:
-    """RobotBackend over serial ports (any pyserial URL: /dev/ttyUSB0, a pty, socket://)."""
-
-    def __init__(self, gps_url: str, compass_url: str | None, motors_url: str,
-                 clock: Callable[[], float] = time.monotonic) -> None:
-        from robot.gps import NmeaCompass, NmeaGps
-        from robot.roboclaw_driver import RoboClawDriver
-
-        self._clock = clock
-        self._started: list[Any] = []
-        try:
-            self.gps = NmeaGps(gps_url, clock=clock).start()
-            self._started.append(self.gps)
-            if compass_url is None or compass_url == gps_url:
-                self.compass = self.gps
-            else:
-                self.compass = NmeaCompass(compass_url, clock=clock).start()
-                self._started.append(self.compass)
-            self.motors = RoboClawDriver(motors_url, clock=clock).start()
-            self._started.append(self.motors)
-        except BaseException:
-            self.close()
-            raise
-
-    def now_s(self) -> float:
-        return self._clock()
-
-    def read_gps(self) -> list[GpsFix]:
-        return self.gps.read_gps()
-
-    def read_compass(self) -> list[CompassReading]:
-        return self.compass.read_compass()
-
-    def read_encoders(self) -> list[EncoderReading]:
-        return self.motors.read_encoders()
-
-    def command(self, cmd: WheelCommand) -> None:
-        self.motors.command(cmd)
-
-    def stop(self) -> None:
-        if hasattr(self, "motors"):
-            self.motors.stop()
-
-    def close(self) -> None:
-        """Motors stopped first (the RoboClaw driver's close), then every port closed."""
-        for driver in reversed(self._started):
-            try:
-                if hasattr(driver, "close"):
-                    driver.close()
-                else:
-                    driver.stop()
-            except Exception:  # closing must reach every port
-                pass
-        self._started = []
 
 
 class FrameCamera:

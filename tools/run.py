@@ -324,7 +324,8 @@ def open_backend(args: argparse.Namespace, settings: MissionSettings) -> _Backen
     if args.mavlink:
         raise InputError("--mavlink: the MAVLink backend is not wired into `avloc run` in "
                          "this build; use --sim, --hil or serial ports")
-    from robot.mission_hw import FrameCamera, RealtimePacer, SerialBackend, open_camera_source
+    from robot.mission_hw import FrameCamera, RealtimePacer, open_camera_source
+    from robot.serial_backend import SerialRobot
     from robot.serial_link import scaled_clock
 
     backend = _Backend(None, None, None)
@@ -353,7 +354,7 @@ def open_backend(args: argparse.Namespace, settings: MissionSettings) -> _Backen
         backend.clock = clock
         source = open_camera_source(camera)
         backend.closers.append(source.close)
-        robot = SerialBackend(gps, compass, motors, clock)
+        robot = SerialRobot(gps, compass, motors, clock=clock).start()
         backend.closers.append(robot.close)
         backend.robot, backend.camera = robot, FrameCamera(source, clock)
         backend.pacer = RealtimePacer(rate)
