@@ -102,7 +102,7 @@ def test_sigkill_mid_run_leaves_a_log_that_replays(tmp_path: Path) -> None:
                              "--out", str(run)], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 120.0
+        deadline = time.monotonic() + 300.0  # start-up alone takes a minute at load 20
         seen = ""
         while time.monotonic() < deadline:
             line = proc.stderr.readline()

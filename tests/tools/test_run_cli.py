@@ -81,7 +81,7 @@ def test_sigterm_stops_the_mission_and_still_reports(tmp_path: Path) -> None:
                              "--out", str(out)], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 60.0
+        deadline = time.monotonic() + 300.0  # start-up alone takes a minute at load 20
         seen = ""
         while time.monotonic() < deadline:
             line = proc.stderr.readline()
