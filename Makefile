@@ -12,9 +12,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# The main job: a whole mission (see, drive, see again, locate) on the simulated robot.
+# The main job: a whole mission (see, drive, see again, locate) on the simulated robot,
+# through the hardware-in-the-loop rig (avloc's real serial drivers on ptys, the camera
+# over MJPEG). Exit 4 (a mission that ended without meeting its tolerance) still prints
+# what it located. `avloc run --sim` is the same mission in-process, in simulated time.
 demo: $(STAMP)
-	$(BIN)/avloc run --sim --out runs/demo
+	rm -rf runs/demo
+	$(BIN)/avloc run --hil 1 --out runs/demo || test $$? -eq 4
 
 test: $(STAMP)
 	$(BIN)/ruff check .
