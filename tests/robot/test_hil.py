@@ -236,7 +236,9 @@ def test_avloc_hil_prints_its_endpoints_and_stops_on_sigterm(tmp_path) -> None:
     assert stats["gps"]["garbage"] > 0
     truth = json.loads((tmp_path / "truth.json").read_text())
     assert truth["target_enu_m"][1] == pytest.approx(20.0) and truth["path"]
-    assert not Path(ep["gps"]).exists() or Path(ep["gps"]).resolve() != Path(ep["gps"])
+    # Its ports are gone: the stable links with their folder (a /dev/pts number may be
+    # reused at once by another process on the machine, so that is not checked).
+    assert not Path(ep["run_dir"]).exists() and not Path(ep["links"]["gps"]).exists()
 
 
 def test_a_bad_rig_setting_is_one_line_naming_the_field(tmp_path) -> None:
