@@ -7,6 +7,7 @@
 - roboclaw_round_trip: the RoboClaw driver reading both encoders (command 78) through a
   real pty from the HIL rig's controller side (robot/hil.py, its simulation running):
   request written -> reply checked, median / 95th percentile / worst in milliseconds.
+- capture_age, sim_camera_render, mavlink_command_round_trip: tools/bench_io_camera.py.
 """
 
 from __future__ import annotations
@@ -26,6 +27,12 @@ from robot.nmea_config import NmeaConfig
 from robot.roboclaw_config import RoboClawConfig
 from robot.roboclaw_driver import RoboClawDriver
 from robot.sim_config import SimConfig
+from tools.bench_io_camera import (
+    CAPTURE_COLUMNS,
+    MAVLINK_COLUMNS,
+    RENDER_COLUMNS,
+    camera_rows,
+)
 from tools.benchio import format_table, publish
 
 GPSD_LOGS = Path(__file__).resolve().parents[1] / ".." / "shared" / "realdata" / "nmea_gpsd"
@@ -124,6 +131,14 @@ def run(args: argparse.Namespace) -> int:
                                        "max_ms"], title="RoboClaw round trip on a pty")
     if real is None:
         text += f"\n(gpsd logs absent at {GPSD_LOGS}: real-data row skipped)\n"
-    payload = {"nmea_parse": parse_rows, "roboclaw_round_trip": rt}
+    cam = camera_rows(args.quick)
+    text += "\n" + format_table(cam["capture_age"], CAPTURE_COLUMNS,
+                                title="Camera capture age against a 30 fps MJPEG stream "
+                                      "(age = request - publish of the frame returned)")
+    text += "\n" + format_table([cam["sim_camera_render"]], RENDER_COLUMNS,
+                                title="Simulated camera: render cost and MJPEG rate reached")
+    text += "\n" + format_table([cam["mavlink_command_round_trip"]], MAVLINK_COLUMNS,
+                                title="MAVLink COMMAND_LONG -> COMMAND_ACK (rig vehicle, UDP)")
+    payload = {"nmea_parse": parse_rows, "roboclaw_round_trip": rt, **cam}
     publish("io", text, payload, args.out, args.json)
     return 0

@@ -25,6 +25,9 @@ def test_bench_io_publishes(tmp_path, capsys, monkeypatch) -> None:
         monkeypatch.setattr(bench_io, "_gpsd_bytes", lambda: real[:20000])
     monkeypatch.setattr(bench_io, "_rig_bytes", lambda: bench_io.gst(
         bench_io.GpsFix(0.0, 42.0, -83.0), 1e9) * 50)
+    from tests.tools.test_bench_io_camera import stub_camera_rows
+
+    monkeypatch.setattr(bench_io, "camera_rows", stub_camera_rows)  # measured in its own test
     args = bench_io.argparse.Namespace(quick=True, json=True, out=str(tmp_path))
     assert bench_io.run(args) == 0
     payload = json.loads((tmp_path / "io.json").read_text())
