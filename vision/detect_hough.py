@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from vision.detect import Detection, HoughConfig
+from vision.detect_types import Detection, HoughConfig
 
 
 def detect_hough(gray: NDArray[np.uint8], cfg: HoughConfig,

@@ -44,13 +44,14 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erf
 
-from vision.detect import Detection, PatternConfig
+from vision.detect_types import Detection, PatternConfig
 from vision.target import TargetSpec
 
 _LEVEL_D_LO, _LEVEL_D_HI = 8.0, 28.0  # disc diameters searched at each pyramid level, px
@@ -419,16 +420,169 @@ def _line_template(pix: NDArray, ctr: NDArray, e_mat: NDArray, q: NDArray, rq: N
     return thetas_a, hw_a, lines
 
 
+# ------------------------------------------------------------- shared verification parts
+# Radii below are in units of the disc's ellipse: q, the unit circle seen through E
+# (p = centre + E q), so 1 is the rim whatever the obliquity.
+_RAMP_PER_SIGMA = 2.5   # a Gaussian-blurred edge's ramp (~10-90 %) is ~2.5 sigma wide
+_N_SECTORS = 8          # background sectors about the disc (sky above, ground below differ)
+_CORE_Q = 0.85          # the disc's inside, clear of the rim's blur
+_LEVEL_RING_Q = (1.25, 1.6)   # the ring outside the disc that gives the background level
+_SECTOR_RING_Q = (1.2, 1.6)   # the ring whose sectors give the rim model's background
+_RIM_BAND_Q = (0.6, 1.4)      # the band about the rim correlated against the outline
+_REACH_Q = 1.65         # the verification window's half-width, radii (+ _REACH_PAD_PX)
+_REACH_PAD_PX = 2.0
+_FIRST_LOOK_PAD_PX = 1.0      # the first look's window: the core + this
+_BG_QUANTILE = 0.3      # the ring's level: its darker side (ground, not sky)
+_DISC_QUANTILE = 0.25   # the disc's level
+_LINE_QUANTILE = 0.97   # the lines' level
+_MIN_LINE_CONTRAST = 0.3  # lines minus disc, at least this fraction of the disc's contrast
+_MIN_LEVEL_PX = 8       # pixels needed in the ring and in the core to take their levels
+_FIRST_LOOK_NCC_SLACK = 0.4  # the first look may score this far below ncc_cross_min
+_PRE_FIT_NCC_SLACK = 0.25    # ... and the template before the line fit this far
+_LINE_BAND_SIGMAS, _LINE_BAND_PAD_PX = 3.0, 2.0  # the line fit's pixels: the lines' bands
+# widened by this many blur sigmas + px
+_MIN_LINE_FIT_PX = 12   # fewer pixels near the lines: fit on the whole core
+_MAX_CENTRE_SHIFT = 0.35  # the fitted crossing within this fraction of the minor semi-axis
+_OFF_LINES = 0.05       # a pixel is off the lines below this much of the lines' model
+_SMALL_RIM_SEMI_PX = 12.0  # semi-axes under this: the rim model over three sizes (the
+# moments are a pixel or so off) and ncc_rim_min, else ncc_rim_min_large
+_RIM_MODEL_SIZES = (0.92, 1.0, 1.08)
+_EXTENSION_MIN_SEMI_PX = 6.0  # the line-end test from this minor semi-axis (too few pixels
+# past a smaller disc's rim)
+_EXTENSION_MIN_SCALE_DN = 5.0  # a contrast under this makes the line-end test void
+
+
+def _note(trace: list[str] | None, why: str) -> None:
+    """Record why a candidate failed (or how it passed) when tracing; returns None so a
+    check can `return _note(trace, why)`."""
+    if trace is not None:
+        trace.append(why)
+
+
+@dataclass(frozen=True)
+class _Blur:
+    """The template's blur: the ramp width of an edge and the Gaussian sigma, px."""
+
+    ramp_px: float
+    sigma_px: float
+
+
+def _blur(cfg: PatternConfig) -> _Blur:
+    """The template's edge blur from `template_blur_px` (a 1 px pixel footprint added)."""
+    ramp = math.sqrt(1.0 + (_RAMP_PER_SIGMA * cfg.template_blur_px) ** 2)
+    return _Blur(ramp, ramp / _RAMP_PER_SIGMA)
+
+
+@dataclass(frozen=True)
+class _Window:
+    """The pixels of a square window of an image: coordinates (N, 2) and grey levels."""
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+    pix: NDArray
+    g: NDArray
+
+
+def _window(gray: NDArray[np.uint8], center: NDArray, reach_px: float, min_side_px: int
+            ) -> _Window | None:
+    """The window of half-width `reach_px` about `center`, cut by the image; None if
+    narrower than `min_side_px`."""
+    h, w = gray.shape
+    x0, x1 = max(0, int(center[0] - reach_px)), min(w, int(center[0] + reach_px) + 2)
+    y0, y1 = max(0, int(center[1] - reach_px)), min(h, int(center[1] + reach_px) + 2)
+    if x1 - x0 < min_side_px or y1 - y0 < min_side_px:
+        return None
+    gy, gx = np.mgrid[y0:y1, x0:x1]
+    pix = np.column_stack((gx.ravel(), gy.ravel())).astype(np.float64)
+    return _Window(x0, y0, x1, y1, pix, gray[y0:y1, x0:x1].ravel().astype(np.float64))
+
+
+def _sector_of(d: NDArray) -> NDArray:
+    """The background sector (0.._N_SECTORS-1) of each offset d (N, 2) by its angle."""
+    sector = ((np.arctan2(d[:, 1], d[:, 0]) + math.pi) / (2 * math.pi) * _N_SECTORS)
+    return np.minimum(sector.astype(int), _N_SECTORS - 1)
+
+
+def _sector_levels(values: NDArray, sector: NDArray, ring: NDArray, default: float,
+                   min_count: int, stat) -> NDArray:
+    """Each sector's level: `stat` of `values` on the `ring` in that sector, `default`
+    where it has fewer than `min_count` of them."""
+    levels = np.full(_N_SECTORS, default)
+    ring_values, ring_sector = values[ring], sector[ring]
+    for k in range(_N_SECTORS):
+        vals = ring_values[ring_sector == k]
+        if len(vals) >= min_count:
+            levels[k] = stat(vals)
+    return levels
+
+
+def _line_spacing_error_deg(e_mat: NDArray, thetas: NDArray, line_count: int) -> float:
+    """How far (deg, worst gap) the lines' angles, seen through the ellipse (undoing the
+    foreshortening), are from equally spaced as on the target."""
+    e_inv = np.linalg.inv(e_mat)
+    ang = np.sort([math.atan2(*(e_inv @ [math.cos(t), math.sin(t)])[::-1]) % math.pi
+                   for t in thetas])
+    gaps = np.diff(np.concatenate((ang, [ang[0] + math.pi])))
+    return math.degrees(float(np.max(np.abs(gaps - math.pi / line_count))))
+
+
+def _bbox_inside(ctr: NDArray, e_mat: NDArray, shape: tuple[int, int]
+                 ) -> tuple[float, float, float, float] | None:
+    """The ellipse's bounding box, or None if it is not wholly inside the image (cut by
+    the edge its outline and size cannot be checked, and an edge row can mimic one)."""
+    h, w = shape
+    ext = np.sqrt(np.sum(e_mat ** 2, axis=1))  # half extent of the ellipse along x, y
+    bbox = (float(ctr[0] - ext[0]), float(ctr[1] - ext[1]),
+            float(ctr[0] + ext[0]), float(ctr[1] + ext[1]))
+    if bbox[0] < -0.5 or bbox[1] < -0.5 or bbox[2] > w - 0.5 or bbox[3] > h - 0.5:
+        return None
+    return bbox
+
+
+def _q_coords(pix: NDArray, center: NDArray, e_mat: NDArray) -> tuple[NDArray, NDArray]:
+    """The pixels in the ellipse's frame (q) and their radius |q|."""
+    q = (pix - center) @ np.linalg.inv(e_mat).T
+    return q, np.hypot(q[:, 0], q[:, 1])
+
+
+# ------------------------------------------------------------ stage: rim fit (large discs)
+
+@dataclass(frozen=True)
+class RimFit:
+    """The rim as an ellipse: centre, E (p = centre + E q), full axes and major-axis
+    angle; the fraction of the rim points on it; its radius's 4th angular harmonic, in
+    units of the radius (a square's corners)."""
+
+    center_px: NDArray
+    e_mat: NDArray
+    major_px: float
+    minor_px: float
+    angle_deg: float
+    inlier_fraction: float
+    squareness: float
+
+
+@dataclass(frozen=True)
+class _Levels:
+    """Grey levels (DN) about a candidate: background ring, disc, lines."""
+
+    background_dn: float
+    disc_dn: float
+    lines_dn: float
+
+    @property
+    def contrast_dn(self) -> float:
+        return self.background_dn - self.disc_dn
+
+
 def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_mat: NDArray,
-                 level: float, n_rays: int = 72
-                 ) -> tuple[NDArray, NDArray, float, float, float, float] | None:
+                 level: float, n_rays: int = 72) -> RimFit | None:
     """The rim as an ellipse through the points where rays from `ctr` (spread through the
     current ellipse `e_mat`) first cross `level` going out of the dark disc; rays that
     start bright (on a line) or never cross are dropped, and points far from the fitted
-    ellipse are rejected twice (grass or clutter touching the disc). Returns the centre,
-    E, the axes, the angle, the fraction of the rim points on the ellipse (a square's
-    corners and sides are not) and the amplitude of the 4th angular harmonic of the rim
-    points' radius about the ellipse, in units of its radius (a square's corners)."""
+    ellipse are rejected twice (grass or clutter touching the disc)."""
     t = np.linspace(0.0, 2.0 * math.pi, n_rays, endpoint=False)
     dirs = (e_mat @ np.vstack((np.cos(t), np.sin(t)))).T  # px per unit of q along each ray
     s = np.arange(0.55, 1.6, 0.03)  # along each ray, in units of the current radius
@@ -479,7 +633,7 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
     else:
         squareness = 0.0
     c, e_new, major, minor, angle = _ellipse_frame_axes(c, w_ax, h_ax, ang)
-    return c, e_new, major, minor, angle, float(keep.mean()), squareness
+    return RimFit(c, e_new, major, minor, angle, float(keep.mean()), float(squareness))
 
 
 def _ellipse_frame_axes(c: NDArray, w_ax: float, h_ax: float, ang_deg: float
@@ -527,194 +681,224 @@ def _line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq:
     return float(np.median(diffs)) if len(diffs) >= 2 else None
 
 
-def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
-            cfg: PatternConfig, trace: list | None = None) -> Detection | None:
-    """The candidate as a Detection, or None if it fails a test (`trace` collects why)."""
+# --------------------------------------------------- verification of a region, by stages
 
-    def reject(why: str) -> None:
-        if trace is not None:
-            trace.append(why)
+def _first_look(gray: NDArray[np.uint8], c0: NDArray, e_mat: NDArray, major_px: float,
+                spec: TargetSpec, cfg: PatternConfig, blur: _Blur) -> str | None:
+    """Stage 0 (cheap): the lines' template correlated over the region's disc only (most
+    regions have no lines); the reason to reject, or None."""
+    win = _window(gray, c0, 0.5 * _CORE_Q * major_px + _FIRST_LOOK_PAD_PX, 3)
+    if win is None:
+        return "outside the image"
+    q0, rq0 = _q_coords(win.pix, c0, e_mat)
+    core = rq0 < _CORE_Q
+    if core.sum() < 8:
+        return "too few pixels"
+    g0 = win.g[core]
+    lines0 = _line_template(win.pix[core], c0, e_mat, q0[core], rq0[core], g0, spec,
+                            blur.sigma_px, fast=True)[2]
+    ncc0 = _ncc(g0, lines0)
+    if ncc0 < cfg.ncc_cross_min - _FIRST_LOOK_NCC_SLACK:
+        return f"cross ncc {ncc0:.2f} (first look)"
+    return None
 
-    h, w = gray.shape
-    frame = _ellipse_frame(region.cov)
-    if frame is None:
-        return reject("degenerate region")
-    e_mat = frame[0]
-    c0 = region.center
-    ramp = math.sqrt(1.0 + (2.5 * cfg.template_blur_px) ** 2)
-    sigma = ramp / 2.5
-    if spec.has_lines:  # a quick look for the lines first, over the disc only: most
-        # regions have none
-        r_in = 0.5 * 0.85 * frame[1] + 1.0
-        xa, xb = max(0, int(c0[0] - r_in)), min(w, int(c0[0] + r_in) + 2)
-        ya, yb = max(0, int(c0[1] - r_in)), min(h, int(c0[1] + r_in) + 2)
-        if xb - xa < 3 or yb - ya < 3:
-            return reject("outside the image")
-        gy0, gx0 = np.mgrid[ya:yb, xa:xb]
-        pix0 = np.column_stack((gx0.ravel(), gy0.ravel())).astype(np.float64)
-        q0 = (pix0 - c0) @ np.linalg.inv(e_mat).T
-        rq0 = np.hypot(q0[:, 0], q0[:, 1])
-        core0 = rq0 < 0.85
-        if core0.sum() < 8:
-            return reject("too few pixels")
-        g0 = gray[ya:yb, xa:xb].ravel()[core0].astype(np.float64)
-        lines0 = _line_template(pix0[core0], c0, e_mat, q0[core0], rq0[core0], g0, spec,
-                                sigma, fast=True)[2]
-        ncc0 = _ncc(g0, lines0)
-        if ncc0 < cfg.ncc_cross_min - 0.4:
-            return reject(f"cross ncc {ncc0:.2f} (first look)")
-    reach = 0.5 * 1.65 * frame[1] + 2.0
-    x0, x1 = max(0, int(c0[0] - reach)), min(w, int(c0[0] + reach) + 2)
-    y0, y1 = max(0, int(c0[1] - reach)), min(h, int(c0[1] + reach) + 2)
-    if x1 - x0 < 3 or y1 - y0 < 3:
-        return reject("outside the image")
-    gy, gx = np.mgrid[y0:y1, x0:x1]
-    pix = np.column_stack((gx.ravel(), gy.ravel())).astype(np.float64)
-    g = gray[y0:y1, x0:x1].ravel().astype(np.float64)
 
-    def q_coords(center: NDArray, e: NDArray) -> tuple[NDArray, NDArray]:
-        q = (pix - center) @ np.linalg.inv(e).T
-        return q, np.hypot(q[:, 0], q[:, 1])
+def _levels(g: NDArray, rq: NDArray, spec: TargetSpec, cfg: PatternConfig
+            ) -> _Levels | str:
+    """The background, disc and line levels about the current ellipse, or why not."""
+    ring = (rq > _LEVEL_RING_Q[0]) & (rq < _LEVEL_RING_Q[1])
+    core = rq < _CORE_Q
+    if ring.sum() < _MIN_LEVEL_PX or core.sum() < _MIN_LEVEL_PX:
+        return "too few pixels"
+    lv = _Levels(_quantile(g[ring], _BG_QUANTILE), _quantile(g[core], _DISC_QUANTILE),
+                 _quantile(g[core], _LINE_QUANTILE))
+    if lv.contrast_dn < cfg.min_contrast_dn:
+        return f"contrast {lv.contrast_dn:.1f} DN"
+    if spec.has_lines and lv.lines_dn - lv.disc_dn < _MIN_LINE_CONTRAST * lv.contrast_dn:
+        return "no bright lines on the disc"
+    return lv
 
-    q, rq = q_coords(c0, e_mat)
-    patch = gray[y0:y1, x0:x1].astype(np.float32)
-    ctr, major = c0, frame[1]
-    for _ in range(2):  # levels and outline from the region, then from the outline
-        ring = (rq > 1.25) & (rq < 1.6)
-        core = rq < 0.85
-        if ring.sum() < 8 or core.sum() < 8:
-            return reject("too few pixels")
-        bg_level = _quantile(g[ring], 0.3)  # the darker side: ground, not sky
-        disc_level = _quantile(g[core], 0.25)
-        contrast = bg_level - disc_level
-        if contrast < cfg.min_contrast_dn:
-            return reject(f"contrast {contrast:.1f} DN")
-        line_level = _quantile(g[core], 0.97)
-        if spec.has_lines and line_level - disc_level < 0.3 * contrast:
-            return reject("no bright lines on the disc")
 
-        # the disc's own outline: where rays from the centre cross the level half-way
-        # between disc and background (unbiased for a blurred edge), fitted robustly
-        # half-way in light, not in grey levels: a camera's gamma would otherwise pull the
-        # crossing of a blurred edge towards the dark side (by ~0.3 sigma of the blur)
+def _fit_rim(gray: NDArray[np.uint8], win: _Window, c0: NDArray, e_mat: NDArray,
+             spec: TargetSpec, cfg: PatternConfig) -> tuple[RimFit, _Levels] | str:
+    """Stage 1: the disc's own outline, twice (levels and outline from the region, then
+    from the outline): where rays cross the level half-way between disc and background in
+    light, not in grey levels (a camera's gamma would otherwise pull the crossing of a
+    blurred edge towards the dark side by ~0.3 sigma of the blur); the levels last used."""
+    patch = gray[win.y0:win.y1, win.x0:win.x1].astype(np.float32)
+    _, rq = _q_coords(win.pix, c0, e_mat)
+    ctr, rim = c0, None
+    for _ in range(2):
+        lv = _levels(win.g, rq, spec, cfg)
+        if isinstance(lv, str):
+            return lv
         gam = cfg.camera_gamma
-        mid = 255.0 * (0.5 * ((disc_level / 255.0) ** gam + (bg_level / 255.0) ** gam)) \
-            ** (1.0 / gam)
-        fit = _rim_ellipse(patch, x0, y0, ctr, e_mat, mid)
-        if fit is None:
-            return reject("no rim found")
-        ctr, e_mat, major, minor, angle, inliers, squareness = fit
-        q, rq = q_coords(ctr, e_mat)
-    lines = np.zeros(len(g))
-    thetas = half_widths = np.zeros(0)
-    if major < cfg.min_diameter_px:
-        return reject(f"too small ({major:.1f} px)")
-    if inliers < cfg.min_rim_inliers:
-        return reject(f"rim not elliptical ({inliers:.2f} of its points on the ellipse)")
+        mid = 255.0 * (0.5 * ((lv.disc_dn / 255.0) ** gam
+                              + (lv.background_dn / 255.0) ** gam)) ** (1.0 / gam)
+        rim = _rim_ellipse(patch, win.x0, win.y0, ctr, e_mat, mid)
+        if rim is None:
+            return "no rim found"
+        ctr, e_mat = rim.center_px, rim.e_mat
+        _, rq = _q_coords(win.pix, ctr, e_mat)
+    return rim, lv
+
+
+def _check_rim(rim: RimFit, cfg: PatternConfig, trace: list[str] | None) -> str | None:
+    """Stage 2: the outline's size, ellipticity, squareness and obliquity."""
+    if rim.major_px < cfg.min_diameter_px:
+        return f"too small ({rim.major_px:.1f} px)"
+    if rim.inlier_fraction < cfg.min_rim_inliers:
+        return f"rim not elliptical ({rim.inlier_fraction:.2f} of its points on the ellipse)"
+    _note(trace, f"squareness {rim.squareness:.3f} axes {rim.major_px:.1f} {rim.minor_px:.1f}")
     # a square's corners (below a mean diameter of ~14 px, e.g. a 19 px disc seen at 60
     # degrees, the rim's noise is as large: no test there)
-    if trace is not None:
-        trace.append(f"squareness {squareness:.3f} axes {major:.1f} {minor:.1f}")
-    if math.sqrt(major * minor) >= _SQUARE_TEST_MIN_PX and squareness > cfg.max_rim_squareness:
-        return reject(f"rim square ({squareness:.3f} 4th harmonic of its radius)")
-    if minor / major < cfg.min_axis_ratio:
-        return reject(f"axis ratio {minor / major:.2f}")
-    a_semi, b_semi = 0.5 * major, 0.5 * minor
-    core = rq < 0.85
+    if math.sqrt(rim.major_px * rim.minor_px) >= _SQUARE_TEST_MIN_PX \
+            and rim.squareness > cfg.max_rim_squareness:
+        return f"rim square ({rim.squareness:.3f} 4th harmonic of its radius)"
+    if rim.minor_px / rim.major_px < cfg.min_axis_ratio:
+        return f"axis ratio {rim.minor_px / rim.major_px:.2f}"
+    return None
 
-    ncc_cross = 1.0
-    if spec.has_lines:
-        thetas, half_widths, lines = _line_template(pix, ctr, e_mat, q, rq, g, spec, sigma)
-        ncc_cross = _ncc(g[core], lines[core])
-        if ncc_cross < cfg.ncc_cross_min - 0.25:
-            return reject(f"cross ncc {ncc_cross:.2f} (before the fit)")
 
-    center, method = ctr, "ellipse"
-    th_fit = thetas
-    if spec.has_lines:
-        # fit on the pixels near the lines (the rest only set the disc's level)
-        near_lines = core & (_lines_band(pix, ctr, thetas, half_widths + 3.0 * sigma + 2.0) > 0)
-        if near_lines.sum() < 12:
-            near_lines = core
-        c_fit, th_fit, beta = _fit_lines(pix[near_lines], g[near_lines], ctr, thetas,
-                                         half_widths, sigma, cfg.refine_iterations)
-        if beta > 0 and np.hypot(*(c_fit - ctr)) < 0.35 * b_semi:
-            center, method = c_fit, "lines"
-            lines = _lines_model(pix, c_fit, th_fit, half_widths, sigma)
-            lines[rq > spec.line_reach] = 0.0
-        else:
-            th_fit = thetas
+@dataclass(frozen=True)
+class _CrossFit:
+    """The lines: the centre they give ("lines": their crossing, else the rim's centre,
+    "ellipse"), their image angles and half-widths, and their model over the window."""
 
-    # the rim: the image against the disc's antialiased outline, away from the lines,
-    # with the distance to the outline to first order, (1 - rq) / |grad rq|
-    # (the best of three sizes for small discs, whose moments are a pixel or so off)
-    # The background may differ around the rim (sky above the horizon, grass below): the
-    # model takes each of 8 sectors' own background level from the ring outside.
-    band = (rq > 0.6) & (rq < 1.4) & (lines < 0.05)
-    grad = q[band] @ np.linalg.inv(e_mat) / np.maximum(rq[band], 1e-9)[:, None]
+    center_px: NDArray
+    method: str
+    thetas: NDArray
+    half_widths: NDArray
+    lines: NDArray
+    ncc_template: float  # eq. 4.7 of the template before the fit
+
+
+def _fit_cross(win: _Window, q: NDArray, rq: NDArray, rim: RimFit, spec: TargetSpec,
+               cfg: PatternConfig, blur: _Blur) -> _CrossFit | str:
+    """Stage 3: the lines' template through the rim's ellipse, then the crossing fitted to
+    the grey levels near the lines (`_fit_lines`); a plain disc (no lines in the spec)
+    keeps the rim's centre."""
+    ctr, e_mat = rim.center_px, rim.e_mat
+    if not spec.has_lines:
+        return _CrossFit(ctr, "ellipse", np.zeros(0), np.zeros(0), np.zeros(len(win.g)), 1.0)
+    core = rq < _CORE_Q
+    thetas, half_widths, lines = _line_template(win.pix, ctr, e_mat, q, rq, win.g, spec,
+                                                blur.sigma_px)
+    ncc_t = _ncc(win.g[core], lines[core])
+    if ncc_t < cfg.ncc_cross_min - _PRE_FIT_NCC_SLACK:
+        return f"cross ncc {ncc_t:.2f} (before the fit)"
+    # fit on the pixels near the lines (the rest only set the disc's level)
+    pad = _LINE_BAND_SIGMAS * blur.sigma_px + _LINE_BAND_PAD_PX
+    near = core & (_lines_band(win.pix, ctr, thetas, half_widths + pad) > 0)
+    if near.sum() < _MIN_LINE_FIT_PX:
+        near = core
+    c_fit, th_fit, beta = _fit_lines(win.pix[near], win.g[near], ctr, thetas, half_widths,
+                                     blur.sigma_px, cfg.refine_iterations)
+    if beta > 0 and np.hypot(*(c_fit - ctr)) < _MAX_CENTRE_SHIFT * 0.5 * rim.minor_px:
+        lines = _lines_model(win.pix, c_fit, th_fit, half_widths, blur.sigma_px)
+        lines[rq > spec.line_reach] = 0.0
+        return _CrossFit(c_fit, "lines", th_fit, half_widths, lines, ncc_t)
+    return _CrossFit(ctr, "ellipse", thetas, half_widths, lines, ncc_t)
+
+
+def _rim_ncc(win: _Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,
+             lines: NDArray, blur: _Blur) -> float:
+    """Stage 4a: eq. 4.7 of the image against the disc's antialiased outline, away from
+    the lines, the distance to the outline to first order (1 - rq) / |grad rq|, each of
+    _N_SECTORS sectors with its own background level from the ring outside; the best of
+    three sizes for small discs, whose moments are a pixel or so off."""
+    g = win.g
+    band = (rq > _RIM_BAND_Q[0]) & (rq < _RIM_BAND_Q[1]) & (lines < _OFF_LINES)
+    grad = q[band] @ np.linalg.inv(rim.e_mat) / np.maximum(rq[band], 1e-9)[:, None]
     px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
-    n_sec = 8
-    sector = ((np.arctan2(q[:, 1], q[:, 0]) + math.pi) / (2 * math.pi) * n_sec).astype(int)
-    sector = np.minimum(sector, n_sec - 1)
-    ring = (rq > 1.2) & (rq < 1.6) & (lines < 0.05)
-    sec_bg = np.full(n_sec, bg_level)
-    for k_s in range(n_sec):
-        vals = g[ring & (sector == k_s)]
-        if len(vals) >= 3:
-            sec_bg[k_s] = float(np.median(vals))
+    sector = _sector_of(q)
+    ring = (rq > _SECTOR_RING_Q[0]) & (rq < _SECTOR_RING_Q[1]) & (lines < _OFF_LINES)
+    sec_bg = _sector_levels(g, sector, ring, lv.background_dn, 3, np.median)
     bg_band = sec_bg[sector[band]]
-    ncc_rim = -1.0
-    for size in (0.92, 1.0, 1.08) if a_semi < 12 else (1.0,):
-        disc_cov = np.clip((size - rq[band]) * px_per_q / ramp + 0.5, 0.0, 1.0)
-        model = disc_level + (bg_band - disc_level) * (1.0 - disc_cov)
-        ncc_rim = max(ncc_rim, _ncc(g[band], model))
-    rim_min = cfg.ncc_rim_min if a_semi < 12.0 else cfg.ncc_rim_min_large
-    if ncc_rim < rim_min:
-        return reject(f"rim ncc {ncc_rim:.2f} (cross {ncc_cross:.2f})")
+    small = 0.5 * rim.major_px < _SMALL_RIM_SEMI_PX
+    best = -1.0
+    for size in _RIM_MODEL_SIZES if small else (1.0,):
+        disc_cov = np.clip((size - rq[band]) * px_per_q / blur.ramp_px + 0.5, 0.0, 1.0)
+        model = lv.disc_dn + (bg_band - lv.disc_dn) * (1.0 - disc_cov)
+        best = max(best, _ncc(g[band], model))
+    return best
 
+
+def _check_cross(win: _Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _CrossFit,
+                 spec: TargetSpec, cfg: PatternConfig, trace: list[str] | None
+                 ) -> tuple[float, str | None]:
+    """Stage 4b: the fitted lines' correlation (eq. 4.7), their spacing seen through the
+    ellipse, and that they end at the rim: just outside it, along them, is the same
+    background as beside them, neither line-bright (crossing lines) nor disc-dark (the
+    corners of a dark square), arm by arm, the median arm. (ncc, reason or None)."""
+    core = rq < _CORE_Q
+    ncc_cross = _ncc(win.g[core], cross.lines[core])
+    if ncc_cross < cfg.ncc_cross_min:
+        return ncc_cross, f"cross ncc {ncc_cross:.2f}"
+    if spec.line_count > 1:
+        worst = _line_spacing_error_deg(rim.e_mat, cross.thetas, spec.line_count)
+        _note(trace, f"spacing worst {worst:.1f}")
+        if worst > cfg.max_line_angle_error_deg:
+            return ncc_cross, f"lines {worst:.0f} deg off their spacing"
+    if 0.5 * rim.minor_px >= _EXTENSION_MIN_SEMI_PX:
+        ext = _line_extension(win.pix, win.g, rim.center_px, cross.center_px, rq,
+                              cross.thetas, cross.half_widths)
+        if ext is not None:
+            scale = lv.lines_dn - lv.background_dn if ext > 0 else lv.contrast_dn
+            ext = ext / scale if scale > _EXTENSION_MIN_SCALE_DN else 0.0
+            _note(trace, f"ext {ext:.2f}")
+            if ext > cfg.max_line_extension or ext < -2.0 * cfg.max_line_extension:
+                return ncc_cross, f"lines do not end at the rim ({ext:.2f})"
+    return ncc_cross, None
+
+
+def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
+            cfg: PatternConfig, trace: list | None = None) -> Detection | None:
+    """A region as a Detection, or None if a stage rejects it (`trace` collects why):
+    first look -> rim fit -> rim checks -> cross fit -> rim and cross checks -> score."""
+    frame = _ellipse_frame(region.cov)
+    if frame is None:
+        return _note(trace, "degenerate region")
+    e_mat, c0, blur = frame[0], region.center, _blur(cfg)
+    if spec.has_lines:
+        why = _first_look(gray, c0, e_mat, frame[1], spec, cfg, blur)
+        if why is not None:
+            return _note(trace, why)
+    win = _window(gray, c0, 0.5 * _REACH_Q * frame[1] + _REACH_PAD_PX, 3)
+    if win is None:
+        return _note(trace, "outside the image")
+    fitted = _fit_rim(gray, win, c0, e_mat, spec, cfg)
+    if isinstance(fitted, str):
+        return _note(trace, fitted)
+    rim, lv = fitted
+    why = _check_rim(rim, cfg, trace)
+    if why is not None:
+        return _note(trace, why)
+    bbox = _bbox_inside(rim.center_px, rim.e_mat, gray.shape)
+    if bbox is None:
+        return _note(trace, "not wholly inside the image")
+    q, rq = _q_coords(win.pix, rim.center_px, rim.e_mat)
+    cross = _fit_cross(win, q, rq, rim, spec, cfg, blur)
+    if isinstance(cross, str):
+        return _note(trace, cross)
+    ncc_rim = _rim_ncc(win, q, rq, rim, lv, cross.lines, blur)
+    rim_min = cfg.ncc_rim_min if 0.5 * rim.major_px < _SMALL_RIM_SEMI_PX \
+        else cfg.ncc_rim_min_large
+    if ncc_rim < rim_min:
+        return _note(trace, f"rim ncc {ncc_rim:.2f} (cross {cross.ncc_template:.2f})")
     score = ncc_rim
     if spec.has_lines:
-        ncc_cross = _ncc(g[core], lines[core])
-        if ncc_cross < cfg.ncc_cross_min:
-            return reject(f"cross ncc {ncc_cross:.2f} (rim {ncc_rim:.2f})")
-        # seen through the ellipse (undoing the foreshortening) the lines must be equally
-        # spaced in angle, as on the target
-        if spec.line_count > 1:
-            e_inv = np.linalg.inv(e_mat)
-            ang = np.sort([math.atan2(*(e_inv @ [math.cos(t), math.sin(t)])[::-1]) % math.pi
-                           for t in th_fit])
-            gaps = np.diff(np.concatenate((ang, [ang[0] + math.pi])))
-            worst = math.degrees(float(np.max(np.abs(gaps - math.pi / spec.line_count))))
-            if trace is not None:
-                trace.append(f"angles {np.degrees(ang).round(1)} worst {worst:.1f}")
-            if worst > cfg.max_line_angle_error_deg:
-                return reject(f"lines {worst:.0f} deg off their spacing")
-        # the lines end at the rim: just outside it, along them, is the same background as
-        # beside them, neither line-bright (crossing lines) nor disc-dark (the corners of
-        # a dark square); arm by arm, against the pixels either side, the median arm
-        ext = _line_extension(pix, g, ctr, center, rq, th_fit, half_widths) \
-            if b_semi >= 6.0 else None  # (too few pixels past a small disc's rim)
-        if ext is not None:
-            scale = line_level - bg_level if ext > 0 else contrast
-            ext = ext / scale if scale > 5 else 0.0
-            if trace is not None:
-                trace.append(f"ext {ext:.2f}")
-            if ext > cfg.max_line_extension or ext < -2.0 * cfg.max_line_extension:
-                return reject(f"lines do not end at the rim ({ext:.2f})")
+        ncc_cross, why = _check_cross(win, rq, rim, lv, cross, spec, cfg, trace)
+        if why is not None:
+            return _note(trace, f"{why} (rim {ncc_rim:.2f})")
         score = min(ncc_cross, ncc_rim)
-    if trace is not None:
-        trace.append(f"ok rim {ncc_rim:.2f} cross {ncc_cross:.2f} a {a_semi:.1f}")
-    ext = np.sqrt(np.sum(e_mat ** 2, axis=1))  # half extent of the ellipse along x, y
-    bbox = (float(ctr[0] - ext[0]), float(ctr[1] - ext[1]),
-            float(ctr[0] + ext[0]), float(ctr[1] + ext[1]))
-    if bbox[0] < -0.5 or bbox[1] < -0.5 or bbox[2] > w - 0.5 or bbox[3] > h - 0.5:
-        # cut by the image's edge: its outline and size cannot be checked (and an edge
-        # row can mimic one)
-        return reject("not wholly inside the image")
-    return Detection(center_px=np.asarray(center, dtype=float), diameter_px=float(major),
-                     axes_px=(float(major), float(minor)), angle_deg=float(angle),
-                     score=float(score), bbox=bbox, ellipse_center_px=np.asarray(ctr),
-                     center_method=method)
+    _note(trace, f"ok rim {ncc_rim:.2f} score {score:.2f} a {0.5 * rim.major_px:.1f}")
+    return Detection(center_px=np.asarray(cross.center_px, dtype=float),
+                     diameter_px=float(rim.major_px),
+                     axes_px=(float(rim.major_px), float(rim.minor_px)),
+                     angle_deg=float(rim.angle_deg), score=float(score), bbox=bbox,
+                     ellipse_center_px=np.asarray(rim.center_px),
+                     center_method=cross.method)
 
 
 def _inside(p: NDArray, det: Detection, frac: float) -> bool:
@@ -854,22 +1038,51 @@ def _small_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
     return [(ctr[i], vals[i]) for i in kept]
 
 
+# Small-disc verification: sizes and shapes tried, in units of the candidate's radius
+_SMALL_REACH_Q, _SMALL_REACH_PAD_PX = 1.25 * 1.6, 3.0  # the window (a circle), radii + px
+_SMALL_RING_Q, _SMALL_RING_PX = 1.4, 3.0  # the background ring: from 1.4 radii, 3 px wide
+_SMALL_MIN_RING_PX = 16
+_SMALL_FIT_Q = 1.6        # the model is fitted within this radius
+_SMALL_MIN_FIT_PX = 30
+_SMALL_OUTSIDE_Q = (1.15, 1.5)  # just outside the rim: background in the model
+_SMALL_FIRST_SIZES = (0.85, 1.05)  # a first look (linear ramps), round
+_SMALL_SIZES = (0.8, 1.0, 1.2)     # the size, round
+_SMALL_RATIOS = (0.85, 0.65)       # then the shape: axis ratios x major-axis angles
+_SMALL_ANGLES_DEG = (0.0, 45.0, 90.0, 135.0)
+_SMALL_FINE_SIZES = (0.93, 1.07)   # then the size again, about the fitted crossing
+_SMALL_FIRST_NCC_SLACK = 0.2  # the first look may score this far below small_ncc_min
+_SMALL_SIZED_SLACK = 0.1      # ... and the sized fit (and its levels) this far
+_SMALL_MIN_DISC_RATIO = 0.05  # the lines must be at least twice max(disc ratio, this) bright
+
+
+@dataclass(frozen=True)
+class _SmallFit:
+    """The whole target model fitted in linear light through one ellipse: eq. 4.7, the
+    lines' angles and half-widths, disc and line light / background light, and the mean
+    residual just outside the rim / the disc's contrast (a dark square's corners)."""
+
+    ncc: float
+    thetas: NDArray
+    half_widths: NDArray
+    disc_ratio: float
+    line_ratio: float
+    corner: float
+
+
 def _small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray,
-               e_mat: NDArray, spec: TargetSpec, sigma: float, ramp: float,
-               fast: bool = False) -> tuple[float, NDArray, NDArray, float, float, float] | None:
-    """The target model fitted in linear light through the ellipse p = ctr + E q:
-    (ncc, thetas, half_widths, disc level / background, line level / background,
-    mean residual just outside the rim / disc contrast), or None. `bg`: each pixel's
-    background light (from around the disc). `fast`: a linear ramp for the lines."""
-    q = (pix - ctr) @ np.linalg.inv(e_mat).T
-    rq = np.hypot(q[:, 0], q[:, 1])
-    use = rq < 1.6
-    if use.sum() < 30:
+               e_mat: NDArray, spec: TargetSpec, blur: _Blur, fast: bool = False
+               ) -> _SmallFit | None:
+    """The target model fitted in linear light through the ellipse p = ctr + E q, or
+    None. `bg`: each pixel's background light (from around the disc). `fast`: a linear
+    ramp for the lines."""
+    q, rq = _q_coords(pix, ctr, e_mat)
+    use = rq < _SMALL_FIT_Q
+    if use.sum() < _SMALL_MIN_FIT_PX:
         return None
-    thetas, hws, lines = _line_template(pix, ctr, e_mat, q, rq, g, spec, sigma, fast)
+    thetas, hws, lines = _line_template(pix, ctr, e_mat, q, rq, g, spec, blur.sigma_px, fast)
     grad = q @ np.linalg.inv(e_mat) / np.maximum(rq, 1e-9)[:, None]
     px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
-    disc = np.clip((1.0 - rq) * px_per_q / ramp + 0.5, 0.0, 1.0)
+    disc = np.clip((1.0 - rq) * px_per_q / blur.ramp_px + 0.5, 0.0, 1.0)
     # lin ~ (1 - disc) bg + disc (a + b lines): a and b by least squares
     y = (lin - (1.0 - disc) * bg)[use]
     a1, a2 = disc[use], (disc * lines)[use]
@@ -881,138 +1094,157 @@ def _small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray
     ncc = _ncc(lin[use], model[use])
     bg_all = float(bg[use].mean())
     # just outside the rim the model is background: a dark square's corners are not
-    out = (rq > 1.15) & (rq < 1.5)
+    out = (rq > _SMALL_OUTSIDE_Q[0]) & (rq < _SMALL_OUTSIDE_Q[1])
     corner = float((lin[out] - model[out]).mean()) / max(bg_all - a, 1e-6) \
         if out.sum() >= 8 else 0.0
-    return ncc, thetas, hws, a / max(bg_all, 1e-6), (a + b) / max(bg_all, 1e-6), corner
+    return _SmallFit(ncc, thetas, hws, a / max(bg_all, 1e-6), (a + b) / max(bg_all, 1e-6),
+                     corner)
+
+
+@dataclass(frozen=True)
+class _SmallBest:
+    """The best small fit so far: its ellipse and its (size, axis ratio, angle rad)."""
+
+    fit: _SmallFit
+    e_mat: NDArray
+    shape: tuple[float, float, float]
+
+
+class _SmallModel:
+    """A small candidate's pixels (a circle about it), in grey and linear light, with each
+    pixel's background light from its sector of a ring outside the disc."""
+
+    def __init__(self, win: _Window, center: NDArray, a0: float, reach: float,
+                 cfg: PatternConfig) -> None:
+        inside = np.hypot(win.pix[:, 0] - center[0], win.pix[:, 1] - center[1]) < reach
+        self.pix, self.g = win.pix[inside], win.g[inside]  # (the corners are never used)
+        self.lin = (self.g / 255.0) ** cfg.camera_gamma
+        self.a0 = a0
+        d = self.pix - center
+        r_px = np.hypot(d[:, 0], d[:, 1])
+        self.ring = (r_px > _SMALL_RING_Q * a0) & (r_px < _SMALL_RING_Q * a0 + _SMALL_RING_PX)
+        sector = _sector_of(d)
+        if self.ring.sum() >= _SMALL_MIN_RING_PX:
+            levels = _sector_levels(self.lin, sector, self.ring,
+                                    _quantile(self.lin[self.ring], 0.5), 2,
+                                    lambda v: _quantile(v, 0.5))
+            self.bg = levels[sector]
+
+    def ellipse(self, shape: tuple[float, float, float]) -> NDArray:
+        """E of a (size, axis ratio, major-axis angle rad) shape, sizes in radii."""
+        scale, ratio, ang = shape
+        u = np.array([math.cos(ang), math.sin(ang)])
+        v = np.array([-u[1], u[0]])
+        return np.column_stack((u * self.a0 * scale, v * self.a0 * scale * ratio))
+
+    def best_of(self, shapes, ctr: NDArray, spec: TargetSpec, blur: _Blur, fast: bool,
+                best: _SmallBest | None = None) -> _SmallBest | None:
+        """The best-correlating of `shapes` (and `best`, if given) about `ctr`."""
+        for shape in shapes:
+            e = self.ellipse(shape)
+            fit = _small_fit(self.lin, self.pix, self.g, self.bg, ctr, e, spec, blur, fast)
+            if fit is not None and (best is None or fit.ncc > best.fit.ncc):
+                best = _SmallBest(fit, e, shape)
+        return best
+
+
+def _small_search(m: _SmallModel, center: NDArray, spec: TargetSpec, cfg: PatternConfig,
+                  blur: _Blur, trace: list[str] | None) -> tuple[_SmallBest, NDArray] | str:
+    """The small model's size, then shape (obliquity), then size again about the fitted
+    crossing, with cheap tests between (they reject most candidates before the costly
+    shape search and centre fit): (best fit, centre) or the reason to reject."""
+    ctr = np.asarray(center, dtype=float)
+    best = m.best_of([(s, 1.0, 0.0) for s in _SMALL_FIRST_SIZES], ctr, spec, blur, True)
+    if best is None:
+        return "no fit"
+    _note(trace, f"first look {best.fit.ncc:.3f}")
+    if best.fit.ncc < cfg.small_ncc_min - _SMALL_FIRST_NCC_SLACK:
+        return f"small ncc {best.fit.ncc:.2f} (first look)"
+    best = m.best_of([(s, 1.0, 0.0) for s in _SMALL_SIZES], ctr, spec, blur, False)
+    if best is None:
+        return "no fit"
+    if best.fit.ncc < cfg.small_ncc_min - _SMALL_SIZED_SLACK:
+        return f"small ncc {best.fit.ncc:.2f} (sized)"
+    if best.fit.disc_ratio > cfg.small_max_disc_ratio + _SMALL_SIZED_SLACK \
+            or best.fit.line_ratio < cfg.small_min_line_ratio - _SMALL_SIZED_SLACK:
+        return (f"disc {best.fit.disc_ratio:.2f} lines {best.fit.line_ratio:.2f} of the "
+                "background (sized)")
+    s = best.shape[0]
+    best = m.best_of([(s, rr, aa) for rr in _SMALL_RATIOS
+                      for aa in np.radians(_SMALL_ANGLES_DEG)], ctr, spec, blur, False, best)
+    s, r, an = best.shape
+    shapes = [(s * f, r, an) for f in _SMALL_FINE_SIZES]
+    # the centre: the lines' crossing fitted to the grey levels
+    q, rq = _q_coords(m.pix, ctr, best.e_mat)
+    pad = _LINE_BAND_SIGMAS * blur.sigma_px + _LINE_BAND_PAD_PX
+    near = (rq < _CORE_Q) & (_lines_band(m.pix, ctr, best.fit.thetas,
+                                         best.fit.half_widths + pad) > 0)
+    if near.sum() >= _MIN_LINE_FIT_PX:
+        c_fit, _, beta = _fit_lines(m.pix[near], m.g[near], ctr, best.fit.thetas,
+                                    best.fit.half_widths, blur.sigma_px,
+                                    cfg.refine_iterations)
+        if beta > 0 and np.hypot(*(c_fit - ctr)) < _MAX_CENTRE_SHIFT * m.a0 * r:
+            ctr = c_fit
+            shapes.append((s, r, an))
+            best = m.best_of(shapes, ctr, spec, blur, False)
+            return (best, ctr) if best is not None else "no fit"
+    return m.best_of(shapes, ctr, spec, blur, False, best), ctr
+
+
+def _check_small(best: _SmallBest, spec: TargetSpec, cfg: PatternConfig) -> str | None:
+    """The small fit's tests: its correlation, a dark disc, bright lines, nothing dark
+    just outside the rim, equally spaced lines, the size."""
+    fit = best.fit
+    if fit.ncc < cfg.small_ncc_min:
+        return f"small ncc {fit.ncc:.2f}"
+    if fit.disc_ratio > cfg.small_max_disc_ratio:
+        return f"disc not dark ({fit.disc_ratio:.2f} of the background)"
+    if fit.line_ratio < max(cfg.small_min_line_ratio,
+                            2.0 * max(fit.disc_ratio, _SMALL_MIN_DISC_RATIO)):
+        return f"lines not bright ({fit.line_ratio:.2f})"
+    if fit.corner < -cfg.small_max_corner:
+        return f"dark outside the rim ({fit.corner:.2f})"
+    if spec.line_count > 1:
+        worst = _line_spacing_error_deg(best.e_mat, fit.thetas, spec.line_count)
+        if worst > cfg.max_line_angle_error_deg:
+            return f"lines {worst:.0f} deg off their spacing"
+    major = 2.0 * float(np.linalg.svd(best.e_mat, compute_uv=False)[0])
+    if major < cfg.min_diameter_px:
+        return f"too small ({major:.1f} px)"
+    return None
 
 
 def _verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
                   spec: TargetSpec, cfg: PatternConfig, trace: list | None = None
                   ) -> Detection | None:
-    """A small candidate (centre, ellipse E) as a Detection, or None."""
-
-    def reject(why: str) -> None:
-        if trace is not None:
-            trace.append(why)
-
-    h, w = gray.shape
+    """A small candidate (centre, ellipse E) as a Detection, or None: its pixels ->
+    the model's size and shape search -> checks -> the detection."""
     a0 = float(np.max(np.linalg.svd(e_mat0, compute_uv=False)))
-    reach = 1.25 * 1.6 * a0 + 3.0
-    x0, x1 = max(0, int(center[0] - reach)), min(w, int(center[0] + reach) + 2)
-    y0, y1 = max(0, int(center[1] - reach)), min(h, int(center[1] + reach) + 2)
-    if x1 - x0 < 5 or y1 - y0 < 5:
-        return reject("outside the image")
-    gy, gx = np.mgrid[y0:y1, x0:x1]
-    pix = np.column_stack((gx.ravel(), gy.ravel())).astype(np.float64)
-    g = gray[y0:y1, x0:x1].ravel().astype(np.float64)
-    inside = np.hypot(pix[:, 0] - center[0], pix[:, 1] - center[1]) < reach
-    pix, g = pix[inside], g[inside]  # (the square's corners are never used)
-    lin = (g / 255.0) ** cfg.camera_gamma
-    ramp = math.sqrt(1.0 + (2.5 * cfg.template_blur_px) ** 2)
-    sigma = ramp / 2.5
-    # the background of each of 8 sectors from a ring outside the disc (sky above the
-    # horizon, grass below differ)
-    d = pix - center
-    r_px = np.hypot(d[:, 0], d[:, 1])
-    n_sec = 8
-    sector = np.minimum(((np.arctan2(d[:, 1], d[:, 0]) + math.pi) / (2 * math.pi)
-                         * n_sec).astype(int), n_sec - 1)
-    ring = (r_px > 1.4 * a0) & (r_px < 1.4 * a0 + 3.0)
-    if ring.sum() < 16:
-        return reject("too few pixels")
-    sec_bg = np.full(n_sec, _quantile(lin[ring], 0.5))
-    ring_sec, ring_lin = sector[ring], lin[ring]
-    for k in range(n_sec):
-        vals = ring_lin[ring_sec == k]
-        if len(vals) >= 2:
-            sec_bg[k] = _quantile(vals, 0.5)
-    bg = sec_bg[sector]
-
-    def shape(scale: float, ratio: float, ang: float) -> NDArray:
-        u = np.array([math.cos(ang), math.sin(ang)])
-        v = np.array([-u[1], u[0]])
-        return np.column_stack((u * a0 * scale, v * a0 * scale * ratio))
-
-    best = None
-    ctr = np.asarray(center, dtype=float)
-    # the size, then the shape (obliquity), then the size again and the centre
-    cands = [(0.85, 1.0, 0.0), (1.05, 1.0, 0.0)]
-    for stage in range(4):
-        for s, r, an in cands:
-            e = shape(s, r, an)
-            fit = _small_fit(lin, pix, g, bg, ctr, e, spec, sigma, ramp, stage == 0)
-            if fit is not None and (best is None or fit[0] > best[0]):
-                best = (fit[0], e, fit, (s, r, an))
-        if best is None:
-            return reject("no fit")
-        if stage == 0:  # a first look (a linear ramp for the lines' edges)
-            if trace is not None:
-                trace.append(f"first look {best[0]:.3f}")
-            if best[0] < cfg.small_ncc_min - 0.2:
-                return reject(f"small ncc {best[0]:.2f} (first look)")
-            best = None
-            cands = [(f, 1.0, 0.0) for f in (0.8, 1.0, 1.2)]
-            continue
-        s, r, an = best[3]
-        if stage == 1:
-            # the size known: the tests that the shape will not change, before the costly
-            # shape search and centre fit
-            _, _, _, disc1, line1, _ = best[2]
-            if best[0] < cfg.small_ncc_min - 0.1:
-                return reject(f"small ncc {best[0]:.2f} (sized)")
-            if disc1 > cfg.small_max_disc_ratio + 0.1 or line1 < cfg.small_min_line_ratio - 0.1:
-                return reject(f"disc {disc1:.2f} lines {line1:.2f} of the background (sized)")
-            cands = [(s, rr, aa) for rr in (0.85, 0.65)
-                     for aa in np.radians((0.0, 45.0, 90.0, 135.0))]
-        elif stage == 2:
-            cands = [(s * f, r, an) for f in (0.93, 1.07)]
-            # the centre: the lines' crossing fitted to the grey levels
-            _, _, fit = best[:3]
-            thetas, hws = fit[1], fit[2]
-            e = best[1]
-            q = (pix - ctr) @ np.linalg.inv(e).T
-            core = np.hypot(q[:, 0], q[:, 1]) < 0.85
-            near = core & (_lines_band(pix, ctr, thetas, hws + 3.0 * sigma + 2.0) > 0)
-            if near.sum() >= 12:
-                c_fit, _, beta = _fit_lines(pix[near], g[near], ctr, thetas, hws, sigma,
-                                            cfg.refine_iterations)
-                if beta > 0 and np.hypot(*(c_fit - ctr)) < 0.35 * a0 * r:
-                    ctr = c_fit
-                    best = None
-                    cands.append((s, r, an))
-    ncc, e_mat, fit, _ = best
-    _, thetas, hws, disc_ratio, line_ratio, corner = fit
-    if ncc < cfg.small_ncc_min:
-        return reject(f"small ncc {ncc:.2f}")
-    if disc_ratio > cfg.small_max_disc_ratio:
-        return reject(f"disc not dark ({disc_ratio:.2f} of the background)")
-    if line_ratio < max(cfg.small_min_line_ratio, 2.0 * max(disc_ratio, 0.05)):
-        return reject(f"lines not bright ({line_ratio:.2f})")
-    if corner < -cfg.small_max_corner:
-        return reject(f"dark outside the rim ({corner:.2f})")
-    if spec.line_count > 1:
-        e_inv = np.linalg.inv(e_mat)
-        ang = np.sort([math.atan2(*(e_inv @ [math.cos(t), math.sin(t)])[::-1]) % math.pi
-                       for t in thetas])
-        gaps = np.diff(np.concatenate((ang, [ang[0] + math.pi])))
-        worst = math.degrees(float(np.max(np.abs(gaps - math.pi / spec.line_count))))
-        if worst > cfg.max_line_angle_error_deg:
-            return reject(f"lines {worst:.0f} deg off their spacing")
+    reach = _SMALL_REACH_Q * a0 + _SMALL_REACH_PAD_PX
+    win = _window(gray, center, reach, 5)
+    if win is None:
+        return _note(trace, "outside the image")
+    m = _SmallModel(win, np.asarray(center, dtype=float), a0, reach, cfg)
+    if m.ring.sum() < _SMALL_MIN_RING_PX:
+        return _note(trace, "too few pixels")
+    found = _small_search(m, center, spec, cfg, _blur(cfg), trace)
+    if isinstance(found, str):
+        return _note(trace, found)
+    best, ctr = found
+    why = _check_small(best, spec, cfg)
+    if why is not None:
+        return _note(trace, why)
+    e_mat = best.e_mat
     sv = np.linalg.svd(e_mat, compute_uv=False)
     major, minor = 2.0 * float(sv[0]), 2.0 * float(sv[1])
-    if major < cfg.min_diameter_px:
-        return reject(f"too small ({major:.1f} px)")
     u = np.linalg.svd(e_mat)[0][:, 0]
     angle = math.degrees(math.atan2(u[1], u[0])) % 180.0
-    ext = np.sqrt(np.sum(e_mat ** 2, axis=1))
-    bbox = (float(ctr[0] - ext[0]), float(ctr[1] - ext[1]),
-            float(ctr[0] + ext[0]), float(ctr[1] + ext[1]))
-    if bbox[0] < -0.5 or bbox[1] < -0.5 or bbox[2] > w - 0.5 or bbox[3] > h - 0.5:
-        return reject("not wholly inside the image")
-    if trace is not None:
-        trace.append(f"ok small ncc {ncc:.2f} disc {disc_ratio:.2f} lines {line_ratio:.2f} "
-                     f"corner {corner:.2f}")
+    bbox = _bbox_inside(ctr, e_mat, gray.shape)
+    if bbox is None:
+        return _note(trace, "not wholly inside the image")
+    fit = best.fit
+    _note(trace, f"ok small ncc {fit.ncc:.2f} disc {fit.disc_ratio:.2f} lines "
+                 f"{fit.line_ratio:.2f} corner {fit.corner:.2f}")
     return Detection(center_px=np.asarray(ctr, dtype=float), diameter_px=major,
-                     axes_px=(major, minor), angle_deg=angle, score=float(ncc), bbox=bbox,
+                     axes_px=(major, minor), angle_deg=angle, score=float(fit.ncc), bbox=bbox,
                      ellipse_center_px=np.asarray(ctr, dtype=float), center_method="lines")

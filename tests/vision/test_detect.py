@@ -292,6 +292,6 @@ def test_rim_squareness_separates_a_square_from_a_disc(size_px) -> None:
             img = _drawn(shape, size_px, angle, seed=k).astype(np.float32)
             fit = _rim_ellipse(img, 0, 0, centre, np.eye(2) * 0.5 * size_px, 97.5)
             assert fit is not None
-            sq[shape] = fit[-1]
+            sq[shape] = fit.squareness
         # corners ~41 % further than the sides (blurred: less) against a round rim
         assert sq["disc"] < 0.02 < 0.05 < sq["square"], (angle, sq)
