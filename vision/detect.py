@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vision.detect_hough import detect_hough
-from vision.detect_pattern import detect_pattern
+from vision.detect_pattern import detect_pattern, verify_at
 from vision.detect_types import (
     DETECTORS,
     DetectConfig,
@@ -35,7 +35,7 @@ from vision.detect_types import (
 from vision.target import TargetSpec
 
 __all__ = ["DETECTORS", "DetectConfig", "Detection", "DetectionResult", "HoughConfig",
-           "PatternConfig", "as_gray", "detect"]
+           "PatternConfig", "as_gray", "detect", "track"]
 
 
 def as_gray(image: NDArray) -> NDArray[np.uint8]:
@@ -103,3 +103,46 @@ def detect(image: NDArray, detector: str = "pattern", config: DetectConfig | Non
     if x0 or y0:
         found = [_offset(d, x0, y0) for d in found]
     return DetectionResult(detector=detector, candidates=tuple(found))
+
+
+TRACK_WINDOW_DIAMETERS = 1.5  # the window search's half-width, in predicted diameters
+TRACK_WINDOW_PAD_PX = 16.0    # ... plus this (the prediction's own error)
+
+
+def track(image: NDArray, previous: Detection | None = None,
+          config: DetectConfig | None = None, target: TargetSpec | None = None, *,
+          center_px: NDArray | None = None, diameter_px: float | None = None
+          ) -> DetectionResult:
+    """The pattern detector's tracking mode: look for the target where it was (`previous`)
+    or is predicted to be (`center_px`, `diameter_px`, e.g. from the robot's pose),
+    cheapest first: (1) verify it at that place and size; (2) search a window of
+    TRACK_WINDOW_DIAMETERS diameters + TRACK_WINDOW_PAD_PX about it for that size;
+    (3) search the whole image. `DetectionResult.search` says which answered. With no
+    prediction it is `detect`."""
+    config = config or DetectConfig()
+    target = target or TargetSpec()
+    gray = as_gray(image)
+    if previous is not None:
+        center = np.asarray(previous.center_px, dtype=float) if center_px is None \
+            else np.asarray(center_px, dtype=float)
+        axes, angle = previous.axes_px, previous.angle_deg
+        if diameter_px is not None:
+            k = diameter_px / previous.diameter_px
+            axes = (axes[0] * k, axes[1] * k)
+    elif center_px is not None and diameter_px is not None:
+        center = np.asarray(center_px, dtype=float)
+        axes, angle = (float(diameter_px), float(diameter_px)), 0.0
+    else:
+        return detect(gray, "pattern", config, target)
+    h, w = gray.shape
+    if np.all(np.isfinite(center)) and -0.5 <= center[0] <= w - 0.5 \
+            and -0.5 <= center[1] <= h - 0.5:
+        det = verify_at(gray, center, axes, angle, config.pattern, target)
+        if det is not None:
+            return DetectionResult("pattern", (det,), search="verify")
+        reach = TRACK_WINDOW_DIAMETERS * axes[0] + TRACK_WINDOW_PAD_PX
+        roi = (center[0] - reach, center[1] - reach, center[0] + reach, center[1] + reach)
+        found = detect(gray, "pattern", config, target, roi=roi, expected_diameter_px=axes[0])
+        if found.found:
+            return dataclasses.replace(found, search="window")
+    return dataclasses.replace(detect(gray, "pattern", config, target), search="full")

@@ -957,6 +957,30 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
     return kept
 
 
+def verify_at(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tuple[float, float],
+              angle_deg: float, cfg: PatternConfig, spec: TargetSpec,
+              trace: list | None = None) -> Detection | None:
+    """Tracking: the target verified where it is predicted to be (centre, full axes and
+    major-axis angle, e.g. the previous frame's detection), without a candidate search;
+    None if it is not there. The prediction may be off by a fraction of the radius (the
+    rim fit re-centres); small discs go through the small-disc verification."""
+    major, minor = float(max(axes_px)), float(min(axes_px))
+    if not (major > 0 and minor > 0):
+        return _note(trace, "degenerate prediction")
+    c = np.asarray(center_px, dtype=float)
+    if major <= cfg.small_max_diameter_px and spec.has_lines:
+        det = _verify_small(gray, c, np.eye(2) * 0.25 * (major + minor), spec, cfg, trace)
+        if det is not None:
+            return det
+    t = math.radians(angle_deg)
+    rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+    # a filled ellipse of semi-axes A, B has second moments A^2/4, B^2/4 along its axes
+    cov = rot @ np.diag([(0.25 * major) ** 2, (0.25 * minor) ** 2]) @ rot.T
+    half = 0.5 * major
+    region = _Region(c, cov, (c[0] - half, c[1] - half, c[0] + half, c[1] + half), 0.0)
+    return _verify(gray, region, spec, cfg, trace)
+
+
 # ---------------------------------------------------------------- small discs (< ~16 px)
 # At 80-100 m the 1 m disc is 10-12 px across and its 0.1 m lines, blurred and lifted by
 # the camera's gamma, cover most of it: the dark mask of the disc falls apart and the rim

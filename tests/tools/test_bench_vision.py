@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from tools import cli
-from tools.bench_vision import make_plan, thesis_rows
+from tools.bench_vision import ROW_KEYS, make_plan, thesis_rows, wilson
 
 REQUIRED = {"detector", "distance_m", "obliquity_deg", "resolution", "clutter", "noise",
             "detection_rate", "false_positive_rate", "center_rms_px", "diameter_error_pct",
@@ -19,19 +21,51 @@ def test_quick_bench_json(tmp_path, capsys) -> None:
     rows = json.loads(out)
     plan = make_plan(True, None, None)
     cells = len(plan.distances_m) * len(plan.obliquities_deg) * len(plan.conditions)
-    assert len(rows) == 2 * cells
-    for r in rows:
+    for r in rows:  # the same keys in every row (null where they do not apply)
+        assert set(ROW_KEYS) <= set(r)
+    detectors = [r for r in rows if r["detector"] in ("pattern", "hough")]
+    procedural = [r for r in detectors if r["clutter"] != "real"]
+    assert len(procedural) == 2 * cells
+    for r in detectors:
         assert REQUIRED <= set(r)
         assert 0.0 <= r["detection_rate"] <= 1.0 and 0.0 <= r["false_positive_rate"] <= 1.0
-        assert r["ms_per_frame"] > 0 and r["frames"] == plan.frames["640x480"]
-    assert {r["detector"] for r in rows} == {"pattern", "hough"}
+        lo, hi = r["detection_ci95"]
+        assert lo <= r["detection_rate"] <= hi
+        assert r["ms_per_frame"] > 0 and r["ms_p95"] >= r["ms_per_frame"]
+    for r in procedural:
+        assert r["frames"] == plan.frames["640x480"]
+    real = [r for r in detectors if r["clutter"] == "real"]
+    if real:  # scikit-image's or ../shared's real photographs as backgrounds
+        assert {r["detector"] for r in real} == {"pattern", "hough"}
+        assert all(r["frames"] == plan.real_frames for r in real)
+    assert {r["detector"] for r in rows} >= {"pattern", "hough", "aruco", "pattern_tracking"}
+    (aruco,) = [r for r in rows if r["detector"] == "aruco"]
+    assert aruco["ms_per_frame"] > 0 and aruco["detection_rate"] is None
+    tracking = [r for r in rows if r["detector"] == "pattern_tracking"]
+    assert len(tracking) == 6
+    for r in tracking:
+        assert r["frames"] == plan.track_frames and 0.0 <= r["same_as_full"] <= 1.0
+    clean_track = [r for r in tracking if r["distance_m"] == 20.0 and r["noise"] == "low"]
+    assert clean_track[0]["detection_rate"] == 1.0 and clean_track[0]["same_as_full"] == 1.0
     # pattern matching finds the clean, straight-on, 20 m target
-    clean = [r for r in rows if r["detector"] == "pattern" and r["distance_m"] == 20.0
+    clean = [r for r in procedural if r["detector"] == "pattern" and r["distance_m"] == 20.0
              and r["obliquity_deg"] == 0.0 and r["noise"] == "low"]
     assert clean[0]["detection_rate"] == 1.0 and clean[0]["center_rms_px"] < 0.3
     assert json.loads((tmp_path / "bench_vision.json").read_text()) == rows
     text = (tmp_path / "bench_vision.md").read_text()
     assert "Table 4.1" in text and "thesis_pattern" in text
+    assert "pattern_over_aruco" in text and "Tracking mode" in text
+
+
+def test_wilson_interval() -> None:
+    # 64/64 cannot tell 99 % from 95 %; 0/200 bounds a rate under 2 %
+    lo, hi = wilson(64, 64)
+    assert hi == 1.0 and 0.94 < lo < 0.945
+    lo, hi = wilson(0, 200)
+    assert lo == 0.0 and 0.018 < hi < 0.019
+    lo, hi = wilson(50, 100)
+    assert lo == pytest.approx(1 - hi) and 0.40 < lo < 0.41
+    assert wilson(0, 0) is None
 
 
 def test_thesis_table_lines_up_with_table_4_1() -> None:
@@ -44,6 +78,7 @@ def test_thesis_table_lines_up_with_table_4_1() -> None:
     assert table[0] == {"distance_m": 20.0, "thesis_hough": "No", "thesis_pattern": "Yes",
                         "avloc_pattern": "4/4", "avloc_hough": "2/4"}
     assert table[-1]["thesis_pattern"] == "~50 ms" and table[-1]["avloc_pattern"] == "5.0 ms"
+
 
 
 def test_small_disc_path_finds_the_benchmarks_distant_targets() -> None:
