@@ -295,3 +295,31 @@ def test_rim_squareness_separates_a_square_from_a_disc(size_px) -> None:
             sq[shape] = fit.squareness
         # corners ~41 % further than the sides (blurred: less) against a round rim
         assert sq["disc"] < 0.02 < 0.05 < sq["square"], (angle, sq)
+
+
+def test_track_verifies_at_the_prediction_and_falls_back() -> None:
+    from vision.detect import track
+
+    frame = scene(30.0, 20.0, seed=12, lateral=3.0)
+    full = detect(frame.image, "pattern")
+    assert full.found
+    best = full.best
+    # at the previous detection: verified there, the same answer as the full search
+    near = track(frame.image, best)
+    assert near.search == "verify" and near.found
+    np.testing.assert_allclose(near.best.center_px, best.center_px, atol=0.05)
+    assert near.best.diameter_px == pytest.approx(best.diameter_px, rel=0.01)
+    # a prediction a diameter off: the window search finds it
+    off = track(frame.image, best, center_px=best.center_px + [best.diameter_px, 0.0])
+    assert off.search in ("verify", "window") and off.found
+    np.testing.assert_allclose(off.best.center_px, best.center_px, atol=0.05)
+    # a prediction across the image: the full search
+    far = np.array([frame.image.shape[1] - best.center_px[0], 40.0])
+    lost = track(frame.image, center_px=far, diameter_px=best.diameter_px)
+    assert lost.search == "full" and lost.found
+    np.testing.assert_allclose(lost.best.center_px, best.center_px, atol=0.05)
+    # nothing there: not found, after the full search
+    pose, _ = facing_target(30.0)
+    empty = render_scene(CAM, pose, None, OUTDOOR, np.random.default_rng(13))
+    gone = track(empty.image, best)
+    assert not gone.found and gone.search == "full"
