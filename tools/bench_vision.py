@@ -87,9 +87,9 @@ TRACK_DISTANCES_M = (20.0, 50.0, 80.0)
 TRACK_CONDITIONS = (("low", "none"), ("high", "clutter"))
 ROW_KEYS = ("detector", "resolution", "distance_m", "obliquity_deg", "noise", "clutter",
             "frames", "detection_rate", "detection_ci95", "center_rms_px", "center_max_px",
-            "diameter_error_pct", "diameter_bias_pct", "diameter_z_rms", "ms_per_frame",
-            "ms_p95", "apparent_diameter_px", "false_positive_rate", "false_positive_ci95",
-            "negatives", "ms_per_empty_frame")
+            "diameter_error_pct", "diameter_bias_pct", "diameter_z_rms",
+            "diameter_coverage95", "ms_per_frame", "ms_p95", "apparent_diameter_px",
+            "false_positive_rate", "false_positive_ci95", "negatives", "ms_per_empty_frame")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -121,6 +121,8 @@ class Plan:
     real_frames: int = 0        # per real-background cell (0: no real rows)
     track_frames: int = 0       # per tracking sequence (0: no tracking rows)
     track_sequences: int = 0    # per distance and condition
+    hough_frames: int | None = None  # per cell, the first this many (None: all); Hough is
+    # the thesis's comparison, not a target: it need not take the pattern cells' frames
 
 
 def make_plan(quick: bool, frames: int | None, negatives: int | None) -> Plan:
@@ -133,7 +135,8 @@ def make_plan(quick: bool, frames: int | None, negatives: int | None) -> Plan:
     per_res = {"640x480": frames or 64, "1280x960": frames or 16}
     neg = {"640x480": negatives or 200, "1280x960": negatives or 50}
     return Plan(tuple(RESOLUTIONS), DISTANCES_M, OBLIQUITIES_DEG, conditions, per_res, neg,
-                real_frames=32, track_frames=24, track_sequences=2)
+                real_frames=32, track_frames=24, track_sequences=2,
+                hough_frames=None if frames else 16)
 
 
 def camera_for(resolution: str) -> CameraModel:
@@ -271,6 +274,8 @@ class _Cell:
                 "diameter_error_pct": float(np.sqrt(np.mean(de ** 2))) if len(de) else math.nan,
                 "diameter_bias_pct": float(np.mean(de)) if len(de) else math.nan,
                 "diameter_z_rms": float(np.sqrt(np.mean(dz ** 2))) if len(dz) else math.nan,
+                "diameter_coverage95": float(np.mean(np.abs(dz) <= 1.96))
+                if len(dz) else math.nan,
                 "ms_per_frame": float(np.median(self.ms)) if self.ms else math.nan,
                 "ms_p95": float(np.percentile(self.ms, 95)) if self.ms else math.nan,
                 "apparent_diameter_px": float(np.mean(self.diameter_true))
@@ -462,7 +467,7 @@ def _run(plan: Plan, config: DetectConfig, seed: int, detectors: tuple[str, ...]
         for dist, obl, noise, clutter in cells_plan:
             cells = {d: _Cell() for d in detectors}
             n_frames = plan.real_frames if clutter == "real" else plan.frames[res]
-            for _ in range(n_frames):
+            for i in range(n_frames):
                 pose, placement = _scene(camera, dist, obl, rng, spec)
                 if clutter == "real":
                     bg_name, bg = _real_background(reals, camera, rng)
@@ -474,6 +479,9 @@ def _run(plan: Plan, config: DetectConfig, seed: int, detectors: tuple[str, ...]
                 assert truth is not None
                 aruco_ms.append(aruco(frame.image))
                 for det in detectors:
+                    if det == "hough" and plan.hough_frames is not None \
+                            and i >= plan.hough_frames:
+                        continue
                     result, ms = _timed_detect(frame.image, det, config)
                     hit = cells[det].add(result.best, truth, ms)
                     if det == "pattern" and not hit:
@@ -641,8 +649,8 @@ def report(rows: list[dict[str, Any]], plan: Plan, real_note: str = "") -> str:
         [{**r, "detection_ci95": _ci(r["detection_ci95"])} for r in det_rows],
         ["detector", "resolution", "distance_m", "obliquity_deg", "noise", "clutter",
          "frames", "detection_rate", "detection_ci95", "false_positive_rate", "center_rms_px",
-         "diameter_error_pct", "diameter_bias_pct", "diameter_z_rms", "ms_per_frame",
-         "ms_p95"], title="All cells"))
+         "diameter_error_pct", "diameter_bias_pct", "diameter_z_rms", "diameter_coverage95",
+         "ms_per_frame", "ms_p95"], title="All cells"))
     return "\n".join(parts)
 
 

@@ -893,12 +893,14 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
             return _note(trace, f"{why} (rim {ncc_rim:.2f})")
         score = min(ncc_cross, ncc_rim)
     _note(trace, f"ok rim {ncc_rim:.2f} score {score:.2f} a {0.5 * rim.major_px:.1f}")
+    axes = (float(rim.major_px), float(rim.minor_px))
+    nr = noise_to_contrast(gray, rim.center_px, axes, rim.angle_deg)
     return Detection(center_px=np.asarray(cross.center_px, dtype=float),
-                     diameter_px=float(rim.major_px),
-                     axes_px=(float(rim.major_px), float(rim.minor_px)),
+                     diameter_px=float(rim.major_px), axes_px=axes,
                      angle_deg=float(rim.angle_deg), score=float(score), bbox=bbox,
                      ellipse_center_px=np.asarray(rim.center_px),
-                     center_method=cross.method)
+                     center_method=cross.method,
+                     diameter_sigma_px=diameter_sigma_px(rim.major_px, nr))
 
 
 def _inside(p: NDArray, det: Detection, frac: float) -> bool:
@@ -955,6 +957,59 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
         if all(np.hypot(*(d.center_px - k.center_px)) > 0.25 * k.axes_px[1] for k in kept):
             kept.append(d)
     return kept
+
+
+# The diameter's error model (1 sigma), fitted to 520 detections on the bench's rendered
+# scenes (20-100 m, 0-60 degrees, both noise levels; two seeds, one to fit, one to check):
+# a floor, a relative part, and a part that grows with the noise-to-contrast ratio about
+# the disc and as the disc gets smaller. Small noisy discs read large (their rim's
+# half-way level is read from a core that their blurred lines lift), by up to ~20 % at
+# 100 m in the bench's high noise: the sigma holds that error, so that known-size ranging
+# stays honest rather than precise there.
+_SIGMA_FLOOR_PX = 0.1
+_SIGMA_REL = 0.0041          # relative part at no noise
+_SIGMA_NOISE = 0.296         # per unit noise / contrast, relative, at a 20 px disc ...
+_SIGMA_SIZE_PX, _SIGMA_SIZE_POWER = 20.0, 1.15  # ... times (20 px / D) ** 1.15
+_NOISE_RING_Q = (1.25, 1.7)  # the ring about the disc where the noise is measured
+
+
+def noise_to_contrast(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tuple[float, float],
+                      angle_deg: float) -> float:
+    """The pixel noise about a detection over the disc's contrast (both DN): the noise
+    from the median absolute difference of horizontal neighbours on a ring outside the
+    rim (sigma = MAD / 0.6745 / sqrt 2), the contrast from the ring's median and the
+    disc's darker quartile."""
+    c = np.asarray(center_px, dtype=float)
+    t = math.radians(angle_deg)
+    u = np.array([math.cos(t), math.sin(t)])
+    v = np.array([-u[1], u[0]])
+    e_mat = np.column_stack((u * 0.5 * axes_px[0], v * 0.5 * axes_px[1]))
+    win = _window(gray, c, _NOISE_RING_Q[1] * 0.5 * axes_px[0] + 2.0, 3)
+    if win is None:
+        return math.nan
+    _, rq = _q_coords(win.pix, c, e_mat)
+    width = win.x1 - win.x0
+    rq_img = rq.reshape(-1, width)
+    g_img = win.g.reshape(-1, width)
+    pair = (rq_img[:, 1:] > _NOISE_RING_Q[0]) & (rq_img[:, 1:] < _NOISE_RING_Q[1]) \
+        & (rq_img[:, :-1] > _NOISE_RING_Q[0]) & (rq_img[:, :-1] < _NOISE_RING_Q[1])
+    ring = (rq > _NOISE_RING_Q[0]) & (rq < _NOISE_RING_Q[1])
+    core = rq < 0.7
+    if pair.sum() < 8 or core.sum() < 4:
+        return math.nan
+    diffs = np.abs(np.diff(g_img, axis=1)[pair])
+    noise = float(np.median(diffs)) / 0.6745 / math.sqrt(2.0)
+    contrast = float(np.median(win.g[ring])) - _quantile(win.g[core], 0.25)
+    return noise / max(contrast, 1.0)
+
+
+def diameter_sigma_px(diameter_px: float, noise_ratio: float) -> float:
+    """1-sigma of a detection's diameter_px (px), from its size and the noise-to-contrast
+    ratio about it (NaN, unmeasurable, is taken as a poor 0.5)."""
+    nr = noise_ratio if math.isfinite(noise_ratio) else 0.5
+    rel = math.hypot(_SIGMA_REL, _SIGMA_NOISE * nr
+                     * (_SIGMA_SIZE_PX / max(diameter_px, 1.0)) ** _SIGMA_SIZE_POWER)
+    return math.hypot(_SIGMA_FLOOR_PX, rel * diameter_px)
 
 
 def verify_at(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tuple[float, float],
@@ -1269,6 +1324,8 @@ def _verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
     fit = best.fit
     _note(trace, f"ok small ncc {fit.ncc:.2f} disc {fit.disc_ratio:.2f} lines "
                  f"{fit.line_ratio:.2f} corner {fit.corner:.2f}")
+    nr = noise_to_contrast(gray, ctr, (major, minor), angle)
     return Detection(center_px=np.asarray(ctr, dtype=float), diameter_px=major,
                      axes_px=(major, minor), angle_deg=angle, score=float(fit.ncc), bbox=bbox,
-                     ellipse_center_px=np.asarray(ctr, dtype=float), center_method="lines")
+                     ellipse_center_px=np.asarray(ctr, dtype=float), center_method="lines",
+                     diameter_sigma_px=diameter_sigma_px(major, nr))

@@ -323,3 +323,34 @@ def test_track_verifies_at_the_prediction_and_falls_back() -> None:
     empty = render_scene(CAM, pose, None, OUTDOOR, np.random.default_rng(13))
     gone = track(empty.image, best)
     assert not gone.found and gone.search == "full"
+
+
+def test_diameter_sigma_keeps_known_size_ranging_honest() -> None:
+    # the range from the detected diameter (eq. 5.2) and its 1-sigma from diameter_sigma_px
+    # cover the range the true apparent diameter gives ~95 % of the time, 20-100 m, both
+    # noise levels of the bench (the small discs' size bias included in their sigma)
+    from tools import bench_vision as bv
+    from vision.ranging import range_from_known_size
+
+    rng = np.random.default_rng(2024)
+    pose0, _ = facing_target(50.0, camera_height_m=bv.CAMERA_HEIGHT_M)
+    backgrounds = bv._backgrounds(CAM, pose0, rng)[:4]
+    inside = n = 0
+    for k in range(200):
+        dist = (20.0, 30.0, 50.0, 80.0, 100.0)[k % 5]
+        pose, placement = bv._scene(CAM, dist, 30.0 * (k % 2), rng, TargetSpec())
+        opts = bv._options(("low", "high")[(k // 2) % 2], "none", backgrounds[k % 4], rng)
+        frame = render_scene(CAM, pose, placement, opts, rng)
+        best = detect(frame.image, "pattern").best
+        t = frame.truth
+        if best is None or np.hypot(*(best.center_px - t.center_px)) > max(2, t.diameter_px / 4):
+            continue
+        assert 0 < best.diameter_sigma_px < 0.5 * best.diameter_px
+        r_true, _ = range_from_known_size(1.0, t.diameter_px, CAM)
+        r, sigma = range_from_known_size(1.0, best.diameter_px, CAM,
+                                         sigma_size_px=best.diameter_sigma_px)
+        n += 1
+        inside += abs(r - r_true) <= 1.96 * sigma
+    assert n >= 180
+    # 95 % expected; +-2.5 % is about two binomial sigmas at this count
+    assert 0.925 <= inside / n <= 0.975, f"coverage {inside}/{n}"
