@@ -232,3 +232,43 @@ def test_mjpeg_reader_refuses_what_is_not_an_mjpeg_stream(counter_stream) -> Non
         MjpegCamera(base + "/nothing")
     with pytest.raises(CameraError, match=r"not an MJPEG stream \(Content-Type: image/jpeg\)"):
         MjpegCamera(base + "/snapshot.jpg")
+
+
+def test_mjpeg_reader_drains_a_burst_and_returns_only_the_newest_frame() -> None:
+    """Frames that queued while the reader was not scheduled (here: sent in one burst)
+    are skipped: the capture gets the newest, not the first of the queue."""
+    import socket as socket_mod
+
+    def part(n: int) -> bytes:
+        jpeg = cv2.imencode(".jpg", counter_image(n))[1].tobytes()
+        return (b"--b\r\nContent-Type: image/jpeg\r\nContent-Length: %d\r\n\r\n" % len(jpeg)
+                + jpeg + b"\r\n")
+
+    listener = socket_mod.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(1)
+    go, done = threading.Event(), threading.Event()
+
+    def serve() -> None:
+        conn, _ = listener.accept()
+        with conn:
+            conn.recv(4096)
+            conn.sendall(b"HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; "
+                         b"boundary=b\r\n\r\n" + part(1))  # the first frame is dropped
+            go.wait(5.0)
+            conn.sendall(b"".join(part(n) for n in range(2, 7)))  # 5 frames at once
+            done.wait(5.0)
+
+    server = threading.Thread(target=serve, daemon=True)
+    server.start()
+    camera = MjpegCamera(f"http://127.0.0.1:{listener.getsockname()[1]}/", timeout_s=3.0)
+    try:
+        threading.Timer(0.3, go.set).start()
+        frame = camera.capture()
+        assert read_counter(frame.image) == 6
+        assert camera.frames_drained == 4 and camera.frames_read == 1
+    finally:
+        done.set()
+        camera.close()
+        server.join(5.0)
+        listener.close()
