@@ -1,23 +1,26 @@
 """The one leaf module: avloc's error types, their exit codes, and strict validation.
 
-Every layer may import this module and it imports nothing of avloc (only pydantic), so
-nav/ and vision/ can define and validate their schemas without loading files, YAML or
-OpenCV. nav/ and vision/ raise these errors; tools/ turns them into one-line messages.
-Pure: no I/O.
+Every layer may import this module and it imports nothing of avloc, so nav/ and vision/
+can define and validate their schemas without loading files, YAML or OpenCV. nav/ and
+vision/ raise these errors; tools/ turns them into one-line messages. Pure: no I/O.
+pydantic is imported only when something is validated: `avloc --help` and a command's
+first error exit import this module and should not pay for pydantic.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
-import pydantic
+if TYPE_CHECKING:
+    import pydantic
 
 T = TypeVar("T")
 
 # Every schema (a frozen pydantic dataclass or model) is built with this: an unknown key
 # is an error (a typo must not silently fall back to a default), NaN and inf are refused.
-STRICT_CONFIG = pydantic.ConfigDict(extra="forbid", allow_inf_nan=False)
+# (A pydantic.ConfigDict is a plain dict: spelt as one, this module needs no pydantic.)
+STRICT_CONFIG: pydantic.ConfigDict = {"extra": "forbid", "allow_inf_nan": False}
 
 
 class AvlocError(Exception):
@@ -58,6 +61,8 @@ def validate(model: type[T], data: Any, source: str) -> T:
 
     A problem is an InputError naming `source` and the field, on one line.
     """
+    import pydantic
+
     try:
         return pydantic.TypeAdapter(model).validate_python(data)
     except pydantic.ValidationError as err:

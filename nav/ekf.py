@@ -175,6 +175,87 @@ def _wrapped_residual_first(z: NDArray, hx: NDArray) -> NDArray:
     return y
 
 
+def motion_model(x: NDArray[np.float64], dt_s: float,
+                 bias_phi: float = 1.0) -> NDArray[np.float64]:
+    """The state after dt_s under the motion model (module docstring), yaw wrapped.
+
+    Constant acceleration in heading and path length; position moves along the chord at
+    the mid-step heading; the GPS bias decays by `bias_phi` = exp(-dt / tau).
+    """
+    s = x[DUD] * dt_s + 0.5 * x[DUDD] * dt_s * dt_s
+    mid = x[TH] + 0.5 * x[THD] * dt_s
+    turn = x[THD] * dt_s + 0.5 * x[THDD] * dt_s * dt_s
+    new = x.copy()
+    new[X] += s * math.cos(mid)
+    new[Y] += s * math.sin(mid)
+    new[TH] = wrap_angle_rad(x[TH] + turn)
+    new[THD] += x[THDD] * dt_s
+    new[DU] += s
+    new[DTH] += turn
+    new[DUD] += x[DUDD] * dt_s
+    new[BE] *= bias_phi
+    new[BN] *= bias_phi
+    return new
+
+
+def motion_jacobian(x: NDArray[np.float64], dt_s: float,
+                    bias_phi: float = 1.0) -> NDArray[np.float64]:
+    """F = d motion_model / dx at x (hand-derived; tests check it by finite differences)."""
+    dt = dt_s
+    s = x[DUD] * dt + 0.5 * x[DUDD] * dt * dt
+    mid = x[TH] + 0.5 * x[THD] * dt
+    c, sn = math.cos(mid), math.sin(mid)
+    f = np.eye(DIM_X)
+    f[X, TH], f[Y, TH] = -s * sn, s * c
+    f[X, THD], f[Y, THD] = -0.5 * dt * s * sn, 0.5 * dt * s * c
+    f[X, DUD], f[Y, DUD], f[DU, DUD] = c * dt, sn * dt, dt
+    half_dt2 = 0.5 * dt * dt
+    f[X, DUDD], f[Y, DUDD], f[DU, DUDD] = c * half_dt2, sn * half_dt2, half_dt2
+    f[TH, THD], f[TH, THDD], f[THD, THDD] = dt, half_dt2, dt
+    f[DTH, THD], f[DTH, THDD] = dt, half_dt2
+    f[DUD, DUDD] = dt
+    f[BE, BE] = f[BN, BN] = bias_phi
+    return f
+
+
+def compass_model(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """What a compass measures (grid yaw, rad) and its Jacobian H (1 x DIM_X)."""
+    h = np.zeros((1, DIM_X))
+    h[0, TH] = 1.0
+    return np.array([x[TH]]), h
+
+
+def gps_model(x: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """What a GPS fix measures (local x + b_e, y + b_n, m) and its Jacobian H (2 x DIM_X)."""
+    h = np.zeros((2, DIM_X))
+    h[0, X] = h[1, Y] = 1.0
+    h[0, BE] = h[1, BN] = 1.0
+    return np.array([x[X] + x[BE], x[Y] + x[BN]]), h
+
+
+def odometry_model(x: NDArray[np.float64], dt_s: float,
+                   aligned: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """What an encoder step measures and its Jacobian H (2 x DIM_X).
+
+    The encoders read (1 + k) times the true travel and turn. Aligned (the step starts
+    where du and dtheta started counting): (1 + k_u) du and (1 + k_theta) dtheta (eq.
+    3.20); else the mean path speed and turn rate over the step, (1 + k) times the
+    mid-step du' and theta'.
+    """
+    h = np.zeros((2, DIM_X))
+    gain_u, gain_t = 1.0 + x[KS], 1.0 + x[KT]
+    if aligned:
+        true_u, true_t = x[DU], x[DTH]
+        h[0, DU], h[1, DTH] = gain_u, gain_t
+    else:
+        true_u = x[DUD] - 0.5 * dt_s * x[DUDD]
+        true_t = x[THD] - 0.5 * dt_s * x[THDD]
+        h[0, DUD], h[0, DUDD] = gain_u, -0.5 * dt_s * gain_u
+        h[1, THD], h[1, THDD] = gain_t, -0.5 * dt_s * gain_t
+    h[0, KS], h[1, KT] = true_u, true_t
+    return np.array([gain_u * true_u, gain_t * true_t]), h
+
+
 class _MotionEkf(ExtendedKalmanFilter):
     """filterpy's EKF with the nonlinear state prediction of the motion model."""
 
@@ -182,21 +263,7 @@ class _MotionEkf(ExtendedKalmanFilter):
     bias_phi = 1.0
 
     def predict_x(self, u=0) -> None:  # noqa: ARG002 - filterpy's signature
-        x = self.x
-        dt = self.dt_s
-        s = x[DUD] * dt + 0.5 * x[DUDD] * dt * dt
-        mid = x[TH] + 0.5 * x[THD] * dt
-        new = x.copy()
-        new[X] += s * math.cos(mid)
-        new[Y] += s * math.sin(mid)
-        new[TH] = wrap_angle_rad(x[TH] + x[THD] * dt + 0.5 * x[THDD] * dt * dt)
-        new[THD] += x[THDD] * dt
-        new[DU] += s
-        new[DTH] += x[THD] * dt + 0.5 * x[THDD] * dt * dt
-        new[DUD] += x[DUDD] * dt
-        new[BE] *= self.bias_phi
-        new[BN] *= self.bias_phi
-        self.x = new
+        self.x = motion_model(self.x, self.dt_s, self.bias_phi)
 
 
 class NavFilter:
@@ -307,18 +374,10 @@ class NavFilter:
     def _transition(self, dt: float) -> tuple[NDArray, NDArray]:
         """Jacobian F of the motion model and its process noise Q for a step dt."""
         x = self._kf.x
-        s = x[DUD] * dt + 0.5 * x[DUDD] * dt * dt
+        phi = math.exp(-dt / self._bias_tau_s)
+        f = motion_jacobian(x, dt, phi)
         mid = x[TH] + 0.5 * x[THD] * dt
         c, sn = math.cos(mid), math.sin(mid)
-        f = np.eye(DIM_X)
-        f[X, TH], f[Y, TH] = -s * sn, s * c
-        f[X, THD], f[Y, THD] = -0.5 * dt * s * sn, 0.5 * dt * s * c
-        f[X, DUD], f[Y, DUD], f[DU, DUD] = c * dt, sn * dt, dt
-        half_dt2 = 0.5 * dt * dt
-        f[X, DUDD], f[Y, DUDD], f[DU, DUDD] = c * half_dt2, sn * half_dt2, half_dt2
-        f[TH, THD], f[TH, THDD], f[THD, THDD] = dt, half_dt2, dt
-        f[DTH, THD], f[DTH, THDD] = dt, half_dt2
-        f[DUD, DUDD] = dt
         # Heading noise moves theta and the heading change since the last encoder step alike.
         qh = _ca_block(self._q_heading, dt)
         mh = np.zeros((DIM_X, 3))
@@ -333,8 +392,6 @@ class NavFilter:
         q[X:Y + 1, X:Y + 1] += self._q_lateral * dt * np.outer(lateral, lateral)
         q[KS, KS] = q[KT, KT] = self._q_scale * dt  # random-walk encoder scale errors
         if self._bias_fraction > 0.0:  # Gauss-Markov GPS bias
-            phi = math.exp(-dt / self._bias_tau_s)
-            f[BE, BE] = f[BN, BN] = phi
             q[BE, BE] = (1.0 - phi * phi) * self._var_bias[0]
             q[BN, BN] = (1.0 - phi * phi) * self._var_bias[1]
         return f, q
@@ -467,10 +524,8 @@ class NavFilter:
             return self._refuse("compass", refusal, t)
         yaw = self.compass_yaw_rad(reading)
         self._last_compass_yaw = (t, yaw)
-        h = np.zeros((1, DIM_X))
-        h[0, TH] = 1.0
+        hx, h = compass_model(self._kf.x)
         z = np.array([yaw])
-        hx = np.array([self._kf.x[TH]])
         r = np.array([[self._var_compass]])
         _, distance = self._innovation(z, hx, h, r, _wrapped_residual_first)
         threshold = self._gate_d[1]
@@ -501,26 +556,15 @@ class NavFilter:
             self._restart_du(t)
             return self._accept("odometry", t, math.nan, math.inf, "not_gated")
         dt = step.dt_s
-        x = self._kf.x
-        h = np.zeros((2, DIM_X))
         aligned = (self._du_origin_t is not None
                    and abs(t - dt - self._du_origin_t) <= _ALIGN_TOL_S)
-        # The encoders read (1 + k) times the true travel and turn.
-        gain_u, gain_t = 1.0 + x[KS], 1.0 + x[KT]
-        if aligned:  # du and dtheta accumulated over exactly this step: measure them (3.20)
-            true_u, true_t = x[DU], x[DTH]
-            h[0, DU], h[1, DTH] = gain_u, gain_t
-            z = np.array([step.d_center_m, step.d_theta_rad])
-            scale = 1.0
-        else:  # misaligned (a dropped reading): measure the mean speed and turn rate instead
-            true_u = x[DUD] - 0.5 * dt * x[DUDD]
-            true_t = x[THD] - 0.5 * dt * x[THDD]
-            h[0, DUD], h[0, DUDD] = gain_u, -0.5 * dt * gain_u
-            h[1, THD], h[1, THDD] = gain_t, -0.5 * dt * gain_t
-            z = np.array([step.d_center_m, step.d_theta_rad]) / dt
-            scale = 1.0 / dt
-        h[0, KS], h[1, KT] = true_u, true_t
-        hx = np.array([gain_u * true_u, gain_t * true_t])
+        hx, h = odometry_model(self._kf.x, dt, aligned)
+        # Aligned: du and dtheta accumulated over exactly this step are measured (3.20);
+        # misaligned (a dropped reading): the mean speed and turn rate instead.
+        z = np.array([step.d_center_m, step.d_theta_rad])
+        if not aligned:
+            z = z / dt
+        scale = 1.0 if aligned else 1.0 / dt
         cov = self._odometry_noise(step, aligned)
         # Floor: a stationary step still has +-1 count of quantisation.
         r = (cov + np.diag([1e-10, 1e-10])) * (scale * scale)
@@ -606,12 +650,8 @@ class NavFilter:
             self._have_position = True
             self._reset_to_fix(fix_e_m, fix_n_m, sigma_e_m, sigma_n_m, 1.0)
             return self._accept("gps", t_s, math.nan, self._gate_d[2], "init")
-        x = self._kf.x
-        h = np.zeros((2, DIM_X))
-        h[0, X] = h[1, Y] = 1.0
-        h[0, BE] = h[1, BN] = 1.0
+        hx, h = gps_model(self._kf.x)
         z = np.array([fix_e_m, fix_n_m])
-        hx = np.array([x[X] + x[BE], x[Y] + x[BN]])
         _, distance = self._innovation(z, hx, h, r, np.subtract)
         threshold = self._gate_d[2]
         if gate.enabled and distance > threshold:

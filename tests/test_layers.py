@@ -67,5 +67,14 @@ def test_nav_loads_neither_opencv_nor_yaml(module: str) -> None:
 
 def test_the_leaf_module_imports_nothing_of_avloc() -> None:
     loaded = _loaded_after_import("config.errors", ("nav", "vision", "robot", "tools",
-                                                    "config.loader", "config.compose", "yaml"))
+                                                    "config.loader", "config.compose", "yaml",
+                                                    "pydantic"))
+    assert loaded == []
+
+
+def test_the_cli_starts_without_the_heavy_libraries() -> None:
+    # `avloc --help` and an error exit stay fast because tools/cli.py imports only the
+    # subcommand it runs (`avloc bench startup` measures the time itself).
+    loaded = _loaded_after_import("tools.cli", ("numpy", "pydantic", "cv2", "scipy", "yaml",
+                                                "tools.locate", "vision", "nav", "robot"))
     assert loaded == []

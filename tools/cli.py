@@ -4,6 +4,10 @@ Each subcommand lives in its own module under tools/ exposing
 ``configure(parser: argparse.ArgumentParser) -> None`` and ``run(args) -> int``.
 avloc's own errors (config.errors.AvlocError) become one line on stderr and their exit
 code: 2 for malformed input, 3 for degenerate geometry.
+
+Start-up: only the subcommand on the command line is imported (`avloc --help` imports
+none), so a command pays for OpenCV, the EKF or the simulator only if it uses them
+(`avloc bench startup` measures it).
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ BENCHES: tuple[tuple[str, str, str], ...] = (
     ("mission", "tools.bench_mission", "simulated missions: wall time, replay, log, accuracy"),
     ("vision", "tools.bench_vision", "detection rate, accuracy and speed on rendered images"),
     ("io", "tools.bench_io", "NMEA decode rate and RoboClaw round trip on a pty"),
+    ("startup", "tools.bench_startup", "start-up time of `avloc` commands against bare python"),
 )
 
 
@@ -47,9 +52,23 @@ def _module(name: str) -> ModuleType | None:
         raise
 
 
+def _selected(argv: Sequence[str], table: tuple[tuple[str, str, str], ...]) -> str | None:
+    """The name of `table`'s command that argv selects (its first non-option word), if any."""
+    names = {name for name, _, _ in table}
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in names else None
+    return None
+
+
 def _add_commands(subparsers: argparse._SubParsersAction,
-                  table: tuple[tuple[str, str, str], ...]) -> None:
+                  table: tuple[tuple[str, str, str], ...], selected: str | None,
+                  configure_all: bool) -> None:
+    """One subparser per command; only the selected one (or all) imports its module."""
     for name, modname, help_text in table:
+        if not (configure_all or name == selected):
+            subparsers.add_parser(name, help=help_text, description=help_text)
+            continue
         module = _module(modname)
         if module is None:
             continue
@@ -58,19 +77,31 @@ def _add_commands(subparsers: argparse._SubParsersAction,
         p.set_defaults(handler=module.run)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The `avloc` parser; with `argv`, only the subcommand it names is configured
+    (imported), else every one."""
+    configure_all = argv is None
+    words = list(argv or ())
+    command = _selected(words, COMMANDS + (("bench", "", ""),))
+    bench = None
+    if command == "bench":
+        bench = _selected(words[words.index("bench") + 1:], BENCHES)
     parser = argparse.ArgumentParser(
         prog="avloc", description="Locate a target by motion stereo from a ground robot.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    _add_commands(sub, COMMANDS)
-    bench = sub.add_parser("bench", help="benchmarks: print tables and write them to files")
-    _add_commands(bench.add_subparsers(dest="bench", metavar="BENCH", required=True), BENCHES)
+    _add_commands(sub, COMMANDS, command, configure_all)
+    bench_parser = sub.add_parser("bench", help="benchmarks: print tables and write them to files")
+    _add_commands(bench_parser.add_subparsers(dest="bench", metavar="BENCH", required=True),
+                  BENCHES, bench, configure_all)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
+    if not hasattr(args, "handler"):  # a registered tool that is not part of this build
+        parser.error(f"{args.command}: not available in this build")
     try:
         return int(args.handler(args) or 0)
     except AvlocError as err:

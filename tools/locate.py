@@ -24,11 +24,12 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from config.compose import load_sensors
 from config.errors import AvlocError, DegenerateGeometryError, InputError
-from vision.locate import LocateResult, locate_data
+
+if TYPE_CHECKING:
+    from vision.locate import LocateResult
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -98,6 +99,10 @@ def _text(result: LocateResult, utm: Any) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     data, source = read_problems(args.file)
+    # Imported once the JSON parses: a malformed file exits without loading the solver.
+    from config.compose import load_sensors
+    from vision.locate import locate_data
+
     defaults = load_sensors(args.sensors).locate_sigma()
     if isinstance(data, dict):
         try:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from config.compose import load_camera, load_mount
+from config.compose import load_camera, load_config, load_mount
 from config.errors import InputError, validate
 from vision.camera import CameraModel
 
@@ -59,3 +59,28 @@ def test_nested_location_is_dotted() -> None:
     with pytest.raises(InputError, match=r"^problem.json: distortion\[1\]: "):
         validate(CameraModel, {"fx": 1, "fy": 1, "cx": 0, "cy": 0, "width": 2, "height": 2,
                                "distortion": [0, "x", 0, 0, 0]}, "problem.json")
+
+
+def test_a_folder_composes_with_the_defaults_for_absent_files(tmp_path: Path) -> None:
+    defaults = load_config()
+    _write(tmp_path, GOOD)
+    (tmp_path / "nav.yaml").write_text("nav: {source: encoders}\n", encoding="utf-8")
+    composed = load_config(tmp_path)
+    assert composed.camera.fx == 900 and defaults.camera.fx != 900
+    assert composed.nav.source == "encoders" and defaults.nav.source == "ekf"
+    assert composed.sim == defaults.sim and composed.detect == defaults.detect
+    assert composed.controller == defaults.controller
+
+
+def test_a_misnamed_file_in_a_config_folder_is_an_error(tmp_path: Path) -> None:
+    (tmp_path / "camara.yaml").write_text(GOOD, encoding="utf-8")
+    with pytest.raises(InputError, match=r"camara\.yaml: not a configuration file"):
+        load_config(tmp_path)
+    with pytest.raises(InputError, match="not a configuration folder"):
+        load_config(tmp_path / "absent")
+
+
+def test_a_bad_file_in_a_config_folder_names_it(tmp_path: Path) -> None:
+    (tmp_path / "sim.yaml").write_text("sim: {seed: x}\n", encoding="utf-8")
+    with pytest.raises(InputError, match=r"sim\.yaml: seed: "):
+        load_config(tmp_path)
