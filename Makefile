@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean reference-run
+.PHONY: demo test test-slow lint bench clean reference-run
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,7 +23,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
-	$(BIN)/pytest -n 2 -q
+	$(BIN)/pytest -n 2 -q -m "not slow"
+
+# The long forms of the statistical checks (their quick forms run in `make test`).
+test-slow: $(STAMP)
+	$(BIN)/pytest -n 2 -q -m slow
 
 bench: $(STAMP)
 	$(BIN)/avloc bench locate

@@ -33,8 +33,7 @@ Uncertainty (`uncertainty.method`):
 Every method propagates the estimator that is reported. The midpoint (linear)
 triangulation alone is not a stand-in for it: when one view is several times further
 from the target than another, the midpoint weights the far ray's metres of miss like the
-near one's and its error spread differs from the refined estimate's (`outputs_linear`,
-kept for comparisons).
+near one's and its error spread differs from the refined estimate's.
 
 Headings: the compass gives headings from true north, the triangulation needs them from
 the grid north of the easting/northing. With `utm` given, headings are taken as true
@@ -71,7 +70,7 @@ from nav.geodesy import UtmZone, true_to_grid_heading_deg, utm_to_latlon
 from vision import uncertainty as unc
 from vision.camera import CameraModel
 from vision.pose import CameraMount, CameraPose
-from vision.triangulate import triangulate_batch, triangulate_points_batch, triangulate_views
+from vision.triangulate import triangulate_batch, triangulate_views
 
 # Numbers in a problem must be JSON numbers: no "12.5" strings, no true/false.
 Number = Annotated[float, pydantic.Strict()]
@@ -234,10 +233,6 @@ class Scene:
     def n_inputs(self) -> int:
         return len(self.nominal)
 
-    def input_names(self) -> list[str]:
-        names = [f"views[{i}].{k}" for i in range(self.n_views) for k in INPUTS_PER_VIEW]
-        return names + (["camera.focal_px"] if self.with_focal else [])
-
     def geometry(self, rows: NDArray[np.float64]
                  ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         """Camera centres (M, N, 3), world-from-camera rotations (M, N, 3, 3), pixels
@@ -287,21 +282,6 @@ class Scene:
         ranges = np.linalg.norm(points[:, None, :] - centers, axis=-1)
         out = np.concatenate((points, ranges), axis=1)
         out[~np.all(np.isfinite(out), axis=1)] = np.nan
-        return out
-
-    def outputs_linear(self, rows: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The same outputs by the linear (midpoint) triangulation alone, vectorised; NaN
-        rows where the rays meet behind a camera or are parallel. Not what `locate`
-        reports (its bias and spread differ when the views' ranges differ); kept for
-        comparisons."""
-        centers, r_wc, pixels, scale = self.geometry(rows)
-        dirs = np.einsum("mnij,mnj->mni", r_wc, self._camera_rays(pixels, scale))
-        points = triangulate_points_batch(centers, dirs)
-        to_target = points[:, None, :] - centers
-        depths = np.einsum("mni,mni->mn", to_target, r_wc[..., :, 2])
-        out = np.concatenate((points, np.linalg.norm(to_target, axis=-1)), axis=1)
-        bad = ~np.all(np.isfinite(out), axis=1) | np.any(~(depths > 0.0), axis=1)
-        out[bad] = np.nan
         return out
 
     def cameras_and_poses(self, row: NDArray[np.float64]
@@ -555,13 +535,10 @@ def locate(problem: LocateProblem) -> LocateResult:
         cov_out = ut.covariance
 
     if method == "monte_carlo":
-        cov_out = _monte_carlo_cov(scene, cov_x, opts, value)
-
-    cov_enu = cov_out[:3, :3]
-    if method == "monte_carlo":
-        cov_en = cov_out[3 + n:, :2]          # calibrated in 2-D (see _monte_carlo_cov)
-        range_sigma = _sigmas_from_cov(cov_out[3:3 + n, 3:3 + n])
+        spread = _monte_carlo_cov(scene, cov_x, opts, value)
+        cov_enu, cov_en, range_sigma = spread.enu, spread.horizontal, spread.range_sigma_m
     else:
+        cov_enu = cov_out[:3, :3]
         cov_en = cov_enu[:2, :2]
         range_sigma = _sigmas_from_cov(cov_out[3:3 + n, 3:3 + n])
     point = tri.point_enu_m
@@ -586,39 +563,40 @@ def locate(problem: LocateProblem) -> LocateResult:
         origin_en=scene.origin_en, latitude=lat, longitude=lon)
 
 
+@dataclass(frozen=True)
+class _CalibratedSpread:
+    """Monte Carlo covariances of the reported outputs, each calibrated to its own 95 %
+    region: the point in 3-D, its horizontal part in 2-D (the ellipse), each range in 1-D."""
+
+    enu: NDArray[np.float64]            # (3, 3), m^2
+    horizontal: NDArray[np.float64]     # (2, 2) east, north, m^2
+    range_sigma_m: NDArray[np.float64]  # (N,)
+
+
 def _monte_carlo_cov(scene: Scene, cov_x: NDArray, opts: UncertaintyOptions,
-                     value: NDArray) -> NDArray:
+                     value: NDArray) -> _CalibratedSpread:
     """Calibrated Monte Carlo covariances of the refined estimator's outputs about the
-    reported `value` (3 + N,), packed as a (3 + N + 2, 3 + N) array: rows 0..2+N the
-    output covariance (3-D block calibrated in 3-D, ranges each in 1-D, no cross terms
-    between them), the last two rows the horizontal 2x2 calibrated in 2-D."""
+    reported `value` (3 + N,): [E, N, U] and the N ranges."""
     n = scene.n_views
     rng = np.random.default_rng(opts.seed)
     mc = unc.monte_carlo(scene.outputs_batch, scene.nominal, cov_x, rng, opts.samples)
-    center = value
-    dev = mc.samples - center
-    out = np.zeros((3 + n + 2, 3 + n))
+    dev = mc.samples - value
     try:
-        out[:3, :3], _ = unc.calibrated_covariance(dev[:, :3], 0.95)
-        for i in range(n):
-            out[3 + i, 3 + i] = unc.calibrated_covariance(dev[:, 3 + i], 0.95)[0][0, 0]
-        out[3 + n:, :2], _ = unc.calibrated_covariance(dev[:, :2], 0.95)
+        enu, _ = unc.calibrated_covariance(dev[:, :3], 0.95)
+        range_var = [unc.calibrated_covariance(dev[:, 3 + i], 0.95)[0][0, 0]
+                     for i in range(n)]
+        horizontal, _ = unc.calibrated_covariance(dev[:, :2], 0.95)
     except ValueError:
         raise DegenerateGeometryError(
             f"locate: {1 - mc.valid_fraction:.0%} of the propagated samples put the target "
             "behind a camera (rays diverging); no bounded 95 % region exists; move further "
             "between views or reduce the noise") from None
-    return out
+    return _CalibratedSpread(enu, horizontal, _sigmas_from_cov(np.diag(range_var)))
 
 
 def locate_data(data: Any, source: str = "problem") -> LocateResult:
     """Validate plain data and locate it (what `avloc locate` does per problem)."""
     return locate(parse_problem(data, source))
-
-
-def sigma_input_names(problem: LocateProblem) -> Sequence[str]:
-    """Names of the propagated inputs, in the order of the covariance (for reports)."""
-    return build_scene(problem).input_names()
 
 
 # --------------------------------------------------------------------------------------

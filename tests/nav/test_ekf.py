@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
@@ -259,46 +260,64 @@ def _nees_runs(n_runs: int, duration_s: float, checks: list[float], bias_fractio
     return pos, head, signed
 
 
-def _band(n: int, dof: int) -> tuple[float, float]:
-    """95 % two-sided band of the mean NEES of n independent samples with dof each."""
-    low, high = chi2.ppf([0.025, 0.975], n * dof) / n
+def _band(n: int, dof: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Two-sided `confidence` band of the mean NEES of n independent samples with dof each."""
+    tail = 0.5 * (1.0 - confidence)
+    low, high = chi2.ppf([tail, 1.0 - tail], n * dof) / n
     return float(low), float(high)
 
 
-def test_nees_of_position_and_heading_inside_the_95_percent_band() -> None:
-    n_runs, duration = 40, 16.0
+# The NEES checks pool independent seeded runs; each band is the exact chi-square band of
+# its own sample size, so fewer runs widen it. The long forms (`slow`, `make test-slow`)
+# run 40 runs against 95 % bands; the quick forms in `make test` 12 runs (the first 12 of
+# the same seeds) against 99.9 % bands: with three or four band checks a test, 95 % bands
+# would fail about one seeded quick form in six on chance alone (the first 12 runs' mean
+# position NEES at 8 s is 3.34, above the 95 % band's 3.28, inside the 99.9 % band's 4.46).
+NEES_FORMS = [(12, 0.999), pytest.param(40, 0.95, marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize(("n_runs", "confidence"), NEES_FORMS)
+def test_nees_of_position_and_heading_inside_the_95_percent_band(n_runs: int,
+                                                                 confidence: float) -> None:
+    duration = 16.0
     checks = [2.0 * k for k in range(1, 9)]
     pos, head, signed = _nees_runs(n_runs, duration, checks)
     # Position errors stay correlated for many seconds (GPS is averaged over a long
     # window), so only independent runs are pooled: one band per check time.
     for c in (8.0, 16.0):
-        low, high = _band(n_runs, 2)
+        low, high = _band(n_runs, 2, confidence)
         assert low <= np.mean(pos[c]) <= high, (c, np.mean(pos[c]), low, high)
     # Heading errors decorrelate within a second (50 Hz compass), so checks 2 s apart are
     # pooled as independent too; check that premise on the same runs.
+    # (|r| of uncorrelated pairs has a 1-sigma of 1/sqrt(n): 4.2 of them, 0.25 at 40 runs.)
     first = [v for c in checks[:-1] for v in signed[c]]
     second = [v for c in checks[1:] for v in signed[c]]
-    assert abs(np.corrcoef(first, second)[0, 1]) < 0.25
+    assert abs(np.corrcoef(first, second)[0, 1]) < 4.2 / math.sqrt(len(first))
     values = [v for c in checks for v in head[c]]
-    low, high = _band(len(values), 1)
+    low, high = _band(len(values), 1, confidence)
     assert low <= np.mean(values) <= high, (np.mean(values), low, high)
 
 
-def test_nees_with_a_wandering_gps_bias() -> None:
+@pytest.mark.parametrize(("n_runs", "confidence"), NEES_FORMS)
+def test_nees_with_a_wandering_gps_bias(n_runs: int, confidence: float) -> None:
     # GPS error 60 % slowly wandering bias (tau 60 s): modelled, the position NEES stays in
-    # the band; treated as white (fraction 0) the same runs are overconfident.
-    n_runs, checks = 40, [8.0, 16.0]
+    # the band; treated as white (fraction 0) the same runs are overconfident (above the
+    # 95 % band's top, in both forms).
+    checks = [8.0, 16.0]
     pos, _, _ = _nees_runs(n_runs, 16.0, checks, bias_fraction=GPS_BIAS[0])
-    low, high = _band(n_runs, 2)
+    low, high = _band(n_runs, 2, confidence)
     for c in checks:
         assert low <= np.mean(pos[c]) <= high, (c, np.mean(pos[c]), low, high)
-    white, _, _ = _nees_runs(20, 16.0, checks, bias_fraction=GPS_BIAS[0],
+    n_white = n_runs // 2
+    white, _, _ = _nees_runs(n_white, 16.0, checks, bias_fraction=GPS_BIAS[0],
                              filter_bias_fraction=0.0)
-    assert np.mean(white[16.0]) > _band(20, 2)[1]
+    assert np.mean(white[16.0]) > _band(n_white, 2)[1]
 
 
-@pytest.mark.parametrize("mode", ["kalman", "blend"])
-def test_gps_modes_track_and_kalman_beats_the_fixed_blend(mode: str) -> None:
+@functools.cache
+def _gps_mode_rms() -> dict[str, float]:
+    """Position RMS at the fixes of both GPS update modes over three seeded drives (run once
+    for both parametrisations below)."""
     rms = {}
     for m in ("kalman", "blend"):
         cfg = MATCHED.__class__(**{**MATCHED.__dict__, "gps_update": m})
@@ -312,6 +331,12 @@ def test_gps_modes_track_and_kalman_beats_the_fixed_blend(mode: str) -> None:
             scenario = drive(seed=seed, duration_s=20.0)
             _run(NavFilter(cfg, _honest_start()), scenario, on_sample=at_fix)
         rms[m] = math.sqrt(np.mean(sq))
+    return rms
+
+
+@pytest.mark.parametrize("mode", ["kalman", "blend"])
+def test_gps_modes_track_and_kalman_beats_the_fixed_blend(mode: str) -> None:
+    rms = _gps_mode_rms()
     assert rms[mode] < 0.5
     assert rms["kalman"] < rms["blend"]
 

@@ -97,10 +97,11 @@ def test_encoder_counts_match_closed_form_on_a_straight_line():
     counts_per_m = g.counts_per_rev * g.gear_ratio / (math.pi * g.wheel_diameter_m)
     truth = sim.truth
     assert truth.path_length_m > 4.0
-    # No slip: the wheel rolled exactly the path length; counts are floored.
+    # No slip: the wheel rolled exactly the path length; counts are floored, i.e. the
+    # fractional count left over is in [0, 1) (to the float error of ~7e5 counts).
+    exact = truth.path_length_m * counts_per_m
     for counts in (last.left_counts, last.right_counts):
-        assert counts == math.floor(truth.path_length_m * counts_per_m) or \
-            abs(counts - truth.path_length_m * counts_per_m) <= 1.0
+        assert -1e-6 <= exact - counts < 1.0 + 1e-6, (counts, exact)
     assert math.hypot(truth.x_m, truth.y_m) == pytest.approx(truth.path_length_m, rel=1e-9)
     assert truth.heading_deg == pytest.approx(0.0, abs=1e-9)
 

@@ -15,6 +15,7 @@ from tools import cli
 from vision.calibration import render_chessboard
 from vision.camera import CameraModel
 from vision.pose import CameraMount, camera_pose
+from vision.render import facing_target, render_scene
 
 OPENCV_BOARDS = (Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "images"
                  / "opencv_stereo_chessboard")
@@ -183,16 +184,14 @@ def test_focal_from_rendered_images_through_the_detector(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """IMAGE files -> vision.detect -> eq. 5.1: the CLI measures each image with the detector
     and averages exactly as focal_from_known_object does on those sizes."""
-    render = pytest.importorskip("vision.render", reason="vision/render.py not in this build")
-    pytest.importorskip("vision.detect", reason="vision/detect.py not in this build")
     from tools.calibrate import detect_diameter_px
     from vision.calibration import focal_from_known_object
 
     cam = CameraModel.from_focal_mm(5.42, 5.6, 640, 480)
     paths, sizes = [], []
     for seed in range(3):
-        pose, placement = render.facing_target(20.0)
-        frame = render.render_scene(cam, pose, placement, rng=np.random.default_rng(seed))
+        pose, placement = facing_target(20.0)
+        frame = render_scene(cam, pose, placement, rng=np.random.default_rng(seed))
         path = tmp_path / f"target{seed}.png"
         cv2.imwrite(str(path), frame.image)
         paths.append(str(path))
@@ -214,7 +213,6 @@ def test_focal_from_rendered_images_through_the_detector(
 
 
 def test_focal_unreadable_image(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip("vision.detect", reason="vision/detect.py not in this build")
     fake = tmp_path / "shot.jpg"
     fake.write_bytes(b"\x00\x01garbage")
     code, _, err = run_cli(["calibrate", "focal", "--size-m", "1", "--distance-m", "20",

@@ -31,6 +31,7 @@ from vision.calibration import (
 )
 from vision.camera import CameraModel
 from vision.pose import CameraMount, CameraPose, camera_pose
+from vision.render import facing_target, render_scene
 
 REALDATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata"
 OPENCV_BOARDS = REALDATA / "images" / "opencv_stereo_chessboard"
@@ -126,9 +127,8 @@ def test_focal_bad_inputs_are_input_errors(kwargs: dict) -> None:
 
 
 def _rendered_target(cam: CameraModel, distance_m: float, seed: int):
-    render = pytest.importorskip("vision.render", reason="vision/render.py not in this build")
-    pose, placement = render.facing_target(distance_m)
-    return render.render_scene(cam, pose, placement, rng=np.random.default_rng(seed))
+    pose, placement = facing_target(distance_m)
+    return render_scene(cam, pose, placement, rng=np.random.default_rng(seed))
 
 
 @pytest.mark.parametrize("distance_m", [20.0, 30.0, 50.0])
@@ -147,7 +147,6 @@ def test_focal_round_trip_on_rendered_target_images(distance_m: float) -> None:
     """Rendered straight-on images of the 1 m target measured by the detector: eq. 5.1
     recovers the renderer's focal length within 1 % (what ranging by eq. 5.2 needs to stay
     near the thesis's 2 %), i.e. the detector's diameter is unbiased to ~0.3-0.5 px."""
-    pytest.importorskip("vision.detect", reason="vision/detect.py not in this build")
     from tools.calibrate import detect_diameter_px
 
     cam = CameraModel.from_focal_mm(5.42, 5.6, 640, 480)

@@ -220,6 +220,26 @@ def _coverage(scene, sigma: SigmaSpec, trials: int, seed: int, method: str = "au
         rec["failed"]
 
 
+def _coverage_band(trials: int) -> tuple[float, float]:
+    """Where the share of `trials` independent seeded trials whose 95 % region holds the
+    truth may fall: 0.95 +- 4.1 binomial sigmas (a region that is exactly 95 % leaves it
+    about once in 25000 checks). That is the band 0.93-0.97 at 2000 trials; fewer trials
+    widen it as they must."""
+    half = 4.1 * math.sqrt(0.95 * 0.05 / trials)
+    return 0.95 - half, 0.95 + half
+
+
+def _assert_covers(share: float, trials: int) -> None:
+    low, high = _coverage_band(trials)
+    assert low <= share <= high, (share, trials, low, high)
+
+
+# Coverage checks: a cheap seeded form in `make test` (its band widened for its trials) and
+# the long form under `slow` (`make test-slow`), with the trials the figures were set on.
+def _trials_param(quick: int, full: int) -> list:
+    return [quick, pytest.param(full, marks=pytest.mark.slow)]
+
+
 WELL_CONDITIONED = [
     (CAMERA, MAST, np.array([6.0, 21.0, 0.3]), [(0.0, 0.0, 15.0), (8.0, 0.0, -5.0)]),
     (DISTORTED, CameraMount(forward_m=0.3, left_m=-0.2, up_m=1.2, yaw_deg=10.0, pitch_deg=3.0),
@@ -228,16 +248,18 @@ WELL_CONDITIONED = [
 ]
 
 
+@pytest.mark.parametrize("trials", _trials_param(400, 2000))
 @pytest.mark.parametrize("index", [0, 1])
-def test_95_percent_regions_hold_the_truth_95_percent(index: int) -> None:
-    """2000 noisy trials with the thesis's noise (GPS 0.5 m, compass 0.25 deg, pixel
-    0.5): the 3-D ellipsoid (chi2 3 dof) and the horizontal ellipse each hold the truth
-    in 93-97 % of them (the binomial 1-sigma at 95 % is 0.5 %)."""
-    in3, in2, methods, failed = _coverage(WELL_CONDITIONED[index], SigmaSpec(), 2000, seed=5)
+def test_95_percent_regions_hold_the_truth_95_percent(index: int, trials: int) -> None:
+    """Noisy trials with the thesis's noise (GPS 0.5 m, compass 0.25 deg, pixel 0.5): the
+    3-D ellipsoid (chi2 3 dof) and the horizontal ellipse each hold the truth in 95 % of
+    them, within the binomial band (93-97 % at 2000 trials, 0.5 % binomial 1-sigma)."""
+    in3, in2, methods, failed = _coverage(WELL_CONDITIONED[index], SigmaSpec(), trials,
+                                          seed=5)
     assert failed == 0
-    assert methods.get("linear", 0) >= 1900          # well conditioned: first order suffices
-    assert 0.93 <= in3 <= 0.97, in3
-    assert 0.93 <= in2 <= 0.97, in2
+    assert methods.get("linear", 0) >= 0.95 * trials  # well conditioned: first order suffices
+    _assert_covers(in3, trials)
+    _assert_covers(in2, trials)
 
 
 SMALL_ANGLE = (CAMERA, MAST, np.array([0.0, 20.0, 0.0]),
@@ -276,23 +298,34 @@ def test_small_angle_is_detected_and_propagated_nonlinearly() -> None:
 
 
 @functools.cache
-def _small_angle_auto_trials() -> dict:
-    """1000 seeded noisy copies of the small-angle scene located with `auto` (shared by
-    the tests below: each trial runs a Monte Carlo, so they are run once)."""
-    return _trials(SMALL_ANGLE, COMPASS_1DEG, 1000, seed=2)
+def _small_angle_auto_trials(trials: int) -> dict:
+    """Seeded noisy copies of the small-angle scene located with `auto` (each trial runs a
+    Monte Carlo, so a set is run once and shared)."""
+    return _trials(SMALL_ANGLE, COMPASS_1DEG, trials, seed=2)
 
 
-def test_small_angle_reported_ellipse_is_honest() -> None:
-    """1000 trials: the region `auto` reports holds the truth ~95 % of the time; the
-    linear one does not. Under 1.5 % of the trials are refused as unbounded (exit 3;
-    their noise drew the rays nearly parallel); coverage is over the answered ones."""
-    rec = _small_angle_auto_trials()
+@pytest.mark.parametrize("trials", _trials_param(250, 1000))
+def test_small_angle_reported_ellipse_is_honest(trials: int) -> None:
+    """The region and the range interval `auto` reports hold the truth ~95 % of the time.
+    Under 1.5 % of the trials are refused as unbounded (exit 3; their noise drew the rays
+    nearly parallel); coverage is over the answered ones."""
+    rec = _small_angle_auto_trials(trials)
     in3, in2 = float(np.mean(rec["in3"])), float(np.mean(rec["in2"]))
     methods, failed = rec["methods"], rec["failed"]
-    assert methods.get("monte_carlo", 0) >= 950
-    assert failed <= 15
-    assert 0.93 <= in3 <= 0.97, in3
-    assert 0.93 <= in2 <= 0.97, in2
+    answered = trials - failed
+    assert methods.get("monte_carlo", 0) >= 0.95 * trials
+    assert failed <= 0.015 * trials
+    _assert_covers(in3, answered)
+    _assert_covers(in2, answered)
+    _assert_covers(float(np.mean(rec["in_range"])), answered)
+
+
+@pytest.mark.slow
+def test_small_angle_linear_region_misses_the_truth() -> None:
+    """On the same 1000 trials the first-order region holds the truth in under 93 %. The
+    shortfall (0.908 over the first 250 trials) is under 3 binomial sigmas at 250 trials,
+    so only the long form checks it; the quick suite still sees the linear range interval
+    fall short (test_small_angle_figures_of_the_issue, 2000 trials)."""
     lin3, _, _, _ = _coverage(SMALL_ANGLE, COMPASS_1DEG, 1000, seed=2, method="linear")
     assert lin3 < 0.93, lin3
 
@@ -327,12 +360,10 @@ def test_small_angle_figures_of_the_issue() -> None:
     assert 11.0 < (q975 - q025) / 2 < 14.5               # the issue's "about 13 m"
     assert -7.5 < q025 < -5.5 and 16.0 < q975 < 21.0     # skewed away from the cameras
     assert np.mean(real["in_range"]) < 0.94              # linear +-1.96 sigma: too short
-    # What `auto` reports, and its honesty over the shared 1000 auto trials.
+    # What `auto` reports (its coverage: test_small_angle_reported_ellipse_is_honest).
     assert auto.covariance_method == "monte_carlo"
     bound95 = float(np.quantile(np.abs(err), 0.95))
     assert 1.96 * auto.range_sigma_m[0] == pytest.approx(bound95, rel=0.15)
-    rec = _small_angle_auto_trials()
-    assert 0.93 <= np.mean(rec["in_range"]) <= 0.97, np.mean(rec["in_range"])
 
 
 def test_nonlinearity_weighs_a_mean_shift_by_the_spread_it_causes() -> None:
@@ -481,9 +512,16 @@ def test_bad_input_names_the_field(mutate, field: str) -> None:
 
 
 def test_pixels_slightly_outside_are_accepted() -> None:
+    # The margin is 10 % of the larger image side (64 px here): 20 px out is located, the
+    # same view 100 px out is refused, naming the pixel.
     data = _good()
-    data["views"][0]["pixel"][0] = 640.0 + 20.0     # within the 10 % margin
-    locate_data(data)
+    data["views"][0]["pixel"][0] = 640.0 + 20.0
+    result = locate_data(data)
+    assert np.all(np.isfinite([result.easting, result.northing, result.up]))
+    assert np.all(np.isfinite(result.covariance_enu))
+    data["views"][0]["pixel"][0] = 640.0 + 100.0
+    with pytest.raises(InputError, match=r"views\[0\]\.pixel"):
+        locate_data(data)
 
 
 def test_degenerate_geometry() -> None:
@@ -512,8 +550,9 @@ def test_unbounded_region_is_refused() -> None:
 
 
 def test_locate_accepts_a_validated_problem() -> None:
+    # A problem validated once (parse_problem) locates to exactly what the plain data does.
     problem = parse_problem(_good())
-    assert locate(problem).covariance_method in ("linear", "monte_carlo")
+    assert locate(problem).to_dict() == locate_data(_good()).to_dict()
 
 
 # --------------------------------------------------------------------------------------
@@ -581,36 +620,41 @@ def test_unequal_ranges_narrow_angle_falls_back() -> None:
     assert fell_back >= 0.98 * len(in3_linear), fell_back
 
 
+@pytest.mark.parametrize("trials", _trials_param(300, 1000))
 @pytest.mark.parametrize("name", sorted(UNEQUAL))
-def test_unequal_ranges_linear_region_holds_the_truth(name: str) -> None:
+def test_unequal_ranges_linear_region_holds_the_truth(name: str, trials: int) -> None:
     """One view 4-4.7x further than another, thesis noise: first order is adequate for
     the refined estimate (wide triangulation angle), `auto` keeps it, and the 95 %
-    ellipsoid and ellipse each hold the truth in 93-97 % of 1000 trials."""
+    ellipsoid and ellipse each hold the truth in 95 % of the trials (binomial band)."""
     scene, sigma = UNEQUAL[name]
-    in3, in2, methods, failed = _coverage(scene, sigma, 1000, seed=11)
+    in3, in2, methods, failed = _coverage(scene, sigma, trials, seed=11)
     assert failed == 0
-    assert methods.get("linear", 0) >= 970, methods
-    assert 0.93 <= in3 <= 0.97, in3
-    assert 0.93 <= in2 <= 0.97, in2
+    assert methods.get("linear", 0) >= 0.97 * trials, methods
+    _assert_covers(in3, trials)
+    _assert_covers(in2, trials)
 
 
+@pytest.mark.parametrize("long_form", [False, pytest.param(True, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("name", sorted(UNEQUAL))
 @pytest.mark.parametrize("method", ["monte_carlo", "sigma_points"])
-def test_unequal_ranges_sampled_regions_describe_the_reported_estimate(name: str,
-                                                                       method: str) -> None:
+def test_unequal_ranges_sampled_regions_describe_the_reported_estimate(
+        name: str, method: str, long_form: bool) -> None:
     """The sampled methods propagate the refined triangulation that is reported. Through
     the midpoint triangulation instead (as before), the 3-D ellipsoid held the truth in
     only ~62-76 % of trials here (NEES 6-9 against 3): the midpoint's Up spread is not
-    the refined estimate's. Now 93-97 % (Monte Carlo: 1000 samples a problem to keep it
-    quick; its 2-view coverage sits near 0.94, measured 0.942 over 1500 trials at the
-    default 2000 samples, the per-problem calibration's own sampling noise)."""
+    the refined estimate's. Now 95 % within the binomial band of the trials (Monte Carlo:
+    1000 samples a problem to keep it quick; its 2-view coverage sits near 0.94, measured
+    0.942 over 1500 trials at the default 2000 samples, the per-problem calibration's own
+    sampling noise)."""
     scene, sigma = UNEQUAL[name]
     trials = {"monte_carlo": 400 if name == "three_views" else 800,
               "sigma_points": 600}[method]
+    if not long_form:
+        trials //= 2 if method == "sigma_points" else 4
     options = {"samples": 1000} if method == "monte_carlo" else {}
     in3, in2, methods, failed = _coverage(scene, sigma, trials, seed=11, method=method,
                                           **options)
     assert failed == 0
     assert methods == {method: trials}
-    assert 0.93 <= in3 <= 0.97, in3
-    assert 0.93 <= in2 <= 0.97, in2
+    _assert_covers(in3, trials)
+    _assert_covers(in2, trials)

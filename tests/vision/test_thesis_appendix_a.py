@@ -82,11 +82,6 @@ def sensor_x_m(p: float) -> float:
     return (p - RX / 2) * PS_M
 
 
-def test_expected_value_is_what_matlab_prints():
-    assert f"{EXPECTED_Z_M:.4f}" == MATLAB_PRINTS
-    assert EXPECTED_Z_M == pytest.approx(2.0990277777777777, rel=1e-15)
-
-
 def test_listing_constants_match_the_thesis_text():
     files = sorted(SEED.glob("004_*.txt")) if SEED.is_dir() else []
     if not files:
@@ -110,6 +105,7 @@ def test_parallel_case_reproduces_experiment2():
     x1, xr = sensor_x_m(P1), sensor_x_m(P2)
     x, y, z = parallel_stereo(x1, xr, 0.0, B_M, F_M)
     assert z == pytest.approx(EXPECTED_Z_M, rel=1e-12)
+    assert f"{z:.4f}" == MATLAB_PRINTS   # what Experiment2.m prints ("format short")
     assert x == pytest.approx(x1 * EXPECTED_Z_M / F_M, rel=1e-12)   # X = x1 Z / f (5.6)
     assert y == 0.0
 
