@@ -187,6 +187,10 @@ class SimulatedRobot:
         e, n = latlon_to_utm(lat_deg, lon_deg, self.zone)
         return e - self.origin_en[0], n - self.origin_en[1]
 
+    def wheel_counts(self) -> tuple[int, int]:
+        """The raw counter values right now (what the next encoder sample will report)."""
+        return self._counts(0), self._counts(1)
+
     # ---- simulation ----------------------------------------------------------------------
     def step(self, dt_s: float) -> None:
         """Advance simulated time by `dt_s` (split into steps of at most integration_dt_s)."""
