@@ -67,6 +67,7 @@ from config.errors import (
 )
 from nav.frames import heading_deg_to_yaw_rad, rotation_world_body, rotation_world_camera
 from nav.geodesy import UtmZone, true_to_grid_heading_deg, utm_to_latlon
+from vision import crlb as cr
 from vision import uncertainty as unc
 from vision.camera import CameraModel
 from vision.pose import CameraMount, CameraPose
@@ -97,6 +98,7 @@ class SigmaSpec:
     heading_deg: Sigma = DEFAULT_SIGMA_HEADING_DEG
     pixel: Sigma = DEFAULT_SIGMA_PIXEL
     focal_px: Sigma | None = None
+    diameter_px: Sigma | None = None      # of each view's measured `diameter_px`
 
 
 @checked_dataclass(config=STRICT_CONFIG, frozen=True)
@@ -106,6 +108,7 @@ class ViewSigma:
     position_m: Sigma | None = None
     heading_deg: Sigma | None = None
     pixel: Sigma | None = None
+    diameter_px: Sigma | None = None
 
 
 @checked_dataclass(config=STRICT_CONFIG, frozen=True)
@@ -118,6 +121,7 @@ class ViewSpec:
     heading_deg: Number
     pixel: tuple[Number, Number]
     sigma: ViewSigma | None = None
+    diameter_px: Annotated[float, pydantic.Strict(), pydantic.Field(gt=0.0)] | None = None
 
 
 @checked_dataclass(config=STRICT_CONFIG, frozen=True)
@@ -147,6 +151,14 @@ class LocateProblem:
     heading_reference: Literal["true", "grid"] | None = None
     min_angle_deg: Annotated[float, pydantic.Field(ge=0.0, le=90.0)] = 1.0
     uncertainty: UncertaintyOptions = field(default_factory=UncertaintyOptions)
+    # Joint covariance of all views' (easting m, northing m, heading deg), 3N x 3N, cross
+    # terms allowed (replaces the position and heading sigmas); see `estimator`.
+    pose_covariance: list[list[Number]] | None = None
+    target_diameter_m: Annotated[float, pydantic.Strict(), pydantic.Field(gt=0.0)] | None = None
+    # "reprojection": triangulate on the pixels with the poses as measured (the default
+    # when neither pose_covariance nor diameters are given); "fused": one least squares
+    # over pixels, apparent diameters and the pose priors (vision.crlb.fused_solve).
+    estimator: Literal["auto", "reprojection", "fused"] = "auto"
 
 
 _PROBLEM_ADAPTER = pydantic.TypeAdapter(LocateProblem)
@@ -182,6 +194,27 @@ def check_problem(problem: LocateProblem, source: str = "problem") -> None:
     if problem.heading_reference == "true" and problem.utm is None:
         raise InputError(f"{source}: heading_reference: 'true' needs `utm` (the zone) to "
                          "turn true headings into grid headings; give utm or use 'grid'")
+    if problem.pose_covariance is not None:
+        cov = np.asarray(problem.pose_covariance, dtype=float)
+        if cov.shape != (3 * n, 3 * n):
+            raise InputError(f"{source}: pose_covariance: need {3 * n}x{3 * n} (easting, "
+                             f"northing, heading_deg of each of {n} views; got "
+                             f"{'x'.join(str(d) for d in cov.shape)})")
+        if float(np.max(np.abs(cov - cov.T))) > 1e-9 * max(float(np.max(np.abs(cov))), 1e-300):
+            raise InputError(f"{source}: pose_covariance: must be symmetric")
+        w = np.linalg.eigvalsh(cov)
+        if w[0] < -1e-9 * max(float(w[-1]), 1e-300):
+            raise InputError(f"{source}: pose_covariance: must be positive semi-definite "
+                             f"(smallest eigenvalue {w[0]:.3g})")
+    for i, view in enumerate(problem.views):
+        if view.diameter_px is None:
+            continue
+        if problem.target_diameter_m is None:
+            raise InputError(f"{source}: views[{i}].diameter_px: needs target_diameter_m")
+        own = view.sigma.diameter_px if view.sigma is not None else None
+        if own is None and problem.sigma.diameter_px is None:
+            raise InputError(f"{source}: views[{i}].diameter_px: needs a sigma "
+                             "(sigma.diameter_px or the view's sigma.diameter_px)")
 
 
 # --------------------------------------------------------------------------------------
@@ -435,6 +468,9 @@ class LocateResult:
     origin_en: tuple[float, float]
     latitude: float | None = None
     longitude: float | None = None
+    # The Cramér–Rao bound on the position (vision.crlb), at the estimate, m^2 (3, 3).
+    crlb_enu: NDArray[np.float64] | None = None
+    estimator: str = "reprojection"         # "reprojection" | "fused"
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready data (the `avloc locate` output)."""
@@ -458,7 +494,10 @@ class LocateResult:
             "covariance_method": self.covariance_method,
             "nonlinearity": self.nonlinearity,
             "heading_reference": self.heading_reference,
+            "estimator": self.estimator,
         })
+        if self.crlb_enu is not None:
+            out["crlb_enu"] = [[float(c) for c in row] for row in self.crlb_enu]
         return out
 
 
@@ -498,6 +537,8 @@ def locate(problem: LocateProblem) -> LocateResult:
     """
     check_problem(problem)
     scene = build_scene(problem)
+    if _uses_fused(problem):
+        return _locate_fused(problem, scene)
     n = scene.n_views
     cams, poses, pixels = scene.cameras_and_poses(scene.nominal)
     tri = triangulate_views(cams, poses, pixels, min_angle_deg=problem.min_angle_deg)
@@ -560,7 +601,131 @@ def locate(problem: LocateProblem) -> LocateResult:
         nonlinearity=None if nonlinearity is None or not math.isfinite(nonlinearity)
         else float(nonlinearity),
         heading_reference=reference, point_local_enu_m=np.asarray(point, dtype=float),
-        origin_en=scene.origin_en, latitude=lat, longitude=lon)
+        origin_en=scene.origin_en, latitude=lat, longitude=lon,
+        crlb_enu=_crlb_at(problem, scene, np.asarray(point, dtype=float)))
+
+
+# --------------------------------------------------------------------------------------
+# The Cramér–Rao bound and the fused estimator (vision.crlb)
+# --------------------------------------------------------------------------------------
+
+# A zero pixel sigma is taken as this (px): exact pixels would make the information
+# infinite.
+_MIN_SIGMA_PX = 1e-6
+
+
+def _uses_fused(problem: LocateProblem) -> bool:
+    if problem.estimator != "auto":
+        return problem.estimator == "fused"
+    return problem.pose_covariance is not None or any(
+        v.diameter_px is not None for v in problem.views)
+
+
+def _crlb_setup(problem: LocateProblem, scene: Scene
+                ) -> tuple[cr.ViewModel, cr.Noise, NDArray, NDArray]:
+    """The problem as vision.crlb sees it: (model, noise, image measurements (K,),
+    measured nuisance parameters (3N [+1],)), in the scene's local frame."""
+    n = scene.n_views
+    views = scene.nominal[: 5 * n].reshape(n, 5)
+    sig = scene.sigmas[: 5 * n].reshape(n, 5)
+    with_d = tuple(v.diameter_px is not None for v in problem.views)
+    model = cr.ViewModel(problem.camera, problem.mount, n, with_diameter=with_d,
+                         target_diameter_m=problem.target_diameter_m if any(with_d) else None,
+                         with_focal=scene.with_focal)
+    if problem.pose_covariance is not None:
+        pose_cov = np.asarray(problem.pose_covariance, dtype=float)
+    else:
+        pose_cov = np.diag((sig[:, :3] ** 2).ravel())
+    sig_d = np.full(n, np.nan)
+    for i, v in enumerate(problem.views):
+        own = v.sigma.diameter_px if v.sigma is not None else None
+        s_d = problem.sigma.diameter_px if own is None else own
+        if v.diameter_px is not None and s_d is not None:
+            sig_d[i] = max(float(s_d), _MIN_SIGMA_PX)
+    noise = cr.Noise(sigma_pixel=np.maximum(sig[:, 3], _MIN_SIGMA_PX), pose_covariance=pose_cov,
+                     sigma_diameter_px=sig_d,
+                     sigma_focal_px=float(scene.sigmas[-1]) if scene.with_focal else None)
+    image = list(views[:, 3:5].ravel()) + [float(v.diameter_px) for v in problem.views
+                                          if v.diameter_px is not None]
+    nuisance = views[:, :3].ravel()
+    if scene.with_focal:
+        nuisance = np.append(nuisance, 0.0)
+    return model, noise, np.asarray(image, dtype=float), nuisance
+
+
+def _crlb_at(problem: LocateProblem, scene: Scene, point: NDArray) -> NDArray | None:
+    """The CRLB (3, 3) at `point` with the measured poses; None where it is unbounded."""
+    model, noise, _, nuisance = _crlb_setup(problem, scene)
+    bound = cr.crlb(model, noise, np.concatenate((point, nuisance))[None, :])[0]
+    return bound if np.all(np.isfinite(bound)) else None
+
+
+def _ranges_of(model: cr.ViewModel, theta: NDArray) -> NDArray:
+    centers, _ = model.camera_geometry(np.atleast_2d(theta))
+    return np.linalg.norm(np.atleast_2d(theta)[:, None, :3] - centers, axis=-1)
+
+
+def _locate_fused(problem: LocateProblem, scene: Scene) -> LocateResult:
+    """One nonlinear least squares over pixels, diameters and the pose priors."""
+    model, noise, image, nuisance = _crlb_setup(problem, scene)
+    cams, poses, pixels = scene.cameras_and_poses(scene.nominal)
+    angle = math.nan
+    try:
+        tri = triangulate_views(cams, poses, pixels, min_angle_deg=problem.min_angle_deg)
+        start = np.asarray(tri.point_enu_m, dtype=float)
+        angle = float(tri.triangulation_angle_deg)
+    except DegenerateGeometryError:
+        sized = [i for i, v in enumerate(problem.views) if v.diameter_px is not None]
+        if not sized:
+            raise
+        i = sized[0]
+        v = problem.views[i]
+        depth = 0.5 * (problem.camera.fx + problem.camera.fy) * float(
+            problem.target_diameter_m) / float(v.diameter_px)
+        start = cr.ray_point(model, nuisance[3 * i:3 * i + 3], v.pixel, depth)
+    sol = cr.fused_solve(model, noise, image[None, :], nuisance[None, :], start[None, :])
+    theta = sol.theta[0]
+    cov_theta = sol.covariance[0]
+    if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(cov_theta))):
+        raise DegenerateGeometryError("locate: the fused least squares found no bounded "
+                                      "solution (target behind a camera?)")
+    point = theta[:3]
+    # Ranges and their sigmas: first order through the ranges' Jacobian in theta.
+    h = model.steps()
+    rows = np.vstack((theta + np.diag(h), theta - np.diag(h)))
+    r = _ranges_of(model, rows)
+    p = len(theta)
+    jac = ((r[:p] - r[p:]) / (2.0 * h[:, None])).T
+    ranges = _ranges_of(model, theta)[0]
+    range_cov = jac @ cov_theta @ jac.T
+    pred = model.predict(theta[None, :])[0]
+    res_px = (image - pred)[: 2 * scene.n_views]
+    cov_enu = 0.5 * (cov_theta[:3, :3] + cov_theta[:3, :3].T)
+    if not math.isfinite(angle):
+        dirs = point - _centers_of(model, theta)
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        angle = float(np.degrees(np.arccos(np.clip(np.min(dirs @ dirs.T), -1.0, 1.0))))
+    easting = scene.origin_en[0] + float(point[0])
+    northing = scene.origin_en[1] + float(point[1])
+    lat = lon = None
+    if problem.utm is not None:
+        lat, lon = utm_to_latlon(easting, northing, UtmZone(problem.utm.zone,
+                                                            problem.utm.hemisphere))
+    reference = problem.heading_reference or ("true" if problem.utm else "grid")
+    bound = cr.crlb(model, noise, np.concatenate((point, nuisance))[None, :])[0]
+    return LocateResult(
+        easting=easting, northing=northing, up=float(point[2]), covariance_enu=cov_enu,
+        ellipse_95=unc.error_ellipse(cov_enu[:2, :2]), ranges_m=ranges,
+        range_sigma_m=_sigmas_from_cov(range_cov), triangulation_angle_deg=angle,
+        reprojection_rms_px=float(np.sqrt(np.mean(res_px ** 2) * 2.0)),
+        covariance_method="linear", nonlinearity=None, heading_reference=reference,
+        point_local_enu_m=np.asarray(point, dtype=float), origin_en=scene.origin_en,
+        latitude=lat, longitude=lon,
+        crlb_enu=bound if np.all(np.isfinite(bound)) else None, estimator="fused")
+
+
+def _centers_of(model: cr.ViewModel, theta: NDArray) -> NDArray:
+    return model.camera_geometry(np.atleast_2d(theta))[0][0]
 
 
 @dataclass(frozen=True)
