@@ -40,6 +40,8 @@ BENCHES: tuple[tuple[str, str, str], ...] = (
     ("vision", "tools.bench_vision", "detection rate, accuracy and speed on rendered images"),
     ("io", "tools.bench_io", "NMEA decode rate and RoboClaw round trip on a pty"),
     ("startup", "tools.bench_startup", "start-up time of `avloc` commands against bare python"),
+    ("accuracy", "tools.bench_accuracy",
+     "range error vs the thesis's tables and the Cramér–Rao bound, geometry and pipeline"),
 )
 
 

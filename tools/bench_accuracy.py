@@ -1,0 +1,790 @@
+"""`avloc bench accuracy`: range error against the thesis's Tables 6.1-6.2 and against the
+Cramér–Rao bound, for the thesis's method and for estimators that use what it threw away.
+
+Scenarios (thesis sec. 6.1-6.2; camera 640x480, f = 968 px, 1.5 m mast, 1 m target whose
+centre stands 0.75 m up and faces the start):
+
+- closed loop: view 1 at the origin facing the target at 8.4 / 11.7 / 14.9 / 20.07 /
+  30.51 m; the robot drives a baseline b sideways (east) and turns back to the first
+  heading, b chosen so that the target is just inside the field of view there
+  (b = d tan(half FOV - 3 deg)); range error of the range from view 2 (as Table 6.2);
+- open loop: encoders only, grass-like slip (sim terrain `high`): turn 90 deg, drive the
+  thesis's baselines (1-10 m), turn back; 10.05 / 17.67 / 37.31 m (Table 6.1).
+
+Levels:
+
+- `geometry`: the truth's poses and pixels with sensor noise drawn from the sensor models
+  (GPS: the simulator's Gauss-Markov bias (60 % of the variance, tau 60 s) plus white
+  noise, so two fixes taken seconds apart are correlated; compass white; pixel white;
+  apparent diameter white) straight into the estimators;
+- `pipeline`: robot.sim.SimulatedRobot drives the baseline under its navigation filter
+  (nav.sources, waypoint controller), vision.render renders each view from the true
+  camera pose, vision.detect finds the target, and the estimators locate it from what
+  the navigation sources report (this bench's own harness over the library calls the
+  mission uses).
+
+Methods (each on the same trials):
+
+- `thesis_two_view`: eqs. 5.10-5.14 (two_view_depths, range from view 2) with the
+  thesis's eq. 6.5 range sigma (forward differences in view 2's GPS and compass);
+  coverage is that of the +-1.96 sigma range interval;
+- `two_view`: `avloc locate` (reprojection estimator, `auto` uncertainty) on each view's
+  GPS + compass with the sensors' sigmas, as if independent;
+- `joint_pose`: `locate` with the joint pose covariance (fused estimator): at geometry
+  level the GPS errors' true correlation; at pipeline level the EKF poses of both views
+  (encoders, compass and GPS fused) with their covariances and the cross
+  terms of the GPS bias the fixes share (positions), headings as the filter reports them;
+- `known_size`: `joint_pose` plus each view's apparent diameter of the 1 m target;
+- `n_view` (geometry level): 3 more stops along the baseline, each a view;
+- `fused` (geometry level): `n_view` plus the diameters.
+
+Per row: median and 95th percentile range error (% and m), median horizontal error, the
+coverage of the reported 95 % ellipse (horizontal), mean NEES (horizontal, ideal 2), and
+RMSE / CRLB (horizontal position RMSE over the square root of the trace of the bound's
+horizontal block; the bound of the information that method uses, with the true noise
+model).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from config.errors import AvlocError, InputError
+from config.nav_config import EkfConfig, GpsNoiseConfig, NavConfig, OdometryConfig
+from config.sim_config import SimConfig
+from nav.control import (
+    ControllerConfig,
+    ManoeuvreConfig,
+    OpenLoopManoeuvre,
+    WaypointController,
+    heading_error_deg,
+    wheel_efforts,
+)
+from nav.geodesy import LocalEnuFrame
+from nav.sources import make_source
+from robot.sim import SimulatedRobot
+from tools.benchio import format_table, publish
+from vision import crlb as cr
+from vision.camera import CameraModel
+from vision.detect import detect
+from vision.locate import locate_data
+from vision.pose import CameraMount, camera_pose, relative_pose
+from vision.render import SceneOptions, TargetPlacement, render_scene
+from vision.triangulate import two_view_depths
+from vision.uncertainty import CHI2_95_2DOF
+
+CAMERA = CameraModel(fx=968.0, fy=968.0, cx=319.5, cy=239.5, width=640, height=480,
+                     pixel_pitch_m=5.6e-6)
+MOUNT = CameraMount(up_m=1.5)
+TARGET_UP_M = 0.75
+TARGET_DIAMETER_M = 1.0
+FOV_MARGIN_DEG = 3.0
+ORIGIN_EN = (500_000.0, 4_000_000.0)
+
+# Table 6.2 (closed loop) and Table 6.1 (open loop: baseline m -> % error).
+THESIS_CLOSED = {8.4: 13.69, 11.7: 9.05, 14.9: 6.71, 20.07: 9.96, 30.51: 0.95}
+THESIS_OPEN = {10.05: {1.0: 35.8, 2.0: 31.3}, 17.67: {4.0: 20.8, 5.0: 7.64, 6.0: 7.97},
+               37.31: {5.79: 54.9, 10.0: 42.3}}
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """A sensor preset (1-sigma)."""
+
+    name: str
+    sigma_e_m: float
+    sigma_n_m: float
+    sigma_heading_deg: float
+    sigma_pixel: float
+    sigma_diameter_px: float = 0.3
+    gps_bias_fraction: float = 0.6
+    gps_tau_s: float = 60.0
+
+    @property
+    def sigma_position_m(self) -> float:
+        return max(self.sigma_e_m, self.sigma_n_m)
+
+
+THESIS = Sensors("thesis", 0.438, 0.385, 0.25, 0.5)
+PRESETS = (
+    THESIS,
+    Sensors("single_point_gps", 1.8, 1.8, 0.25, 0.5, gps_bias_fraction=0.8, gps_tau_s=120.0),
+    Sensors("rtk_gps", 0.02, 0.02, 0.25, 0.5),
+    Sensors("compass_0.5deg", 0.438, 0.385, 0.5, 0.5),
+    Sensors("pixel_0.3", 0.438, 0.385, 0.25, 0.3),
+    Sensors("pixel_1.0", 0.438, 0.385, 0.25, 1.0),
+)
+
+
+def closed_baseline_m(distance_m: float) -> float:
+    """The thesis's baseline: the target just inside the field of view at view 2."""
+    half = math.atan2(CAMERA.width / 2.0, CAMERA.fx) - math.radians(FOV_MARGIN_DEG)
+    return distance_m * math.tan(half)
+
+
+def _target(distance_m: float) -> np.ndarray:
+    return np.array([0.0, distance_m, TARGET_UP_M])
+
+
+def _project(pose: Sequence[float], target: np.ndarray) -> tuple[np.ndarray, float]:
+    """(pixel, diameter_px) of the target from a true pose (e, n, heading)."""
+    cam = camera_pose(pose[0], pose[1], pose[2], MOUNT)
+    pc = cam.to_camera(target[None])[0]
+    uv = CAMERA.project(pc[None])[0]
+    return uv, 0.5 * (CAMERA.fx + CAMERA.fy) * TARGET_DIAMETER_M / pc[2]
+
+
+# ------------------------------------------------------------------------------------
+# Estimators on one trial's measurements
+# ------------------------------------------------------------------------------------
+
+@dataclass
+class Trial:
+    """What one trial measured. poses (N, 3): measured (e, n, heading) local; pixels
+    (N, 2); diameters (N,); pose_cov (3N, 3N); the truth for scoring."""
+
+    poses: np.ndarray
+    pixels: np.ndarray
+    diameters: np.ndarray
+    pose_cov: np.ndarray
+    sigma_pixel: float
+    sigma_diameter_px: np.ndarray
+    true_poses: np.ndarray
+    target: np.ndarray
+    # per-view sigmas for the plain methods (position, heading)
+    plain_sigma: np.ndarray
+
+
+@dataclass
+class Outcome:
+    point: np.ndarray          # (3,) local ENU
+    cov_en: np.ndarray | None  # (2, 2) reported horizontal covariance (None: thesis)
+    range2_m: float            # reported range from the last (second) view
+    range2_sigma_m: float
+
+
+def _problem(trial: Trial, views: Sequence[int], joint: bool, sized: bool) -> dict[str, Any]:
+    vs = []
+    for i in views:
+        e, n, h = trial.poses[i]
+        view: dict[str, Any] = {"easting": ORIGIN_EN[0] + float(e),
+                                "northing": ORIGIN_EN[1] + float(n),
+                                "heading_deg": float(h % 360.0),
+                                "pixel": [float(trial.pixels[i, 0]), float(trial.pixels[i, 1])],
+                                "sigma": {"position_m": float(trial.plain_sigma[i, 0]),
+                                          "heading_deg": float(trial.plain_sigma[i, 1])}}
+        if sized:
+            view["diameter_px"] = float(trial.diameters[i])
+            view["sigma"]["diameter_px"] = float(trial.sigma_diameter_px[i])
+        vs.append(view)
+    data: dict[str, Any] = {
+        "camera": {"fx": CAMERA.fx, "fy": CAMERA.fy, "cx": CAMERA.cx, "cy": CAMERA.cy,
+                   "width": CAMERA.width, "height": CAMERA.height},
+        "mount": {"up_m": MOUNT.up_m},
+        "sigma": {"position_m": float(trial.plain_sigma[0, 0]),
+                  "heading_deg": float(trial.plain_sigma[0, 1]),
+                  "pixel": float(trial.sigma_pixel)},
+        "views": vs, "heading_reference": "grid"}
+    if joint:
+        idx = np.concatenate([np.arange(3 * i, 3 * i + 3) for i in views])
+        cov = trial.pose_cov[np.ix_(idx, idx)]
+        data["pose_covariance"] = (0.5 * (cov + cov.T)).tolist()
+        data["estimator"] = "fused"
+    if sized:
+        data["target_diameter_m"] = TARGET_DIAMETER_M
+    return data
+
+
+def run_locate(trial: Trial, views: Sequence[int], joint: bool, sized: bool) -> Outcome:
+    res = locate_data(_problem(trial, views, joint, sized))
+    origin = np.array([ORIGIN_EN[0], ORIGIN_EN[1], 0.0])
+    point = np.array([res.easting, res.northing, res.up]) - origin
+    return Outcome(point, res.covariance_enu[:2, :2], float(res.ranges_m[-1]),
+                   float(res.range_sigma_m[-1]))
+
+
+def thesis_range(poses: np.ndarray, pixels: np.ndarray) -> float:
+    """Eqs. 5.10-5.14: the range from view 2 by two_view_depths on the two views."""
+    p1 = camera_pose(*poses[0], MOUNT)
+    p2 = camera_pose(*poses[1], MOUNT)
+    r, t = relative_pose(p1, p2)
+    m1 = CAMERA.normalized_from_pixels(pixels[0])[0]
+    m2 = CAMERA.normalized_from_pixels(pixels[1])[0]
+    _, z2 = two_view_depths(m1, m2, r, t)
+    return float(z2 * math.sqrt(1.0 + m2[0] ** 2 + m2[1] ** 2))
+
+
+def run_thesis(trial: Trial) -> Outcome:
+    """The thesis's method and its propagation (eq. 6.5: forward differences in view 2's
+    GPS east, north and compass, steps of one sigma, root sum of squares)."""
+    poses, pix = trial.poses[:2], trial.pixels[:2]
+    r0 = thesis_range(poses, pix)
+    sig = trial.plain_sigma[1]
+    var = 0.0
+    for k, step in ((0, sig[0]), (1, sig[0]), (2, sig[1])):
+        moved = poses.copy()
+        moved[1, k] += step
+        var += (thesis_range(moved, pix) - r0) ** 2
+    # The point: along view 2's ray at that range.
+    model = cr.ViewModel(CAMERA, MOUNT, 1)
+    point = cr.ray_point(model, poses[1], pix[1], r0)
+    return Outcome(point, None, r0, math.sqrt(var))
+
+
+# ------------------------------------------------------------------------------------
+# Scoring
+# ------------------------------------------------------------------------------------
+
+def score(outcomes: Sequence[Outcome | None], trials: Sequence[Trial], bound_en: np.ndarray,
+          last_view: int = 1) -> dict[str, Any]:
+    """Row metrics from per-trial outcomes (None: the method failed on that trial)."""
+    pct, err_m, horiz, inside, nees = [], [], [], [], []
+    for out, tr in zip(outcomes, trials, strict=True):
+        if out is None:
+            continue
+        c2 = camera_pose(*tr.true_poses[last_view], MOUNT).center_enu_m
+        true_r = float(np.linalg.norm(tr.target - c2))
+        e = abs(out.range2_m - true_r)
+        pct.append(100.0 * e / true_r)
+        err_m.append(e)
+        d = out.point[:2] - tr.target[:2]
+        horiz.append(float(np.hypot(*d)))
+        if out.cov_en is not None:
+            m2 = float(d @ np.linalg.solve(out.cov_en, d))
+            inside.append(m2 <= CHI2_95_2DOF)
+            nees.append(m2)
+        elif out.range2_sigma_m > 0:
+            inside.append(e <= 1.959964 * out.range2_sigma_m)
+    n = len(pct)
+    rmse = math.sqrt(float(np.mean(np.square(horiz)))) if n else math.nan
+    bound = math.sqrt(float(np.trace(bound_en))) if np.all(np.isfinite(bound_en)) else math.nan
+    return {
+        "trials": len(trials), "valid": n,
+        "median_range_error_pct": float(np.median(pct)) if n else math.nan,
+        "p95_range_error_pct": float(np.percentile(pct, 95)) if n else math.nan,
+        "median_range_error_m": float(np.median(err_m)) if n else math.nan,
+        "p95_range_error_m": float(np.percentile(err_m, 95)) if n else math.nan,
+        "median_horizontal_error_m": float(np.median(horiz)) if n else math.nan,
+        "coverage_95": float(np.mean(inside)) if inside else math.nan,
+        "nees_mean": float(np.mean(nees)) if nees else math.nan,
+        "rmse_over_crlb": rmse / bound if n and bound > 0 else math.nan,
+    }
+
+
+def _safe(fn, *args) -> Outcome | None:
+    try:
+        return fn(*args)
+    except (AvlocError, ValueError, np.linalg.LinAlgError):
+        return None
+
+
+def bound_en(trial: Trial, views: Sequence[int], sized: bool) -> np.ndarray:
+    """The CRLB's horizontal block for the truth of `trial` with the given information."""
+    n = len(views)
+    model = cr.ViewModel(CAMERA, MOUNT, n, with_diameter=(sized,) * n,
+                         target_diameter_m=TARGET_DIAMETER_M if sized else None)
+    idx = np.concatenate([np.arange(3 * i, 3 * i + 3) for i in views])
+    noise = cr.Noise(np.full(n, trial.sigma_pixel), trial.pose_cov[np.ix_(idx, idx)],
+                     trial.sigma_diameter_px[list(views)] if sized else None)
+    theta = cr.theta_from(trial.target, trial.true_poses[list(views)])
+    return cr.crlb(model, noise, theta[None])[0][:2, :2]
+
+
+# ------------------------------------------------------------------------------------
+# Geometry level
+# ------------------------------------------------------------------------------------
+
+def gps_covariance(times_s: np.ndarray, s: Sensors) -> np.ndarray:
+    """Joint covariance of (e, n, heading) of views at `times_s` under the sensor models:
+    Gauss-Markov GPS bias shared by nearby fixes, white GPS and compass noise."""
+    n = len(times_s)
+    cov = np.zeros((3 * n, 3 * n))
+    for i in range(n):
+        for j in range(n):
+            rho = math.exp(-abs(times_s[i] - times_s[j]) / s.gps_tau_s)
+            for k, sig in ((0, s.sigma_e_m), (1, s.sigma_n_m)):
+                c = s.gps_bias_fraction * sig * sig * rho
+                if i == j:
+                    c = sig * sig
+                cov[3 * i + k, 3 * j + k] = c
+        cov[3 * i + 2, 3 * i + 2] = s.sigma_heading_deg ** 2
+    return cov
+
+
+def geometry_trials(distance_m: float, s: Sensors, count: int, seed: int,
+                    stops: int = 3) -> list[Trial]:
+    """Closed-loop trials: views [1, 2, then `stops` stops along the baseline]."""
+    rng = np.random.default_rng(seed)
+    b = closed_baseline_m(distance_m)
+    target = _target(distance_m)
+    xs = [0.0, b] + [b * (k + 1) / (stops + 1) for k in range(stops)]
+    true_poses = np.array([[x, 0.0, 0.0] for x in xs])
+    speed = 0.5                                     # m/s, plus ~6 s of turns and settling
+    times = np.array([0.0 if x == 0.0 else 6.0 + x / speed for x in xs])
+    cov = gps_covariance(times, s)
+    truth_px, truth_d = zip(*(_project(p, target) for p in true_poses), strict=True)
+    truth_px, truth_d = np.array(truth_px), np.array(truth_d)
+    plain = np.tile([s.sigma_position_m, s.sigma_heading_deg], (len(xs), 1))
+    out = []
+    for _ in range(count):
+        dq = rng.multivariate_normal(np.zeros(len(cov)), cov)
+        out.append(Trial(
+            poses=true_poses + dq.reshape(-1, 3),
+            pixels=truth_px + rng.normal(0.0, s.sigma_pixel, truth_px.shape),
+            diameters=truth_d + rng.normal(0.0, s.sigma_diameter_px, len(xs)),
+            pose_cov=cov, sigma_pixel=s.sigma_pixel,
+            sigma_diameter_px=np.full(len(xs), s.sigma_diameter_px),
+            true_poses=true_poses, target=target, plain_sigma=plain))
+    return out
+
+
+GEOMETRY_METHODS: dict[str, tuple[str, bool, bool, bool]] = {
+    # name: (kind, joint pose covariance, diameters, extra stops)
+    "thesis_two_view": ("thesis", False, False, False),
+    "two_view": ("locate", False, False, False),
+    "joint_pose": ("locate", True, False, False),
+    "known_size": ("locate", True, True, False),
+    "n_view": ("locate", True, False, True),
+    "fused": ("locate", True, True, True),
+}
+
+
+def _run_method(name: str, trials: list[Trial], n_total: int) -> tuple[list, list[int], bool]:
+    kind, joint, sized, stops = GEOMETRY_METHODS[name]
+    views = [0, 1] if not stops else [0, *range(2, n_total), 1]
+    if kind == "thesis":
+        return [_safe(run_thesis, t) for t in trials], [0, 1], False
+    return [_safe(run_locate, t, views, joint, sized) for t in trials], views, sized
+
+
+def geometry_rows(distances: Sequence[float], presets: Sequence[Sensors], methods_for,
+                  count: int, seed: int) -> list[dict[str, Any]]:
+    rows = []
+    for p_i, s in enumerate(presets):
+        for d_i, d in enumerate(distances):
+            trials = geometry_trials(d, s, count, seed + 1000 * p_i + d_i)
+            n_total = len(trials[0].poses)
+            for name in methods_for(s):
+                outs, views, sized = _run_method(name, trials, n_total)
+                b_en = bound_en(trials[0], views, sized)
+                row = {"scenario": f"closed_{d:g}m", "mode": "closed_loop",
+                       "level": "geometry", "method": name, "sensors": s.name,
+                       "distance_m": d, "baseline_m": round(closed_baseline_m(d), 3),
+                       "views": len(views)}
+                row.update(score(outs, trials, b_en, last_view=1))
+                row["thesis_range_error_pct"] = THESIS_CLOSED.get(d, math.nan)
+                rows.append(row)
+    return rows
+
+
+# ------------------------------------------------------------------------------------
+# Pipeline level: the simulated robot, its navigation, rendering, detection
+# ------------------------------------------------------------------------------------
+
+class _Rig:
+    """One simulated trial: the robot, its navigation sources, the camera and the target."""
+
+    def __init__(self, distance_m: float, seed: int, slip: str, sources: Sequence[str]):
+        cfg = SimConfig().with_changes(terrain={"slip": slip},
+                                            compass={"spike_rate_hz": 0.0})
+        self.sim = SimulatedRobot(cfg, seed=seed)
+        sim = self.sim
+        self.frame = LocalEnuFrame(sim.zone, *sim.origin_en)
+        g = sim.config.robot
+        odo = OdometryConfig(wheel_diameter_m=g.wheel_diameter_m,
+                                  counts_per_rev=float(g.counts_per_rev),
+                                  gear_ratio=g.gear_ratio, track_width_m=g.track_width_m,
+                                  counter_bits=g.counter_bits)
+        gps = GpsNoiseConfig(bias_variance_fraction=sim.config.gps.bias_variance_fraction,
+                                  bias_tau_s=sim.config.gps.bias_tau_s)
+        ekf = EkfConfig(declination_deg=sim.config.compass.declination_deg,
+                             sigma_compass_deg=sim.config.compass.sigma_deg, gps=gps)
+        start = sim.truth_pose()
+        self.nav = {}
+        for name in sources:
+            nc = NavConfig(source=name, odometry=odo, ekf=ekf)
+            self.nav[name] = make_source(nc, self.frame,
+                                              start if name == "encoders" else None)
+        self.target = _target(distance_m)
+        self.placement = TargetPlacement.standing(0.0, distance_m, 180.0,
+                                                       center_up_m=TARGET_UP_M)
+        self.rng = np.random.default_rng(seed + 77)
+        self.dt = 0.02
+
+    def tick(self) -> None:
+        sim = self.sim
+        samples = [*sim.read_encoders(), *sim.read_compass(), *sim.read_gps()]
+        for sample in sorted(samples, key=lambda s: s.t_s):
+            for nav in self.nav.values():
+                nav.add(sample)
+        sim.step(self.dt)
+
+    def wait(self, seconds: float) -> None:
+        self.sim.stop()
+        end = self.sim.now_s() + seconds
+        while self.sim.now_s() < end:
+            self.tick()
+
+    def pose(self, name: str):
+        return self.nav[name].pose(self.sim.now_s())
+
+    def drive_to(self, nav_name: str, x: float, y: float, t_max: float = 120.0) -> None:
+        ctrl = WaypointController(ControllerConfig(arrival_radius_m=0.3),
+                                       [(x, y)])
+        end = self.sim.now_s() + t_max
+        while self.sim.now_s() < end:
+            pose = self.pose(nav_name)
+            out = ctrl.update(pose, self.sim.now_s())
+            self.sim.command(out.command)
+            if ctrl.finished:
+                break
+            self.tick()
+        self.sim.stop()
+
+    def turn_to(self, nav_name: str, heading_deg: float, t_max: float = 30.0) -> None:
+        end = self.sim.now_s() + t_max
+        while self.sim.now_s() < end:
+            pose = self.pose(nav_name)
+            err = heading_error_deg(heading_deg, pose.heading_deg)
+            if abs(err) < 0.5:
+                break
+            effort = max(0.06, min(0.3, 0.01 * abs(err)))
+            self.sim.command(wheel_efforts(0.0, math.copysign(effort / 0.01, err), 0.01,
+                                                1.0))
+            self.tick()
+        self.sim.stop()
+
+    def open_loop(self, turn_deg: float, distance_m: float) -> None:
+        man = OpenLoopManoeuvre(ManoeuvreConfig(turn_deg=turn_deg,
+                                                           distance_m=distance_m))
+        end = self.sim.now_s() + 120.0
+        while not man.done and self.sim.now_s() < end:
+            out = man.update(self.pose("encoders"), self.sim.now_s())
+            self.sim.command(out.command)
+            self.tick()
+        self.sim.stop()
+
+    def capture(self) -> tuple[np.ndarray, float] | None:
+        """Render the true view and detect: (pixel, diameter_px) or None (not found)."""
+        t = self.sim.truth
+        pose = camera_pose(t.x_m, t.y_m, t.heading_deg, MOUNT)
+        frame = render_scene(CAMERA, pose, self.placement,
+                                  SceneOptions(jpeg_quality=90), self.rng)
+        best = detect(frame.image).best
+        if best is None:
+            return None
+        return np.asarray(best.center_px, dtype=float), float(best.diameter_px)
+
+    def true_pose(self) -> np.ndarray:
+        t = self.sim.truth
+        return np.array([t.x_m, t.y_m, t.heading_deg])
+
+
+def _pose_row(p) -> np.ndarray:
+    return np.array([p.x_m, p.y_m, p.heading_deg])
+
+
+_YAW_TO_HEADING = np.diag([1.0, 1.0, -180.0 / math.pi])
+
+
+def _heading_cov(cov_xy_yaw: np.ndarray) -> np.ndarray:
+    return _YAW_TO_HEADING @ cov_xy_yaw @ _YAW_TO_HEADING
+
+
+def _ekf_joint(p1, p2, dt_s: float, bias_fraction: float, tau_s: float) -> np.ndarray:
+    """Joint (6, 6) covariance over (e, n, heading) of two EKF poses `dt_s` apart: each
+    pose's own covariance, and between their positions the part of the error that the
+    GPS receiver's Gauss-Markov bias shares (its variance fraction, decaying as
+    exp(-dt / tau)); heading errors (compass-driven) are taken as independent."""
+    c1 = _heading_cov(np.asarray(p1.covariance))
+    c2 = _heading_cov(np.asarray(p2.covariance))
+    cov = np.zeros((6, 6))
+    cov[:3, :3], cov[3:, 3:] = c1, c2
+    rho = bias_fraction * math.exp(-abs(dt_s) / tau_s)
+    for k in (0, 1):
+        cross = rho * min(c1[k, k], c2[k, k])
+        cov[k, 3 + k] = cov[3 + k, k] = cross
+    return cov
+
+
+def _sigma_d(diameter_px: float) -> float:
+    """Diameter sigma: 0.3 px plus 1 % of the diameter (an allowance for the detector's
+    scale bias, which no sigma of its own reported when this bench was written)."""
+    return math.hypot(0.3, 0.01 * diameter_px)
+
+
+def pipeline_closed(distance_m: float, seed: int) -> dict[str, Trial] | None:
+    """One closed-loop trial. Returns per information set the Trial it gives."""
+    rig = _Rig(distance_m, seed, "low", ("gps_compass", "ekf"))
+    rig.wait(20.0)                 # first fixes, the filter settles
+    v1 = rig.capture()
+    t1 = rig.true_pose()
+    g1 = _pose_row(rig.pose("gps_compass"))
+    e1 = rig.pose("ekf")
+    time1 = rig.sim.now_s()
+    b = closed_baseline_m(distance_m)
+    rig.drive_to("ekf", b, 0.0)
+    rig.turn_to("ekf", 0.0)
+    rig.wait(1.0)
+    v2 = rig.capture()
+    t2 = rig.true_pose()
+    g2 = _pose_row(rig.pose("gps_compass"))
+    e2 = rig.pose("ekf")
+    if v1 is None or v2 is None:
+        return None
+    pixels = np.array([v1[0], v2[0]])
+    diam = np.array([v1[1], v2[1]])
+    s = THESIS
+    plain = np.tile([s.sigma_position_m, s.sigma_heading_deg], (2, 1))
+    sd = np.array([_sigma_d(d) for d in diam])
+    true_poses = np.array([t1, t2])
+    gps_trial = Trial(np.array([g1, g2]), pixels, diam, gps_covariance(
+        np.array([0.0, 6.0 + b / 0.5]), s), s.sigma_pixel, sd, true_poses, rig.target, plain)
+    cfg = rig.sim.config.gps
+    joint = _ekf_joint(e1, e2, rig.sim.now_s() - time1, cfg.bias_variance_fraction,
+                       cfg.bias_tau_s)
+    ekf_trial = Trial(np.array([_pose_row(e1), _pose_row(e2)]), pixels, diam, joint, s.sigma_pixel,
+                      sd, true_poses, rig.target,
+                      np.sqrt(np.diag(joint)).reshape(2, 3)[:, 1:])
+    ekf_trial.plain_sigma = np.array([[math.sqrt(max(joint[0, 0], joint[1, 1])),
+                                       math.sqrt(joint[2, 2])],
+                                      [math.sqrt(max(joint[3, 3], joint[4, 4])),
+                                       math.sqrt(joint[5, 5])]])
+    return {"gps": gps_trial, "ekf": ekf_trial}
+
+
+def pipeline_open(distance_m: float, baseline_m: float, seed: int) -> Trial | None:
+    """One open-loop trial on encoders (known start pose), grass-like slip."""
+    rig = _Rig(distance_m, seed, "high", ("encoders",))
+    rig.wait(1.0)
+    v1 = rig.capture()
+    t1 = rig.true_pose()
+    p1 = rig.pose("encoders")
+    rig.open_loop(90.0, baseline_m)
+    rig.wait(0.5)
+    v2 = rig.capture()
+    t2 = rig.true_pose()
+    p2 = rig.pose("encoders")
+    if v1 is None or v2 is None:
+        return None
+    cov = np.zeros((6, 6))
+    cov[:3, :3] = _heading_cov(np.asarray(p1.covariance)) + np.diag([1e-6, 1e-6, 1e-6])
+    cov[3:, 3:] = _heading_cov(np.asarray(p2.covariance))
+    diam = np.array([v1[1], v2[1]])
+    plain = np.array([[1e-3, 1e-3], [math.sqrt(max(cov[3, 3], cov[4, 4])),
+                                     math.sqrt(cov[5, 5])]])
+    return Trial(np.array([_pose_row(p1), _pose_row(p2)]), np.array([v1[0], v2[0]]), diam,
+                 cov, THESIS.sigma_pixel, np.array([_sigma_d(d) for d in diam]),
+                 np.array([t1, t2]), _target(distance_m), plain)
+
+
+def pipeline_rows(distances: Sequence[float], open_cases: Sequence[tuple[float, float]],
+                  count_closed: int, count_open: int, seed: int) -> list[dict[str, Any]]:
+    rows = []
+    for d_i, d in enumerate(distances):
+        sets = [pipeline_closed(d, seed + 100 * d_i + k) for k in range(count_closed)]
+        lost = sum(s is None for s in sets)
+        got = [s for s in sets if s is not None]
+        if not got:
+            continue
+        gps = [s["gps"] for s in got]
+        ekf = [s["ekf"] for s in got]
+        for name, trials, fn in (
+                ("thesis_two_view", gps, lambda t: run_thesis(t)),
+                ("two_view", gps, lambda t: run_locate(t, [0, 1], False, False)),
+                ("joint_pose", ekf, lambda t: run_locate(t, [0, 1], True, False)),
+                ("known_size", ekf, lambda t: run_locate(t, [0, 1], True, True))):
+            outs = [_safe(fn, t) for t in trials]
+            sized = name == "known_size"
+            b_en = np.mean([bound_en(t, [0, 1], sized) for t in trials], axis=0)
+            row = {"scenario": f"closed_{d:g}m", "mode": "closed_loop", "level": "pipeline",
+                   "method": name, "sensors": "thesis", "distance_m": d,
+                   "baseline_m": round(closed_baseline_m(d), 3), "views": 2}
+            row.update(score(outs, trials, b_en))
+            row["trials"] = count_closed
+            row["not_detected"] = lost
+            row["thesis_range_error_pct"] = THESIS_CLOSED.get(d, math.nan)
+            rows.append(row)
+    for c_i, (d, b) in enumerate(open_cases):
+        trials_o = [pipeline_open(d, b, seed + 5000 + 100 * c_i + k) for k in range(count_open)]
+        lost = sum(t is None for t in trials_o)
+        got_o = [t for t in trials_o if t is not None]
+        if not got_o:
+            continue
+        for name, fn in (("thesis_two_view", run_thesis),
+                         ("two_view", lambda t: run_locate(t, [0, 1], False, False)),
+                         ("joint_pose", lambda t: run_locate(t, [0, 1], True, False)),
+                         ("known_size", lambda t: run_locate(t, [0, 1], True, True))):
+            outs = [_safe(fn, t) for t in got_o]
+            sized = name == "known_size"
+            b_en = np.mean([bound_en(t, [0, 1], sized) for t in got_o], axis=0)
+            row = {"scenario": f"open_{d:g}m_b{b:g}m", "mode": "open_loop", "level": "pipeline",
+                   "method": name, "sensors": "encoders_slip_high", "distance_m": d,
+                   "baseline_m": b, "views": 2}
+            row.update(score(outs, got_o, b_en))
+            row["trials"] = count_open
+            row["not_detected"] = lost
+            row["thesis_range_error_pct"] = THESIS_OPEN[d][b]
+            rows.append(row)
+    return rows
+
+
+# ------------------------------------------------------------------------------------
+# The benchmark
+# ------------------------------------------------------------------------------------
+
+COLUMNS = ("level", "mode", "scenario", "sensors", "method", "views", "baseline_m", "trials",
+           "valid", "median_range_error_pct", "p95_range_error_pct", "median_range_error_m",
+           "p95_range_error_m", "median_horizontal_error_m", "coverage_95", "nees_mean",
+           "rmse_over_crlb", "thesis_range_error_pct")
+
+
+def run_bench(quick: bool = False, seed: int = 0) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    distances = tuple(THESIS_CLOSED)
+    if quick:
+        geo_count, pipe_closed, pipe_open = 30, 2, 1
+        geo_distances, pipe_distances = (8.4, 20.07), (20.07,)
+        open_cases: list[tuple[float, float]] = [(17.67, 5.0)]
+        presets: tuple[Sensors, ...] = (THESIS,)
+    else:
+        geo_count, pipe_closed, pipe_open = 200, 16, 8
+        geo_distances, pipe_distances = distances, distances
+        open_cases = [(d, b) for d, cases in THESIS_OPEN.items() for b in cases]
+        presets = PRESETS
+
+    def methods_for(s: Sensors) -> Sequence[str]:
+        if s is THESIS:
+            return tuple(GEOMETRY_METHODS)
+        return ("two_view", "joint_pose", "fused")
+
+    rows = geometry_rows(geo_distances, (THESIS,), methods_for, geo_count, seed)
+    if len(presets) > 1:
+        rows += geometry_rows((20.07,), presets[1:], methods_for, geo_count, seed + 50)
+    t_geo = time.perf_counter() - t0
+    rows += pipeline_rows(pipe_distances, open_cases, pipe_closed, pipe_open, seed)
+    return {"bench": "accuracy", "quick": quick, "seed": seed, "rows": rows,
+            "summary": summarise(rows),
+            "wall_time_s": time.perf_counter() - t0, "geometry_time_s": t_geo,
+            "setup": {"camera_fx_px": CAMERA.fx, "image": [CAMERA.width, CAMERA.height],
+                      "mast_m": MOUNT.up_m, "target_up_m": TARGET_UP_M,
+                      "fov_margin_deg": FOV_MARGIN_DEG,
+                      "closed_baselines_m": {str(d): closed_baseline_m(d) for d in distances}}}
+
+
+def summarise(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The issue's targets as measured (one line per method and level)."""
+    out = []
+    keys = sorted({(r["level"], r["method"]) for r in rows if r["mode"] == "closed_loop"
+                   and r["sensors"] == "thesis"})
+    for level, method in keys:
+        sel = [r for r in rows if r["level"] == level and r["method"] == method
+               and r["mode"] == "closed_loop" and r["sensors"] == "thesis"]
+        mean_median = float(np.mean([r["median_range_error_pct"] for r in sel]))
+        covs = [r["coverage_95"] for r in sel]
+        ratios = [r["rmse_over_crlb"] for r in sel]
+        open_sel = [r for r in rows if r["level"] == level and r["method"] == method
+                    and r["mode"] == "open_loop"]
+        out.append({
+            "level": level, "method": method, "closed_distances": len(sel),
+            "mean_median_range_error_pct": mean_median,
+            "improvement_over_thesis_8.1pct": 8.07 / mean_median if mean_median else math.nan,
+            "coverage_min": float(np.min(covs)), "coverage_max": float(np.max(covs)),
+            "rmse_over_crlb_max": float(np.max(ratios)),
+            "open_loop_worst_ratio_to_table_6_1": float(np.min(
+                [r["thesis_range_error_pct"] / r["median_range_error_pct"] for r in open_sel]))
+            if open_sel else math.nan,
+        })
+    return out
+
+
+def plot(rows: Sequence[dict[str, Any]], path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    for ax, level in zip(axes, ("geometry", "pipeline"), strict=True):
+        methods = sorted({r["method"] for r in rows if r["level"] == level})
+        for method in methods:
+            sel = sorted((r for r in rows if r["level"] == level and r["method"] == method
+                          and r["mode"] == "closed_loop" and r["sensors"] == "thesis"),
+                         key=lambda r: r["distance_m"])
+            if sel:
+                ax.plot([r["distance_m"] for r in sel],
+                        [r["median_range_error_pct"] for r in sel], "o-", label=method)
+            osel = sorted((r for r in rows if r["level"] == level and r["method"] == method
+                           and r["mode"] == "open_loop"), key=lambda r: r["distance_m"])
+            if osel:
+                ax.plot([r["distance_m"] for r in osel],
+                        [r["median_range_error_pct"] for r in osel], "x", alpha=0.6,
+                        label=f"{method} (open loop)")
+        ax.plot(list(THESIS_CLOSED), list(THESIS_CLOSED.values()), "ks--", ms=8,
+                label="thesis Table 6.2")
+        od = [(d, e) for d, cases in THESIS_OPEN.items() for e in cases.values()]
+        ax.plot([d for d, _ in od], [e for _, e in od], "k^", ms=8, label="thesis Table 6.1")
+        ax.set_yscale("log")
+        ax.set_xlabel("target distance (m)")
+        ax.set_ylabel("median range error (%)")
+        ax.set_title(f"{level} level")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def render(payload: dict[str, Any]) -> str:
+    rows = payload["rows"]
+    text = format_table(rows, COLUMNS, title="Range error vs the thesis (Tables 6.1-6.2) and "
+                                             "the Cramér–Rao bound")
+    text += "\n" + format_table(payload["summary"], title="Targets (closed loop: thesis "
+                                                          "sensors; open loop vs Table 6.1)")
+    text += ("\nThesis Table 6.3/6.4 (propagated range 1-sigma, GPS 0.5 m, compass 0.25 deg; "
+             "doubled): 1.7-2.5 m / 3.4-5.0 m; compare the `two_view` rows' "
+             "p95_range_error_m / 1.96.\n")
+    text += (f"\nTrials per row: the `trials` column (geometry rows drawn from the sensor "
+             f"models, pipeline rows full simulated missions; `valid` = trials the method "
+             f"solved). Wall time {payload['wall_time_s']:.1f} s "
+             f"(geometry {payload['geometry_time_s']:.1f} s).\n")
+    return text
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print the JSON rows instead")
+    parser.add_argument("--quick", action="store_true", help="a small run (under 30 s)")
+    parser.add_argument("--out", metavar="DIR", default=None,
+                        help="where to write accuracy.md/.json/.png (default bench_results/)")
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from tools.benchio import DEFAULT_DIR, write_report
+
+    if args.seed < 0:
+        raise InputError(f"--seed: must be >= 0 (got {args.seed})")
+    out_dir = Path(args.out) if args.out is not None else DEFAULT_DIR
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"--out: {out_dir} is not a directory")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    payload = run_bench(quick=args.quick, seed=args.seed)
+    plot(payload["rows"], out_dir / "accuracy.png")
+    text = render(payload)
+    if args.json:
+        # The issue asks for a list of rows on stdout; the files keep the whole payload.
+        write_report("accuracy", text, payload, out_dir)
+        print(json.dumps(payload["rows"], indent=1))
+        return 0
+    publish("accuracy", text, payload, out_dir, False)
+    return 0
