@@ -523,7 +523,7 @@ def _sigma_d(diameter_px: float) -> float:
 def pipeline_closed(distance_m: float, seed: int) -> dict[str, Trial] | None:
     """One closed-loop trial. Returns per information set the Trial it gives."""
     rig = _Rig(distance_m, seed, "low", ("gps_compass", "ekf"))
-    rig.wait(20.0)                 # first fixes, the filter settles
+    rig.wait(10.0)                 # first fixes, the filter settles
     v1 = rig.capture()
     t1 = rig.true_pose()
     g1 = _pose_row(rig.pose("gps_compass"))
@@ -585,11 +585,35 @@ def pipeline_open(distance_m: float, baseline_m: float, seed: int) -> Trial | No
                  np.array([t1, t2]), _target(distance_m), plain)
 
 
+def _closed_job(args: tuple[float, int]) -> dict[str, Trial] | None:
+    return pipeline_closed(*args)
+
+
+def _open_job(args: tuple[float, float, int]) -> Trial | None:
+    return pipeline_open(*args)
+
+
 def pipeline_rows(distances: Sequence[float], open_cases: Sequence[tuple[float, float]],
-                  count_closed: int, count_open: int, seed: int) -> list[dict[str, Any]]:
+                  count_closed: int, count_open: int, seed: int,
+                  workers: int = 2) -> list[dict[str, Any]]:
+    """Pipeline rows; the simulated missions run in `workers` processes (each trial is
+    seeded on its own, so the result does not depend on the number of workers)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    closed_jobs = [(d, seed + 100 * d_i + k) for d_i, d in enumerate(distances)
+                   for k in range(count_closed)]
+    open_jobs = [(d, b, seed + 5000 + 100 * c_i + k) for c_i, (d, b) in enumerate(open_cases)
+                 for k in range(count_open)]
+    if workers > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            closed_all = list(pool.map(_closed_job, closed_jobs))
+            open_all = list(pool.map(_open_job, open_jobs))
+    else:
+        closed_all = [_closed_job(j) for j in closed_jobs]
+        open_all = [_open_job(j) for j in open_jobs]
     rows = []
     for d_i, d in enumerate(distances):
-        sets = [pipeline_closed(d, seed + 100 * d_i + k) for k in range(count_closed)]
+        sets = closed_all[d_i * count_closed:(d_i + 1) * count_closed]
         lost = sum(s is None for s in sets)
         got = [s for s in sets if s is not None]
         if not got:
@@ -613,7 +637,7 @@ def pipeline_rows(distances: Sequence[float], open_cases: Sequence[tuple[float, 
             row["thesis_range_error_pct"] = THESIS_CLOSED.get(d, math.nan)
             rows.append(row)
     for c_i, (d, b) in enumerate(open_cases):
-        trials_o = [pipeline_open(d, b, seed + 5000 + 100 * c_i + k) for k in range(count_open)]
+        trials_o = open_all[c_i * count_open:(c_i + 1) * count_open]
         lost = sum(t is None for t in trials_o)
         got_o = [t for t in trials_o if t is not None]
         if not got_o:
@@ -650,12 +674,12 @@ def run_bench(quick: bool = False, seed: int = 0) -> dict[str, Any]:
     t0 = time.perf_counter()
     distances = tuple(THESIS_CLOSED)
     if quick:
-        geo_count, pipe_closed, pipe_open = 30, 2, 1
+        geo_count, pipe_closed, pipe_open = 30, 2, 2
         geo_distances, pipe_distances = (8.4, 20.07), (20.07,)
         open_cases: list[tuple[float, float]] = [(17.67, 5.0)]
         presets: tuple[Sensors, ...] = (THESIS,)
     else:
-        geo_count, pipe_closed, pipe_open = 200, 16, 8
+        geo_count, pipe_closed, pipe_open = 150, 12, 6
         geo_distances, pipe_distances = distances, distances
         open_cases = [(d, b) for d, cases in THESIS_OPEN.items() for b in cases]
         presets = PRESETS
