@@ -57,8 +57,6 @@ from typing import Any
 import numpy as np
 
 from config.errors import AvlocError, InputError
-from config.nav_config import EkfConfig, GpsNoiseConfig, NavConfig, OdometryConfig
-from config.sim_config import SimConfig
 from nav.control import (
     ControllerConfig,
     ManoeuvreConfig,
@@ -68,8 +66,10 @@ from nav.control import (
     wheel_efforts,
 )
 from nav.geodesy import LocalEnuFrame
+from nav.nav_config import EkfConfig, GpsNoiseConfig, NavConfig, OdometryConfig
 from nav.sources import make_source
 from robot.sim import SimulatedRobot
+from robot.sim_config import SimConfig
 from tools.benchio import format_table, publish
 from vision import crlb as cr
 from vision.camera import CameraModel
@@ -713,6 +713,7 @@ def summarise(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                and r["mode"] == "closed_loop" and r["sensors"] == "thesis"]
         mean_median = float(np.mean([r["median_range_error_pct"] for r in sel]))
         covs = [r["coverage_95"] for r in sel]
+        valid = [r["valid"] for r in sel]
         ratios = [r["rmse_over_crlb"] for r in sel]
         open_sel = [r for r in rows if r["level"] == level and r["method"] == method
                     and r["mode"] == "open_loop"]
@@ -721,6 +722,8 @@ def summarise(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "mean_median_range_error_pct": mean_median,
             "improvement_over_thesis_8.1pct": 8.07 / mean_median if mean_median else math.nan,
             "coverage_min": float(np.min(covs)), "coverage_max": float(np.max(covs)),
+            "coverage_pooled": float(np.average(covs, weights=valid)) if sum(valid) else
+            math.nan, "trials_pooled": int(sum(valid)),
             "rmse_over_crlb_max": float(np.max(ratios)),
             "open_loop_worst_ratio_to_table_6_1": float(np.min(
                 [r["thesis_range_error_pct"] / r["median_range_error_pct"] for r in open_sel]))
