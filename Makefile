@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench clean reference-run
+.PHONY: demo test test-slow lint bench fuzz clean reference-run
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,11 @@ test: $(STAMP)
 # The long forms of the statistical checks (their quick forms run in `make test`).
 test-slow: $(STAMP)
 	$(BIN)/pytest -n 2 -q -m slow
+
+# The fuzz suite at full strength: >= 100,000 randomised hostile inputs over every entry
+# point that reads outside data (tests/fuzz; the suite runs a few thousand, derandomised).
+fuzz: $(STAMP)
+	AVLOC_FUZZ=1 $(BIN)/pytest -n 2 -q tests/fuzz --hypothesis-show-statistics -p no:cacheprovider
 
 bench: $(STAMP)
 	$(BIN)/avloc bench locate

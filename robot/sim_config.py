@@ -92,15 +92,14 @@ class GpsConfig(_Model):
     dropouts: tuple[tuple[float, float], ...] = ()  # (start_s, end_s): no fixes in between
     jumps: tuple[GpsJump, ...] = ()
 
-    @pydantic.model_validator(mode="before")
-    @classmethod
-    def _apply_preset(cls, data: Any) -> Any:
-        if not isinstance(data, dict):
-            return data
-        preset = data.get("preset", "omnistar")
-        filled = dict(_GPS_PRESETS.get(preset, {}))
-        filled.update(data)
-        return filled
+    @pydantic.model_validator(mode="after")
+    def _apply_preset(self) -> GpsConfig:
+        # After validation, not before: a "before" validator hands pydantic Python lists,
+        # which strict JSON-mode validation (config.errors.validate) refuses for tuples.
+        for key, value in _GPS_PRESETS.get(self.preset, {}).items():
+            if key not in self.model_fields_set:
+                object.__setattr__(self, key, value)
+        return self
 
     @pydantic.field_validator("dropouts")
     @classmethod

@@ -7,5 +7,7 @@ shared). Tests that set their own @settings inherit these for the fields they le
 
 from hypothesis import settings
 
+import tools  # noqa: F401  (sets OpenCV's decoded-image size limit before cv2 is imported)
+
 settings.register_profile("avloc", deadline=None, derandomize=True, print_blob=True)
 settings.load_profile("avloc")

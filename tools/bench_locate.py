@@ -26,7 +26,8 @@ import numpy as np
 
 from config.compose import load_sensors
 from config.errors import AvlocError
-from tools.benchio import format_table, publish
+from tools import options
+from tools.benchio import DEFAULT_DIR, format_table, publish
 from tools.locate import with_default_sigma
 from vision.camera import CameraModel
 from vision.locate import SigmaSpec, locate_data, synthetic_problem
@@ -56,9 +57,10 @@ SCENARIOS: dict[str, dict[str, Any]] = {
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the JSON payload instead")
     parser.add_argument("--quick", action="store_true", help="a tiny run (seconds)")
-    parser.add_argument("--out", metavar="DIR", default=None,
+    parser.add_argument("--out", metavar="DIR", type=options.out_dir,
+                        default=str(DEFAULT_DIR),
                         help="where to write bench_locate.md/.json (default bench_results/)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=options.seed, default=0)
 
 
 def make_problems(name: str, count: int, rng: np.random.Generator) -> list[dict[str, Any]]:

@@ -52,7 +52,8 @@ from nav.samples import WheelCommand
 from nav.sources import make_source
 from robot.sim import SimulatedRobot
 from robot.sim_config import SimConfig
-from tools.benchio import format_table, publish
+from tools import options
+from tools.benchio import DEFAULT_DIR, format_table, publish
 
 CONTROL_DT_S = 0.02  # 50 Hz, the thesis's filter rate
 SOURCES = ("encoders", "gps_compass", "ekf")
@@ -460,18 +461,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the JSON payload only")
     parser.add_argument("--quick", action="store_true",
                         help="a tiny run (square route, low slip, 3 Monte Carlo runs)")
-    parser.add_argument("--out", metavar="DIR", default=None,
+    parser.add_argument("--out", metavar="DIR", type=options.out_dir,
+                        default=str(DEFAULT_DIR),
                         help="directory for nav.md / nav.json (default bench_results/)")
-    parser.add_argument("--seed", type=int, default=1, help="simulator seed of the table runs")
-    parser.add_argument("--nees-runs", type=int, default=None, metavar="N",
+    parser.add_argument("--seed", type=options.seed, default=1,
+                        help="simulator seed of the table runs")
+    parser.add_argument("--nees-runs", type=options.count(min=1, max=10_000),
+                        default=None, metavar="N",
                         help="Monte Carlo runs for NEES (default 25, quick 3)")
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.nees_runs is not None and args.nees_runs < 1:
-        from config.errors import InputError
-
-        raise InputError(f"--nees-runs: must be >= 1 (got {args.nees_runs})")
     payload = run_bench(quick=args.quick, seed=args.seed, nees_runs=args.nees_runs)
     text = render(payload)
     publish("nav", text, payload, args.out, args.json)

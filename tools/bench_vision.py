@@ -42,7 +42,8 @@ import cv2
 import numpy as np
 
 from config.compose import load_detect_config
-from tools.benchio import format_table, publish
+from tools import options
+from tools.benchio import DEFAULT_DIR, format_table, publish
 from vision.camera import CameraModel
 from vision.detect import DETECTORS, DetectConfig, Detection, detect, track
 from vision.pose import CameraPose
@@ -95,14 +96,15 @@ ROW_KEYS = ("detector", "resolution", "distance_m", "obliquity_deg", "noise", "c
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the JSON rows instead")
     parser.add_argument("--quick", action="store_true", help="a tiny run (seconds)")
-    parser.add_argument("--out", metavar="DIR", default=None,
+    parser.add_argument("--out", metavar="DIR", type=options.out_dir,
+                        default=str(DEFAULT_DIR),
                         help="where to write bench_vision.md/.json (default bench_results/)")
-    parser.add_argument("--frames", type=int, default=None,
+    parser.add_argument("--frames", type=options.count(min=1, max=100_000), default=None,
                         help="target frames per cell (default 64 at 640x480, 16 at 1280x960)")
-    parser.add_argument("--negatives", type=int, default=None,
+    parser.add_argument("--negatives", type=options.count(min=0, max=100_000), default=None,
                         help="target-free frames per condition (default 200 at 640x480, "
                         "50 at 1280x960)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=options.seed, default=0)
     parser.add_argument("--config", metavar="YAML", default=None,
                         help="detector settings (default: config/detect.yaml)")
     parser.add_argument("--annotate", metavar="DIR", default=None,

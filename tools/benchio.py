@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import json
 import math
 import platform
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+from tools.jsonout import dumps
 
 DEFAULT_DIR = Path("bench_results")
 
@@ -51,7 +52,7 @@ def write_report(name: str, text: str, payload: Any, out_dir: str | Path | None 
     directory.mkdir(parents=True, exist_ok=True)
     md = directory / f"{name}.md"
     md.write_text(f"<!-- {machine_line()} -->\n{text}", encoding="utf-8")
-    (directory / f"{name}.json").write_text(json.dumps(payload, indent=2) + "\n",
+    (directory / f"{name}.json").write_text(dumps(payload) + "\n",
                                             encoding="utf-8")
     return md
 
@@ -61,7 +62,7 @@ def publish(name: str, text: str, payload: Any, out_dir: str | Path | None,
     """Write the report files, then print the JSON payload (`--json`) or the table."""
     path = write_report(name, text, payload, out_dir)
     if as_json:
-        print(json.dumps(payload, indent=1))
+        print(dumps(payload, indent=1))
     else:
         print(text)
         print(f"written to {path}")

@@ -31,11 +31,10 @@ import csv
 import dataclasses
 import importlib.util
 import io
-import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import cv2
 import numpy as np
@@ -44,9 +43,23 @@ import yaml
 from pydantic.dataclasses import dataclass
 
 from config.compose import load_camera, load_mount
-from config.errors import STRICT_CONFIG, InputError, validate
+from config.errors import (
+    STRICT_CONFIG,
+    AvlocError,
+    DegenerateGeometryError,
+    InputError,
+    bounded,
+    short_repr,
+    validate,
+)
+from config.loader import parse_json, read_text
 from nav.frames import bearing_deg
+from tools import options
+from tools.images import read_image
+from tools.jsonout import dumps
+from tools.options import positive, real
 from vision.calibration import (
+    MAX_CONTROL_POINTS,
     MOUNT_NAMES,
     CalibrationLimits,
     CalibrationRejected,
@@ -63,6 +76,8 @@ from vision.calibration import (
 from vision.camera import CameraModel
 from vision.pose import CameraMount
 
+MAX_PATTERN_CORNERS = 10_000
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="method", metavar="METHOD", required=True)
@@ -71,15 +86,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
     p.add_argument("images", nargs="+", metavar="IMAGE")
     p.add_argument("--pattern", required=True, type=_pattern,
                    help="inner corners per row x per column, e.g. 9x6")
-    p.add_argument("--square-m", required=True, type=float, help="square side, metres")
-    p.add_argument("--out", type=Path, help="write the camera YAML here")
-    p.add_argument("--pixel-pitch-um", type=float, help="sensor pixel size, to record in YAML")
+    p.add_argument("--square-m", required=True, type=positive(1e3), help="square side, metres")
+    p.add_argument("--out", type=options.out_file, help="write the camera YAML here")
+    p.add_argument("--pixel-pitch-um", type=positive(1e4),
+                   help="sensor pixel size, to record in YAML")
     p.add_argument("--fix-aspect-ratio", action="store_true", help="keep fx = fy")
-    p.add_argument("--subpix-window", type=int, default=None, metavar="HALF_PX",
+    p.add_argument("--subpix-window", type=options.count(min=1, max=100), default=None,
+                   metavar="HALF_PX",
                    help="cornerSubPix half window (default: from the square size, <= 11)")
-    p.add_argument("--max-rms-px", type=float, default=CalibrationLimits.max_rms_px,
+    p.add_argument("--max-rms-px", type=positive(1e4), default=CalibrationLimits.max_rms_px,
                    help="refuse a calibration with a larger RMS reprojection error")
-    p.add_argument("--min-images", type=int, default=CalibrationLimits.min_images,
+    p.add_argument("--min-images", type=options.count(min=1, max=100_000),
+                   default=CalibrationLimits.min_images,
                    help="refuse with fewer images where the board was found")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(method_run=_run_chessboard)
@@ -87,15 +105,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
     p = sub.add_parser("focal", help="focal length from an object of known size (eq. 5.1)")
     p.add_argument("images", nargs="*", metavar="IMAGE",
                    help="images of the target (measured with vision.detect)")
-    p.add_argument("--size-px", nargs="+", type=float, metavar="PX",
+    p.add_argument("--size-px", nargs="+", type=positive(1e6), metavar="PX",
                    help="apparent sizes measured by hand, one per shot, instead of images")
-    p.add_argument("--size-m", required=True, type=float, help="true size of the object, m")
-    p.add_argument("--distance-m", required=True, type=float, help="camera to object, m")
-    p.add_argument("--sigma-distance-m", type=float, default=0.0)
-    p.add_argument("--sigma-size-m", type=float, default=0.0)
-    p.add_argument("--sigma-px", type=float, default=0.0,
+    p.add_argument("--size-m", required=True, type=real(min=1e-6, max=1e6),
+                   help="true size of the object, m")
+    p.add_argument("--distance-m", required=True, type=real(min=1e-6, max=1e6),
+                   help="camera to object, m")
+    p.add_argument("--sigma-distance-m", type=real(min=0.0, max=1e6), default=0.0)
+    p.add_argument("--sigma-size-m", type=real(min=0.0, max=1e6), default=0.0)
+    p.add_argument("--sigma-px", type=real(min=0.0, max=1e6), default=0.0,
                    help="1-sigma of one apparent-size measurement, px")
-    p.add_argument("--pixel-pitch-um", type=float, help="pixel size, for the focal in mm")
+    p.add_argument("--pixel-pitch-um", type=positive(1e4), help="pixel size, for the focal in mm")
     p.add_argument("--detector", choices=("pattern", "hough"), default="pattern",
                    help="how to measure the target in IMAGE files")
     p.add_argument("--json", action="store_true")
@@ -109,60 +129,63 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="take fx, fy, cx, cy and distortion from --camera and solve for the "
                         "pose only (PnP; needs >= 4 points, far better attitude)")
     p.add_argument("--fix-skew", action="store_true", help="hold the skew at zero")
-    p.add_argument("--max-rms-px", type=float, default=3.0,
+    p.add_argument("--max-rms-px", type=positive(1e4), default=3.0,
                    help="refuse a fit with a larger RMS residual (a mismatched point?)")
-    p.add_argument("--robot-easting-m", type=float)
-    p.add_argument("--robot-northing-m", type=float)
-    p.add_argument("--robot-heading-deg", type=float)
-    p.add_argument("--sigma-robot-position-m", type=float,
+    p.add_argument("--robot-easting-m", type=real(min=-1e8, max=1e8))
+    p.add_argument("--robot-northing-m", type=real(min=-1e8, max=1e8))
+    p.add_argument("--robot-heading-deg", type=real(min=-3600.0, max=3600.0))
+    p.add_argument("--sigma-robot-position-m", type=real(min=0.0, max=1e4),
                    help="1-sigma of the robot's surveyed easting and northing (each)")
-    p.add_argument("--sigma-robot-heading-deg", type=float,
+    p.add_argument("--sigma-robot-heading-deg", type=real(min=0.0, max=360.0),
                    help="1-sigma of the robot's heading when the markers were shot")
-    p.add_argument("--out", type=Path, help="write the camera mount YAML here (needs a pose)")
+    p.add_argument("--out", type=options.out_file,
+                   help="write the camera mount YAML here (needs a pose)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(method_run=_run_dlt)
 
 
 def run(args: argparse.Namespace) -> int:
-    return int(args.method_run(args) or 0)
+    try:
+        return int(args.method_run(args) or 0)
+    except AvlocError:
+        raise
+    except (ArithmeticError, ValueError, np.linalg.LinAlgError) as err:
+        # numbers that defeat the computation itself (overflow, a singular system)
+        raise DegenerateGeometryError(f"{args.method}: cannot be computed with these numbers "
+                                      f"({type(err).__name__}: {bounded(str(err), 120)})") \
+            from None
 
 
 def _pattern(text: str) -> tuple[int, int]:
     try:
+        if len(text) > 20:
+            raise ValueError(text)
         cols, rows = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected COLSxROWS such as 9x6 (got {text!r})") \
             from None
     if cols < 2 or rows < 2:
         raise argparse.ArgumentTypeError(f"need at least 2x2 inner corners (got {text!r})")
+    if cols * rows > MAX_PATTERN_CORNERS:
+        raise argparse.ArgumentTypeError(f"more than {MAX_PATTERN_CORNERS} inner corners (the "
+                                         f"limit MAX_PATTERN_CORNERS) (got {text!r})")
     return cols, rows
 
 
 def _emit(payload: dict[str, Any], text: str, as_json: bool) -> None:
-    sys.stdout.write(json.dumps(payload, indent=2) + "\n" if as_json else text)
+    sys.stdout.write(dumps(payload) + "\n" if as_json else text)
 
 
 def _read_gray(path: str) -> np.ndarray:
-    """8-bit grayscale image; unreadable files are an InputError naming the file."""
-    p = Path(path)
-    try:
-        data = np.frombuffer(p.read_bytes(), np.uint8)
-    except OSError as err:
-        raise InputError(f"{path}: cannot read: {err.strerror or err}") from None
-    img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
-    if img is None:
-        raise InputError(f"{path}: not an image OpenCV can decode")
-    return img
+    """8-bit grayscale image; unreadable files are an InputError naming the file
+    (tools/images.py: bounded in bytes and pixels, regular files only)."""
+    return read_image(path, cv2.IMREAD_GRAYSCALE)
 
 
 # ---------------------------------------------------------------------------- chessboard
 
 
 def _run_chessboard(args: argparse.Namespace) -> int:
-    if not (math.isfinite(args.square_m) and args.square_m > 0):
-        raise InputError(f"--square-m must be > 0 (got {args.square_m})")
-    if args.pixel_pitch_um is not None and not args.pixel_pitch_um > 0:
-        raise InputError(f"--pixel-pitch-um must be > 0 (got {args.pixel_pitch_um})")
     corners, size = [], None
     for path in args.images:
         img = _read_gray(path)
@@ -172,8 +195,13 @@ def _run_chessboard(args: argparse.Namespace) -> int:
         elif shape != size:
             raise InputError(f"{path}: image is {shape[0]}x{shape[1]}, the first was "
                              f"{size[0]}x{size[1]}: one calibration needs one image size")
-        corners.append(find_chessboard_corners(img, args.pattern,
-                                               subpix_half_window=args.subpix_window))
+        try:
+            corners.append(find_chessboard_corners(img, args.pattern,
+                                                   subpix_half_window=args.subpix_window))
+        except cv2.error as err:  # e.g. an image too small for OpenCV's thresholds
+            raise InputError(f"{path}: OpenCV cannot search this {shape[0]}x{shape[1]} image "
+                             f"for a chessboard ({bounded(str(err).splitlines()[-1], 120)})") \
+                from None
     limits = CalibrationLimits(max_rms_px=args.max_rms_px, min_images=args.min_images)
     pitch_m = args.pixel_pitch_um * 1e-6 if args.pixel_pitch_um else None
     for i, c in enumerate(corners):
@@ -252,9 +280,7 @@ def _measure_sizes_px(images: list[str], detector: str) -> list[float]:
                          "measure the sizes and pass --size-px")
     sizes = []
     for path in images:
-        img = cv2.imdecode(np.frombuffer(_read_bytes(path), np.uint8), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise InputError(f"{path}: not an image OpenCV can decode")
+        img = _read_gray(path)
         found = detect_diameter_px(img, detector)
         if found is None:
             raise InputError(f"{path}: target not found; pass its size with --size-px instead")
@@ -268,13 +294,6 @@ def detect_diameter_px(image: np.ndarray, detector: str = "pattern") -> float | 
 
     best = detect.detect(image, detector=detector).best
     return None if best is None else float(best.diameter_px)
-
-
-def _read_bytes(path: str) -> bytes:
-    try:
-        return Path(path).read_bytes()
-    except OSError as err:
-        raise InputError(f"{path}: cannot read: {err.strerror or err}") from None
 
 
 def _run_focal(args: argparse.Namespace) -> int:
@@ -305,48 +324,49 @@ def _run_focal(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- dlt
 
 
+# Ranges far beyond any survey (UTM metres, pixels): they keep the numbers finite.
+Metres = Annotated[float, pydantic.Field(ge=-1e8, le=1e8)]
+Pixel = Annotated[float, pydantic.Field(ge=-1e6, le=1e6)]
+
+
 @dataclass(config=STRICT_CONFIG, frozen=True)
 class ControlPoint:
-    x: float
-    y: float
-    z: float
-    u: float
-    v: float
+    x: Metres
+    y: Metres
+    z: Metres
+    u: Pixel
+    v: Pixel
     name: str | None = None
 
 
 @dataclass(config=STRICT_CONFIG, frozen=True)
 class RobotPose:
-    easting_m: float
-    northing_m: float
-    heading_deg: float
-    sigma_position_m: float = pydantic.Field(default=0.0, ge=0.0)
-    sigma_heading_deg: float = pydantic.Field(default=0.0, ge=0.0)
+    easting_m: Metres
+    northing_m: Metres
+    heading_deg: float = pydantic.Field(ge=-3600.0, le=3600.0)
+    sigma_position_m: float = pydantic.Field(default=0.0, ge=0.0, le=1e4)
+    sigma_heading_deg: float = pydantic.Field(default=0.0, ge=0.0, le=360.0)
 
 
 @dataclass(config=STRICT_CONFIG, frozen=True)
 class DltInput:
     points: list[ControlPoint]
     robot_pose: RobotPose | None = None
-    origin_en: tuple[float, float] = (0.0, 0.0)
-    reference_up_m: float = 0.0
+    origin_en: tuple[Metres, Metres] = (0.0, 0.0)
+    reference_up_m: Metres = 0.0
 
 
 def read_control_points(path: Path) -> DltInput:
     """Parse a DLT input file (format in this module's docstring)."""
-    try:
-        text = path.read_text(encoding="utf-8-sig")  # spreadsheets often write a BOM
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"{path}: cannot read: {getattr(err, 'strerror', None) or err}") \
-            from None
+    text, _ = read_text(path)  # bounded; a BOM (spreadsheets write one) is dropped
     if path.suffix.lower() == ".json":
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as err:
-            raise InputError(f"{path}: invalid JSON at line {err.lineno}, column {err.colno}: "
-                             f"{err.msg}") from None
+        data = parse_json(text, str(path))
         if isinstance(data, list):
             data = {"points": data}
+        if isinstance(data, dict) and isinstance(data.get("points"), list) \
+                and len(data["points"]) > MAX_CONTROL_POINTS:
+            raise InputError(f"{path}: points: {len(data['points'])} control points exceed the "
+                             f"limit MAX_CONTROL_POINTS = {MAX_CONTROL_POINTS}")
         return validate(DltInput, data, str(path))
     if path.suffix.lower() == ".csv":
         return DltInput(points=_csv_points(path, text))
@@ -364,6 +384,9 @@ def _csv_points(path: Path, text: str) -> list[ControlPoint]:
     if missing:
         raise InputError(f"{path}: CSV header lacks column(s) {', '.join(missing)} "
                          f"(got {','.join(header)})")
+    if len(lines) - 1 > MAX_CONTROL_POINTS:
+        raise InputError(f"{path}: {len(lines) - 1} control points exceed the limit "
+                         f"MAX_CONTROL_POINTS = {MAX_CONTROL_POINTS}")
     points = []
     for row_no, row in enumerate(reader, start=2):
         if len(row) != len(header):
@@ -375,7 +398,7 @@ def _csv_points(path: Path, text: str) -> list[ControlPoint]:
         except ValueError:
             bad = next(k for k in ("x", "y", "z", "u", "v") if not _is_float(data[k]))
             raise InputError(f"{path}: data row {row_no}: {bad}: not a number "
-                             f"(got {data[bad]!r})") from None
+                             f"(got {short_repr(data[bad])})") from None
         points.append(validate(ControlPoint, {**values, "name": data.get("name")},
                                f"{path}: data row {row_no}"))
     return points

@@ -3,7 +3,10 @@
 Each subcommand lives in its own module under tools/ exposing
 ``configure(parser: argparse.ArgumentParser) -> None`` and ``run(args) -> int``.
 avloc's own errors (config.errors.AvlocError) become one line on stderr and their exit
-code: 2 for malformed input, 3 for degenerate geometry.
+code: 2 for malformed input, 3 for degenerate geometry. A bad option is one line too
+(exit 2; tools/options.py checks them at parse time). numpy's RuntimeWarnings (overflow,
+invalid values) are not shown: a computation that goes wrong raises an AvlocError. Any
+other exception is a bug: one "internal error" line and exit 1, never a traceback.
 
 Start-up: only the subcommand on the command line is imported (`avloc --help` imports
 none), so a command pays for OpenCV, the EKF or the simulator only if it uses them
@@ -16,10 +19,12 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 from collections.abc import Sequence
 from types import ModuleType
+from typing import NoReturn
 
-from config.errors import AvlocError
+from config.errors import AvlocError, bounded
 
 # (name, module, one-line help)
 COMMANDS: tuple[tuple[str, str, str], ...] = (
@@ -52,6 +57,14 @@ def _module(name: str) -> ModuleType | None:
         if err.name == name:  # the tool is not part of this build; anything else is a bug
             return None
         raise
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line naming the option (and exit 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        command = " ".join(self.prog.split()[:2])  # "avloc calibrate", not "... focal"
+        self.exit(2, f"{command}: error: {bounded(message)} (see {self.prog} --help)\n")
 
 
 def _selected(argv: Sequence[str], table: tuple[tuple[str, str, str], ...]) -> str | None:
@@ -88,7 +101,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     bench = None
     if command == "bench":
         bench = _selected(words[words.index("bench") + 1:], BENCHES)
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="avloc", description="Locate a target by motion stereo from a ground robot.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     _add_commands(sub, COMMANDS, command, configure_all)
@@ -101,20 +114,33 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv)
-    args = parser.parse_args(argv)
-    if not hasattr(args, "handler"):  # a registered tool that is not part of this build
-        parser.error(f"{args.command}: not available in this build")
     try:
-        return int(args.handler(args) or 0)
+        args = parser.parse_args(argv)
+        if not hasattr(args, "handler"):  # a registered tool that is not part of this build
+            parser.error(f"{args.command}: not available in this build")
+    except SystemExit as exc:  # a usage error (exit 2, already printed) or --help (0)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return int(args.handler(args) or 0)
     except AvlocError as err:
-        print(f"avloc {args.command}: error: {err}", file=sys.stderr)
+        print(f"avloc {args.command}: error: {bounded(str(err))}", file=sys.stderr)
         return err.exit_code
+    except MemoryError:
+        print(f"avloc {args.command}: error: out of memory", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:
         # stdout closed early (e.g. piped into `head`): not an error of ours.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except Exception as err:  # noqa: BLE001 - a bug; the user gets one line, not a traceback
+        print(f"avloc {args.command}: internal error: {type(err).__name__}: "
+              f"{bounded(str(err), 200)} (a bug: please report it with the input)",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ with the detection drawn on it (DIR/<name>.detect.png).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -24,7 +23,9 @@ import cv2
 import numpy as np
 
 from config.compose import load_detect_config, load_target
-from config.errors import InputError
+from config.errors import InputError, short_repr
+from tools import images, options
+from tools.jsonout import dumps
 from vision.detect import DETECTORS, DetectionResult, detect
 
 
@@ -33,42 +34,38 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--detector", choices=DETECTORS, default=None,
                         help="pattern matching (default, from detect.yaml) or Hough")
     parser.add_argument("--json", action="store_true", help="print a JSON list")
-    parser.add_argument("--annotate", metavar="DIR", default=None,
+    parser.add_argument("--annotate", metavar="DIR", type=options.out_dir, default=None,
                         help="write each image with its detection drawn into DIR")
     parser.add_argument("--config", metavar="YAML", default=None,
                         help="detector settings (default: config/detect.yaml)")
     parser.add_argument("--target", metavar="YAML", default=None,
                         help="the target (default: config/target.yaml)")
-    parser.add_argument("--roi", metavar="X0,Y0,X1,Y1", default=None,
+    parser.add_argument("--roi", metavar="X0,Y0,X1,Y1", type=_roi, default=None,
                         help="search only this region (pixels)")
-    parser.add_argument("--expected-diameter", metavar="PX", type=float, default=None,
+    parser.add_argument("--expected-diameter", metavar="PX", type=options.positive(max=1e5),
+                        default=None,
                         help="expected apparent diameter, pixels (narrows the search)")
 
 
-def _parse_roi(text: str | None) -> tuple[float, float, float, float] | None:
-    if text is None:
-        return None
-    try:
-        vals = [float(v) for v in text.split(",")]
-    except ValueError:
-        vals = []
-    if len(vals) != 4 or vals[2] <= vals[0] or vals[3] <= vals[1]:
-        raise InputError(f"--roi: expected X0,Y0,X1,Y1 with X1 > X0 and Y1 > Y0 (got {text!r})")
-    return vals[0], vals[1], vals[2], vals[3]
+_ROI_COORDS = options.reals(4, ("X0", "Y0", "X1", "Y1"))
+MAX_ROI_PX = 1e6
+
+
+def _roi(text: str) -> tuple[float, float, float, float]:
+    x0, y0, x1, y1 = _ROI_COORDS(text)
+    if not (x1 > x0 and y1 > y0):
+        raise argparse.ArgumentTypeError(f"expected X0,Y0,X1,Y1 with X1 > X0 and Y1 > Y0 "
+                                         f"(got {short_repr(text)})")
+    if max(abs(x0), abs(y0), abs(x1), abs(y1)) > MAX_ROI_PX:
+        raise argparse.ArgumentTypeError(f"coordinates beyond {MAX_ROI_PX:g} px "
+                                         f"(got {short_repr(text)})")
+    return x0, y0, x1, y1
 
 
 def read_image(path: Path) -> np.ndarray:
-    """The image at `path` as loaded by OpenCV (grey or BGR); InputError if unreadable."""
-    try:
-        data = np.fromfile(path, dtype=np.uint8)
-    except OSError as err:
-        raise InputError(f"{path}: cannot read: {err.strerror or err}") from None
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        raise InputError(f"{path}: not an image OpenCV can decode")
-    if image.dtype == np.uint16:
-        image = (image / 257.0).astype(np.uint8)
-    return image
+    """The image at `path` as loaded by OpenCV (grey or BGR); InputError if unreadable
+    (tools/images.py: bounded in bytes and pixels, regular files only)."""
+    return images.read_image(path, cv2.IMREAD_UNCHANGED)
 
 
 def result_dict(path: str, result: DetectionResult, elapsed_ms: float) -> dict[str, Any]:
@@ -135,16 +132,8 @@ def run(args: argparse.Namespace) -> int:
     config = load_detect_config(args.config)
     target = load_target(args.target)
     detector = args.detector or config.detector
-    roi = _parse_roi(args.roi)
-    if args.expected_diameter is not None and not args.expected_diameter > 0:
-        raise InputError(f"--expected-diameter: must be > 0 (got {args.expected_diameter})")
-    out_dir = Path(args.annotate) if args.annotate else None
-    if out_dir is not None:
-        try:
-            out_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise InputError(f"--annotate {out_dir}: cannot create: {err.strerror or err}") \
-                from None
+    roi = args.roi
+    out_dir = args.annotate
     results: list[dict[str, Any]] = []
     used: set[str] = set()
     failed = 0
@@ -177,5 +166,5 @@ def run(args: argparse.Namespace) -> int:
         if not args.json:
             print(_human(res))
     if args.json:
-        print(json.dumps(results, indent=2))
+        print(dumps(results))
     return 2 if failed else 0

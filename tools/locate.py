@@ -21,15 +21,57 @@ problem was malformed, else 3. A summary line goes to stderr.
 from __future__ import annotations
 
 import argparse
-import json
+import math
 import sys
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from config.errors import AvlocError, DegenerateGeometryError, InputError
+from config.errors import AvlocError, DegenerateGeometryError, InputError, bounded
 
 if TYPE_CHECKING:
     from vision.locate import LocateResult
+
+# The solver, numpy, pydantic and the JSON writer are imported once the input parses (or
+# when a result is printed): a malformed file exits without loading them.
+
+
+def solve(problem: Any, defaults: dict[str, Any], source: str) -> LocateResult:
+    """One problem located, or an AvlocError (InputError / DegenerateGeometryError) whose
+    message starts with `source`."""
+    import numpy as np
+    import pydantic
+
+    from vision.locate import locate_data
+
+    # A problem whose numbers defeat the computation itself (overflow, a singular system,
+    # a model the perturbed inputs make invalid) is that problem's error, not a crash.
+    numeric_failures = (ArithmeticError, ValueError, np.linalg.LinAlgError,
+                        pydantic.ValidationError)
+    try:
+        result = locate_data(with_default_sigma(problem, defaults), source)
+    except AvlocError as err:
+        msg = str(err)
+        if not msg.startswith(source):
+            msg = f"{source}: {msg}"
+        raise type(err)(msg) from None
+    except numeric_failures as err:
+        raise DegenerateGeometryError(
+            f"{source}: cannot be computed with these numbers ({type(err).__name__}: "
+            f"{bounded(str(err), 120)})") from None
+    out = result.to_dict()
+    if not _all_finite(out):
+        raise DegenerateGeometryError(f"{source}: the result is not finite (the inputs are "
+                                      "too extreme to locate the target)")
+    return result
+
+
+def _all_finite(data: Any) -> bool:
+    if isinstance(data, float):
+        return math.isfinite(data)
+    if isinstance(data, dict):
+        return all(_all_finite(v) for k, v in data.items() if k != "nonlinearity")
+    if isinstance(data, list | tuple):
+        return all(_all_finite(v) for v in data)
+    return True
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -44,23 +86,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def read_problems(file: str) -> tuple[Any, str]:
-    """Parsed JSON of FILE ('-' = stdin) and its name for messages."""
-    if file == "-":
-        source, text = "<stdin>", sys.stdin.read()
-    else:
-        source = file
-        try:
-            text = Path(file).read_text(encoding="utf-8")
-        except OSError as err:
-            raise InputError(f"{file}: cannot read: {err.strerror or err}") from None
-        except UnicodeDecodeError:
-            raise InputError(f"{file}: not UTF-8 text") from None
-    try:
-        # NaN/Infinity literals parse to floats here so the schema can name their field.
-        return json.loads(text), source
-    except json.JSONDecodeError as err:
-        raise InputError(f"{source}: invalid JSON at line {err.lineno}, column {err.colno}: "
-                         f"{err.msg}") from None
+    """Parsed JSON of FILE ('-' = stdin) and its name for messages, within the input
+    limits of config/loader.py (size, nesting depth, integer digits)."""
+    from config.loader import read_json
+
+    return read_json(file)
 
 
 def with_default_sigma(problem: Any, defaults: dict[str, Any]) -> Any:
@@ -99,18 +129,14 @@ def _text(result: LocateResult, utm: Any) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     data, source = read_problems(args.file)
-    # Imported once the JSON parses: a malformed file exits without loading the solver.
     from config.compose import load_sensors
-    from vision.locate import locate_data
+    from tools.jsonout import dumps
 
     defaults = load_sensors(args.sensors).locate_sigma()
     if isinstance(data, dict):
-        try:
-            result = locate_data(with_default_sigma(data, defaults), source)
-        except DegenerateGeometryError as err:
-            raise DegenerateGeometryError(f"{source}: {err}") from None
+        result = solve(data, defaults, source)
         if args.format == "json":
-            print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
+            print(dumps(result.to_dict()))
         else:
             print("\n".join([f"{source}:"] + _text(result, data.get("utm"))))
         return 0
@@ -123,9 +149,9 @@ def run(args: argparse.Namespace) -> int:
     for i, item in enumerate(data):
         where = f"{source}[{i}]"
         try:
-            result = locate_data(with_default_sigma(item, defaults), where)
+            result = solve(item, defaults, where)
         except AvlocError as err:
-            msg = str(err) if str(err).startswith(where) else f"{where}: {err}"
+            msg = str(err)
             outputs.append({"error": msg})
             text_lines.append(f"problem {i}: error: {msg}")
             codes.append(err.exit_code)
@@ -133,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         outputs.append(result.to_dict())
         text_lines += [f"problem {i}:"] + _text(result, item.get("utm"))
     if args.format == "json":
-        print(json.dumps(outputs, indent=2, allow_nan=False))
+        print(dumps(outputs))
     else:
         print("\n".join(text_lines))
     if not codes:

@@ -123,6 +123,10 @@ def focal_from_known_object(size_px: ArrayLike, size_m: float, distance_m: Array
 # Chessboard calibration (OpenCV)
 # --------------------------------------------------------------------------------------
 
+# Control points a DLT or PnP accepts (README, "Limits"): a survey has tens; the cost is
+# linear in N (reduced SVD, Gauss-Newton on 2N residuals).
+MAX_CONTROL_POINTS = 100_000
+
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 1e-4)
 _CALIB_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-12)
 
@@ -404,6 +408,9 @@ def _control_point_arrays(points_world: ArrayLike, pixels: ArrayLike,
                          f"(got {world.shape} and {uv.shape})")
     if not (np.all(np.isfinite(world)) and np.all(np.isfinite(uv))):
         raise InputError(f"{method}: control points must be finite numbers")
+    if len(world) > MAX_CONTROL_POINTS:
+        raise InputError(f"{method}: {len(world)} control points exceed the limit "
+                         f"MAX_CONTROL_POINTS = {MAX_CONTROL_POINTS}")
     return world, uv
 
 
@@ -431,7 +438,8 @@ def _linear_dlt(world: NDArray, pixels: NDArray) -> NDArray:
     zeros = np.zeros_like(xw)
     rows_u = np.hstack((xw, zeros, -uv[:, :1] * xw))
     rows_v = np.hstack((zeros, xw, -uv[:, 1:] * xw))
-    _, sv, vt = np.linalg.svd(np.vstack((rows_u, rows_v)))
+    # The reduced SVD: the full one would build a 2N x 2N matrix U (TiB for 10^5 points).
+    _, sv, vt = np.linalg.svd(np.vstack((rows_u, rows_v)), full_matrices=False)
     if sv[-2] < 1e-9 * sv[0]:
         raise DegenerateGeometryError("dlt: control points do not determine the camera "
                                       "(the linear system has more than one solution)")

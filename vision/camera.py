@@ -11,6 +11,7 @@ f = fx * pixel_pitch; the helpers below convert between that and pixels.
 from __future__ import annotations
 
 import math
+from typing import Annotated
 
 import cv2
 import numpy as np
@@ -19,6 +20,8 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic.dataclasses import dataclass
 
 from config.errors import STRICT_CONFIG
+
+Coefficient = Annotated[float, pydantic.Field(ge=-1e4, le=1e4)]
 
 # Iterate undistortion to convergence: OpenCV's default is a fixed 5 iterations, which
 # leaves sub-pixel errors towards the corners of a strongly distorted image.
@@ -29,13 +32,17 @@ _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-
 class CameraModel:
     """Intrinsics, image size and Brown distortion of one camera."""
 
-    fx: float = pydantic.Field(gt=0, description="focal length, pixels (x)")
-    fy: float = pydantic.Field(gt=0, description="focal length, pixels (y)")
-    cx: float = pydantic.Field(description="principal point, pixels from the left")
-    cy: float = pydantic.Field(description="principal point, pixels from the top")
-    width: int = pydantic.Field(gt=0, description="image width, pixels")
-    height: int = pydantic.Field(gt=0, description="image height, pixels")
-    distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    # The upper bounds are far beyond any real camera; they keep the numbers finite.
+    fx: float = pydantic.Field(gt=0, le=1e7, description="focal length, pixels (x)")
+    fy: float = pydantic.Field(gt=0, le=1e7, description="focal length, pixels (y)")
+    cx: float = pydantic.Field(ge=-1e6, le=1e6,
+                               description="principal point, pixels from the left")
+    cy: float = pydantic.Field(ge=-1e6, le=1e6,
+                               description="principal point, pixels from the top")
+    width: int = pydantic.Field(gt=0, le=100_000, description="image width, pixels")
+    height: int = pydantic.Field(gt=0, le=100_000, description="image height, pixels")
+    distortion: tuple[Coefficient, Coefficient, Coefficient, Coefficient, Coefficient] = (
+        0.0, 0.0, 0.0, 0.0, 0.0)
     pixel_pitch_m: float | None = pydantic.Field(default=None, gt=0,
                                                  description="sensor pixel size, metres")
 

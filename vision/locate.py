@@ -49,6 +49,7 @@ Pure: no I/O.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -63,6 +64,7 @@ from config.errors import (
     STRICT_CONFIG,
     DegenerateGeometryError,
     InputError,
+    Real,
     format_validation_error,
 )
 from nav.frames import heading_deg_to_yaw_rad, rotation_world_body, rotation_world_camera
@@ -73,9 +75,15 @@ from vision.camera import CameraModel
 from vision.pose import CameraMount, CameraPose
 from vision.triangulate import triangulate_batch, triangulate_views
 
-# Numbers in a problem must be JSON numbers: no "12.5" strings, no true/false.
-Number = Annotated[float, pydantic.Strict()]
-Sigma = Annotated[float, pydantic.Strict(), pydantic.Field(ge=0.0)]
+# Numbers in a problem must be JSON numbers: no "12.5" strings, no true/false (the whole
+# problem is validated in strict JSON mode, `parse_problem`; these keep Python callers strict).
+Number = Real
+Sigma = Annotated[Real, pydantic.Field(ge=0.0, le=1e4)]
+
+# Limits a real use never meets (README, "Limits"): the cost grows with views squared
+# (the Jacobian) and with samples x views (Monte Carlo).
+MAX_VIEWS = 100
+MAX_SAMPLES_X_VIEWS = 1_000_000
 
 # A pixel may lie this fraction of the image's larger side outside the image (a target
 # on the edge, a detector's sub-pixel overshoot) before it is refused as malformed.
@@ -116,9 +124,9 @@ class ViewSpec:
     """One view: antenna easting/northing (UTM m), heading (deg clockwise from north) and
     the target's pixel (u, v) from the top-left."""
 
-    easting: Number
-    northing: Number
-    heading_deg: Number
+    easting: Annotated[Real, pydantic.Field(ge=-1e8, le=1e8)]
+    northing: Annotated[Real, pydantic.Field(ge=-1e8, le=1e8)]
+    heading_deg: Annotated[Real, pydantic.Field(ge=-3600.0, le=3600.0)]
     pixel: tuple[Number, Number]
     sigma: ViewSigma | None = None
     diameter_px: Annotated[float, pydantic.Strict(), pydantic.Field(gt=0.0)] | None = None
@@ -144,7 +152,7 @@ class LocateProblem:
     """One `avloc locate` problem (the JSON schema; see README)."""
 
     camera: CameraModel
-    views: list[ViewSpec]
+    views: Annotated[list[ViewSpec], pydantic.Field(max_length=MAX_VIEWS)]
     mount: CameraMount = field(default_factory=CameraMount)
     sigma: SigmaSpec = field(default_factory=SigmaSpec)
     utm: UtmSpec | None = None
@@ -167,10 +175,15 @@ _PROBLEM_ADAPTER = pydantic.TypeAdapter(LocateProblem)
 def parse_problem(data: Any, source: str = "problem") -> LocateProblem:
     """Validate plain data (parsed JSON) into a LocateProblem; InputError naming the field.
 
-    Uses one cached TypeAdapter (building one per problem would dominate a batch).
+    Uses one cached TypeAdapter (building one per problem would dominate a batch), in
+    strict JSON mode: every number must be a JSON number, in every part of the problem.
     """
     try:
-        problem = _PROBLEM_ADAPTER.validate_python(data)
+        text = json.dumps(data)
+    except (TypeError, ValueError, RecursionError) as err:
+        raise InputError(f"{source}: not plain JSON data ({type(err).__name__})") from None
+    try:
+        problem = _PROBLEM_ADAPTER.validate_json(text, strict=True)
     except pydantic.ValidationError as err:
         raise InputError(format_validation_error(err, source)) from None
     check_problem(problem, source)
@@ -178,10 +191,23 @@ def parse_problem(data: Any, source: str = "problem") -> LocateProblem:
 
 
 def check_problem(problem: LocateProblem, source: str = "problem") -> None:
-    """The checks a schema cannot express: enough views, pixels inside the image."""
+    """The checks a schema cannot express: enough views, pixels inside the image, the
+    work within its limits, a focal sigma that keeps the focal length positive."""
     n = len(problem.views)
     if n < 2:
         raise InputError(f"{source}: views: need at least 2 views to triangulate (got {n})")
+    if n > MAX_VIEWS:
+        raise InputError(f"{source}: views: {n} views exceed the limit MAX_VIEWS = {MAX_VIEWS}")
+    samples = problem.uncertainty.samples
+    if samples * n > MAX_SAMPLES_X_VIEWS and problem.uncertainty.method in ("auto",
+                                                                           "monte_carlo"):
+        raise InputError(f"{source}: uncertainty.samples: {samples} samples x {n} views "
+                         f"exceed the limit MAX_SAMPLES_X_VIEWS = {MAX_SAMPLES_X_VIEWS}")
+    focal_sigma = problem.sigma.focal_px
+    if focal_sigma is not None and not focal_sigma < 0.5 * min(problem.camera.fx,
+                                                               problem.camera.fy):
+        raise InputError(f"{source}: sigma.focal_px: must be less than half the focal length "
+                         f"({focal_sigma:g} px for fx {problem.camera.fx:g} px)")
     cam = problem.camera
     margin_px = PIXEL_MARGIN_FRACTION * max(cam.width, cam.height)
     inside = cam.contains([v.pixel for v in problem.views], margin_px=-margin_px)

@@ -27,9 +27,9 @@ from nav.frames import heading_deg_to_yaw_rad, rotation_world_body, rotation_wor
 class CameraMount:
     """The camera's placement on the robot (DESIGN.md, "camera mount")."""
 
-    forward_m: float = 0.0
-    left_m: float = 0.0
-    up_m: float = 0.0
+    forward_m: float = pydantic.Field(default=0.0, ge=-1000.0, le=1000.0)
+    left_m: float = pydantic.Field(default=0.0, ge=-1000.0, le=1000.0)
+    up_m: float = pydantic.Field(default=0.0, ge=-1000.0, le=1000.0)
     yaw_deg: float = pydantic.Field(default=0.0, ge=-360.0, le=360.0)
     pitch_deg: float = pydantic.Field(default=0.0, ge=-90.0, le=90.0)
     roll_deg: float = pydantic.Field(default=0.0, ge=-180.0, le=180.0)

@@ -171,7 +171,7 @@ def test_focal_from_sizes_json(capsys: pytest.CaptureFixture[str]) -> None:
 @pytest.mark.parametrize("extra, fragment", [
     ([], "no shots"),
     (["x.png", "--size-px", "48"], "either --size-px or IMAGE"),
-    (["--size-px", "-3"], "size_px must be finite and > 0"),
+    (["--size-px", "-3"], "argument --size-px: the value must be a finite number > 0"),
 ])
 def test_focal_bad_arguments(extra: list[str], fragment: str,
                              capsys: pytest.CaptureFixture[str]) -> None:
