@@ -118,8 +118,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
         if not hasattr(args, "handler"):  # a registered tool that is not part of this build
             parser.error(f"{args.command}: not available in this build")
-    except SystemExit as exc:  # a usage error (exit 2, already printed) or --help (0)
-        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    except SystemExit as exc:
+        if exc.code in (0, None):  # --help
+            raise
+        return exc.code if isinstance(exc.code, int) else 2  # a usage error, printed
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
