@@ -41,13 +41,14 @@ def __getattr__(name: str) -> Any:
     """The strict number types, built on first use (so importing this module does not load
     pydantic): `Real` is a JSON/YAML number (not "12.5", not true/yes), finite; `Count` a
     strict integer."""
+    if name not in ("Real", "Count"):  # e.g. the import system asking for __path__
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     import pydantic
 
     if name == "Real":
         return Annotated[float, pydantic.Strict(), pydantic.AllowInfNan(False)]
-    if name == "Count":
-        return Annotated[int, pydantic.Strict()]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return Annotated[int, pydantic.Strict()]
+
 
 MAX_MESSAGE_CHARS = 400
 
