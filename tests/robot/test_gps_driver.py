@@ -12,6 +12,7 @@ from robot.gps import NmeaCompass, NmeaGps, NmeaReceiver
 from robot.interfaces import CompassSource, GpsSource
 from robot.pty_port import PtyPort
 from robot.serial_link import SerialLink
+from tests.robot.polling import wait_until
 from tests.robot.test_nmea import GGA, sentence
 
 
@@ -19,15 +20,6 @@ def gga_at(k: int) -> bytes:
     hh, mm, ss = 12, 30 + k // 60, k % 60
     return sentence(GGA.replace("123519.00", f"{hh:02d}{mm:02d}{ss:02d}.00")
                     .replace("4807.038", f"4807.{k:03d}"))
-
-
-def _wait(pred, timeout_s: float = 3.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
 
 
 def test_protocols_are_implemented() -> None:
@@ -41,7 +33,7 @@ def test_fixes_over_a_pty_are_stamped_at_receipt(tmp_path) -> None:
         for k in range(5):
             before = time.monotonic()
             dev.write(gga_at(k))
-            assert _wait(lambda n=k: len(got) > n or bool(got.extend(gps.read_gps())))
+            assert wait_until(lambda n=k: len(got) > n or bool(got.extend(gps.read_gps())))
             assert before <= got[-1].t_s <= time.monotonic()
         assert [round((f.lat_deg - 48) * 60, 3) for f in got] == [7.0 + k / 1000 for k in
                                                                   range(5)]
@@ -64,17 +56,17 @@ def test_unplug_is_a_gap_and_the_link_comes_back(tmp_path) -> None:
     gps = NmeaGps(dev.path, reopen_initial_s=0.02, reopen_max_s=0.1).start()
     try:
         dev.write(gga_at(0))
-        assert _wait(lambda: gps.stats.fixes == 1)
+        assert wait_until(lambda: gps.stats.fixes == 1)
         dev.write(gga_at(1)[:20])          # half a sentence, then the cable goes
         time.sleep(0.1)
         dev.unplug()
-        assert _wait(lambda: gps.stats.link.gaps == 1)
+        assert wait_until(lambda: gps.stats.link.gaps == 1)
         time.sleep(0.2)
         dev.replug()
-        assert _wait(lambda: gps.stats.link.reopens == 1)
+        assert wait_until(lambda: gps.stats.link.reopens == 1)
         time.sleep(0.05)
         dev.write(gga_at(1)[20:] + gga_at(2))   # the rest of the old one must not join
-        assert _wait(lambda: gps.stats.fixes == 2)
+        assert wait_until(lambda: gps.stats.fixes == 2)
         fixes = gps.read_gps()
         assert [round((f.lat_deg - 48) * 60, 3) for f in fixes] == [7.0, 7.002]
         stats = gps.stats
@@ -91,7 +83,7 @@ def test_garbage_and_bad_checksums_are_counted_valid_ones_still_come(tmp_path) -
         bad[10] ^= 0x01  # a digit of the time: the checksum no longer matches
         dev.write(b"\x00\xff\xfe garbage\r\n" + bytes(bad) + gga_at(2)
                   + sentence("HCHDG,90.0,,,,") + sentence("GPHDT,91.5,T"))
-        assert _wait(lambda: rx.stats.fixes == 1 and rx.stats.headings == 2)
+        assert wait_until(lambda: rx.stats.fixes == 1 and rx.stats.headings == 2)
         rej = rx.stats.rejected
         assert rej.get("checksum") == 1 and rej.get("garbage", 0) + rej.get("binary", 0) >= 1
         heads = rx.read_compass()
@@ -103,7 +95,7 @@ def test_loop_url_works_unchanged() -> None:
     link = SerialLink("loop://", lambda data, t: got.append(data)).start()
     try:
         link.write(gga_at(3))
-        assert _wait(lambda: b"".join(got) == gga_at(3))
+        assert wait_until(lambda: b"".join(got) == gga_at(3))
     finally:
         assert link.stop()
 
@@ -131,9 +123,9 @@ def test_a_failing_consumer_does_not_end_the_link() -> None:
     link = SerialLink("loop://", consumer).start()
     try:
         link.write(b"a")
-        assert _wait(lambda: len(calls) == 1)
+        assert wait_until(lambda: len(calls) == 1)
         link.write(b"b")
-        assert _wait(lambda: len(calls) == 2)
+        assert wait_until(lambda: len(calls) == 2)
         assert link.callback_errors == 1 and "consumer bug" in link.stats.last_error
     finally:
         assert link.stop()

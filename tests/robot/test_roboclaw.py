@@ -17,6 +17,7 @@ from robot.interfaces import DriveSink, EncoderSource
 from robot.pty_port import PtyPort
 from robot.roboclaw_config import RoboClawConfig
 from robot.roboclaw_driver import RoboClawDriver
+from tests.robot.polling import wait_until
 
 
 def test_crc16_is_ccitt_xmodem() -> None:
@@ -143,15 +144,6 @@ def served():
         s.close()
 
 
-def _wait(pred, timeout_s: float = 3.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
-
-
 def test_driver_protocols() -> None:
     drv = RoboClawDriver.__new__(RoboClawDriver)
     assert isinstance(drv, DriveSink) and isinstance(drv, EncoderSource)
@@ -164,11 +156,11 @@ def test_driver_maps_wheels_signs_and_full_speed(served) -> None:
     with RoboClawDriver(s.port.path, cfg) as drv:
         assert "Roboclaw" in drv.version
         drv.command(WheelCommand(0.5, 1.0))
-        assert _wait(lambda: s.motors.duty == [20000, -10000])  # M1 right, M2 left reversed
-        assert _wait(lambda: len(drv.read_encoders()) > 0)
+        assert wait_until(lambda: s.motors.duty == [20000, -10000])  # M1 right, M2 left reversed
+        assert wait_until(lambda: len(drv.read_encoders()) > 0)
         before = time.monotonic()
         reading = []
-        assert _wait(lambda: bool(reading.extend(drv.read_encoders())) or bool(reading))
+        assert wait_until(lambda: bool(reading.extend(drv.read_encoders())) or bool(reading))
         assert reading[-1].left_counts == 5 and reading[-1].right_counts == 100
         assert reading[-1].t_s >= before - 0.1
     assert s.motors.duty == [0, 0]  # close() stops the motors
@@ -187,9 +179,9 @@ def test_watchdog_stops_a_robot_nobody_commands(served) -> None:
     s = served()
     with RoboClawDriver(s.port.path, RoboClawConfig(watchdog_s=0.2)) as drv:
         drv.command(WheelCommand(0.3, 0.3))
-        assert _wait(lambda: s.motors.duty[0] != 0)
+        assert wait_until(lambda: s.motors.duty[0] != 0)
         t0 = time.monotonic()
-        assert _wait(lambda: s.motors.duty == [0, 0], 2.0)
+        assert wait_until(lambda: s.motors.duty == [0, 0], 2.0)
         assert 0.15 < time.monotonic() - t0 < 1.0
         assert drv.stats.watchdog_stops == 1
 
@@ -208,7 +200,7 @@ def test_lost_and_corrupt_replies_are_retried_and_counted(served) -> None:
     s = served(flaky)
     with RoboClawDriver(s.port.path, RoboClawConfig(timeout_s=0.03)) as drv:
         drv.command(WheelCommand(0.1, 0.1))
-        assert _wait(lambda: drv.stats.readings >= 20, 5.0)
+        assert wait_until(lambda: drv.stats.readings >= 20, 5.0)
         stats = drv.stats
         assert stats.failures.get("timeout", 0) > 0 and stats.failures.get("crc", 0) > 0
         assert stats.retries >= stats.failures["timeout"] + stats.failures["crc"] - 2
@@ -223,10 +215,10 @@ def test_two_consecutive_failures_stop_the_motors_and_report(served) -> None:
                else reply)
     with RoboClawDriver(s.port.path, RoboClawConfig(timeout_s=0.02, retries=1)) as drv:
         drv.command(WheelCommand(0.4, 0.4))
-        assert _wait(lambda: s.motors.duty[0] > 0)
+        assert wait_until(lambda: s.motors.duty[0] > 0)
         state["mute"] = True
-        assert _wait(lambda: drv.stats.fault_stops >= 1, 3.0)
-        assert _wait(lambda: s.motors.duty == [0, 0])
+        assert wait_until(lambda: drv.stats.fault_stops >= 1, 3.0)
+        assert wait_until(lambda: s.motors.duty == [0, 0])
         assert "motors stopped" in drv.stats.last_fault and s.port.path in drv.stats.last_fault
 
 
