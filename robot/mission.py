@@ -424,9 +424,16 @@ class Mission:
             ref = st.headings[-1][1]
             spread = max(abs(heading_difference_deg(h, ref)) for _, h in st.headings)
         steady = waited >= s.min_s and waited >= s.window_s and spread <= s.heading_tolerance_deg
+        if steady:
+            # The navigation heading must also agree with the window's compass readings:
+            # a filter thrown off by a bad sample waits here for its gate to reset it.
+            settled = self.core.settled_pose(now)
+            steady = settled is not None and settled.consistent
         if steady or waited >= s.max_s:
             why = "settled" if steady else \
-                f"settle timed out after {waited:.1f} s (heading spread {spread:.2f} deg)"
+                f"settle timed out after {waited:.1f} s (heading spread {spread:.2f} deg" + \
+                (", navigation heading disagrees with the compass)"
+                 if spread <= s.heading_tolerance_deg else ")")
             self._capture(pose, why)
         return STOP
 

@@ -26,6 +26,7 @@ for the manoeuvre, which only needs relative motion.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -34,8 +35,8 @@ import cv2
 import numpy as np
 
 from config.errors import DegenerateGeometryError, InputError
-from nav.ekf import gps_sigma_m
-from nav.frames import heading_deg_to_yaw_rad, yaw_rad_to_heading_deg
+from nav.ekf import gate_distance, gps_sigma_m
+from nav.frames import heading_deg_to_yaw_rad, heading_difference_deg, yaw_rad_to_heading_deg
 from nav.geodesy import LocalEnuFrame, compass_to_grid_heading_deg
 from nav.samples import CompassReading, EncoderReading, GpsFix, PoseEstimate
 from nav.sources import DeadReckoningSource, NavSource, make_source
@@ -76,6 +77,8 @@ class View:
     range_prior_m: float
     range_prior_sigma_m: float
     bearing_deg: float         # grid bearing of the target's ray (heading + pixel offset)
+    heading_source: str = "nav"  # SettledPose.heading_source of the view's pose
+    window_poses: int = 1        # navigation poses the view's pose was formed from
 
     def to_dict(self) -> dict[str, Any]:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
@@ -97,6 +100,41 @@ class CaptureOutcome:
         if self.view is not None:
             out["view"] = self.view.to_dict()
         return out
+
+
+@dataclass(frozen=True)
+class SettledPose:
+    """The pose a view is taken from, formed over the settle window (the robot stopped).
+
+    One navigation pose is one draw of a filter that a single bad sample can throw off (a
+    compass spike accepted after a scheduling gap moved the EKF heading 21 deg for the
+    whole of a capture). Over the window [t - settle.window_s, t] the robot stands still,
+    so every pose in it estimates the same thing: the pose is the mean of those within a
+    robust band about their median, and its covariance the mean of their covariances
+    (they are strongly correlated, so averaging does not shrink it) plus their scatter.
+    Where the navigation source reads the compass, the heading is checked against the
+    robust mean of the window's compass readings (grid): when they disagree beyond the
+    EKF's gate, the navigation heading is not trusted and the compass mean replaces it,
+    with the compass's sigma (undivided: its bias does not average out) plus its scatter.
+    """
+
+    pose: PoseEstimate
+    poses: int                    # navigation poses in the window (with the one at t)
+    rejected: int                 # of those, outside the robust band
+    compass: int                  # compass readings in the window
+    heading_source: str           # "nav" | "compass" (nav disagreed) | "nav_unchecked"
+    nav_minus_compass_deg: float  # NaN when unchecked
+
+    @property
+    def consistent(self) -> bool:
+        return self.heading_source != "compass"
+
+
+def _robust_keep(offsets: np.ndarray, floor: float) -> np.ndarray:
+    """Mask of the values within max(3 MAD-sigma, floor) of their median."""
+    med = float(np.median(offsets))
+    mad_sigma = 1.4826 * float(np.median(np.abs(offsets - med)))
+    return np.abs(offsets - med) <= max(3.0 * mad_sigma, floor)
 
 
 @dataclass
@@ -141,6 +179,11 @@ class MissionCore:
         self.outcomes: list[CaptureOutcome] = []
         self.results: list[LocateOutcome] = []
         self.events = 0
+        # Recent navigation poses (one per tick) and compass grid headings, for the
+        # settled pose of a capture; kept a little longer than the settle window.
+        self._history_s = 2.0 * settings.mission.settle.window_s + 1.0
+        self._poses: deque[PoseEstimate] = deque()
+        self._compass_grid: deque[tuple[float, float]] = deque()
 
     # ---- events --------------------------------------------------------------------------
     def add_sample(self, sample: Sample) -> None:
@@ -153,6 +196,14 @@ class MissionCore:
         elif isinstance(sample, CompassReading):
             if _finite(sample.t_s, sample.heading_deg):
                 self.last_compass = sample
+                if self.frame is not None:
+                    grid = compass_to_grid_heading_deg(
+                        sample.heading_deg, self.settings.nav.ekf.declination_deg,
+                        self.frame.convergence_deg, sample.is_true)
+                    self._compass_grid.append((float(sample.t_s), float(grid)))
+                    while self._compass_grid and \
+                            self._compass_grid[0][0] < sample.t_s - self._history_s:
+                        self._compass_grid.popleft()
             if self.nav is not None:
                 self.nav.add_compass(sample)
         elif isinstance(sample, GpsFix):
@@ -194,7 +245,69 @@ class MissionCore:
             self.pose = None
             return None
         self.pose = self.nav.pose(t_s)
+        pose = self.pose
+        if pose is not None and _finite(pose.t_s, pose.x_m, pose.y_m, pose.yaw_rad):
+            self._poses.append(pose)
+            while self._poses and self._poses[0].t_s < t_s - self._history_s:
+                self._poses.popleft()
         return self.pose
+
+    def settled_pose(self, t_s: float) -> SettledPose | None:
+        """The pose over the settle window ending at `t_s` (see SettledPose); None without
+        a finite navigation pose at `t_s`."""
+        if self.nav is None or self.frame is None:
+            return None
+        now = self.nav.pose(t_s)
+        if now is None or not _finite(now.x_m, now.y_m, now.yaw_rad):
+            return None
+        settle = self.settings.mission.settle
+        t0 = t_s - settle.window_s
+        poses = [p for p in self._poses if t0 <= p.t_s < now.t_s] + [now]
+        ref = now.heading_deg
+        d = np.array([float(heading_difference_deg(p.heading_deg, ref)) for p in poses])
+        covs = np.array([np.asarray(p.covariance, dtype=float) for p in poses])
+        sigma_h_deg = math.degrees(math.sqrt(max(float(np.median(covs[:, 2, 2])), 0.0)))
+        keep = _robust_keep(d, max(settle.heading_tolerance_deg, 3.0 * sigma_h_deg))
+        xy = np.array([(p.x_m, p.y_m) for p in poses])
+        kept_xy = xy[keep]
+        # Positions: the same band idea, on the distance from the median position.
+        dist = np.hypot(*(kept_xy - np.median(kept_xy, axis=0)).T)
+        sigma_p = math.sqrt(max(float(np.median(covs[keep][:, 0, 0] + covs[keep][:, 1, 1])),
+                                0.0))
+        keep_idx = np.flatnonzero(keep)[_robust_keep(dist, max(3.0 * sigma_p, 0.05))]
+        mask = np.zeros(len(poses), dtype=bool)
+        mask[keep_idx] = True
+        heading = ref + float(np.mean(d[mask]))
+        x, y = (float(v) for v in np.mean(xy[mask], axis=0))
+        cov = np.mean(covs[mask], axis=0)
+        if mask.sum() > 1:
+            scatter = np.diag([float(np.var(xy[mask, 0])), float(np.var(xy[mask, 1])),
+                               math.radians(float(np.std(d[mask]))) ** 2])
+            cov = cov + scatter
+        source, diff = "nav_unchecked", math.nan
+        compass = [h for t, h in self._compass_grid if t0 <= t <= t_s]
+        if self.settings.nav.source in ("ekf", "gps_compass") and len(compass) >= 3:
+            sigma_c = self.settings.nav.ekf.sigma_compass_deg
+            c = np.array([float(heading_difference_deg(h, ref)) for h in compass])
+            c = c[_robust_keep(c, 3.0 * sigma_c)]
+            c_mean = ref + float(np.mean(c))
+            diff = float(heading_difference_deg(heading, c_mean))
+            limit = gate_distance(self.settings.nav.ekf.gate.probability, 1) * math.sqrt(
+                math.radians(sigma_c) ** 2 + float(cov[2, 2]))
+            if abs(math.radians(diff)) <= limit:
+                source = "nav"
+            else:
+                source = "compass"
+                heading = c_mean
+                var_h = math.radians(sigma_c) ** 2 + math.radians(float(np.std(c))) ** 2
+                cov = cov.copy()
+                cov[2, :] = 0.0
+                cov[:, 2] = 0.0
+                cov[2, 2] = var_h
+        pose = PoseEstimate(float(t_s), x, y, float(heading_deg_to_yaw_rad(heading)),
+                            0.5 * (cov + cov.T))
+        return SettledPose(pose, len(poses), int(len(poses) - mask.sum()), len(compass),
+                           source, diff)
 
     @property
     def ready(self) -> bool:
@@ -225,19 +338,20 @@ class MissionCore:
         if det is None:
             outcome = CaptureOutcome(index, capture.t_s, None, None, "not_found")
         else:
-            pose = self.nav.pose(capture.t_s) if self.nav is not None else None
-            if pose is None or not _finite(pose.x_m, pose.y_m, pose.yaw_rad) or self.frame is None:
+            settled = self.settled_pose(capture.t_s)
+            if settled is None:
                 outcome = CaptureOutcome(index, capture.t_s, det, None, "no_pose")
             else:
-                view = self._view(index, capture.t_s, pose, det)
+                view = self._view(index, capture.t_s, settled, det)
                 self.views.append(view)
                 outcome = CaptureOutcome(index, capture.t_s, det, view, "found")
         self.outcomes.append(outcome)
         return outcome
 
-    def _view(self, index: int, t_s: float, pose: PoseEstimate, det: Detection) -> View:
+    def _view(self, index: int, t_s: float, settled: SettledPose, det: Detection) -> View:
         s = self.settings
         assert self.frame is not None
+        pose = settled.pose
         if s.mission.view_sigma == "nav":
             cov = np.asarray(pose.covariance, dtype=float)
             sigma_pos = math.sqrt(max(float(np.linalg.eigvalsh(cov[:2, :2]).max()), 0.0))
@@ -260,7 +374,8 @@ class MissionCore:
                     pixel=(u, v), diameter_px=float(det.diameter_px),
                     sigma_position_m=sigma_pos, sigma_heading_deg=sigma_head,
                     range_prior_m=float(range_m), range_prior_sigma_m=float(range_sigma),
-                    bearing_deg=bearing)
+                    bearing_deg=bearing, heading_source=settled.heading_source,
+                    window_poses=settled.poses - settled.rejected)
 
     def problem(self, views: Sequence[View] | None = None) -> dict[str, Any]:
         """The `avloc locate` problem of the views (plain data, as its JSON)."""

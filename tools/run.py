@@ -279,13 +279,28 @@ class _Backend:
 def _start_rig(args: argparse.Namespace, settings: MissionSettings) -> tuple[Any, dict[str, Any]]:
     """`avloc hil` as a child process; its endpoints (the first line it prints)."""
     import subprocess
+    import tempfile
+
+    import yaml
 
     s = settings.mission.simulation
-    cmd = [sys.executable, "-m", "tools.cli", "hil", "--rate", repr(args.hil),
-           "--target-east", repr(s.target_east_m), "--target-north", repr(s.target_north_m),
-           "--no-mavlink", *args.hil_option]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = proc.stdout.readline() if proc.stdout is not None else ""
+    # The rig simulates the mission's robot (sim section: seed, GPS preset, ...) and renders
+    # through the mission's camera and mount: written for it, read before its first line.
+    data = settings.to_dict()
+    with tempfile.TemporaryDirectory(prefix="avloc-run-rig-") as tmp:
+        files = {}
+        for name in ("sim", "camera", "mount"):
+            if name in data:
+                files[name] = Path(tmp) / f"{name}.yaml"
+                files[name].write_text(yaml.safe_dump({name: data[name]}), encoding="utf-8")
+        cmd = [sys.executable, "-m", "tools.cli", "hil", "--rate", repr(args.hil),
+               "--target-east", repr(s.target_east_m), "--target-north", repr(s.target_north_m),
+               *[f"--{name}={path}" for name, path in files.items()]]
+        if args.seed is not None:
+            cmd.append(f"--seed={args.seed}")  # the rig's fault draws
+        cmd += ["--no-mavlink", *args.hil_option]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = proc.stdout.readline() if proc.stdout is not None else ""
     try:
         endpoints = json.loads(line)
     except json.JSONDecodeError:

@@ -1,0 +1,125 @@
+"""The pose a view is taken from (MissionCore.settled_pose): formed over the settle window
+and checked against the compass, so one bad sample cannot throw a view's heading off.
+
+The scene is the one that put a rig run 8.55 m off (outside its 3.08 m ellipse): the robot
+stands still, the daemon's loop stalls for half a second, then the compass readings of the
+stall arrive at once, stamped alike, a spike first; the EKF takes the spike (its predicted
+heading variance grew over the gap), overshoots, and gates out every good reading after it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from nav.frames import heading_difference_deg
+from nav.samples import CompassReading, EncoderReading, GpsFix
+from robot.mission_core import MissionCore
+from tools.run import load_settings
+
+LAT, LON = 42.6675, -83.218
+
+
+class StandingRobot:
+    """Samples of a robot standing at the frame origin, facing grid north."""
+
+    def __init__(self, settings, seed: int = 0) -> None:
+        self.core = MissionCore(settings)
+        self.rng = np.random.default_rng(seed)
+        self.declination_deg = settings.nav.ekf.declination_deg
+
+    def magnetic_deg(self) -> float:
+        conv = self.core.frame.convergence_deg if self.core.frame is not None else 0.0
+        return (-self.declination_deg + conv) % 360.0  # reads grid north
+
+    def run(self, t0_s: float, t1_s: float) -> None:
+        """50 Hz encoders and ticks, 20 Hz compass, 2 Hz GPS over [t0, t1) (10 ms steps)."""
+        core, rng = self.core, self.rng
+        for k in range(round(t0_s * 100), round(t1_s * 100)):
+            t = k / 100
+            if k % 2 == 0:
+                core.add_sample(EncoderReading(t, 0, 0))
+            if k % 5 == 0:
+                core.add_sample(CompassReading(t, self.magnetic_deg() + rng.normal(0, 0.25)))
+            if k % 50 == 0:
+                core.add_sample(GpsFix(t, LAT + rng.normal(0, 3e-6), LON + rng.normal(0, 4e-6),
+                                       quality=2, num_satellites=9, hdop=0.9,
+                                       sigma_e_m=0.44, sigma_n_m=0.39))
+            if k % 2 == 0:
+                core.tick(t)
+
+
+@pytest.fixture(scope="module")
+def settings():
+    return load_settings()
+
+
+@pytest.fixture(scope="module")
+def standing(settings):
+    robot = StandingRobot(settings, seed=1)
+    robot.run(0.0, 5.0)
+    return robot
+
+
+def test_a_spike_after_a_stall_throws_the_ekf_off_but_not_the_settled_pose(settings) -> None:
+    robot = StandingRobot(settings)
+    robot.run(0.0, 5.0)
+    # the loop stalls 0.5 s; the stall's compass readings come stamped alike, a spike first
+    mag = robot.magnetic_deg()
+    for offset in (13.0, 0.1, -0.2, 0.3):
+        robot.core.add_sample(CompassReading(5.5, mag + offset))
+    robot.core.add_sample(EncoderReading(5.5, 0, 0))
+    robot.run(5.51, 6.0)
+    nav = robot.core.tick(6.0)
+    # the premise: the filter's own heading is far off and it claims a few degrees
+    nav_error = abs(float(heading_difference_deg(nav.heading_deg, 0.0)))
+    assert nav_error > 5.0
+    settled = robot.core.settled_pose(6.0)
+    assert settled.heading_source == "compass"
+    assert not settled.consistent
+    assert abs(settled.nav_minus_compass_deg) > 5.0
+    error = abs(float(heading_difference_deg(settled.pose.heading_deg, 0.0)))
+    sigma_deg = math.degrees(math.sqrt(settled.pose.covariance[2, 2]))
+    assert error < 0.5
+    # the compass's own sigma (not divided by the readings: its bias does not average out)
+    assert settled.pose.covariance[2, 2] >= math.radians(settings.nav.ekf.sigma_compass_deg) ** 2
+    assert error < 3.0 * sigma_deg
+    assert np.all(np.linalg.eigvalsh(settled.pose.covariance) > 0.0)
+
+
+def test_a_clean_window_gives_the_mean_navigation_pose_and_no_smaller_covariance(
+        settings, standing) -> None:
+    core = standing.core
+    settled = core.settled_pose(4.98)
+    assert settled.heading_source == "nav" and settled.consistent
+    window = [p for p in core._poses if p.t_s >= 4.98 - settings.mission.settle.window_s]
+    assert settled.poses == len(window) and settled.rejected == 0
+    assert settled.poses >= 0.8 * settings.mission.settle.window_s * 50
+    assert settled.pose.x_m == pytest.approx(np.mean([p.x_m for p in window]), abs=1e-12)
+    assert settled.pose.y_m == pytest.approx(np.mean([p.y_m for p in window]), abs=1e-12)
+    mean_cov = np.mean([p.covariance for p in window], axis=0)
+    # averaging strongly correlated poses must not shrink the covariance
+    assert np.all(np.linalg.eigvalsh(settled.pose.covariance - mean_cov) >= -1e-15)
+    assert abs(float(heading_difference_deg(settled.pose.heading_deg, 0.0))) < 1.0
+
+
+def test_outlying_poses_in_the_window_are_left_out(standing) -> None:
+    from dataclasses import replace
+
+    core = standing.core
+    clean = list(core._poses)
+    # three ticks of the window thrown 20 deg off (as a filter glitch would)
+    poses = list(clean)
+    for i in (-5, -8, -11):
+        poses[i] = replace(poses[i], yaw_rad=poses[i].yaw_rad - math.radians(20.0))
+    core._poses.clear()
+    core._poses.extend(poses)
+    try:
+        settled = core.settled_pose(4.98)
+    finally:
+        core._poses.clear()
+        core._poses.extend(clean)
+    assert settled.rejected == 3
+    assert abs(float(heading_difference_deg(settled.pose.heading_deg, 0.0))) < 1.0
