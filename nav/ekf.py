@@ -1,4 +1,4 @@
-"""The navigation EKF on filterpy: the thesis's 8 states (eqs. 3.17-3.24) grown to 13
+"""The navigation EKF: the thesis's 8 states (eqs. 3.17-3.24) grown to 13
 (DIM_X), with GPS as a proper Kalman position update (or, selectably, the thesis's
 fixed-weight blend, eqs. 3.25-3.27).
 
@@ -42,9 +42,12 @@ Measurements, and where each conversion happens:
   fix's own 1-sigma (gps_sigma_m: GST, else HDOP x UERE by fix quality, else default).
 
 Every gated update computes the innovation y and S = H P H^T + R first, compares the
-Mahalanobis distance sqrt(y^T S^-1 y) with the chi-square quantile (filterpy has no gate
-of its own; `gate_distance` has the quantile in closed form for 1 and 2 dof), and only
-then calls filterpy's update. Every call returns a GateDecision; nothing is logged here.
+Mahalanobis distance sqrt(y^T S^-1 y) with the chi-square quantile (`gate_distance` has
+the quantile in closed form for 1 and 2 dof), and only then updates: K = P H^T S^-1 and
+the Joseph-form covariance (I - K H) P (I - K H)^T + K R K^T, as filterpy's
+ExtendedKalmanFilter did before it was replaced by this direct numpy (the same equations
+in the same order, without its per-call overhead: the filter runs at 50 Hz live and as
+fast as possible in replay). Every call returns a GateDecision; nothing is logged here.
 A run of GPS rejections cannot lock the filter out: after `gps_reset_after_s` of nothing
 but rejections, or two consecutive fixes farther than `gps_reset_radius_m` from the
 estimate, the position is reset to the fix with an inflated covariance (likewise the
@@ -64,7 +67,6 @@ from dataclasses import dataclass
 from statistics import NormalDist
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 
 from config.errors import InputError
@@ -77,6 +79,9 @@ from nav.samples import CompassReading, GpsFix, PoseEstimate
 X, Y, TH, THD, THDD, DU, DUD, DUDD, BE, BN, DTH, KS, KT = range(13)
 DIM_X = 13
 _POSE = [X, Y, TH]
+# Quantisation floor of an encoder step's (d_center, d_theta) covariance (+-1 count).
+_ODOMETRY_FLOOR = np.diag([1e-10, 1e-10])
+_ODOMETRY_FLOOR.setflags(write=False)
 # A sample is "the same one again" if its time matches the previous one of its sensor.
 _DUPLICATE_TOL_S = 1e-9
 _ALIGN_TOL_S = 1e-3
@@ -136,13 +141,13 @@ def gate_distance(probability: float, dof: int) -> float:
     raise ValueError(f"gate_distance has closed forms for 1 and 2 dof only (got {dof})")
 
 
-def _ca_block(q: float, dt: float) -> NDArray[np.float64]:
+def _ca_block(q: float, dt: float) -> tuple[tuple[float, float, float], ...]:
     """Discrete process noise of a constant-acceleration chain driven by white jerk."""
     dt2 = dt * dt
     dt3 = dt2 * dt
-    return q * np.array([[dt3 * dt2 / 20.0, dt2 * dt2 / 8.0, dt3 / 6.0],
-                         [dt2 * dt2 / 8.0, dt3 / 3.0, dt2 / 2.0],
-                         [dt3 / 6.0, dt2 / 2.0, dt]])
+    return ((q * (dt3 * dt2 / 20.0), q * (dt2 * dt2 / 8.0), q * (dt3 / 6.0)),
+            (q * (dt2 * dt2 / 8.0), q * (dt3 / 3.0), q * (dt2 / 2.0)),
+            (q * (dt3 / 6.0), q * (dt2 / 2.0), q * dt))
 
 
 def fixed_gain_update(x: NDArray[np.float64], p: NDArray[np.float64], residual: NDArray,
@@ -182,39 +187,58 @@ def motion_model(x: NDArray[np.float64], dt_s: float,
     Constant acceleration in heading and path length; position moves along the chord at
     the mid-step heading; the GPS bias decays by `bias_phi` = exp(-dt / tau).
     """
-    s = x[DUD] * dt_s + 0.5 * x[DUDD] * dt_s * dt_s
-    mid = x[TH] + 0.5 * x[THD] * dt_s
-    turn = x[THD] * dt_s + 0.5 * x[THDD] * dt_s * dt_s
-    new = x.copy()
-    new[X] += s * math.cos(mid)
-    new[Y] += s * math.sin(mid)
-    new[TH] = wrap_angle_rad(x[TH] + turn)
-    new[THD] += x[THDD] * dt_s
-    new[DU] += s
-    new[DTH] += turn
-    new[DUD] += x[DUDD] * dt_s
-    new[BE] *= bias_phi
-    new[BN] *= bias_phi
-    return new
+    # Python floats: this runs at every predict step, and numpy scalar indexing costs more
+    # than the arithmetic (the values are the same IEEE doubles either way).
+    v = x.tolist()
+    s = v[DUD] * dt_s + 0.5 * v[DUDD] * dt_s * dt_s
+    mid = v[TH] + 0.5 * v[THD] * dt_s
+    turn = v[THD] * dt_s + 0.5 * v[THDD] * dt_s * dt_s
+    v[X] += s * math.cos(mid)
+    v[Y] += s * math.sin(mid)
+    v[TH] = wrap_angle_rad(v[TH] + turn)
+    v[THD] += v[THDD] * dt_s
+    v[DU] += s
+    v[DTH] += turn
+    v[DUD] += v[DUDD] * dt_s
+    v[BE] *= bias_phi
+    v[BN] *= bias_phi
+    return np.array(v)
+
+
+def _flat(pairs: list[tuple[int, int]]) -> NDArray[np.intp]:
+    """Flat (row-major) indices of (row, column) pairs in a DIM_X x DIM_X matrix."""
+    return np.array([i * DIM_X + j for i, j in pairs], dtype=np.intp)
+
+
+_EYE = np.eye(DIM_X)
+_EYE.setflags(write=False)
+# The entries of F that differ from the identity, in the order motion_jacobian fills them.
+_F_AT = _flat([(X, TH), (Y, TH), (X, THD), (Y, THD), (X, DUD), (Y, DUD), (DU, DUD),
+               (X, DUDD), (Y, DUDD), (DU, DUDD), (TH, THD), (TH, THDD), (THD, THDD),
+               (DTH, THD), (DTH, THDD), (DUD, DUDD), (BE, BE), (BN, BN)])
+
+
+_HEAD = (TH, DTH, THD, THDD)
+_PATH = (X, Y, DU, DUD, DUDD)
+# The entries of the process noise Q that can be nonzero, in the order
+# NavFilter._transition_parts lists their values.
+_Q_AT = _flat([(a, b) for a in _HEAD for b in _HEAD] + [(a, b) for a in _PATH for b in _PATH]
+              + [(KS, KS), (KT, KT), (BE, BE), (BN, BN)])
 
 
 def motion_jacobian(x: NDArray[np.float64], dt_s: float,
                     bias_phi: float = 1.0) -> NDArray[np.float64]:
     """F = d motion_model / dx at x (hand-derived; tests check it by finite differences)."""
     dt = dt_s
-    s = x[DUD] * dt + 0.5 * x[DUDD] * dt * dt
-    mid = x[TH] + 0.5 * x[THD] * dt
+    v = x.tolist()
+    s = v[DUD] * dt + 0.5 * v[DUDD] * dt * dt
+    mid = v[TH] + 0.5 * v[THD] * dt
     c, sn = math.cos(mid), math.sin(mid)
-    f = np.eye(DIM_X)
-    f[X, TH], f[Y, TH] = -s * sn, s * c
-    f[X, THD], f[Y, THD] = -0.5 * dt * s * sn, 0.5 * dt * s * c
-    f[X, DUD], f[Y, DUD], f[DU, DUD] = c * dt, sn * dt, dt
     half_dt2 = 0.5 * dt * dt
-    f[X, DUDD], f[Y, DUDD], f[DU, DUDD] = c * half_dt2, sn * half_dt2, half_dt2
-    f[TH, THD], f[TH, THDD], f[THD, THDD] = dt, half_dt2, dt
-    f[DTH, THD], f[DTH, THDD] = dt, half_dt2
-    f[DUD, DUDD] = dt
-    f[BE, BE] = f[BN, BN] = bias_phi
+    f = _EYE.copy()
+    f.flat[_F_AT] = (-s * sn, s * c, -0.5 * dt * s * sn, 0.5 * dt * s * c,
+                     c * dt, sn * dt, dt, c * half_dt2, sn * half_dt2, half_dt2,
+                     dt, half_dt2, dt, dt, half_dt2, dt, bias_phi, bias_phi)
     return f
 
 
@@ -256,16 +280,6 @@ def odometry_model(x: NDArray[np.float64], dt_s: float,
     return np.array([gain_u * true_u, gain_t * true_t]), h
 
 
-class _MotionEkf(ExtendedKalmanFilter):
-    """filterpy's EKF with the nonlinear state prediction of the motion model."""
-
-    dt_s = 0.0
-    bias_phi = 1.0
-
-    def predict_x(self, u=0) -> None:  # noqa: ARG002 - filterpy's signature
-        self.x = motion_model(self.x, self.dt_s, self.bias_phi)
-
-
 class NavFilter:
     """The thesis's 8-state EKF [x, y, theta, theta', theta'', du, du', du''] plus the GPS
     bias [b_e, b_n], the encoder heading change dtheta and the encoder scale errors
@@ -286,9 +300,7 @@ class NavFilter:
             raise InputError(f"convergence_deg: must be finite (got {convergence_deg})")
         self.config = config
         self.convergence_deg = float(convergence_deg)
-        self._kf = _MotionEkf(dim_x=DIM_X, dim_z=1)
-        kf = self._kf
-        kf.x = np.zeros(DIM_X)
+        x = np.zeros(DIM_X)
         p = np.zeros((DIM_X, DIM_X))
         sigma_turn = math.radians(config.initial_sigma_turn_rate_deg_s)
         p[THD, THD] = sigma_turn ** 2
@@ -302,8 +314,8 @@ class NavFilter:
             self._have_position = False
         else:
             self._t = float(initial.t_s)
-            kf.x[X], kf.x[Y] = initial.x_m, initial.y_m
-            kf.x[TH] = wrap_angle_rad(initial.yaw_rad)
+            x[X], x[Y] = initial.x_m, initial.y_m
+            x[TH] = wrap_angle_rad(initial.yaw_rad)
             cov = np.asarray(initial.covariance, dtype=float)
             if cov.shape != (3, 3) or not np.all(np.isfinite(cov)) or np.all(cov == 0):
                 cov = np.diag([config.initial_sigma_position_m ** 2] * 2
@@ -319,7 +331,8 @@ class NavFilter:
         p[KS, KS] = p[KT, KT] = config.sigma_odometry_scale ** 2
         self._q_scale = (config.sigma_odometry_scale_drift_per_sqrt_s ** 2
                          if config.sigma_odometry_scale > 0 else 0.0)
-        kf.P = p
+        self._x = x
+        self._p = p
         self._du_origin_t = self._t
         self._q_heading = config.process.sigma_heading_jerk_rad_s3 ** 2
         self._q_path = config.process.sigma_path_jerk_m_s3 ** 2
@@ -343,18 +356,18 @@ class NavFilter:
 
     @property
     def state(self) -> NDArray[np.float64]:
-        return self._kf.x.copy()
+        return self._x.copy()
 
     @property
     def covariance(self) -> NDArray[np.float64]:
-        return self._kf.P.copy()
+        return self._p.copy()
 
     def pose(self) -> PoseEstimate:
         """Position and yaw (grid frame) with their 3x3 covariance, at the filter's time."""
-        x = self._kf.x
-        cov = self._kf.P[np.ix_(_POSE, _POSE)].copy()
-        return PoseEstimate(t_s=self._t if self._t is not None else 0.0, x_m=float(x[X]),
-                            y_m=float(x[Y]), yaw_rad=float(x[TH]), covariance=cov)
+        x = self._x
+        cov = self._p[:TH + 1, :TH + 1].copy()  # _POSE = [X, Y, TH], contiguous
+        return PoseEstimate(t_s=self._t if self._t is not None else 0.0, x_m=x.item(X),
+                            y_m=x.item(Y), yaw_rad=x.item(TH), covariance=cov)
 
     @property
     def stats(self) -> dict[str, dict[str, int]]:
@@ -371,30 +384,52 @@ class NavFilter:
             counts.clear()
 
     # ----------------------------------------------------------------------- predict
-    def _transition(self, dt: float) -> tuple[NDArray, NDArray]:
-        """Jacobian F of the motion model and its process noise Q for a step dt."""
-        x = self._kf.x
+    def _transition_parts(self, dt: float) -> tuple[NDArray, list[float]]:
+        """F for a step dt, and the nonzero entries of its process noise Q (at _Q_AT)."""
+        x = self._x
         phi = math.exp(-dt / self._bias_tau_s)
         f = motion_jacobian(x, dt, phi)
-        mid = x[TH] + 0.5 * x[THD] * dt
+        mid = x.item(TH) + 0.5 * x.item(THD) * dt
         c, sn = math.cos(mid), math.sin(mid)
-        # Heading noise moves theta and the heading change since the last encoder step alike.
+        # Heading noise moves theta and the heading change since the last encoder step
+        # alike: Q = M qh M^T, M mapping the jerk chain's (angle, rate, accel) onto
+        # (theta and dtheta, theta', theta''); M's entries are ones, so Q's are qh's.
         qh = _ca_block(self._q_heading, dt)
-        mh = np.zeros((DIM_X, 3))
-        mh[TH, 0], mh[DTH, 0], mh[THD, 1], mh[THDD, 2] = 1.0, 1.0, 1.0, 1.0
-        q = mh @ qh @ mh.T
-        # Path-length noise moves x, y along the heading and du with it.
+        h0, h1, h2 = qh
+        # Path-length noise moves x, y along the heading and du with it: M's column for the
+        # path is (cos, sin, 1) on (x, y, du); Q[a, b] = (w_a qu[i, j]) w_b.
         qu = _ca_block(self._q_path, dt)
-        m = np.zeros((DIM_X, 3))
-        m[X, 0], m[Y, 0], m[DU, 0], m[DUD, 1], m[DUDD, 2] = c, sn, 1.0, 1.0, 1.0
-        q += m @ qu @ m.T
-        lateral = np.array([-sn, c])
-        q[X:Y + 1, X:Y + 1] += self._q_lateral * dt * np.outer(lateral, lateral)
-        q[KS, KS] = q[KT, KT] = self._q_scale * dt  # random-walk encoder scale errors
+        u00 = qu[0][0]
+        cu0 = [c * v for v in qu[0]]
+        su0 = [sn * v for v in qu[0]]
+        ql = self._q_lateral * dt  # side-slip diffusion across the heading: (-sin, cos)
+        lat_xx, lat_xy, lat_yx, lat_yy = (ql * (-sn * -sn), ql * (-sn * c), ql * (c * -sn),
+                                          ql * (c * c))
+        q_scale = self._q_scale * dt  # random-walk encoder scale errors
         if self._bias_fraction > 0.0:  # Gauss-Markov GPS bias
-            q[BE, BE] = (1.0 - phi * phi) * self._var_bias[0]
-            q[BN, BN] = (1.0 - phi * phi) * self._var_bias[1]
-        return f, q
+            q_be = (1.0 - phi * phi) * self._var_bias[0]
+            q_bn = (1.0 - phi * phi) * self._var_bias[1]
+        else:
+            q_be = q_bn = 0.0
+        values = [
+            # heading block over (TH, DTH, THD, THDD), jerk-chain rows (0, 0, 1, 2)
+            h0[0], h0[0], h0[1], h0[2], h0[0], h0[0], h0[1], h0[2],
+            h1[0], h1[0], h1[1], h1[2], h2[0], h2[0], h2[1], h2[2],
+            # path block over (X, Y, DU, DUD, DUDD), weights (c, sn, 1, 1, 1)
+            cu0[0] * c + lat_xx, cu0[0] * sn + lat_xy, cu0[0], cu0[1], cu0[2],
+            su0[0] * c + lat_yx, su0[0] * sn + lat_yy, su0[0], su0[1], su0[2],
+            u00 * c, u00 * sn, u00, qu[0][1], qu[0][2],
+            qu[1][0] * c, qu[1][0] * sn, qu[1][0], qu[1][1], qu[1][2],
+            qu[2][0] * c, qu[2][0] * sn, qu[2][0], qu[2][1], qu[2][2],
+            q_scale, q_scale, q_be, q_bn]
+        return f, values
+
+    def _transition(self, dt: float) -> tuple[NDArray, NDArray]:
+        """Jacobian F of the motion model and its process noise Q for a step dt."""
+        f, values = self._transition_parts(dt)
+        q = np.zeros(DIM_X * DIM_X)
+        q[_Q_AT] = values
+        return f, q.reshape(DIM_X, DIM_X)
 
     def predict_to(self, t_s: float) -> None:
         """Propagate the state to time t_s (variable dt, sub-stepped); backwards is ignored."""
@@ -419,13 +454,14 @@ class NavFilter:
         n = min(_MAX_SUBSTEPS, max(1, math.ceil(dt_total / self.config.max_predict_step_s
                                                 - 1e-9)))
         dt = dt_total / n
-        kf = self._kf
-        kf.bias_phi = math.exp(-dt / self._bias_tau_s)
+        phi = math.exp(-dt / self._bias_tau_s)
+        p = self._p
         for _ in range(n):
-            kf.F, kf.Q = self._transition(dt)
-            kf.dt_s = dt
-            kf.predict()
-        kf.P = 0.5 * (kf.P + kf.P.T)
+            f, q_values = self._transition_parts(dt)
+            self._x = motion_model(self._x, dt, phi)
+            p = f @ p @ f.T
+            p.flat[_Q_AT] += q_values  # + Q (its nonzero entries)
+        self._p = 0.5 * (p + p.T)
         self._t = float(t_s)
         counts["accepted"] += 1
 
@@ -455,25 +491,37 @@ class NavFilter:
         return None
 
     def _innovation(self, z: NDArray, hx: NDArray, h: NDArray, r: NDArray,
-                    residual: Callable[[NDArray, NDArray], NDArray]) -> tuple[NDArray, float]:
-        """Residual y and Mahalanobis distance sqrt(y^T S^-1 y), S = H P H^T + R."""
+                    residual: Callable[[NDArray, NDArray], NDArray]
+                    ) -> tuple[NDArray, float, NDArray, NDArray]:
+        """Residual y, Mahalanobis distance sqrt(y^T S^-1 y), P H^T and S = H P H^T + R."""
         y = residual(z, hx)
-        s = h @ self._kf.P @ h.T + r
+        pht = self._p @ h.T
+        s = h @ pht + r
         if y.shape[0] == 1:
             d2 = float(y[0] * y[0] / s[0, 0])
         else:  # 2x2: closed-form inverse, cheaper than a general solve at this size
-            a, b, c, d = s[0, 0], s[0, 1], s[1, 0], s[1, 1]
+            a, b, c, d = s.ravel().tolist()
             det = a * d - b * c
-            y0, y1 = float(y[0]), float(y[1])
+            y0, y1 = y.tolist()
             d2 = (d * y0 * y0 - (b + c) * y0 * y1 + a * y1 * y1) / det
-        return y, math.sqrt(max(d2, 0.0))
+        return y, math.sqrt(max(d2, 0.0)), pht, s
 
-    def _kalman_update(self, z: NDArray, hx: NDArray, h: NDArray, r: NDArray,
-                       residual: Callable[[NDArray, NDArray], NDArray]) -> None:
-        kf = self._kf
-        kf.update(z, HJacobian=lambda _x: h, Hx=lambda _x: hx, R=r, residual=residual)
-        kf.x[TH] = wrap_angle_rad(float(kf.x[TH]))
-        kf.P = 0.5 * (kf.P + kf.P.T)
+    def _kalman_update(self, y: NDArray, h: NDArray, r: NDArray, pht: NDArray,
+                       s: NDArray) -> None:
+        """The EKF update with the Joseph-form covariance, valid for any gain:
+        K = P H^T S^-1, x += K y, P = (I - K H) P (I - K H)^T + K R K^T."""
+        if s.shape[0] == 1:
+            k = pht * (1.0 / s.item(0))
+        else:  # 2x2 inverse in closed form
+            a, b, c, d = s.ravel().tolist()
+            det = a * d - b * c
+            k = pht @ np.array([[d / det, -b / det], [-c / det, a / det]])
+        x = self._x + k @ y
+        x[TH] = wrap_angle_rad(x.item(TH))
+        i_kh = _EYE - k @ h
+        p = i_kh @ self._p @ i_kh.T + k @ r @ k.T
+        self._x = x
+        self._p = 0.5 * (p + p.T)
 
     def _accept(self, sensor: str, t_s: float, distance: float, threshold: float,
                 reason: str = "accepted") -> GateDecision:
@@ -501,13 +549,13 @@ class NavFilter:
         return decision
 
     def _reset_states(self, index: list[int], values: list[float], variances: list[float]) -> None:
-        kf = self._kf
+        x, p = self._x, self._p
         for i, value, var in zip(index, values, variances, strict=True):
-            kf.x[i] = value
-            kf.P[i, :] = 0.0
-            kf.P[:, i] = 0.0
-            kf.P[i, i] = var
-        kf.x[TH] = wrap_angle_rad(float(kf.x[TH]))
+            x[i] = value
+            p[i, :] = 0.0
+            p[:, i] = 0.0
+            p[i, i] = var
+        x[TH] = wrap_angle_rad(x.item(TH))
 
     # ----------------------------------------------------------------------- compass
     def compass_yaw_rad(self, reading: CompassReading) -> float:
@@ -524,10 +572,10 @@ class NavFilter:
             return self._refuse("compass", refusal, t)
         yaw = self.compass_yaw_rad(reading)
         self._last_compass_yaw = (t, yaw)
-        hx, h = compass_model(self._kf.x)
+        hx, h = compass_model(self._x)
         z = np.array([yaw])
         r = np.array([[self._var_compass]])
-        _, distance = self._innovation(z, hx, h, r, _wrapped_residual_first)
+        y, distance, pht, s = self._innovation(z, hx, h, r, _wrapped_residual_first)
         threshold = self._gate_d[1]
         gate = self.config.gate
         if gate.enabled and distance > threshold:
@@ -538,7 +586,7 @@ class NavFilter:
                 self._counts["compass"]["resets"] += 1
                 return self._accept("compass", t, distance, threshold, "reset")
             return self._gate_reject("compass", t, distance, threshold)
-        self._kalman_update(z, hx, h, r, _wrapped_residual_first)
+        self._kalman_update(y, h, r, pht, s)
         return self._accept("compass", t, distance, threshold)
 
     # ----------------------------------------------------------------------- odometry
@@ -558,7 +606,7 @@ class NavFilter:
         dt = step.dt_s
         aligned = (self._du_origin_t is not None
                    and abs(t - dt - self._du_origin_t) <= _ALIGN_TOL_S)
-        hx, h = odometry_model(self._kf.x, dt, aligned)
+        hx, h = odometry_model(self._x, dt, aligned)
         # Aligned: du and dtheta accumulated over exactly this step are measured (3.20);
         # misaligned (a dropped reading): the mean speed and turn rate instead.
         z = np.array([step.d_center_m, step.d_theta_rad])
@@ -567,9 +615,9 @@ class NavFilter:
         scale = 1.0 if aligned else 1.0 / dt
         cov = self._odometry_noise(step, aligned)
         # Floor: a stationary step still has +-1 count of quantisation.
-        r = (cov + np.diag([1e-10, 1e-10])) * (scale * scale)
-        _, distance = self._innovation(z, hx, h, r, np.subtract)
-        self._kalman_update(z, hx, h, r, np.subtract)
+        r = (cov + _ODOMETRY_FLOOR) * (scale * scale)
+        y, distance, pht, s = self._innovation(z, hx, h, r, np.subtract)
+        self._kalman_update(y, h, r, pht, s)
         self._restart_du(t)
         return self._accept("odometry", t, distance, self._gate_d[2], "not_gated")
 
@@ -585,7 +633,7 @@ class NavFilter:
             return np.asarray(step.covariance, dtype=float)
         dt = step.dt_s
         half_track = 0.5 * step.params.track_width_m
-        x, p = self._kf.x, self._kf.P
+        x, p = self._x, self._p
         # Centre travel c and heading change t of the step as a x_i + b x_j (scalar maths:
         # this runs at 50 Hz and small numpy calls cost more than the arithmetic).
         if aligned:
@@ -613,11 +661,10 @@ class NavFilter:
     def _restart_du(self, t_s: float) -> None:
         """du and dtheta count from this step on: zero them and their correlations (an exact
         re-definition of two bookkeeping states, not a loss of information)."""
-        kf = self._kf
-        for i in (DU, DTH):
-            kf.x[i] = 0.0
-            kf.P[i, :] = 0.0
-            kf.P[:, i] = 0.0
+        x, p = self._x, self._p
+        x[DU] = x[DTH] = 0.0
+        p[DU] = p[DTH] = 0.0  # basic indexing: cheaper than a fancy index at this size
+        p[:, DU] = p[:, DTH] = 0.0
         self._du_origin_t = max(t_s, self._t if self._t is not None else t_s)
 
     # ----------------------------------------------------------------------- GPS
@@ -650,9 +697,9 @@ class NavFilter:
             self._have_position = True
             self._reset_to_fix(fix_e_m, fix_n_m, sigma_e_m, sigma_n_m, 1.0)
             return self._accept("gps", t_s, math.nan, self._gate_d[2], "init")
-        hx, h = gps_model(self._kf.x)
+        hx, h = gps_model(self._x)
         z = np.array([fix_e_m, fix_n_m])
-        _, distance = self._innovation(z, hx, h, r, np.subtract)
+        y, distance, pht, s = self._innovation(z, hx, h, r, np.subtract)
         threshold = self._gate_d[2]
         if gate.enabled and distance > threshold:
             far = math.hypot(fix_e_m - hx[0], fix_n_m - hx[1]) > gate.gps_reset_radius_m
@@ -670,7 +717,7 @@ class NavFilter:
         if self.config.gps_update == "blend":
             self._blend(z, hx, h, r, t_s)
         else:
-            self._kalman_update(z, hx, h, r, np.subtract)
+            self._kalman_update(y, h, r, pht, s)
         return self._accept("gps", t_s, distance, threshold)
 
     def _reset_to_fix(self, fix_e_m: float, fix_n_m: float, sigma_e_m: float,
@@ -679,24 +726,24 @@ class NavFilter:
         self._reset_states([X, Y, BE, BN], [fix_e_m, fix_n_m, 0.0, 0.0],
                            [inflation * sigma_e_m ** 2, inflation * sigma_n_m ** 2,
                             *self._var_bias])
-        p = self._kf.P
+        p = self._p
         p[X, BE] = p[BE, X] = -self._var_bias[0]
         p[Y, BN] = p[BN, Y] = -self._var_bias[1]
 
     def _blend(self, z: NDArray, hx: NDArray, h: NDArray, r: NDArray, t_s: float) -> None:
         """The thesis's correction step (eqs. 3.25-3.27) as a fixed-gain update."""
         blend = self.config.blend
-        kf = self._kf
         gain = np.zeros((DIM_X, 2))
         gain[X, 0] = gain[Y, 1] = blend.psi_pos
-        kf.x, kf.P = fixed_gain_update(kf.x, kf.P, z - hx, h, gain, r)  # eqs. 3.25-3.26
+        # eqs. 3.25-3.26
+        self._x, self._p = fixed_gain_update(self._x, self._p, z - hx, h, gain, r)
         last = self._last_compass_yaw
         if last is not None and t_s - last[0] <= blend.compass_max_age_s and blend.psi_head > 0:
             h_th = np.zeros((1, DIM_X))
             h_th[0, TH] = 1.0
             k_th = np.zeros((DIM_X, 1))
             k_th[TH, 0] = blend.psi_head
-            y = np.array([wrap_angle_rad(last[1] - kf.x[TH])])
-            kf.x, kf.P = fixed_gain_update(kf.x, kf.P, y, h_th, k_th,
-                                           np.array([[self._var_compass]]))  # eq. 3.27
-        kf.x[TH] = wrap_angle_rad(float(kf.x[TH]))
+            y = np.array([wrap_angle_rad(last[1] - self._x[TH])])
+            self._x, self._p = fixed_gain_update(self._x, self._p, y, h_th, k_th,
+                                                 np.array([[self._var_compass]]))  # eq. 3.27
+        self._x[TH] = wrap_angle_rad(self._x.item(TH))

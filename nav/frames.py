@@ -28,6 +28,10 @@ R_BODY_CAMERA.setflags(write=False)
 
 def wrap_angle_rad(angle_rad: ArrayLike) -> NDArray[np.float64] | float:
     """Wrap to (-pi, pi]."""
+    if type(angle_rad) is float:
+        # Python's float % is numpy's floor-mod (fmod, then one add when the signs differ),
+        # so this is the same number without numpy's per-call cost (the EKF wraps often).
+        return math.pi - (math.pi - angle_rad) % TWO_PI
     a = np.asarray(angle_rad, dtype=float)
     wrapped = np.pi - np.mod(np.pi - a, TWO_PI)
     return float(wrapped) if wrapped.ndim == 0 else wrapped
