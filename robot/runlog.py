@@ -929,6 +929,8 @@ _OP_CHUNK, _OP_ATTACHMENT, _OP_METADATA, _OP_DATA_END = 0x06, 0x09, 0x0C, 0x0F
 _MAX_CHUNK_BYTES = 512 << 20
 _RECORD_HEAD = struct.Struct("<BQ")
 _MESSAGE_HEAD = struct.Struct("<HIQQ")
+_CHANNEL_ID = struct.Struct("<H")
+_JSON = json.JSONDecoder()  # json.loads without its per-call encoding detection
 
 
 class _Bad(Exception):
@@ -987,6 +989,8 @@ class RunReader:
         self.closed_cleanly = False
         self._schemas: dict[int, tuple[str, str, bytes]] = {}
         self._channels: dict[int, tuple[str, str, int]] = {}
+        # channel id -> whether its messages are decoded (`kinds`); filled with _channels
+        self._wanted: dict[int, bool] = {}
         self._image_decoders: dict[int, Callable[[bytes], Any]] = {}
         self._pending_image: tuple[int, bytes, str] | None = None
         self._last_log_time = -1
@@ -1067,12 +1071,19 @@ class RunReader:
             data = _decompress(chunk)
             pos, end = 0, len(data)
             view = memoryview(data)
+            wanted, meta = self._wanted, bool(self.metadata)
             while pos < end:
                 if end - pos < 9:
                     raise _Bad("a chunk ends inside a record header")
                 op, ln = _RECORD_HEAD.unpack_from(data, pos)
                 if ln > end - pos - 9:
                     raise _Bad("a record runs past the end of its chunk")
+                # A message of a kind not asked for is skipped here, undecoded (the same
+                # checks as _inner's before it skips: length, metadata, known channel).
+                if op == _OP_MESSAGE and ln >= 22 and meta and wanted.get(
+                        _CHANNEL_ID.unpack_from(data, pos + 9)[0]) is False:
+                    pos += 9 + ln
+                    continue
                 rec = self._inner(op, view[pos + 9:pos + 9 + ln])
                 if rec is not None:
                     yield rec
@@ -1106,6 +1117,9 @@ class RunReader:
         elif opcode == _OP_CHANNEL:
             c = Channel.read(ReadDataStream(io.BytesIO(body)))
             self._channels[c.id] = (c.topic, c.message_encoding, c.schema_id)
+            kind = "capture" if c.topic == FG_IMAGE else _KIND_OF_TOPIC.get(c.topic)
+            self._wanted[c.id] = kind is not None and (self.kinds is None
+                                                       or kind in self.kinds)
         elif opcode == _OP_MESSAGE:
             if len(body) < 22:
                 raise _Bad("a message record is too short")
@@ -1134,7 +1148,7 @@ class RunReader:
             raise _Bad(f"log time goes backwards on {topic}")
         self._last_log_time = log_time
         try:
-            obj = json.loads(bytes(data))
+            obj = _JSON.decode(str(data, "utf-8"))
         except (ValueError, UnicodeDecodeError) as err:
             raise _Bad(f"{topic}: the message is not JSON ({err})") from None
         if not isinstance(obj, dict):
