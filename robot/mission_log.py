@@ -98,7 +98,9 @@ class LogStream:
     metadata: dict[str, str] | None = None
 
     def __iter__(self) -> Iterator[tuple[str, float, Any]]:
-        reader = runlog.RunReader(self.path)
+        # Only the kinds _event turns into events are decoded (the logged poses, commands,
+        # detections and states are outputs replay recomputes: skipped undecoded).
+        reader = runlog.RunReader(self.path, kinds=EVENT_KINDS)
         try:
             for record in reader:
                 event = _event(record)
@@ -107,6 +109,9 @@ class LogStream:
         finally:
             self.damage = reader.damage
             self.metadata = getattr(reader, "metadata", None)
+
+
+EVENT_KINDS = ("gps", "compass", "encoders", "tick", "capture", "locate", "event")
 
 
 def _event(record: runlog.LogRecord) -> tuple[str, float, Any] | None:
