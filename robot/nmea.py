@@ -33,6 +33,8 @@ from robot.nmea_config import NmeaConfig
 
 KNOT_MPS = 1852.0 / 3600.0
 KMH_MPS = 1.0 / 3.6
+MAX_GGA_QUALITY = 9   # NMEA 0183 defines 0-8; some receivers report 9 (SBAS)
+MAX_SATELLITES = 255  # satellites in use: anything larger is a corrupt field
 
 # Rejection reasons (keys of NmeaDecoder.rejected).
 REASONS = (
@@ -61,6 +63,8 @@ _HANDLED = _POSITION_TYPES | _HEADING_TYPES | _AUX_TYPES
 # FAA mode indicator -> GGA-style quality.
 _MODE_QUALITY = {"A": 1, "D": 2, "P": 3, "R": 4, "F": 5, "E": 6, "M": 7, "S": 8}
 _SPLIT = re.compile(rb"(?=[$!])")
+_LINE_END = re.compile(rb"[\r\n]")
+_RESUME = re.compile(rb"[\r\n$!]")  # where dropping a line that never ended stops
 _NON_PRINTABLE = re.compile(rb"[^\x20-\x7e]")
 _HEX = frozenset(b"0123456789abcdefABCDEF")
 
@@ -153,6 +157,22 @@ def _int(text: str) -> int | None:
     if value != int(value):
         raise _Reject("malformed")
     return int(value)
+
+
+def _nonneg(text: str) -> float | None:
+    """A quantity that cannot be negative (DOP, sigma, speed): _Reject('malformed') if it is."""
+    value = _float(text)
+    if value is not None and value < 0.0:
+        raise _Reject("malformed")
+    return value
+
+
+def _count(text: str, high: int) -> int | None:
+    """A small whole number in [0, high] (fix quality, satellites): else 'malformed'."""
+    value = _int(text)
+    if value is not None and not 0 <= value <= high:
+        raise _Reject("malformed")
+    return value
 
 
 def _time_of_day(text: str) -> float | None:
@@ -248,34 +268,48 @@ class NmeaDecoder:
 
     # ---- framing --------------------------------------------------------------------------
     def feed(self, data: bytes) -> list[NmeaRecord]:
-        """Decode every complete sentence in `data` (plus what earlier calls left over)."""
+        """Decode every complete sentence in `data` (plus what earlier calls left over).
+
+        Where the stream is split does not change what comes out: a run of bytes with no
+        line end longer than any sentence is decoded up to its last '$'/'!' (as if the line
+        had gone on) and only what cannot be a sentence is dropped, up to the next line end
+        or sentence start, so a valid sentence behind a burst of noise is not lost.
+        """
         out: list[NmeaRecord] = []
         buf = self._buf
         buf += data
         start = 0
         n = len(buf)
         while start < n:
-            cr = buf.find(b"\r", start)
-            lf = buf.find(b"\n", start)
-            ends = [i for i in (cr, lf) if i >= 0]
-            if not ends:
-                break
-            end = min(ends)
             if self._discarding:
+                m = _RESUME.search(buf, start)
+                if m is None:
+                    start = n
+                    break
                 self._discarding = False
-            elif end > start:
+                start = m.end() if m.group() in (b"\r", b"\n") else m.start()
+                continue
+            m = _LINE_END.search(buf, start)
+            if m is None:
+                break
+            end = m.start()
+            if end > start:
                 self._line(bytes(buf[start:end]), out)
             start = end + 1
         del buf[:start]
         cap = self.config.max_body_chars + 16
         if len(buf) > cap:
-            # No line end for longer than any sentence: drop it and what follows to the
-            # next line end (counted once).
-            if not self._discarding:
+            last = max(buf.rfind(b"$"), buf.rfind(b"!"))
+            if last > 0:  # what lies before the last sentence start is complete
+                self._line(bytes(buf[:last]), out, continued=True)
+                del buf[:last]
+            if len(buf) > cap:
+                # No line end for longer than any sentence: drop it and what follows, to
+                # the next line end or sentence start (counted once).
                 self.sentences += 1
-                self.rejected["too_long"] += 1
-            self._discarding = True
-            buf.clear()
+                self.rejected["too_long" if buf[:1] in (b"$", b"!") else "garbage"] += 1
+                self._discarding = True
+                buf.clear()
         return out
 
     def flush(self) -> list[NmeaRecord]:
@@ -302,9 +336,11 @@ class NmeaDecoder:
         self._line(raw.strip(b"\r\n"), out)
         return out
 
-    def _line(self, line: bytes, out: list[NmeaRecord]) -> None:
+    def _line(self, line: bytes, out: list[NmeaRecord], continued: bool = False) -> None:
+        """The sentences of one line; `continued`: the line goes on after `line` (its last
+        piece is cut off by the next sentence's start)."""
         pieces = _SPLIT.split(line)
-        last = len(pieces) - 1
+        last = len(pieces) if continued else len(pieces) - 1
         for k, piece in enumerate(pieces):
             if k == 0 and not piece.startswith((b"$", b"!")):
                 if piece.strip(b" \t\x00"):
@@ -390,8 +426,8 @@ class NmeaDecoder:
             self._note_time(t)
         elif kind == "VTG":
             course = _float(_field(msg, "true_track"))
-            knots = _float(_field(msg, "spd_over_grnd_kts"))
-            kmh = _float(_field(msg, "spd_over_grnd_kmph"))
+            knots = _nonneg(_field(msg, "spd_over_grnd_kts"))
+            kmh = _nonneg(_field(msg, "spd_over_grnd_kmph"))
             mode = _field(msg, "faa_mode")
             if mode.startswith("N"):
                 raise _Reject("no_fix_mode")
@@ -401,7 +437,7 @@ class NmeaDecoder:
                 raise _Reject("empty_fields")
             self._velocity = (self._epoch_time, speed, course)
         elif kind == "GSA":
-            self._gsa_hdop = _float(_field(msg, "hdop"))
+            self._gsa_hdop = _nonneg(_field(msg, "hdop"))
         elif kind == "ZDA":
             t = _time_of_day(_field(msg, "timestamp"))
             day, month, year = (_int(_field(msg, k)) for k in ("day", "month", "year"))
@@ -438,18 +474,18 @@ class NmeaDecoder:
         alt = sats = hdop = None
         speed = course = None
         if kind == "GGA":
-            quality = _int(_field(msg, "gps_qual"))
+            quality = _count(_field(msg, "gps_qual"), MAX_GGA_QUALITY)
             previous, self._last_gga_time = self._last_gga_time, t
             if quality is None:
                 raise _Reject("empty_fields")
             if quality == 0:
                 raise _Reject("no_fix_quality")
-            sats = _int(_field(msg, "num_sats"))
+            sats = _count(_field(msg, "num_sats"), MAX_SATELLITES)
             if not sats:
                 raise _Reject("no_satellites")
             if t is not None and t == previous:
                 raise _Reject("stale_gga")
-            hdop = _float(_field(msg, "horizontal_dil"))
+            hdop = _nonneg(_field(msg, "horizontal_dil"))
             alt = _float(_field(msg, "altitude"))
         elif kind == "RMC":
             status = _field(msg, "status")
@@ -458,7 +494,7 @@ class NmeaDecoder:
             quality = _faa_quality(_field(msg, "mode_indicator"))
             # (An NMEA 4.1 navigational status V after the mode: gpsd still reports the
             # fix, furuno_gl_ga.log; so do we.)
-            knots = _float(_field(msg, "spd_over_grnd"))
+            knots = _nonneg(_field(msg, "spd_over_grnd"))
             speed = knots * KNOT_MPS if knots is not None else None
             course = _float(_field(msg, "true_course"))
             self._velocity = (t, speed, course)
@@ -479,8 +515,8 @@ class NmeaDecoder:
             if len(msg.data) > 12 and msg.data[12].strip() == "V":
                 raise _Reject("no_fix_status")
             quality = max(_MODE_QUALITY.get(c, 0) for c in modes) or 1
-            sats = _int(_field(msg, "num_sats"))
-            hdop = _float(_field(msg, "hdop"))
+            sats = _count(_field(msg, "num_sats"), MAX_SATELLITES)
+            hdop = _nonneg(_field(msg, "hdop"))
             alt = _float(_field(msg, "altitude"))
         lat, lon = _lat_lon(msg)
         if talker not in self._gps_talkers:

@@ -124,10 +124,34 @@ def test_garbage_is_counted_by_reason(data: bytes, reason: str) -> None:
 
 def test_a_line_that_never_ends_is_dropped_once() -> None:
     dec = NmeaDecoder()
+    assert dec.feed(b"$GPGSV") == []
     for _ in range(50):
-        assert dec.feed(b"$GPGSV" + b"x" * 40) == []
+        assert dec.feed(b"x" * 40) == []
     assert dec.feed(b"tail\r\n" + sentence(GGA)) != []
     assert dec.rejected["too_long"] == 1
+    assert len(dec._buf) == 0
+
+
+def test_sentences_cut_by_the_next_start_are_counted_not_buffered() -> None:
+    """Fifty sentence starts and no line end: each is a truncated sentence (as when the
+    line is read in one piece), the buffer stays bounded, and what follows decodes."""
+    dec = NmeaDecoder()
+    for _ in range(50):
+        assert dec.feed(b"$GPGSV" + b"x" * 40) == []
+        assert len(dec._buf) <= dec.config.max_body_chars + 16
+    assert dec.feed(b"tail\r\n" + sentence(GGA)) != []
+    assert dec.rejected["truncated"] == 49 and dec.rejected["no_checksum"] == 1
+
+
+def test_a_sentence_behind_a_noise_burst_is_not_lost() -> None:
+    """Noise with no line end, longer than any sentence, then a sentence: found however
+    the stream is split (fuzz find: the split case dropped it with the noise)."""
+    stream = b"\xff" * 100 + sentence(GGA)
+    for cut in range(len(stream) + 1):
+        dec = NmeaDecoder()
+        out = dec.feed(stream[:cut]) + dec.feed(stream[cut:])
+        assert len(out) == 1 and out[0].sentence == "GGA", cut
+        assert dec.rejected == {"binary": 1} or dec.rejected == {"garbage": 1}, cut
 
 
 def test_a_gap_drops_the_partial_sentence() -> None:

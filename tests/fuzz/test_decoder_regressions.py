@@ -1,0 +1,41 @@
+"""Every input that ever broke a decoder's fuzz contract (tests/fuzz/test_fuzz_nmea.py,
+test_fuzz_roboclaw.py, test_fuzz_mavlink.py, test_fuzz_runlog.py), run again with the
+same checks. Add each new find here, with what it broke."""
+
+from __future__ import annotations
+
+import pytest
+
+from robot.nmea import NmeaDecoder
+from robot.nmea_config import NmeaConfig
+from tests.fuzz.test_fuzz_nmea import check_records
+
+# (what broke, the stream, the split points): NMEA finds.
+NMEA_FINDS = [
+    # A valid GGA behind 100 bytes of noise with no line end between them was dropped
+    # with the noise when the stream was split inside the GGA (the "no line end for too
+    # long" discard threw away the whole buffer).
+    ("sentence behind a noise burst",
+     b"$GPGGA,,123519.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*45\r\n"
+     + b"\xff" * 100
+     + b"$GPGGA,123519.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*69\r\n",
+     [170]),
+    # GGA fix quality -1 was a fix with quality -1.
+    ("negative fix quality",
+     b"$GPGGA,123519.00,4807.038,N,01131.000,E,-1,08,0.9,545.4,M,46.9,M,,*44\r\n", []),
+]
+
+
+@pytest.mark.parametrize("what,stream,cuts", NMEA_FINDS, ids=[w for w, _, _ in NMEA_FINDS])
+def test_nmea_find(what: str, stream: bytes, cuts: list[int]) -> None:
+    config = NmeaConfig(require_checksum=False, one_fix_per_epoch=False)
+    whole = NmeaDecoder(config)
+    out_whole = whole.feed(stream) + whole.flush()
+    check_records(out_whole, whole)
+    split = NmeaDecoder(config)
+    out_split: list = []
+    for a, b in zip([0, *cuts], [*cuts, len(stream)], strict=True):
+        out_split += split.feed(stream[a:b])
+    out_split += split.flush()
+    check_records(out_split, split)
+    assert out_split == out_whole
