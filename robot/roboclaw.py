@@ -129,6 +129,8 @@ def reply_length(command: int, received: bytes) -> int | None:
 
 def parse_read_reply(address: int, command: int, reply: bytes) -> bytes:
     """The data of a read reply after checking its length and CRC (ReplyError if not)."""
+    if command not in READ_COMMANDS:
+        raise ValueError(f"not a read command: {command}")
     need = reply_length(command, reply)
     if need is None or len(reply) < need:
         raise ReplyError("short", f"{len(reply)} bytes")
@@ -244,13 +246,14 @@ class RoboClawDevice:
         self.stats.packets += 1
         self.commands[command] += 1
         body = packet[2:-2]
+        # A signed 16-bit field can hold -32768, one past the documented range: saturate.
         if command == DRIVE_DUTY_BOTH:
             m1, m2 = struct.unpack(">hh", body)
-            self.handler.set_duty(m1, m2)
+            self.handler.set_duty(clamp_duty(m1), clamp_duty(m2))
         elif command == DRIVE_M1_DUTY:
-            self.handler.set_duty(struct.unpack(">h", body)[0], None)
+            self.handler.set_duty(clamp_duty(struct.unpack(">h", body)[0]), None)
         elif command == DRIVE_M2_DUTY:
-            self.handler.set_duty(None, struct.unpack(">h", body)[0])
+            self.handler.set_duty(None, clamp_duty(struct.unpack(">h", body)[0]))
         elif command == RESET_ENCODERS:
             self.handler.reset_encoders()
         return self._filtered(command, bytes((ACK,))), size
