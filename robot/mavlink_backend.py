@@ -173,7 +173,7 @@ def _wheel_distance(msg: Any, t_s: float) -> WheelDistanceReading | None:
     if not 1 <= count <= 16:
         return None
     distances = tuple(float(d) for d in msg.distance[:count])
-    if not _finite(*distances):
+    if len(distances) != count or not _finite(*distances):
         return None
     return WheelDistanceReading(t_s=t_s, distances_m=distances)
 

@@ -39,3 +39,21 @@ def test_nmea_find(what: str, stream: bytes, cuts: list[int]) -> None:
     out_split += split.flush()
     check_records(out_split, split)
     assert out_split == out_whole
+
+
+def test_mavlink_wheel_distance_count_beyond_its_distances() -> None:
+    """A WHEEL_DISTANCE whose count exceeds the distances it carries (a message object
+    from another parser) gave a reading with no distances (fuzz find)."""
+    from collections import Counter
+    from types import SimpleNamespace
+
+    from robot.mavlink_backend import samples_from_message
+
+    msg = SimpleNamespace(time_usec=0, count=True, distance="",
+                          get_type=lambda: "WHEEL_DISTANCE")
+    rejected: Counter = Counter()
+    assert samples_from_message(msg, 1.0, rejected) is None
+    assert rejected == {"WHEEL_DISTANCE": 1}
+    msg = SimpleNamespace(time_usec=0, count=3, distance=[1.0, 2.0],
+                          get_type=lambda: "WHEEL_DISTANCE")
+    assert samples_from_message(msg, 1.0) is None
