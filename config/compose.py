@@ -20,6 +20,7 @@ from config.loader import default_path, load_yaml
 if TYPE_CHECKING:
     from nav.control import ControllerConfig, ManoeuvreConfig
     from nav.nav_config import NavConfig
+    from robot.mission_config import MissionConfig
     from robot.sim_config import SimConfig
     from vision.camera import CameraModel
     from vision.detect import DetectConfig
@@ -93,6 +94,13 @@ def load_sim_config(path: PathLike | None = None) -> SimConfig:
     return load_yaml(SimConfig, path or default_path("sim.yaml"), section="sim")
 
 
+def load_mission(path: PathLike | None = None) -> MissionConfig:
+    """The `mission:` section of a YAML file (default: the shipped config/mission.yaml)."""
+    from robot.mission_config import MissionConfig
+
+    return load_yaml(MissionConfig, path or default_path("mission.yaml"), section="mission")
+
+
 @dataclass(frozen=True)
 class AvlocConfig:
     """A whole configuration: one validated object per shipped file."""
@@ -106,6 +114,7 @@ class AvlocConfig:
     nav: NavConfig
     sensors: SensorNoise
     sim: SimConfig
+    mission: MissionConfig
 
 
 # File name -> the loaders that read it (control.yaml holds two sections).
@@ -118,6 +127,7 @@ CONFIG_FILES = {
     "nav.yaml": (load_nav,),
     "sensors.yaml": (load_sensors,),
     "sim.yaml": (load_sim_config,),
+    "mission.yaml": (load_mission,),
 }
 
 
@@ -143,5 +153,5 @@ def load_config(folder: PathLike | None = None) -> AvlocConfig:
 
 
 __all__ = ["AvlocConfig", "CONFIG_FILES", "load_camera", "load_config", "load_controller_config",
-           "load_detect_config", "load_manoeuvre_config", "load_mount", "load_nav",
+           "load_detect_config", "load_manoeuvre_config", "load_mission", "load_mount", "load_nav",
            "load_sensors", "load_sim_config"]

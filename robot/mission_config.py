@@ -1,8 +1,8 @@
 """Schema of a mission file (config/mission.yaml, `mission:`): what `avloc run` does.
 
 Every field has a default, so `avloc run --sim` needs no file. Loading (YAML, one-line
-errors naming the file and field) happens above robot/ (tools/run.py through
-config.loader); this module only declares the validated, frozen model.
+errors naming the file and field) happens above robot/ (config.compose.load_mission,
+composed by tools/run.py); this module only declares the validated, frozen model.
 
 Distances are metres in the run's local ENU frame, measured from where the robot stands
 when the mission starts; headings degrees clockwise from north; times seconds.
@@ -15,7 +15,11 @@ from typing import Literal
 import pydantic
 from pydantic import Field
 
-_STRICT = pydantic.ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+from config.errors import STRICT_CONFIG
+
+# Validated like every config (config.errors.validate: pydantic's strict JSON mode, so a
+# number must be a number: "2.5", true and yes are refused, 3.0 where an integer belongs).
+_STRICT = pydantic.ConfigDict(**STRICT_CONFIG, frozen=True)
 
 MissionMode = Literal["closed_loop", "open_loop"]
 

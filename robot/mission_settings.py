@@ -18,7 +18,7 @@ from typing import Any
 import pydantic
 import yaml
 
-from config.errors import InputError, format_validation_error
+from config.errors import InputError, validate
 from nav.control import ControllerConfig, ManoeuvreConfig
 from nav.nav_config import NavConfig
 from robot.mission_config import MissionConfig
@@ -68,12 +68,13 @@ class MissionSettings:
 
 
 def validate_section(name: str, data: Any, source: str) -> Any:
+    """One section, strictly (config.errors.validate: numbers must be numbers, bools are
+    not numbers); a problem is one line naming `source`, the section and the field."""
     if name not in _ADAPTERS:
         raise InputError(f"{source}: unknown section '{name}' (known: {', '.join(SECTIONS)})")
-    try:
-        return _ADAPTERS[name].validate_python({} if data is None else data)
-    except pydantic.ValidationError as err:
-        raise InputError(format_validation_error(err, f"{source}: {name}")) from None
+    if isinstance(data, SECTIONS[name]):
+        return data  # validated already (config.compose loaded it)
+    return validate(SECTIONS[name], {} if data is None else data, f"{source}: {name}")
 
 
 def settings_from_dict(data: Mapping[str, Any], source: str = "settings") -> MissionSettings:

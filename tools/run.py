@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from config.errors import InputError
-from config.loader import default_path, read_yaml
+from config.loader import read_yaml
 from robot.mission import EXIT_ERROR, Mission, MissionInterrupted, MissionOutcome
 from robot.mission_report import json_ready, write_report
 from robot.mission_settings import (
@@ -43,51 +43,39 @@ from robot.mission_settings import (
     validate_section,
 )
 
-# file -> the sections it holds
-FILES: dict[str, tuple[str, ...]] = {
-    "camera.yaml": ("camera",), "mount.yaml": ("mount",), "nav.yaml": ("nav",),
-    "control.yaml": ("control", "manoeuvre"), "detect.yaml": ("detect",),
-    "target.yaml": ("target",), "sensors.yaml": ("sensors",), "mission.yaml": ("mission",),
-    "sim.yaml": ("sim",),
-}
 
-
-def _sections_of(path: Path, wanted: tuple[str, ...] | None) -> dict[str, Any]:
+def _sections_of(path: Path) -> dict[str, Any]:
+    """A mission file's sections (any of SECTIONS), each validated strictly."""
     data = read_yaml(path)
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
         raise InputError(f"{path}: expected a mapping of sections at the top")
-    if wanted is None:  # a mission file: any known section
-        unknown = [k for k in data if k not in SECTIONS]
-        if unknown:
-            raise InputError(f"{path}: unknown section '{unknown[0]}' (known: "
-                             f"{', '.join(SECTIONS)})")
-        return {k: validate_section(k, v, str(path)) for k, v in data.items()}
-    out = {}
-    for name in wanted:
-        if name not in data:
-            raise InputError(f"{path}: missing top-level section '{name}'")
-        out[name] = validate_section(name, data[name], str(path))
-    return out
+    unknown = [k for k in data if k not in SECTIONS]
+    if unknown:
+        raise InputError(f"{path}: unknown section '{unknown[0]}' (known: "
+                         f"{', '.join(SECTIONS)})")
+    return {k: validate_section(k, v, str(path)) for k, v in data.items()}
 
 
 def load_settings(config_dir: str | Path | None = None, mission_file: str | Path | None = None,
                   overrides: list[str] | None = None) -> MissionSettings:
-    """The mission's settings: defaults <- --config-dir files <- MISSION.yaml <- --set."""
+    """The mission's settings: defaults <- --config-dir files <- MISSION.yaml <- --set.
+
+    The files are composed by config.compose.load_config (each validated strictly, a YAML
+    file in DIR that is not one of its CONFIG_FILES refused, naming it)."""
+    from config.compose import load_config
+
     directory = Path(config_dir) if config_dir is not None else None
     if directory is not None and not directory.is_dir():
         raise InputError(f"--config-dir {directory}: not a directory")
-    values: dict[str, Any] = {}
-    for filename, sections in FILES.items():
-        path = default_path(filename)
-        if directory is not None and (directory / filename).is_file():
-            path = directory / filename
-        if not path.is_file():
-            continue  # a default the build does not ship: the schema's defaults
-        values.update(_sections_of(path, sections))
+    cfg = load_config(directory)
+    values: dict[str, Any] = {
+        "camera": cfg.camera, "mount": cfg.mount, "nav": cfg.nav, "control": cfg.controller,
+        "manoeuvre": cfg.manoeuvre, "detect": cfg.detect, "target": cfg.target,
+        "sensors": cfg.sensors, "mission": cfg.mission, "sim": cfg.sim}
     if mission_file is not None:
-        values.update(_sections_of(Path(mission_file), None))
+        values.update(_sections_of(Path(mission_file)))
     for name, schema in SECTIONS.items():
         if name not in values:
             values[name] = validate_section(name, {}, f"<default {schema.__name__}>")
@@ -266,6 +254,7 @@ class _Backend:
     truth_target: tuple[float, float, float] | None = None
     clock: Any = None
     closers: list[Any] = field(default_factory=list)
+    rig_stats: dict[str, Any] | None = None   # `avloc hil`'s statistics, once stopped
 
     def close(self) -> None:
         for close in reversed(self.closers):
@@ -276,7 +265,8 @@ class _Backend:
         self.closers = []
 
 
-def _start_rig(args: argparse.Namespace, settings: MissionSettings) -> tuple[Any, dict[str, Any]]:
+def _start_rig(args: argparse.Namespace, settings: MissionSettings,
+               run_dir: Path | None = None) -> tuple[Any, dict[str, Any]]:
     """`avloc hil` as a child process; its endpoints (the first line it prints)."""
     import subprocess
     import tempfile
@@ -298,6 +288,8 @@ def _start_rig(args: argparse.Namespace, settings: MissionSettings) -> tuple[Any
                *[f"--{name}={path}" for name, path in files.items()]]
         if args.seed is not None:
             cmd.append(f"--seed={args.seed}")  # the rig's fault draws
+        if run_dir is not None:  # the rig's truth (the robot's true path) beside the run
+            cmd.append(f"--truth-dir={run_dir / 'rig'}")
         cmd += ["--no-mavlink", *args.hil_option]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = proc.stdout.readline() if proc.stdout is not None else ""
@@ -311,17 +303,28 @@ def _start_rig(args: argparse.Namespace, settings: MissionSettings) -> tuple[Any
     return proc, endpoints
 
 
-def _stop_rig(proc: Any) -> None:
+def _stop_rig(proc: Any) -> dict[str, Any] | None:
+    """Stop the rig; its statistics (the last line it writes to stderr: what it sent, every
+    fault it injected, the last duty the motor controller was given), None if absent."""
+    err = ""
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=20)
+    except Exception:
+        proc.kill()
+        _, err = proc.communicate()
+    for line in reversed((err or "").strip().splitlines()):
         try:
-            proc.communicate(timeout=20)
-        except Exception:
-            proc.kill()
-            proc.communicate()
+            stats = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        return stats if isinstance(stats, dict) else None
+    return None
 
 
-def open_backend(args: argparse.Namespace, settings: MissionSettings) -> _Backend:
+def open_backend(args: argparse.Namespace, settings: MissionSettings,
+                 run_dir: Path | None = None) -> _Backend:
     hardware = [args.gps, args.compass, args.motors, args.mavlink]
     chosen = sum([bool(args.sim), args.hil is not None, any(hardware)])
     if chosen > 1:
@@ -348,8 +351,12 @@ def open_backend(args: argparse.Namespace, settings: MissionSettings) -> _Backen
         if args.hil is not None:
             if not args.hil > 0:
                 raise InputError(f"--hil: RATE must be > 0 (got {args.hil})")
-            proc, ends = _start_rig(args, settings)
-            backend.closers.append(lambda: _stop_rig(proc))
+            proc, ends = _start_rig(args, settings, run_dir)
+
+            def stop_rig() -> None:
+                backend.rig_stats = _stop_rig(proc)
+
+            backend.closers.append(stop_rig)
             rate = float(args.hil)
             gps, compass, motors, camera = ends["gps"], ends["compass"], ends["motors"], \
                 ends.get("camera")
@@ -390,7 +397,7 @@ def run(args: argparse.Namespace) -> int:
     run_dir = Path(args.out) if args.out else default_run_dir()
     if (run_dir / "log.mcap").exists():
         raise InputError(f"{run_dir}: a run is already there (choose a new --out)")
-    backend = open_backend(args, settings)
+    backend = open_backend(args, settings, run_dir)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         log, sink = open_log(run_dir, settings, backend.clock, block=bool(args.sim),
@@ -409,13 +416,15 @@ def run(args: argparse.Namespace) -> int:
             backend.close()  # motors stopped (again), ports closed, the rig stopped
         try:
             stats = log.close()
+            extra: dict[str, Any] = {"log": {"path": str(run_dir / "log.mcap"),
+                                             "messages": stats.messages,
+                                             "dropped": stats.dropped,
+                                             "bytes": stats.bytes_written}}
+            if backend.rig_stats is not None:
+                extra["rig"] = backend.rig_stats
             result = write_report(run_dir, outcome, truth_utm=backend.truth_target,
                                   plot=settings.mission.report.plot,
-                                  annotate=settings.mission.report.annotate,
-                                  extra={"log": {"path": str(run_dir / "log.mcap"),
-                                                 "messages": stats.messages,
-                                                 "dropped": stats.dropped,
-                                                 "bytes": stats.bytes_written}})
+                                  annotate=settings.mission.report.annotate, extra=extra)
         finally:
             signals.restore()
     finally:
