@@ -86,6 +86,8 @@ _ODOMETRY_FLOOR.setflags(write=False)
 _DUPLICATE_TOL_S = 1e-9
 _ALIGN_TOL_S = 1e-3
 _MAX_SUBSTEPS = 200
+# Encoder steps of at most this many counts on both wheels: the robot stands still.
+_STANDSTILL_COUNTS = 1.0
 
 
 @dataclass(frozen=True)
@@ -631,6 +633,17 @@ class NavFilter:
         """
         if step.params is None:
             return np.asarray(step.covariance, dtype=float)
+        params = step.params
+        count_m = math.pi * params.wheel_diameter_m / (params.counts_per_rev
+                                                       * params.gear_ratio)
+        if max(abs(step.d_left_m), abs(step.d_right_m)) <= _STANDSTILL_COUNTS * count_m:
+            # Neither wheel moved (a count or less): the robot stands still, and slip,
+            # scrub and wheel noise, which grow with the true travel, are nil. Evaluated at
+            # the prior's E|d| instead, a standing robot's encoders would let the heading
+            # random-walk by ~0.1 deg a step and the filter would never average its
+            # compass (reported 0.55 deg after 10 s at rest against 0.3 deg actual).
+            return step.covariance_at(abs(step.d_left_m), abs(step.d_right_m),
+                                      abs(step.d_theta_rad))
         dt = step.dt_s
         half_track = 0.5 * step.params.track_width_m
         x, p = self._x, self._p
