@@ -176,6 +176,17 @@ def _expected_abs(mean: float, var: float) -> float:
             + mean * math.erf(u / math.sqrt(2.0)))
 
 
+_REAL = (int, float)
+
+
+def _all_finite(values: tuple) -> bool:
+    """Every value a finite int or float (numpy's float64 is a float)."""
+    for v in values:
+        if not (isinstance(v, _REAL) and math.isfinite(v)):
+            return False
+    return True
+
+
 def _wrapped_residual_first(z: NDArray, hx: NDArray) -> NDArray:
     y = np.subtract(z, hx)
     y[0] = wrap_angle_rad(float(y[0]))
@@ -268,18 +279,23 @@ def odometry_model(x: NDArray[np.float64], dt_s: float,
     3.20); else the mean path speed and turn rate over the step, (1 + k) times the
     mid-step du' and theta'.
     """
-    h = np.zeros((2, DIM_X))
-    gain_u, gain_t = 1.0 + x[KS], 1.0 + x[KT]
+    v = x.tolist()
+    gain_u, gain_t = 1.0 + v[KS], 1.0 + v[KT]
+    h = np.zeros(2 * DIM_X)
     if aligned:
-        true_u, true_t = x[DU], x[DTH]
-        h[0, DU], h[1, DTH] = gain_u, gain_t
+        true_u, true_t = v[DU], v[DTH]
+        h[_H_ODO_ALIGNED] = (gain_u, true_u, gain_t, true_t)
     else:
-        true_u = x[DUD] - 0.5 * dt_s * x[DUDD]
-        true_t = x[THD] - 0.5 * dt_s * x[THDD]
-        h[0, DUD], h[0, DUDD] = gain_u, -0.5 * dt_s * gain_u
-        h[1, THD], h[1, THDD] = gain_t, -0.5 * dt_s * gain_t
-    h[0, KS], h[1, KT] = true_u, true_t
-    return np.array([gain_u * true_u, gain_t * true_t]), h
+        true_u = v[DUD] - 0.5 * dt_s * v[DUDD]
+        true_t = v[THD] - 0.5 * dt_s * v[THDD]
+        h[_H_ODO_RATES] = (gain_u, -0.5 * dt_s * gain_u, true_u,
+                           gain_t, -0.5 * dt_s * gain_t, true_t)
+    return np.array([gain_u * true_u, gain_t * true_t]), h.reshape(2, DIM_X)
+
+
+# Where odometry_model's H (2 x DIM_X, flat) has its entries, in the order it lists them.
+_H_ODO_ALIGNED = np.array([DU, KS, DIM_X + DTH, DIM_X + KT])
+_H_ODO_RATES = np.array([DUD, DUDD, KS, DIM_X + THD, DIM_X + THDD, DIM_X + KT])
 
 
 class NavFilter:
@@ -436,7 +452,7 @@ class NavFilter:
     def predict_to(self, t_s: float) -> None:
         """Propagate the state to time t_s (variable dt, sub-stepped); backwards is ignored."""
         counts = self._counts["predict"]
-        if not (isinstance(t_s, int | float) and math.isfinite(t_s)):
+        if not (isinstance(t_s, _REAL) and math.isfinite(t_s)):
             counts["rejected"] += 1
             counts["non_finite"] += 1
             return
@@ -478,7 +494,7 @@ class NavFilter:
 
     def _admit(self, sensor: str, t_s: float, values: tuple[float, ...]) -> str | None:
         """Pre-gate checks; returns a refusal reason, or None (and predicts to t_s)."""
-        if not all(isinstance(v, int | float) and math.isfinite(v) for v in (t_s, *values)):
+        if not _all_finite((t_s, *values)):
             return "non_finite"
         last = self._last_t.get(sensor)
         if last is not None and abs(t_s - last) <= _DUPLICATE_TOL_S:
@@ -656,11 +672,14 @@ class NavFilter:
             ci, ca, cj, cb = DUD, dt, DUDD, -0.5 * dt * dt
             ti, ta, tj, tb = THD, dt, THDD, -0.5 * dt * dt
 
-        def cov(i: int, a: float, j: int, b: float, k: int, c: float, m: int, d: float) -> float:
-            return (a * c * p[i, k] + a * d * p[i, m] + b * c * p[j, k] + b * d * p[j, m])
+        item = p.item
 
-        mean_c = ca * x[ci] + cb * x[cj]
-        mean_t = ta * x[ti] + tb * x[tj]
+        def cov(i: int, a: float, j: int, b: float, k: int, c: float, m: int, d: float) -> float:
+            return (a * c * item(i, k) + a * d * item(i, m) + b * c * item(j, k)
+                    + b * d * item(j, m))
+
+        mean_c = ca * x.item(ci) + cb * x.item(cj)
+        mean_t = ta * x.item(ti) + tb * x.item(tj)
         var_c = cov(ci, ca, cj, cb, ci, ca, cj, cb)
         var_t = cov(ti, ta, tj, tb, ti, ta, tj, tb)
         cov_ct = cov(ci, ca, cj, cb, ti, ta, tj, tb)
