@@ -53,6 +53,10 @@ class ReplayOutcome:
     overrides: list[tuple[str, Any]] = field(default_factory=list)
     locates: int = 0
     truth: dict[str, float] | None = None
+    cpu_s: float = 0.0
+    # wall seconds per part: "nav" (samples and ticks), "detect" (captures: decode and
+    # detection), "locate", and "read" (the rest: reading and decoding the log, the loop)
+    parts_s: dict[str, float] = field(default_factory=dict)
 
     @property
     def matches(self) -> bool:
@@ -123,6 +127,9 @@ def replay_events(events: Iterable[tuple[str, float, Any]], run: str = "<events>
     """
     overrides = list(overrides or [])
     wall0 = time.perf_counter()
+    cpu0 = time.process_time()
+    clock = time.perf_counter
+    t_nav = t_detect = t_locate = 0.0
     iterator = iter(events)
     first = next(iterator, None)
     if first is None or first[0] != TOPIC_CONFIG:
@@ -141,18 +148,26 @@ def replay_events(events: Iterable[tuple[str, float, Any]], run: str = "<events>
     for topic, t_s, payload in iterator:
         n += 1
         if isinstance(payload, EncoderReading | CompassReading | GpsFix):
+            t0 = clock()
             core.add_sample(payload)
+            t_nav += clock() - t0
         elif topic == TOPIC_POSE:
+            t0 = clock()
             core.tick(t_s)
+            t_nav += clock() - t0
             t_last = t_s
         elif topic == TOPIC_IMAGE:
             capture = payload if isinstance(payload, Capture) else Capture(**payload)
+            t0 = clock()
             core.add_capture(capture)
+            t_detect += clock() - t0
         elif topic == TOPIC_LOCATE:
             out.locates += 1
             if "easting" in payload:
                 logged_result = dict(payload)
+            t0 = clock()
             outcome = core.locate()
+            t_locate += clock() - t0
             if outcome.result is not None:
                 replayed = dict(outcome.data)
         elif topic == TOPIC_TRUTH_TARGET:
@@ -165,6 +180,9 @@ def replay_events(events: Iterable[tuple[str, float, Any]], run: str = "<events>
     if out.logged is not None and out.result is not None:
         out.differences, out.max_difference = compare(out.logged, out.result)
     out.wall_s = time.perf_counter() - wall0
+    out.cpu_s = time.process_time() - cpu0
+    out.parts_s = {"read": out.wall_s - t_nav - t_detect - t_locate, "nav": t_nav,
+                   "detect": t_detect, "locate": t_locate}
     return out
 
 
@@ -197,5 +215,6 @@ def replay_summary(path: str | Path, overrides: list[tuple[str, Any]] | None = N
             "matches": out.matches, "max_difference": out.max_difference,
             "differences": {k: list(v) for k, v in out.differences.items()},
             "events": out.events, "sim_duration_s": out.sim_duration_s, "wall_s": out.wall_s,
-            "speed_x": out.speed_x, "damage": out.damage, "locates": out.locates,
+            "speed_x": out.speed_x, "cpu_s": out.cpu_s, "parts_s": out.parts_s,
+            "damage": out.damage, "locates": out.locates,
             "overrides": [[k, v] for k, v in out.overrides]}

@@ -3,8 +3,10 @@
 - mission wall time: `avloc run --sim`'s mission (robot.mission.Mission on the simulated
   robot and camera, in simulated time, with the run log written) from start to report,
   median over a few seeds (aim < 10 s; must stay < 60 s);
-- replay speed: the same runs replayed from their logs (robot.replay), as a multiple of
-  the run's simulated duration (aim >= 1000x);
+- replay speed: the same runs replayed from their logs (robot.replay, in this process: no
+  start-up), as a multiple of the run's simulated duration (aim >= 1000x), the median of 3
+  replays each, by wall time and by CPU time (a shared machine's load inflates the wall),
+  with the wall time per part (read: reading the log and the loop; nav; detect; locate);
 - log write rate: messages per second of run time per topic, against the sensors' rates,
   and the writer's throughput and drops; the writer's capacity flat out and at real-time
   pace (caller cost per call, oldest unflushed message), and what a SIGKILL loses;
@@ -82,15 +84,24 @@ def one_mission(seed: int, mode: str, run_dir: str | None, log: bool = True
     return out
 
 
-def _replay(run_dir: str) -> dict[str, Any]:
+def _replay(run_dir: str, repeats: int = 3) -> dict[str, Any]:
+    """Replay a run `repeats` times in this process (replay alone: no process start-up, the
+    log read and decoded each time); the median replay's figures. Wall time on a shared
+    machine is inflated by other processes' load: CPU time is reported beside it."""
     from robot.replay import replay_run
 
-    t0 = time.perf_counter()
-    r = replay_run(run_dir)
-    wall = time.perf_counter() - t0
+    rows = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        c0 = time.process_time()
+        r = replay_run(run_dir)
+        wall = time.perf_counter() - t0
+        rows.append((wall, time.process_time() - c0, r))
+    wall, cpu, r = sorted(rows, key=lambda row: row[0])[len(rows) // 2]
     return {"run": run_dir, "matches": r.matches, "max_difference": r.max_difference,
             "sim_s": r.sim_duration_s, "wall_s": wall, "speed_x": r.sim_duration_s / wall,
-            "events": r.events}
+            "cpu_s": cpu, "speed_x_cpu": r.sim_duration_s / cpu if cpu > 0 else math.inf,
+            "events": r.events, **{f"{k}_s": v for k, v in r.parts_s.items()}}
 
 
 def _log_rates(run_dir: str, sim_s: float) -> list[dict[str, Any]]:
@@ -185,11 +196,13 @@ def run(args: argparse.Namespace) -> int:
                     "log_dropped": t.get("log", {}).get("dropped", 0),
                     "log_bytes": t.get("log", {}).get("bytes", 0)} for t in timing]
     replay_rows = [{k: r[k] for k in ("matches", "max_difference", "events", "sim_s", "wall_s",
-                                      "speed_x")} for r in replays]
+                                      "speed_x", "cpu_s", "speed_x_cpu", "read_s", "nav_s",
+                                      "detect_s", "locate_s")} for r in replays]
     accuracy = _accuracy_rows(results)
     summary = {
         "median_mission_wall_s": statistics.median(t["wall_total_s"] for t in timing),
         "median_replay_speed_x": statistics.median(r["speed_x"] for r in replays),
+        "median_replay_speed_x_cpu": statistics.median(r["speed_x_cpu"] for r in replays),
         "replays_reproduced": sum(r["matches"] for r in replays),
     }
     text = "".join([

@@ -82,7 +82,8 @@ def _one_result(summary: dict[str, Any]) -> dict[str, Any]:
     out["run_dir"] = summary["run"]
     out["replay"] = {k: summary[k] for k in ("matches", "max_difference", "differences",
                                              "events", "sim_duration_s", "wall_s", "speed_x",
-                                             "damage", "overrides")}
+                                             "cpu_s", "parts_s", "damage", "overrides")
+                     if k in summary}
     if summary.get("logged"):
         out["replay"]["logged"] = {k: summary["logged"].get(k) for k in
                                    ("easting", "northing", "up", "ellipse_95", "error_m")}
@@ -164,3 +165,6 @@ def _print_one(one: dict[str, Any]) -> None:
             print(f"  {key}: logged {a!r} -> replayed {b!r}")
     print(f"{r['events']} events, {r['sim_duration_s']:.1f} s of run in {r['wall_s']:.2f} s "
           f"({r['speed_x']:.0f}x real time)")
+    if r.get("parts_s"):
+        print("time: " + ", ".join(f"{k} {v:.3f} s" for k, v in r["parts_s"].items())
+              + f"; CPU {r['cpu_s']:.2f} s")

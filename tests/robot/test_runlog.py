@@ -416,6 +416,16 @@ def test_counter_kinds_of_a_typical_run(tmp_path: Path) -> None:
     assert counts["encoders"] == 50 and counts["capture"] == 3 and counts["detection"] == 4
 
 
+def test_writing_at_the_sensors_real_time_rates_loses_nothing(tmp_path: Path) -> None:
+    # 1 s at real-time pace: 50 Hz encoders, compass and control (tick, pose, command),
+    # 2 Hz GPS and a frame: the writer keeps up (nothing dropped, nothing failed) and the
+    # callers never wait for it (the caller cost is reported by `avloc bench mission`).
+    m = measure_write_rate(tmp_path / "rt", sim_seconds=1.0, frame_shape=(48, 64),
+                           real_time=True)
+    assert m["dropped"] == 0 and m["messages"] == 50 + 50 + 2 + 150 + 1
+    assert len(read_run(tmp_path / "rt").records) == m["messages"]
+
+
 def test_write_rate_measurement_reports_what_it_wrote(tmp_path: Path) -> None:
     m = measure_write_rate(tmp_path / "bench", sim_seconds=2.0, frame_shape=(48, 64))
     # 2 s: 100 encoder + 100 compass + 4 GPS + 100 x (tick, pose, command) + 2 frames

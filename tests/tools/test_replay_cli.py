@@ -42,6 +42,13 @@ def test_replay_reproduces_the_logged_result(logged_run: Path, capsys) -> None:
     assert replayed["ellipse_95"] == pytest.approx(stored["ellipse_95"], rel=1e-9)
     assert replayed["truth"] == stored["truth"]
     assert stored["log"]["dropped"] == 0
+    # where the replay's time went: the parts add up to its wall time
+    r = replayed["replay"]
+    parts = r["parts_s"]
+    assert set(parts) == {"read", "nav", "detect", "locate"}
+    assert all(v >= 0 for v in parts.values()) and parts["nav"] > 0 and parts["detect"] > 0
+    assert sum(parts.values()) == pytest.approx(r["wall_s"], rel=1e-9)
+    assert r["cpu_s"] > 0
 
 
 def test_replay_with_set_shows_the_difference(logged_run: Path, capsys) -> None:
