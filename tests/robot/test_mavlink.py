@@ -53,6 +53,7 @@ def test_heartbeat_both_ways_and_streams_after_set_message_interval(vehicle) -> 
         assert isinstance(backend, proto)
     # Before anyone asks, the vehicle streams nothing but its heartbeat (as autopilots).
     assert set(vehicle.intervals_s) == {mavlink2.MAVLINK_MSG_ID_HEARTBEAT}
+    started_s = time.monotonic()  # the streams start inside __enter__
     with backend:
         assert backend.target_system == 1 and backend.custom_mode == 0
         assert set(backend.stream_status.values()) == {"MAV_RESULT_ACCEPTED"}
@@ -62,8 +63,12 @@ def test_heartbeat_both_ways_and_streams_after_set_message_interval(vehicle) -> 
         fixes, headings = backend.read_gps(), backend.read_compass()
         positions, attitudes = backend.read_positions(), backend.read_attitudes()
         wheels = backend.read_wheel_distances()
-    # 1.5 s at 20 Hz ATTITUDE and 10 Hz GLOBAL_POSITION_INT (bounds for a loaded machine).
-    assert 10 <= len(attitudes) <= 35 and 5 <= len(positions) <= 18
+        elapsed_s = time.monotonic() - started_s
+    # ~1.5 s at 20 Hz ATTITUDE and 10 Hz GLOBAL_POSITION_INT. The upper bounds follow the
+    # time that really passed (a loaded machine oversleeps), the lower ones allow a vehicle
+    # thread that fell behind.
+    assert 10 <= len(attitudes) <= 20.0 * elapsed_s + 3
+    assert 5 <= len(positions) <= 10.0 * elapsed_s + 2
     assert len(headings) == len(attitudes) and all(h.is_true for h in headings)
     assert fixes and all(isinstance(f, GpsFix) for f in fixes)
     assert len({f.t_s for f in fixes}) == len(fixes)  # repeated fixes were dropped
