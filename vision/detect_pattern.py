@@ -55,6 +55,10 @@ from vision.detect_types import Detection, PatternConfig
 from vision.target import TargetSpec
 
 _LEVEL_D_LO, _LEVEL_D_HI = 8.0, 28.0  # disc diameters searched at each pyramid level, px
+# regions up to this size (px at the level) are kept too: a narrow oblique disc at the low
+# end of the next level's range (30 m at 60 degrees: 32 x 16 px) is blurred into its
+# lines there, so its dark mask falls apart; one level down it is still whole
+_LEVEL_ACCEPT_HI = 36.0
 _SQUARE_TEST_MIN_PX = 14.0  # discs of this mean diameter get the rim's squareness test
 
 
@@ -174,13 +178,15 @@ def _fill_holes(mask: NDArray[np.uint8]) -> NDArray[np.uint8]:
 
 def _level_regions(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, scale: int,
                    cfg: PatternConfig, f_line: float, lo: float, hi: float,
-                   erase: str = "open") -> list[_Region]:
+                   erase: str = "open", accept_hi: float | None = None) -> list[_Region]:
     """Particle analysis at one pyramid level (`scale` full-res px per px), for discs of
-    `lo`..`hi` px at this level. A grey-level erosion (minimum filter) a little wider
-    than the lines first erases them, so the disc is one dark region rather than sectors
-    (a small disc's lines are blurred over most of it: only the minimum keeps it dark).
+    `lo`..`hi` px at this level (regions up to `accept_hi`, if given, are kept too). A
+    grey-level erosion (minimum filter) a little wider than the lines first erases them,
+    so the disc is one dark region rather than sectors (a small disc's lines are blurred
+    over most of it: only the minimum keeps it dark).
     The region grows by half the filter; the verification refines it from the grey levels."""
     mask, k = _level_mask(img, thr, cfg, f_line, hi, erase)
+    hi = max(hi, accept_hi or hi)
     out = _mask_regions(mask, scale, cfg, f_line, lo, hi, (k - 1) if erase == "erode" else 0,
                         0)
     if cfg.split_px > 0 and erase == "open" and scale >= 2:  # (small discs: their own path)
@@ -278,7 +284,8 @@ def _regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_min: 
                 thr = _threshold_image(bg_cache[win_key], img.shape, cfg)
             if hi_l >= lo_l:
                 for erase in (("erode", "open") if scale == 1 and f_line > 0 else ("open",)):
-                    out += _level_regions(img, thr, scale, cfg, f_line, lo_l, hi_l, erase)
+                    out += _level_regions(img, thr, scale, cfg, f_line, lo_l, hi_l, erase,
+                                          min(_LEVEL_ACCEPT_HI, d_max / scale))
         img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
         scale *= 2
     return out
@@ -326,8 +333,16 @@ def _bar_profile(dist: NDArray, half_width: float, sigma: float) -> NDArray:
     return 0.5 * (erf((half_width - dist) * k) + erf((half_width + dist) * k))
 
 
+def _bar_slope(dist: NDArray, half_width: float, sigma: float) -> NDArray:
+    """d _bar_profile / d dist (per px)."""
+    k = 1.0 / (math.sqrt(2.0) * sigma)
+    c = k / math.sqrt(math.pi)
+    return c * (np.exp(-((half_width + dist) * k) ** 2) - np.exp(-((half_width - dist) * k) ** 2))
+
+
 def _lines_model(pts: NDArray, c: NDArray, thetas: NDArray, half_widths: NDArray,
                  sigma: float) -> NDArray:
+    """The lines' brightness (0..1) at `pts`: blurred bars through `c` at `thetas`."""
     miss = np.ones(len(pts))
     d = pts - c
     for th, hw in zip(thetas, half_widths, strict=True):
@@ -336,33 +351,55 @@ def _lines_model(pts: NDArray, c: NDArray, thetas: NDArray, half_widths: NDArray
     return 1.0 - miss
 
 
+def _lines_model_jac(pts: NDArray, c: NDArray, thetas: NDArray, half_widths: NDArray,
+                     sigma: float) -> tuple[NDArray, NDArray]:
+    """`_lines_model` and its analytic Jacobian (N, 2 + n_lines) in (cx, cy, thetas):
+    m = 1 - prod_k (1 - b_k), dm/db_k = prod_(j != k) (1 - b_j)."""
+    d = pts - c
+    n = len(thetas)
+    miss_k = np.empty((n, len(pts)))
+    dists, axial = [], []
+    for i, (th, hw) in enumerate(zip(thetas, half_widths, strict=True)):
+        s, co = math.sin(th), math.cos(th)
+        dist = -s * d[:, 0] + co * d[:, 1]
+        miss_k[i] = 1.0 - _bar_profile(dist, hw, sigma)
+        dists.append(dist)
+        axial.append(co * d[:, 0] + s * d[:, 1])  # -d dist / d theta
+    miss = np.prod(miss_k, axis=0)
+    jac = np.zeros((len(pts), 2 + n))
+    for i, (th, hw) in enumerate(zip(thetas, half_widths, strict=True)):
+        others = np.prod(np.delete(miss_k, i, axis=0), axis=0) if n > 1 else 1.0
+        dm_ddist = others * _bar_slope(dists[i], hw, sigma)
+        jac[:, 0] += dm_ddist * math.sin(th)   # d dist / d cx = sin(theta)
+        jac[:, 1] -= dm_ddist * math.cos(th)   # d dist / d cy = -cos(theta)
+        jac[:, 2 + i] = -dm_ddist * axial[i]
+    return 1.0 - miss, jac
+
+
 def _fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_widths: NDArray,
                sigma: float, iterations: int) -> tuple[NDArray, NDArray, float]:
     """Least-squares fit of the crossing point and line angles to the grey levels:
-    g ~ alpha + beta * lines(c, thetas). Returns (centre, angles, beta)."""
+    g ~ alpha + beta * lines(c, thetas), Levenberg-Marquardt with alpha and beta
+    projected out in closed form and the model's analytic Jacobian (Kaufman's variable
+    projection: J = -beta dm/dp, whose gradient J^T r is the exact one, as m_c^T r = 0).
+    Returns (centre, angles, beta)."""
     x = np.concatenate((c0, thetas0))
+    g_c = g - float(g.mean())
 
-    g_mean = float(g.mean())
-    g_c = g - g_mean
-
-    def residual(p: NDArray) -> tuple[NDArray, float]:
+    def residual(p: NDArray) -> tuple[NDArray, float, NDArray]:
         # the grey levels' best affine map of the model (alpha + beta * model), closed form
         m = _lines_model(pts, p[:2], p[2:], half_widths, sigma)
         m_c = m - m.mean()
         den = float(m_c @ m_c)
         beta = float(m_c @ g_c) / den if den > 0 else 0.0
-        return g_c - beta * m_c, beta
+        return g_c - beta * m_c, beta, m_c
 
-    r, beta = residual(x)
+    r, beta, _ = residual(x)
     cost = float(r @ r)
     lam = 1e-3
-    steps = np.array([0.05, 0.05] + [0.005] * len(thetas0))
     for _ in range(iterations):
-        jac = np.empty((len(r), len(x)))
-        for j in range(len(x)):
-            xp = x.copy()
-            xp[j] += steps[j]
-            jac[:, j] = (residual(xp)[0] - r) / steps[j]
+        _, dm = _lines_model_jac(pts, x[:2], x[2:], half_widths, sigma)
+        jac = -beta * (dm - dm.mean(axis=0))
         jtj = jac.T @ jac
         grad = jac.T @ r
         improved = False
@@ -372,7 +409,7 @@ def _fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_wid
             except np.linalg.LinAlgError:
                 break
             xn = x + delta
-            rn, bn = residual(xn)
+            rn, bn, _ = residual(xn)
             cn = float(rn @ rn)
             if cn < cost:
                 x, r, cost, beta = xn, rn, cn, bn
