@@ -169,6 +169,13 @@ def _level_mask(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, cfg: Patt
     return mask, k
 
 
+def _eig2(cov: NDArray) -> tuple[float, float]:
+    """The eigenvalues (smaller, larger) of a symmetric 2 x 2 matrix, closed form."""
+    half_tr = 0.5 * (cov[0, 0] + cov[1, 1])
+    root = math.hypot(0.5 * (cov[0, 0] - cov[1, 1]), cov[0, 1])
+    return half_tr - root, half_tr + root
+
+
 def _fill_holes(mask: NDArray[np.uint8]) -> NDArray[np.uint8]:
     """The mask with its enclosed holes filled (flood fill of the outside)."""
     pad = cv2.copyMakeBorder(mask, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
@@ -230,17 +237,19 @@ def _mask_regions(mask: NDArray[np.uint8], scale: int, cfg: PatternConfig, f_lin
         if m00 <= 0:
             continue
         cov = np.array([[mo["mu20"], mo["mu11"]], [mo["mu11"], mo["mu02"]]]) / m00
-        lam, vec = np.linalg.eigh(cov)
-        if lam[0] <= 0:
+        lam0, lam1 = _eig2(cov)
+        if lam0 <= 0:
             continue
-        a, b = 2.0 * math.sqrt(lam[1]), 2.0 * math.sqrt(lam[0])
+        a, b = 2.0 * math.sqrt(lam1), 2.0 * math.sqrt(lam0)
         ell_fill = m00 / (math.pi * a * b)
         if not 0.75 <= ell_fill <= 1.12:
             continue
         if eroded_px:  # grow each semi-axis back by the erosion: a = 2 sqrt(lambda)
-            lam = (np.sqrt(lam) + 0.5 * eroded_px) ** 2
-            cov = vec @ np.diag(lam) @ vec.T
-            a, b = 2.0 * math.sqrt(lam[1]), 2.0 * math.sqrt(lam[0])
+            f0, f1 = ((math.sqrt(v) + 0.5 * eroded_px) ** 2 for v in (lam0, lam1))
+            # the same eigenvectors, eigenvalues f: f(C) = alpha I + beta C for a 2 x 2 C
+            beta = (f1 - f0) / (lam1 - lam0) if lam1 - lam0 > 1e-12 * lam1 else 0.0
+            cov = (f0 - beta * lam0) * np.eye(2) + beta * cov
+            a, b = 2.0 * math.sqrt(f1), 2.0 * math.sqrt(f0)
         if b / a < cfg.min_axis_ratio * 0.8:
             continue
         # pixel (x, y) of a reduced image covers full-res pixels s*x .. s*x + s - 1
@@ -445,16 +454,27 @@ def _line_template(pix: NDArray, ctr: NDArray, e_mat: NDArray, q: NDArray, rq: N
         gvec = e_inv_t @ np.array([-math.sin(b), math.cos(b)])
         half_widths.append(hw_q / float(np.linalg.norm(gvec)))
     thetas_a, hw_a = np.array(thetas), np.array(half_widths)
+    return thetas_a, hw_a, _lines_within(pix, rq, spec.line_reach, ctr, thetas_a, hw_a,
+                                         sigma, fast)
+
+
+def _lines_within(pix: NDArray, rq: NDArray, reach_q: float, ctr: NDArray, thetas: NDArray,
+                  half_widths: NDArray, sigma: float, fast: bool = False) -> NDArray:
+    """The lines' model at `pix`, evaluated only within `reach_q` of the ellipse (where the
+    lines end; 0 beyond). `fast`: a linear ramp for the blurred edge instead of erf."""
+    inside = rq <= reach_q
+    lines = np.zeros(len(pix))
     if fast:
-        d = pix - ctr
-        lines = np.zeros(len(pix))
-        for th, hw in zip(thetas_a, hw_a, strict=True):
+        d = pix[inside] - ctr
+        part = np.zeros(len(d))
+        for th, hw in zip(thetas, half_widths, strict=True):
             dist = np.abs(-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1])
-            lines = np.maximum(lines, np.clip((hw - dist) / (2.5 * sigma) + 0.5, 0.0, 1.0))
+            part = np.maximum(part, np.clip((hw - dist) / (_RAMP_PER_SIGMA * sigma) + 0.5,
+                                            0.0, 1.0))
+        lines[inside] = part
     else:
-        lines = _lines_model(pix, ctr, thetas_a, hw_a, sigma)
-    lines[rq > spec.line_reach] = 0.0
-    return thetas_a, hw_a, lines
+        lines[inside] = _lines_model(pix[inside], ctr, thetas, half_widths, sigma)
+    return lines
 
 
 # ------------------------------------------------------------- shared verification parts
@@ -468,7 +488,6 @@ _SECTOR_RING_Q = (1.2, 1.6)   # the ring whose sectors give the rim model's back
 _RIM_BAND_Q = (0.6, 1.4)      # the band about the rim correlated against the outline
 _REACH_Q = 1.65         # the verification window's half-width, radii (+ _REACH_PAD_PX)
 _REACH_PAD_PX = 2.0
-_FIRST_LOOK_PAD_PX = 1.0      # the first look's window: the core + this
 _BG_QUANTILE = 0.3      # the ring's level: its darker side (ground, not sky)
 _DISC_QUANTILE = 0.25   # the disc's level
 _LINE_QUANTILE = 0.97   # the lines' level
@@ -720,21 +739,63 @@ def _line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq:
 
 # --------------------------------------------------- verification of a region, by stages
 
-def _first_look(gray: NDArray[np.uint8], c0: NDArray, e_mat: NDArray, major_px: float,
-                spec: TargetSpec, cfg: PatternConfig, blur: _Blur) -> str | None:
-    """Stage 0 (cheap): the lines' template correlated over the region's disc only (most
-    regions have no lines); the reason to reject, or None."""
-    win = _window(gray, c0, 0.5 * _CORE_Q * major_px + _FIRST_LOOK_PAD_PX, 3)
-    if win is None:
-        return "outside the image"
-    q0, rq0 = _q_coords(win.pix, c0, e_mat)
-    core = rq0 < _CORE_Q
-    if core.sum() < 8:
-        return "too few pixels"
-    g0 = win.g[core]
-    lines0 = _line_template(win.pix[core], c0, e_mat, q0[core], rq0[core], g0, spec,
-                            blur.sigma_px, fast=True)[2]
-    ncc0 = _ncc(g0, lines0)
+# The first look samples each candidate's disc on a polar grid in the ellipse's frame
+# (rings of equal area, so the samples weigh the disc as its pixels do) with one remap
+# for all candidates at once: far cheaper than the verification's pixel windows.
+_FIRST_LOOK_RINGS = 6     # rings over the core (q < _CORE_Q), of equal area
+_FIRST_LOOK_ANGLES = 32   # samples per ring
+_FIRST_LOOK_HARM_MIN_Q = 0.2  # the pattern's turn from the rings beyond this radius
+
+
+def _first_look_grid() -> tuple[NDArray, NDArray]:
+    """The first look's sample points q (S, 2) in the unit disc's frame and their angle."""
+    r = _CORE_Q * np.sqrt((np.arange(_FIRST_LOOK_RINGS) + 0.5) / _FIRST_LOOK_RINGS)
+    t = np.linspace(0.0, 2.0 * math.pi, _FIRST_LOOK_ANGLES, endpoint=False)
+    rr, tt = np.meshgrid(r, t, indexing="ij")
+    return np.column_stack(((rr * np.cos(tt)).ravel(), (rr * np.sin(tt)).ravel())), tt.ravel()
+
+
+def _first_looks(gray: NDArray[np.uint8], centers: NDArray, e_mats: NDArray,
+                 spec: TargetSpec, blur: _Blur) -> NDArray:
+    """Stage 0 (cheap, all candidates at once): eq. 4.7 of each candidate's disc (centres
+    (K, 2), ellipses E (K, 2, 2), p = c + E q) against the lines' template turned by the
+    2n-th angular harmonic, with a linear ramp for the lines' edges. (K,) correlations."""
+    q, t = _first_look_grid()
+    d = np.einsum("kij,sj->ksi", e_mats, q)  # image offsets of the samples, (K, S, 2)
+    px = (centers[:, None, :] + d).astype(np.float32)
+    g = cv2.remap(gray, np.ascontiguousarray(px[..., 0]), np.ascontiguousarray(px[..., 1]),
+                  cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+    n_lines = spec.line_count
+    harm = 2 * n_lines
+    sel = np.hypot(q[:, 0], q[:, 1]) > _FIRST_LOOK_HARM_MIN_Q
+    zw = g[:, sel] - g[:, sel].mean(axis=1, keepdims=True)
+    beta0 = np.arctan2(zw @ np.sin(harm * t[sel]), zw @ np.cos(harm * t[sel])) / harm
+    hw_q = 0.5 * spec.line_width_m / spec.radius_m
+    e_inv_t = np.transpose(np.linalg.inv(e_mats), (0, 2, 1))
+    lines = np.zeros(g.shape)
+    for k in range(n_lines):
+        b = beta0 + k * math.pi / n_lines
+        u = np.stack((np.cos(b), np.sin(b)), axis=1)
+        d_img = np.einsum("kij,kj->ki", e_mats, u)  # the line's direction in the image
+        theta = np.arctan2(d_img[:, 1], d_img[:, 0])
+        gvec = np.einsum("kij,kj->ki", e_inv_t, np.stack((-u[:, 1], u[:, 0]), axis=1))
+        hw = hw_q / np.hypot(gvec[:, 0], gvec[:, 1])
+        dist = np.abs(-np.sin(theta)[:, None] * d[..., 0] + np.cos(theta)[:, None] * d[..., 1])
+        ramp = np.clip((hw[:, None] - dist) / (_RAMP_PER_SIGMA * blur.sigma_px) + 0.5, 0.0, 1.0)
+        lines = np.maximum(lines, ramp)
+    if spec.line_reach < _CORE_Q:
+        lines[:, np.hypot(q[:, 0], q[:, 1]) > spec.line_reach] = 0.0
+    gd = g - g.mean(axis=1, keepdims=True)
+    ld = lines - lines.mean(axis=1, keepdims=True)
+    den = np.sqrt(np.sum(gd * gd, axis=1) * np.sum(ld * ld, axis=1))
+    return np.where(den > 0, np.sum(gd * ld, axis=1) / np.where(den > 0, den, 1.0), 0.0)
+
+
+def _first_look(gray: NDArray[np.uint8], c0: NDArray, e_mat: NDArray, spec: TargetSpec,
+                cfg: PatternConfig, blur: _Blur) -> str | None:
+    """Stage 0 for one candidate: the reason to reject it, or None (most regions have no
+    lines)."""
+    ncc0 = float(_first_looks(gray, c0[None, :], e_mat[None, :, :], spec, blur)[0])
     if ncc0 < cfg.ncc_cross_min - _FIRST_LOOK_NCC_SLACK:
         return f"cross ncc {ncc0:.2f} (first look)"
     return None
@@ -832,8 +893,8 @@ def _fit_cross(win: _Window, q: NDArray, rq: NDArray, rim: RimFit, spec: TargetS
     c_fit, th_fit, beta = _fit_lines(win.pix[near], win.g[near], ctr, thetas, half_widths,
                                      blur.sigma_px, cfg.refine_iterations)
     if beta > 0 and np.hypot(*(c_fit - ctr)) < _MAX_CENTRE_SHIFT * 0.5 * rim.minor_px:
-        lines = _lines_model(win.pix, c_fit, th_fit, half_widths, blur.sigma_px)
-        lines[rq > spec.line_reach] = 0.0
+        lines = _lines_within(win.pix, rq, spec.line_reach, c_fit, th_fit, half_widths,
+                              blur.sigma_px)
         return _CrossFit(c_fit, "lines", th_fit, half_widths, lines, ncc_t)
     return _CrossFit(ctr, "ellipse", thetas, half_widths, lines, ncc_t)
 
@@ -890,15 +951,17 @@ def _check_cross(win: _Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _Cr
 
 
 def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
-            cfg: PatternConfig, trace: list | None = None) -> Detection | None:
+            cfg: PatternConfig, trace: list | None = None, looked: bool = False
+            ) -> Detection | None:
     """A region as a Detection, or None if a stage rejects it (`trace` collects why):
-    first look -> rim fit -> rim checks -> cross fit -> rim and cross checks -> score."""
+    first look (unless `looked`: passed already) -> rim fit -> rim checks -> cross fit ->
+    rim and cross checks -> score."""
     frame = _ellipse_frame(region.cov)
     if frame is None:
         return _note(trace, "degenerate region")
     e_mat, c0, blur = frame[0], region.center, _blur(cfg)
-    if spec.has_lines:
-        why = _first_look(gray, c0, e_mat, frame[1], spec, cfg, blur)
+    if spec.has_lines and not looked:
+        why = _first_look(gray, c0, e_mat, spec, cfg, blur)
         if why is not None:
             return _note(trace, why)
     win = _window(gray, c0, 0.5 * _REACH_Q * frame[1] + _REACH_PAD_PX, 3)
@@ -950,6 +1013,22 @@ def _inside(p: NDArray, det: Detection, frac: float) -> bool:
     return (u / a) ** 2 + (v / b) ** 2 < frac * frac
 
 
+def _looked(gray: NDArray[np.uint8], regions: list[_Region], spec: TargetSpec,
+            cfg: PatternConfig) -> list[_Region]:
+    """The regions that pass the first look (stage 0), all looked at at once; all of them
+    for a target without lines."""
+    if not spec.has_lines or not regions:
+        return regions
+    frames = [(r, _ellipse_frame(r.cov)) for r in regions]
+    frames = [(r, f) for r, f in frames if f is not None]
+    if not frames:
+        return []
+    ncc = _first_looks(gray, np.array([r.center for r, _ in frames]),
+                       np.array([f[0] for _, f in frames]), spec, _blur(cfg))
+    keep = ncc >= cfg.ncc_cross_min - _FIRST_LOOK_NCC_SLACK
+    return [r for (r, _), k in zip(frames, keep, strict=True) if k]
+
+
 def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec,
                    expected_diameter_px: float | None = None,
                    full_width_px: int | None = None) -> list[Detection]:
@@ -964,12 +1043,12 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
             return []
     f_line = spec.line_width_fraction if spec.has_lines else 0.0
     regions = _dedupe(_regions(gray, cfg, f_line, d_min, d_max, full_width_px))
-    regions = regions[: cfg.max_candidates]
+    regions = _looked(gray, regions[: cfg.max_candidates], spec, cfg)
     found: list[Detection] = []
     for r in regions:
         if any(_inside(r.center, d, 0.5) for d in found):
             continue  # the same disc, already verified from another level or filter
-        det = _verify(gray, r, spec, cfg)
+        det = _verify(gray, r, spec, cfg, looked=spec.has_lines)
         if det is None:
             continue
         if expected_diameter_px is not None and not d_min <= det.diameter_px <= d_max * 1.1:
