@@ -200,6 +200,11 @@ class _SimMotors(rc.DeviceHandler):
             self.duty[0] = m1
         if m2 is not None:
             self.duty[1] = m2
+        # What the controller was told, as a test of a client's shutdown reads it back.
+        stats = self._rig.stats.motors
+        stats.duty_commands += 1
+        stats.nonzero_duty_commands += bool(self.duty[0] or self.duty[1])
+        stats.last_duty = list(self.duty)
         full = float(self._rig.config.motors.full_speed_duty)
         with self._rig.sim_lock:
             self._rig.sim.command(WheelCommand(max(-1.0, min(1.0, self.duty[0] / full)),
@@ -221,6 +226,9 @@ class MotorStats:
     lost_replies: int = 0
     bad_crc_replies: int = 0
     lost_unplugged: int = 0
+    duty_commands: int = 0            # duty writes received (M1/M2/both)
+    nonzero_duty_commands: int = 0    # ... that left a wheel driven
+    last_duty: list[int] = field(default_factory=lambda: [0, 0])  # M1, M2 after the last
 
 
 @dataclass

@@ -1,44 +1,115 @@
 """`avloc run --hil`: the whole mission through the hardware-in-the-loop rig (avloc's real
-serial drivers on ptys, the camera over MJPEG), with faults injected on the wire."""
+serial drivers on ptys, the camera over MJPEG), with faults injected on the wire, and
+SIGTERM in the middle of a drive.
+
+Both are `slow` (a rig and a daemon process each: 20-60 s of wall time here). Both run
+the rig at time scale 1: at a higher rate every scheduling stall of a loaded machine
+counts that many times longer in simulated seconds. The fault mission's fail-safe
+timeouts are generous but real (seconds, not minutes): on the shared 2-core machine at a
+load of 6-10 the encoder stream through the ptys has measured gaps up to 0.48 s (at ~20,
+0.57 s) with the robot healthy, the CPU starvation of the driver threads, not the rig.
+"""
 
 from __future__ import annotations
 
 import importlib.util
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from tools import cli
 
-# Minutes of wall time at rate 1 (and at a load of ~20 on two cores the drivers' encoder
-# stream has gaps beyond the 0.5 s fail-safe): run on demand with AVLOC_HIL_TESTS=1.
-pytestmark = [
-    pytest.mark.skipif(importlib.util.find_spec("robot.camera") is None
-                       or importlib.util.find_spec("robot.mjpeg") is None,
-                       reason="the rig's camera (robot/camera.py, robot/mjpeg.py) is not in "
-                              "this build"),
-    pytest.mark.skipif(os.environ.get("AVLOC_HIL_TESTS") != "1",
-                       reason="a mission through the rig takes minutes: AVLOC_HIL_TESTS=1"),
-]
+ROOT = Path(__file__).resolve().parents[2]
+
+pytestmark = pytest.mark.skipif(
+    importlib.util.find_spec("robot.camera") is None or importlib.util.find_spec("robot.mjpeg")
+    is None, reason="the rig's camera (robot/camera.py, robot/mjpeg.py) is not in this build")
+
+# Generous-but-real fail-safes for a loaded machine (the defaults are for hardware).
+LOADED_MACHINE = ["--set", "mission.failsafe.encoders_timeout_s=2.0",
+                  "--set", "mission.failsafe.compass_timeout_s=2.5",
+                  "--set", "mission.failsafe.gps_timeout_s=4.0",
+                  "--set", "mission.failsafe.pose_timeout_s=2.0"]
 
 
+@pytest.mark.slow
 def test_mission_through_the_rig_with_faults_completes(tmp_path: Path, capsys) -> None:
     out = tmp_path / "hil"
     code = cli.main([
-        "run", "--hil", "1", "--json", "--out", str(out), "--target-east", "3",
-        "--target-north", "12", "--set", "mission.tolerance_m=30",
-        "--set", "mission.report.plot=false", "--set", "mission.failsafe.encoders_timeout_s=1.0",
-        "--hil-option=--gps-garbage=0.05", "--hil-option=--compass-bad-checksum=0.05",
-        "--hil-option=--gps-drop=0.05", "--hil-option=--unplug=compass:3:0.3",
-        "--hil-option=--motors-lost-reply=0.02"])
+        "run", "--hil", "1", "--seed", "1", "--json", "--out", str(out),
+        "--target-east", "3", "--target-north", "12", "--set", "mission.tolerance_m=30",
+        "--set", "mission.report.plot=false", *LOADED_MACHINE,
+        "--hil-option=--gps-garbage=0.05", "--hil-option=--compass-garbage=0.05",
+        "--hil-option=--compass-bad-checksum=0.05", "--hil-option=--gps-drop=0.05",
+        "--hil-option=--gps-dropout=6:1", "--hil-option=--unplug=compass:3:0.5",
+        "--hil-option=--unplug=gps:9:1", "--hil-option=--motors-lost-reply=0.02",
+        "--hil-option=--motors-bad-crc=0.02"])
     captured = capsys.readouterr()
     assert code == 0, captured.err
     result = json.loads(captured.out)
     assert result["status"] == "ok", result["reason"]
     assert result["views"] >= 2
+    # One run's error against its 95 % ellipse is a 1-in-20 event, not a test: the
+    # coverage is measured over seeds (see the README's `avloc run --hil` figures).
     assert "truth" in result and result["error_m"] < 5.0
-    assert result["inside_ellipse_95"]
     assert result["last_command"] == [0.0, 0.0]
+    # the faults reached the wire (the rig's own count), and the drivers survived them
+    rig = result["rig"]
+    assert rig["gps"]["garbage"] > 0 and rig["compass"]["garbage"] > 0
+    assert rig["compass"]["bad_checksum"] > 0 and rig["gps"]["dropped"] > 0
+    assert rig["gps_no_fix_epochs"] > 0
+    assert rig["unplugs"].get("compass", 0) >= 1 and rig["unplugs"].get("gps", 0) >= 1
+    assert rig["motors"]["lost_replies"] + rig["motors"]["bad_crc_replies"] > 0
+    assert rig["motors"]["last_duty"] == [0, 0]
     assert (out / "log.mcap").exists()
+
+
+@pytest.mark.slow
+def test_sigterm_through_the_rig_leaves_zero_duty_and_a_readable_log(tmp_path: Path) -> None:
+    from robot.runlog import read_run
+
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "run", "--hil", "1",
+                             "--set", "mission.report.plot=false", *LOADED_MACHINE,
+                             "--out", str(out)], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 240.0  # start-up alone took a minute at load 20
+        seen = ""
+        while time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            seen += line
+            if "drive:" in line or not line:
+                break
+        assert "drive:" in seen, seen
+        time.sleep(1.0)  # well into the drive: the wheels are turning
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 143, stderr
+    result = json.loads((out / "result.json").read_text())
+    assert result["status"] == "interrupted" and "signal 15" in result["reason"]
+    assert result["last_command"] == [0.0, 0.0]
+    motors = result["rig"]["motors"]
+    # the rig saw the wheels driven, then zero duty last
+    assert motors["nonzero_duty_commands"] > 0
+    assert motors["last_duty"] == [0, 0]
+    # the log is closed and reads to the end, undamaged: driven, then stopped last
+    run = read_run(out)
+    assert run.damage is None and run.closed_cleanly
+    commands = [r.value.command for r in run.records if r.kind == "command"]
+    assert any(c.left or c.right for c in commands)
+    assert (commands[-1].left, commands[-1].right) == (0.0, 0.0)
+    assert sum(1 for r in run.records if r.kind == "encoders") > 50
+    states = [r.value.state for r in run.records if r.kind == "state"]
+    assert "drive" in states and states[-1] == "interrupted"
