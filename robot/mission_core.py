@@ -108,9 +108,10 @@ class SettledPose:
 
     One navigation pose is one draw of a filter that a single bad sample can throw off (a
     compass spike accepted after a scheduling gap moved the EKF heading 21 deg for the
-    whole of a capture). Over the window [t - settle.window_s, t] the robot stands still,
-    so every pose in it estimates the same thing: the pose is the mean of those within a
-    robust band about their median, and its covariance the mean of their covariances
+    whole of a capture). Over the `settle.window_s` up to the last control tick before the
+    frame the robot stands still, so every tick's pose in it estimates the same thing: the
+    pose is the mean of those within a robust band about their median, and its covariance
+    the mean of their covariances
     (they are strongly correlated, so averaging does not shrink it) plus their scatter.
     Where the navigation source reads the compass, the heading is checked against the
     robust mean of the window's compass readings (grid): when they disagree beyond the
@@ -119,7 +120,7 @@ class SettledPose:
     """
 
     pose: PoseEstimate
-    poses: int                    # navigation poses in the window (with the one at t)
+    poses: int                    # navigation poses in the window
     rejected: int                 # of those, outside the robust band
     compass: int                  # compass readings in the window
     heading_source: str           # "nav" | "compass" (nav disagreed) | "nav_unchecked"
@@ -182,7 +183,7 @@ class MissionCore:
         # Recent navigation poses (one per tick) and compass grid headings, for the
         # settled pose of a capture; kept a little longer than the settle window.
         self._history_s = 2.0 * settings.mission.settle.window_s + 1.0
-        self._poses: deque[PoseEstimate] = deque()
+        self._poses: deque[tuple[float, PoseEstimate]] = deque()  # (tick t_s, pose)
         self._compass_grid: deque[tuple[float, float]] = deque()
 
     # ---- events --------------------------------------------------------------------------
@@ -247,8 +248,8 @@ class MissionCore:
         self.pose = self.nav.pose(t_s)
         pose = self.pose
         if pose is not None and _finite(pose.t_s, pose.x_m, pose.y_m, pose.yaw_rad):
-            self._poses.append(pose)
-            while self._poses and self._poses[0].t_s < t_s - self._history_s:
+            self._poses.append((float(t_s), pose))
+            while self._poses and self._poses[0][0] < t_s - self._history_s:
                 self._poses.popleft()
         return self.pose
 
@@ -257,13 +258,22 @@ class MissionCore:
         a finite navigation pose at `t_s`."""
         if self.nav is None or self.frame is None:
             return None
-        now = self.nav.pose(t_s)
-        if now is None or not _finite(now.x_m, now.y_m, now.yaw_rad):
-            return None
         settle = self.settings.mission.settle
-        t0 = t_s - settle.window_s
-        poses = [p for p in self._poses if t0 <= p.t_s < now.t_s] + [now]
-        ref = now.heading_deg
+        # The window ends at the last control tick: a capture waits for a fresh frame
+        # (0.45 s through the loaded rig) with no ticks meanwhile, and the navigation pose
+        # at the frame's time is then a prediction whose covariance has grown with it
+        # (and asking for it would move the filter past the samples still to come). The
+        # robot stands still from the tick to the frame: settle made sure.
+        t_ref = min(t_s, self._poses[-1][0]) if self._poses else t_s
+        t0 = t_ref - settle.window_s
+        poses = [p for t, p in self._poses if t0 <= t <= t_ref]
+        if not poses:
+            now = self.nav.pose(t_s)
+            if now is None or not _finite(now.x_m, now.y_m, now.yaw_rad):
+                return None
+            poses = [now]
+        ref_pose = poses[-1]
+        ref = ref_pose.heading_deg
         d = np.array([float(heading_difference_deg(p.heading_deg, ref)) for p in poses])
         covs = np.array([np.asarray(p.covariance, dtype=float) for p in poses])
         sigma_h_deg = math.degrees(math.sqrt(max(float(np.median(covs[:, 2, 2])), 0.0)))

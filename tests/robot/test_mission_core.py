@@ -94,7 +94,7 @@ def test_a_clean_window_gives_the_mean_navigation_pose_and_no_smaller_covariance
     core = standing.core
     settled = core.settled_pose(4.98)
     assert settled.heading_source == "nav" and settled.consistent
-    window = [p for p in core._poses if p.t_s >= 4.98 - settings.mission.settle.window_s]
+    window = [p for t, p in core._poses if t >= 4.98 - settings.mission.settle.window_s]
     assert settled.poses == len(window) and settled.rejected == 0
     assert settled.poses >= 0.8 * settings.mission.settle.window_s * 50
     assert settled.pose.x_m == pytest.approx(np.mean([p.x_m for p in window]), abs=1e-12)
@@ -113,7 +113,8 @@ def test_outlying_poses_in_the_window_are_left_out(standing) -> None:
     # three ticks of the window thrown 20 deg off (as a filter glitch would)
     poses = list(clean)
     for i in (-5, -8, -11):
-        poses[i] = replace(poses[i], yaw_rad=poses[i].yaw_rad - math.radians(20.0))
+        t, p = poses[i]
+        poses[i] = (t, replace(p, yaw_rad=p.yaw_rad - math.radians(20.0)))
     core._poses.clear()
     core._poses.extend(poses)
     try:
