@@ -66,9 +66,16 @@ TOPIC_LOCATE = "/vision/locate"   # one per locate: replay's locate marker
 TOPIC_STATE = "/mission/state"
 TOPIC_CONFIG = "/mission/config"
 TOPIC_PLAN = "/mission/plan"
+TOPIC_GOTO = "/mission/goto"      # a waypoint sent to an autopilot
+TOPIC_TARGET_REPORT = "/mission/target_report"  # the located target sent to it
 TOPIC_TRUTH = "/sim/truth"
 TOPIC_TRUTH_TARGET = "/sim/target"  # the simulated target's UTM position, once at the start
 SAMPLE_TOPICS = {GpsFix: TOPIC_GPS, CompassReading: TOPIC_COMPASS, EncoderReading: TOPIC_ENCODERS}
+
+# A backend that drives by waypoint (an autopilot in GUIDED: position targets only, no
+# turning in place) reaches a viewpoint along the last APPROACH_M of the line from the
+# predicted target, so it arrives facing it.
+APPROACH_M = 3.0
 
 EXIT_OK = 0
 EXIT_ERROR = 1
@@ -159,6 +166,7 @@ class MissionOutcome:
     start_en: tuple[float, float] | None
     path_m: float
     last_command: tuple[float, float] = (0.0, 0.0)  # the last effort sent to the motors
+    target_report: dict[str, Any] | None = None     # what was sent to the autopilot/GCS
 
     @property
     def duration_s(self) -> float:
@@ -206,6 +214,14 @@ class Mission:
         self.truth = truth
         self.truth_target = truth_target
         self.core = MissionCore(settings)
+        # An autopilot backend (robot.mission_hw.MavlinkRobot) drives by waypoint and has
+        # no wheel encoders of its own; the serial robot and the simulator drive wheels.
+        self.waypoint_drive = bool(getattr(backend, "drives_by_waypoint", False))
+        self.has_encoders = bool(getattr(backend, "has_encoders", True))
+        self._route: list[tuple[float, float]] = []
+        self._route_from: tuple[float, float] = (0.0, 0.0)
+        self._still: tuple[float, float, float] | None = None  # t, x, y where it last moved
+        self.target_report: dict[str, Any] | None = None
         self.dt_s = 1.0 / self.cfg.control_rate_hz
         cam = settings.camera
         self.half_fov_deg = math.degrees(math.atan(min(cam.cx + 0.5, cam.width - cam.cx - 0.5)
@@ -267,12 +283,44 @@ class Mission:
             self._log_state("error", self.reason)
         finally:
             self._stop_motors()
+        self._report_target()
         return MissionOutcome(
             status=self.status, reason=self.reason, exit_code=self.exit_code,
             t_start_s=self.t0, t_end_s=self.now, core=self.core,
             transitions=self.transitions, plans=self.plans, path=self.path,
             truth_path=self.truth_path, captures=self.captures, start_en=self.start_en,
-            path_m=self.path_m, last_command=(self._command.left, self._command.right))
+            path_m=self.path_m, last_command=(self._command.left, self._command.right),
+            target_report=self.target_report)
+
+    def _report_target(self) -> None:
+        """The located target to the autopilot (and through it the GCS), when the backend
+        takes one (robot.interfaces.TargetReporter): lat/lon, up, and the 95 % ellipse's
+        semi-major axis and 2-sigma of up as the horizontal and vertical accuracy."""
+        report = getattr(self.backend, "report_target", None)
+        latest = self.core.latest
+        if report is None or latest is None or latest.result is None:
+            return
+        d = latest.data
+        if d.get("latitude") is None or d.get("longitude") is None:
+            return
+        cov = np.asarray(d["covariance_enu"], dtype=float)
+        h_acc = float(d["ellipse_95"]["semi_major_m"])
+        v_acc = 2.0 * math.sqrt(max(float(cov[2, 2]), 0.0))
+        text = (f"avloc target {d['latitude']:.6f} {d['longitude']:.6f} "
+                f"+-{h_acc:.1f}m {len(self.core.views)}v")
+        payload = {"latitude": float(d["latitude"]), "longitude": float(d["longitude"]),
+                   "up_m": float(d["up"]), "h_acc_m": h_acc, "v_acc_m": v_acc,
+                   "text": text, "sent": False}
+        try:
+            report(payload["latitude"], payload["longitude"], payload["up_m"], h_acc, v_acc,
+                   text)
+            payload["sent"] = True
+        except Exception as err:  # a lost link must not lose the result already written
+            payload["error"] = f"{type(err).__name__}: {err}"
+        self.target_report = payload
+        self.sink.write(TOPIC_TARGET_REPORT, self.now, {"t_s": self.now, **payload})
+        self.progress(f"[{self.now - self.t0:7.1f} s] target reported to the autopilot: "
+                      + (text if payload["sent"] else f"FAILED ({payload['error']})"))
 
     def _tick(self) -> None:
         now = self.now = self.backend.now_s()
@@ -343,6 +391,8 @@ class Mission:
         for topic, name, timeout in ((TOPIC_GPS, "gps", f.gps_timeout_s),
                                      (TOPIC_COMPASS, "compass", f.compass_timeout_s),
                                      (TOPIC_ENCODERS, "encoders", f.encoders_timeout_s)):
+            if topic == TOPIC_ENCODERS and not self.has_encoders:
+                continue
             silent = now - self.last_seen.get(topic, self.t0)
             if silent > timeout:
                 return f"sensor lost: {name} silent for {silent:.2f} s (timeout {timeout:g} s)"
@@ -475,6 +525,11 @@ class Mission:
             return
         if views == 0:
             step = self.cfg.search.step_deg
+            if self.waypoint_drive:
+                self._fail(f"target not in view ({outcome.reason}); this backend drives by "
+                           "waypoint and cannot turn in place to search: point the robot at "
+                           "the target")
+                return
             if self._searched_deg + step <= self.cfg.search.max_turn_deg + 1e-9:
                 self._searched_deg += step
                 self._turn_to(pose.heading_deg + step,
@@ -485,7 +540,7 @@ class Mission:
                 self._fail(f"target not found: {self.core.captures} captures while turning "
                            f"{self._searched_deg:g} deg in {step:g} deg steps")
             return
-        if self._reacquire is None:
+        if self._reacquire is None and not self.waypoint_drive:
             a = 0.8 * self.half_fov_deg
             face = self._face_deg if self._face_deg is not None else pose.heading_deg
             self._reacquire = [face + sign * k * a
@@ -573,7 +628,17 @@ class Mission:
         self._leg_started_s = self.now
         what = (f"view {k} from ({plan.x_m:.1f}, {plan.y_m:.1f}) m, {plan.leg_m:.1f} m away; "
                 f"predicted 95 % semi-major {plan.predicted_semi_major_m:.2f} m")
-        if self.cfg.mode == "closed_loop":
+        if self.cfg.mode == "closed_loop" and self.waypoint_drive:
+            # Arrive along the line from the predicted target: facing it, no turn needed.
+            dx, dy = tx - plan.x_m, ty - plan.y_m
+            norm = max(math.hypot(dx, dy), 1e-9)
+            approach = (plan.x_m - APPROACH_M * dx / norm, plan.y_m - APPROACH_M * dy / norm)
+            self._route = [approach, (plan.x_m, plan.y_m)]
+            self._face_deg = float(bearing_deg(dx, dy))
+            self._enter(State.DRIVE, what + f" (by waypoint: via ({approach[0]:.1f}, "
+                                            f"{approach[1]:.1f}) m)")
+            self._next_waypoint(pose)
+        elif self.cfg.mode == "closed_loop":
             self._controller = WaypointController(self.settings.control, [(plan.x_m, plan.y_m)],
                                                   start_en=(pose.x_m, pose.y_m))
             self._enter(State.DRIVE, what)
@@ -603,7 +668,65 @@ class Mission:
             return True
         return False
 
+    def _next_waypoint(self, pose: PoseEstimate) -> None:
+        """Send the route's next waypoint to the autopilot (GUIDED position target)."""
+        assert self.core.frame is not None
+        x, y = self._route[0]
+        lat, lon = self.core.frame.to_latlon(x, y)
+        self._route_from = (pose.x_m, pose.y_m)
+        self._still = (self.now, pose.x_m, pose.y_m)
+        self.backend.goto(lat, lon)  # type: ignore[attr-defined]
+        self.sink.write(TOPIC_GOTO, self.now, {"t_s": self.now, "x_m": x, "y_m": y,
+                                               "latitude": lat, "longitude": lon})
+
+    def _waypoint_reached(self, now: float, pose: PoseEstimate) -> str | None:
+        """Why the current route waypoint counts as reached (the autopilot's own rule,
+        seen through our pose: inside the arrival radius or across the finish line), or
+        stopped near it for 3 s (the autopilot arrived by its own estimate)."""
+        c = self.settings.control
+        x, y = self._route[0]
+        dist = math.hypot(x - pose.x_m, y - pose.y_m)
+        if dist <= c.arrival_radius_m:
+            return f"within {c.arrival_radius_m:g} m"
+        fx, fy = x - self._route_from[0], y - self._route_from[1]
+        leg = math.hypot(fx, fy)
+        if c.finish_line and leg > 1e-6:
+            along = ((pose.x_m - x) * fx + (pose.y_m - y) * fy) / leg
+            lateral = abs((pose.x_m - x) * fy - (pose.y_m - y) * fx) / leg
+            width = c.finish_line_half_width_m
+            if along >= 0.0 and (width is None or lateral <= width):
+                return "finish line crossed"
+        assert self._still is not None
+        t0, x0, y0 = self._still
+        if math.hypot(pose.x_m - x0, pose.y_m - y0) > 0.3:
+            self._still = (now, pose.x_m, pose.y_m)
+        elif now - t0 >= 3.0 and dist <= 3.0 * c.arrival_radius_m:
+            return f"stopped {dist:.1f} m from it"
+        return None
+
+    def _step_drive_waypoints(self, now: float, pose: PoseEstimate) -> WheelCommand:
+        if self._leg_timeout(now):
+            return STOP
+        why = self._waypoint_reached(now, pose)
+        if why is not None:
+            self._route.pop(0)
+            if self._route:
+                self._next_waypoint(pose)
+            else:
+                self._stop_motors()  # HOLD
+                self._settle_then_capture(f"viewpoint reached by waypoint ({why}); facing "
+                                          f"{self._face_deg:.1f} deg")
+            return STOP
+        if now - self._last_progress_s >= 2.0:
+            self._last_progress_s = now
+            x, y = self._route[-1]
+            self.progress(f"[{now - self.t0:7.1f} s] drive: "
+                          f"{math.hypot(x - pose.x_m, y - pose.y_m):.1f} m to go")
+        return STOP
+
     def _step_drive(self, now: float, pose: PoseEstimate) -> WheelCommand:
+        if self.waypoint_drive:
+            return self._step_drive_waypoints(now, pose)
         assert self._controller is not None
         if self._leg_timeout(now):
             return STOP

@@ -68,3 +68,65 @@ class RealtimePacer:
         if self._next < now:  # fell behind (a long capture): don't try to catch up
             self._next = now
         time.sleep(max(0.0, self._next - now))
+
+
+class MavlinkRobot:
+    """A rover run by an autopilot (robot.mavlink_backend.MavlinkBackend) as the daemon's
+    backend. It drives by waypoint (`goto`: GUIDED position targets; the daemon arrives
+    along the line from the target instead of turning in place), `stop()` is HOLD, and it
+    has no wheel encoders (the daemon skips their fail-safe; navigate on gps_compass).
+    GPS fixes are GPS_RAW_INT, headings ATTITUDE (true north). `report_target` sends the
+    located target back (CAMERA_TRACKING_GEO_STATUS + STATUSTEXT, which a GCS shows).
+    """
+
+    drives_by_waypoint = True
+    has_encoders = False
+
+    def __init__(self, link: Any) -> None:
+        self.link = link
+        self.holds = 0
+        self.gotos: list[tuple[float, float]] = []
+
+    def now_s(self) -> float:
+        return self.link.now_s()
+
+    def read_gps(self) -> list[Any]:
+        return self.link.read_gps()
+
+    def read_compass(self) -> list[Any]:
+        return self.link.read_compass()
+
+    def read_encoders(self) -> list[Any]:
+        return []
+
+    def command(self, cmd: Any) -> None:
+        """Wheel efforts do not reach an autopilot in GUIDED; the daemon sends only stops
+        between waypoints, and those are HOLDs (`stop`)."""
+        if cmd.left or cmd.right:
+            raise RuntimeError("MavlinkRobot drives by waypoint: no wheel efforts")
+
+    def goto(self, lat_deg: float, lon_deg: float) -> None:
+        if not self.link.armed:
+            self.link.arm(True)
+        self.link.goto(lat_deg, lon_deg)
+        self.gotos.append((lat_deg, lon_deg))
+
+    def stop(self) -> None:
+        """HOLD; a link already lost cannot be told (the autopilot's own GCS fail-safe
+        holds it), which is not a second error to raise while stopping."""
+        from robot.mavlink_backend import MavlinkError
+
+        try:
+            if self.link.link_ok:
+                self.link.hold()
+                self.holds += 1
+        except MavlinkError:
+            pass
+
+    def report_target(self, lat_deg: float, lon_deg: float, alt_m: float, h_acc_m: float,
+                      v_acc_m: float, text: str | None = None) -> None:
+        self.link.report_target(lat_deg, lon_deg, alt_m, h_acc_m, v_acc_m, text)
+
+    def close(self) -> None:
+        self.stop()
+        self.link.close()

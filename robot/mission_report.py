@@ -67,6 +67,8 @@ def build_result(outcome: MissionOutcome, run_dir: Path,
     out["path_m"] = outcome.path_m
     out["captures"] = core.captures
     out["last_command"] = list(outcome.last_command)
+    if outcome.target_report is not None:
+        out["target_report"] = dict(outcome.target_report)  # what the autopilot/GCS got
     out["plans"] = [{"view": p.view, "x_m": p.x_m, "y_m": p.y_m, "leg_m": p.leg_m,
                      "predicted_semi_major_m": p.predicted_semi_major_m,
                      "achieved_semi_major_m": p.achieved_semi_major_m} for p in outcome.plans]

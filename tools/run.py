@@ -138,6 +138,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def settings_for_args(args: argparse.Namespace) -> MissionSettings:
     overrides = list(args.set)
+    if getattr(args, "mavlink", None) and not any(o.strip().startswith("nav.source=")
+                                                  for o in overrides):
+        overrides.insert(0, "nav.source=gps_compass")  # an autopilot gives no wheel counts
     if args.seed is not None:
         overrides.append(f"sim.seed={args.seed}")
     if args.target_east is not None:
@@ -339,12 +342,12 @@ def open_backend(args: argparse.Namespace, settings: MissionSettings,
         rig = build_sim(settings, realtime=args.realtime)
         return _Backend(rig.robot, rig.camera, rig.pacer, rig.truth_pose_utm, rig.target_utm,
                         rig.robot.now_s)
-    if args.mavlink:
-        raise InputError("--mavlink: the MAVLink backend is not wired into `avloc run` in "
-                         "this build; use --sim, --hil or serial ports")
     from robot.mission_hw import FrameCamera, RealtimePacer, open_camera_source
-    from robot.serial_backend import SerialRobot
     from robot.serial_link import scaled_clock
+
+    if args.mavlink:
+        return _open_mavlink(args, settings)
+    from robot.serial_backend import SerialRobot
 
     backend = _Backend(None, None, None)
     try:
@@ -377,6 +380,42 @@ def open_backend(args: argparse.Namespace, settings: MissionSettings,
         source = open_camera_source(camera)
         backend.closers.append(source.close)
         robot = SerialRobot(gps, compass, motors, clock=clock).start()
+        backend.closers.append(robot.close)
+        backend.robot, backend.camera = robot, FrameCamera(source, clock)
+        backend.pacer = RealtimePacer(rate)
+    except BaseException:
+        backend.close()
+        raise
+    return backend
+
+
+def _open_mavlink(args: argparse.Namespace, settings: MissionSettings) -> _Backend:
+    """`--mavlink URL --camera URL`: an autopilot-driven rover (robot.mission_hw.MavlinkRobot
+    over robot.mavlink_backend.MavlinkBackend), the camera as for serial ports."""
+    from robot.mavlink_backend import MavlinkBackend, MavlinkConfig
+    from robot.mission_hw import FrameCamera, MavlinkRobot, RealtimePacer, open_camera_source
+    from robot.serial_link import scaled_clock
+
+    if settings.mission.mode != "closed_loop":
+        raise InputError("--mavlink: open loop needs wheel encoders; the autopilot drives by "
+                         "waypoint (--mode closed_loop)")
+    if any(o.strip().startswith("nav.source=") for o in args.set) and \
+            settings.nav.source != "gps_compass":
+        raise InputError(f"--mavlink: nav.source {settings.nav.source} needs wheel encoders; "
+                         "use gps_compass")
+    if not args.camera:
+        raise InputError("--mavlink needs --camera URL (a device, a file or an MJPEG URL)")
+    rate = float(args.clock_rate)
+    clock = scaled_clock(rate)
+    # Link timeouts run on the daemon's clock; the autopilot heartbeats at 1 Hz real time.
+    defaults = MavlinkConfig()
+    config = MavlinkConfig(link_timeout_s=defaults.link_timeout_s * rate,
+                           heartbeat_timeout_s=defaults.heartbeat_timeout_s * rate)
+    backend = _Backend(None, None, None, clock=clock)
+    try:
+        source = open_camera_source(args.camera)
+        backend.closers.append(source.close)
+        robot = MavlinkRobot(MavlinkBackend(args.mavlink, config, clock=clock).connect())
         backend.closers.append(robot.close)
         backend.robot, backend.camera = robot, FrameCamera(source, clock)
         backend.pacer = RealtimePacer(rate)
