@@ -51,7 +51,7 @@ import argparse
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -75,10 +75,11 @@ from vision import crlb as cr
 from vision.camera import CameraModel
 from vision.detect import detect
 from vision.locate import locate_data
+from vision.planning import PlanLimits, PlanNoise, ViewPose, plan_next_view
 from vision.pose import CameraMount, camera_pose, relative_pose
 from vision.render import SceneOptions, TargetPlacement, render_scene
 from vision.triangulate import two_view_depths
-from vision.uncertainty import CHI2_95_2DOF
+from vision.uncertainty import CHI2_95_2DOF, error_ellipse
 
 CAMERA = CameraModel(fx=968.0, fy=968.0, cx=319.5, cy=239.5, width=640, height=480,
                      pixel_pitch_m=5.6e-6)
@@ -168,6 +169,7 @@ class Outcome:
     cov_en: np.ndarray | None  # (2, 2) reported horizontal covariance (None: thesis)
     range2_m: float            # reported range from the last (second) view
     range2_sigma_m: float
+    cov_enu: np.ndarray | None = None  # (3, 3) reported covariance (locate methods)
 
 
 def _problem(trial: Trial, views: Sequence[int], joint: bool, sized: bool) -> dict[str, Any]:
@@ -207,7 +209,7 @@ def run_locate(trial: Trial, views: Sequence[int], joint: bool, sized: bool) -> 
     origin = np.array([ORIGIN_EN[0], ORIGIN_EN[1], 0.0])
     point = np.array([res.easting, res.northing, res.up]) - origin
     return Outcome(point, res.covariance_enu[:2, :2], float(res.ranges_m[-1]),
-                   float(res.range_sigma_m[-1]))
+                   float(res.range_sigma_m[-1]), np.asarray(res.covariance_enu))
 
 
 def thesis_range(poses: np.ndarray, pixels: np.ndarray) -> float:
@@ -364,24 +366,187 @@ def _run_method(name: str, trials: list[Trial], n_total: int) -> tuple[list, lis
     return [_safe(run_locate, t, views, joint, sized) for t in trials], views, sized
 
 
-def geometry_rows(distances: Sequence[float], presets: Sequence[Sensors], methods_for,
-                  count: int, seed: int) -> list[dict[str, Any]]:
+def _geometry_job(job: tuple[float, Sensors, tuple[str, ...], int, int]) -> list[dict[str, Any]]:
+    d, s, methods, count, seed = job
+    trials = geometry_trials(d, s, count, seed)
+    n_total = len(trials[0].poses)
     rows = []
-    for p_i, s in enumerate(presets):
-        for d_i, d in enumerate(distances):
-            trials = geometry_trials(d, s, count, seed + 1000 * p_i + d_i)
-            n_total = len(trials[0].poses)
-            for name in methods_for(s):
-                outs, views, sized = _run_method(name, trials, n_total)
-                b_en = bound_en(trials[0], views, sized)
-                row = {"scenario": f"closed_{d:g}m", "mode": "closed_loop",
-                       "level": "geometry", "method": name, "sensors": s.name,
-                       "distance_m": d, "baseline_m": round(closed_baseline_m(d), 3),
-                       "views": len(views)}
-                row.update(score(outs, trials, b_en, last_view=1))
-                row["thesis_range_error_pct"] = THESIS_CLOSED.get(d, math.nan)
-                rows.append(row)
+    for name in methods:
+        outs, views, sized = _run_method(name, trials, n_total)
+        b_en = bound_en(trials[0], views, sized)
+        row = {"scenario": f"closed_{d:g}m", "mode": "closed_loop",
+               "level": "geometry", "method": name, "sensors": s.name,
+               "distance_m": d, "baseline_m": round(closed_baseline_m(d), 3),
+               "views": len(views)}
+        row.update(score(outs, trials, b_en, last_view=1))
+        row["thesis_range_error_pct"] = THESIS_CLOSED.get(d, math.nan)
+        rows.append(row)
     return rows
+
+
+def geometry_rows(distances: Sequence[float], presets: Sequence[Sensors], methods_for,
+                  count: int, seed: int, workers: Any = 1) -> list[dict[str, Any]]:
+    """Geometry rows, one job per (preset, distance) seeded on its own (so the rows do not
+    depend on `workers`)."""
+    jobs = [(d, s, tuple(methods_for(s)), count, seed + 1000 * p_i + d_i)
+            for p_i, s in enumerate(presets) for d_i, d in enumerate(distances)]
+    return [row for rows in _map(_geometry_job, jobs, workers) for row in rows]
+
+
+def _map(fn, jobs: Sequence, workers: Any) -> list:
+    """fn over jobs (results in job order): in `workers` processes when more than one, or
+    on an executor given as `workers` (run_bench shares one pool across the stages)."""
+    if hasattr(workers, "map"):
+        return list(workers.map(fn, jobs))
+    if workers > 1 and len(jobs) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+            return list(pool.map(fn, jobs))
+    return [fn(j) for j in jobs]
+
+
+# ------------------------------------------------------------------------------------
+# Next-best view (geometry level): add views until the ellipse is small or the budget spent
+# ------------------------------------------------------------------------------------
+
+# Stop when the 95 % ellipse's semi-major axis is at most this (the mission's tolerance_m;
+# the shared GPS bias puts a floor of ~1 m under it whatever the views).
+NBV_TOLERANCE_M = 1.25
+NBV_MAX_VIEWS = 6
+NBV_PATH_BUDGET_M = 40.0    # path driven after view 2
+NBV_LIMITS = PlanLimits(max_leg_m=10.0, min_leg_m=2.0, min_standoff_m=4.0,
+                        fov_margin_deg=FOV_MARGIN_DEG, max_view_angle_deg=50.0,
+                        grid_step_m=2.0, grid_step_deg=20.0)
+_SPEED_M_S = 0.5            # the geometry level's drive: 0.5 m/s plus ~6 s of turns
+_TURN_S = 6.0
+
+
+def _draw_conditional(rng: np.random.Generator, cov: np.ndarray, drawn: np.ndarray
+                      ) -> np.ndarray:
+    """The last 3 components of N(0, cov) given the first ones (`drawn`)."""
+    k = len(drawn)
+    c11, c12, c22 = cov[:k, :k], cov[:k, k:], cov[k:, k:]
+    gain = np.linalg.solve(c11, c12).T
+    mean = gain @ drawn
+    cond = c22 - gain @ c12
+    return rng.multivariate_normal(mean, 0.5 * (cond + cond.T))
+
+
+def next_best_view_trial(trial: Trial, times_s: Sequence[float], s: Sensors,
+                         rng: np.random.Generator
+                         ) -> tuple[Outcome | None, Trial, list[dict[str, float]]]:
+    """From the trial's views 1 and 2 (bearings only, joint pose covariance), plan the
+    next-best view (vision.planning.plan_next_view about the current estimate and its
+    covariance), drive there, measure, locate again; until the 95 % ellipse's semi-major
+    axis is at most NBV_TOLERANCE_M, NBV_MAX_VIEWS views are taken or
+    NBV_PATH_BUDGET_M is driven. Returns the final outcome, the trial of the views used,
+    and per step {views, error_m, semi_major_m, inside}."""
+    true_poses = [trial.true_poses[0], trial.true_poses[1]]
+    errors = [trial.poses[0] - trial.true_poses[0], trial.poses[1] - trial.true_poses[1]]
+    pixels = [trial.pixels[0], trial.pixels[1]]
+    times = [float(times_s[0]), float(times_s[1])]
+    tol = NBV_TOLERANCE_M
+    rho = s.gps_bias_fraction * math.exp(-(_TURN_S + 5.0 / _SPEED_M_S) / s.gps_tau_s)
+    noise = PlanNoise(sigma_position_m=s.sigma_position_m,
+                      sigma_heading_deg=s.sigma_heading_deg, sigma_pixel=s.sigma_pixel,
+                      position_correlation=rho)
+    path = 0.0
+    steps: list[dict[str, float]] = []
+    out: Outcome | None = None
+    current = trial
+    while True:
+        n = len(true_poses)
+        current = Trial(np.array(true_poses) + np.array(errors), np.array(pixels),
+                        np.zeros(n), gps_covariance(np.array(times), s), s.sigma_pixel,
+                        np.full(n, s.sigma_diameter_px), np.array(true_poses), trial.target,
+                        np.tile([s.sigma_position_m, s.sigma_heading_deg], (n, 1)))
+        got = _safe(run_locate, current, list(range(n)), True, False)
+        if got is None:
+            break
+        out = got
+        semi = error_ellipse(out.cov_en).semi_major_m
+        d = out.point[:2] - trial.target[:2]
+        steps.append({"views": n, "error_m": float(np.hypot(*d)), "semi_major_m": semi,
+                      "inside": float(d @ np.linalg.solve(out.cov_en, d) <= CHI2_95_2DOF)})
+        if semi <= tol or n >= NBV_MAX_VIEWS or path >= NBV_PATH_BUDGET_M:
+            break
+        views = [ViewPose(*p) for p in current.poses]
+        left = NBV_PATH_BUDGET_M - path
+        limits = replace(NBV_LIMITS, max_leg_m=min(NBV_LIMITS.max_leg_m, left),
+                         min_leg_m=min(NBV_LIMITS.min_leg_m, left))
+        try:
+            plan = plan_next_view(CAMERA, MOUNT, views, out.point, noise, limits,
+                                  target_covariance_enu=out.cov_enu)
+        except AvlocError:
+            break
+        # The robot reaches the planned pose as its navigation reports it; the error of
+        # that report is drawn from the sensor model given the earlier views' errors.
+        meas = np.array([plan.pose.x_m, plan.pose.y_m, plan.pose.heading_deg])
+        times.append(times[-1] + _TURN_S + plan.leg_m / _SPEED_M_S)
+        cov = gps_covariance(np.array(times), s)
+        err = _draw_conditional(rng, cov, np.concatenate(errors))
+        true = meas - err
+        try:
+            uv, _ = _project(true, trial.target)
+        except ValueError:
+            break
+        if not (0.0 <= uv[0] < CAMERA.width and 0.0 <= uv[1] < CAMERA.height):
+            break
+        path += plan.leg_m
+        true_poses.append(true)
+        errors.append(err)
+        pixels.append(uv + rng.normal(0.0, s.sigma_pixel, 2))
+    return out, current, steps
+
+
+def _nbv_job(job: tuple[float, Sensors, int, int]) -> tuple[list, list, list]:
+    d, s, count, seed = job
+    trials = geometry_trials(d, s, count, seed)
+    b = closed_baseline_m(d)
+    times = [0.0, _TURN_S + b / _SPEED_M_S]
+    rng = np.random.default_rng(seed + 31)
+    outs, used, steps = [], [], []
+    for t in trials:
+        o, tr, st = next_best_view_trial(t, times, s, rng)
+        outs.append(o)
+        used.append(tr)
+        steps.append(st)
+    return outs, used, steps
+
+
+def next_best_view_rows(distances: Sequence[float], s: Sensors, count: int, seed: int,
+                        workers: Any = 1) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The `next_best_view` rows (same trials' views 1-2 as the other geometry rows of
+    `seed`) and the views-used-against-error table."""
+    jobs = [(d, s, count, seed + d_i) for d_i, d in enumerate(distances)]
+    rows, table = [], []
+    for d, (outs, used, steps) in zip(distances, _map(_nbv_job, jobs, workers),
+                                      strict=True):
+        n_views = [len(st) + 1 for st in steps if st]
+        b_en = np.mean([bound_en(t, list(range(len(t.poses))), False) for t in used], axis=0)
+        row = {"scenario": f"closed_{d:g}m", "mode": "closed_loop", "level": "geometry",
+               "method": "next_best_view", "sensors": s.name, "distance_m": d,
+               "baseline_m": round(closed_baseline_m(d), 3),
+               "views": round(float(np.mean(n_views)), 2) if n_views else math.nan}
+        row.update(score(outs, used, b_en, last_view=-1))
+        row["views_used_mean"] = row["views"]
+        row["views_used_max"] = max(n_views) if n_views else 0
+        row["tolerance_semi_major_m"] = NBV_TOLERANCE_M
+        row["reached_tolerance"] = float(np.mean([
+            st[-1]["semi_major_m"] <= NBV_TOLERANCE_M for st in steps if st]))
+        row["thesis_range_error_pct"] = THESIS_CLOSED.get(d, math.nan)
+        rows.append(row)
+        for k in range(2, NBV_MAX_VIEWS + 1):
+            at = [st[k - 2] for st in steps if len(st) >= k - 1]
+            if not at:
+                continue
+            table.append({"distance_m": d, "views": k, "trials": len(at),
+                          "median_error_m": float(np.median([a["error_m"] for a in at])),
+                          "median_semi_major_95_m": float(np.median(
+                              [a["semi_major_m"] for a in at])),
+                          "coverage_95": float(np.mean([a["inside"] for a in at]))})
+    return rows, table
 
 
 # ------------------------------------------------------------------------------------
@@ -471,8 +636,9 @@ class _Rig:
             self.tick()
         self.sim.stop()
 
-    def capture(self) -> tuple[np.ndarray, float] | None:
-        """Render the true view and detect: (pixel, diameter_px) or None (not found)."""
+    def capture(self) -> tuple[np.ndarray, float, float] | None:
+        """Render the true view and detect: (pixel, diameter_px, diameter_sigma_px) or
+        None (not found). The sigma is the detector's own (Detection.diameter_sigma_px)."""
         t = self.sim.truth
         pose = camera_pose(t.x_m, t.y_m, t.heading_deg, MOUNT)
         frame = render_scene(CAMERA, pose, self.placement,
@@ -480,7 +646,10 @@ class _Rig:
         best = detect(frame.image).best
         if best is None:
             return None
-        return np.asarray(best.center_px, dtype=float), float(best.diameter_px)
+        sigma_d = float(best.diameter_sigma_px)
+        if not (math.isfinite(sigma_d) and sigma_d > 0):
+            sigma_d = _sigma_d_fallback(float(best.diameter_px))
+        return np.asarray(best.center_px, dtype=float), float(best.diameter_px), sigma_d
 
     def true_pose(self) -> np.ndarray:
         t = self.sim.truth
@@ -514,9 +683,9 @@ def _ekf_joint(p1, p2, dt_s: float, bias_fraction: float, tau_s: float) -> np.nd
     return cov
 
 
-def _sigma_d(diameter_px: float) -> float:
-    """Diameter sigma: 0.3 px plus 1 % of the diameter (an allowance for the detector's
-    scale bias, which no sigma of its own reported when this bench was written)."""
+def _sigma_d_fallback(diameter_px: float) -> float:
+    """Diameter sigma when a detection carries none (Hough: NaN): 0.3 px plus 1 % of the
+    diameter (an allowance for the detector's scale bias)."""
     return math.hypot(0.3, 0.01 * diameter_px)
 
 
@@ -543,7 +712,7 @@ def pipeline_closed(distance_m: float, seed: int) -> dict[str, Trial] | None:
     diam = np.array([v1[1], v2[1]])
     s = THESIS
     plain = np.tile([s.sigma_position_m, s.sigma_heading_deg], (2, 1))
-    sd = np.array([_sigma_d(d) for d in diam])
+    sd = np.array([v1[2], v2[2]])
     true_poses = np.array([t1, t2])
     gps_trial = Trial(np.array([g1, g2]), pixels, diam, gps_covariance(
         np.array([0.0, 6.0 + b / 0.5]), s), s.sigma_pixel, sd, true_poses, rig.target, plain)
@@ -560,8 +729,14 @@ def pipeline_closed(distance_m: float, seed: int) -> dict[str, Trial] | None:
     return {"gps": gps_trial, "ekf": ekf_trial}
 
 
+# Open loop: the search headings (deg, from the start heading) when view 2 misses the
+# target (the turn-back after slip leaves the heading ~15-30 deg off, 1-sigma).
+OPEN_SEARCH_OFFSETS_DEG = (-20.0, 20.0, -40.0, 40.0)
+
+
 def pipeline_open(distance_m: float, baseline_m: float, seed: int) -> Trial | None:
-    """One open-loop trial on encoders (known start pose), grass-like slip."""
+    """One open-loop trial on encoders (known start pose), grass-like slip; view 2
+    searches in heading steps when the target is not in view."""
     rig = _Rig(distance_m, seed, "high", ("encoders",))
     rig.wait(1.0)
     v1 = rig.capture()
@@ -570,6 +745,16 @@ def pipeline_open(distance_m: float, baseline_m: float, seed: int) -> Trial | No
     rig.open_loop(90.0, baseline_m)
     rig.wait(0.5)
     v2 = rig.capture()
+    # As the mission daemon does when the target is not in view: turn in place in steps
+    # (first towards the side the target lies on: the robot drove east of it) and look.
+    searched = 0
+    for offset_deg in OPEN_SEARCH_OFFSETS_DEG:
+        if v2 is not None or v1 is None:
+            break
+        searched += 1
+        rig.turn_to("encoders", offset_deg)
+        rig.wait(0.5)
+        v2 = rig.capture()
     t2 = rig.true_pose()
     p2 = rig.pose("encoders")
     if v1 is None or v2 is None:
@@ -581,7 +766,7 @@ def pipeline_open(distance_m: float, baseline_m: float, seed: int) -> Trial | No
     plain = np.array([[1e-3, 1e-3], [math.sqrt(max(cov[3, 3], cov[4, 4])),
                                      math.sqrt(cov[5, 5])]])
     return Trial(np.array([_pose_row(p1), _pose_row(p2)]), np.array([v1[0], v2[0]]), diam,
-                 cov, THESIS.sigma_pixel, np.array([_sigma_d(d) for d in diam]),
+                 cov, THESIS.sigma_pixel, np.array([v1[2], v2[2]]),
                  np.array([t1, t2]), _target(distance_m), plain)
 
 
@@ -595,22 +780,15 @@ def _open_job(args: tuple[float, float, int]) -> Trial | None:
 
 def pipeline_rows(distances: Sequence[float], open_cases: Sequence[tuple[float, float]],
                   count_closed: int, count_open: int, seed: int,
-                  workers: int = 2) -> list[dict[str, Any]]:
+                  workers: Any = 2) -> list[dict[str, Any]]:
     """Pipeline rows; the simulated missions run in `workers` processes (each trial is
     seeded on its own, so the result does not depend on the number of workers)."""
-    from concurrent.futures import ProcessPoolExecutor
-
     closed_jobs = [(d, seed + 100 * d_i + k) for d_i, d in enumerate(distances)
                    for k in range(count_closed)]
     open_jobs = [(d, b, seed + 5000 + 100 * c_i + k) for c_i, (d, b) in enumerate(open_cases)
                  for k in range(count_open)]
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            closed_all = list(pool.map(_closed_job, closed_jobs))
-            open_all = list(pool.map(_open_job, open_jobs))
-    else:
-        closed_all = [_closed_job(j) for j in closed_jobs]
-        open_all = [_open_job(j) for j in open_jobs]
+    closed_all = _map(_closed_job, closed_jobs, workers)
+    open_all = _map(_open_job, open_jobs, workers)
     rows = []
     for d_i, d in enumerate(distances):
         sets = closed_all[d_i * count_closed:(d_i + 1) * count_closed]
@@ -661,6 +839,96 @@ def pipeline_rows(distances: Sequence[float], open_cases: Sequence[tuple[float, 
 
 
 # ------------------------------------------------------------------------------------
+# Pipeline level on the mission daemon's path (robot.mission.Mission, `avloc run --sim`)
+# ------------------------------------------------------------------------------------
+
+def _mission_job(job: tuple[float, int]) -> dict[str, Any]:
+    """One `avloc run --sim` mission (closed loop, default sensors = the thesis's: OmniSTAR
+    GPS, 0.25 deg compass) with the target `d` m north of the start, facing it; the
+    daemon's own search, planner, settling, detector, estimator and stopping rule."""
+    from pathlib import Path
+
+    from robot.mission import MemorySink, Mission
+    from robot.mission_report import build_result
+    from robot.mission_sim import build_sim
+    from tools.run import load_settings
+
+    d, seed = job
+    settings = load_settings(overrides=[
+        f"sim.seed={seed}", "mission.mode=closed_loop", "mission.simulation.target_east_m=0.0",
+        f"mission.simulation.target_north_m={d}", f"mission.simulation.target_center_up_m="
+        f"{TARGET_UP_M}", "mission.report.plot=false", "mission.report.annotate=false"])
+    rig = build_sim(settings)
+    start = rig.truth_pose_utm()
+    outcome = Mission(settings, rig.robot, rig.camera, rig.pacer, sink=MemorySink(),
+                      truth=rig.truth_pose_utm, truth_target=rig.target_utm).run()
+    res = build_result(outcome, Path("-"), rig.target_utm)
+    out: dict[str, Any] = {"status": outcome.status, "views": res.get("views", 0),
+                           "path_m": res.get("path_m", math.nan), "start": start[:2],
+                           "truth": rig.target_utm}
+    if "easting" in res:
+        out.update({"point": (res["easting"], res["northing"], res["up"]),
+                    "covariance_enu": np.asarray(res["covariance_enu"]).tolist(),
+                    "crlb_enu": (np.asarray(res["crlb_enu"]).tolist()
+                                 if res.get("crlb_enu") is not None else None),
+                    "inside": bool(res.get("inside_ellipse_95"))})
+    return out
+
+
+def mission_rows(distances: Sequence[float], count: int, seed: int,
+                 workers: Any = 2) -> list[dict[str, Any]]:
+    """`mission_daemon` rows: range error of the located target seen from the start (the
+    true start position; the mission's views and baselines are its own), coverage of the
+    ellipse it reports, NEES, RMSE over the CRLB it reports."""
+    jobs = [(d, seed + 9000 + 100 * d_i + k) for d_i, d in enumerate(distances)
+            for k in range(count)]
+    results = _map(_mission_job, jobs, workers)
+    rows = []
+    for d_i, d in enumerate(distances):
+        got = results[d_i * count:(d_i + 1) * count]
+        ok = [r for r in got if "point" in r]
+        pct, err_m, horiz, inside, nees, bounds, views, paths = [], [], [], [], [], [], [], []
+        for r in ok:
+            start = np.asarray(r["start"], dtype=float)
+            truth = np.asarray(r["truth"][:2], dtype=float)
+            point = np.asarray(r["point"][:2], dtype=float)
+            true_r = float(np.linalg.norm(truth - start))
+            e = abs(float(np.linalg.norm(point - start)) - true_r)
+            pct.append(100.0 * e / true_r)
+            err_m.append(e)
+            dd = point - truth
+            horiz.append(float(np.hypot(*dd)))
+            cov = np.asarray(r["covariance_enu"])[:2, :2]
+            nees.append(float(dd @ np.linalg.solve(cov, dd)))
+            inside.append(r["inside"])
+            if r["crlb_enu"] is not None:
+                bounds.append(float(np.trace(np.asarray(r["crlb_enu"])[:2, :2])))
+            views.append(r["views"])
+            paths.append(r["path_m"])
+        n = len(ok)
+        rmse = math.sqrt(float(np.mean(np.square(horiz)))) if n else math.nan
+        row = {"scenario": f"closed_{d:g}m", "mode": "closed_loop", "level": "pipeline",
+               "method": "mission_daemon", "sensors": "thesis", "distance_m": d,
+               "baseline_m": round(float(np.median(paths)), 2) if n else math.nan,
+               "views": round(float(np.mean(views)), 2) if n else math.nan,
+               "trials": count, "valid": n,
+               "median_range_error_pct": float(np.median(pct)) if n else math.nan,
+               "p95_range_error_pct": float(np.percentile(pct, 95)) if n else math.nan,
+               "median_range_error_m": float(np.median(err_m)) if n else math.nan,
+               "p95_range_error_m": float(np.percentile(err_m, 95)) if n else math.nan,
+               "median_horizontal_error_m": float(np.median(horiz)) if n else math.nan,
+               "coverage_95": float(np.mean(inside)) if n else math.nan,
+               "nees_mean": float(np.mean(nees)) if n else math.nan,
+               "rmse_over_crlb": rmse / math.sqrt(float(np.mean(bounds))) if bounds
+               else math.nan,
+               "not_located": count - n,
+               "statuses": sorted({r["status"] for r in got}),
+               "thesis_range_error_pct": THESIS_CLOSED.get(d, math.nan)}
+        rows.append(row)
+    return rows
+
+
+# ------------------------------------------------------------------------------------
 # The benchmark
 # ------------------------------------------------------------------------------------
 
@@ -674,13 +942,18 @@ def run_bench(quick: bool = False, seed: int = 0) -> dict[str, Any]:
     t0 = time.perf_counter()
     distances = tuple(THESIS_CLOSED)
     if quick:
-        geo_count, pipe_closed, pipe_open = 30, 2, 2
+        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 30, 2, 2, 8, 1
         geo_distances, pipe_distances = (8.4, 20.07), (20.07,)
+        nbv_distances: tuple[float, ...] = (20.07,)
         open_cases: list[tuple[float, float]] = [(17.67, 5.0)]
         presets: tuple[Sensors, ...] = (THESIS,)
     else:
-        geo_count, pipe_closed, pipe_open = 150, 12, 6
+        # Sized to the 5-minute budget on two cores: the pipeline rows' 36 missions a
+        # distance (180 pooled) tell a 95 % coverage from 100 % (0.95^36 = 16 % a row,
+        # 0.95^180 = 0.01 % pooled); the daemon's missions cost the most per trial.
+        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 150, 36, 6, 40, 8
         geo_distances, pipe_distances = distances, distances
+        nbv_distances = distances
         open_cases = [(d, b) for d, cases in THESIS_OPEN.items() for b in cases]
         presets = PRESETS
 
@@ -689,18 +962,44 @@ def run_bench(quick: bool = False, seed: int = 0) -> dict[str, Any]:
             return tuple(GEOMETRY_METHODS)
         return ("two_view", "joint_pose", "fused")
 
-    rows = geometry_rows(geo_distances, (THESIS,), methods_for, geo_count, seed)
-    if len(presets) > 1:
-        rows += geometry_rows((20.07,), presets[1:], methods_for, geo_count, seed + 50)
-    t_geo = time.perf_counter() - t0
-    rows += pipeline_rows(pipe_distances, open_cases, pipe_closed, pipe_open, seed)
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        times: dict[str, float] = {}
+        mark = time.perf_counter()
+        rows = geometry_rows(geo_distances, (THESIS,), methods_for, geo_count, seed, workers=pool)
+        if len(presets) > 1:
+            rows += geometry_rows((20.07,), presets[1:], methods_for, geo_count, seed + 50,
+                                  workers=pool)
+        # Next-best view from the same trials' views 1-2 as the thesis-sensor rows (same seeds).
+        nbv_seed = seed + geo_distances.index(nbv_distances[0]) if quick else seed
+        nbv, nbv_table = next_best_view_rows(nbv_distances, THESIS, nbv_count, nbv_seed,
+                                             workers=pool)
+        rows += nbv
+        times["geometry_s"] = time.perf_counter() - mark
+        t_geo = times["geometry_s"]
+        mark = time.perf_counter()
+        rows += pipeline_rows(pipe_distances, open_cases, pipe_closed, pipe_open, seed,
+                              workers=pool)
+        times["pipeline_s"] = time.perf_counter() - mark
+        mark = time.perf_counter()
+        rows += mission_rows(pipe_distances, mission_count, seed, workers=pool)
+        times["mission_s"] = time.perf_counter() - mark
     return {"bench": "accuracy", "quick": quick, "seed": seed, "rows": rows,
-            "summary": summarise(rows),
+            "summary": summarise(rows), "next_best_view": nbv_table,
             "wall_time_s": time.perf_counter() - t0, "geometry_time_s": t_geo,
+            "stage_times_s": times,
             "setup": {"camera_fx_px": CAMERA.fx, "image": [CAMERA.width, CAMERA.height],
                       "mast_m": MOUNT.up_m, "target_up_m": TARGET_UP_M,
                       "fov_margin_deg": FOV_MARGIN_DEG,
                       "closed_baselines_m": {str(d): closed_baseline_m(d) for d in distances}}}
+
+
+def _wilson(p: float, n: int, z: float = 1.959964) -> list[float]:
+    """The Wilson 95 % interval of a proportion p observed over n trials."""
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return [round(centre - half, 4), round(centre + half, 4)]
 
 
 def summarise(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -724,6 +1023,9 @@ def summarise(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "coverage_min": float(np.min(covs)), "coverage_max": float(np.max(covs)),
             "coverage_pooled": float(np.average(covs, weights=valid)) if sum(valid) else
             math.nan, "trials_pooled": int(sum(valid)),
+            "coverage_pooled_ci95": _wilson(float(np.average(covs, weights=valid)),
+                                            int(sum(valid))) if sum(valid) else None,
+            "rows_coverage_in_93_97": int(sum(0.93 <= c <= 0.97 for c in covs)),
             "rmse_over_crlb_max": float(np.max(ratios)),
             "open_loop_worst_ratio_to_table_6_1": float(np.min(
                 [r["thesis_range_error_pct"] / r["median_range_error_pct"] for r in open_sel]))
@@ -778,10 +1080,18 @@ def render(payload: dict[str, Any]) -> str:
     text += ("\nThesis Table 6.3/6.4 (propagated range 1-sigma, GPS 0.5 m, compass 0.25 deg; "
              "doubled): 1.7-2.5 m / 3.4-5.0 m; compare the `two_view` rows' "
              "p95_range_error_m / 1.96.\n")
+    if payload.get("next_best_view"):
+        text += "\n" + format_table(payload["next_best_view"], title=(
+            f"Next-best view (geometry, thesis sensors, bearings only): after k views, until "
+            f"the 95 % semi-major axis <= {NBV_TOLERANCE_M} m, {NBV_MAX_VIEWS} views or "
+            f"{NBV_PATH_BUDGET_M:g} m of path"))
+    stages = payload.get("stage_times_s", {})
     text += (f"\nTrials per row: the `trials` column (geometry rows drawn from the sensor "
-             f"models, pipeline rows full simulated missions; `valid` = trials the method "
-             f"solved). Wall time {payload['wall_time_s']:.1f} s "
-             f"(geometry {payload['geometry_time_s']:.1f} s).\n")
+             f"models, pipeline rows full simulated missions, `mission_daemon` rows whole "
+             f"`avloc run --sim` missions; `valid` = trials the method solved). Wall time "
+             f"{payload['wall_time_s']:.1f} s (geometry {payload['geometry_time_s']:.1f} s"
+             + "".join(f", {k[:-2]} {v:.1f} s" for k, v in stages.items()
+                       if k != "geometry_s") + ").\n")
     return text
 
 

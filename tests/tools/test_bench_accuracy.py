@@ -71,3 +71,43 @@ def test_summary_plot_and_table(tmp_path) -> None:
     text = ba.render({"rows": rows, "summary": summary, "wall_time_s": 1.0,
                       "geometry_time_s": 1.0})
     assert "thesis_range_error_pct" in text and "Targets" in text
+
+
+def test_next_best_view_adds_views_until_the_ellipse_is_small() -> None:
+    rows, table = ba.next_best_view_rows((20.07,), ba.THESIS, 4, seed=3)
+    (row,) = rows
+    assert row["method"] == "next_best_view" and row["valid"] == 4
+    assert 2 < row["views_used_mean"] <= ba.NBV_MAX_VIEWS
+    by_k = {t["views"]: t for t in table}
+    # Each planned view shrinks the predicted-and-reported ellipse; it stops at the
+    # tolerance or the view budget.
+    ks = sorted(by_k)
+    assert ks[0] == 2 and len(ks) >= 2
+    assert by_k[ks[-1]]["median_semi_major_95_m"] < 0.6 * by_k[2]["median_semi_major_95_m"]
+    assert row["reached_tolerance"] == 1.0 or row["views_used_max"] == ba.NBV_MAX_VIEWS
+    # The same trials' first two views as the geometry rows (views 1-2 of seed 3).
+    (two,) = [r for r in ba.geometry_rows((20.07,), (ba.THESIS,), lambda s: ("joint_pose",),
+                                          4, 3)]
+    assert by_k[2]["median_error_m"] == pytest.approx(two["median_horizontal_error_m"])
+
+
+def test_mission_rows_score_the_daemons_missions() -> None:
+    (row,) = ba.mission_rows((14.9,), 1, seed=0, workers=1)
+    assert row["method"] == "mission_daemon" and row["level"] == "pipeline"
+    assert row["valid"] == 1 and row["views"] >= 2
+    for key in REQUIRED:
+        assert key in row
+    # A located target: range error well under the thesis's at this distance.
+    assert row["median_range_error_pct"] < ba.THESIS_CLOSED[14.9]
+    assert math.isfinite(row["nees_mean"]) and math.isfinite(row["rmse_over_crlb"])
+
+
+def test_pipeline_views_carry_the_detectors_diameter_sigma() -> None:
+    rig = ba._Rig(20.07, 4, "low", ("gps_compass",))
+    got = rig.capture()
+    assert got is not None
+    _, diameter_px, sigma_px = got
+    # 48 px expected at 20 m: the detector's own sigma, not the bench's old stand-in.
+    assert abs(diameter_px - ba.CAMERA.fx / 20.07) < 3.0
+    assert 0.0 < sigma_px < 0.2 * diameter_px
+    assert sigma_px != pytest.approx(ba._sigma_d_fallback(diameter_px))
