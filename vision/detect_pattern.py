@@ -366,19 +366,23 @@ def _lines_model_jac(pts: NDArray, c: NDArray, thetas: NDArray, half_widths: NDA
     m = 1 - prod_k (1 - b_k), dm/db_k = prod_(j != k) (1 - b_j)."""
     d = pts - c
     n = len(thetas)
-    miss_k = np.empty((n, len(pts)))
-    dists, axial = [], []
-    for i, (th, hw) in enumerate(zip(thetas, half_widths, strict=True)):
+    miss_k, slopes, axial = [], [], []
+    for th, hw in zip(thetas, half_widths, strict=True):
         s, co = math.sin(th), math.cos(th)
         dist = -s * d[:, 0] + co * d[:, 1]
-        miss_k[i] = 1.0 - _bar_profile(dist, hw, sigma)
-        dists.append(dist)
+        miss_k.append(1.0 - _bar_profile(dist, hw, sigma))
+        slopes.append(_bar_slope(dist, hw, sigma))
         axial.append(co * d[:, 0] + s * d[:, 1])  # -d dist / d theta
-    miss = np.prod(miss_k, axis=0)
+    miss = miss_k[0].copy()
+    for mk in miss_k[1:]:
+        miss *= mk
     jac = np.zeros((len(pts), 2 + n))
-    for i, (th, hw) in enumerate(zip(thetas, half_widths, strict=True)):
-        others = np.prod(np.delete(miss_k, i, axis=0), axis=0) if n > 1 else 1.0
-        dm_ddist = others * _bar_slope(dists[i], hw, sigma)
+    for i, th in enumerate(thetas):
+        others = np.ones(len(pts))
+        for j in range(n):
+            if j != i:
+                others *= miss_k[j]
+        dm_ddist = others * slopes[i]
         jac[:, 0] += dm_ddist * math.sin(th)   # d dist / d cx = sin(theta)
         jac[:, 1] -= dm_ddist * math.cos(th)   # d dist / d cy = -cos(theta)
         jac[:, 2 + i] = -dm_ddist * axial[i]
@@ -390,25 +394,26 @@ def _fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_wid
     """Least-squares fit of the crossing point and line angles to the grey levels:
     g ~ alpha + beta * lines(c, thetas), Levenberg-Marquardt with alpha and beta
     projected out in closed form and the model's analytic Jacobian (Kaufman's variable
-    projection: J = -beta dm/dp, whose gradient J^T r is the exact one, as m_c^T r = 0).
-    Returns (centre, angles, beta)."""
+    projection: J = -beta dm/dp, whose gradient J^T r is the exact one, as m_c^T r = 0),
+    each trial point's model and Jacobian from one evaluation. Returns (centre, angles,
+    beta)."""
     x = np.concatenate((c0, thetas0))
     g_c = g - float(g.mean())
 
-    def residual(p: NDArray) -> tuple[NDArray, float, NDArray]:
-        # the grey levels' best affine map of the model (alpha + beta * model), closed form
-        m = _lines_model(pts, p[:2], p[2:], half_widths, sigma)
+    def evaluate(p: NDArray) -> tuple[NDArray, float, NDArray]:
+        # the grey levels' best affine map of the model (alpha + beta * model), closed
+        # form: (residual, beta, d model / d p centred)
+        m, dm = _lines_model_jac(pts, p[:2], p[2:], half_widths, sigma)
         m_c = m - m.mean()
         den = float(m_c @ m_c)
         beta = float(m_c @ g_c) / den if den > 0 else 0.0
-        return g_c - beta * m_c, beta, m_c
+        return g_c - beta * m_c, beta, dm - dm.mean(axis=0)
 
-    r, beta, _ = residual(x)
+    r, beta, dm_c = evaluate(x)
     cost = float(r @ r)
     lam = 1e-3
     for _ in range(iterations):
-        _, dm = _lines_model_jac(pts, x[:2], x[2:], half_widths, sigma)
-        jac = -beta * (dm - dm.mean(axis=0))
+        jac = -beta * dm_c
         jtj = jac.T @ jac
         grad = jac.T @ r
         improved = False
@@ -418,10 +423,10 @@ def _fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_wid
             except np.linalg.LinAlgError:
                 break
             xn = x + delta
-            rn, bn, _ = residual(xn)
+            rn, bn, dmn = evaluate(xn)
             cn = float(rn @ rn)
             if cn < cost:
-                x, r, cost, beta = xn, rn, cn, bn
+                x, r, cost, beta, dm_c = xn, rn, cn, bn, dmn
                 lam = max(lam / 3.0, 1e-6)
                 improved = True
                 break
@@ -599,8 +604,12 @@ def _bbox_inside(ctr: NDArray, e_mat: NDArray, shape: tuple[int, int]
 
 def _q_coords(pix: NDArray, center: NDArray, e_mat: NDArray) -> tuple[NDArray, NDArray]:
     """The pixels in the ellipse's frame (q) and their radius |q|."""
-    q = (pix - center) @ np.linalg.inv(e_mat).T
-    return q, np.hypot(q[:, 0], q[:, 1])
+    (a, b), (c, d) = e_mat
+    det = a * d - b * c
+    dx, dy = pix[:, 0] - center[0], pix[:, 1] - center[1]
+    q0 = (d * dx - b * dy) / det  # (the 2 x 2 inverse, column by column: faster than a
+    q1 = (a * dy - c * dx) / det  # matrix product of an (N, 2) array here)
+    return np.column_stack((q0, q1)), np.sqrt(q0 * q0 + q1 * q1)
 
 
 # ------------------------------------------------------------ stage: rim fit (large discs)
@@ -719,7 +728,9 @@ def _line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq:
                     thetas: NDArray, half_widths: NDArray) -> float | None:
     """Median over the lines' arms of (mean grey on the arm's continuation just past the
     rim) - (mean grey beside it at the same distance), DN; None if too few pixels."""
-    r_all = np.hypot(*(pix - ctr).T) / np.maximum(rq, 1e-9)
+    outside = rq > 1.0  # (the band lies past the rim: the rest need not be looked at)
+    pix, g, rq = pix[outside], g[outside], rq[outside]
+    r_all = np.hypot(*(pix - ctr).T) / rq
     out_px = (rq - 1.0) * r_all
     band = (out_px >= 2.0) & (out_px <= np.maximum(4.0, 0.35 * r_all))
     d = pix[band] - center
