@@ -44,6 +44,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -176,13 +177,6 @@ def _eig2(cov: NDArray) -> tuple[float, float]:
     return half_tr - root, half_tr + root
 
 
-def _fill_holes(mask: NDArray[np.uint8]) -> NDArray[np.uint8]:
-    """The mask with its enclosed holes filled (flood fill of the outside)."""
-    pad = cv2.copyMakeBorder(mask, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
-    cv2.floodFill(pad, None, (0, 0), 2)
-    return mask | (cv2.compare(pad[1:-1, 1:-1], 0, cv2.CMP_EQ) // 255)
-
-
 def _level_regions(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, scale: int,
                    cfg: PatternConfig, f_line: float, lo: float, hi: float,
                    erase: str = "open", accept_hi: float | None = None) -> list[_Region]:
@@ -208,30 +202,75 @@ def _level_regions(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, scale:
     return out
 
 
+def _components(mask: NDArray[np.uint8], filled: bool
+                ) -> tuple[NDArray, Callable[[int], NDArray[np.uint8]]]:
+    """The 8-connected regions of a mask: their bounding boxes and pixel counts (K, 5:
+    x, y, w, h, area) and a function giving region i's pixels (its box, 0/1), with its
+    holes filled if `filled`. Filled regions come from the outer contours, which on a
+    level's sparse mask is several times faster than labelling every pixel (area then
+    counts the mask's pixels inside the outline: a region's own, unless another lies in a
+    hole of it)."""
+    if not filled:
+        n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+            mask, 8, cv2.CV_32S, cv2.CCL_BBDT)
+
+        def pixels(i: int) -> NDArray[np.uint8]:
+            x, y, w, h = (int(v) for v in stats[i + 1, :4])
+            return (labels[y:y + h, x:x + w] == i + 1).astype(np.uint8)
+        return stats[1:].astype(np.float64), pixels
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    rects = np.array([cv2.boundingRect(c) for c in contours], dtype=np.float64).reshape(-1, 4)
+    cache: dict[int, NDArray[np.uint8]] = {}
+
+    def pixels(i: int) -> NDArray[np.uint8]:
+        if i not in cache:
+            x, y, w, h = (int(v) for v in rects[i])
+            canvas = np.zeros((h, w), np.uint8)
+            cv2.drawContours(canvas, contours, i, 1, cv2.FILLED, offset=(-x, -y))
+            cache[i] = canvas
+        return cache[i]
+
+    def area(i: int) -> float:
+        x, y, w, h = (int(v) for v in rects[i])
+        return float(cv2.countNonZero(cv2.bitwise_and(pixels(i), mask[y:y + h, x:x + w])))
+    return np.column_stack((rects, np.zeros(len(rects)))), _Lazy(pixels, area)
+
+
+class _Lazy:
+    """A region's pixels by index (callable), with `area(i)` its pixel count."""
+
+    def __init__(self, pixels: Callable[[int], NDArray[np.uint8]],
+                 area: Callable[[int], float]) -> None:
+        self.pixels, self.area = pixels, area
+
+    def __call__(self, i: int) -> NDArray[np.uint8]:
+        return self.pixels(i)
+
+
 def _mask_regions(mask: NDArray[np.uint8], scale: int, cfg: PatternConfig, f_line: float,
                   lo: float, hi: float, grown_px: int, eroded_px: int) -> list[_Region]:
     """Connected regions of a level's dark mask that may be discs of `lo`..`hi` px; the
     mask's regions are `grown_px` wider (a minimum filter) or `eroded_px` a side smaller
-    (a binary erosion) than the dark pixels."""
-    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
-        mask, 8, cv2.CV_32S, cv2.CCL_BBDT)
+    (a binary erosion) than the dark pixels. With lines (`f_line` > 0) the regions' holes
+    are filled: the lines' crossing can survive the filter as a bright hole."""
+    st, pixels = _components(mask, f_line > 0)
     out: list[_Region] = []
-    if n <= 1:
+    if len(st) == 0:
         return out
-    st = stats[1:].astype(np.float64)
-    bw, bh, area = st[:, 2], st[:, 3], st[:, 4]
+    bw, bh = st[:, 2], st[:, 3]
     size = np.maximum(bw, bh) - grown_px + 2 * eroded_px
     ar = bw / bh  # eq. 4.6
-    fill = area / (bw * bh)
     keep = ((size >= lo) & (size <= hi) & (ar >= cfg.aspect_ratio_min)
-            & (ar <= cfg.aspect_ratio_max) & (fill >= cfg.bbox_fill_min)
-            & (fill <= cfg.bbox_fill_max) & (bw >= 3) & (bh >= 3))
+            & (ar <= cfg.aspect_ratio_max) & (bw >= 3) & (bh >= 3))
+    if isinstance(pixels, _Lazy):  # (the pixel counts only where needed)
+        for i in np.nonzero(keep)[0]:
+            st[i, 4] = pixels.area(int(i))
+    fill = st[:, 4] / (bw * bh)
+    keep &= (fill >= cfg.bbox_fill_min) & (fill <= cfg.bbox_fill_max)
     s = float(scale)
     for i in np.nonzero(keep)[0]:
-        x, y, bwi, bhi = (int(v) for v in stats[i + 1, :4])
-        sub = (labels[y:y + bhi, x:x + bwi] == i + 1).astype(np.uint8)
-        if f_line > 0:  # the lines' crossing can survive the filter as a bright hole
-            sub = _fill_holes(sub)
+        x, y, bwi, bhi = (int(v) for v in st[i, :4])
+        sub = pixels(int(i))
         mo = cv2.moments(sub, binaryImage=True)
         m00 = mo["m00"]
         if m00 <= 0:
