@@ -11,7 +11,9 @@ search. A candidate is kept only if
 - it lies inside the geofence (centre + radius) and at least `min_standoff_m` from the
   predicted target;
 - the angle at the target between it and every earlier view is at most
-  `max_view_angle_deg` (a flat target seen too obliquely is no longer detected);
+  `max_view_angle_deg` (a flat target seen too obliquely is no longer detected), and at
+  least `min_view_angle_deg` (default 0; a caller that will not trust the ranging the
+  bound credits to vertical pixels along a near-collinear baseline sets it);
 - the camera, turned to face the predicted target (the heading centres the uncertain
   target's bearings), sees the whole uncertain target (range prior +-2 sigma, or the 95 %
   ellipse's extremes) inside the field of view less `fov_margin_deg` on each side.
@@ -72,6 +74,7 @@ class PlanLimits:
     min_standoff_m: float = 5.0
     fov_margin_deg: float = 4.0
     max_view_angle_deg: float = 50.0
+    min_view_angle_deg: float = 0.0
     geofence_center_en: tuple[float, float] = (0.0, 0.0)
     geofence_radius_m: float = math.inf
     grid_step_m: float = 1.0
@@ -200,7 +203,7 @@ class _Scorer:
             old = np.array([v.x_m - self.target[0], v.y_m - self.target[1], -self.target[2]])
             old /= np.linalg.norm(old)
             angle = np.degrees(np.arccos(np.clip(to_new @ old, -1.0, 1.0)))
-            ok &= angle <= lim.max_view_angle_deg
+            ok &= (angle <= lim.max_view_angle_deg) & (angle >= lim.min_view_angle_deg)
         obj = np.full(k, np.inf)
         cov = np.full((k, 3, 3), np.nan)
         if np.any(ok):
