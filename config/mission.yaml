@@ -22,6 +22,7 @@ mission:
     min_standoff_m: 5.0         # never plan a viewpoint closer to the target
     fov_margin_deg: 4.0         # the predicted target stays this far inside the field of view
     max_view_angle_deg: 50.0    # angle at the target between views (a flat target's obliquity)
+    min_view_angle_deg: 20.0    # ... and at least this (nearer collinear the bound is optimistic)
     range_prior_sigma_fraction: 0.1   # known-size ranging: 1-sigma of the apparent diameter
     grid_step_m: 1.0            # candidate viewpoints: a polar grid about the robot
     grid_step_deg: 10.0

@@ -31,6 +31,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from config.errors import DegenerateGeometryError, InputError
 from nav.control import (
     STOP,
     ManoeuvreConfig,
@@ -44,15 +45,16 @@ from nav.frames import bearing_deg, heading_difference_deg, wrap_heading_deg
 from nav.samples import CompassReading, EncoderReading, GpsFix, PoseEstimate, WheelCommand
 from robot.interfaces import RobotBackend
 from robot.mission_core import Capture, CaptureOutcome, LocateOutcome, MissionCore
-from robot.mission_plan import (
-    PlanConstraints,
-    ViewGeometry,
-    ViewPlan,
+from robot.mission_settings import MissionSettings
+from vision.planning import (
+    PlanLimits,
+    PlanNoise,
+    ViewPose,
+    plan_baseline,
     plan_next_view,
     predicted_covariance,
-    semi_major_95_m,
 )
-from robot.mission_settings import MissionSettings
+from vision.uncertainty import error_ellipse
 
 # Run-log topics (robot/replay.py reads the same names).
 TOPIC_GPS = "/sensors/gps"
@@ -148,6 +150,22 @@ class PlanRecord:
     predicted_semi_major_m: float
     predicted_cov_en: list[list[float]]
     achieved_semi_major_m: float | None = None
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """The next viewpoint (local ENU) and the target covariance predicted with it."""
+
+    x_m: float
+    y_m: float
+    leg_m: float
+    predicted_cov_en: np.ndarray   # 2x2, m^2 (vision.planning's bound, horizontal part)
+    predicted_semi_major_m: float  # of its 95 % ellipse
+    candidates: int
+
+
+# Planned viewpoints keep this far inside the geofence (the drive there wanders).
+GEOFENCE_MARGIN_M = 2.0
 
 
 @dataclass
@@ -247,7 +265,7 @@ class Mission:
         self._face_deg: float | None = None
         self._controller: WaypointController | None = None
         self._manoeuvre: OpenLoopManoeuvre | None = None
-        self._plan: ViewPlan | None = None
+        self._plan: _Plan | None = None
         self._leg_started_s = 0.0
         self._last_progress_s = -math.inf
         self._last_truth_s = -math.inf
@@ -571,50 +589,92 @@ class Mission:
         return (v.x_m + v.range_prior_m * math.sin(b), v.y_m + v.range_prior_m * math.cos(b),
                 v.range_prior_sigma_m)
 
-    def _sigmas(self) -> tuple[float, float]:
+    def _plan_noise(self) -> PlanNoise:
         views = self.core.views
-        sh = float(np.mean([v.sigma_heading_deg for v in views]))
-        sp = float(np.mean([v.sigma_position_m for v in views]))
-        px = self.settings.sensors.camera.sigma_pixel_px / self.settings.camera.fx
-        return math.sqrt(math.radians(sh) ** 2 + px ** 2), sp
+        s = self.settings
+        return PlanNoise(sigma_position_m=float(np.mean([v.sigma_position_m for v in views])),
+                         sigma_heading_deg=float(np.mean([v.sigma_heading_deg for v in views])),
+                         sigma_pixel=s.sensors.camera.sigma_pixel_px,
+                         target_diameter_m=s.target.diameter_m)
+
+    def _target_up_m(self) -> float:
+        """The target centre's height as known (the latest estimate; else camera height)."""
+        latest = self.core.latest
+        if latest is not None and latest.result is not None:
+            return float(latest.data["up"])
+        return float(self.settings.mount.up_m)
+
+    def _plan_auto(self, pose: PoseEstimate, target: tuple[float, float, float]
+                   ) -> _Plan | str:
+        """vision.planning's next viewpoint (plan_baseline from view 1's pixel and range
+        prior, plan_next_view about the current estimate), or why there is none."""
+        b, f, s = self.cfg.baseline, self.cfg.failsafe, self.settings
+        assert self.start_en is not None
+        max_leg = min(b.max_leg_m, max(0.0, f.max_path_m - self.path_m))
+        none = ("no viewpoint meets the constraints (field of view, leg and path budget, "
+                "geofence, stand-off)")
+        if max_leg < b.min_leg_m:
+            return none + f": {max_leg:.1f} m of path left"
+        limits = PlanLimits(max_leg_m=max_leg, min_leg_m=b.min_leg_m,
+                            min_standoff_m=b.min_standoff_m, fov_margin_deg=b.fov_margin_deg,
+                            max_view_angle_deg=b.max_view_angle_deg,
+                            min_view_angle_deg=b.min_view_angle_deg,
+                            geofence_center_en=self.start_en,
+                            geofence_radius_m=f.geofence_radius_m - GEOFENCE_MARGIN_M,
+                            grid_step_m=b.grid_step_m, grid_step_deg=b.grid_step_deg)
+        views = [ViewPose(v.x_m, v.y_m, v.heading_deg) for v in self.core.views]
+        latest = self.core.latest
+        try:
+            if latest is None and len(views) == 1:
+                v = self.core.views[0]
+                found = plan_baseline(s.camera, s.mount, views[0], v.pixel, v.range_prior_m,
+                                      v.range_prior_sigma_m, self._plan_noise(), limits)
+            else:
+                cov = None if latest is None else latest.result.covariance_enu
+                found = plan_next_view(s.camera, s.mount, views, target, self._plan_noise(),
+                                       limits, target_covariance_enu=cov,
+                                       start=ViewPose(pose.x_m, pose.y_m, pose.heading_deg))
+        except (DegenerateGeometryError, InputError) as err:
+            return f"{none} ({err})"
+        return _Plan(found.pose.x_m, found.pose.y_m, found.leg_m,
+                     np.asarray(found.covariance_enu, dtype=float)[:2, :2],
+                     found.semi_major_95_m, found.candidates)
+
+    def _plan_waypoint(self, pose: PoseEstimate, target: tuple[float, float, float],
+                       wx: float, wy: float) -> _Plan:
+        s = self.settings
+        views = [ViewPose(v.x_m, v.y_m, v.heading_deg) for v in self.core.views]
+        face = float(bearing_deg(target[0] - wx, target[1] - wy)) - s.mount.yaw_deg
+        try:
+            cov = predicted_covariance(s.camera, s.mount, [*views, ViewPose(wx, wy, face)],
+                                       target, self._plan_noise())[:2, :2]
+        except (DegenerateGeometryError, InputError, np.linalg.LinAlgError):
+            cov = np.full((2, 2), np.nan)
+        semi = error_ellipse(cov).semi_major_m if np.all(np.isfinite(cov)) else math.inf
+        return _Plan(wx, wy, math.hypot(wx - pose.x_m, wy - pose.y_m), cov, semi, 1)
 
     def _step_plan(self, pose: PoseEstimate) -> None:
         b = self.cfg.baseline
-        f = self.cfg.failsafe
         assert self.start_en is not None
-        tx, ty, t_sigma = self._predicted_target()
-        sigma_b, sigma_p = self._sigmas()
-        taken = [ViewGeometry(v.x_m, v.y_m) for v in self.core.views]
-        k = len(taken) + 1
+        tx, ty, _ = self._predicted_target()
+        target = (tx, ty, self._target_up_m())
+        n = len(self.core.views)
+        k = n + 1
         if b.mode == "waypoints":
-            index = len(taken) - 1
+            index = n - 1
             if index >= len(b.waypoints):
-                self._finish(False, f"waypoints used up after {len(taken)} views; tolerance "
+                self._finish(False, f"waypoints used up after {n} views; tolerance "
                                     f"{self.cfg.tolerance_m:g} m not met")
                 return
-            wx = self.start_en[0] + b.waypoints[index][0]
-            wy = self.start_en[1] + b.waypoints[index][1]
-            cov = predicted_covariance([*taken, ViewGeometry(wx, wy)], (tx, ty), sigma_b, sigma_p)
-            plan = ViewPlan(wx, wy, float(bearing_deg(tx - wx, ty - wy)),
-                            math.hypot(wx - pose.x_m, wy - pose.y_m), cov, semi_major_95_m(cov)
-                            if np.all(np.isfinite(cov)) else math.inf, 1)
+            plan = self._plan_waypoint(pose, target, self.start_en[0] + b.waypoints[index][0],
+                                       self.start_en[1] + b.waypoints[index][1])
         else:
-            constraints = PlanConstraints(
-                half_fov_deg=self.half_fov_deg, fov_margin_deg=b.fov_margin_deg,
-                max_leg_m=b.max_leg_m, min_leg_m=b.min_leg_m, min_standoff_m=b.min_standoff_m,
-                max_view_angle_deg=b.max_view_angle_deg, geofence_center_en=self.start_en,
-                geofence_radius_m=f.geofence_radius_m,
-                path_left_m=max(0.0, f.max_path_m - self.path_m),
-                grid_step_m=b.grid_step_m, grid_step_deg=b.grid_step_deg)
-            found = plan_next_view(taken, (pose.x_m, pose.y_m), (tx, ty), t_sigma, sigma_b,
-                                   sigma_p, constraints)
-            if found is None:
-                why = "no viewpoint meets the constraints (field of view, leg and path " \
-                      "budget, geofence, stand-off)"
+            found = self._plan_auto(pose, target)
+            if isinstance(found, str):
                 if self.core.latest is not None:
-                    self._finish(False, why)
+                    self._finish(False, found)
                 else:
-                    self._fail(why)
+                    self._fail(found)
                 return
             plan = found
         self._plan = plan

@@ -55,6 +55,10 @@ class BaselineConfig(_Model):
     fov_margin_deg: float = Field(4.0, ge=0.0)      # keep the predicted target this far in
     # A flat target seen from views this far apart (angle at the target) gets too oblique.
     max_view_angle_deg: float = Field(50.0, gt=0.0, le=170.0)
+    # Views nearer collinear than this (angle at the target) are not planned: the bound
+    # then credits most of the range to the vertical pixels, which the estimate does not
+    # bear out (predicted 1.6 m, achieved 6.9 m at 11 degrees).
+    min_view_angle_deg: float = Field(20.0, ge=0.0, le=90.0)
     range_prior_sigma_fraction: float = Field(0.1, gt=0.0, le=1.0)  # of the apparent size
     grid_step_m: float = Field(1.0, gt=0.0)
     grid_step_deg: float = Field(10.0, gt=0.0, le=90.0)
@@ -63,6 +67,9 @@ class BaselineConfig(_Model):
     def _consistent(self) -> BaselineConfig:
         if self.mode == "waypoints" and not self.waypoints:
             raise ValueError("mode 'waypoints' needs at least one waypoint")
+        if self.min_view_angle_deg > self.max_view_angle_deg:
+            raise ValueError(f"min_view_angle_deg must be <= max_view_angle_deg (got "
+                             f"{self.min_view_angle_deg} > {self.max_view_angle_deg})")
         if self.min_leg_m > self.max_leg_m:
             raise ValueError(f"min_leg_m must be <= max_leg_m (got {self.min_leg_m} > "
                              f"{self.max_leg_m})")
