@@ -207,9 +207,8 @@ def _components(mask: NDArray[np.uint8], filled: bool
     """The 8-connected regions of a mask: their bounding boxes and pixel counts (K, 5:
     x, y, w, h, area) and a function giving region i's pixels (its box, 0/1), with its
     holes filled if `filled`. Filled regions come from the outer contours, which on a
-    level's sparse mask is several times faster than labelling every pixel (area then
-    counts the mask's pixels inside the outline: a region's own, unless another lies in a
-    hole of it)."""
+    level's sparse mask is several times faster than labelling every pixel; their areas
+    are counted only when asked for (`_Lazy.area`)."""
     if not filled:
         n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
             mask, 8, cv2.CV_32S, cv2.CCL_BBDT)
@@ -218,7 +217,11 @@ def _components(mask: NDArray[np.uint8], filled: bool
             x, y, w, h = (int(v) for v in stats[i + 1, :4])
             return (labels[y:y + h, x:x + w] == i + 1).astype(np.uint8)
         return stats[1:].astype(np.float64), pixels
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    # two-level hierarchy: every region's outer contour (a region inside another's hole
+    # too) at the top level, holes below
+    found, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    contours = [c for c, h in zip(found, hierarchy[0] if hierarchy is not None else [],
+                                  strict=True) if h[3] < 0]
     rects = np.array([cv2.boundingRect(c) for c in contours], dtype=np.float64).reshape(-1, 4)
     cache: dict[int, NDArray[np.uint8]] = {}
 
@@ -231,8 +234,20 @@ def _components(mask: NDArray[np.uint8], filled: bool
         return cache[i]
 
     def area(i: int) -> float:
+        """Region i's own pixels: the mask's inside its outline, less the regions (with
+        their holes) that lie in its holes."""
         x, y, w, h = (int(v) for v in rects[i])
-        return float(cv2.countNonZero(cv2.bitwise_and(pixels(i), mask[y:y + h, x:x + w])))
+        own = cv2.bitwise_and(pixels(i), mask[y:y + h, x:x + w])
+        r = rects
+        inner = np.nonzero((r[:, 0] >= x) & (r[:, 1] >= y) & (r[:, 0] + r[:, 2] <= x + w)
+                           & (r[:, 1] + r[:, 3] <= y + h))[0]
+        for j in inner:
+            xj, yj = int(r[j, 0]), int(r[j, 1])
+            px, py = contours[j][0, 0]
+            if j != i and pixels(i)[py - y, px - x]:
+                sub = own[yj - y:yj - y + int(r[j, 3]), xj - x:xj - x + int(r[j, 2])]
+                sub &= 1 - pixels(int(j))
+        return float(cv2.countNonZero(own))
     return np.column_stack((rects, np.zeros(len(rects)))), _Lazy(pixels, area)
 
 
