@@ -16,9 +16,13 @@ $(STAMP): pyproject.toml
 # through the hardware-in-the-loop rig (avloc's real serial drivers on ptys, the camera
 # over MJPEG). Exit 4 (a mission that ended without meeting its tolerance) still prints
 # what it located. `avloc run --sim` is the same mission in-process, in simulated time.
+# Seed 0 (the simulated sensors and the rig's faults); the encoder fail-safe at 1.5 s, not
+# the hardware's 0.5 s: on a loaded shared machine the ptys' encoder stream has gaps
+# up to ~0.6 s with nothing wrong (README, `avloc run` > Through the rig).
 demo: $(STAMP)
 	rm -rf runs/demo
-	$(BIN)/avloc run --hil 1 --out runs/demo || test $$? -eq 4
+	$(BIN)/avloc run --hil 1 --seed 0 --set mission.failsafe.encoders_timeout_s=1.5 \
+	    --out runs/demo || test $$? -eq 4
 
 test: $(STAMP)
 	$(BIN)/ruff check .
