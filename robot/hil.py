@@ -207,16 +207,21 @@ class _SimMotors(rc.DeviceHandler):
         stats.last_duty = list(self.duty)
         full = float(self._rig.config.motors.full_speed_duty)
         with self._rig.sim_lock:
+            self._rig.catch_up(time.monotonic())  # the duty acts from now on, not earlier
             self._rig.sim.command(WheelCommand(max(-1.0, min(1.0, self.duty[0] / full)),
                                                max(-1.0, min(1.0, self.duty[1] / full))))
 
     def encoders(self) -> tuple[int, int]:
+        # A real counter runs on while the rig's loop is starved of CPU: the counts are
+        # those of the moment the request is served, not of the loop's last step.
         with self._rig.sim_lock:
+            self._rig.catch_up(time.monotonic())
             left, right = self._rig.sim.wheel_counts()
         return left - self._offset[0], right - self._offset[1]
 
     def reset_encoders(self) -> None:
         with self._rig.sim_lock:
+            self._rig.catch_up(time.monotonic())
             self._offset = self._rig.sim.wheel_counts()
 
 
@@ -442,6 +447,17 @@ class HilRig:
         while not stop.is_set():
             self._serve_motors(0.05)
 
+    def catch_up(self, now_wall: float) -> float:
+        """Step the simulation to `rate` x the real time since start (call with sim_lock
+        held); the simulated time reached. Bounded work per call: a slow machine lags
+        instead of stalling the ports (the lag is reported)."""
+        if self._t0_wall is None:
+            return self.sim.now_s()
+        behind = self.config.rate * (now_wall - self._t0_wall) - self.sim.now_s()
+        if behind > 0.0:
+            self.sim.step(min(behind, 0.25))
+        return self.sim.now_s()
+
     def run(self, stop: threading.Event) -> None:
         """Advance the simulation and serve the ports until `stop` is set. The RoboClaw
         port has its own thread, so a reply never waits for a simulation step."""
@@ -456,15 +472,10 @@ class HilRig:
         try:
             while not stop.is_set():
                 now = time.monotonic()
-                target = self.config.rate * (now - t0)
                 with self.sim_lock:
-                    behind = target - self.sim.now_s()
-                    if behind > 0.0:
-                        # Bounded work per tick: a slow machine lags instead of stalling
-                        # the ports (the lag is reported).
-                        self.sim.step(min(behind, 0.25))
-                    t_sim = self.sim.now_s()
-                self.stats.max_lag_s = max(self.stats.max_lag_s, target - t_sim)
+                    t_sim = self.catch_up(now)
+                self.stats.max_lag_s = max(self.stats.max_lag_s,
+                                           self.config.rate * (now - t0) - t_sim)
                 self._apply_unplugs(t_sim)
                 self._apply_stalls(t_sim)
                 self._emit(now)

@@ -92,6 +92,41 @@ def test_sentences_the_rig_writes_decode_to_what_the_sim_said() -> None:
     assert not h.is_true and h.heading_deg == pytest.approx(350.0)
 
 
+def test_encoder_counts_are_those_of_the_moment_they_are_read() -> None:
+    """The rig's simulation loop can be starved of CPU (its process also renders the
+    camera; the machine is shared): the RoboClaw must still answer with the counters of
+    the moment it is asked, as a real counter does. It answered from the loop's last step:
+    at load 13 a driving robot's encoder stream stood still for up to 100-270 ms (6-15 %
+    of the steps) and then jumped, the EKF's encoder scale state went to -0.73 and its
+    position at view 2 drifted 0.7-1.4 m along the drive (/tmp/m2/H-*, 20:01 board).
+    Here the loop never runs at all: only requests advance the simulation."""
+    config = HilConfig(rate=RATE)
+    rig = HilRig(config, sim_for_rig(config, SimConfig().with_changes(
+        terrain={"slip": "none"}, compass={"spike_rate_hz": 0.0})))
+    try:
+        rig.start()
+        assert rig.motors.encoders() == (0, 0)
+        full = config.motors.full_speed_duty
+        rig.motors.set_duty(full, full)
+        counts = []
+        for _ in range(3):
+            t_wall = time.monotonic()
+            time.sleep(0.02)
+            counts.append(rig.motors.encoders())
+            # At least the real time slept has passed, times the rig's rate.
+            assert rig.sim.now_s() >= RATE * (t_wall - rig_start_wall(rig))
+        assert 0 < counts[0][0] < counts[1][0] < counts[2][0]
+        assert 0 < counts[0][1] < counts[1][1] < counts[2][1]
+    finally:
+        rig.close()
+
+
+def rig_start_wall(rig: HilRig) -> float:
+    t0 = rig._t0_wall  # noqa: SLF001 - the rig's real-time origin, set by start()
+    assert t0 is not None
+    return t0
+
+
 def test_drivers_drive_the_simulated_robot(rig) -> None:
     r = rig(target={"range_m": 25.0, "bearing_deg": 10.0})
     ep = r.endpoints
