@@ -144,6 +144,8 @@ def _global_position(msg: Any, t_s: float) -> VehiclePosition | None:
     pos = _latlon(int(msg.lat), int(msg.lon))
     if pos is None:
         return None
+    if not _finite(msg.hdg, msg.alt, msg.relative_alt, msg.vx, msg.vy, msg.vz):
+        return None  # (pymavlink gives integers; another parser's object may not)
     hdg = None if msg.hdg == _UINT16_UNKNOWN else float(wrap_heading_deg(msg.hdg / 100.0))
     return VehiclePosition(t_s=t_s, lat_deg=pos[0], lon_deg=pos[1], alt_m=msg.alt / 1000.0,
                            relative_alt_m=msg.relative_alt / 1000.0,

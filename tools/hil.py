@@ -19,7 +19,7 @@ import threading
 from typing import Any
 
 from config.compose import load_camera, load_mount, load_sim_config, load_target
-from config.errors import InputError, validate
+from config.errors import InputError, short_repr, validate
 from config.loader import default_path, read_yaml
 from robot.hil import HilRig, sim_for_rig
 from robot.hil_config import HilConfig
@@ -92,12 +92,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
     b("--camera-stall", type=_window, action="append", default=[], metavar="AT:FOR")
 
 
-def _set(d: dict[str, Any], path: str, value: Any) -> None:
+def _mapping(value: Any, source: str) -> dict[str, Any]:
+    """A YAML section that must be a mapping (null: empty); else one line naming it."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise InputError(f"{source}: must be a mapping (got {short_repr(value)})")
+    return value
+
+
+def _set(d: dict[str, Any], path: str, value: Any, source: str = "hil") -> None:
     if value is None:
         return
     *head, last = path.split(".")
+    where = source
     for key in head:
-        d = d.setdefault(key, {})
+        where += f".{key}"
+        d[key] = _mapping(d.get(key), where)
+        d = d[key]
     d[last] = value
 
 
@@ -106,33 +118,38 @@ def rig_config(args: argparse.Namespace) -> HilConfig:
     data = read_yaml(path) or {}
     if not isinstance(data, dict) or "hil" not in data:
         raise InputError(f"{path}: missing top-level section 'hil'")
-    cfg: dict[str, Any] = dict(data["hil"] or {})
-    _set(cfg, "rate", args.rate)
-    _set(cfg, "start.lat_deg", args.lat)
-    _set(cfg, "start.lon_deg", args.lon)
-    _set(cfg, "start.heading_deg", args.heading)
-    _set(cfg, "target.range_m", args.target_range)
-    _set(cfg, "target.bearing_deg", args.target_bearing)
-    _set(cfg, "target.east_m", args.target_east)
-    _set(cfg, "target.north_m", args.target_north)
-    _set(cfg, "compass.sentence", args.compass_sentence)
-    _set(cfg, "faults.seed", args.seed)
+    cfg: dict[str, Any] = dict(_mapping(data["hil"], f"{path}: hil"))
+    source = f"{path}: hil"
+    _set(cfg, "rate", args.rate, source)
+    _set(cfg, "start.lat_deg", args.lat, source)
+    _set(cfg, "start.lon_deg", args.lon, source)
+    _set(cfg, "start.heading_deg", args.heading, source)
+    _set(cfg, "target.range_m", args.target_range, source)
+    _set(cfg, "target.bearing_deg", args.target_bearing, source)
+    _set(cfg, "target.east_m", args.target_east, source)
+    _set(cfg, "target.north_m", args.target_north, source)
+    _set(cfg, "compass.sentence", args.compass_sentence, source)
+    _set(cfg, "faults.seed", args.seed, source)
     for stream in ("gps", "compass"):
         for flag, key in (("garbage", "garbage_rate"), ("bad_checksum", "bad_checksum_rate"),
                           ("drop", "drop_rate"), ("latency", "latency_s")):
-            _set(cfg, f"faults.{stream}.{key}", getattr(args, f"{stream}_{flag}"))
-    faults = cfg.setdefault("faults", {})
+            _set(cfg, f"faults.{stream}.{key}", getattr(args, f"{stream}_{flag}"), source)
+    faults = cfg["faults"] = _mapping(cfg.get("faults"), f"{path}: hil.faults")
     for key, extra in (("gps_dropouts", args.gps_dropout), ("gps_jumps", args.gps_jump),
                        ("unplug", args.unplug), ("camera_stalls", args.camera_stall)):
         if extra:
-            faults[key] = [*(faults.get(key) or []), *extra]
-    _set(cfg, "faults.compass_spike_rate_hz", args.compass_spike_rate)
-    _set(cfg, "faults.motors_lost_reply_rate", args.motors_lost_reply)
-    _set(cfg, "faults.motors_bad_crc_rate", args.motors_bad_crc)
+            logged = faults.get(key) or []
+            if not isinstance(logged, list):
+                raise InputError(f"{path}: hil.faults.{key}: must be a list "
+                                 f"(got {short_repr(logged)})")
+            faults[key] = [*logged, *extra]
+    _set(cfg, "faults.compass_spike_rate_hz", args.compass_spike_rate, source)
+    _set(cfg, "faults.motors_lost_reply_rate", args.motors_lost_reply, source)
+    _set(cfg, "faults.motors_bad_crc_rate", args.motors_bad_crc, source)
     if args.no_mavlink:
-        _set(cfg, "mavlink.enabled", False)
+        _set(cfg, "mavlink.enabled", False, source)
     if args.no_camera:
-        _set(cfg, "camera.enabled", False)
+        _set(cfg, "camera.enabled", False, source)
     return validate(HilConfig, cfg, str(path))
 
 

@@ -57,3 +57,17 @@ def test_mavlink_wheel_distance_count_beyond_its_distances() -> None:
     msg = SimpleNamespace(time_usec=0, count=3, distance=[1.0, 2.0],
                           get_type=lambda: "WHEEL_DISTANCE")
     assert samples_from_message(msg, 1.0) is None
+
+
+def test_mavlink_global_position_with_a_non_finite_heading() -> None:
+    """GLOBAL_POSITION_INT from an object whose hdg is inf (not a pymavlink integer) gave a
+    NaN heading and a RuntimeWarning (fuzz find, make fuzz)."""
+    from types import SimpleNamespace
+
+    from robot.mavlink_backend import samples_from_message
+
+    for bad in (float("inf"), float("nan")):
+        msg = SimpleNamespace(time_boot_ms=0, lat=450000000, lon=70000000, alt=0,
+                              relative_alt=0, vx=0, vy=0, vz=bad, hdg=bad,
+                              get_type=lambda: "GLOBAL_POSITION_INT")
+        assert samples_from_message(msg, 1.0) is None

@@ -6,6 +6,8 @@ named *config* in avloc's packages that loads a shipped YAML file."""
 
 from __future__ import annotations
 
+import argparse
+import functools
 import importlib
 import inspect
 import pkgutil
@@ -46,14 +48,29 @@ def _loaders() -> list[tuple[str, Callable[[Path], object], Path]]:
     return found
 
 
-LOADERS = _loaders()
+@functools.cache
+def _cli_parser() -> argparse.ArgumentParser:
+    from tools.cli import build_parser
+
+    return build_parser()
+
+
+def _load_hil(path: Path) -> object:
+    """config/hil.yaml as `avloc hil --config PATH` reads it (tools/hil.py rig_config)."""
+    from tools.hil import rig_config
+
+    return rig_config(_cli_parser().parse_args(["hil", "--config", str(path)]))
+
+
+# Loaders that take more than a path, each with the shipped file it reads.
+EXTRA = [("tools.hil.rig_config[hil.yaml]", _load_hil, ROOT / "config" / "hil.yaml")]
+LOADERS = _loaders() + EXTRA
 
 
 def test_every_shipped_yaml_has_a_loader() -> None:
     covered = {path.name for _, _, path in LOADERS}
-    # Not fuzzed yet: read by robot/ composition (tools/run.py, tools/hil.py) whose loaders
-    # take more than a path; they landed minutes before the deadline.
-    not_yet = {"hil.yaml", "mission.yaml"}
+    # Not fuzzed yet: mission.yaml (tools/run.py) until its schema is strict (mission2).
+    not_yet = {"mission.yaml"}
     shipped = {p.name for p in ROOT.glob("config/*.yaml")} - not_yet
     assert shipped <= covered, f"YAML files no loader reads: {sorted(shipped - covered)}"
 

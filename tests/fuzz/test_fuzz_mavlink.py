@@ -17,6 +17,7 @@ import struct
 from collections import Counter
 from types import SimpleNamespace
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -29,6 +30,9 @@ from nav.samples import (
 )
 from robot.mavlink_backend import _DECODERS, MavlinkDecoder, mavlink2, samples_from_message
 from tests.fuzz.conftest import fuzz_settings
+
+# A numpy RuntimeWarning means a NaN or inf went somewhere: a failure here.
+pytestmark = pytest.mark.filterwarnings("error")
 
 READ = sorted(_DECODERS)  # the messages the backend turns into samples
 OTHERS = ["HEARTBEAT", "SYS_STATUS", "COMMAND_ACK", "STATUSTEXT", "RAW_IMU"]

@@ -13,12 +13,16 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from robot.nmea import REASONS, NmeaDecoder, NmeaHeading, NmeaPosition
 from robot.nmea_config import NmeaConfig
 from tests.fuzz.conftest import fuzz_settings
+
+# A numpy RuntimeWarning means a NaN or inf went somewhere: a failure here.
+pytestmark = pytest.mark.filterwarnings("error")
 
 # One valid sentence of each type the decoder reads (and one it ignores).
 BODIES = [

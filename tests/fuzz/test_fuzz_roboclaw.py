@@ -27,6 +27,9 @@ from robot.roboclaw_config import RoboClawConfig
 from robot.roboclaw_driver import RoboClawDriver
 from tests.fuzz.conftest import fuzz_settings
 
+# A numpy RuntimeWarning means a NaN or inf went somewhere: a failure here.
+pytestmark = pytest.mark.filterwarnings("error")
+
 ADDRESS = rc.DEFAULT_ADDRESS
 ALL_COMMANDS = sorted(set(rc.WRITE_DATA_BYTES) | rc.READ_COMMANDS)
 
