@@ -23,32 +23,49 @@ from config.errors import InputError, short_repr, validate
 from config.loader import default_path, read_yaml
 from robot.hil import HilRig, sim_for_rig
 from robot.hil_config import HilConfig
+from tools.options import check_real, out_dir, positive, real, seed
+
+
+def _at_for(at: str, dur: str) -> tuple[float, float]:
+    """A fault window's start (>= 0) and length (> 0), simulated seconds."""
+    return (check_real(float(at), "AT_S", min=0.0),
+            check_real(float(dur), "FOR_S", min=0.0, min_open=True))
 
 
 def _window(text: str) -> dict[str, float]:
     try:
-        at, dur = (float(v) for v in text.split(":"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected AT_S:FOR_S (got {text!r})") from None
+        at, dur = _at_for(*text.split(":"))
+    except (TypeError, ValueError) as err:
+        why = str(err) if "finite" in str(err) else "expected AT_S:FOR_S"
+        raise argparse.ArgumentTypeError(f"{why} (got {short_repr(text)})") from None
     return {"at_s": at, "for_s": dur}
 
 
 def _unplug(text: str) -> dict[str, Any]:
     try:
         port, at, dur = text.split(":")
-        return {"port": port, "at_s": float(at), "for_s": float(dur)}
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected PORT:AT_S:FOR_S, PORT gps|compass|motors (got {text!r})") from None
+        at_s, for_s = _at_for(at, dur)
+    except (TypeError, ValueError) as err:
+        why = (str(err) if "finite" in str(err)
+               else "expected PORT:AT_S:FOR_S, PORT gps|compass|motors")
+        raise argparse.ArgumentTypeError(f"{why} (got {short_repr(text)})") from None
+    return {"port": port, "at_s": at_s, "for_s": for_s}
 
 
 def _jump(text: str) -> list[float]:
     try:
-        values = [float(v) for v in text.split(":")]
-    except ValueError:
+        values = [check_real(float(v), "a jump value") for v in text.split(":")]
+    except ValueError as err:
+        if "finite" in str(err):
+            raise argparse.ArgumentTypeError(f"{err} (got {short_repr(text)})") from None
         values = []
     if len(values) != 4:
-        raise argparse.ArgumentTypeError(f"expected AT_S:FOR_S:D_EAST_M:D_NORTH_M (got {text!r})")
+        raise argparse.ArgumentTypeError(
+            f"expected AT_S:FOR_S:D_EAST_M:D_NORTH_M (got {short_repr(text)})")
+    at, dur, *_ = values
+    if at < 0 or dur <= 0:
+        raise argparse.ArgumentTypeError(f"AT_S must be >= 0 and FOR_S > 0 "
+                                         f"(got {short_repr(text)})")
     return values
 
 
@@ -56,39 +73,45 @@ def configure(parser: argparse.ArgumentParser) -> None:
     a = parser.add_argument
     a("--config", metavar="YAML", default=None, help="rig settings (default config/hil.yaml)")
     a("--sim", metavar="YAML", default=None, help="the robot (default config/sim.yaml)")
-    a("--rate", type=float, default=None, help="simulated seconds per real second")
-    a("--lat", type=float, default=None, help="start latitude, degrees")
-    a("--lon", type=float, default=None, help="start longitude, degrees")
-    a("--heading", type=float, default=None, help="start heading, degrees from north")
-    a("--target-range", type=float, default=None, metavar="M", help="target range ahead")
-    a("--target-bearing", type=float, default=None, metavar="DEG",
+    # Ranges as in robot/hil_config.py, checked here so a bad flag stops at parse time.
+    a("--rate", type=positive(max=50.0), default=None,
+      help="simulated seconds per real second")
+    a("--lat", type=real(min=-80.0, max=84.0), default=None, help="start latitude, degrees")
+    a("--lon", type=real(min=-180.0, max=180.0), default=None,
+      help="start longitude, degrees")
+    a("--heading", type=real(min=-360.0, max=360.0), default=None,
+      help="start heading, degrees from north")
+    a("--target-range", type=positive(max=2000.0), default=None, metavar="M",
+      help="target range ahead")
+    a("--target-bearing", type=real(min=-180.0, max=180.0), default=None, metavar="DEG",
       help="target bearing off the start heading")
-    a("--target-east", type=float, default=None, metavar="M")
-    a("--target-north", type=float, default=None, metavar="M")
+    a("--target-east", type=real(min=-1e5, max=1e5), default=None, metavar="M")
+    a("--target-north", type=real(min=-1e5, max=1e5), default=None, metavar="M")
     a("--compass-sentence", choices=("HDG", "HDM", "HDT", "THS"), default=None)
     a("--no-mavlink", action="store_true", help="no MAVLink vehicle")
     a("--no-camera", action="store_true", help="no MJPEG camera")
     a("--camera", metavar="YAML", default=None, help="camera model (default config/camera.yaml)")
     a("--mount", metavar="YAML", default=None, help="camera mount (default config/mount.yaml)")
-    a("--truth-dir", metavar="DIR", default=None,
+    a("--truth-dir", type=out_dir, metavar="DIR", default=None,
       help="write truth.json (target, origin, the robot's true path) there at the end")
-    a("--duration", type=float, default=None, metavar="S",
+    a("--duration", type=positive(), default=None, metavar="S",
       help="stop after S real seconds (default: until SIGINT/SIGTERM)")
     f = parser.add_argument_group("faults (times in simulated seconds)")
     b = f.add_argument
-    b("--seed", type=int, default=None, help="fault random seed")
+    b("--seed", type=seed, default=None, help="fault random seed")
+    probability = real(min=0.0, max=1.0)
     for stream in ("gps", "compass"):
-        b(f"--{stream}-garbage", type=float, default=None, metavar="P",
+        b(f"--{stream}-garbage", type=probability, default=None, metavar="P",
           help=f"probability of noise bytes before a {stream} sentence")
-        b(f"--{stream}-bad-checksum", type=float, default=None, metavar="P")
-        b(f"--{stream}-drop", type=float, default=None, metavar="P")
-        b(f"--{stream}-latency", type=float, default=None, metavar="S")
+        b(f"--{stream}-bad-checksum", type=probability, default=None, metavar="P")
+        b(f"--{stream}-drop", type=probability, default=None, metavar="P")
+        b(f"--{stream}-latency", type=real(min=0.0, max=10.0), default=None, metavar="S")
     b("--gps-dropout", type=_window, action="append", default=[], metavar="AT:FOR")
     b("--gps-jump", type=_jump, action="append", default=[], metavar="AT:FOR:DE:DN")
-    b("--compass-spike-rate", type=float, default=None, metavar="HZ")
+    b("--compass-spike-rate", type=real(min=0.0, max=1000.0), default=None, metavar="HZ")
     b("--unplug", type=_unplug, action="append", default=[], metavar="PORT:AT:FOR")
-    b("--motors-lost-reply", type=float, default=None, metavar="P")
-    b("--motors-bad-crc", type=float, default=None, metavar="P")
+    b("--motors-lost-reply", type=probability, default=None, metavar="P")
+    b("--motors-bad-crc", type=probability, default=None, metavar="P")
     b("--camera-stall", type=_window, action="append", default=[], metavar="AT:FOR")
 
 
