@@ -27,6 +27,7 @@ from config.errors import InputError
 from robot.nmea import NmeaDecoder, NmeaHeading, NmeaPosition, NmeaRecord
 from robot.nmea_config import NmeaConfig
 from robot.serial_link import SerialLink
+from tools.options import MAX_BAUD, count, positive
 
 CHUNK_BYTES = 65536
 
@@ -35,12 +36,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("source", metavar="FILE|PORT",
                         help="an NMEA log file, '-' for stdin, or a serial port / pyserial URL")
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
-    parser.add_argument("--baud", type=int, default=4800, help="port speed (default 4800)")
-    parser.add_argument("--timeout", type=float, default=5.0, metavar="S",
+    parser.add_argument("--baud", type=count(min=1, max=MAX_BAUD), default=4800,
+                        help="port speed (default 4800)")
+    parser.add_argument("--timeout", type=positive(), default=5.0, metavar="S",
                         help="a port must deliver valid NMEA within S seconds (default 5)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
+    parser.add_argument("--duration", type=positive(), default=None, metavar="S",
                         help="stop reading a port after S seconds (default: until Ctrl-C)")
-    parser.add_argument("--max-body", type=int, default=82, metavar="N",
+    parser.add_argument("--max-body", type=count(min=10, max=4096), default=82, metavar="N",
                         help="longest sentence body accepted (default 82, NMEA 0183; RTK "
                              "receivers printing 8 decimals of minutes need ~90)")
     parser.add_argument("--allow-no-checksum", action="store_true",

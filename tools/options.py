@@ -22,6 +22,7 @@ from pathlib import Path
 from config.errors import short_repr
 
 MAX_SEED = 2**63 - 1
+MAX_BAUD = 100_000_000  # serial ports: above any real UART's rate
 
 
 def _bounds_text(low: float | None, high: float | None, low_open: bool, high_open: bool) -> str:
