@@ -19,19 +19,22 @@ import cv2
 
 from config.errors import InputError
 from robot.camera import open_camera
+from tools.options import count, out_dir, positive, real
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("source", help="device index, http(s)/rtsp URL, video file or folder")
-    parser.add_argument("--frames", type=int, default=5, help="frames to capture (default 5)")
-    parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
+    parser.add_argument("--frames", type=count(min=1, max=1_000_000), default=5,
+                        help="frames to capture (default 5)")
+    parser.add_argument("--timeout", type=positive(max=3600.0), default=2.0, metavar="S",
                         help="seconds to wait for each fresh frame (default 2)")
-    parser.add_argument("--interval", type=float, default=0.0, metavar="S",
+    parser.add_argument("--interval", type=real(min=0.0, max=3600.0), default=0.0, metavar="S",
                         help="pause between captures (default 0)")
     parser.add_argument("--color", action="store_true", help="keep BGR instead of grey")
     parser.add_argument("--opencv", action="store_true",
                         help="read an http MJPEG URL with OpenCV instead of avloc's reader")
-    parser.add_argument("--save", metavar="DIR", default=None, help="write frames as PNG here")
+    parser.add_argument("--save", type=out_dir, metavar="DIR", default=None,
+                        help="write frames as PNG here")
 
 
 def run(args: argparse.Namespace) -> int:
