@@ -29,6 +29,7 @@ from nav.samples import (
     WheelDistanceReading,
 )
 from robot.mavlink_backend import MavlinkBackend, MavlinkConfig, read_tlog
+from tools.options import MAX_BAUD, count, positive, real
 
 _NAMES = {GpsFix: "gps", VehiclePosition: "position", AttitudeReading: "attitude",
           GroundSpeedReading: "ground_speed", WheelDistanceReading: "wheel_distance"}
@@ -36,11 +37,12 @@ _NAMES = {GpsFix: "gps", VehiclePosition: "position", AttitudeReading: "attitude
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("connection", help="serial port, udpin:/udpout:/tcp: address or .tlog")
-    parser.add_argument("--seconds", type=float, default=5.0,
+    parser.add_argument("--seconds", type=real(min=0.0, max=1e6), default=5.0,
                         help="how long to print telemetry (default 5; live links only)")
-    parser.add_argument("--timeout", type=float, default=None, metavar="S",
+    parser.add_argument("--timeout", type=positive(max=3600.0), default=None, metavar="S",
                         help="wait this long for the first HEARTBEAT (default: config, 5 s)")
-    parser.add_argument("--baud", type=int, default=None, help="serial baud rate")
+    parser.add_argument("--baud", type=count(min=1, max=MAX_BAUD), default=None,
+                        help="serial baud rate")
     parser.add_argument("--config", metavar="YAML", default=None,
                         help="a file with a `mavlink:` section (robot.mavlink_backend)")
     parser.add_argument("--quiet", action="store_true", help="only the summary")
