@@ -28,6 +28,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from tools import options
 from tools.benchio import format_table, publish
 
 MODES = ("closed_loop", "open_loop")
@@ -36,10 +37,12 @@ MODES = ("closed_loop", "open_loop")
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="a few missions only")
     parser.add_argument("--json", action="store_true", help="print the JSON payload")
-    parser.add_argument("--out", metavar="DIR", help="directory for mission.md/.json")
-    parser.add_argument("--seeds", type=int, default=None,
+    parser.add_argument("--out", metavar="DIR", type=options.out_dir,
+                        help="directory for mission.md/.json")
+    parser.add_argument("--seeds", type=options.count(min=1, max=10_000), default=None,
                         help="missions per mode for accuracy (default 20, quick 3)")
-    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument("--workers", type=options.count(min=1, max=64), default=2,
+                        help="processes (default 2)")
 
 
 def one_mission(seed: int, mode: str, run_dir: str | None, log: bool = True
