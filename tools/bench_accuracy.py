@@ -70,6 +70,7 @@ from nav.nav_config import EkfConfig, GpsNoiseConfig, NavConfig, OdometryConfig
 from nav.sources import make_source
 from robot.sim import SimulatedRobot
 from robot.sim_config import SimConfig
+from tools import options
 from tools.benchio import format_table, publish
 from vision import crlb as cr
 from vision.camera import CameraModel
@@ -1098,9 +1099,9 @@ def render(payload: dict[str, Any]) -> str:
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the JSON rows instead")
     parser.add_argument("--quick", action="store_true", help="a small run (under 30 s)")
-    parser.add_argument("--out", metavar="DIR", default=None,
+    parser.add_argument("--out", metavar="DIR", default=None, type=options.out_dir,
                         help="where to write accuracy.md/.json/.png (default bench_results/)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=options.seed, default=0)
 
 
 def run(args: argparse.Namespace) -> int:
