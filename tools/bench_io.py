@@ -27,6 +27,7 @@ from robot.nmea_config import NmeaConfig
 from robot.roboclaw_config import RoboClawConfig
 from robot.roboclaw_driver import RoboClawDriver
 from robot.sim_config import SimConfig
+from tools import options
 from tools.bench_io_camera import (
     CAPTURE_COLUMNS,
     MAVLINK_COLUMNS,
@@ -41,7 +42,8 @@ GPSD_LOGS = Path(__file__).resolve().parents[1] / ".." / "shared" / "realdata" /
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="fewer repeats and round trips")
     parser.add_argument("--json", action="store_true", help="print the JSON payload")
-    parser.add_argument("--out", metavar="DIR", default=None, help="report directory")
+    parser.add_argument("--out", metavar="DIR", default=None, type=options.out_dir,
+                        help="report directory")
 
 
 def _gpsd_bytes() -> bytes | None:
