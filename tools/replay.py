@@ -29,6 +29,7 @@ from config.errors import InputError
 from robot.mission_report import json_ready
 from robot.mission_settings import parse_override
 from robot.replay import replay_summary
+from tools import options
 from tools.benchio import format_table
 
 
@@ -37,7 +38,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="replay with a changed setting (dotted key, repeatable), e.g. "
                              "nav.source=gps_compass, detect.detector=hough")
-    parser.add_argument("--workers", type=int, default=1, metavar="N",
+    parser.add_argument("--workers", type=options.count(min=1, max=256), default=1, metavar="N",
                         help="local worker processes for many runs (default 1)")
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="a Dask distributed scheduler (tcp://HOST:PORT) instead")
