@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from config.errors import InputError
+from config.errors import InputError, short_repr
 from config.loader import read_yaml
 from robot.mission import EXIT_ERROR, Mission, MissionInterrupted, MissionOutcome
 from robot.mission_report import json_ready, write_report
@@ -42,6 +42,7 @@ from robot.mission_settings import (
     settings_from_dict,
     validate_section,
 )
+from tools.options import out_dir, positive, real, seed
 
 
 def _sections_of(path: Path) -> dict[str, Any]:
@@ -86,6 +87,16 @@ def load_settings(config_dir: str | Path | None = None, mission_file: str | Path
     return settings
 
 
+def _run_folder(text: str) -> Path:
+    """--out: a folder to create or an existing one without a log, writable (checked at
+    parse time, before the mission starts)."""
+    path = Path(text)
+    if (path / "log.mcap").exists():
+        raise argparse.ArgumentTypeError(f"{short_repr(text)}: a run log is already there "
+                                         "(choose a new run folder)")
+    return out_dir(text)
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("mission", nargs="?", metavar="MISSION.yaml",
                         help="mission file (default: config/mission.yaml)")
@@ -95,7 +106,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     backend = parser.add_argument_group("backend (one of)")
     backend.add_argument("--sim", action="store_true",
                          help="the built-in simulated robot and camera (simulated time)")
-    backend.add_argument("--hil", nargs="?", type=float, const=2.0, default=None,
+    backend.add_argument("--hil", nargs="?", type=positive(max=50.0), const=2.0, default=None,
                          metavar="RATE",
                          help="start the hardware-in-the-loop rig (`avloc hil`, simulated robot "
                               "on ptys, camera over MJPEG) at RATE x real time (default 2) and "
@@ -109,17 +120,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
     backend.add_argument("--camera", metavar="URL", help="camera: device, file or MJPEG URL")
     backend.add_argument("--mavlink", metavar="URL",
                          help="MAVLink rover (e.g. udpin:0.0.0.0:14550)")
-    parser.add_argument("--clock-rate", type=float, default=1.0, metavar="RATE",
+    parser.add_argument("--clock-rate", type=positive(max=1000.0), default=1.0, metavar="RATE",
                         help="with hardware ports: simulated seconds per second of a rig "
                              "(the drivers' clock is RATE x monotonic)")
-    parser.add_argument("--realtime", nargs="?", type=float, const=1.0, default=None,
+    parser.add_argument("--realtime", nargs="?", type=positive(max=1000.0), const=1.0,
+                        default=None,
                         metavar="RATE",
                         help="with --sim: pace simulated time to the wall clock (RATE "
                              "simulated seconds per second, default 1)")
-    parser.add_argument("--seed", type=int, help="simulator seed (sim.seed)")
-    parser.add_argument("--target-east", type=float, metavar="M",
+    parser.add_argument("--seed", type=seed, help="simulator seed (sim.seed)")
+    parser.add_argument("--target-east", type=real(min=-1e5, max=1e5), metavar="M",
                         help="simulated target, metres east of the start")
-    parser.add_argument("--target-north", type=float, metavar="M",
+    parser.add_argument("--target-north", type=real(min=-1e5, max=1e5), metavar="M",
                         help="simulated target, metres north of the start")
     parser.add_argument("--preset", metavar="NAME",
                         help="simulated GPS preset: omnistar (thesis) | single_point")
@@ -129,7 +141,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a setting by its dotted key (repeatable), e.g. "
                              "nav.source=gps_compass")
-    parser.add_argument("--out", metavar="DIR", help="run folder (default: runs/<UTC time>)")
+    parser.add_argument("--out", metavar="DIR", type=_run_folder,
+                        help="run folder (default: runs/<UTC time>)")
     parser.add_argument("--live", action="store_true",
                         help="also serve the run on a Foxglove WebSocket (127.0.0.1)")
     parser.add_argument("--json", action="store_true",
