@@ -69,9 +69,7 @@ LOADERS = _loaders() + EXTRA
 
 def test_every_shipped_yaml_has_a_loader() -> None:
     covered = {path.name for _, _, path in LOADERS}
-    # Not fuzzed yet: mission.yaml (tools/run.py) until its schema is strict (mission2).
-    not_yet = {"mission.yaml"}
-    shipped = {p.name for p in ROOT.glob("config/*.yaml")} - not_yet
+    shipped = {p.name for p in ROOT.glob("config/*.yaml")}
     assert shipped <= covered, f"YAML files no loader reads: {sorted(shipped - covered)}"
 
 
