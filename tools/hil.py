@@ -94,7 +94,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     a("--mount", metavar="YAML", default=None, help="camera mount (default config/mount.yaml)")
     a("--truth-dir", type=out_dir, metavar="DIR", default=None,
       help="write truth.json (target, origin, the robot's true path) there at the end")
-    a("--duration", type=positive(), default=None, metavar="S",
+    a("--duration", type=positive(max=1e6), default=None, metavar="S",
       help="stop after S real seconds (default: until SIGINT/SIGTERM)")
     f = parser.add_argument_group("faults (times in simulated seconds)")
     b = f.add_argument
