@@ -38,9 +38,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
     parser.add_argument("--baud", type=count(min=1, max=MAX_BAUD), default=4800,
                         help="port speed (default 4800)")
-    parser.add_argument("--timeout", type=positive(), default=5.0, metavar="S",
+    parser.add_argument("--timeout", type=positive(max=1e6), default=5.0, metavar="S",
                         help="a port must deliver valid NMEA within S seconds (default 5)")
-    parser.add_argument("--duration", type=positive(), default=None, metavar="S",
+    parser.add_argument("--duration", type=positive(max=1e6), default=None, metavar="S",
                         help="stop reading a port after S seconds (default: until Ctrl-C)")
     parser.add_argument("--max-body", type=count(min=10, max=4096), default=82, metavar="N",
                         help="longest sentence body accepted (default 82, NMEA 0183; RTK "
