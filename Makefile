@@ -34,9 +34,11 @@ test-slow: $(STAMP)
 	$(BIN)/pytest -n 2 -q -m slow
 
 # The fuzz suite at full strength: >= 100,000 randomised hostile inputs over every entry
-# point that reads outside data (tests/fuzz; the suite runs a few thousand, derandomised).
+# point that reads outside data (tests/fuzz, slow regressions included; the suite runs about
+# a thousand). Niced: it shares the machine. Examples per test: the statistics at the end.
 fuzz: $(STAMP)
-	AVLOC_FUZZ=1 $(BIN)/pytest -n 2 -q tests/fuzz --hypothesis-show-statistics -p no:cacheprovider
+	AVLOC_FUZZ=1 nice -n 10 $(BIN)/pytest -n 2 -q tests/fuzz --hypothesis-show-statistics \
+		-p no:cacheprovider
 
 bench: $(STAMP)
 	$(BIN)/avloc bench locate

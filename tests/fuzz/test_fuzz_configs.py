@@ -52,7 +52,7 @@ def _loaders() -> list[tuple[str, Callable[[Path], object], Path]]:
 def _cli_parser() -> argparse.ArgumentParser:
     from tools.cli import build_parser
 
-    return build_parser()
+    return build_parser(["hil"])  # only tools/hil.py is imported
 
 
 def _load_hil(path: Path) -> object:
@@ -88,7 +88,7 @@ def test_mutated_yaml(name, fn, path, tmp_path: Path) -> None:
     doc = yaml.safe_load(path.read_text())
     target = tmp_path / path.name
 
-    @fuzz_settings(30, 0.2 / max(1, len(LOADERS)))
+    @fuzz_settings(6, 0.04 / max(1, len(LOADERS)))
     @given(mutated(doc))
     def run(data) -> None:
         _load(fn, target, yaml.safe_dump(data, allow_unicode=True).encode())
@@ -113,7 +113,7 @@ def test_yaml_text(name, fn, path, tmp_path: Path) -> None:
                     and ln.split(b":", 1)[1].split(b"#")[0].strip()]
     target = tmp_path / path.name
 
-    @fuzz_settings(20, 0.1 / max(1, len(LOADERS)))
+    @fuzz_settings(4, 0.02 / max(1, len(LOADERS)))
     @given(st.one_of(
         st.tuples(st.sampled_from(scalar_lines), HOSTILE_YAML_SCALARS).map(
             lambda t: b"\n".join(

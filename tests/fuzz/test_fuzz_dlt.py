@@ -40,7 +40,7 @@ def _check(path: Path) -> None:
     assert violations(out, json_out=out.code == 0) == [], out.stderr[-400:]
 
 
-@fuzz_settings(60, 0.05)
+@fuzz_settings(10, 0.003)
 @given(mutated(POINTS))
 def test_mutated_json(folder: Path, doc) -> None:
     path = folder / "p.json"
@@ -48,7 +48,7 @@ def test_mutated_json(folder: Path, doc) -> None:
     _check(path)
 
 
-@fuzz_settings(40, 0.03)
+@fuzz_settings(8, 0.002)
 @given(bytes_mutation(CSV))
 def test_mutated_csv(folder: Path, data: bytes) -> None:
     path = folder / "p.csv"

@@ -58,7 +58,7 @@ def image_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("img") / "frame.img"
 
 
-@fuzz_settings(60, 0.08)
+@fuzz_settings(10, 0.002)
 @given(st.one_of(images(), images().flatmap(bytes_mutation)),
        st.sampled_from(["pattern", "hough"]))
 def test_detect(image_path: Path, data: bytes, detector: str) -> None:
@@ -66,7 +66,7 @@ def test_detect(image_path: Path, data: bytes, detector: str) -> None:
     _check(["detect", str(image_path), "--json", "--detector", detector], json_out=True)
 
 
-@fuzz_settings(25, 0.03)
+@fuzz_settings(5, 0.001)
 @given(st.one_of(images(), images().flatmap(bytes_mutation)))
 def test_calibrate_focal(image_path: Path, data: bytes) -> None:
     image_path.write_bytes(data)
@@ -74,7 +74,7 @@ def test_calibrate_focal(image_path: Path, data: bytes) -> None:
             "--json"], json_out=True)
 
 
-@fuzz_settings(15, 0.02)
+@fuzz_settings(4, 0.001)
 @given(st.one_of(images(), images().flatmap(bytes_mutation)))
 def test_calibrate_chessboard(image_path: Path, data: bytes) -> None:
     image_path.write_bytes(data)

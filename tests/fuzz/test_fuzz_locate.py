@@ -34,25 +34,25 @@ def _check(data: bytes, batch_len: int | None = None) -> None:
         assert all(("error" in r) != ("easting" in r) for r in results)
 
 
-@fuzz_settings(100, 0.1)
+@fuzz_settings(12, 0.01)
 @given(ANY_JSON)
 def test_any_json(value) -> None:
     _check(json.dumps(value).encode())
 
 
-@fuzz_settings(130, 0.15)
+@fuzz_settings(15, 0.01)
 @given(mutated(DEMO))
 def test_mutated_problem(problem) -> None:
     _check(json.dumps(problem).encode())
 
 
-@fuzz_settings(30, 0.05)
+@fuzz_settings(6, 0.01)
 @given(st.lists(mutated(DEMO, max_mutations=2), min_size=1, max_size=3))
 def test_mutated_batch(problems) -> None:
     _check(json.dumps([DEMO, *problems]).encode(), batch_len=len(problems) + 1)
 
 
-@fuzz_settings(100, 0.1)
+@fuzz_settings(12, 0.01)
 @given(bytes_mutation(json.dumps(DEMO).encode()))
 def test_mutated_bytes(data: bytes) -> None:
     _check(data)

@@ -139,7 +139,7 @@ def feed_split(stream: bytes, cuts: list[int]) -> tuple[list, MavlinkDecoder]:
     return out, dec
 
 
-@fuzz_settings(100, 0.08)
+@fuzz_settings(20, 0.08)
 @given(st.binary(max_size=600))
 def test_random_bytes(data: bytes) -> None:
     out, dec = feed_split(data, [])
@@ -148,7 +148,7 @@ def test_random_bytes(data: bytes) -> None:
     assert dec.garbage_bytes + dec.bad_frames <= len(data) + 1
 
 
-@fuzz_settings(60, 0.10)
+@fuzz_settings(10, 0.01)
 @given(st.lists(STREAM_PIECE, max_size=8), st.data())
 def test_frames_and_garbage_split_anywhere(pieces: list[bytes], data: st.DataObject) -> None:
     stream = b"".join(pieces)
@@ -161,7 +161,7 @@ def test_frames_and_garbage_split_anywhere(pieces: list[bytes], data: st.DataObj
     assert sum(dec.rejected.values()) <= dec.messages
 
 
-@fuzz_settings(50, 0.06)
+@fuzz_settings(8, 0.005)
 @given(st.lists(st.tuples(frame(), GARBAGE_NO_MAGIC), min_size=1, max_size=6))
 def test_garbage_between_frames_loses_no_frame(pairs: list[tuple[bytes, bytes]]) -> None:
     clean, clean_dec = feed_split(b"".join(f for f, _ in pairs), [])
@@ -171,7 +171,7 @@ def test_garbage_between_frames_loses_no_frame(pairs: list[tuple[bytes, bytes]])
     assert clean_dec.rejected == dirty_dec.rejected
 
 
-@fuzz_settings(100, 0.10)
+@fuzz_settings(15, 0.02)
 @given(message(READ + OTHERS), st.floats(allow_nan=True, allow_infinity=True))
 def test_samples_from_message(msg, t_s: float) -> None:
     rejected: Counter = Counter()
@@ -187,7 +187,7 @@ NOT_NUMBERS = st.sampled_from([None, "1", "", b"\x00", [], [1.0], {}, object(), 
                                10**30, -(10**30), math.nan, math.inf, 1e300])
 
 
-@fuzz_settings(60, 0.05)
+@fuzz_settings(10, 0.01)
 @given(st.sampled_from(READ), st.data())
 def test_samples_from_message_with_non_numbers(kind: str, data: st.DataObject) -> None:
     """A message object (e.g. from another parser) whose fields are any Python values."""

@@ -147,7 +147,7 @@ CONFIGS = st.builds(NmeaConfig, max_body_chars=st.sampled_from([82, 10, 200]),
                     one_fix_per_epoch=st.booleans())
 
 
-@fuzz_settings(80, 0.10)
+@fuzz_settings(25, 0.20)
 @given(st.binary(max_size=600), CONFIGS)
 def test_random_bytes(data: bytes, config: NmeaConfig) -> None:
     dec = NmeaDecoder(config)
@@ -155,7 +155,7 @@ def test_random_bytes(data: bytes, config: NmeaConfig) -> None:
     check_records(out, dec)
 
 
-@fuzz_settings(120, 0.15)
+@fuzz_settings(25, 0.08)
 @given(st.lists(STREAM_PIECES, max_size=20), CONFIGS, st.data())
 def test_mutated_stream_split_anywhere(pieces: list[bytes], config: NmeaConfig,
                                        data: st.DataObject) -> None:
@@ -173,7 +173,7 @@ def test_mutated_stream_split_anywhere(pieces: list[bytes], config: NmeaConfig,
     assert out_split == out_whole
 
 
-@fuzz_settings(80, 0.10)
+@fuzz_settings(20, 0.08)
 @given(st.lists(st.one_of(mutated_sentence(), st.binary(max_size=30),
                           st.text(max_size=30)), min_size=1, max_size=6), CONFIGS)
 def test_decode_line(lines: list, config: NmeaConfig) -> None:

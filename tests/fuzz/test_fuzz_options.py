@@ -80,9 +80,9 @@ def _walk(value: object) -> list[float]:
 
 @pytest.mark.parametrize("prefix,option", OPTIONS, ids=[f"{p[0]}{o}" for p, o in OPTIONS])
 def test_option(prefix, option) -> None:
-    parser = build_parser()
+    parser = build_parser(prefix)  # only this tool's module is imported
 
-    @fuzz_settings(12, 0.1 / len(OPTIONS))
+    @fuzz_settings(5, 0.1 / len(OPTIONS))
     @given(NUMBERLIKE)
     def run(text: str) -> None:
         err = io.StringIO()

@@ -75,7 +75,7 @@ def host_packet(draw: st.DrawFn) -> bytes:
     return packet
 
 
-@fuzz_settings(150, 0.10)
+@fuzz_settings(20, 0.08)
 @given(st.lists(st.tuples(st.one_of(host_packet(), st.binary(max_size=24)),
                           st.sampled_from([0.0, 0.001, 0.005, 0.02, 1.0])), max_size=24),
        st.tuples(st.integers(-(2**31), 2**31 - 1), st.integers(-(2**31), 2**31 - 1)))
@@ -94,7 +94,7 @@ def test_device_on_any_stream(chunks: list[tuple[bytes, float]],
     assert stats.packets == sum(device.commands.values())
 
 
-@fuzz_settings(100, 0.08)
+@fuzz_settings(15, 0.05)
 @given(st.integers(-(2**40), 2**40), st.integers(-(2**40), 2**40), st.data())
 def test_duty_packets_decode_to_clamped_duties(m1: int, m2: int, data: st.DataObject) -> None:
     handler = Recorder()
@@ -137,7 +137,7 @@ def replies(draw: st.DrawFn, command: int) -> bytes:
     return reply + draw(st.binary(max_size=4))
 
 
-@fuzz_settings(200, 0.10)
+@fuzz_settings(25, 0.10)
 @given(st.sampled_from(sorted(rc.READ_COMMANDS)).flatmap(
     lambda c: st.tuples(st.just(c), replies(c))))
 def test_host_reads_any_reply(case: tuple[int, bytes]) -> None:
@@ -160,7 +160,7 @@ def test_host_reads_any_reply(case: tuple[int, bytes]) -> None:
         assert len(data) <= rc.VERSION_MAX_BYTES
 
 
-@fuzz_settings(100, 0.04)
+@fuzz_settings(15, 0.03)
 @given(st.binary(max_size=8))
 def test_host_checks_any_ack(reply: bytes) -> None:
     try:
@@ -183,7 +183,7 @@ EFFORTS = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                     st.sampled_from([1.0, -1.0, 1.0000001, -1.0000001, 1e308, -1e308]))
 
 
-@fuzz_settings(150, 0.08)
+@fuzz_settings(20, 0.05)
 @given(EFFORTS, EFFORTS, st.integers(1, rc.DUTY_MAX), st.sampled_from(["M1", "M2"]),
        st.sampled_from([-1, 1]), st.sampled_from([-1, 1]))
 def test_driver_never_commands_a_duty_outside_limits(left: float, right: float, full: int,

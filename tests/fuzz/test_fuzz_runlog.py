@@ -78,7 +78,7 @@ def check_read(path: Path, size: int, intact: list[tuple]) -> None:
     assert 0 <= damage.offset_bytes <= size, (damage.offset_bytes, size)
 
 
-@fuzz_settings(60, 0.08)
+@fuzz_settings(15, 0.02)
 @given(st.data())
 def test_damaged_log_reads_what_is_intact(small_log, tmp_path_factory, data) -> None:
     original, intact = small_log
@@ -88,7 +88,7 @@ def test_damaged_log_reads_what_is_intact(small_log, tmp_path_factory, data) -> 
     check_read(path, len(blob), intact)
 
 
-@fuzz_settings(30, 0.02)
+@fuzz_settings(8, 0.005)
 @given(st.data())
 def test_streaming_reader_stops_at_the_damage(small_log, tmp_path_factory, data) -> None:
     """RunReader with a kinds filter yields a prefix of the same kinds."""
@@ -108,7 +108,7 @@ def test_streaming_reader_stops_at_the_damage(small_log, tmp_path_factory, data)
 REPLAY_LINE = re.compile(r"byte \d+")
 
 
-@fuzz_settings(2, 0.0005)
+@fuzz_settings(1, 0.0001)
 @given(st.data())
 def test_replay_cli_on_a_damaged_reference_run(tmp_path_factory, data) -> None:
     """`avloc replay` on the reference run with its log damaged (in this process)."""

@@ -15,18 +15,28 @@ from tests.fuzz.hostile_cases import CASES, build
 # and a timeout (generous: the suite shares two cores), so that a regression cannot take
 # the test run's memory with it.
 SUBPROCESS = {"locate-dev-zero", "locate-sensors-bomb", "dlt-many-points", "detect-fifo"}
-IN_PROCESS = CASES
-CHILD = [c for c in CASES if c.name in SUBPROCESS]
+# Cases that cost 10-30 s each even fixed (a limit reached only after real work): their
+# long form under the slow marker (make test-slow), so the suite's tests/fuzz stays cheap.
+HEAVY = {"dlt-many-points", "locate-sensors-nested"}
+CHEAP_CHILD = {"locate-dev-zero"}
 
 
-@pytest.mark.parametrize("case", IN_PROCESS, ids=lambda c: c.name)
+def _param(case, slow: bool):
+    return pytest.param(case, id=case.name, marks=[pytest.mark.slow] if slow else [])
+
+
+IN_PROCESS = [_param(c, c.name in HEAVY) for c in CASES]
+CHILD = [_param(c, c.name not in CHEAP_CHILD) for c in CASES if c.name in SUBPROCESS]
+
+
+@pytest.mark.parametrize("case", IN_PROCESS)
 def test_hostile_input_in_process(case, tmp_path: Path) -> None:
     argv, stdin = build(case, tmp_path)
     out = run_main(argv, stdin)
     assert violations(out, json_out=case.json_out, expect=case.expect) == [], out.stderr[-500:]
 
 
-@pytest.mark.parametrize("case", CHILD, ids=lambda c: c.name)
+@pytest.mark.parametrize("case", CHILD)
 def test_hostile_input_subprocess(case, tmp_path: Path) -> None:
     argv, stdin = build(case, tmp_path)
     out = run_subprocess(argv, stdin, timeout_s=180.0, memory_bytes=2 << 30)
