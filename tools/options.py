@@ -133,6 +133,23 @@ def out_dir(text: str) -> Path:
     return path
 
 
+def new_dir(text: str) -> Path:
+    """An output directory that is checked now but created only when the work starts (a
+    command that fails on its input leaves nothing behind): not a file, and it or its
+    nearest existing parent is a directory we can write to."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{short_repr(text)} exists and is not a directory")
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise argparse.ArgumentTypeError(f"cannot create directory {short_repr(text)}: "
+                                         f"{short_repr(str(existing))} is not a directory")
+    _probe_writable(existing, "directory")
+    return path
+
+
 def out_file(text: str) -> Path:
     """An output file: not a directory, in an existing directory we can write to."""
     path = Path(text)

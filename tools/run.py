@@ -42,7 +42,7 @@ from robot.mission_settings import (
     settings_from_dict,
     validate_section,
 )
-from tools.options import out_dir, positive, real, seed
+from tools.options import new_dir, positive, real, seed
 
 
 def _sections_of(path: Path) -> dict[str, Any]:
@@ -89,12 +89,12 @@ def load_settings(config_dir: str | Path | None = None, mission_file: str | Path
 
 def _run_folder(text: str) -> Path:
     """--out: a folder to create or an existing one without a log, writable (checked at
-    parse time, before the mission starts)."""
+    parse time, before the mission starts; created only when it starts)."""
     path = Path(text)
     if (path / "log.mcap").exists():
         raise argparse.ArgumentTypeError(f"{short_repr(text)}: a run log is already there "
                                          "(choose a new run folder)")
-    return out_dir(text)
+    return new_dir(text)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
