@@ -284,8 +284,12 @@ def test_a_bad_rig_setting_is_one_line_naming_the_field(tmp_path) -> None:
 
     parser = argparse.ArgumentParser()
     hil_tool.configure(parser)
-    with pytest.raises(InputError, match=r"hil\.yaml: rate: .*greater than 0"):
-        hil_tool.rig_config(parser.parse_args(["--rate", "-1"]))
+    with pytest.raises(SystemExit):  # a bad flag is refused when parsed (tools/options.py)
+        parser.parse_args(["--rate", "-1"])
+    rate = tmp_path / "rate.yaml"
+    rate.write_text("hil:\n  rate: -1\n")
+    with pytest.raises(InputError, match=r"rate\.yaml: rate: .*greater than 0"):
+        hil_tool.rig_config(parser.parse_args(["--config", str(rate)]))
     bad = tmp_path / "rig.yaml"
     bad.write_text("hil:\n  faults:\n    unplug: [{port: usb, at_s: 1, for_s: 1}]\n")
     with pytest.raises(InputError, match=r"rig\.yaml: faults\.unplug\[0\]\.port"):
