@@ -9,7 +9,12 @@ timeout; a bad CRC, a wrong acknowledgement or a missing reply is retried up to
 zero duty when no `command()` came for `watchdog_s` (default 0.5 s): a daemon that hangs
 cannot leave the robot driving.
 
-Encoder readings are stamped on the host monotonic clock when the reply arrived.
+Encoder readings are stamped on the host monotonic clock at the moment the controller
+read its counters: when the request was written plus the request's time on the wire. The
+moment the reply is picked up is no stamp at all: a worker thread kept from the CPU (the
+GIL, a loaded machine) picks it up tens of ms late, and the next reading, on time, then
+looks like a few-ms step covering a whole period of travel -- the EKF took such steps as
+bursts of speed and ran ahead of the GPS through the rig.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ class RoboClawDriver:
         self.url = url
         self.config = config if config is not None else RoboClawConfig()
         self._clock = clock
+        self._written_t = math.nan  # when the last request was written (the worker's)
         self._rx = bytearray()
         self._rx_cond = threading.Condition()
         self.link = SerialLink(url, self._on_data, baudrate=self.config.baudrate,
@@ -160,6 +166,7 @@ class RoboClawDriver:
     def _attempt(self, request: bytes, command: int) -> bytes | None:
         with self._rx_cond:
             self._rx.clear()  # a late reply to an earlier request must not be read as this one
+        self._written_t = self._clock()
         if not self.link.write(request):
             self._fail("port_down")
             time.sleep(min(self.config.timeout_s, 0.02))
@@ -215,11 +222,12 @@ class RoboClawDriver:
         return self._transaction(packet, rc.DRIVE_DUTY_BOTH, attempts) is not None
 
     def _read_encoders(self) -> EncoderReading | None:
-        data = self._transaction(rc.read_request(self.config.address, rc.READ_ENCODERS),
-                                 rc.READ_ENCODERS)
+        request = rc.read_request(self.config.address, rc.READ_ENCODERS)
+        data = self._transaction(request, rc.READ_ENCODERS)
         if data is None:
             return None
-        t_s = self._clock()
+        # The counters are read when the request has arrived (10 bits a byte on the wire).
+        t_s = self._written_t + 10.0 * len(request) / self.config.baudrate
         m1, m2 = rc.decode_encoders(data)
         c = self.config
         left, right = (m1, m2) if c.left_motor == "M1" else (m2, m1)

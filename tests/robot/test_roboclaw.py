@@ -234,3 +234,39 @@ def test_duty_packet_layout() -> None:
     packet = rc.duty_packet(0x80, -1, 32767)
     assert packet[:6] == bytes((0x80, 34)) + struct.pack(">hh", -1, 32767)
     assert struct.unpack(">H", packet[6:])[0] == rc.crc16(packet[:6])
+
+
+class _StampedMotors(Motors):
+    """Motors that note when each encoder read was served (the counters' moment)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.served_at: list[float] = []
+
+    def encoders(self):
+        self.served_at.append(time.monotonic())
+        return super().encoders()
+
+
+def test_a_reading_is_stamped_when_the_counters_were_read_not_when_the_reply_was_seen(
+        served) -> None:
+    # A reply that takes 80 ms to come back (a slow link, or a worker kept from the CPU
+    # after it came) must not move the stamp: the counts are those of the request's moment.
+    delay_s = 0.08
+
+    def slow(command: int, reply: bytes) -> bytes:
+        if command == rc.READ_ENCODERS:
+            time.sleep(delay_s)
+        return reply
+
+    s = served(slow)
+    s.motors = s.device.handler = _StampedMotors()
+    with RoboClawDriver(s.port.path, RoboClawConfig(timeout_s=0.5, poll_hz=5.0)) as drv:
+        readings = [drv.read_encoders_now() for _ in range(3)]
+        got = time.monotonic()
+    served_at = list(s.motors.served_at)
+    assert all(r is not None for r in readings)
+    for reading in readings:
+        nearest = min(served_at, key=lambda t: abs(t - reading.t_s))
+        assert abs(reading.t_s - nearest) < 0.25 * delay_s
+    assert readings[-1].t_s < got - 0.5 * delay_s
