@@ -20,3 +20,12 @@ def fuzz_settings(ci_examples: int, share: float) -> settings:
                         derandomize=False, deadline=None, suppress_health_check=_HEALTH,
                         database=None)
     return settings(max_examples=ci_examples, deadline=None, suppress_health_check=_HEALTH)
+
+
+def count_example(name: str) -> None:
+    """Under `make fuzz`, count an example of a test whose @given is nested (hypothesis's
+    statistics do not report those) in the file AVLOC_FUZZ_COUNTS names, one line each."""
+    path = os.environ.get("AVLOC_FUZZ_COUNTS")
+    if FUZZ and path:
+        with open(path, "a", encoding="utf-8") as f:
+            f.write(name + "\n")

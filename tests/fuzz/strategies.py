@@ -3,7 +3,7 @@ valid document (one field replaced, removed or added)."""
 
 from __future__ import annotations
 
-import json
+import copy
 from typing import Any
 
 from hypothesis import strategies as st
@@ -41,7 +41,7 @@ def paths(doc: Any, prefix: tuple = ()) -> list[tuple]:
 
 def replaced(doc: Any, path: tuple, value: Any, delete: bool = False) -> Any:
     """A copy of `doc` with the node at `path` replaced by `value` (or removed)."""
-    doc = json.loads(json.dumps(doc))
+    doc = copy.deepcopy(doc)  # (not a JSON round trip: YAML's integer keys must stay)
     if not path:
         return value
     node = doc

@@ -71,3 +71,15 @@ def test_mavlink_global_position_with_a_non_finite_heading() -> None:
                               relative_alt=0, vx=0, vy=0, vz=bad, hdg=bad,
                               get_type=lambda: "GLOBAL_POSITION_INT")
         assert samples_from_message(msg, 1.0) is None
+
+
+def test_mutating_a_config_keeps_its_integer_keys() -> None:
+    """make fuzz find in the harness itself: the mutation strategy copied documents by a
+    JSON round trip, turning YAML's integer keys (nav.yaml's per-quality tables) into
+    strings, and then failed (KeyError) on a path it had just listed."""
+    from tests.fuzz.strategies import paths, replaced
+
+    doc = {"ekf": {"uere": {1: 5.0, 4: 0.02}}}
+    for path in paths(doc):
+        replaced(doc, path, None)
+    assert replaced(doc, ("ekf", "uere", 4), 1.0) == {"ekf": {"uere": {1: 5.0, 4: 1.0}}}

@@ -20,7 +20,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from config.errors import InputError
-from tests.fuzz.conftest import fuzz_settings
+from tests.fuzz.conftest import count_example, fuzz_settings
 from tests.fuzz.strategies import bytes_mutation, mutated
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -91,6 +91,7 @@ def test_mutated_yaml(name, fn, path, tmp_path: Path) -> None:
     @fuzz_settings(6, 0.04 / max(1, len(LOADERS)))
     @given(mutated(doc))
     def run(data) -> None:
+        count_example(f"configs mutated {name}")
         _load(fn, target, yaml.safe_dump(data, allow_unicode=True).encode())
 
     run()
@@ -121,6 +122,7 @@ def test_yaml_text(name, fn, path, tmp_path: Path) -> None:
                 for i, ln in enumerate(lines))),
         bytes_mutation(text)))
     def run(data: bytes) -> None:
+        count_example(f"configs text {name}")
         _load(fn, target, data)
 
     run()

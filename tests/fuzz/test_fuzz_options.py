@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from tests.fuzz.conftest import fuzz_settings
+from tests.fuzz.conftest import count_example, fuzz_settings
 from tests.fuzz.contract import run_main, violations
 from tools.cli import build_parser
 
@@ -85,6 +85,7 @@ def test_option(prefix, option) -> None:
     @fuzz_settings(5, 0.1 / len(OPTIONS))
     @given(NUMBERLIKE)
     def run(text: str) -> None:
+        count_example(f"options {prefix[0]} {option}")
         err = io.StringIO()
         with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
             try:
