@@ -1105,9 +1105,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     from pathlib import Path
 
+    from tools import jsonout
     from tools.benchio import DEFAULT_DIR, write_report
 
     if args.seed < 0:
@@ -1122,7 +1122,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         # The issue asks for a list of rows on stdout; the files keep the whole payload.
         write_report("accuracy", text, payload, out_dir)
-        print(json.dumps(payload["rows"], indent=1))
+        print(jsonout.dumps(payload["rows"], indent=1))  # strict: a NaN NEES is null
         return 0
     publish("accuracy", text, payload, out_dir, False)
     return 0

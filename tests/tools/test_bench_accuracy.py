@@ -111,3 +111,24 @@ def test_pipeline_views_carry_the_detectors_diameter_sigma() -> None:
     assert abs(diameter_px - ba.CAMERA.fx / 20.07) < 3.0
     assert 0.0 < sigma_px < 0.2 * diameter_px
     assert sigma_px != pytest.approx(ba._sigma_d_fallback(diameter_px))
+
+
+def test_json_rows_on_stdout_are_strict_json(tmp_path, capsys, monkeypatch) -> None:
+    import json
+
+    from tools.cli import main
+
+    # thesis_* rows have no NEES (nan): stdout must say null, not the non-JSON NaN
+    rows = ba.geometry_rows((8.4,), (ba.THESIS,), lambda s: ("thesis_two_view", "two_view"),
+                           4, 5)
+    assert any(isinstance(r["nees_mean"], float) and math.isnan(r["nees_mean"]) for r in rows)
+    summary = ba.summarise(rows)
+    payload = {"rows": rows, "summary": summary, "wall_time_s": 1.0, "geometry_time_s": 1.0}
+    monkeypatch.setattr(ba, "run_bench", lambda quick, seed: payload)
+    assert main(["bench", "accuracy", "--quick", "--json", "--out", str(tmp_path)]) == 0
+
+    def refuse(name: str) -> None:
+        raise AssertionError(f"non-JSON constant {name} on stdout")
+
+    out = json.loads(capsys.readouterr().out, parse_constant=refuse)
+    assert len(out) == len(rows) and any(r["nees_mean"] is None for r in out)
