@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 from collections import Counter
@@ -29,6 +28,7 @@ from nav.samples import (
     WheelDistanceReading,
 )
 from robot.mavlink_backend import MavlinkBackend, MavlinkConfig, read_tlog
+from tools import jsonout
 from tools.options import MAX_BAUD, count, positive, real
 
 _NAMES = {GpsFix: "gps", VehiclePosition: "position", AttitudeReading: "attitude",
@@ -50,7 +50,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def _line(sample: Any) -> str:
     row = {"type": _NAMES[type(sample)], **dataclasses.asdict(sample)}
-    return json.dumps(row)
+    return jsonout.dumps(row, indent=None)  # strict: a NaN field is null
 
 
 def _load_config(args: argparse.Namespace) -> MavlinkConfig:

@@ -16,7 +16,6 @@ garbage), is a one-line error naming it, exit 2.
 from __future__ import annotations
 
 import argparse
-import json
 import queue
 import sys
 import time
@@ -27,6 +26,7 @@ from config.errors import InputError
 from robot.nmea import NmeaDecoder, NmeaHeading, NmeaPosition, NmeaRecord
 from robot.nmea_config import NmeaConfig
 from robot.serial_link import SerialLink
+from tools import jsonout
 from tools.options import MAX_BAUD, count, positive
 
 CHUNK_BYTES = 65536
@@ -105,7 +105,8 @@ class _Printer:
                 self.fixes += 1
             else:
                 self.headings += 1
-            line = json.dumps(record_json(record)) if self.as_json else record_text(record)
+            line = (jsonout.dumps(record_json(record), indent=None) if self.as_json
+                    else record_text(record))
             self.out.write(line + "\n")
         if records:
             self.out.flush()
