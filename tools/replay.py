@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import math
 import statistics
 import sys
@@ -26,10 +25,9 @@ from pathlib import Path
 from typing import Any
 
 from config.errors import InputError
-from robot.mission_report import json_ready
 from robot.mission_settings import parse_override
 from robot.replay import replay_summary
-from tools import options
+from tools import jsonout, options
 from tools.benchio import format_table
 
 
@@ -118,17 +116,16 @@ def run(args: argparse.Namespace) -> int:
     if len(args.runs) == 1 and summaries:
         one = _one_result(summaries[0])
         if args.json:
-            print(json.dumps(json_ready(one), indent=1))
+            print(jsonout.dumps(one, indent=1))
         else:
             _print_one(one)
     elif summaries or errors:
         rows = [_row(s) for s in summaries]
         agg = _aggregate(rows)
         if args.json:
-            print(json.dumps(json_ready({"runs": [_one_result(s) for s in summaries],
-                                         "failed": [{"run": r, "error": m}
-                                                    for r, m, _ in errors],
-                                         "summary": agg}), indent=1))
+            print(jsonout.dumps({"runs": [_one_result(s) for s in summaries],
+                                 "failed": [{"run": r, "error": m} for r, m, _ in errors],
+                                 "summary": agg}, indent=1))
         else:
             print(format_table(rows, title="replay per run"))
             print(format_table([agg], title="all runs"))

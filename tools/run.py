@@ -33,7 +33,7 @@ from typing import Any
 from config.errors import InputError, short_repr
 from config.loader import read_yaml
 from robot.mission import EXIT_ERROR, Mission, MissionInterrupted, MissionOutcome
-from robot.mission_report import json_ready, write_report
+from robot.mission_report import write_report
 from robot.mission_settings import (
     SECTIONS,
     MissionSettings,
@@ -42,6 +42,7 @@ from robot.mission_settings import (
     settings_from_dict,
     validate_section,
 )
+from tools import jsonout
 from tools.options import new_dir, positive, real, seed
 
 
@@ -483,7 +484,7 @@ def run(args: argparse.Namespace) -> int:
         backend.close()
     log_path = run_dir / "log.mcap"
     if args.json:
-        print(json.dumps(json_ready(result), indent=1))
+        print(jsonout.dumps(result, indent=1))
     else:
         print(_text_summary(result, log_path))
     if outcome.status == "error":
