@@ -3,15 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
 
+from tests.tools.run_process import start_run, stop, wait_for_progress
 from tools import cli
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -76,25 +73,15 @@ def test_no_backend_is_an_error(capsys) -> None:
 
 def test_sigterm_stops_the_mission_and_still_reports(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "run", "--sim", "--realtime",
-                             "--out", str(out)], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = start_run(["--sim", "--realtime"], out)
     try:
-        deadline = time.monotonic() + 300.0  # start-up alone takes a minute at load 20
-        seen = ""
-        while time.monotonic() < deadline:
-            line = proc.stderr.readline()
-            seen += line
-            if " drive:" in line or not line:
-                break
+        # start-up alone takes a minute at load 20
+        seen = wait_for_progress(proc, " drive:", timeout_s=300.0)
         assert " drive:" in seen, seen
         proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        stop(proc)
     assert proc.returncode == 143, stderr
     result = json.loads((out / "result.json").read_text())
     assert result["status"] == "interrupted"

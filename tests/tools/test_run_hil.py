@@ -14,15 +14,12 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
 
+from tests.tools.run_process import start_run, stop, wait_for_progress
 from tools import cli
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -75,27 +72,16 @@ def test_sigterm_through_the_rig_leaves_zero_duty_and_a_readable_log(tmp_path: P
     from robot.runlog import read_run
 
     out = tmp_path / "run"
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "run", "--hil", "1",
-                             "--set", "mission.report.plot=false", *LOADED_MACHINE,
-                             "--out", str(out)], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = start_run(["--hil", "1", "--set", "mission.report.plot=false", *LOADED_MACHINE], out)
     try:
-        deadline = time.monotonic() + 240.0  # start-up alone took a minute at load 20
-        seen = ""
-        while time.monotonic() < deadline:
-            line = proc.stderr.readline()
-            seen += line
-            if "drive:" in line or not line:
-                break
-        assert "drive:" in seen, seen
-        time.sleep(1.0)  # well into the drive: the wheels are turning
+        # Well into the drive: its second distance-to-go line comes ~2 s after the first, so
+        # the wheels are turning. Start-up alone took a minute at load 20.
+        seen = wait_for_progress(proc, " m to go", timeout_s=240.0, count=2)
+        assert seen.count(" m to go") >= 2, seen
         proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=90)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        stop(proc)
     assert proc.returncode == 143, stderr
     result = json.loads((out / "result.json").read_text())
     assert result["status"] == "interrupted" and "signal 15" in result["reason"]
