@@ -107,6 +107,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=options.seed, default=0)
     parser.add_argument("--config", metavar="YAML", default=None,
                         help="detector settings (default: config/detect.yaml)")
+    parser.add_argument("--resolution", choices=tuple(RESOLUTIONS), action="append",
+                        default=None,
+                        help="run only this resolution (repeatable; default: all). Each "
+                        "resolution has its own seeded stream, so two processes with one "
+                        "each give the same rows as one run with both")
     parser.add_argument("--annotate", metavar="DIR", default=None,
                         help="write the pattern detector's misses and false positives as "
                         "images (truth green, detection red) into DIR")
@@ -127,7 +132,8 @@ class Plan:
     # the thesis's comparison, not a target: it need not take the pattern cells' frames
 
 
-def make_plan(quick: bool, frames: int | None, negatives: int | None) -> Plan:
+def make_plan(quick: bool, frames: int | None, negatives: int | None,
+              resolutions: tuple[str, ...] | None = None) -> Plan:
     if quick:
         return Plan(("640x480",), (20.0, 100.0), (0.0, 60.0),
                     (("low", "none"), ("high", "clutter")), {"640x480": frames or 2},
@@ -136,7 +142,8 @@ def make_plan(quick: bool, frames: int | None, negatives: int | None) -> Plan:
     conditions = tuple((n, c) for n in NOISE for c in CLUTTER)
     per_res = {"640x480": frames or 64, "1280x960": frames or 16}
     neg = {"640x480": negatives or 200, "1280x960": negatives or 50}
-    return Plan(tuple(RESOLUTIONS), DISTANCES_M, OBLIQUITIES_DEG, conditions, per_res, neg,
+    chosen = tuple(r for r in RESOLUTIONS if resolutions is None or r in resolutions)
+    return Plan(chosen, DISTANCES_M, OBLIQUITIES_DEG, conditions, per_res, neg,
                 real_frames=32, track_frames=24, track_sequences=2,
                 hough_frames=None if frames else 16)
 
@@ -658,7 +665,8 @@ def report(rows: list[dict[str, Any]], plan: Plan, real_note: str = "") -> str:
 
 def run(args: argparse.Namespace) -> int:
     config = load_detect_config(args.config)
-    plan = make_plan(args.quick, args.frames, args.negatives)
+    plan = make_plan(args.quick, args.frames, args.negatives,
+                     tuple(args.resolution) if args.resolution else None)
     t0 = time.perf_counter()
     rows = run_bench(plan, config, seed=args.seed, annotate=args.annotate)
     elapsed = time.perf_counter() - t0

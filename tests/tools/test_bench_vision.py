@@ -114,3 +114,31 @@ def test_small_disc_path_finds_the_benchmarks_distant_targets() -> None:
             hits_off += ok and not on
     assert hits >= 16, f"{hits}/24 found at 100 m (without the small-disc path {hits_off})"
     assert hits >= hits_off + 3, f"{hits} vs {hits_off} without the small-disc path"
+
+
+def test_resolution_split_gives_the_same_rows(tmp_path) -> None:
+    """`--resolution` runs one resolution of the plan; each has its own seeded stream, so
+    the full plan can be split over processes and give the rows of one run."""
+    from dataclasses import replace
+
+    from config.compose import load_detect_config
+    from tools.bench_vision import run_bench
+
+    full = make_plan(False, None, None)
+    assert full.resolutions == ("640x480", "1280x960")
+    assert make_plan(False, None, None, ("1280x960",)).resolutions == ("1280x960",)
+    tiny = replace(full, distances_m=(30.0,), obliquities_deg=(0.0,),
+                   conditions=(("low", "none"),), frames={"640x480": 1, "1280x960": 1},
+                   negatives={"640x480": 1, "1280x960": 1}, real_frames=0, track_frames=0,
+                   track_sequences=0)
+    config = load_detect_config(None)
+    keys = ("detector", "resolution", "detections", "frames", "center_rms_px",
+            "false_positives")
+
+    def picked(rows: list[dict]) -> list[tuple]:
+        return sorted(tuple(str(r.get(k)) for k in keys) for r in rows
+                      if r["resolution"] == "1280x960")
+
+    both = run_bench(tiny, config, seed=3)
+    alone = run_bench(replace(tiny, resolutions=("1280x960",)), config, seed=3)
+    assert picked(both) and picked(both) == picked(alone)
