@@ -3,8 +3,11 @@
 `NmeaReceiver` implements robot.interfaces.GpsSource and CompassSource: a GNSS receiver
 (GGA/RMC/GST...), a compass (HDG/HDM/HDT/THS) or a dual-antenna receiver that gives both.
 Every sample is stamped on the host monotonic clock when the bytes that completed its
-sentence arrived; `read_gps()`/`read_compass()` return what came since the last call and
-never block. `NmeaGps` and `NmeaCompass` are the same driver under the name of its role.
+sentence arrived: a chunk read at t holding several sentences stamps each at t less the
+wire time of the bytes after it (10 bits a byte at the port's baud rate), so no two samples
+share a stamp (the EKF refuses a second sample at the same time as a duplicate).
+`read_gps()`/`read_compass()` return what came since the last call and never block.
+`NmeaGps` and `NmeaCompass` are the same driver under the name of its role.
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ from robot.nmea_config import NmeaConfig
 from robot.serial_link import Clock, LinkStats, SerialLink
 
 DEFAULT_QUEUE_LIMIT = 10_000  # samples held for a caller that stopped reading
+BITS_PER_BYTE = 10  # 8N1 framing: start bit, 8 data bits, stop bit
+_MIN_STAMP_STEP_S = 1e-6  # sentences of one chunk stamped at least this far apart
 
 
 @dataclass(frozen=True)
@@ -46,6 +51,8 @@ class NmeaReceiver:
         self._n_headings = 0
         self._overflowed = 0
         self._queue_limit = queue_limit
+        self._byte_s = BITS_PER_BYTE / baudrate
+        self._last_stamp_s = -float("inf")
         self.link = SerialLink(url, self._on_data, baudrate=baudrate, on_gap=self._on_gap,
                                clock=clock, name=f"nmea {url}", **link_options)
 
@@ -65,13 +72,29 @@ class NmeaReceiver:
     # ---- the reader thread's side ---------------------------------------------------------
     def _on_data(self, data: bytes, t_s: float) -> None:
         with self._lock:
-            for record in self._decoder.feed(data):
-                if isinstance(record, NmeaPosition):
-                    self._push(self._fixes, record.to_fix(t_s))
-                    self._n_fixes += 1
-                elif isinstance(record, NmeaHeading):
-                    self._push(self._headings, record.to_reading(t_s))
-                    self._n_headings += 1
+            for piece, piece_t_s in self._sentence_times(data, t_s):
+                for record in self._decoder.feed(piece):
+                    if isinstance(record, NmeaPosition):
+                        self._push(self._fixes, record.to_fix(piece_t_s))
+                        self._n_fixes += 1
+                    elif isinstance(record, NmeaHeading):
+                        self._push(self._headings, record.to_reading(piece_t_s))
+                        self._n_headings += 1
+
+    def _sentence_times(self, data: bytes, t_s: float) -> list[tuple[bytes, float]]:
+        """The chunk cut after each line feed, each piece with the time its last byte came:
+        t_s less the wire time of the bytes behind it, but after every earlier stamp (the
+        previous chunk's bytes all came before this one's), so stamps strictly increase."""
+        pieces: list[tuple[bytes, float]] = []
+        start, n = 0, len(data)
+        while start < n:
+            end = data.find(b"\n", start)
+            end = n if end < 0 else end + 1
+            wire_t_s = t_s - (n - end) * self._byte_s
+            self._last_stamp_s = max(wire_t_s, self._last_stamp_s + _MIN_STAMP_STEP_S)
+            pieces.append((data[start:end], self._last_stamp_s))
+            start = end
+        return pieces
 
     def _push(self, queue: list, sample: object) -> None:
         if len(queue) >= self._queue_limit:

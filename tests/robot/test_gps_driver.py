@@ -129,3 +129,37 @@ def test_a_failing_consumer_does_not_end_the_link() -> None:
         assert link.callback_errors == 1 and "consumer bug" in link.stats.last_error
     finally:
         assert link.stop()
+
+
+def test_sentences_of_one_chunk_get_their_wire_times(tmp_path) -> None:
+    """Three compass sentences written at once (a starved reader reads them as one chunk)
+    are stamped apart and in order, none after its receipt."""
+    from tests.robot.test_nmea import sentence as nmea
+
+    burst = b"".join(nmea(f"HCHDT,{h:.1f},T") for h in (10.0, 11.0, 12.0))
+    with PtyPort(tmp_path / "compass") as dev, NmeaCompass(dev.path, baudrate=4800) as compass:
+        before = time.monotonic()
+        dev.write(burst)
+        got: list = []
+        assert wait_until(lambda: len(got) >= 3 or bool(got.extend(compass.read_compass())))
+        after = time.monotonic()
+    stamps = [r.t_s for r in got]
+    assert [r.heading_deg for r in got] == [10.0, 11.0, 12.0]
+    assert stamps == sorted(stamps) and len(set(stamps)) == 3
+    assert before - len(burst) * 10 / 4800 <= stamps[0] and stamps[-1] <= after
+
+
+def test_stamps_of_split_and_joined_chunks_strictly_increase() -> None:
+    receiver = NmeaReceiver.__new__(NmeaReceiver)
+    receiver._byte_s = 10 / 4800
+    receiver._last_stamp_s = -float("inf")
+    stream = b"$A*00\r\n$B*00\r\n$C"
+    first = receiver._sentence_times(stream, 100.0)
+    assert [p for p, _ in first] == [b"$A*00\r\n", b"$B*00\r\n", b"$C"]
+    t = [s for _, s in first]
+    assert t[2] == 100.0 and t[1] == pytest.approx(100.0 - 2 * 10 / 4800)
+    assert t[0] == pytest.approx(t[1] - 7 * 10 / 4800)
+    # the next chunk came 1 ms later: its wire time would put it before the last stamp
+    second = receiver._sentence_times(b"*00\r\n" + b"$D*00\r\n" * 20, 100.001)
+    stamps = t + [s for _, s in second]
+    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
