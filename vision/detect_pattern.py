@@ -109,18 +109,34 @@ def dark_mask(gray: NDArray[np.uint8], cfg: PatternConfig,
         return mask
     if bg is None:
         bg = background(gray, cfg)
-    return (cv2.compare(gray, _threshold_image(bg, gray.shape, cfg), cv2.CMP_LT) // 255)
+    return _below(gray, _threshold_image(bg, gray.shape, cfg))
+
+
+def _below(img: NDArray[np.uint8], thr: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """1 where img < thr, else 0 (OpenCV's 0/255 mask made 0/1 in place: numpy's `// 255`
+    over a frame costs ten times the comparison)."""
+    mask = cv2.compare(img, thr, cv2.CMP_LT)
+    np.bitwise_and(mask, 1, out=mask)
+    return mask
 
 
 def _threshold_image(bg: NDArray[np.uint8], shape: tuple[int, int],
                      cfg: PatternConfig) -> NDArray[np.uint8]:
     """T of eq. 4.4 per pixel for threshold=local: a fraction of the local background."""
-    h, w = shape
+    return _resized(_threshold_small(bg, cfg), shape)
+
+
+def _threshold_small(bg: NDArray[np.uint8], cfg: PatternConfig) -> NDArray[np.uint8]:
+    """T of eq. 4.4 at the background's own (reduced) size."""
     thr = np.clip(np.ceil(np.float32(cfg.local_ratio) * bg.astype(np.float32)), 0, 255)
-    thr = thr.astype(np.uint8)
-    if thr.shape != (h, w):
-        thr = cv2.resize(thr, (w, h), interpolation=cv2.INTER_LINEAR)
-    return thr
+    return thr.astype(np.uint8)
+
+
+def _resized(img: NDArray[np.uint8], shape: tuple[int, int]) -> NDArray[np.uint8]:
+    """`img` at size `shape` (bilinear), or itself if it has that size."""
+    h, w = shape
+    return img if img.shape == (h, w) else cv2.resize(img, (w, h),
+                                                       interpolation=cv2.INTER_LINEAR)
 
 
 def _quantile(x: NDArray, p: float) -> float:
@@ -149,18 +165,27 @@ class _Region:
 
 
 def _level_mask(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, cfg: PatternConfig,
-                f_line: float, hi: float, erase: str) -> tuple[NDArray[np.uint8], int]:
+                f_line: float, hi: float, erase: str,
+                eroded: dict[int, NDArray[np.uint8]] | None = None
+                ) -> tuple[NDArray[np.uint8], int]:
     """The dark mask of one pyramid level with the lines erased (`thr`: the threshold
-    image for threshold=local, else None); and the filter size."""
+    image for threshold=local, else None); and the filter size. `eroded`: a cache of the
+    level's erosions by filter size, shared by its two filters (an opening is the
+    erosion dilated)."""
     k = int(math.ceil(f_line * hi)) + 1 if f_line > 0 else 1
     k |= 1
     if cfg.presmooth_px > 0:  # sensor noise would otherwise speckle the mask
         img = cv2.GaussianBlur(img, (0, 0), cfg.presmooth_px)
     if k > 1:
-        op = cv2.MORPH_ERODE if erase == "erode" else cv2.MORPH_OPEN
-        img = cv2.morphologyEx(img, op, np.ones((k, k), np.uint8))
+        kernel = np.ones((k, k), np.uint8)
+        ero = eroded.get(k) if eroded is not None else None
+        if ero is None:
+            ero = cv2.erode(img, kernel)
+            if eroded is not None:
+                eroded[k] = ero
+        img = ero if erase == "erode" else cv2.dilate(ero, kernel)
     if thr is not None:
-        mask = cv2.compare(img, thr, cv2.CMP_LT) // 255
+        mask = _below(img, thr)
     else:
         mask = dark_mask(img, cfg)
     if f_line > 0:
@@ -179,14 +204,15 @@ def _eig2(cov: NDArray) -> tuple[float, float]:
 
 def _level_regions(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, scale: int,
                    cfg: PatternConfig, f_line: float, lo: float, hi: float,
-                   erase: str = "open", accept_hi: float | None = None) -> list[_Region]:
+                   erase: str = "open", accept_hi: float | None = None,
+                   eroded: dict[int, NDArray[np.uint8]] | None = None) -> list[_Region]:
     """Particle analysis at one pyramid level (`scale` full-res px per px), for discs of
     `lo`..`hi` px at this level (regions up to `accept_hi`, if given, are kept too). A
     grey-level erosion (minimum filter) a little wider than the lines first erases them,
     so the disc is one dark region rather than sectors (a small disc's lines are blurred
     over most of it: only the minimum keeps it dark).
     The region grows by half the filter; the verification refines it from the grey levels."""
-    mask, k = _level_mask(img, thr, cfg, f_line, hi, erase)
+    mask, k = _level_mask(img, thr, cfg, f_line, hi, erase, eroded)
     hi = max(hi, accept_hi or hi)
     out = _mask_regions(mask, scale, cfg, f_line, lo, hi, (k - 1) if erase == "erode" else 0,
                         0)
@@ -220,9 +246,9 @@ def _components(mask: NDArray[np.uint8], filled: bool
     # two-level hierarchy: every region's outer contour (a region inside another's hole
     # too) at the top level, holes below
     found, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
-    contours = [c for c, h in zip(found, hierarchy[0] if hierarchy is not None else [],
-                                  strict=True) if h[3] < 0]
-    rects = np.array([cv2.boundingRect(c) for c in contours], dtype=np.float64).reshape(-1, 4)
+    top = np.nonzero(hierarchy[0][:, 3] < 0)[0] if hierarchy is not None else []
+    contours = [found[i] for i in top]
+    rects = _bounding_rects(contours)
     cache: dict[int, NDArray[np.uint8]] = {}
 
     def pixels(i: int) -> NDArray[np.uint8]:
@@ -249,6 +275,17 @@ def _components(mask: NDArray[np.uint8], filled: bool
                 sub &= 1 - pixels(int(j))
         return float(cv2.countNonZero(own))
     return np.column_stack((rects, np.zeros(len(rects)))), _Lazy(pixels, area)
+
+
+def _bounding_rects(contours: list[NDArray]) -> NDArray:
+    """cv2.boundingRect of each contour (K, 4: x, y, w, h), all at once."""
+    if not contours:
+        return np.zeros((0, 4))
+    pts = np.concatenate(contours).reshape(-1, 2)
+    starts = np.cumsum([0] + [len(c) for c in contours[:-1]])
+    lo = np.minimum.reduceat(pts, starts, axis=0)
+    hi = np.maximum.reduceat(pts, starts, axis=0)
+    return np.column_stack((lo, hi - lo + 1)).astype(np.float64)
 
 
 class _Lazy:
@@ -342,13 +379,14 @@ def _regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_min: 
                 win_key = min(cfg.local_window_frac * (full_width_px or w), 3.0 * hi_l * scale)
                 win_key = int(win_key / s_bg) | 1
                 if win_key not in bg_cache:  # the same window for all the larger levels
-                    bg_cache[win_key] = background(gray, cfg, full_width_px, hi_l * scale,
-                                                   small)
-                thr = _threshold_image(bg_cache[win_key], img.shape, cfg)
+                    bg_cache[win_key] = _threshold_small(
+                        background(gray, cfg, full_width_px, hi_l * scale, small), cfg)
+                thr = _resized(bg_cache[win_key], img.shape)
             if hi_l >= lo_l:
+                eroded: dict[int, NDArray[np.uint8]] = {}
                 for erase in (("erode", "open") if scale == 1 and f_line > 0 else ("open",)):
                     out += _level_regions(img, thr, scale, cfg, f_line, lo_l, hi_l, erase,
-                                          min(_LEVEL_ACCEPT_HI, d_max / scale))
+                                          min(_LEVEL_ACCEPT_HI, d_max / scale), eroded)
         img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
         scale *= 2
     return out
