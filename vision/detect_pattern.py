@@ -858,19 +858,28 @@ def _first_look_grid() -> tuple[NDArray, NDArray]:
     return np.column_stack(((rr * np.cos(tt)).ravel(), (rr * np.sin(tt)).ravel())), tt.ravel()
 
 
+_FIRST_LOOK_Q, _FIRST_LOOK_T = _first_look_grid()  # (constants: made once)
+_FIRST_LOOK_R = np.hypot(_FIRST_LOOK_Q[:, 0], _FIRST_LOOK_Q[:, 1])
+_FIRST_LOOK_HARM_SEL = _FIRST_LOOK_R > _FIRST_LOOK_HARM_MIN_Q
+for _a in (_FIRST_LOOK_Q, _FIRST_LOOK_T, _FIRST_LOOK_R, _FIRST_LOOK_HARM_SEL):
+    _a.setflags(write=False)
+
+
 def _first_looks(gray: NDArray[np.uint8], centers: NDArray, e_mats: NDArray,
                  spec: TargetSpec, blur: _Blur) -> NDArray:
     """Stage 0 (cheap, all candidates at once): eq. 4.7 of each candidate's disc (centres
     (K, 2), ellipses E (K, 2, 2), p = c + E q) against the lines' template turned by the
     2n-th angular harmonic, with a linear ramp for the lines' edges. (K,) correlations."""
-    q, t = _first_look_grid()
-    d = np.einsum("kij,sj->ksi", e_mats, q)  # image offsets of the samples, (K, S, 2)
-    px = (centers[:, None, :] + d).astype(np.float32)
-    g = cv2.remap(gray, np.ascontiguousarray(px[..., 0]), np.ascontiguousarray(px[..., 1]),
+    q, t = _FIRST_LOOK_Q, _FIRST_LOOK_T
+    # image offsets of the samples, x and y (K, S) each (two products, not an einsum)
+    dx = e_mats[:, 0, 0:1] * q[None, :, 0] + e_mats[:, 0, 1:2] * q[None, :, 1]
+    dy = e_mats[:, 1, 0:1] * q[None, :, 0] + e_mats[:, 1, 1:2] * q[None, :, 1]
+    g = cv2.remap(gray, (centers[:, 0:1] + dx).astype(np.float32),
+                  (centers[:, 1:2] + dy).astype(np.float32),
                   cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
     n_lines = spec.line_count
     harm = 2 * n_lines
-    sel = np.hypot(q[:, 0], q[:, 1]) > _FIRST_LOOK_HARM_MIN_Q
+    sel = _FIRST_LOOK_HARM_SEL
     zw = g[:, sel] - g[:, sel].mean(axis=1, keepdims=True)
     beta0 = np.arctan2(zw @ np.sin(harm * t[sel]), zw @ np.cos(harm * t[sel])) / harm
     hw_q = 0.5 * spec.line_width_m / spec.radius_m
@@ -883,11 +892,11 @@ def _first_looks(gray: NDArray[np.uint8], centers: NDArray, e_mats: NDArray,
         theta = np.arctan2(d_img[:, 1], d_img[:, 0])
         gvec = np.einsum("kij,kj->ki", e_inv_t, np.stack((-u[:, 1], u[:, 0]), axis=1))
         hw = hw_q / np.hypot(gvec[:, 0], gvec[:, 1])
-        dist = np.abs(-np.sin(theta)[:, None] * d[..., 0] + np.cos(theta)[:, None] * d[..., 1])
+        dist = np.abs(-np.sin(theta)[:, None] * dx + np.cos(theta)[:, None] * dy)
         ramp = np.clip((hw[:, None] - dist) / (_RAMP_PER_SIGMA * blur.sigma_px) + 0.5, 0.0, 1.0)
         lines = np.maximum(lines, ramp)
     if spec.line_reach < _CORE_Q:
-        lines[:, np.hypot(q[:, 0], q[:, 1]) > spec.line_reach] = 0.0
+        lines[:, _FIRST_LOOK_R > spec.line_reach] = 0.0
     gd = g - g.mean(axis=1, keepdims=True)
     ld = lines - lines.mean(axis=1, keepdims=True)
     den = np.sqrt(np.sum(gd * gd, axis=1) * np.sum(ld * ld, axis=1))
@@ -1122,14 +1131,18 @@ def _looked(gray: NDArray[np.uint8], regions: list[_Region], spec: TargetSpec,
     for a target without lines."""
     if not spec.has_lines or not regions:
         return regions
-    frames = [(r, _ellipse_frame(r.cov)) for r in regions]
-    frames = [(r, f) for r, f in frames if f is not None]
-    if not frames:
+    # the ellipse frames of all regions at once (a batched eigh: the same as one by one)
+    lam, vec = np.linalg.eigh(np.array([r.cov for r in regions]))
+    ok = lam[:, 0] > 0
+    if not ok.any():
         return []
-    ncc = _first_looks(gray, np.array([r.center for r, _ in frames]),
-                       np.array([f[0] for _, f in frames]), spec, _blur(cfg))
+    lam, vec = lam[ok], vec[ok]
+    e_mats = np.stack((vec[:, :, 1] * (2.0 * np.sqrt(lam[:, 1:2])),
+                       vec[:, :, 0] * (2.0 * np.sqrt(lam[:, 0:1]))), axis=2)
+    kept = [r for r, k in zip(regions, ok, strict=True) if k]
+    ncc = _first_looks(gray, np.array([r.center for r in kept]), e_mats, spec, _blur(cfg))
     keep = ncc >= cfg.ncc_cross_min - _FIRST_LOOK_NCC_SLACK
-    return [r for (r, _), k in zip(frames, keep, strict=True) if k]
+    return [r for r, k in zip(kept, keep, strict=True) if k]
 
 
 def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec,
@@ -1231,28 +1244,62 @@ def diameter_sigma_px(diameter_px: float, noise_ratio: float) -> float:
     return math.hypot(_SIGMA_FLOOR_PX, rel * diameter_px)
 
 
+# Tracking's re-centring: a prediction a third of the radius off (a camera swaying a few
+# px a frame, a constant-velocity guess) fails the first look of a 10-20 px disc, and the
+# window search then costs a candidate search. The first look (cheap, all offsets at once)
+# over a coarse grid of offsets, then a fine one about the best, moves it onto the cross.
+_RECENTRE_COARSE_Q = (-0.8, -0.4, 0.0, 0.4, 0.8)  # offsets, minor semi-axes
+_RECENTRE_FINE_Q = (-0.2, 0.0, 0.2)
+
+
+def _recentre(gray: NDArray[np.uint8], center: NDArray, e_mat: NDArray, spec: TargetSpec,
+              cfg: PatternConfig) -> NDArray:
+    """The predicted centre moved to where the lines' template (the first look, eq. 4.7)
+    correlates best, within 0.8 + 0.2 of the minor semi-axis of it."""
+    semi_minor = float(np.min(np.hypot(e_mat[0], e_mat[1])))
+    blur = _blur(cfg)
+    best = np.asarray(center, dtype=float)
+    for steps in (_RECENTRE_COARSE_Q, _RECENTRE_FINE_Q):
+        o = np.array([(dx, dy) for dy in steps for dx in steps]) * semi_minor
+        centers = best[None, :] + o
+        ncc = _first_looks(gray, centers, np.repeat(e_mat[None], len(o), axis=0), spec, blur)
+        best = centers[int(np.argmax(ncc))]
+    return best
+
+
 def verify_at(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tuple[float, float],
               angle_deg: float, cfg: PatternConfig, spec: TargetSpec,
               trace: list | None = None) -> Detection | None:
     """Tracking: the target verified where it is predicted to be (centre, full axes and
     major-axis angle, e.g. the previous frame's detection), without a candidate search;
-    None if it is not there. The prediction may be off by a fraction of the radius (the
-    rim fit re-centres); small discs go through the small-disc verification."""
+    None if it is not there. The prediction may be off by a fraction of the radius: a
+    disc whose first look fails there is re-centred on the best first look about it
+    (`_recentre`), then the rim fit re-centres; small discs go through the small-disc
+    verification first."""
     major, minor = float(max(axes_px)), float(min(axes_px))
     if not (major > 0 and minor > 0):
         return _note(trace, "degenerate prediction")
     c = np.asarray(center_px, dtype=float)
+    t = math.radians(angle_deg)
+    rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
     if major <= cfg.small_max_diameter_px and spec.has_lines:
         det = _verify_small(gray, c, np.eye(2) * 0.25 * (major + minor), spec, cfg, trace)
         if det is not None:
             return det
-    t = math.radians(angle_deg)
-    rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
     # a filled ellipse of semi-axes A, B has second moments A^2/4, B^2/4 along its axes
     cov = rot @ np.diag([(0.25 * major) ** 2, (0.25 * minor) ** 2]) @ rot.T
+    frame = _ellipse_frame(cov)
+    looked = False
+    if spec.has_lines and frame is not None:
+        looked = _first_look(gray, c, frame[0], spec, cfg, _blur(cfg)) is None
+        if not looked and major > cfg.small_max_diameter_px:
+            # off the cross: re-centred (not small discs: re-centred, their size search
+            # drifts to a larger disc about the crossing; the window search, with its
+            # size limits, answers them), and looked at again there by the verification
+            c = _recentre(gray, c, frame[0], spec, cfg)
     half = 0.5 * major
     region = _Region(c, cov, (c[0] - half, c[1] - half, c[0] + half, c[1] + half), 0.0)
-    return _verify(gray, region, spec, cfg, trace)
+    return _verify(gray, region, spec, cfg, trace, looked=looked)
 
 
 # ---------------------------------------------------------------- small discs (< ~16 px)
