@@ -11,8 +11,13 @@ Noise model (all 1-sigma, random-walk so it does not depend on the sample rate):
 wheel's distance error has variance (sigma_wheel^2 + sigma_slip^2) * |dU_wheel| (encoder /
 wheel-radius randomness plus terrain slip; slip also makes turning in place uncertain),
 and the heading change gets an extra sigma_turn^2 * |dtheta| (skid-steer scrub on turns).
-Systematic errors (a wrong wheel diameter, steady slip on grass) are not white; they are
-what GPS and compass are for.
+Systematic errors (a wrong wheel diameter, steady slip on grass, a skid-steer's turn
+scrub) are not white: an error k of scale grows the error with the distance, not with its
+square root. `integrate_dead_reckoning` carries them as two constant unknowns (the true
+travel and turn are (1 - k_u) and (1 - k_theta) x what the encoders read: slip's own form,
+exact in k; to first order the EKF's k_u, k_theta) in a 5x5 covariance, so a pose from
+the encoders alone says how far off it may be after a long drive; the EKF learns them
+against GPS and compass instead.
 
 Counter roll-over (counter_bits) is unwrapped by modular arithmetic; a jump that would
 need a wheel faster than max_wheel_speed_m_s is taken as a counter reset (controller
@@ -205,14 +210,42 @@ def integrate_pose(x_m: float, y_m: float, yaw_rad: float,
 
 
 def integrate_pose_estimate(pose: PoseEstimate, step: OdometryStep) -> PoseEstimate:
-    """Dead reckoning with first-order covariance propagation (3x3 over x, y, yaw)."""
+    """Dead reckoning with first-order covariance propagation (3x3 over x, y, yaw), the
+    encoders' scale taken as exact (integrate_dead_reckoning with no scale error)."""
+    covariance = dead_reckoning_covariance(pose.covariance, 0.0)
+    return integrate_dead_reckoning(pose, covariance, step)[0]
+
+def dead_reckoning_covariance(pose_covariance: NDArray, sigma_scale: float) -> NDArray[np.float64]:
+    """The 5x5 covariance over (x, y, yaw, k_u, k_theta) of a start pose: its own 3x3 and
+    the encoders' scale errors, independent of it, each with 1-sigma `sigma_scale`."""
+    cov = np.zeros((5, 5))
+    cov[:3, :3] = np.asarray(pose_covariance, dtype=float)
+    cov[3, 3] = cov[4, 4] = sigma_scale ** 2
+    return cov
+
+
+def integrate_dead_reckoning(pose: PoseEstimate, covariance: NDArray, step: OdometryStep,
+                             scale_drift_var: float = 0.0
+                             ) -> tuple[PoseEstimate, NDArray[np.float64]]:
+    """Dead reckoning with the encoders' scale errors (module docstring): the pose moved
+    by the step as measured (k is zero-mean: nothing here measures it), and the 5x5
+    covariance over (x, y, yaw, k_u, k_theta) propagated to first order. The true travel
+    and turn are (1 - k) x the measured ones, so the step is off by -k x each;
+    `scale_drift_var` (variance added to each k for this step) lets k wander.
+    Returns the pose (its 3x3 block as covariance) and the 5x5 covariance."""
     x, y, yaw = integrate_pose(pose.x_m, pose.y_m, pose.yaw_rad, step)
     chord, sinc, dchord = _arc_chord(step.d_center_m, step.d_theta_rad)
     mid = pose.yaw_rad + 0.5 * step.d_theta_rad
     c, s = math.cos(mid), math.sin(mid)
-    f = np.array([[1.0, 0.0, -chord * s], [0.0, 1.0, chord * c], [0.0, 0.0, 1.0]])
     g = np.array([[sinc * c, dchord * c - 0.5 * chord * s],
                   [sinc * s, dchord * s + 0.5 * chord * c],
                   [0.0, 1.0]])
-    cov = f @ np.asarray(pose.covariance) @ f.T + g @ step.covariance @ g.T
-    return PoseEstimate(t_s=step.t_s, x_m=x, y_m=y, yaw_rad=yaw, covariance=cov)
+    f = np.eye(5)
+    f[0, 2], f[1, 2] = -chord * s, chord * c
+    f[:3, 3:] = -g * np.array([step.d_center_m, step.d_theta_rad])
+    cov = f @ np.asarray(covariance, dtype=float) @ f.T
+    cov[:3, :3] += g @ step.covariance @ g.T
+    cov[3, 3] += scale_drift_var
+    cov[4, 4] += scale_drift_var
+    cov = 0.5 * (cov + cov.T)
+    return PoseEstimate(t_s=step.t_s, x_m=x, y_m=y, yaw_rad=yaw, covariance=cov[:3, :3]), cov

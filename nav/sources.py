@@ -30,7 +30,11 @@ from nav.ekf import GateDecision, NavFilter, gps_sigma_m
 from nav.frames import heading_deg_to_yaw_rad
 from nav.geodesy import LocalEnuFrame, compass_to_grid_heading_deg
 from nav.nav_config import NavConfig
-from nav.odometry import EncoderOdometry, integrate_pose_estimate
+from nav.odometry import (
+    EncoderOdometry,
+    dead_reckoning_covariance,
+    integrate_dead_reckoning,
+)
 from nav.samples import CompassReading, EncoderReading, GpsFix, PoseEstimate
 
 Sample = EncoderReading | CompassReading | GpsFix
@@ -108,7 +112,9 @@ class _Base:
 
 
 class DeadReckoningSource(_Base):
-    """Dead reckoning from the encoders only, from a known start pose."""
+    """Dead reckoning from the encoders only, from a known start pose. Its covariance
+    carries the encoders' scale errors (nav.odometry.integrate_dead_reckoning), with the
+    EKF's prior `ekf.sigma_odometry_scale` and drift: the same unknowns, not learnt here."""
 
     name = "encoders"
 
@@ -117,13 +123,18 @@ class DeadReckoningSource(_Base):
         super().__init__(config, frame)
         self.odometry = EncoderOdometry(config.odometry.params())
         self._pose = initial or PoseEstimate(0.0, 0.0, 0.0, 0.0, np.zeros((3, 3)))
+        self._covariance = dead_reckoning_covariance(self._pose.covariance,
+                                                     config.ekf.sigma_odometry_scale)
+        self._scale_drift_var_per_s = (config.ekf.sigma_odometry_scale_drift_per_sqrt_s ** 2
+                                       if config.ekf.sigma_odometry_scale > 0 else 0.0)
 
     def add_encoder(self, reading: EncoderReading) -> GateDecision:
         step = self.odometry.update(reading)
         if step is None:
             reason = self.odometry.last_reason
             return self._count("encoders", reason == "first", reason)
-        self._pose = integrate_pose_estimate(self._pose, step)
+        self._pose, self._covariance = integrate_dead_reckoning(
+            self._pose, self._covariance, step, self._scale_drift_var_per_s * step.dt_s)
         return self._count("encoders", True, "accepted")
 
     def add_compass(self, reading: CompassReading) -> None:

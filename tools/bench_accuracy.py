@@ -71,6 +71,7 @@ from nav.sources import make_source
 from robot.sim import SimulatedRobot
 from robot.sim_config import SimConfig
 from tools import options
+from tools.bench_nav import TERRAIN_SCALE_SIGMA
 from tools.benchio import format_table, publish
 from vision import crlb as cr
 from vision.camera import CameraModel
@@ -571,7 +572,8 @@ class _Rig:
         gps = GpsNoiseConfig(bias_variance_fraction=sim.config.gps.bias_variance_fraction,
                                   bias_tau_s=sim.config.gps.bias_tau_s)
         ekf = EkfConfig(declination_deg=sim.config.compass.declination_deg,
-                             sigma_compass_deg=sim.config.compass.sigma_deg, gps=gps)
+                             sigma_compass_deg=sim.config.compass.sigma_deg, gps=gps,
+                             sigma_odometry_scale=TERRAIN_SCALE_SIGMA[slip])
         start = sim.truth_pose()
         self.nav = {}
         for name in sources:

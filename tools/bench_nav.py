@@ -29,7 +29,7 @@ import math
 import statistics
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.stats import chi2
@@ -382,7 +382,15 @@ def run_bench(quick: bool = False, seed: int = 1, nees_runs: int | None = None) 
                                          compass={"spike_rate_hz": 0.0})
     mc_ideal = [run_route(SQUARE, "ekf", "none", seed=2000 + k, sim_config=ideal_cfg)
                 for k in range(max(2, n_mc // 2))]
-    payload: dict = {"rows": rows, "manoeuvre_rows": manoeuvres}
+    # Dead reckoning's honesty: the terrain's stated scale prior, and without one (0: the
+    # encoders' scale taken as exact, the random-walk noise model alone).
+    dr_runs = 3 if quick else 30
+    dead_reckoning = [dead_reckoning_consistency(slip, distance, dr_runs, 3000, sigma)
+                      for slip in (("low",) if quick else ("low", "high"))
+                      for sigma in (TERRAIN_SCALE_SIGMA[slip], 0.0)
+                      for distance in ((5.0,) if quick else (2.0, 5.0, 10.0))]
+    payload: dict = {"rows": rows, "manoeuvre_rows": manoeuvres,
+                     "dead_reckoning_rows": dead_reckoning}
     payload.update(ekf_cost(300 if quick else 3000, seed))
     payload.update(sim_cost(10.0 if quick else 120.0, seed))
     payload.update(nees(mc))
@@ -396,13 +404,18 @@ def run_bench(quick: bool = False, seed: int = 1, nees_runs: int | None = None) 
     return payload
 
 
-def run_manoeuvre(slip: str, distance_m: float, seed: int, turn_deg: float = 60.0) -> dict:
+def run_manoeuvre(slip: str, distance_m: float, seed: int, turn_deg: float = 60.0,
+                  sigma_scale: float | None = None) -> dict:
     """The thesis's open-loop move (sec. 6.1) on encoder dead reckoning: what the encoders
-    say the baseline between the two views was, against the truth (cf. its Table 6.1)."""
+    say the baseline between the two views was, against the truth (cf. its Table 6.1), and
+    the NEES of the dead-reckoned end pose. `sigma_scale`: the prior on the encoders'
+    scale errors (ekf.sigma_odometry_scale; default: the config's)."""
     sim = SimulatedRobot(SimConfig().with_changes(terrain={"slip": slip}), seed=seed)
     start = sim.truth_pose()
-    nav = make_source(nav_config_for(sim, "encoders"), LocalEnuFrame(sim.zone, *sim.origin_en),
-                      start)
+    config = nav_config_for(sim, "encoders")
+    if sigma_scale is not None:
+        config = replace(config, ekf=replace(config.ekf, sigma_odometry_scale=sigma_scale))
+    nav = make_source(config, LocalEnuFrame(sim.zone, *sim.origin_en), start)
     man = OpenLoopManoeuvre(ManoeuvreConfig(turn_deg=turn_deg, distance_m=distance_m))
     while not man.done and sim.now_s() < 120.0:
         for reading in sim.read_encoders():
@@ -411,6 +424,10 @@ def run_manoeuvre(slip: str, distance_m: float, seed: int, turn_deg: float = 60.
         sim.command(out.command)
         sim.step(CONTROL_DT_S)
     truth = sim.truth
+    end = nav.pose(sim.now_s())
+    error = np.array([end.x_m - truth.x_m, end.y_m - truth.y_m])
+    cov = np.asarray(end.covariance)
+    heading_error = float(wrap_angle_rad(end.yaw_rad - truth.yaw_rad))
     true_baseline = math.hypot(truth.x_m - start.x_m, truth.y_m - start.y_m)
     result = man.result
     encoder_baseline = result.baseline_m if result is not None else math.nan
@@ -427,6 +444,37 @@ def run_manoeuvre(slip: str, distance_m: float, seed: int, turn_deg: float = 60.
         "second_view_position_error_m": math.hypot(result.end.x_m - truth.x_m,
                                                    result.end.y_m - truth.y_m)
         if result else math.nan,
+        "nees_position": float(error @ np.linalg.solve(cov[:2, :2], error)),
+        "nees_heading": heading_error ** 2 / float(cov[2, 2]),
+    }
+
+
+# The prior on the encoders' systematic scale errors (ekf.sigma_odometry_scale: mean slip,
+# skid-steer scrub) that a user states for the terrain: mown grass (the default) and rough
+# grass with holes and bumps, where the encoders over-read the travel by ~20 % (a
+# calibration drive on the simulator's "high" terrain: 2.2 m over 10 m; the thesis's sec.
+# 3.7 saw up to ~14 % on its grass).
+TERRAIN_SCALE_SIGMA = {"none": EkfConfig().sigma_odometry_scale,
+                       "low": EkfConfig().sigma_odometry_scale, "high": 0.2}
+
+
+def dead_reckoning_consistency(slip: str, distance_m: float, runs: int, seed: int,
+                               sigma_scale: float) -> dict:
+    """NEES of the dead-reckoned pose at the end of the open-loop move (turn 90 deg, drive,
+    turn back) over `runs` seeded runs, with the 95 % band of its mean."""
+    rows = [run_manoeuvre(slip, distance_m, seed + k, turn_deg=90.0, sigma_scale=sigma_scale)
+            for k in range(runs)]
+    pos = np.array([r["nees_position"] for r in rows])
+    head = np.array([r["nees_heading"] for r in rows])
+    return {
+        "slip": slip, "sigma_odometry_scale": sigma_scale, "distance_m": distance_m,
+        "runs": runs,
+        "nees_position_mean": float(pos.mean()),
+        "position_band95": [float(chi2.ppf(0.025, 2 * runs) / runs),
+                            float(chi2.ppf(0.975, 2 * runs) / runs)],
+        "position_inside_95": float(np.mean(pos <= chi2.ppf(0.95, 2))),
+        "nees_heading_mean": float(head.mean()),
+        "heading_inside_95": float(np.mean(head <= chi2.ppf(0.95, 1))),
     }
 
 
@@ -453,6 +501,11 @@ def render(payload: dict) -> str:
     } for name, n in (("default (slip low, GPS bias)", payload),
                       ("ideal (white GPS, no spikes/slip)", payload["nees_ideal_sensors"]))]
     text += "\n" + format_table(consistency, title="EKF consistency (NEES; ideal: 2 and 1)")
+    dr = [{**r, "position_band95": "[{:.3g}, {:.3g}]".format(*r["position_band95"])}
+          for r in payload["dead_reckoning_rows"]]
+    text += "\n" + format_table(dr, title="Dead-reckoning consistency at the end of the "
+                                "open-loop move (turn 90 deg, drive, turn back; NEES ideal 2 "
+                                "and 1, inside-95 ideal 0.95)")
     text += f"\n{payload['nees_setup']}. Wall time {payload['wall_time_s']:.1f} s.\n"
     return text
 

@@ -17,6 +17,8 @@ from nav.nav_config import OdometryConfig, nav_config_from
 from nav.odometry import (
     EncoderOdometry,
     OdometryParams,
+    dead_reckoning_covariance,
+    integrate_dead_reckoning,
     integrate_pose,
     integrate_pose_estimate,
     step_from_wheels,
@@ -203,6 +205,63 @@ def test_dead_reckoning_covariance_matches_monte_carlo() -> None:
     sigma = np.sqrt(np.diag(pose.covariance))
     assert abs(np.mean(x) - pose.x_m) < 0.25 * sigma[0]
     assert abs(np.mean(y) - pose.y_m) < 0.25 * sigma[1]
+
+
+def _turn_drive_turn_back(params: OdometryParams) -> list:
+    """True steps of the thesis's open-loop move: turn 90 deg left in place, drive 8 m,
+    turn back (per 20 ms step)."""
+    turn = step_from_wheels(params, -0.004, 0.004, 0.0, 0.02)
+    n_turn = round(0.5 * math.pi / turn.d_theta_rad)
+    drive = step_from_wheels(params, 0.02, 0.02, 0.0, 0.02)
+    back = step_from_wheels(params, 0.004, -0.004, 0.0, 0.02)
+    return [turn] * n_turn + [drive] * 400 + [back] * n_turn
+
+
+@pytest.mark.parametrize("sigma_scale", [0.05, 0.2])
+def test_dead_reckoning_with_scale_errors_matches_monte_carlo(sigma_scale: float) -> None:
+    """Each run draws its own constant scale errors k_u, k_theta (the true travel and turn
+    are (1 - k) x what the encoders read: mean slip, scrub) and white wheel noise; the
+    covariance of integrate_dead_reckoning, which never sees k, must hold the truth as a
+    chi-square (NEES) and match the spread; without the scale states it cannot."""
+    rng = np.random.default_rng(11)
+    params = replace(PARAMS, sigma_wheel_per_sqrt_m=0.01, sigma_slip_per_sqrt_m=0.02,
+                     sigma_turn_per_sqrt_rad=0.03)
+    true_steps = _turn_drive_turn_back(params)
+    n_runs = 3000
+    k_u = rng.normal(0.0, sigma_scale, n_runs)
+    k_t = rng.normal(0.0, sigma_scale, n_runs)
+    # The reported pose and covariance along the measured steps (the same in every run:
+    # the truth differs by k).
+    pose = PoseEstimate(0.0, 0.0, 0.0, 0.0, np.zeros((3, 3)))
+    cov = dead_reckoning_covariance(pose.covariance, sigma_scale)
+    plain = pose
+    for k, step in enumerate(true_steps):
+        step = replace(step, t_s=0.02 * (k + 1))
+        pose, cov = integrate_dead_reckoning(pose, cov, step)
+        plain = integrate_pose_estimate(plain, step)
+    # Vectorised truth: the true motion is (1 - k) x the measured one, plus white noise.
+    x, y, yaw = np.zeros(n_runs), np.zeros(n_runs), np.zeros(n_runs)
+    for step in true_steps:
+        var = step.covariance
+        noise = rng.multivariate_normal(np.zeros(2), var, n_runs)
+        du = step.d_center_m * (1.0 - k_u) + noise[:, 0]
+        dth = step.d_theta_rad * (1.0 - k_t) + noise[:, 1]
+        half = 0.5 * dth
+        chord = du * np.sinc(half / math.pi)
+        x += chord * np.cos(yaw + half)
+        y += chord * np.sin(yaw + half)
+        yaw += dth
+    err = np.vstack([pose.x_m - x, pose.y_m - y, pose.yaw_rad - yaw]).T
+
+    def nees(c: np.ndarray) -> float:
+        return float(np.mean(np.einsum("ij,jk,ik->i", err[:, :2], np.linalg.inv(c[:2, :2]),
+                                       err[:, :2])))
+
+    # 2 dof: mean 2; the first order is good to a few per cent at these angles
+    assert 1.8 < nees(pose.covariance) < 2.25
+    np.testing.assert_allclose(np.cov(err[:, :2].T).diagonal(), pose.covariance.diagonal()[:2],
+                               rtol=0.15)
+    assert nees(plain.covariance) > 4.0  # the random walk alone is overconfident
 
 
 @pytest.mark.parametrize("field", ["wheel_diameter_m", "track_width_m", "counts_per_rev",

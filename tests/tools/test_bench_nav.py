@@ -41,6 +41,10 @@ def test_quick_json_has_the_required_keys(quick_payload):
     low, high = payload["nees_position_band95"]
     assert 0 < low < 2 < high
     assert math.isfinite(payload["nees_position_mean"]) and payload["nees_heading_mean"] > 0
+    dr = payload["dead_reckoning_rows"]  # the terrain's scale prior, and none (0)
+    assert [r["sigma_odometry_scale"] for r in dr] == [0.03, 0.0]
+    for r in dr:
+        assert r["runs"] == 3 and r["nees_position_mean"] > 0 and 0 <= r["position_inside_95"] <= 1
 
 
 def test_quick_square_is_finished_by_every_source(quick_payload):
