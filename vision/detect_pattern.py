@@ -459,11 +459,15 @@ def _lines_model_jac(pts: NDArray, c: NDArray, thetas: NDArray, half_widths: NDA
     d = pts - c
     n = len(thetas)
     miss_k, slopes, axial = [], [], []
+    k = 1.0 / (math.sqrt(2.0) * sigma)
+    c_slope = k / math.sqrt(math.pi)
     for th, hw in zip(thetas, half_widths, strict=True):
         s, co = math.sin(th), math.cos(th)
         dist = -s * d[:, 0] + co * d[:, 1]
-        miss_k.append(1.0 - _bar_profile(dist, hw, sigma))
-        slopes.append(_bar_slope(dist, hw, sigma))
+        # _bar_profile and _bar_slope from the same two arguments (computed once)
+        lo, hi = (hw - dist) * k, (hw + dist) * k
+        miss_k.append(1.0 - 0.5 * (erf(lo) + erf(hi)))
+        slopes.append(c_slope * (np.exp(-hi ** 2) - np.exp(-lo ** 2)))
         axial.append(co * d[:, 0] + s * d[:, 1])  # -d dist / d theta
     miss = miss_k[0].copy()
     for mk in miss_k[1:]:
@@ -647,9 +651,13 @@ def _window(gray: NDArray[np.uint8], center: NDArray, reach_px: float, min_side_
     y0, y1 = max(0, int(center[1] - reach_px)), min(h, int(center[1] + reach_px) + 2)
     if x1 - x0 < min_side_px or y1 - y0 < min_side_px:
         return None
-    gy, gx = np.mgrid[y0:y1, x0:x1]
-    pix = np.column_stack((gx.ravel(), gy.ravel())).astype(np.float64)
-    return _Window(x0, y0, x1, y1, pix, gray[y0:y1, x0:x1].ravel().astype(np.float64))
+    # (x, y) of each pixel, row by row: filled by broadcasting (np.mgrid and a column
+    # stack cost ~25x as much)
+    pix = np.empty((y1 - y0, x1 - x0, 2))
+    pix[:, :, 0] = np.arange(x0, x1)
+    pix[:, :, 1] = np.arange(y0, y1)[:, None]
+    return _Window(x0, y0, x1, y1, pix.reshape(-1, 2),
+                   gray[y0:y1, x0:x1].ravel().astype(np.float64))
 
 
 def _sector_of(d: NDArray) -> NDArray:
@@ -668,6 +676,23 @@ def _sector_levels(values: NDArray, sector: NDArray, ring: NDArray, default: flo
         vals = ring_values[ring_sector == k]
         if len(vals) >= min_count:
             levels[k] = stat(vals)
+    return levels
+
+
+def _sector_medians(values: NDArray, sector: NDArray, ring: NDArray, default: float,
+                    min_count: int) -> NDArray:
+    """`_sector_levels` with np.median as the statistic, from one sort of the ring's values
+    by sector and value (the same medians: the middle value, or the mean of the two)."""
+    levels = np.full(_N_SECTORS, default)
+    ring_values, ring_sector = values[ring], sector[ring]
+    ordered = ring_values[np.lexsort((ring_values, ring_sector))]
+    counts = np.bincount(ring_sector, minlength=_N_SECTORS)
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    for k in range(_N_SECTORS):
+        n = int(counts[k])
+        if n >= min_count:
+            lo, hi = ordered[starts[k] + (n - 1) // 2], ordered[starts[k] + n // 2]
+            levels[k] = lo if n % 2 else float(np.mean([lo, hi]))
     return levels
 
 
@@ -1023,7 +1048,7 @@ def _rim_ncc(win: _Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,
     px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
     sector = _sector_of(q)
     ring = (rq > _SECTOR_RING_Q[0]) & (rq < _SECTOR_RING_Q[1]) & (lines < _OFF_LINES)
-    sec_bg = _sector_levels(g, sector, ring, lv.background_dn, 3, np.median)
+    sec_bg = _sector_medians(g, sector, ring, lv.background_dn, 3)
     bg_band = sec_bg[sector[band]]
     small = 0.5 * rim.major_px < _SMALL_RIM_SEMI_PX
     best = -1.0
@@ -1340,11 +1365,14 @@ def _small_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
     xs, ys, vals = xs[top], ys[top], v[top].astype(float)
     # start from the crossing: the brightest smoothed pixel of the 5 x 5 about the peak
     # (the first in row order; off-image pixels never win)
-    spad = cv2.copyMakeBorder(smooth, 2, 2, 2, 2, cv2.BORDER_CONSTANT, value=0)
-    spad = spad.astype(np.int16)
-    spad[:2], spad[-2:], spad[:, :2], spad[:, -2:] = -1, -1, -1, -1
+    # (gathered from the image itself, off-image pixels -1: padding the whole frame for a
+    # few 5 x 5 windows costs more than the rest of this stage's bookkeeping)
     dy, dx = np.mgrid[0:5, 0:5]
-    win = spad[ys[:, None] + dy.ravel()[None, :], xs[:, None] + dx.ravel()[None, :]]
+    yy = ys[:, None] + dy.ravel()[None, :] - 2
+    xx = xs[:, None] + dx.ravel()[None, :] - 2
+    on = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
+    win = np.where(on, smooth[np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)].astype(np.int16),
+                   np.int16(-1))
     j = np.argmax(win, axis=1)
     ctr = np.column_stack((xs + dx.ravel()[j] - 2, ys + dy.ravel()[j] - 2)).astype(float)
     # rank by the cross's signature: on a ring inside the disc the lines and the dark
