@@ -56,6 +56,22 @@ finite, duplicated, or older than the filter by more than `max_sample_lag_s` are
 and counted; slightly late ones are applied at the filter's time and counted as late. GPS
 dropouts are coasted on odometry and compass, the covariance growing with the odometry
 noise model and the process noise.
+
+Stochastic cloning (Roumeliotis & Burdick 2002), for the joint covariance of the poses of
+several views: `clone_pose()` freezes a copy of the pose (x, y, theta) with its covariance
+and starts carrying the cross-covariance C = E[e_live e_clone^T] (DIM_X x 3) beside P. The
+clone is held constant (its mean and own covariance never change), so the augmented state
+[x_live, x_clone] evolves with F_aug = blockdiag(F, I) and every update has H_aug = [H, 0]:
+predicting, C <- F C; updating with any gain K (Kalman or the thesis's fixed blend),
+C <- (I - K H) C (the clone's error is independent of the new measurement's noise); a
+reset or the du/dtheta restart re-defines states as independent of the past, so their rows
+of C are zeroed, exactly as their rows of P. When a second clone is taken, its
+cross-covariance with each earlier clone is the pose rows of that clone's C at that
+instant: `clone_covariance(ids)` assembles the joint (3n x 3n) covariance of the clones
+from those blocks, exact under the filter's model. Nothing of the live filter changes (x
+and P are bit for bit those of a filter without clones). The GPS bias states need no clone
+of their own: the shared bias is carried through C's b_e, b_n rows (the live bias's
+correlation with each clone's position error) into later clones' positions.
 """
 
 from __future__ import annotations
@@ -106,6 +122,15 @@ class GateDecision:
     sensor: str = ""
     t_s: float = math.nan
     threshold: float = math.inf
+
+
+@dataclass(frozen=True)
+class PoseClone:
+    """A frozen copy of the filter's pose (x, y, yaw with its 3x3 covariance) taken by
+    NavFilter.clone_pose; `clone_id` names it in NavFilter.clone_covariance."""
+
+    clone_id: int
+    pose: PoseEstimate
 
 
 def gps_sigma_m(fix: GpsFix, noise: GpsNoiseConfig) -> tuple[float, float] | None:
@@ -365,6 +390,14 @@ class NavFilter:
         self._gps_far_count = 0
         self._last_compass_yaw: tuple[float, float] | None = None  # (t_s, yaw) for the blend
         self.last_decision: GateDecision | None = None
+        # Stochastic cloning (module docstring): the clones, the cross-covariance of the
+        # live state with each live clone (DIM_X x 3 per clone, stacked in clone order; None
+        # without clones, so the filter pays nothing), and each pair's 3x3 cross block.
+        self._clones: dict[int, PoseClone] = {}
+        self._clone_cols: list[int] = []
+        self._cross: NDArray[np.float64] | None = None
+        self._clone_pairs: dict[tuple[int, int], NDArray[np.float64]] = {}
+        self._next_clone = 0
 
     # ----------------------------------------------------------------------- queries
     @property
@@ -386,6 +419,59 @@ class NavFilter:
         cov = self._p[:TH + 1, :TH + 1].copy()  # _POSE = [X, Y, TH], contiguous
         return PoseEstimate(t_s=self._t if self._t is not None else 0.0, x_m=x.item(X),
                             y_m=x.item(Y), yaw_rad=x.item(TH), covariance=cov)
+
+    # ----------------------------------------------------------------------- cloning
+    def clone_pose(self) -> PoseClone:
+        """Clone the pose at the filter's time (module docstring: stochastic cloning)."""
+        pose = self.pose()
+        cid = self._next_clone
+        self._next_clone += 1
+        cols = self._p[:, :TH + 1]  # E[e_live e_pose^T] now: the pose columns of P
+        if self._cross is not None:
+            for k, other in enumerate(self._clone_cols):
+                # cov(e_other, e_new) = cov(e_other, e_live pose) = C_other[pose rows]^T
+                self._clone_pairs[(other, cid)] = self._cross[:TH + 1, 3 * k:3 * k + 3].T.copy()
+            self._cross = np.hstack((self._cross, cols))
+        else:
+            self._cross = cols.copy()
+        self._clone_cols.append(cid)
+        clone = PoseClone(cid, pose)
+        self._clones[cid] = clone
+        return clone
+
+    def drop_clone(self, clone_id: int) -> None:
+        """Stop carrying a clone (its pairs with other clones go too)."""
+        if clone_id not in self._clones:
+            return
+        del self._clones[clone_id]
+        k = self._clone_cols.index(clone_id)
+        del self._clone_cols[k]
+        assert self._cross is not None
+        self._cross = (np.delete(self._cross, np.s_[3 * k:3 * k + 3], axis=1)
+                       if self._clone_cols else None)
+        self._clone_pairs = {key: v for key, v in self._clone_pairs.items()
+                             if clone_id not in key}
+
+    @property
+    def clones(self) -> tuple[PoseClone, ...]:
+        """The clones carried, oldest first."""
+        return tuple(self._clones[c] for c in self._clone_cols)
+
+    def clone_covariance(self, clone_ids: list[int] | tuple[int, ...]) -> NDArray[np.float64]:
+        """The joint covariance (3n x 3n, over each clone's x, y, yaw in order) of the
+        clones `clone_ids`, cross terms included; KeyError for one not carried."""
+        n = len(clone_ids)
+        out = np.zeros((3 * n, 3 * n))
+        for a, ca in enumerate(clone_ids):
+            for b, cb in enumerate(clone_ids):
+                if a == b:
+                    block = np.asarray(self._clones[ca].pose.covariance)
+                elif ca < cb:
+                    block = self._clone_pairs[(ca, cb)]
+                else:
+                    block = self._clone_pairs[(cb, ca)].T
+                out[3 * a:3 * a + 3, 3 * b:3 * b + 3] = block
+        return 0.5 * (out + out.T)
 
     @property
     def stats(self) -> dict[str, dict[str, int]]:
@@ -474,12 +560,16 @@ class NavFilter:
         dt = dt_total / n
         phi = math.exp(-dt / self._bias_tau_s)
         p = self._p
+        cross = self._cross
         for _ in range(n):
             f, q_values = self._transition_parts(dt)
             self._x = motion_model(self._x, dt, phi)
             p = f @ p @ f.T
             p.flat[_Q_AT] += q_values  # + Q (its nonzero entries)
+            if cross is not None:
+                cross = f @ cross  # the clones are constant: F_aug = blockdiag(F, I)
         self._p = 0.5 * (p + p.T)
+        self._cross = cross
         self._t = float(t_s)
         counts["accepted"] += 1
 
@@ -540,6 +630,8 @@ class NavFilter:
         p = i_kh @ self._p @ i_kh.T + k @ r @ k.T
         self._x = x
         self._p = 0.5 * (p + p.T)
+        if self._cross is not None:
+            self._cross = i_kh @ self._cross
 
     def _accept(self, sensor: str, t_s: float, distance: float, threshold: float,
                 reason: str = "accepted") -> GateDecision:
@@ -573,6 +665,8 @@ class NavFilter:
             p[i, :] = 0.0
             p[:, i] = 0.0
             p[i, i] = var
+            if self._cross is not None:
+                self._cross[i, :] = 0.0  # reset: independent of the past, clones included
         x[TH] = wrap_angle_rad(x.item(TH))
 
     # ----------------------------------------------------------------------- compass
@@ -697,6 +791,8 @@ class NavFilter:
         x[DU] = x[DTH] = 0.0
         p[DU] = p[DTH] = 0.0  # basic indexing: cheaper than a fancy index at this size
         p[:, DU] = p[:, DTH] = 0.0
+        if self._cross is not None:
+            self._cross[DU] = self._cross[DTH] = 0.0
         self._du_origin_t = max(t_s, self._t if self._t is not None else t_s)
 
     # ----------------------------------------------------------------------- GPS
@@ -769,6 +865,7 @@ class NavFilter:
         gain[X, 0] = gain[Y, 1] = blend.psi_pos
         # eqs. 3.25-3.26
         self._x, self._p = fixed_gain_update(self._x, self._p, z - hx, h, gain, r)
+        self._cross_update(gain, h)
         last = self._last_compass_yaw
         if last is not None and t_s - last[0] <= blend.compass_max_age_s and blend.psi_head > 0:
             h_th = np.zeros((1, DIM_X))
@@ -778,4 +875,10 @@ class NavFilter:
             y = np.array([wrap_angle_rad(last[1] - self._x[TH])])
             self._x, self._p = fixed_gain_update(self._x, self._p, y, h_th, k_th,
                                                  np.array([[self._var_compass]]))  # eq. 3.27
+            self._cross_update(k_th, h_th)
         self._x[TH] = wrap_angle_rad(self._x.item(TH))
+
+    def _cross_update(self, gain: NDArray[np.float64], h: NDArray[np.float64]) -> None:
+        """The clones' cross-covariance after an update with gain K: C <- (I - K H) C."""
+        if self._cross is not None:
+            self._cross = (_EYE - gain @ h) @ self._cross

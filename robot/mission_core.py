@@ -35,11 +35,11 @@ import cv2
 import numpy as np
 
 from config.errors import DegenerateGeometryError, InputError
-from nav.ekf import gate_distance, gps_sigma_m
+from nav.ekf import PoseClone, gate_distance, gps_sigma_m
 from nav.frames import heading_deg_to_yaw_rad, heading_difference_deg, yaw_rad_to_heading_deg
 from nav.geodesy import LocalEnuFrame, compass_to_grid_heading_deg
 from nav.samples import CompassReading, EncoderReading, GpsFix, PoseEstimate
-from nav.sources import DeadReckoningSource, NavSource, make_source
+from nav.sources import DeadReckoningSource, EkfSource, NavSource, make_source
 from robot.mission_settings import MissionSettings
 from vision.detect import Detection, detect
 from vision.locate import LocateResult, locate, parse_problem
@@ -131,6 +131,60 @@ class SettledPose:
         return self.heading_source != "compass"
 
 
+@dataclass(frozen=True)
+class ViewLink:
+    """What ties a view's pose to the navigation filter: the filter's clone of its pose at
+    the capture (None when the source does not clone) and the settled pose's covariance
+    over (x, y, yaw) the view was given."""
+
+    clone: PoseClone | None
+    settled_covariance: np.ndarray
+    heading_from_compass: bool
+
+
+_YAW_TO_HEADING_DEG = np.diag([1.0, 1.0, -180.0 / math.pi])
+
+
+def _psd_part(m: np.ndarray) -> np.ndarray:
+    """The positive semi-definite part of a symmetric matrix (negative eigenvalues off)."""
+    w, v = np.linalg.eigh(0.5 * (m + m.T))
+    return (v * np.maximum(w, 0.0)) @ v.T
+
+
+def joint_view_covariance(clone_joint: np.ndarray, links: Sequence[ViewLink]) -> np.ndarray:
+    """The joint covariance (3N x 3N over easting m, northing m, heading deg) of N views
+    whose poses are settled poses, from the filter's joint covariance of their clones
+    (x, y, yaw; cross terms exact).
+
+    A view's pose is the robust mean of the settle window's poses, not the clone (the
+    filter's pose at the capture), and its own covariance (SettledPose) holds the window's
+    scatter and its poses' mean covariance. Its error is the clone's plus a part that
+    stays within the window: that part is put on the view's own block only, as the
+    positive semi-definite part of (settled - clone) covariance, so each diagonal block is
+    at least the settled covariance and the cross terms are the filter's. Where the
+    heading came from the compass (the filter's was not trusted), the view's heading has
+    the settled (compass) variance and no correlation with anything.
+    """
+    n = len(links)
+    cov = np.array(clone_joint, dtype=float, copy=True)
+    for k, link in enumerate(links):
+        assert link.clone is not None
+        sl = slice(3 * k, 3 * k + 3)
+        own = np.asarray(link.clone.pose.covariance, dtype=float)
+        settled = np.asarray(link.settled_covariance, dtype=float)
+        if link.heading_from_compass:
+            cov[3 * k + 2, :] = 0.0
+            cov[:, 3 * k + 2] = 0.0
+            cov[3 * k + 2, 3 * k + 2] = settled[2, 2]
+            own = own.copy()
+            own[2, :] = own[:, 2] = 0.0
+            own[2, 2] = settled[2, 2]
+        cov[sl, sl] += _psd_part(settled - own)
+    jac = np.kron(np.eye(n), _YAW_TO_HEADING_DEG)
+    out = jac @ cov @ jac.T
+    return 0.5 * (out + out.T)
+
+
 def _robust_keep(offsets: np.ndarray, floor: float) -> np.ndarray:
     """Mask of the values within max(3 MAD-sigma, floor) of their median."""
     med = float(np.median(offsets))
@@ -177,6 +231,7 @@ class MissionCore:
         self.first_fix: GpsFix | None = None
         self.captures = 0
         self.views: list[View] = []
+        self.view_links: list[ViewLink] = []  # one a view, in order
         self.outcomes: list[CaptureOutcome] = []
         self.results: list[LocateOutcome] = []
         self.events = 0
@@ -354,9 +409,34 @@ class MissionCore:
             else:
                 view = self._view(index, capture.t_s, settled, det)
                 self.views.append(view)
+                self.view_links.append(self._link(settled))
                 outcome = CaptureOutcome(index, capture.t_s, det, view, "found")
         self.outcomes.append(outcome)
         return outcome
+
+    def _link(self, settled: SettledPose) -> ViewLink:
+        """Clone the filter's pose for a new view (an EKF source only): the joint covariance
+        of the views' poses is then the filter's (nav.ekf: stochastic cloning). The filter
+        stands at its latest sample, at or after the settle window's last tick; the robot
+        has stood still since (settle), so its pose now is the view's."""
+        clone = self.nav.filter.clone_pose() if isinstance(self.nav, EkfSource) else None
+        return ViewLink(clone, np.asarray(settled.pose.covariance, dtype=float),
+                        settled.heading_source == "compass")
+
+    def pose_covariance(self, views: Sequence[View] | None = None) -> np.ndarray | None:
+        """The joint covariance of the views' poses (3N x 3N over easting m, northing m,
+        heading deg; joint_view_covariance), or None unless every view has a filter clone
+        and `mission.view_sigma` is `nav`."""
+        views = self.views if views is None else views
+        if self.settings.mission.view_sigma != "nav" or not isinstance(self.nav, EkfSource):
+            return None
+        links = {v.index: link for v, link in zip(self.views, self.view_links, strict=True)}
+        chosen = [links.get(v.index) for v in views]
+        if any(link is None or link.clone is None for link in chosen):
+            return None
+        ids = [link.clone.clone_id for link in chosen]  # type: ignore[union-attr]
+        return joint_view_covariance(self.nav.filter.clone_covariance(ids),
+                                     chosen)  # type: ignore[arg-type]
 
     def _view(self, index: int, t_s: float, settled: SettledPose, det: Detection) -> View:
         s = self.settings
@@ -395,7 +475,7 @@ class MissionCore:
         cam = s.camera
         sigma: dict[str, Any] = s.sensors.locate_sigma()
         m = s.mount
-        return {
+        data: dict[str, Any] = {
             "camera": {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy,
                        "width": cam.width, "height": cam.height,
                        "distortion": list(cam.distortion)},
@@ -409,6 +489,14 @@ class MissionCore:
             "utm": {"zone": self.frame.zone.zone, "hemisphere": self.frame.zone.hemisphere},
             "heading_reference": "grid",
         }
+        joint = self.pose_covariance(views)
+        if joint is not None:
+            # The filter's joint covariance of the views' poses, cross terms included (a
+            # GPS bias shared by fixes seconds apart, the heading change the encoders
+            # measured): it replaces the per-view sigmas, and locate runs its fused
+            # estimator over pixels and pose priors.
+            data["pose_covariance"] = joint.tolist()
+        return data
 
     def locate(self) -> LocateOutcome:
         """Triangulate all views so far (a LocateOutcome with `error` when it cannot)."""

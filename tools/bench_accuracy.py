@@ -32,8 +32,9 @@ Methods (each on the same trials):
   GPS + compass with the sensors' sigmas, as if independent;
 - `joint_pose`: `locate` with the joint pose covariance (fused estimator): at geometry
   level the GPS errors' true correlation; at pipeline level the EKF poses of both views
-  (encoders, compass and GPS fused) with their covariances and the cross
-  terms of the GPS bias the fixes share (positions), headings as the filter reports them;
+  (encoders, compass and GPS fused) with their joint covariance as the filter carries it
+  (nav.ekf stochastic cloning: each view's pose cloned at its capture, the cross terms
+  exact under the filter's model: the GPS bias the fixes share, the heading change);
 - `known_size`: `joint_pose` plus each view's apparent diameter of the 1 m target;
 - `n_view` (geometry level): 3 more stops along the baseline, each a view;
 - `fused` (geometry level): `n_view` plus the diameters.
@@ -670,20 +671,14 @@ def _heading_cov(cov_xy_yaw: np.ndarray) -> np.ndarray:
     return _YAW_TO_HEADING @ cov_xy_yaw @ _YAW_TO_HEADING
 
 
-def _ekf_joint(p1, p2, dt_s: float, bias_fraction: float, tau_s: float) -> np.ndarray:
-    """Joint (6, 6) covariance over (e, n, heading) of two EKF poses `dt_s` apart: each
-    pose's own covariance, and between their positions the part of the error that the
-    GPS receiver's Gauss-Markov bias shares (its variance fraction, decaying as
-    exp(-dt / tau)); heading errors (compass-driven) are taken as independent."""
-    c1 = _heading_cov(np.asarray(p1.covariance))
-    c2 = _heading_cov(np.asarray(p2.covariance))
-    cov = np.zeros((6, 6))
-    cov[:3, :3], cov[3:, 3:] = c1, c2
-    rho = bias_fraction * math.exp(-abs(dt_s) / tau_s)
-    for k in (0, 1):
-        cross = rho * min(c1[k, k], c2[k, k])
-        cov[k, 3 + k] = cov[3 + k, k] = cross
-    return cov
+def _ekf_joint(filt, clone_ids: Sequence[int]) -> np.ndarray:
+    """Joint (3N, 3N) covariance over (e, n, heading deg) of the EKF's clones of the views'
+    poses (nav.ekf stochastic cloning: the cross terms are the filter's own, the GPS bias
+    the fixes share and the heading change the encoders measured included)."""
+    n = len(clone_ids)
+    jac = np.kron(np.eye(n), _YAW_TO_HEADING)
+    cov = jac @ filt.clone_covariance(list(clone_ids)) @ jac.T
+    return 0.5 * (cov + cov.T)
 
 
 def _sigma_d_fallback(diameter_px: float) -> float:
@@ -700,7 +695,8 @@ def pipeline_closed(distance_m: float, seed: int) -> dict[str, Trial] | None:
     t1 = rig.true_pose()
     g1 = _pose_row(rig.pose("gps_compass"))
     e1 = rig.pose("ekf")
-    time1 = rig.sim.now_s()
+    ekf = rig.nav["ekf"].filter
+    c1 = ekf.clone_pose()
     b = closed_baseline_m(distance_m)
     rig.drive_to("ekf", b, 0.0)
     rig.turn_to("ekf", 0.0)
@@ -709,6 +705,7 @@ def pipeline_closed(distance_m: float, seed: int) -> dict[str, Trial] | None:
     t2 = rig.true_pose()
     g2 = _pose_row(rig.pose("gps_compass"))
     e2 = rig.pose("ekf")
+    c2 = ekf.clone_pose()
     if v1 is None or v2 is None:
         return None
     pixels = np.array([v1[0], v2[0]])
@@ -719,9 +716,7 @@ def pipeline_closed(distance_m: float, seed: int) -> dict[str, Trial] | None:
     true_poses = np.array([t1, t2])
     gps_trial = Trial(np.array([g1, g2]), pixels, diam, gps_covariance(
         np.array([0.0, 6.0 + b / 0.5]), s), s.sigma_pixel, sd, true_poses, rig.target, plain)
-    cfg = rig.sim.config.gps
-    joint = _ekf_joint(e1, e2, rig.sim.now_s() - time1, cfg.bias_variance_fraction,
-                       cfg.bias_tau_s)
+    joint = _ekf_joint(ekf, (c1.clone_id, c2.clone_id))
     ekf_trial = Trial(np.array([_pose_row(e1), _pose_row(e2)]), pixels, diam, joint, s.sigma_pixel,
                       sd, true_poses, rig.target,
                       np.sqrt(np.diag(joint)).reshape(2, 3)[:, 1:])

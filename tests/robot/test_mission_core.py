@@ -124,3 +124,79 @@ def test_outlying_poses_in_the_window_are_left_out(standing) -> None:
         core._poses.extend(clean)
     assert settled.rejected == 3
     assert abs(float(heading_difference_deg(settled.pose.heading_deg, 0.0))) < 1.0
+
+
+def _view_at(core, index: int, t_s: float):
+    """A View of the settled pose at t_s (no detection needed for the pose's covariance)."""
+    from robot.mission_core import View
+
+    settled = core.settled_pose(t_s)
+    p = settled.pose
+    view = View(index=index, t_s=t_s, x_m=p.x_m, y_m=p.y_m,
+                easting=core.frame.origin_e_m + p.x_m, northing=core.frame.origin_n_m + p.y_m,
+                heading_deg=p.heading_deg, pixel=(320.0, 240.0), diameter_px=40.0,
+                sigma_position_m=0.4, sigma_heading_deg=0.2, range_prior_m=20.0,
+                range_prior_sigma_m=2.0, bearing_deg=0.0)
+    return view, core._link(settled), settled
+
+
+def test_views_carry_the_filters_joint_pose_covariance(settings) -> None:
+    # Two views 3 s apart from a standing robot: the GPS bias both see makes their
+    # positions strongly correlated; the filter's clones give it, and each view keeps at
+    # least its settled covariance on its own block.
+    robot = StandingRobot(settings, seed=3)
+    robot.run(0.0, 5.0)
+    core = robot.core
+    v1, l1, s1 = _view_at(core, 0, 4.98)
+    core.views.append(v1)
+    core.view_links.append(l1)
+    robot.run(5.0, 8.0)
+    v2, l2, s2 = _view_at(core, 1, 7.98)
+    core.views.append(v2)
+    core.view_links.append(l2)
+    joint = core.pose_covariance()
+    assert joint.shape == (6, 6)
+    assert np.all(np.linalg.eigvalsh(joint) >= -1e-12)
+    to_deg = np.diag([1.0, 1.0, -180.0 / math.pi])
+    for k, settled in ((0, s1), (1, s2)):
+        own = to_deg @ settled.pose.covariance @ to_deg
+        assert np.all(np.linalg.eigvalsh(joint[3 * k:3 * k + 3, 3 * k:3 * k + 3] - own)
+                      >= -1e-12)
+    corr_e = joint[0, 3] / math.sqrt(joint[0, 0] * joint[3, 3])
+    corr_n = joint[1, 4] / math.sqrt(joint[1, 1] * joint[4, 4])
+    assert corr_e > 0.5 and corr_n > 0.5
+    problem = core.problem()
+    assert np.array_equal(np.asarray(problem["pose_covariance"]), joint)
+    # the sensors' fixed sigmas instead: no joint covariance, views as independent
+    core.settings = load_settings(overrides=["mission.view_sigma=sensors"])
+    try:
+        assert core.pose_covariance() is None and "pose_covariance" not in core.problem()
+    finally:
+        core.settings = settings
+
+
+def test_a_compass_heading_view_is_decoupled_from_the_filter() -> None:
+    from nav.ekf import PoseClone
+    from nav.samples import PoseEstimate
+    from robot.mission_core import ViewLink, joint_view_covariance
+
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(6, 6))
+    clone_joint = a @ a.T * 1e-2
+    clones = [PoseClone(k, PoseEstimate(0.0, 0.0, 0.0, 0.0, clone_joint[3 * k:3 * k + 3,
+                                                                        3 * k:3 * k + 3]))
+              for k in (0, 1)]
+    settled_1 = clone_joint[3:, 3:].copy()
+    settled_1[2, :] = settled_1[:, 2] = 0.0
+    settled_1[2, 2] = math.radians(0.5) ** 2
+    links = [ViewLink(clones[0], clone_joint[:3, :3] + np.diag([0.01, 0.02, 1e-6]), False),
+             ViewLink(clones[1], settled_1, True)]
+    joint = joint_view_covariance(clone_joint, links)
+    to_deg = -180.0 / math.pi
+    # view 1: the clone's block plus its settle scatter; its cross terms with view 2's
+    # position are the filter's, with view 2's (compass) heading none
+    np.testing.assert_allclose(joint[:2, :2], clone_joint[:2, :2] + np.diag([0.01, 0.02]))
+    np.testing.assert_allclose(joint[:2, 3:5], clone_joint[:2, 3:5])
+    assert np.all(joint[5, :5] == 0.0)
+    assert joint[5, 5] == pytest.approx(math.radians(0.5) ** 2 * to_deg ** 2)
+    assert np.all(np.linalg.eigvalsh(joint) >= -1e-15)
