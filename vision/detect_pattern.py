@@ -404,16 +404,15 @@ def _dedupe(regions: list[_Region]) -> list[_Region]:
     rad = 2.0 * np.sqrt(np.maximum(lam_min, 1e-9))
     log_tr = np.log(np.maximum(tr, 1e-12))
     ctr = np.array([r.center for r in regions])
-    kept: list[int] = []
+    # same[i, k]: region k repeats region i (all pairs at once; the greedy pass below then
+    # only looks the kept ones up)
+    diff = ctr[None, :, :] - ctr[:, None, :]
+    same = (np.hypot(diff[..., 0], diff[..., 1]) <= 0.3 * rad[:, None]) \
+        & (np.abs(log_tr[:, None] - log_tr[None, :]) <= 0.5)
+    kept = np.zeros(len(regions), dtype=bool)
     for i in range(len(regions)):
-        if kept:
-            k = np.array(kept)
-            same = (np.hypot(*(ctr[k] - ctr[i]).T) <= 0.3 * rad[i]) \
-                & (np.abs(log_tr[i] - log_tr[k]) <= 0.5)
-            if same.any():
-                continue
-        kept.append(i)
-    return [regions[i] for i in kept]
+        kept[i] = not same[i, kept].any()
+    return [r for r, k in zip(regions, kept, strict=True) if k]
 
 
 def _ellipse_frame(cov: NDArray) -> tuple[NDArray, float, float, float] | None:
@@ -679,12 +678,12 @@ def _sector_levels(values: NDArray, sector: NDArray, ring: NDArray, default: flo
     return levels
 
 
-def _sector_medians(values: NDArray, sector: NDArray, ring: NDArray, default: float,
+def _sector_medians(ring_values: NDArray, ring_sector: NDArray, default: float,
                     min_count: int) -> NDArray:
-    """`_sector_levels` with np.median as the statistic, from one sort of the ring's values
-    by sector and value (the same medians: the middle value, or the mean of the two)."""
+    """`_sector_levels` with np.median as the statistic, given the ring's values and their
+    sectors, from one sort by sector and value (the same medians: the middle value, or
+    the mean of the two)."""
     levels = np.full(_N_SECTORS, default)
-    ring_values, ring_sector = values[ring], sector[ring]
     ordered = ring_values[np.lexsort((ring_values, ring_sector))]
     counts = np.bincount(ring_sector, minlength=_N_SECTORS)
     starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
@@ -846,22 +845,23 @@ def _line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq:
     """Median over the lines' arms of (mean grey on the arm's continuation just past the
     rim) - (mean grey beside it at the same distance), DN; None if too few pixels."""
     outside = rq > 1.0  # (the band lies past the rim: the rest need not be looked at)
-    pix, g, rq = pix[outside], g[outside], rq[outside]
-    r_all = np.hypot(*(pix - ctr).T) / rq
+    px, py, g, rq = pix[outside, 0], pix[outside, 1], g[outside], rq[outside]
+    r_all = np.hypot(px - ctr[0], py - ctr[1]) / rq
     out_px = (rq - 1.0) * r_all
     band = (out_px >= 2.0) & (out_px <= np.maximum(4.0, 0.35 * r_all))
-    d = pix[band] - center
+    dx, dy = px[band] - center[0], py[band] - center[1]
     gb = g[band]
     diffs = []
     for th, hw in zip(thetas, half_widths, strict=True):
-        along = math.cos(th) * d[:, 0] + math.sin(th) * d[:, 1]
-        across = np.abs(-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1])
+        along = math.cos(th) * dx + math.sin(th) * dy
+        across = np.abs(-math.sin(th) * dx + math.cos(th) * dy)
         on = across <= max(1.0, hw)
         side = (across > max(1.0, hw) + 1.5) & (across <= max(1.0, hw) + 1.5 + max(3.0, 2 * hw))
         for sign in (1.0, -1.0):
             arm = (sign * along) > 0
-            if (on & arm).sum() >= 2 and (side & arm).sum() >= 4:
-                diffs.append(float(gb[on & arm].mean() - gb[side & arm].mean()))
+            on_arm, side_arm = on & arm, side & arm
+            if np.count_nonzero(on_arm) >= 2 and np.count_nonzero(side_arm) >= 4:
+                diffs.append(float(gb[on_arm].mean() - gb[side_arm].mean()))
     return float(np.median(diffs)) if len(diffs) >= 2 else None
 
 
@@ -1044,12 +1044,13 @@ def _rim_ncc(win: _Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,
     three sizes for small discs, whose moments are a pixel or so off."""
     g = win.g
     band = (rq > _RIM_BAND_Q[0]) & (rq < _RIM_BAND_Q[1]) & (lines < _OFF_LINES)
-    grad = q[band] @ np.linalg.inv(rim.e_mat) / np.maximum(rq[band], 1e-9)[:, None]
+    q_band = q[band]
+    grad = q_band @ np.linalg.inv(rim.e_mat) / np.maximum(rq[band], 1e-9)[:, None]
     px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
-    sector = _sector_of(q)
     ring = (rq > _SECTOR_RING_Q[0]) & (rq < _SECTOR_RING_Q[1]) & (lines < _OFF_LINES)
-    sec_bg = _sector_medians(g, sector, ring, lv.background_dn, 3)
-    bg_band = sec_bg[sector[band]]
+    # (the sectors of the band's and the ring's pixels only)
+    sec_bg = _sector_medians(g[ring], _sector_of(q[ring]), lv.background_dn, 3)
+    bg_band = sec_bg[_sector_of(q_band)]
     small = 0.5 * rim.major_px < _SMALL_RIM_SEMI_PX
     best = -1.0
     for size in _RIM_MODEL_SIZES if small else (1.0,):
