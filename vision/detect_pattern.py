@@ -963,7 +963,7 @@ def _fit_rim(gray: NDArray[np.uint8], win: _Window, c0: NDArray, e_mat: NDArray,
     patch = gray[win.y0:win.y1, win.x0:win.x1].astype(np.float32)
     _, rq = _q_coords(win.pix, c0, e_mat)
     ctr, rim = c0, None
-    for _ in range(2):
+    for i in range(2):
         lv = _levels(win.g, rq, spec, cfg)
         if isinstance(lv, str):
             return lv
@@ -974,7 +974,8 @@ def _fit_rim(gray: NDArray[np.uint8], win: _Window, c0: NDArray, e_mat: NDArray,
         if rim is None:
             return "no rim found"
         ctr, e_mat = rim.center_px, rim.e_mat
-        _, rq = _q_coords(win.pix, ctr, e_mat)
+        if i == 0:  # (the second pass's rim is re-read by the next stage)
+            _, rq = _q_coords(win.pix, ctr, e_mat)
     return rim, lv
 
 
