@@ -1416,8 +1416,10 @@ def _small_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
 # Small-disc verification: sizes and shapes tried, in units of the candidate's radius
 _SMALL_REACH_Q, _SMALL_REACH_PAD_PX = 1.25 * 1.6, 3.0  # the window (a circle), radii + px
 _SMALL_RING_Q, _SMALL_RING_PX = 1.4, 3.0  # the background ring: from 1.4 radii, 3 px wide
+_SMALL_ROW_RING_Q = 1.8   # the ring the background's rows are read from: from 1.8 radii
 _SMALL_MIN_RING_PX = 16
 _SMALL_FIT_Q = 1.6        # the model is fitted within this radius
+_SMALL_SUPPORT_Q = 1.6 * 1.2  # ... of the largest size tried, for every shape
 _SMALL_MIN_FIT_PX = 30
 _SMALL_OUTSIDE_Q = (1.15, 1.5)  # just outside the rim: background in the model
 _SMALL_FIRST_SIZES = (0.85, 1.05)  # a first look (linear ramps), round
@@ -1432,9 +1434,11 @@ _SMALL_MIN_DISC_RATIO = 0.05  # the lines must be at least twice max(disc ratio,
 
 @dataclass(frozen=True)
 class _SmallFit:
-    """The whole target model fitted in linear light through one ellipse: eq. 4.7, the
-    lines' angles and half-widths, disc and line light / background light, and the mean
-    residual just outside the rim / the disc's contrast (a dark square's corners)."""
+    """The whole target model fitted in linear light through one ellipse: eq. 4.7 over
+    the disc and its surround (`ncc`) and over the model's fixed support (`ncc_support`,
+    which compares shapes), the lines' angles and half-widths, disc and line light /
+    background light, and the mean residual just outside the rim / the disc's contrast
+    (a dark square's corners)."""
 
     ncc: float
     thetas: NDArray
@@ -1442,17 +1446,21 @@ class _SmallFit:
     disc_ratio: float
     line_ratio: float
     corner: float
+    ncc_support: float
+    background_light: float  # the mean background light about the disc
 
 
 def _small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray,
-               e_mat: NDArray, spec: TargetSpec, blur: _Blur, fast: bool = False
-               ) -> _SmallFit | None:
+               e_mat: NDArray, spec: TargetSpec, blur: _Blur, fast: bool = False,
+               support: NDArray | None = None) -> _SmallFit | None:
     """The target model fitted in linear light through the ellipse p = ctr + E q, or
     None. `bg`: each pixel's background light (from around the disc). `fast`: a linear
-    ramp for the lines."""
+    ramp for the lines. `support`: the pixels it is fitted to (default: those within
+    _SMALL_FIT_Q of the ellipse); its correlation is also taken within _SMALL_FIT_Q."""
     q, rq = _q_coords(pix, ctr, e_mat)
-    use = rq < _SMALL_FIT_Q
-    if use.sum() < _SMALL_MIN_FIT_PX:
+    own = rq < _SMALL_FIT_Q
+    use = own if support is None else support
+    if own.sum() < _SMALL_MIN_FIT_PX or use.sum() < _SMALL_MIN_FIT_PX:
         return None
     thetas, hws, lines = _line_template(pix, ctr, e_mat, q, rq, g, spec, blur.sigma_px, fast)
     grad = q @ np.linalg.inv(e_mat) / np.maximum(rq, 1e-9)[:, None]
@@ -1466,14 +1474,15 @@ def _small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray
         return None
     a, b = np.linalg.solve(m, np.array([a1 @ y, a2 @ y]))
     model = (1.0 - disc) * bg + disc * (a + b * lines)
-    ncc = _ncc(lin[use], model[use])
-    bg_all = float(bg[use].mean())
+    ncc = _ncc(lin[own], model[own])
+    ncc_support = ncc if support is None else _ncc(lin[use], model[use])
+    bg_all = float(bg[own].mean())
     # just outside the rim the model is background: a dark square's corners are not
     out = (rq > _SMALL_OUTSIDE_Q[0]) & (rq < _SMALL_OUTSIDE_Q[1])
     corner = float((lin[out] - model[out]).mean()) / max(bg_all - a, 1e-6) \
         if out.sum() >= 8 else 0.0
     return _SmallFit(ncc, thetas, hws, a / max(bg_all, 1e-6), (a + b) / max(bg_all, 1e-6),
-                     corner)
+                     corner, ncc_support, bg_all)
 
 
 @dataclass(frozen=True)
@@ -1485,9 +1494,36 @@ class _SmallBest:
     shape: tuple[float, float, float]
 
 
+def _row_background(pix: NDArray, lin: NDArray, ring: NDArray, center: NDArray) -> NDArray:
+    """Each pixel's background light: on its row, interpolated in x between the mean of
+    the ring's pixels left of the centre and of those right of it (rows with one side
+    only: its mean; rows with none: the nearest row that has). A small disc at 80-100 m
+    sits a few pixels under the horizon: a background by sectors of the ring puts the
+    sky's level on the grass just above the rim ("dark outside the rim", a correlation
+    of 0.6-0.8 on a clear target), a background by rows keeps the horizon where it is."""
+    row = (pix[:, 1] - pix[:, 1].min()).astype(int)
+    n_rows = int(row.max()) + 1
+    x = pix[:, 0]
+    sides = []
+    for side in (ring & (x < center[0]), ring & (x >= center[0])):
+        n = np.bincount(row[side], minlength=n_rows)
+        sum_v = np.bincount(row[side], weights=lin[side], minlength=n_rows)
+        sum_x = np.bincount(row[side], weights=x[side], minlength=n_rows)
+        sides.append((n, sum_v / np.maximum(n, 1), sum_x / np.maximum(n, 1)))
+    (n_l, v_l, x_l), (n_r, v_r, x_r) = sides
+    one_l, one_r = (n_l > 0) & (n_r == 0), (n_r > 0) & (n_l == 0)
+    v_r, x_r = np.where(one_l, v_l, v_r), np.where(one_l, x_l + 1.0, x_r)
+    v_l, x_l = np.where(one_r, v_r, v_l), np.where(one_r, x_r - 1.0, x_l)
+    have = np.nonzero((n_l > 0) | (n_r > 0))[0]
+    nearest = have[np.abs(np.arange(n_rows)[:, None] - have[None, :]).argmin(axis=1)]
+    v_l, v_r, x_l, x_r = v_l[nearest], v_r[nearest], x_l[nearest], x_r[nearest]
+    t = np.clip((x - x_l[row]) / np.maximum(x_r[row] - x_l[row], 1e-6), 0.0, 1.0)
+    return v_l[row] + (v_r[row] - v_l[row]) * t
+
+
 class _SmallModel:
     """A small candidate's pixels (a circle about it), in grey and linear light, with each
-    pixel's background light from its sector of a ring outside the disc."""
+    pixel's background light from the ring outside the disc, row by row."""
 
     def __init__(self, win: _Window, center: NDArray, a0: float, reach: float,
                  cfg: PatternConfig) -> None:
@@ -1498,12 +1534,13 @@ class _SmallModel:
         d = self.pix - center
         r_px = np.hypot(d[:, 0], d[:, 1])
         self.ring = (r_px > _SMALL_RING_Q * a0) & (r_px < _SMALL_RING_Q * a0 + _SMALL_RING_PX)
-        sector = _sector_of(d)
+        # every shape is fitted on the same pixels, so that their correlations compare
+        self.support = r_px < _SMALL_SUPPORT_Q * a0
         if self.ring.sum() >= _SMALL_MIN_RING_PX:
-            levels = _sector_levels(self.lin, sector, self.ring,
-                                    _quantile(self.lin[self.ring], 0.5), 2,
-                                    lambda v: _quantile(v, 0.5))
-            self.bg = levels[sector]
+            # (from a ring clear of the largest disc tried and of a dark square's corners)
+            row_ring = (r_px > _SMALL_ROW_RING_Q * a0) \
+                & (r_px < _SMALL_ROW_RING_Q * a0 + _SMALL_RING_PX)
+            self.bg = _row_background(self.pix, self.lin, row_ring, center)
 
     def ellipse(self, shape: tuple[float, float, float]) -> NDArray:
         """E of a (size, axis ratio, major-axis angle rad) shape, sizes in radii."""
@@ -1517,8 +1554,9 @@ class _SmallModel:
         """The best-correlating of `shapes` (and `best`, if given) about `ctr`."""
         for shape in shapes:
             e = self.ellipse(shape)
-            fit = _small_fit(self.lin, self.pix, self.g, self.bg, ctr, e, spec, blur, fast)
-            if fit is not None and (best is None or fit.ncc > best.fit.ncc):
+            fit = _small_fit(self.lin, self.pix, self.g, self.bg, ctr, e, spec, blur, fast,
+                             self.support)
+            if fit is not None and (best is None or fit.ncc_support > best.fit.ncc_support):
                 best = _SmallBest(fit, e, shape)
         return best
 
@@ -1589,6 +1627,19 @@ def _check_small(best: _SmallBest, spec: TargetSpec, cfg: PatternConfig) -> str 
     return None
 
 
+def _small_line_end(m: _SmallModel, best: _SmallBest, ctr: NDArray) -> float | None:
+    """How much the lines go on past a small disc's rim (`_line_extension` in linear
+    light, over the lines' light less the background's), or None if unmeasurable: the
+    target's lines end at the rim, a grid's, a chessboard's or crossing lines' do not."""
+    fit = best.fit
+    scale = fit.background_light * (fit.line_ratio - 1.0)
+    if scale <= 0:
+        return None
+    _, rq = _q_coords(m.pix, ctr, best.e_mat)
+    ext = _line_extension(m.pix, m.lin, ctr, ctr, rq, fit.thetas, fit.half_widths)
+    return None if ext is None else ext / scale
+
+
 def _verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
                   spec: TargetSpec, cfg: PatternConfig, trace: list | None = None
                   ) -> Detection | None:
@@ -1609,6 +1660,9 @@ def _verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
     why = _check_small(best, spec, cfg)
     if why is not None:
         return _note(trace, why)
+    ext = _small_line_end(m, best, ctr)
+    if ext is not None and ext > cfg.max_line_extension:
+        return _note(trace, f"lines do not end at the rim ({ext:.2f})")
     e_mat = best.e_mat
     sv = np.linalg.svd(e_mat, compute_uv=False)
     major, minor = 2.0 * float(sv[0]), 2.0 * float(sv[1])
