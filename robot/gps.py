@@ -52,11 +52,14 @@ class NmeaReceiver:
         self._overflowed = 0
         self._queue_limit = queue_limit
         self._byte_s = BITS_PER_BYTE / baudrate
-        self._last_stamp_s = -float("inf")
+        self._clock = clock
+        self._last_stamp_s = -float("inf")  # no stamp before this (start() sets it)
         self.link = SerialLink(url, self._on_data, baudrate=baudrate, on_gap=self._on_gap,
                                clock=clock, name=f"nmea {url}", **link_options)
 
     def start(self) -> NmeaReceiver:
+        with self._lock:  # no byte can have come before the port was opened
+            self._last_stamp_s = max(self._last_stamp_s, self._clock())
         self.link.start()
         return self
 
@@ -84,7 +87,8 @@ class NmeaReceiver:
     def _sentence_times(self, data: bytes, t_s: float) -> list[tuple[bytes, float]]:
         """The chunk cut after each line feed, each piece with the time its last byte came:
         t_s less the wire time of the bytes behind it, but after every earlier stamp (the
-        previous chunk's bytes all came before this one's), so stamps strictly increase."""
+        previous chunk's bytes all came before this one's) and after the start, so stamps
+        strictly increase."""
         pieces: list[tuple[bytes, float]] = []
         start, n = 0, len(data)
         while start < n:

@@ -137,22 +137,27 @@ def test_sentences_of_one_chunk_get_their_wire_times(tmp_path) -> None:
     from tests.robot.test_nmea import sentence as nmea
 
     burst = b"".join(nmea(f"HCHDT,{h:.1f},T") for h in (10.0, 11.0, 12.0))
-    with PtyPort(tmp_path / "compass") as dev, NmeaCompass(dev.path, baudrate=4800) as compass:
+    with PtyPort(tmp_path / "compass") as dev:
         before = time.monotonic()
-        dev.write(burst)
-        got: list = []
-        assert wait_until(lambda: len(got) >= 3 or bool(got.extend(compass.read_compass())))
-        after = time.monotonic()
+        compass = NmeaCompass(dev.path, baudrate=4800).start()
+        try:
+            dev.write(burst)
+            got: list = []
+            assert wait_until(lambda: len(got) >= 3
+                              or bool(got.extend(compass.read_compass())))
+            after = time.monotonic()
+        finally:
+            compass.stop()
     stamps = [r.t_s for r in got]
     assert [r.heading_deg for r in got] == [10.0, 11.0, 12.0]
     assert stamps == sorted(stamps) and len(set(stamps)) == 3
-    assert before - len(burst) * 10 / 4800 <= stamps[0] and stamps[-1] <= after
+    assert before <= stamps[0] and stamps[-1] <= after  # never before the port opened
 
 
 def test_stamps_of_split_and_joined_chunks_strictly_increase() -> None:
     receiver = NmeaReceiver.__new__(NmeaReceiver)
     receiver._byte_s = 10 / 4800
-    receiver._last_stamp_s = -float("inf")
+    receiver._last_stamp_s = 99.0  # the port opened at 99 s
     stream = b"$A*00\r\n$B*00\r\n$C"
     first = receiver._sentence_times(stream, 100.0)
     assert [p for p, _ in first] == [b"$A*00\r\n", b"$B*00\r\n", b"$C"]
@@ -163,3 +168,7 @@ def test_stamps_of_split_and_joined_chunks_strictly_increase() -> None:
     second = receiver._sentence_times(b"*00\r\n" + b"$D*00\r\n" * 20, 100.001)
     stamps = t + [s for _, s in second]
     assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+    # a burst in the first chunk after opening is not dated before the opening
+    opened = NmeaReceiver.__new__(NmeaReceiver)
+    opened._byte_s, opened._last_stamp_s = 10 / 4800, 50.0
+    assert all(s > 50.0 for _, s in opened._sentence_times(b"$D*00\r\n" * 40, 50.01))
