@@ -52,6 +52,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erf
 
+from vision.detect_candidates import cross_candidates
 from vision.detect_types import Detection, PatternConfig
 from vision.target import TargetSpec
 
@@ -1203,7 +1204,7 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
     if spec.has_lines and cfg.small_candidates > 0 and d_hi_small >= d_min and not found:
         d_px = expected_diameter_px or math.sqrt(max(d_min, 8.0) * d_hi_small)
         d_px = min(max(d_px, d_min), d_hi_small)
-        for c, _ in _small_candidates(gray, cfg, d_px, spec.line_count):
+        for c in _small_path_candidates(gray, cfg, d_px, d_min, spec.line_count):
             if any(_inside(c, d, 1.0) for d in found):
                 continue
             det = _verify_small(gray, c, np.eye(2) * 0.5 * d_px, spec, cfg)
@@ -1216,6 +1217,50 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
         if all(np.hypot(*(d.center_px - k.center_px)) > 0.25 * k.axes_px[1] for k in kept):
             kept.append(d)
     return kept
+
+
+# The small-disc path's candidates: where the lines cross (vision.detect_candidates), first.
+_CROSS_SMALL_MIN_SIDE_DN = 5.0  # a small crossing's disc darker than its four sides by more (DN):
+# ~2 sigma of that measure at the bench's high noise (a circuit board's traces crossing on
+# a dark board: 3 DN; the 100 m targets in high noise: 7-60 DN)
+_CROSS_SAME_PX = 2.0        # a local-contrast peak this near a crossing is the same place
+
+
+def _dark_against_sides(gray: NDArray[np.uint8], center: NDArray, d_px: float) -> float:
+    """How much darker (DN) a small disc about `center` is, its lines erased by a grey
+    erosion, than the darkest of its four sides (as `_small_candidates` measures it)."""
+    k_e = 5 if d_px >= 9 else 3
+    k_in = max(3, int(round(0.6 * d_px)) | 1)
+    off = int(round(0.5 * d_px + 0.5 * k_in + 1))
+    half = off + k_in // 2 + k_e // 2 + 1
+    h, w = gray.shape
+    x, y = int(round(center[0])), int(round(center[1]))
+    if not (half <= x < w - half and half <= y < h - half):
+        return -math.inf
+    patch = gray[y - half:y + half + 1, x - half:x + half + 1]
+    inner = cv2.blur(cv2.erode(patch, np.ones((k_e, k_e), np.uint8)), (k_in, k_in))
+    inner = inner.astype(np.float64)
+    c = half
+    sides = (inner[c, c + off], inner[c, c - off], inner[c + off, c], inner[c - off, c])
+    return float(min(sides) - inner[c, c])
+
+
+def _small_path_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
+                           d_min: float, n_lines: int) -> list[NDArray]:
+    """The small-disc path's candidates, best first: where the lines cross (vision.
+    detect_candidates, at full resolution) on a disc darker than its four sides, then the
+    local-contrast peaks that are not already among them; at most `small_candidates`.
+    (Crossings without the darkness test double the small-disc path's false positives on
+    real photographs and clutter: grass blades, chessboards, crossing lines.)"""
+    cands = cross_candidates(gray, d_min, cfg.small_max_diameter_px, n_lines,
+                             cfg.small_candidates)
+    out: list[NDArray] = []
+    dark = [c.center_px for c in cands
+            if _dark_against_sides(gray, c.center_px, d_px) > _CROSS_SMALL_MIN_SIDE_DN]
+    for c in dark + [c for c, _ in _small_candidates(gray, cfg, d_px, n_lines)]:
+        if all(np.hypot(*(c - p)) > _CROSS_SAME_PX for p in out):  # (each place once)
+            out.append(c)
+    return out[: cfg.small_candidates]
 
 
 # The diameter's error model (1 sigma), fitted to 520 detections on the bench's rendered
@@ -1274,25 +1319,20 @@ def diameter_sigma_px(diameter_px: float, noise_ratio: float) -> float:
 # Tracking's re-centring: a prediction a third of the radius off (a camera swaying a few
 # px a frame, a constant-velocity guess) fails the first look of a 10-20 px disc, and the
 # window search then costs a candidate search. The first look (cheap, all offsets at once)
-# over a grid of offsets, then a finer one about the best, moves it onto the cross. The
-# first look's peak is about a line's width wide (a tenth of the diameter): a coarser grid
-# (steps of 0.4) lands beside it, on a line, and the verification started there can
-# settle on a wrong centre.
-_RECENTRE_COARSE_Q = tuple(np.linspace(-0.8, 0.8, 9))  # offsets, minor semi-axes
-_RECENTRE_FINE_Q = (-0.1, 0.0, 0.1)
+# over a coarse grid of offsets, then a fine one about the best, moves it onto the cross.
+_RECENTRE_COARSE_Q = (-0.8, -0.4, 0.0, 0.4, 0.8)  # offsets, minor semi-axes
+_RECENTRE_FINE_Q = (-0.2, 0.0, 0.2)
 
 
 def _recentre(gray: NDArray[np.uint8], center: NDArray, e_mat: NDArray, spec: TargetSpec,
               cfg: PatternConfig) -> NDArray:
     """The predicted centre moved to where the lines' template (the first look, eq. 4.7)
-    correlates best, within 0.8 + 0.1 of the minor semi-axis of it (offsets on a square
-    grid, within a circle)."""
+    correlates best, within 0.8 + 0.2 of the minor semi-axis of it."""
     semi_minor = float(np.min(np.hypot(e_mat[0], e_mat[1])))
     blur = _blur(cfg)
     best = np.asarray(center, dtype=float)
     for steps in (_RECENTRE_COARSE_Q, _RECENTRE_FINE_Q):
-        o = np.array([(dx, dy) for dy in steps for dx in steps])
-        o = o[np.hypot(o[:, 0], o[:, 1]) <= steps[-1] * (1.0 + 1e-9)] * semi_minor  # a disc
+        o = np.array([(dx, dy) for dy in steps for dx in steps]) * semi_minor
         centers = best[None, :] + o
         ncc = _first_looks(gray, centers, np.repeat(e_mat[None], len(o), axis=0), spec, blur)
         best = centers[int(np.argmax(ncc))]
@@ -1470,7 +1510,10 @@ def _small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray
     thetas, hws, lines = _line_template(pix, ctr, e_mat, q, rq, g, spec, blur.sigma_px, fast)
     grad = q @ np.linalg.inv(e_mat) / np.maximum(rq, 1e-9)[:, None]
     px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
-    disc = np.clip((1.0 - rq) * px_per_q / blur.ramp_px + 0.5, 0.0, 1.0)
+    # the rim blurred by a Gaussian (a linear ramp of the same slope ends ~1 px out, where
+    # the blur still leaves 5-20 % of the disc's darkness: "dark outside the rim" on a
+    # clear target in the bench's high noise)
+    disc = 0.5 * (1.0 + erf((1.0 - rq) * px_per_q / (math.sqrt(2.0) * blur.sigma_px)))
     # lin ~ (1 - disc) bg + disc (a + b lines): a and b by least squares
     y = (lin - (1.0 - disc) * bg)[use]
     a1, a2 = disc[use], (disc * lines)[use]

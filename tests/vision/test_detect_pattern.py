@@ -83,3 +83,42 @@ def test_a_narrow_oblique_disc_is_one_region_and_found() -> None:
     result = detect(frame.image)
     assert result.found
     assert np.hypot(*(result.best.center_px - truth.center_px)) < 0.3
+
+
+def _far_scene(seed: int):
+    """100 m at 30 degrees in the bench's high noise (4 DN + shot noise, blur 0.8 px, JPEG
+    80): a 10 px disc a few pixels under the horizon, its lines over most of it."""
+    rng = np.random.default_rng(seed)
+    options = SceneOptions(noise_sigma_dn=4.0, shot_noise=0.2, blur_sigma_px=0.8,
+                           jpeg_quality=80, exposure=float(rng.uniform(0.7, 1.3)))
+    pose, placement = facing_target(100.0, 30.0 if seed % 2 else -30.0, camera_height_m=1.5,
+                                    lateral_m=float(rng.uniform(-0.2, 0.2)) * 100,
+                                    roll_deg=float(rng.uniform(0, 90)),
+                                    center_up_m=float(rng.uniform(0.5, 1.0)))
+    return render_scene(CAM, pose, placement, options, rng)
+
+
+def test_far_targets_in_high_noise_that_were_missed_are_found() -> None:
+    """Missed before (the small-disc model's background by sectors put the sky on the grass
+    above the rim, a larger disc won the shape search, the local-contrast candidate was a
+    pixel off or absent, the rim's linear ramp left the blur's tail "dark outside"): found,
+    within 0.5 px."""
+    for seed in (3, 8, 14, 16, 35, 37):
+        frame = _far_scene(seed)
+        result = detect(frame.image)
+        assert result.found, seed
+        assert np.hypot(*(result.best.center_px - frame.truth.center_px)) < 0.5, seed
+
+
+def test_small_disc_background_follows_the_horizon() -> None:
+    """The row background: a horizontal edge through the ring (sky above, grass below) is
+    kept where it is, where the ring's sectors would spread the sky's level over rows of
+    grass."""
+    yy, xx = np.mgrid[0:31, 0:31].astype(float)
+    pix = np.column_stack((xx.ravel(), yy.ravel()))
+    lin = np.where(pix[:, 1] < 9, 0.8, 0.2)  # the horizon 6 px above the centre (15, 15)
+    r = np.hypot(pix[:, 0] - 15, pix[:, 1] - 15)
+    ring = (r > 10) & (r < 13)
+    bg = dp._row_background(pix, lin, ring, np.array([15.0, 15.0]))
+    near = r < 9
+    assert np.allclose(bg[near], lin[near])

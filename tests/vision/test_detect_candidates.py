@@ -1,0 +1,67 @@
+"""Cross-led candidates (vision.detect_candidates): the lines' crossing found from its
+angular harmonic, whatever the disc's darkness against its background."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from vision.camera import CameraModel
+from vision.detect_candidates import cross_candidates
+from vision.render import SceneOptions, facing_target, render_scene
+
+CAM = CameraModel.from_focal_mm(5.4, 5.6, 640, 480)
+
+
+def _far_scene(seed: int):
+    """100 m, 30 degrees, the bench's high noise: a 10 px disc whose lines cover most of it."""
+    rng = np.random.default_rng(seed)
+    opts = SceneOptions(noise_sigma_dn=4.0, shot_noise=0.2, blur_sigma_px=0.8, jpeg_quality=80,
+                        exposure=float(rng.uniform(0.7, 1.3)))
+    pose, placement = facing_target(100.0, 30.0 if seed % 2 else -30.0, camera_height_m=1.5,
+                                    lateral_m=float(rng.uniform(-0.2, 0.2)) * 100,
+                                    roll_deg=float(rng.uniform(0, 90)),
+                                    center_up_m=float(rng.uniform(0.5, 1.0)))
+    return render_scene(CAM, pose, placement, opts, rng)
+
+
+def test_a_far_targets_crossing_is_the_best_candidate_to_a_fraction_of_a_pixel() -> None:
+    for seed in (3, 8, 14):  # (missed by the detector before these candidates)
+        frame = _far_scene(seed)
+        cands = cross_candidates(frame.image, 7.0, 16.0, 2, 6)
+        assert cands, seed
+        err = float(np.hypot(*(cands[0].center_px - frame.truth.center_px)))
+        assert err < 0.6, (seed, err)
+
+
+def test_a_plain_disc_and_plain_noise_give_no_candidate() -> None:
+    rng = np.random.default_rng(1)
+    img = np.clip(120 + 4.0 * rng.standard_normal((240, 320)), 0, 255).astype(np.uint8)
+    assert cross_candidates(img, 7.0, 64.0, 2, 6) == []
+    disc = img.copy()
+    cv2.circle(disc, (160, 120), 12, 30, -1, lineType=cv2.LINE_AA)  # no lines on it
+    near = [c for c in cross_candidates(disc, 7.0, 64.0, 2, 6)
+            if np.hypot(*(c.center_px - (160.0, 120.0))) < 12.0]
+    assert near == []
+
+
+def test_the_lines_turn_does_not_matter() -> None:
+    """The crossing is found whatever the cross's turn (a drawn 12 px disc with two 1.2 px
+    lines, turned in 15 degree steps), and the harmonic's amplitude barely changes: within
+    25 % (it is read at the whole pixel nearest the crossing, on 16 samples a ring)."""
+    amps = []
+    for turn in range(0, 90, 15):
+        ss, n = 8, 64
+        big = np.full((n * ss, n * ss), 150, np.uint8)
+        c = np.array([n * ss / 2.0, n * ss / 2.0])
+        cv2.circle(big, (int(c[0]), int(c[1])), 6 * ss, 20, -1)
+        for a in (turn, turn + 90):
+            d = 6 * ss * np.array([np.cos(np.radians(a)), np.sin(np.radians(a))])
+            cv2.line(big, tuple((c - d).astype(int)), tuple((c + d).astype(int)), 235,
+                     int(1.2 * ss))
+        img = cv2.GaussianBlur(cv2.resize(big, (n, n), interpolation=cv2.INTER_AREA),
+                               (0, 0), 0.6)
+        cands = cross_candidates(img, 7.0, 16.0, 2, 6)
+        assert cands and np.hypot(*(cands[0].center_px - (31.5, 31.5))) < 0.6, turn
+        amps.append(cands[0].amplitude_dn)
+    assert max(amps) < 1.25 * min(amps), amps

@@ -1,0 +1,185 @@
+"""Cross-led candidates for the pattern detector: where the target's lines cross, found
+from the pattern's own signature rather than from a dark mask.
+
+The dark-mask candidates (particle analysis, eq. 4.4-4.6) need the disc to be darker than
+a fraction of its local background, and whole: on a dark or textured photograph, or in
+grass about as dark as the disc, or at 80-100 m where the blurred lines cover most of a
+10 px disc, there is no such region. The crossing of n equally spaced lines is itself a
+strong, rare signature: on any ring about it the brightness alternates 2n times, so the
+2n-th angular harmonic of the ring holds much of the ring's variance, whatever the lines'
+turn, the disc's darkness or the background.
+
+Each level of an image pyramid covers one octave of disc sizes. The points looked at are
+the maxima of the image smoothed at about the lines' width (the crossing is brighter than
+the lines beside it) that stand out of the mean over the disc; about each, rings at
+0.35-0.75 of the nominal radius are sampled (through an ellipse for oblique views: a
+standing target turned about the vertical is narrower across than high) and their 2n-th
+harmonic's amplitude (DN) times its share of the rings' variance ranks the candidates.
+They go on to the detector's own verification, which decides.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+# Disc diameters (px at a level) each pyramid level's filter is tuned to: one octave.
+CROSS_LEVEL_D_LO_PX = 8.0
+# Ellipse shapes looked for (minor / major axis; the minor axis horizontal, as a standing
+# target turned about the vertical is seen by a level camera): round (to ~40 degrees of
+# obliquity) and narrow (~55-70 degrees).
+CROSS_AXIS_RATIOS = (1.0, 0.45)
+CROSS_MIN_SHARE = 0.2       # the harmonic's share of the ring's variance, at least
+# the harmonic's amplitude, at least (DN): a target that the verification can accept (disc
+# under 0.6 of the background's light, lines over 1.1 of it) on a mid-grey background has
+# lines ~30 DN over the disc, whose 4th harmonic on the rings is ~14 DN before blur; noise
+# and plain grass peak at 4-6 DN, the bench's 100 m targets in high noise at 16-30 DN
+CROSS_MIN_AMPLITUDE_DN = 10.0
+
+
+@dataclass(frozen=True)
+class CrossCandidate:
+    """A place where the pattern's lines may cross: centre (full-resolution px), the
+    nominal disc radius and axis ratio of the filter that found it, the 2n-th harmonic's
+    amplitude (DN) and its share of the ring's variance, and their product (the rank)."""
+
+    center_px: NDArray
+    radius_px: float
+    axis_ratio: float
+    amplitude_dn: float
+    share: float
+    score: float
+
+
+# Points looked at: maxima of the image smoothed at about the lines' width (the crossing is
+# brighter than the lines either side of it) that stand out of a wider mean (the dark disc).
+CROSS_SMOOTH_PER_RADIUS = 0.15   # the smoothing's sigma / the nominal radius
+CROSS_BOX_HALF_PER_RADIUS = 1.0  # the mean about the point: a box of half-side this x the radius
+CROSS_MIN_LIFT_DN = 10.0         # the smoothed centre above the wider mean, at least (DN)
+CROSS_RING_RADII = (0.35, 0.55, 0.75)  # rings sampled about each point, radii
+CROSS_RING_ANGLES = 16
+CROSS_PRE_SHARE_FRACTION = 0.5  # the middle ring alone: at least this much of the share
+
+
+def _points(img: NDArray[np.uint8], radius_px: float, ratios: tuple[float, ...]
+            ) -> list[NDArray[np.float64]]:
+    """For each axis ratio, the (N, 2) points (px of `img`) where lines may cross on a
+    disc of `radius_px`: maxima of the smoothed image that stand `CROSS_MIN_LIFT_DN` above
+    the mean over the disc's ellipse (a box of its size: cheap)."""
+    sm = cv2.GaussianBlur(img, (0, 0), max(0.6, CROSS_SMOOTH_PER_RADIUS * radius_px))
+    peak = cv2.compare(sm, cv2.dilate(sm, np.ones((3, 3), np.uint8)), cv2.CMP_GE)
+    out = []
+    for ratio in ratios:
+        k_y = max(3, int(round(2.0 * CROSS_BOX_HALF_PER_RADIUS * radius_px)) | 1)
+        k_x = max(3, int(round(ratio * k_y)) | 1)
+        lift = cv2.subtract(sm, cv2.blur(img, (k_x, k_y)))
+        nz = cv2.findNonZero(cv2.bitwise_and(peak, cv2.compare(lift, CROSS_MIN_LIFT_DN,
+                                                               cv2.CMP_GT)))
+        out.append(np.zeros((0, 2)) if nz is None else nz.reshape(-1, 2).astype(np.float64))
+    return out
+
+
+@functools.lru_cache(maxsize=32)
+def _ring_tables(radii: tuple[float, ...], harmonic: int
+                 ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """The rings' sample offsets in units of the radius (cos, sin: x and y) and the
+    harmonic's cos and sin at each sample (float32)."""
+    t = np.linspace(0.0, 2.0 * math.pi, CROSS_RING_ANGLES, endpoint=False)
+    rho = np.repeat(np.asarray(radii), CROSS_RING_ANGLES)
+    tt = np.tile(t, len(radii))
+    return (rho * np.cos(tt), rho * np.sin(tt), np.cos(harmonic * tt).astype(np.float32),
+            np.sin(harmonic * tt).astype(np.float32))
+
+
+def _ring_harmonic(img: NDArray[np.uint8], pts: NDArray, radius_px: float, ratio: float,
+                   harmonic: int, radii: tuple[float, ...]) -> tuple[NDArray, NDArray]:
+    """The `harmonic`-th angular harmonic on rings of `radii` (fractions of `radius_px`)
+    about each point, through the ellipse of `ratio` (minor axis horizontal): its amplitude
+    (DN) and its share of the rings' variance (each ring about its own mean)."""
+    ox, oy, cos_k, sin_k = _ring_tables(radii, harmonic)
+    mx = (pts[:, 0:1] + (ratio * radius_px) * ox[None, :]).astype(np.float32)
+    my = (pts[:, 1:2] + radius_px * oy[None, :]).astype(np.float32)
+    ring = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    ring = ring.astype(np.float32).reshape(len(pts), len(radii), CROSS_RING_ANGLES)
+    ring -= ring.mean(axis=2, keepdims=True)
+    ring = ring.reshape(len(pts), -1)
+    n = ring.shape[1]
+    # (elementwise, not a matrix product: BLAS may start threads for it)
+    re = np.sum(ring * cos_k, axis=1)
+    im = np.sum(ring * sin_k, axis=1)
+    power = np.sum(ring * ring, axis=1) + np.float32(1e-6)
+    f2 = re * re + im * im
+    return 2.0 * np.sqrt(f2) / n, 2.0 * f2 / (n * power)
+
+
+def _refined(img: NDArray[np.uint8], pts: NDArray, radius_px: float, ratio: float,
+             harmonic: int) -> NDArray:
+    """The points moved to the peak of the harmonic's amplitude times share, a parabola
+    through it and its 3 x 3 neighbours in x and in y (within half a pixel): the small-disc
+    verification starts from the centre it is given, and a pixel off costs it the target."""
+    if not len(pts):
+        return pts
+    off = np.array([(dx, dy) for dy in (-1.0, 0.0, 1.0) for dx in (-1.0, 0.0, 1.0)])
+    grid = (pts[:, None, :] + off[None, :, :]).reshape(-1, 2)
+    amp, share = _ring_harmonic(img, grid, radius_px, ratio, harmonic, CROSS_RING_RADII)
+    s = (amp * share).reshape(len(pts), 3, 3)  # [point, dy, dx]
+
+    def vertex(a: NDArray, b: NDArray, c: NDArray) -> NDArray:
+        den = a - 2.0 * b + c
+        return np.where(den < 0, np.clip(0.5 * (a - c) / np.where(den < 0, den, -1.0),
+                                         -0.5, 0.5), 0.0)
+    dx = vertex(s[:, 1, 0], s[:, 1, 1], s[:, 1, 2])
+    dy = vertex(s[:, 0, 1], s[:, 1, 1], s[:, 2, 1])
+    return pts + np.column_stack((dx, dy))
+
+
+def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
+                     line_count: int, max_count: int,
+                     ratios: tuple[float, ...] = CROSS_AXIS_RATIOS) -> list[CrossCandidate]:
+    """The strongest places where `line_count` lines may cross on a disc of `d_min_px`..
+    `d_max_px` px, best first, at most `max_count` per pyramid level and shape."""
+    harmonic = 2 * max(1, line_count)
+    out: list[CrossCandidate] = []
+    img = gray
+    scale = 1
+    while min(img.shape) >= 16:
+        d_lo = CROSS_LEVEL_D_LO_PX * scale
+        if d_lo >= d_max_px:
+            break
+        if 2.0 * d_lo > d_min_px:
+            # the octave's nominal disc, limited to the sizes asked for
+            d_nom = math.sqrt(max(d_lo, d_min_px) * min(2.0 * d_lo, d_max_px))
+            r_level = 0.5 * d_nom / scale
+            # (at full resolution, discs of 8-16 px: narrow ones are beyond the detector's
+            # scope, and their lines under a pixel wide)
+            shapes = ratios if scale > 1 else ratios[:1]
+            for ratio, pts in zip(shapes, _points(img, r_level, shapes), strict=True):
+                if not len(pts):
+                    continue
+                # the middle ring first (cheap; most points fail it), then all of them
+                amp, share = _ring_harmonic(img, pts, r_level, ratio, harmonic,
+                                            CROSS_RING_RADII[1:2])
+                pts = pts[(amp >= CROSS_MIN_AMPLITUDE_DN)
+                          & (share >= CROSS_PRE_SHARE_FRACTION * CROSS_MIN_SHARE)]
+                if not len(pts):
+                    continue
+                amp, share = _ring_harmonic(img, pts, r_level, ratio, harmonic,
+                                            CROSS_RING_RADII)
+                score = amp * share
+                ok = np.nonzero((amp >= CROSS_MIN_AMPLITUDE_DN) & (share >= CROSS_MIN_SHARE))[0]
+                top = ok[np.argsort(-score[ok])][:max_count]
+                for i, p in zip(top, _refined(img, pts[top], r_level, ratio, harmonic),
+                                strict=True):
+                    c = (p + 0.5) * scale - 0.5
+                    out.append(CrossCandidate(c, 0.5 * d_nom, ratio, float(amp[i]),
+                                              float(share[i]), float(score[i])))
+        img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2),
+                         interpolation=cv2.INTER_AREA)
+        scale *= 2
+    out.sort(key=lambda c: -c.score)
+    return out
