@@ -1319,20 +1319,25 @@ def diameter_sigma_px(diameter_px: float, noise_ratio: float) -> float:
 # Tracking's re-centring: a prediction a third of the radius off (a camera swaying a few
 # px a frame, a constant-velocity guess) fails the first look of a 10-20 px disc, and the
 # window search then costs a candidate search. The first look (cheap, all offsets at once)
-# over a coarse grid of offsets, then a fine one about the best, moves it onto the cross.
-_RECENTRE_COARSE_Q = (-0.8, -0.4, 0.0, 0.4, 0.8)  # offsets, minor semi-axes
-_RECENTRE_FINE_Q = (-0.2, 0.0, 0.2)
+# over a grid of offsets, then a finer one about the best, moves it onto the cross. The
+# first look's peak is about a line's width wide (a tenth of the diameter): a coarser grid
+# (steps of 0.4) lands beside it, on a line, and the verification started there can
+# settle on a wrong centre.
+_RECENTRE_COARSE_Q = tuple(np.linspace(-0.8, 0.8, 9))  # offsets, minor semi-axes
+_RECENTRE_FINE_Q = (-0.1, 0.0, 0.1)
 
 
 def _recentre(gray: NDArray[np.uint8], center: NDArray, e_mat: NDArray, spec: TargetSpec,
               cfg: PatternConfig) -> NDArray:
     """The predicted centre moved to where the lines' template (the first look, eq. 4.7)
-    correlates best, within 0.8 + 0.2 of the minor semi-axis of it."""
+    correlates best, within 0.8 + 0.1 of the minor semi-axis of it (offsets on a square
+    grid, within a circle)."""
     semi_minor = float(np.min(np.hypot(e_mat[0], e_mat[1])))
     blur = _blur(cfg)
     best = np.asarray(center, dtype=float)
     for steps in (_RECENTRE_COARSE_Q, _RECENTRE_FINE_Q):
-        o = np.array([(dx, dy) for dy in steps for dx in steps]) * semi_minor
+        o = np.array([(dx, dy) for dy in steps for dx in steps])
+        o = o[np.hypot(o[:, 0], o[:, 1]) <= steps[-1] * (1.0 + 1e-9)] * semi_minor  # a disc
         centers = best[None, :] + o
         ncc = _first_looks(gray, centers, np.repeat(e_mat[None], len(o), axis=0), spec, blur)
         best = centers[int(np.argmax(ncc))]

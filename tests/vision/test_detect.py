@@ -325,6 +325,32 @@ def test_track_verifies_at_the_prediction_and_falls_back() -> None:
     assert not gone.found and gone.search == "full"
 
 
+def test_track_recentres_a_prediction_off_the_cross_but_not_onto_a_plain_disc() -> None:
+    from vision.detect import track
+    from vision.detect_pattern import verify_at
+
+    frame = scene(50.0, 0.0, seed=5, lateral=0.5, roll=70.0)  # a ~19 px disc
+    best = detect(frame.image, "pattern").best
+    assert best is not None
+    semi_minor = 0.5 * best.axes_px[1]
+    for frac, ang in ((0.35, 30.0), (0.5, 135.0), (0.7, 250.0)):
+        off = frac * semi_minor * np.array([np.cos(np.radians(ang)), np.sin(np.radians(ang))])
+        got = track(frame.image, best, center_px=best.center_px + off)
+        # verified (not searched for in a window), at the full search's centre
+        assert got.search == "verify", (frac, ang)
+        np.testing.assert_allclose(got.best.center_px, best.center_px, atol=0.05)
+    # a plain black disc (no lines) under the prediction is not made a target
+    plain = TargetSpec(line_count=0)
+    pose, placement = facing_target(50.0, roll_deg=10.0, center_up_m=0.7, spec=plain)
+    disc = render_scene(CAM, pose, placement, OUTDOOR, np.random.default_rng(2))
+    ref = detect(disc.image, "pattern", target=plain).best
+    assert ref is not None
+    cfg = DetectConfig().pattern
+    for off in ([0.0, 0.0], [0.4 * 0.5 * ref.axes_px[1], 0.0]):
+        assert verify_at(disc.image, ref.center_px + np.array(off), ref.axes_px, ref.angle_deg,
+                         cfg, TargetSpec()) is None
+
+
 def test_diameter_sigma_keeps_known_size_ranging_honest() -> None:
     # the range from the detected diameter (eq. 5.2) and its 1-sigma from diameter_sigma_px
     # cover the range the true apparent diameter gives ~95 % of the time, 20-100 m, both
