@@ -134,21 +134,15 @@ class SettledPose:
 @dataclass(frozen=True)
 class ViewLink:
     """What ties a view's pose to the navigation filter: the filter's clone of its pose at
-    the capture (None when the source does not clone) and the settled pose's covariance
-    over (x, y, yaw) the view was given."""
+    the capture (None when the source does not clone) and the settled pose the view was
+    given (its mean and covariance)."""
 
     clone: PoseClone | None
-    settled_covariance: np.ndarray
+    settled: PoseEstimate
     heading_from_compass: bool
 
 
 _YAW_TO_HEADING_DEG = np.diag([1.0, 1.0, -180.0 / math.pi])
-
-
-def _psd_part(m: np.ndarray) -> np.ndarray:
-    """The positive semi-definite part of a symmetric matrix (negative eigenvalues off)."""
-    w, v = np.linalg.eigh(0.5 * (m + m.T))
-    return (v * np.maximum(w, 0.0)) @ v.T
 
 
 def joint_view_covariance(clone_joint: np.ndarray, links: Sequence[ViewLink]) -> np.ndarray:
@@ -156,30 +150,29 @@ def joint_view_covariance(clone_joint: np.ndarray, links: Sequence[ViewLink]) ->
     whose poses are settled poses, from the filter's joint covariance of their clones
     (x, y, yaw; cross terms exact).
 
-    A view's pose is the robust mean of the settle window's poses, not the clone (the
-    filter's pose at the capture), and its own covariance (SettledPose) holds the window's
-    scatter and its poses' mean covariance. Its error is the clone's plus a part that
-    stays within the window: that part is put on the view's own block only, as the
-    positive semi-definite part of (settled - clone) covariance, so each diagonal block is
-    at least the settled covariance and the cross terms are the filter's. Where the
-    heading came from the compass (the filter's was not trusted), the view's heading has
-    the settled (compass) variance and no correlation with anything.
+    A view's pose is the robust mean of the settle window's poses (SettledPose), not the
+    clone (the filter's pose at the capture, the robot standing still since). Under the
+    filter's posterior the clone's error is N(0, P_clone) and the settled mean differs
+    from the clone by the known offset d = settled - clone, so the settled mean's mean
+    squared error is P_clone + d d^T: that is the view's own block; its cross terms with
+    the other views are the clones' (the offset is a constant). Where the heading came
+    from the compass (the filter's was not trusted), the view's heading has the settled
+    (compass) variance and no correlation with anything.
     """
     n = len(links)
     cov = np.array(clone_joint, dtype=float, copy=True)
     for k, link in enumerate(links):
         assert link.clone is not None
-        sl = slice(3 * k, 3 * k + 3)
-        own = np.asarray(link.clone.pose.covariance, dtype=float)
-        settled = np.asarray(link.settled_covariance, dtype=float)
+        c, sp = link.clone.pose, link.settled
+        d = np.array([sp.x_m - c.x_m, sp.y_m - c.y_m,
+                      math.remainder(sp.yaw_rad - c.yaw_rad, 2.0 * math.pi)])
+        h = 3 * k + 2
         if link.heading_from_compass:
-            cov[3 * k + 2, :] = 0.0
-            cov[:, 3 * k + 2] = 0.0
-            cov[3 * k + 2, 3 * k + 2] = settled[2, 2]
-            own = own.copy()
-            own[2, :] = own[:, 2] = 0.0
-            own[2, 2] = settled[2, 2]
-        cov[sl, sl] += _psd_part(settled - own)
+            d[2] = 0.0
+            cov[h, :] = 0.0
+            cov[:, h] = 0.0
+            cov[h, h] = float(np.asarray(sp.covariance)[2, 2])
+        cov[3 * k:3 * k + 3, 3 * k:3 * k + 3] += np.outer(d, d)
     jac = np.kron(np.eye(n), _YAW_TO_HEADING_DEG)
     out = jac @ cov @ jac.T
     return 0.5 * (out + out.T)
@@ -420,8 +413,7 @@ class MissionCore:
         stands at its latest sample, at or after the settle window's last tick; the robot
         has stood still since (settle), so its pose now is the view's."""
         clone = self.nav.filter.clone_pose() if isinstance(self.nav, EkfSource) else None
-        return ViewLink(clone, np.asarray(settled.pose.covariance, dtype=float),
-                        settled.heading_source == "compass")
+        return ViewLink(clone, settled.pose, settled.heading_source == "compass")
 
     def pose_covariance(self, views: Sequence[View] | None = None) -> np.ndarray | None:
         """The joint covariance of the views' poses (3N x 3N over easting m, northing m,

@@ -278,6 +278,7 @@ def score(outcomes: Sequence[Outcome | None], trials: Sequence[Trial], bound_en:
         "p95_range_error_m": float(np.percentile(err_m, 95)) if n else math.nan,
         "median_horizontal_error_m": float(np.median(horiz)) if n else math.nan,
         "coverage_95": float(np.mean(inside)) if inside else math.nan,
+        "coverage_ci95": _wilson(float(np.mean(inside)), len(inside)) if inside else None,
         "nees_mean": float(np.mean(nees)) if nees else math.nan,
         "rmse_over_crlb": rmse / bound if n and bound > 0 else math.nan,
     }
@@ -916,6 +917,7 @@ def mission_rows(distances: Sequence[float], count: int, seed: int,
                "p95_range_error_m": float(np.percentile(err_m, 95)) if n else math.nan,
                "median_horizontal_error_m": float(np.median(horiz)) if n else math.nan,
                "coverage_95": float(np.mean(inside)) if n else math.nan,
+               "coverage_ci95": _wilson(float(np.mean(inside)), n) if n else None,
                "nees_mean": float(np.mean(nees)) if n else math.nan,
                "rmse_over_crlb": rmse / math.sqrt(float(np.mean(bounds))) if bounds
                else math.nan,
@@ -930,10 +932,11 @@ def mission_rows(distances: Sequence[float], count: int, seed: int,
 # The benchmark
 # ------------------------------------------------------------------------------------
 
+# coverage_ci95: the Wilson 95 % interval of the coverage over the trials it was scored on.
 COLUMNS = ("level", "mode", "scenario", "sensors", "method", "views", "baseline_m", "trials",
            "valid", "median_range_error_pct", "p95_range_error_pct", "median_range_error_m",
-           "p95_range_error_m", "median_horizontal_error_m", "coverage_95", "nees_mean",
-           "rmse_over_crlb", "thesis_range_error_pct")
+           "p95_range_error_m", "median_horizontal_error_m", "coverage_95", "coverage_ci95",
+           "nees_mean", "rmse_over_crlb", "thesis_range_error_pct")
 
 
 def run_bench(quick: bool = False, seed: int = 0) -> dict[str, Any]:
@@ -941,6 +944,7 @@ def run_bench(quick: bool = False, seed: int = 0) -> dict[str, Any]:
     distances = tuple(THESIS_CLOSED)
     if quick:
         geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 30, 2, 2, 8, 1
+        preset_count = geo_count
         geo_distances, pipe_distances = (8.4, 20.07), (20.07,)
         nbv_distances: tuple[float, ...] = (20.07,)
         open_cases: list[tuple[float, float]] = [(17.67, 5.0)]
@@ -949,7 +953,13 @@ def run_bench(quick: bool = False, seed: int = 0) -> dict[str, Any]:
         # Sized to the 5-minute budget on two cores: the pipeline rows' 36 missions a
         # distance (180 pooled) tell a 95 % coverage from 100 % (0.95^36 = 16 % a row,
         # 0.95^180 = 0.01 % pooled); the daemon's missions cost the most per trial.
-        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 150, 36, 6, 40, 8
+        # Geometry rows with the thesis's sensors: 400 trials, a Wilson 95 % interval of
+        # about +-2.2 points at 95 % (150 could not tell 93 % from 97 %); the other presets
+        # 150 (CPU ~44 ms a trial for the six methods, ~26 ms for the presets' three). The
+        # daemon's missions (~1.1 s CPU each): 16 a distance, 80 pooled (a Wilson interval
+        # at 80/80 of 95.4-100 %, which excludes 95 %).
+        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 36, 6, 40, 16
+        preset_count = 150
         geo_distances, pipe_distances = distances, distances
         nbv_distances = distances
         open_cases = [(d, b) for d, cases in THESIS_OPEN.items() for b in cases]
@@ -967,7 +977,7 @@ def run_bench(quick: bool = False, seed: int = 0) -> dict[str, Any]:
         mark = time.perf_counter()
         rows = geometry_rows(geo_distances, (THESIS,), methods_for, geo_count, seed, workers=pool)
         if len(presets) > 1:
-            rows += geometry_rows((20.07,), presets[1:], methods_for, geo_count, seed + 50,
+            rows += geometry_rows((20.07,), presets[1:], methods_for, preset_count, seed + 50,
                                   workers=pool)
         # Next-best view from the same trials' views 1-2 as the thesis-sensor rows (same seeds).
         nbv_seed = seed + geo_distances.index(nbv_distances[0]) if quick else seed

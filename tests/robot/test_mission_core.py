@@ -142,26 +142,33 @@ def _view_at(core, index: int, t_s: float):
 
 def test_views_carry_the_filters_joint_pose_covariance(settings) -> None:
     # Two views 3 s apart from a standing robot: the GPS bias both see makes their
-    # positions strongly correlated; the filter's clones give it, and each view keeps at
-    # least its settled covariance on its own block.
+    # positions strongly correlated; the filter's clones give it. Each view's own block is
+    # its clone's covariance plus the outer product of the settled mean's offset from the
+    # clone (the mean squared error of the settled mean under the filter's posterior).
     robot = StandingRobot(settings, seed=3)
     robot.run(0.0, 5.0)
     core = robot.core
-    v1, l1, s1 = _view_at(core, 0, 4.98)
+    v1, l1, _ = _view_at(core, 0, 4.98)
     core.views.append(v1)
     core.view_links.append(l1)
     robot.run(5.0, 8.0)
-    v2, l2, s2 = _view_at(core, 1, 7.98)
+    v2, l2, _ = _view_at(core, 1, 7.98)
     core.views.append(v2)
     core.view_links.append(l2)
     joint = core.pose_covariance()
     assert joint.shape == (6, 6)
     assert np.all(np.linalg.eigvalsh(joint) >= -1e-12)
     to_deg = np.diag([1.0, 1.0, -180.0 / math.pi])
-    for k, settled in ((0, s1), (1, s2)):
-        own = to_deg @ settled.pose.covariance @ to_deg
-        assert np.all(np.linalg.eigvalsh(joint[3 * k:3 * k + 3, 3 * k:3 * k + 3] - own)
-                      >= -1e-12)
+    clones = core.nav.filter.clone_covariance([l1.clone.clone_id, l2.clone.clone_id])
+    for k, link in enumerate((l1, l2)):
+        c, sp = link.clone.pose, link.settled
+        d = np.array([sp.x_m - c.x_m, sp.y_m - c.y_m, sp.yaw_rad - c.yaw_rad])
+        assert np.linalg.norm(d[:2]) < 0.1  # the robot stood still: a small offset
+        own = to_deg @ (clones[3 * k:3 * k + 3, 3 * k:3 * k + 3] + np.outer(d, d)) @ to_deg
+        np.testing.assert_allclose(joint[3 * k:3 * k + 3, 3 * k:3 * k + 3], own, rtol=1e-9,
+                                   atol=1e-12)
+    np.testing.assert_allclose(joint[:3, 3:], to_deg @ clones[:3, 3:] @ to_deg, rtol=1e-9,
+                               atol=1e-12)
     corr_e = joint[0, 3] / math.sqrt(joint[0, 0] * joint[3, 3])
     corr_n = joint[1, 4] / math.sqrt(joint[1, 1] * joint[4, 4])
     assert corr_e > 0.5 and corr_n > 0.5
@@ -186,17 +193,17 @@ def test_a_compass_heading_view_is_decoupled_from_the_filter() -> None:
     clones = [PoseClone(k, PoseEstimate(0.0, 0.0, 0.0, 0.0, clone_joint[3 * k:3 * k + 3,
                                                                         3 * k:3 * k + 3]))
               for k in (0, 1)]
-    settled_1 = clone_joint[3:, 3:].copy()
-    settled_1[2, :] = settled_1[:, 2] = 0.0
-    settled_1[2, 2] = math.radians(0.5) ** 2
-    links = [ViewLink(clones[0], clone_joint[:3, :3] + np.diag([0.01, 0.02, 1e-6]), False),
-             ViewLink(clones[1], settled_1, True)]
+    compass_var = math.radians(0.5) ** 2
+    links = [ViewLink(clones[0], PoseEstimate(0.0, 0.1, -0.2, 0.0, np.eye(3)), False),
+             ViewLink(clones[1], PoseEstimate(0.0, 0.0, 0.0, 0.3,
+                                              np.diag([1.0, 1.0, compass_var])), True)]
     joint = joint_view_covariance(clone_joint, links)
     to_deg = -180.0 / math.pi
-    # view 1: the clone's block plus its settle scatter; its cross terms with view 2's
-    # position are the filter's, with view 2's (compass) heading none
-    np.testing.assert_allclose(joint[:2, :2], clone_joint[:2, :2] + np.diag([0.01, 0.02]))
+    # view 1: the clone's block plus its offset's outer product; its cross terms with view
+    # 2's position are the filter's, with view 2's (compass) heading none
+    np.testing.assert_allclose(joint[:2, :2], clone_joint[:2, :2] + np.outer([0.1, -0.2],
+                                                                              [0.1, -0.2]))
     np.testing.assert_allclose(joint[:2, 3:5], clone_joint[:2, 3:5])
     assert np.all(joint[5, :5] == 0.0)
-    assert joint[5, 5] == pytest.approx(math.radians(0.5) ** 2 * to_deg ** 2)
+    assert joint[5, 5] == pytest.approx(compass_var * to_deg ** 2)
     assert np.all(np.linalg.eigvalsh(joint) >= -1e-15)
