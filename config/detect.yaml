@@ -41,6 +41,9 @@ detect:
     small_max_disc_ratio: 0.6    # disc light / background light
     small_min_line_ratio: 1.1    # lines' light / background light (white lines)
     small_max_corner: 0.12       # darkness just outside the rim (a dark square's corners)
+    # when nothing is found: candidates from the lines' crossing (their angular harmonic),
+    # not from a dark region, for discs over small_max_diameter_px up to this (0 = off)
+    cross_max_diameter_px: 64.0
   hough:
     method: gradient         # gradient | gradient_alt (cv2.HOUGH_GRADIENT[_ALT])
     median_blur_px: 5

@@ -63,6 +63,9 @@ CROSS_BOX_HALF_PER_RADIUS = 1.0  # the mean about the point: a box of half-side 
 CROSS_MIN_LIFT_DN = 10.0         # the smoothed centre above the wider mean, at least (DN)
 CROSS_RING_RADII = (0.35, 0.55, 0.75)  # rings sampled about each point, radii
 CROSS_RING_ANGLES = 16
+# the points: maxima over this square (px at the level): within the disc (nominal radius
+# ~5.7 px at every level), the crossing, lit by both lines, is the brightest
+CROSS_PEAK_PX = 5
 CROSS_PRE_SHARE_FRACTION = 0.5  # the middle ring alone: at least this much of the share
 
 
@@ -72,7 +75,8 @@ def _points(img: NDArray[np.uint8], radius_px: float, ratios: tuple[float, ...]
     disc of `radius_px`: maxima of the smoothed image that stand `CROSS_MIN_LIFT_DN` above
     the mean over the disc's ellipse (a box of its size: cheap)."""
     sm = cv2.GaussianBlur(img, (0, 0), max(0.6, CROSS_SMOOTH_PER_RADIUS * radius_px))
-    peak = cv2.compare(sm, cv2.dilate(sm, np.ones((3, 3), np.uint8)), cv2.CMP_GE)
+    k = CROSS_PEAK_PX
+    peak = cv2.compare(sm, cv2.dilate(sm, np.ones((k, k), np.uint8)), cv2.CMP_GE)
     out = []
     for ratio in ratios:
         k_y = max(3, int(round(2.0 * CROSS_BOX_HALF_PER_RADIUS * radius_px)) | 1)

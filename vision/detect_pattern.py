@@ -1063,7 +1063,8 @@ def _rim_ncc(win: _Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,
 
 
 def _check_cross(win: _Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _CrossFit,
-                 spec: TargetSpec, cfg: PatternConfig, trace: list[str] | None
+                 spec: TargetSpec, cfg: PatternConfig, trace: list[str] | None,
+                 end_test_min_semi_px: float = _EXTENSION_MIN_SEMI_PX
                  ) -> tuple[float, str | None]:
     """Stage 4b: the fitted lines' correlation (eq. 4.7), their spacing seen through the
     ellipse, and that they end at the rim: just outside it, along them, is the same
@@ -1078,7 +1079,7 @@ def _check_cross(win: _Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _Cr
         _note(trace, f"spacing worst {worst:.1f}")
         if worst > cfg.max_line_angle_error_deg:
             return ncc_cross, f"lines {worst:.0f} deg off their spacing"
-    if 0.5 * rim.minor_px >= _EXTENSION_MIN_SEMI_PX:
+    if 0.5 * rim.minor_px >= end_test_min_semi_px:
         ext = _line_extension(win.pix, win.g, rim.center_px, cross.center_px, rq,
                               cross.thetas, cross.half_widths)
         if ext is not None:
@@ -1091,11 +1092,12 @@ def _check_cross(win: _Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _Cr
 
 
 def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
-            cfg: PatternConfig, trace: list | None = None, looked: bool = False
-            ) -> Detection | None:
+            cfg: PatternConfig, trace: list | None = None, looked: bool = False,
+            end_test_min_semi_px: float = _EXTENSION_MIN_SEMI_PX) -> Detection | None:
     """A region as a Detection, or None if a stage rejects it (`trace` collects why):
     first look (unless `looked`: passed already) -> rim fit -> rim checks -> cross fit ->
-    rim and cross checks -> score."""
+    rim and cross checks -> score. `end_test_min_semi_px`: the line-end test from this
+    minor semi-axis."""
     frame = _ellipse_frame(region.cov)
     if frame is None:
         return _note(trace, "degenerate region")
@@ -1128,7 +1130,8 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
         return _note(trace, f"rim ncc {ncc_rim:.2f} (cross {cross.ncc_template:.2f})")
     score = ncc_rim
     if spec.has_lines:
-        ncc_cross, why = _check_cross(win, rq, rim, lv, cross, spec, cfg, trace)
+        ncc_cross, why = _check_cross(win, rq, rim, lv, cross, spec, cfg, trace,
+                                      end_test_min_semi_px)
         if why is not None:
             return _note(trace, f"{why} (rim {ncc_rim:.2f})")
         score = min(ncc_cross, ncc_rim)
@@ -1211,6 +1214,9 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
             if det is None or not d_min <= det.diameter_px <= d_max * 1.1:
                 continue
             found.append(det)
+    d_hi_cross = min(d_max, cfg.cross_max_diameter_px)
+    if spec.has_lines and not found and d_hi_cross > max(d_min, cfg.small_max_diameter_px):
+        found += _cross_led(gray, cfg, spec, max(d_min, cfg.small_max_diameter_px), d_hi_cross)
     found.sort(key=lambda d: -d.score)
     kept: list[Detection] = []
     for d in found:  # the same disc found at two scales: keep the better
@@ -1220,6 +1226,11 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
 
 
 # The small-disc path's candidates: where the lines cross (vision.detect_candidates), first.
+_CROSS_SIZES = (0.75, 1.0, 1.33)  # disc sizes tried about a crossing's nominal one (the
+# pyramid level's octave)
+_CROSS_PER_LEVEL = 4        # larger discs' crossings per pyramid level and shape
+_CROSS_MAX_VERIFIED = 2     # ... verified, the best first looks (the target, when found
+# this way, is nearly always the first)
 _CROSS_SMALL_MIN_SIDE_DN = 5.0  # a small crossing's disc darker than its four sides by more (DN):
 # ~2 sigma of that measure at the bench's high noise (a circuit board's traces crossing on
 # a dark board: 3 DN; the 100 m targets in high noise: 7-60 DN)
@@ -1261,6 +1272,45 @@ def _small_path_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: fl
         if all(np.hypot(*(c - p)) > _CROSS_SAME_PX for p in out):  # (each place once)
             out.append(c)
     return out[: cfg.small_candidates]
+
+
+def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_min: float,
+               d_max: float, trace: list | None = None) -> list[Detection]:
+    """When nothing else is found: candidates from the lines' crossing (vision.
+    detect_candidates) for discs of d_min..d_max px, as regions (round or narrow, the size
+    that scores best in a first look) through the region verification, best first; the
+    first that passes, if any. (A disc about as dark as its background, on a dark or
+    textured photograph or in dark grass, has no dark-mask region.)"""
+    large = cross_candidates(gray, d_min, d_max, spec.line_count, _CROSS_PER_LEVEL)
+    if not large:
+        return []
+    regions, e_mats = [], []
+    for c in large:
+        for k in _CROSS_SIZES:
+            # semi-axes A (vertical) and B (horizontal): E = [[0, B], [A, 0]], p = c + E q;
+            # a filled ellipse's second moments A^2/4, B^2/4
+            a, b = c.radius_px * k, c.radius_px * k * c.axis_ratio
+            e_mats.append(np.array([[0.0, b], [a, 0.0]]))
+            cov = np.diag([0.25 * b * b, 0.25 * a * a])
+            regions.append(_Region(c.center_px, cov, (0, 0, 0, 0), 0.0))
+    ncc = _first_looks(gray, np.array([r.center for r in regions]), np.array(e_mats), spec,
+                       _blur(cfg))
+    ncc = ncc.reshape(len(large), len(_CROSS_SIZES))
+    best = np.argmax(ncc, axis=1)
+    order = np.argsort(-ncc[np.arange(len(large)), best])
+    verified = 0
+    for i in order:
+        if ncc[i, best[i]] < cfg.ncc_cross_min - _FIRST_LOOK_NCC_SLACK \
+                or verified >= _CROSS_MAX_VERIFIED:
+            break
+        verified += 1
+        # (a crossing without a dark region: the line-end test at every size, which
+        # tells a chessboard's or a grid's crossings from the target's)
+        det = _verify(gray, regions[i * len(_CROSS_SIZES) + best[i]], spec, cfg, trace,
+                      looked=True, end_test_min_semi_px=0.0)
+        if det is not None and d_min <= det.diameter_px <= d_max * 1.1:
+            return [det]
+    return []
 
 
 # The diameter's error model (1 sigma), fitted to 520 detections on the bench's rendered

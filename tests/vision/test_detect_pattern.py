@@ -3,15 +3,18 @@ narrow oblique disc the pyramid used to lose."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
 from vision import detect_pattern as dp
 from vision.camera import CameraModel
-from vision.detect import PatternConfig, detect
+from vision.detect import DetectConfig, PatternConfig, detect
 from vision.render import SceneOptions, facing_target, render_scene
 from vision.target import TargetSpec
 
@@ -122,3 +125,30 @@ def test_small_disc_background_follows_the_horizon() -> None:
     bg = dp._row_background(pix, lin, ring, np.array([15.0, 15.0]))
     near = r < 9
     assert np.allclose(bg[near], lin[near])
+
+
+REAL_IMAGES = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "images"
+
+
+def test_a_target_on_a_dark_real_photo_is_found_from_its_crossing() -> None:
+    """A 20 m target composited onto a chessboard photograph (../shared/realdata) that the
+    dark-mask regions lose (the disc is not darker than local_ratio of its surround): found
+    from its lines' crossing (cross_max_diameter_px), not with it turned off."""
+    path = REAL_IMAGES / "opencv_stereo_chessboard" / "left01.jpg"
+    if not path.is_file():
+        pytest.skip("../shared/realdata/images is absent")
+    img = cv2.resize(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), (640, 480),
+                     interpolation=cv2.INTER_AREA)
+    radiance = np.clip((img.astype(np.float32) / 255.0) ** 2.2, 0.02, 1.0)
+    rng = np.random.default_rng(4)
+    pose, placement = facing_target(20.0, 0.0, camera_height_m=1.5,
+                                    lateral_m=float(rng.uniform(-0.2, 0.2)) * 20,
+                                    roll_deg=float(rng.uniform(0, 90)), center_up_m=0.75)
+    frame = render_scene(CAM, pose, placement, SceneOptions(background_radiance=radiance,
+                                                            noise_sigma_dn=2.0,
+                                                            blur_sigma_px=0.5), rng)
+    result = detect(frame.image)
+    assert result.found
+    assert np.hypot(*(result.best.center_px - frame.truth.center_px)) < 0.5
+    off = DetectConfig(pattern=PatternConfig(cross_max_diameter_px=0.0))
+    assert not detect(frame.image, "pattern", off).found
