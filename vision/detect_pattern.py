@@ -1409,17 +1409,25 @@ def verify_at(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tuple[float,
     c = np.asarray(center_px, dtype=float)
     t = math.radians(angle_deg)
     rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
-    if major <= cfg.small_max_diameter_px and spec.has_lines:
-        det = _verify_small(gray, c, np.eye(2) * 0.25 * (major + minor), spec, cfg, trace)
-        if det is not None:
-            return det
     # a filled ellipse of semi-axes A, B has second moments A^2/4, B^2/4 along its axes
     cov = rot @ np.diag([(0.25 * major) ** 2, (0.25 * minor) ** 2]) @ rot.T
     frame = _ellipse_frame(cov)
     looked = False
     if spec.has_lines and frame is not None:
-        looked = _first_look(gray, c, frame[0], spec, cfg, _blur(cfg)) is None
-        if not looked and major > cfg.small_max_diameter_px:
+        why = _first_look(gray, c, frame[0], spec, cfg, _blur(cfg))
+        looked = why is None
+        if major <= cfg.small_max_diameter_px:
+            # small discs: the small model's fit (~5 ms) only where the first look (~0.2
+            # ms) passes: where it fails the small model's own first look almost always
+            # does too (it passed for 2 of 480 predictions 0-3 px off 80-100 m discs),
+            # and the window search then answers
+            if not looked:
+                return _note(trace, why)
+            det = _verify_small(gray, c, np.eye(2) * 0.25 * (major + minor), spec, cfg,
+                                trace)
+            if det is not None:
+                return det
+        elif not looked:
             # off the cross: re-centred (not small discs: re-centred, their size search
             # drifts to a larger disc about the crossing; the window search, with its
             # size limits, answers them), and looked at again there by the verification
