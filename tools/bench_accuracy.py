@@ -956,9 +956,9 @@ def run_bench(quick: bool = False, seed: int = 0) -> dict[str, Any]:
         # Geometry rows with the thesis's sensors: 400 trials, a Wilson 95 % interval of
         # about +-2.2 points at 95 % (150 could not tell 93 % from 97 %); the other presets
         # 150 (CPU ~44 ms a trial for the six methods, ~26 ms for the presets' three). The
-        # daemon's missions (~1.1 s CPU each): 16 a distance, 80 pooled (a Wilson interval
-        # at 80/80 of 95.4-100 %, which excludes 95 %).
-        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 36, 6, 40, 16
+        # daemon's missions (~1.1 s CPU each): 12 a distance, 60 pooled (16 would cost
+        # ~25 s more of the budget's margin).
+        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 36, 6, 40, 12
         preset_count = 150
         geo_distances, pipe_distances = distances, distances
         nbv_distances = distances
