@@ -28,7 +28,10 @@
 4. The centre is the crossing of the lines, fitted by least squares to the grey levels
    around them (a blurred-bar model, centre and angles free): a line crossing maps
    exactly under perspective, an ellipse's centre does not. The diameter is the major
-   axis of the rim ellipse.
+   axis of the target's image model fitted to the rim, starting from the rim ellipse
+   (vision.disc_diameter: the disc's blurred edge, the lines and the background behind
+   the disc in linear light; the half-way level of the rays reads a small disc large),
+   with its 1-sigma.
 5. Small discs (<= 16 px: 80-100 m at 640 x 480), when the above finds nothing: their
    blurred lines, lifted by the camera's gamma, cover most of the disc, so the dark
    mask falls apart. Candidates are local-contrast peaks (the grey-eroded centre darker
@@ -54,6 +57,7 @@ from scipy.special import erf
 
 from vision.detect_candidates import cross_candidates
 from vision.detect_types import Detection, PatternConfig
+from vision.disc_diameter import fit_diameter
 from vision.target import TargetSpec
 
 _LEVEL_D_LO, _LEVEL_D_HI = 8.0, 28.0  # disc diameters searched at each pyramid level, px
@@ -1136,14 +1140,13 @@ def _verify(gray: NDArray[np.uint8], region: _Region, spec: TargetSpec,
             return _note(trace, f"{why} (rim {ncc_rim:.2f})")
         score = min(ncc_cross, ncc_rim)
     _note(trace, f"ok rim {ncc_rim:.2f} score {score:.2f} a {0.5 * rim.major_px:.1f}")
-    axes = (float(rim.major_px), float(rim.minor_px))
-    nr = noise_to_contrast(gray, rim.center_px, axes, rim.angle_deg)
+    size = _size(gray, rim.center_px, rim.e_mat, rim.angle_deg, cross.center_px,
+                 cross.thetas, spec, cfg, blur)
     return Detection(center_px=np.asarray(cross.center_px, dtype=float),
-                     diameter_px=float(rim.major_px), axes_px=axes,
+                     diameter_px=size.major_px, axes_px=(size.major_px, size.minor_px),
                      angle_deg=float(rim.angle_deg), score=float(score), bbox=bbox,
                      ellipse_center_px=np.asarray(rim.center_px),
-                     center_method=cross.method,
-                     diameter_sigma_px=diameter_sigma_px(rim.major_px, nr))
+                     center_method=cross.method, diameter_sigma_px=size.sigma_px)
 
 
 def _inside(p: NDArray, det: Detection, frac: float) -> bool:
@@ -1313,8 +1316,10 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
     return []
 
 
-# The diameter's error model (1 sigma), fitted to 520 detections on the bench's rendered
-# scenes (20-100 m, 0-60 degrees, both noise levels; two seeds, one to fit, one to check):
+# The rim-ray ellipse's diameter error model (1 sigma), now only for a detection whose
+# rim model cannot be fitted (vision.disc_diameter gives the others their diameter and
+# sigma); fitted to 520 detections on the bench's rendered scenes (20-100 m, 0-60
+# degrees, both noise levels; two seeds, one to fit, one to check):
 # a floor, a relative part, and a part that grows with the noise-to-contrast ratio about
 # the disc and as the disc gets smaller. Small noisy discs read large (their rim's
 # half-way level is read from a core that their blurred lines lift), by up to ~20 % at
@@ -1392,6 +1397,37 @@ def _recentre(gray: NDArray[np.uint8], center: NDArray, e_mat: NDArray, spec: Ta
         ncc = _first_looks(gray, centers, np.repeat(e_mat[None], len(o), axis=0), spec, blur)
         best = centers[int(np.argmax(ncc))]
     return best
+
+
+@dataclass(frozen=True)
+class _Size:
+    """A detection's apparent size: full axes and the major axis's 1-sigma, px."""
+
+    major_px: float
+    minor_px: float
+    sigma_px: float
+
+
+def _size(gray: NDArray[np.uint8], center: NDArray, e_mat: NDArray, angle_deg: float,
+          lines_center: NDArray, thetas: NDArray, spec: TargetSpec, cfg: PatternConfig,
+          blur: _Blur, rough: bool = False) -> _Size:
+    """The apparent size: the target's model fitted to the rim (vision.disc_diameter;
+    `rough`: the first ellipse E may be far off) with the fit's own 1-sigma (its
+    covariance scaled to the scatter measured on rendered scenes), else (no fit: too few
+    pixels, a fit off its limits) the first ellipse's axes with the rim-ray model's
+    sigma below."""
+    # (lines that stop short of the rim are left out of the model: the band about the
+    # rim then sees little of them)
+    thetas = thetas if spec.line_reach >= 1.0 else np.zeros(0)
+    fit = fit_diameter(gray, center, e_mat, lines_center, thetas,
+                       0.5 * spec.line_width_m / spec.radius_m, cfg.camera_gamma,
+                       blur.sigma_px, rough)
+    if fit is not None:
+        return _Size(fit.major_px, fit.minor_px, fit.major_sigma_px)
+    sv = np.linalg.svd(e_mat, compute_uv=False)
+    axes = (2.0 * float(sv[0]), 2.0 * float(sv[1]))
+    nr = noise_to_contrast(gray, center, axes, angle_deg)
+    return _Size(axes[0], axes[1], diameter_sigma_px(axes[0], nr))
 
 
 def verify_at(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tuple[float, float],
@@ -1775,8 +1811,6 @@ def _verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
     if ext is not None and ext > cfg.max_line_extension:
         return _note(trace, f"lines do not end at the rim ({ext:.2f})")
     e_mat = best.e_mat
-    sv = np.linalg.svd(e_mat, compute_uv=False)
-    major, minor = 2.0 * float(sv[0]), 2.0 * float(sv[1])
     u = np.linalg.svd(e_mat)[0][:, 0]
     angle = math.degrees(math.atan2(u[1], u[0])) % 180.0
     bbox = _bbox_inside(ctr, e_mat, gray.shape)
@@ -1785,8 +1819,9 @@ def _verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
     fit = best.fit
     _note(trace, f"ok small ncc {fit.ncc:.2f} disc {fit.disc_ratio:.2f} lines "
                  f"{fit.line_ratio:.2f} corner {fit.corner:.2f}")
-    nr = noise_to_contrast(gray, ctr, (major, minor), angle)
-    return Detection(center_px=np.asarray(ctr, dtype=float), diameter_px=major,
-                     axes_px=(major, minor), angle_deg=angle, score=float(fit.ncc), bbox=bbox,
+    size = _size(gray, ctr, e_mat, angle, ctr, fit.thetas, spec, cfg, _blur(cfg), rough=True)
+    return Detection(center_px=np.asarray(ctr, dtype=float), diameter_px=size.major_px,
+                     axes_px=(size.major_px, size.minor_px), angle_deg=angle,
+                     score=float(fit.ncc), bbox=bbox,
                      ellipse_center_px=np.asarray(ctr, dtype=float), center_method="lines",
-                     diameter_sigma_px=diameter_sigma_px(major, nr))
+                     diameter_sigma_px=size.sigma_px)

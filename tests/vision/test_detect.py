@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import cv2
@@ -396,3 +397,47 @@ def test_pattern_finds_no_target_in_the_chessboard_photos() -> None:
         pytest.skip("../shared/realdata/images/opencv_stereo_chessboard is absent")
     found = [p.name for p in paths if detect(cv2.imread(str(p)), "pattern").found]
     assert found == []
+
+
+@pytest.mark.slow
+def test_diameter_is_unbiased_and_its_sigma_honest_per_distance() -> None:
+    # The long form: bench vision's in-scope scenes straight on and at 30 degrees, both
+    # noise levels, 24 frames a cell (480; a seed apart from the sigma model's fit, 200
+    # and 300, and from the measurement quoted in the README, 100). Issue #12's targets: the
+    # diameter within 2 % of the true apparent diameter to 80 m and 5 % at 100 m, per
+    # cell; the 95 % interval of diameter_sigma_px holding the truth 93-97 % pooled, and
+    # per distance (96 frames) no less than 89 % (95 % less ~2.5 binomial sigmas).
+    from tools import bench_vision as bv
+
+    rng = np.random.default_rng([400, 7])
+    pose0, _ = facing_target(50.0, camera_height_m=bv.CAMERA_HEIGHT_M)
+    backgrounds = bv._backgrounds(CAM, pose0, rng)
+    inside: dict[float, list[bool]] = {}
+    for dist in (20.0, 30.0, 50.0, 80.0, 100.0):
+        for obliq in (0.0, 30.0):
+            for noise in ("low", "high"):
+                errs = []
+                for _ in range(24):
+                    pose, placement = bv._scene(CAM, dist, obliq, rng, TargetSpec())
+                    bg = backgrounds[int(rng.integers(len(backgrounds)))]
+                    frame = render_scene(CAM, pose, placement,
+                                         bv._options(noise, "none", bg, rng), rng)
+                    best = detect(frame.image, "pattern").best
+                    t = frame.truth
+                    if best is None or np.hypot(*(best.center_px - t.center_px)) > max(
+                            2.0, t.diameter_px / 4):
+                        continue
+                    errs.append(best.diameter_px / t.diameter_px - 1.0)
+                    inside.setdefault(dist, []).append(
+                        abs(best.diameter_px - t.diameter_px) <= 1.96 * best.diameter_sigma_px)
+                # the cell's mean error not significantly past the bound (2 standard
+                # errors of the mean: at 80 m in high noise one frame's error is ~3 %)
+                bound = 0.02 if dist <= 80.0 else 0.05
+                assert len(errs) >= 12  # (at 100 m and 30 degrees in high noise ~75 % are found)
+                sem = float(np.std(errs)) / math.sqrt(len(errs))
+                assert abs(float(np.mean(errs))) < bound + 2.0 * sem, (dist, obliq, noise,
+                                                                       np.mean(errs), sem)
+    pooled = [v for vs in inside.values() for v in vs]
+    assert 0.93 <= float(np.mean(pooled)) <= 0.97, f"pooled {np.mean(pooled):.3f}"
+    for dist, vs in inside.items():
+        assert float(np.mean(vs)) >= 0.89, f"{dist} m: {np.mean(vs):.3f} of {len(vs)}"

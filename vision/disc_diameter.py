@@ -1,0 +1,468 @@
+"""The apparent diameter of a detected disc: the target's image model fitted to its rim.
+
+The detector's rim ellipse (vision.detect_pattern: rays crossing the level half-way
+between the disc and the background) reads a small disc large: the disc's level comes
+from a core that its blurred white lines lift (at 80-100 m at 640 x 480 the 10 px disc is
+mostly line), so the half-way level sits too high and the rays cross it too far out
+(+7-15 % at 100 m). Here the rim is fitted instead, in linear light (the camera's gamma
+undone, where blur and the pixel's footprint act), by one least squares over a band
+about it:
+
+    light(p) = k B(p) (1 - D(p)) + D(p) (a + b L(p))
+
+with D the disc's blurred coverage (a Gaussian blur of sigma, fitted, of the ellipse
+c + E diag(s) q; the curved edge's half-light point moves inward by kappa sigma^2 / 2, kappa
+its curvature, which D includes), L the lines' blurred bars (from the cross fit: their
+crossing and angles; their widths from the target's) and B the background behind the
+disc, filled in from around it along rows and columns (it carries a horizon across the
+disc, which one level per sector cannot: at 100 m the horizon runs a few pixels above the
+10 px disc, and a level per sector read the disc 3-6 % large there). The light levels
+(k, a, b) enter linearly and are projected out (variable projection); the nonlinear part
+is the two axis scales and the blur (the centre is the first ellipse's: a centre error
+moves the rim on opposite sides oppositely, the size to second order). The residuals are
+weighted by the camera's slope (grey levels per unit light), so that the fit is one in
+grey levels, where the sensor's noise is about even. The axes' 1-sigma comes from the
+fit's residuals and its Jacobian, scaled by a factor measured on rendered scenes.
+Pure: no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import erf
+
+BAND_SIGMAS = 3.0      # the fit's band about the rim: +- this many blur sigmas ...
+BAND_PAD_PX = 2.0      # ... plus this many px (the first rim may be a pixel or so off)
+MAX_BAND_PX = 300      # pixels fitted at most (a large disc's band: a regular subsample)
+MIN_BAND_PX = 40       # fewer pixels in the band: no fit
+ITERATIONS = 4         # Levenberg-Marquardt steps at most (a fit)
+FIT_ROUNDS = 2         # fits at most, each with the band and background about the last
+REFIT_PX = 0.5         # ... until a fit moves the axes by less than this (px)
+SCALE_LIMITS = (0.5, 1.5)     # the fitted axes within these factors of the first rim's
+BLUR_LIMITS_PX = (0.25, 3.0)  # the fitted blur sigma (optics + pixel footprint), px
+# a rough first size (the small-disc path's size grid) of a disc up to this (px): the
+# fit starts from the best of these sizes, each with the background filled in behind it
+SCAN_MAX_PX = 20.0
+SCAN_SCALES = (0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3)
+MIN_DN = 4.0           # grey levels below this weigh as this (the gamma's slope at 0)
+# The background is filled in over the disc and its blurred rim (out to this many blur
+# sigmas + px beyond the rim, where the disc's blur has faded to < 1 %) ...
+FILL_SIGMAS, FILL_PAD_PX = 2.5, 1.0
+EDGE_PX = 2            # ... from the mean of this many pixels past either end of a row
+FILL_AGREE_FLOOR = 0.05  # ... row and column fills weighed 1 / (ends' difference^2 +
+# (this x the background's median light)^2)
+# The formal covariance (the residuals' variance through the Jacobian) understates the
+# axes' scatter: the residuals are not the white noise it assumes (grass texture and the
+# background's fill, JPEG's 8 x 8 blocks, the model's approximations), and more so for a
+# small disc. Its 1-sigma times FORMAL_SCALE (D / FORMAL_SCALE_REF_PX) ** FORMAL_SCALE_POWER
+# (D the major axis, px) is the measured scatter: on bench vision's scenes (20-100 m, 0-30
+# deg, and 60 deg to 50 m; both noise levels; 1428 detections of seeds 200 and 300), the
+# line (log-log) through each distance's 95th percentile of |major axis error| / formal
+# sigma, over 1.96, so that the 95 % interval holds the truth 95 % of the time at each
+# size (a factor 1.8 at 48 px to 2.35 at 10 px); checked on other seeds
+# (tests/vision/test_detect.py).
+FORMAL_SCALE = 2.07
+FORMAL_SCALE_REF_PX = 20.0
+FORMAL_SCALE_POWER = -0.17
+LINE_REACH_SIGMAS = 4.0  # the lines' model out to this many blur sigmas (+ 1 px) of them
+_SQRT2 = math.sqrt(2.0)
+_SQRT_2PI = math.sqrt(2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class DiameterFit:
+    """The fitted rim: centre (px), E (p = centre + E q; columns the major and minor
+    semi-axes), full axes (px), the blur sigma (px), the covariance of the full axes
+    (major, minor; px^2: the fit's, scaled by formal_scale), the residual's RMS (grey
+    levels), the disc's contrast
+    (background minus disc, grey levels) and the pixels fitted."""
+
+    center_px: NDArray
+    e_mat: NDArray
+    major_px: float
+    minor_px: float
+    blur_sigma_px: float
+    axes_cov_px2: NDArray
+    residual_dn: float
+    contrast_dn: float
+    pixels: int
+
+    @property
+    def major_sigma_px(self) -> float:
+        """The 1-sigma of the major axis (px)."""
+        return math.sqrt(max(float(self.axes_cov_px2[0, 0]), 0.0))
+
+
+@lru_cache(maxsize=4)
+def _luts(gamma: float) -> tuple[NDArray, NDArray]:
+    """Per grey level: its light, and the camera's slope there (grey levels per unit
+    light), the residuals' weight that makes the fit one in grey levels."""
+    g = np.maximum(np.arange(256, dtype=np.float64), MIN_DN) / 255.0
+    return g ** gamma, (255.0 / gamma) * g ** (1.0 - gamma)
+
+
+def _bars(d: NDArray, thetas: Sequence[float], half_widths: Sequence[float],
+          sigma_px: float) -> tuple[NDArray, NDArray]:
+    """Unbounded bars through the origin of the offsets d (N, 2) (angles rad,
+    half-widths px) blurred by a Gaussian of `sigma_px`: their union's brightness 0..1
+    and its derivative in sigma. (The disc's coverage ends them at the rim: a Gaussian is
+    separable, so blur(disc x bar) = blur(disc) x blur(bar) where a bar meets a straight
+    rim square on.)"""
+    k = 1.0 / (_SQRT2 * sigma_px)
+    miss = np.ones(len(d))
+    parts = []
+    for th, hw in zip(thetas, half_widths, strict=True):
+        dist = -math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1]
+        lo, hi = (hw - dist) * k, (hw + dist) * k
+        bar = 0.5 * (erf(lo) + erf(hi))
+        # d bar / d sigma = d bar / d k * d k / d sigma, dk/dsigma = -k / sigma
+        dbar = (np.exp(-lo * lo) * (hw - dist) + np.exp(-hi * hi) * (hw + dist)) \
+            * (-k / sigma_px / math.sqrt(math.pi))
+        parts.append((1.0 - bar, dbar))
+        miss *= 1.0 - bar
+    dmiss = np.zeros(len(d))
+    for i, (_, dbar) in enumerate(parts):
+        others = np.ones(len(d))
+        for j, (m_j, _) in enumerate(parts):
+            if j != i:
+                others *= m_j
+        dmiss -= others * dbar
+    return 1.0 - miss, -dmiss
+
+
+def _half_widths(e_mat: NDArray, thetas: Sequence[float], half_width_q: float) -> list[float]:
+    """The lines' half-widths (px) seen through the ellipse p = c + E q: a line of
+    half-width `half_width_q` (in radii) along image angle theta is |E^-T n|^-1 times that,
+    n its unit normal in the disc's frame."""
+    e_inv = np.linalg.inv(e_mat)
+    out = []
+    for th in thetas:
+        u = e_inv @ np.array([math.cos(th), math.sin(th)])  # the line's direction in q
+        n = np.array([-u[1], u[0]]) / max(float(np.hypot(*u)), 1e-12)
+        out.append(half_width_q / max(float(np.hypot(*(e_inv.T @ n))), 1e-12))
+    return out
+
+
+def _rim_distance(q0: NDArray, e0_inv: NDArray, s: NDArray
+                  ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """For the ellipse c + E0 diag(s) q, pixels given by q0 = E0^-1 (p - c): each pixel's
+    scaled q, |q|, the norm of grad_p |q| (per px) and the signed distance inside the rim
+    to first order, (1 - |q|) / |grad |q|| (px)."""
+    q = q0 / s
+    rq = np.maximum(np.hypot(q[:, 0], q[:, 1]), 1e-9)
+    grad = ((q / s) @ e0_inv) / rq[:, None]  # grad_p |q| = M^T q / |q|, M = diag(1/s) E0^-1
+    gnorm = np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-12)
+    return q, rq, gnorm, (1.0 - rq) / gnorm
+
+
+class _Window:
+    """The pixels about the disc: coordinates (px), light and weights, by a look-up."""
+
+    def __init__(self, gray: NDArray[np.uint8], c0: NDArray, reach_px: float,
+                 gamma: float) -> None:
+        h, w = gray.shape
+        self.x0, self.x1 = max(0, int(c0[0] - reach_px)), min(w, int(c0[0] + reach_px) + 2)
+        self.y0, self.y1 = max(0, int(c0[1] - reach_px)), min(h, int(c0[1] + reach_px) + 2)
+        self.ok = self.x1 - self.x0 >= 5 and self.y1 - self.y0 >= 5
+        lin_lut, sw_lut = _luts(gamma)
+        patch = gray[self.y0:self.y1, self.x0:self.x1]
+        self.lin_img = lin_lut[patch]
+        self.lin, self.sw = self.lin_img.ravel(), sw_lut[patch].ravel()
+        gy, gx = np.mgrid[self.y0:self.y1, self.x0:self.x1]
+        self.pix = np.column_stack((gx.ravel(), gy.ravel())).astype(np.float64)
+
+    def _line_fill(self, sel_a: NDArray, sel_b: NDArray, c: NDArray, quad: NDArray,
+                   axis: int) -> tuple[NDArray, NDArray, NDArray]:
+        """Fill along rows (axis 0: x varies) or columns (axis 1) of the ellipse
+        (p - c)^T Q (p - c) <= 1, at pixels (along sel_a, across sel_b): each line's span,
+        linearly between the means of the EDGE_PX pixels past either end (one side only
+        at the window's edge); (value, the ends' difference, whether inside)."""
+        img = self.lin_img if axis == 0 else self.lin_img.T
+        a0, b0 = (self.x0, self.y0) if axis == 0 else (self.y0, self.x0)
+        n_a, n_b = img.shape[1], img.shape[0]
+        qa, qb, qab = quad[axis, axis], quad[1 - axis, 1 - axis], quad[0, 1]
+        lines = np.arange(n_b)
+        db = lines + b0 - c[1 - axis]
+        disc = qab * qab * db * db - qa * (qb * db * db - 1.0)
+        root = np.sqrt(np.maximum(disc, 0.0))
+        lo = np.ceil(c[axis] + (-qab * db - root) / qa).astype(int) - a0
+        hi = np.floor(c[axis] + (-qab * db + root) / qa).astype(int) - a0
+        has = (disc > 0) & (hi >= lo)
+        sums, counts = np.zeros((2, n_b)), np.zeros((2, n_b))
+        for k in range(1, EDGE_PX + 1):
+            for side, idx in ((0, lo - k), (1, hi + k)):
+                ok = has & (idx >= 0) & (idx < n_a)
+                sums[side] += np.where(ok, img[lines, np.clip(idx, 0, n_a - 1)], 0.0)
+                counts[side] += ok
+        means = sums / np.maximum(counts, 1)
+        v_l = np.where(counts[0] > 0, means[0], means[1])
+        v_r = np.where(counts[1] > 0, means[1], means[0])
+        x_l, x_r = lo - 0.5 * (EDGE_PX + 1), hi + 0.5 * (EDGE_PX + 1)
+        b_i = sel_b - b0
+        a_i = sel_a - a0
+        inside = has[b_i] & (a_i >= lo[b_i]) & (a_i <= hi[b_i])
+        t = (a_i - x_l[b_i]) / np.maximum(x_r[b_i] - x_l[b_i], 1e-9)
+        value = v_l[b_i] + (v_r[b_i] - v_l[b_i]) * t
+        return value, np.abs(v_r - v_l)[b_i], inside
+
+    def background(self, sel: NDArray, c: NDArray, e_fill: NDArray) -> NDArray:
+        """The light behind the disc at pixels `sel`: inside the ellipse c + E_fill q
+        (the disc and its blurred rim) filled in along the pixel's row and its column,
+        each weighed by how well its two ends agree (1 / (difference^2 + floor^2)): a
+        horizon is carried across along the rows (a column's ends, sky and grass,
+        disagree), a vertical edge along the columns, even grass by both alike. (A
+        diffusion fill, cv2.inpaint, pours the sky down into the disc, a linear ramp
+        down a column across the horizon is as wrong.) Outside it, the pixel's own light."""
+        lin = self.lin[sel]
+        qf = np.linalg.inv(e_fill)
+        quad = qf.T @ qf
+        px = self.pix[sel, 0].astype(int)
+        py = self.pix[sel, 1].astype(int)
+        v_r, d_r, inside = self._line_fill(px, py, c, quad, 0)
+        v_c, d_c, _ = self._line_fill(py, px, c, quad, 1)
+        outside = ~inside
+        ref = float(np.median(lin[outside])) if outside.any() else float(np.median(lin))
+        floor2 = (FILL_AGREE_FLOOR * ref) ** 2
+        w_r, w_c = 1.0 / (d_r * d_r + floor2), 1.0 / (d_c * d_c + floor2)
+        return np.where(inside, (w_r * v_r + w_c * v_c) / (w_r + w_c), lin)
+
+
+class _Problem:
+    """The band's pixels, their light, weights and background, and the model with its
+    Jacobian in (cx, cy, s1, s2, sigma)."""
+
+    def __init__(self, win: _Window, sel: NDArray, c: NDArray, e0: NDArray, s: NDArray,
+                 sigma0: float, bg: NDArray, lines_center: NDArray,
+                 thetas: Sequence[float], half_width_q: float) -> None:
+        self.sigma0 = sigma0
+        self.lin, self.sw, self.bg = win.lin[sel], win.sw[sel], bg
+        self.e0, self.e0_inv = e0, np.linalg.inv(e0)
+        self.pix = win.pix[sel]
+        self.d_lines = win.pix[sel] - lines_center
+        self.thetas = list(thetas)
+        # (the lines' widths through the first ellipse of the problem: a fit moves the
+        # axes by a few per cent, the widths' effect on the rim by far less)
+        self.half_widths = _half_widths(e0 * s, self.thetas, half_width_q)
+        # the lines' model only where they reach (their blur's tail past LINE_REACH_SIGMAS
+        # of the widest blur a fit takes is nil): most of a large disc's band is off them
+        reach = LINE_REACH_SIGMAS * max(self.sigma0, 1.0) + 1.0
+        near = np.zeros(len(self.pix), dtype=bool)
+        for th, hw in zip(self.thetas, self.half_widths, strict=True):
+            dist = -math.sin(th) * self.d_lines[:, 0] + math.cos(th) * self.d_lines[:, 1]
+            near |= np.abs(dist) <= hw + reach
+        self.near_lines = near
+
+    def evaluate(self, theta: NDArray, with_jac: bool
+                 ) -> tuple[NDArray, NDArray | None, NDArray]:
+        """Weighted residuals (grey levels); the Jacobian with the light levels projected
+        out (variable projection, Kaufman's form; analytic, the slow dependences of the
+        curvature and the lines' widths on the axes left out) or None; the light levels
+        x = [k, a, b]."""
+        s, sigma = theta[2:4], theta[4]
+        q0 = (self.pix - theta[:2]) @ self.e0_inv.T
+        q, rq, gnorm, dist = _rim_distance(q0, self.e0_inv, s)
+        # the rim's curvature at each pixel's angle: det(E') / |E' t|^3, t the tangent
+        e = self.e0 * s
+        tang = np.column_stack((-q[:, 1], q[:, 0])) / rq[:, None]
+        et = tang @ e.T
+        kappa = abs(float(np.linalg.det(e))) / np.maximum(np.hypot(et[:, 0], et[:, 1]),
+                                                          1e-9) ** 3
+        u = dist / sigma - 0.5 * kappa * sigma
+        disc = 0.5 * (1.0 + erf(u / _SQRT2))
+        cols = [self.bg * (1.0 - disc), disc]
+        lines = dlines = None
+        if self.thetas:
+            lines, dlines = np.zeros(len(self.pix)), np.zeros(len(self.pix))
+            near = self.near_lines
+            lines[near], dlines[near] = _bars(self.d_lines[near], self.thetas,
+                                              self.half_widths, sigma)
+            cols.append(disc * lines)
+        a_w = np.column_stack(cols) * self.sw[:, None]
+        y_w = self.lin * self.sw
+        normal = a_w.T @ a_w
+        try:
+            x = np.linalg.solve(normal, a_w.T @ y_w)
+        except np.linalg.LinAlgError:
+            x = np.linalg.lstsq(a_w, y_w, rcond=None)[0]
+        r = y_w - a_w @ x
+        if not with_jac:
+            return r, None, x
+        dens = np.exp(-0.5 * u * u) / _SQRT_2PI
+        inner = x[1] + (x[2] * lines if lines is not None else 0.0)
+        dl_du = (inner - x[0] * self.bg) * dens  # d light / d u
+        # the distance (1 - |q|) |q| / |w|, w = E0^-T (q0 / s^2) (= |q| grad_p |q|), in the
+        # centre (q0 = E0^-1 (p - c): dw/dc_j = -G e_j, G = E0^-T diag(1/s^2) E0^-1) and in
+        # s_i (d|q|/ds_i = -q_i^2 / (s_i |q|), dw/ds_i = -2 (q_i / s_i^2) E0^-T e_i); exact
+        # but for the curvature's slow change
+        w = (q0 / s ** 2) @ self.e0_inv
+        wn = np.maximum(np.hypot(w[:, 0], w[:, 1]), 1e-12)
+        g_mat = self.e0_inv.T @ np.diag(1.0 / s ** 2) @ self.e0_inv
+        qs = ((q / s) @ self.e0_inv) / rq[:, None]  # -d|q|/dc
+        ddist = []
+        for j in range(2):
+            dwn = -(w @ g_mat[j]) / wn
+            ddist.append(((1.0 - 2.0 * rq) * -qs[:, j] * wn - (1.0 - rq) * rq * dwn)
+                         / (wn * wn))
+        for i in range(2):
+            drq = -q[:, i] ** 2 / (s[i] * rq)
+            dw = -2.0 * (q[:, i] / s[i] ** 2)[:, None] * self.e0_inv[i][None, :]
+            dwn = np.sum(w * dw, axis=1) / wn
+            ddist.append(((1.0 - 2.0 * rq) * drq * wn - (1.0 - rq) * rq * dwn) / (wn * wn))
+        jm = np.column_stack((
+            dl_du * ddist[0] / sigma,
+            dl_du * ddist[1] / sigma,
+            dl_du * ddist[2] / sigma,
+            dl_du * ddist[3] / sigma,
+            dl_du * (-dist / sigma ** 2 - 0.5 * kappa)
+            + (disc * x[2] * dlines if dlines is not None else 0.0)))
+        jw = -jm * self.sw[:, None]
+        try:
+            jw -= a_w @ np.linalg.solve(normal, a_w.T @ jw)
+        except np.linalg.LinAlgError:
+            pass
+        return r, jw, x
+
+
+def formal_scale(major_px: float) -> float:
+    """The factor from the fit's formal 1-sigma to the measured scatter, for a disc whose
+    major axis is `major_px`."""
+    return FORMAL_SCALE * (max(major_px, 1.0) / FORMAL_SCALE_REF_PX) ** FORMAL_SCALE_POWER
+
+
+def _subsample(idx: NDArray) -> NDArray:
+    return idx[:: int(math.ceil(len(idx) / MAX_BAND_PX))] if len(idx) > MAX_BAND_PX else idx
+
+
+def _levenberg_marquardt(prob: _Problem, theta: NDArray
+                         ) -> tuple[NDArray, NDArray, NDArray, NDArray, float] | None:
+    """Minimise the problem's weighted squares from theta (cx, cy, s1, s2, sigma): (theta,
+    residuals, projected Jacobian, light levels, cost), or None if singular."""
+    r, jac, x = prob.evaluate(theta, True)
+    cost = float(r @ r)
+    lam = 1e-3
+    for _ in range(ITERATIONS):
+        jtj = jac.T @ jac
+        grad = jac.T @ r
+        improved = False
+        for _ in range(4):
+            try:
+                delta = -np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-12), grad)
+            except np.linalg.LinAlgError:
+                return None
+            trial = theta + delta
+            trial[4] = min(max(trial[4], BLUR_LIMITS_PX[0]), BLUR_LIMITS_PX[1])
+            rn, jn, xn = prob.evaluate(trial, True)
+            cn = float(rn @ rn)
+            if cn < cost:
+                theta, r, jac, x, cost = trial, rn, jn, xn, cn
+                lam = max(lam / 3.0, 1e-7)
+                improved = True
+                break
+            lam *= 10.0
+        if not improved or np.max(np.abs(delta[:4] / [1.0, 1.0, 1e-2, 1e-2])) < 1e-2:
+            break
+    return theta, r, jac, x, cost
+
+
+def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,
+                 lines_center_px: NDArray, thetas: Sequence[float], line_half_width: float,
+                 gamma: float, blur_sigma_px: float, rough: bool = False
+                 ) -> DiameterFit | None:
+    """The disc's rim fitted in `gray` about a first ellipse (centre, E: p = c + E q),
+    with the lines from the cross fit (their crossing and image angles; none for a plain
+    disc) and their half-width (a fraction of the radius; they run to the rim), the
+    camera's gamma and a first blur sigma (px); `rough`: the first size may be far off
+    (a scan of sizes starts the fit, for discs up to SCAN_MAX_PX). None if it cannot be
+    fitted (too few pixels, degenerate, or the fit leaves SCALE_LIMITS /
+    BLUR_LIMITS_PX)."""
+    u_mat, sv, _ = np.linalg.svd(np.asarray(e_mat, dtype=float))
+    e0 = u_mat * sv  # the same ellipse, columns the major and minor semi-axes
+    c = np.asarray(center_px, dtype=float)
+    if not sv[1] > 0:
+        return None
+    band_px = BAND_SIGMAS * blur_sigma_px + BAND_PAD_PX
+    fill_px = FILL_SIGMAS * blur_sigma_px + FILL_PAD_PX
+    small = rough and 2.0 * sv[0] <= SCAN_MAX_PX
+    reach = sv[0] * (max(SCAN_SCALES) if small else 1.0) + band_px + EDGE_PX + 2.0
+    win = _Window(gray, c, reach, gamma)
+    if not win.ok:
+        return None
+    q_all = (win.pix - c) @ np.linalg.inv(e0).T
+    e0_inv = np.linalg.inv(e0)
+    lines = (np.asarray(lines_center_px, dtype=float), thetas, line_half_width)
+
+    def problem(sel: NDArray, cc: NDArray, s: NDArray) -> _Problem:
+        e_fill = u_mat * (sv * s + fill_px)
+        return _Problem(win, sel, cc, e0, s, blur_sigma_px, win.background(sel, cc, e_fill),
+                        *lines)
+
+    theta = np.array([c[0], c[1], 1.0, 1.0, blur_sigma_px])
+    if small:
+        # the scan: each size with the background filled in behind it, over the same
+        # pixels (all out to the largest size's band)
+        dist0 = _rim_distance(q_all, e0_inv, np.ones(2))[3]
+        common = _subsample(np.nonzero(dist0 >= -band_px - (max(SCAN_SCALES) - 1.0)
+                                       * sv[0])[0])
+        costs = []
+        for scale in SCAN_SCALES:
+            s = np.array([scale, scale])
+            rs = problem(common, c, s).evaluate(
+                np.array([c[0], c[1], scale, scale, blur_sigma_px]), False)[0]
+            costs.append(float(rs @ rs))
+        theta[2:4] = SCAN_SCALES[int(np.argmin(costs))]
+    fitted, prob = None, None
+    for _ in range(FIT_ROUNDS):
+        q_all = (win.pix - theta[:2]) @ e0_inv.T
+        dist = _rim_distance(q_all, e0_inv, theta[2:4])[3]
+        band = _subsample(np.nonzero(np.abs(dist) <= band_px)[0])
+        if len(band) < MIN_BAND_PX:
+            return None
+        start = theta.copy()
+        prob = problem(band, theta[:2], theta[2:4])
+        fitted = _levenberg_marquardt(prob, theta.copy())
+        if fitted is None:
+            return None
+        theta = fitted[0]
+        if float(np.max(np.abs(theta[2:4] - start[2:4]) * sv)) < REFIT_PX:
+            break
+    theta, r, jac, x, cost = fitted
+    s = theta[2:4]
+    if not (SCALE_LIMITS[0] <= s.min() and s.max() <= SCALE_LIMITS[1]):
+        return None
+    if not BLUR_LIMITS_PX[0] < theta[4] < BLUR_LIMITS_PX[1]:
+        return None
+    res_var = cost / max(len(r) - jac.shape[1] - len(x), 1)
+    scale = formal_scale(2.0 * float(np.max(sv * s)))
+    try:
+        cov = scale ** 2 * res_var * np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        return None
+    # The axes as their mean and half-difference: the half-difference's magnitude is
+    # inflated by the noise (E|d|^2 = d^2 + var d), which for a round disc would read the
+    # larger of two noisy axes as the major one (~0.56 sigma large): its square less its
+    # variance is taken instead.
+    axes = 2.0 * sv * s
+    cov_axes = np.diag(2.0 * sv) @ cov[2:4, 2:4] @ np.diag(2.0 * sv)
+    mean = 0.5 * float(axes[0] + axes[1])
+    var_half = 0.25 * float(cov_axes[0, 0] + cov_axes[1, 1] - 2.0 * cov_axes[0, 1])
+    var_mean = 0.25 * float(cov_axes[0, 0] + cov_axes[1, 1] + 2.0 * cov_axes[0, 1])
+    half = math.sqrt(max(0.25 * float(axes[0] - axes[1]) ** 2 - var_half, 0.0))
+    major, minor = mean + half, mean - half
+    var_major = var_mean + var_half
+    cov_mm = var_mean - var_half  # cov(mean + half, mean - half)
+    e_fit = e0 * s
+    if axes[1] > axes[0]:
+        e_fit = e_fit[:, ::-1]
+    e_fit = e_fit * np.array([major, minor]) / (2.0 * np.hypot(*e_fit))
+    bg_level = float(x[0]) * float(np.median(prob.bg))
+    contrast_dn = 255.0 * (max(bg_level, 0.0) ** (1.0 / gamma)
+                           - max(float(x[1]), 0.0) ** (1.0 / gamma))
+    return DiameterFit(theta[:2].copy(), e_fit, major, minor, float(theta[4]),
+                       np.array([[var_major, cov_mm], [cov_mm, var_major]]),
+                       math.sqrt(res_var), contrast_dn, len(r))
