@@ -242,7 +242,9 @@ class _Problem:
                  thetas: Sequence[float], half_width_q: float) -> None:
         self.sigma0 = sigma0
         self.lin, self.sw, self.bg = win.lin[sel], win.sw[sel], bg
-        self.e0, self.e0_inv = e0, np.linalg.inv(e0)
+        self.e0 = e0
+        self.sv = np.hypot(e0[0], e0[1])  # the semi-axes (E0's columns are orthogonal)
+        self.u_mat = e0 / self.sv
         self.pix = win.pix[sel]
         self.d_lines = win.pix[sel] - lines_center
         self.thetas = list(thetas)
@@ -265,14 +267,20 @@ class _Problem:
         curvature and the lines' widths on the axes left out) or None; the light levels
         x = [k, a, b]."""
         s, sigma = theta[2:4], theta[4]
-        q0 = (self.pix - theta[:2]) @ self.e0_inv.T
-        q, rq, gnorm, dist = _rim_distance(q0, self.e0_inv, s)
-        # the rim's curvature at each pixel's angle: det(E') / |E' t|^3, t the tangent
-        e = self.e0 * s
-        tang = np.column_stack((-q[:, 1], q[:, 0])) / rq[:, None]
-        et = tang @ e.T
-        kappa = abs(float(np.linalg.det(e))) / np.maximum(np.hypot(et[:, 0], et[:, 1]),
-                                                          1e-9) ** 3
+        # in the frame of the ellipse's axes (E0 = U diag(sv)): p' = U^T (p - c), semi-axes
+        # A = sv s, q = p' / A, w = p' / A^2 (= |q| grad_p |q|, rotated), the distance
+        # inside the rim (1 - |q|) |q| / |w|
+        pr = (self.pix - theta[:2]) @ self.u_mat
+        axes = self.sv * s
+        q = pr / axes
+        rq = np.maximum(np.hypot(q[:, 0], q[:, 1]), 1e-9)
+        w = pr / axes ** 2
+        wn = np.maximum(np.hypot(w[:, 0], w[:, 1]), 1e-12)
+        dist = (1.0 - rq) * rq / wn
+        # the rim's curvature at each pixel's angle t: A0 A1 / (A0^2 sin^2 t + A1^2 cos^2 t)^1.5
+        ct, st = q[:, 0] / rq, q[:, 1] / rq
+        kappa = axes[0] * axes[1] / np.maximum(
+            (axes[0] * st) ** 2 + (axes[1] * ct) ** 2, 1e-18) ** 1.5
         u = dist / sigma - 0.5 * kappa * sigma
         disc = 0.5 * (1.0 + erf(u / _SQRT2))
         cols = [self.bg * (1.0 - disc), disc]
@@ -296,24 +304,19 @@ class _Problem:
         dens = np.exp(-0.5 * u * u) / _SQRT_2PI
         inner = x[1] + (x[2] * lines if lines is not None else 0.0)
         dl_du = (inner - x[0] * self.bg) * dens  # d light / d u
-        # the distance (1 - |q|) |q| / |w|, w = E0^-T (q0 / s^2) (= |q| grad_p |q|), in the
-        # centre (q0 = E0^-1 (p - c): dw/dc_j = -G e_j, G = E0^-T diag(1/s^2) E0^-1) and in
-        # s_i (d|q|/ds_i = -q_i^2 / (s_i |q|), dw/ds_i = -2 (q_i / s_i^2) E0^-T e_i); exact
-        # but for the curvature's slow change
-        w = (q0 / s ** 2) @ self.e0_inv
-        wn = np.maximum(np.hypot(w[:, 0], w[:, 1]), 1e-12)
-        g_mat = self.e0_inv.T @ np.diag(1.0 / s ** 2) @ self.e0_inv
-        qs = ((q / s) @ self.e0_inv) / rq[:, None]  # -d|q|/dc
-        ddist = []
-        for j in range(2):
-            dwn = -(w @ g_mat[j]) / wn
-            ddist.append(((1.0 - 2.0 * rq) * -qs[:, j] * wn - (1.0 - rq) * rq * dwn)
-                         / (wn * wn))
+        # the distance's derivatives (exact but for the curvature's slow change): in the
+        # centre (dp'_i/dc_j = -U_ji; d|q|/dp'_i = q_i / (A_i |q|), d|w|/dp'_i = w_i /
+        # (A_i^2 |w|)) and in s_i (d|q|/ds_i = -q_i^2 / (s_i |q|), d|w|/ds_i = -2 w_i^2 /
+        # (s_i |w|))
+        dq_dp = q / (axes * rq[:, None])
+        dw_dp = w / (axes ** 2 * wn[:, None])
+        drq = [-(dq_dp @ self.u_mat[j]) for j in range(2)]
+        dwn = [-(dw_dp @ self.u_mat[j]) for j in range(2)]
         for i in range(2):
-            drq = -q[:, i] ** 2 / (s[i] * rq)
-            dw = -2.0 * (q[:, i] / s[i] ** 2)[:, None] * self.e0_inv[i][None, :]
-            dwn = np.sum(w * dw, axis=1) / wn
-            ddist.append(((1.0 - 2.0 * rq) * drq * wn - (1.0 - rq) * rq * dwn) / (wn * wn))
+            drq.append(-q[:, i] ** 2 / (s[i] * rq))
+            dwn.append(-2.0 * w[:, i] ** 2 / (s[i] * wn))
+        ddist = [((1.0 - 2.0 * rq) * d_r * wn - (1.0 - rq) * rq * d_w) / (wn * wn)
+                 for d_r, d_w in zip(drq, dwn, strict=True)]
         jm = np.column_stack((
             dl_du * ddist[0] / sigma,
             dl_du * ddist[1] / sigma,
