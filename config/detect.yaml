@@ -34,16 +34,18 @@ detect:
     # small discs (80-100 m at 640x480), tried when the particle analysis finds nothing:
     # local-contrast candidates and the whole target model fitted in linear light
     small_max_diameter_px: 16.0  # 0 turns the small-disc path off
-    small_min_contrast_dn: 14.0  # candidates: darkest parts against the four sides, DN
+    small_min_contrast_dn: 5.0   # candidates: the disc (lines eroded) darker than its 4 sides by, DN
     small_candidates: 6          # verified per image
-    small_min_share: 0.25        # candidates: the cross's angular harmonic's share of a ring
+    small_min_share: 0.2         # candidates: the crossing's angular harmonic's share of the rings
     small_ncc_min: 0.8           # eq. 4.7 of the fitted model
     small_max_disc_ratio: 0.6    # disc light / background light
     small_min_line_ratio: 1.1    # lines' light / background light (white lines)
     small_max_corner: 0.12       # darkness just outside the rim (a dark square's corners)
     # when nothing is found: candidates from the lines' crossing (their angular harmonic),
-    # not from a dark region, for discs over small_max_diameter_px up to this (0 = off)
-    cross_max_diameter_px: 64.0
+    # not from a dark region, for discs over small_max_diameter_px up to this (0 = off;
+    # 64 finds more targets on real photos and at 50 m / 60 deg, but costs target-free
+    # frames 4-12 ms and let one cross on a dark square through in 64 cluttered frames)
+    cross_max_diameter_px: 0.0
   hough:
     method: gradient         # gradient | gradient_alt (cv2.HOUGH_GRADIENT[_ALT])
     median_blur_px: 5

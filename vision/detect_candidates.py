@@ -144,9 +144,11 @@ def _refined(img: NDArray[np.uint8], pts: NDArray, radius_px: float, ratio: floa
 
 def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
                      line_count: int, max_count: int,
-                     ratios: tuple[float, ...] = CROSS_AXIS_RATIOS) -> list[CrossCandidate]:
+                     ratios: tuple[float, ...] = CROSS_AXIS_RATIOS,
+                     min_share: float = CROSS_MIN_SHARE) -> list[CrossCandidate]:
     """The strongest places where `line_count` lines may cross on a disc of `d_min_px`..
-    `d_max_px` px, best first, at most `max_count` per pyramid level and shape."""
+    `d_max_px` px, best first, at most `max_count` per pyramid level and shape; the
+    harmonic's share of the rings' variance at least `min_share`."""
     harmonic = 2 * max(1, line_count)
     out: list[CrossCandidate] = []
     img = gray
@@ -169,13 +171,13 @@ def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
                 amp, share = _ring_harmonic(img, pts, r_level, ratio, harmonic,
                                             CROSS_RING_RADII[1:2])
                 pts = pts[(amp >= CROSS_MIN_AMPLITUDE_DN)
-                          & (share >= CROSS_PRE_SHARE_FRACTION * CROSS_MIN_SHARE)]
+                          & (share >= CROSS_PRE_SHARE_FRACTION * min_share)]
                 if not len(pts):
                     continue
                 amp, share = _ring_harmonic(img, pts, r_level, ratio, harmonic,
                                             CROSS_RING_RADII)
                 score = amp * share
-                ok = np.nonzero((amp >= CROSS_MIN_AMPLITUDE_DN) & (share >= CROSS_MIN_SHARE))[0]
+                ok = np.nonzero((amp >= CROSS_MIN_AMPLITUDE_DN) & (share >= min_share))[0]
                 top = ok[np.argsort(-score[ok])][:max_count]
                 for i, p in zip(top, _refined(img, pts[top], r_level, ratio, harmonic),
                                 strict=True):

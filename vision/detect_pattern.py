@@ -1234,15 +1234,13 @@ _CROSS_SIZES = (0.75, 1.0, 1.33)  # disc sizes tried about a crossing's nominal 
 _CROSS_PER_LEVEL = 4        # larger discs' crossings per pyramid level and shape
 _CROSS_MAX_VERIFIED = 2     # ... verified, the best first looks (the target, when found
 # this way, is nearly always the first)
-_CROSS_SMALL_MIN_SIDE_DN = 5.0  # a small crossing's disc darker than its four sides by more (DN):
-# ~2 sigma of that measure at the bench's high noise (a circuit board's traces crossing on
-# a dark board: 3 DN; the 100 m targets in high noise: 7-60 DN)
-_CROSS_SAME_PX = 2.0        # a local-contrast peak this near a crossing is the same place
+_CROSS_SAME_PX = 2.0        # two crossings this near are the same place
 
 
 def _dark_against_sides(gray: NDArray[np.uint8], center: NDArray, d_px: float) -> float:
     """How much darker (DN) a small disc about `center` is, its lines erased by a grey
-    erosion, than the darkest of its four sides (as `_small_candidates` measures it)."""
+    erosion (which keeps the dark corners between them), than the darkest of its four
+    sides (which a horizon does not mimic)."""
     k_e = 5 if d_px >= 9 else 3
     k_in = max(3, int(round(0.6 * d_px)) | 1)
     off = int(round(0.5 * d_px + 0.5 * k_in + 1))
@@ -1262,18 +1260,18 @@ def _dark_against_sides(gray: NDArray[np.uint8], center: NDArray, d_px: float) -
 def _small_path_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
                            d_min: float, n_lines: int) -> list[NDArray]:
     """The small-disc path's candidates, best first: where the lines cross (vision.
-    detect_candidates, at full resolution) on a disc darker than its four sides, then the
-    local-contrast peaks that are not already among them; at most `small_candidates`.
-    (Crossings without the darkness test double the small-disc path's false positives on
-    real photographs and clutter: grass blades, chessboards, crossing lines.)"""
+    detect_candidates, at full resolution, share of the rings' variance over
+    small_min_share) on a disc darker than its four sides by over small_min_contrast_dn
+    (without it a circuit board's crossing traces got through), each place once; at most
+    `small_candidates`. (They replace the local-contrast peaks: on the bench's cells they
+    found every target those did, and those cost ~3 ms a target-free frame.)"""
     cands = cross_candidates(gray, d_min, cfg.small_max_diameter_px, n_lines,
-                             cfg.small_candidates)
+                             cfg.small_candidates, min_share=cfg.small_min_share)
     out: list[NDArray] = []
-    dark = [c.center_px for c in cands
-            if _dark_against_sides(gray, c.center_px, d_px) > _CROSS_SMALL_MIN_SIDE_DN]
-    for c in dark + [c for c, _ in _small_candidates(gray, cfg, d_px, n_lines)]:
-        if all(np.hypot(*(c - p)) > _CROSS_SAME_PX for p in out):  # (each place once)
-            out.append(c)
+    for c in cands:
+        if _dark_against_sides(gray, c.center_px, d_px) > cfg.small_min_contrast_dn \
+                and all(np.hypot(*(c.center_px - p)) > _CROSS_SAME_PX for p in out):
+            out.append(c.center_px)
     return out[: cfg.small_candidates]
 
 
@@ -1479,83 +1477,6 @@ def verify_at(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tuple[float,
 # cannot be traced. Small discs get their own candidates (local contrast of the darkest
 # parts against the darkest of four sides, which a horizon does not mimic) and their own
 # verification: the whole target model, fitted in linear light.
-
-def _small_candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
-                      n_lines: int = 2) -> list[tuple[NDArray, float]]:
-    """(centre, contrast DN) of the strongest local-contrast peaks for discs of ~d_px."""
-    k_e = 5 if d_px >= 9 else 3  # the erosion erases the (blurred) lines, keeps the corners
-    ero = cv2.erode(gray, np.ones((k_e, k_e), np.uint8))
-    k_in = max(3, int(round(0.6 * d_px)) | 1)
-    inner = cv2.blur(ero, (k_in, k_in))  # uint8 throughout: fast
-    off = int(round(0.5 * d_px + 0.5 * k_in + 1))
-    h, w = gray.shape
-    pad = cv2.copyMakeBorder(inner, off, off, off, off, cv2.BORDER_REPLICATE)
-    lo = cv2.min(cv2.min(pad[off:off + h, 2 * off:], pad[off:off + h, :w]),
-                 cv2.min(pad[2 * off:, off:off + w], pad[:h, off:off + w]))
-    smooth = cv2.blur(gray, (3, 3))
-    # dark against all four sides, and with bright lines inside (the crossing): a dark
-    # blob, grass or the ground under the horizon have not both
-    score = cv2.min(cv2.subtract(lo, inner),
-                    cv2.subtract(cv2.dilate(smooth, np.ones((3, 3), np.uint8)), inner))
-    # (OpenCV throughout: np.nonzero over a whole frame's mask costs ~0.5 ms)
-    peak = cv2.bitwise_and(cv2.compare(score, cv2.dilate(score, np.ones((5, 5), np.uint8)),
-                                       cv2.CMP_GE),
-                           cv2.compare(score, float(cfg.small_min_contrast_dn), cv2.CMP_GT))
-    nz = cv2.findNonZero(peak)
-    if nz is None:
-        return []
-    nz = nz.reshape(-1, 2)
-    xs, ys = nz[:, 0], nz[:, 1]
-    v = score[ys, xs]
-    top = np.argsort(-v)[: 8 * cfg.small_candidates]
-    xs, ys, vals = xs[top], ys[top], v[top].astype(float)
-    # start from the crossing: the brightest smoothed pixel of the 5 x 5 about the peak
-    # (the first in row order; off-image pixels never win)
-    # (gathered from the image itself, off-image pixels -1: padding the whole frame for a
-    # few 5 x 5 windows costs more than the rest of this stage's bookkeeping)
-    dy, dx = np.mgrid[0:5, 0:5]
-    yy = ys[:, None] + dy.ravel()[None, :] - 2
-    xx = xs[:, None] + dx.ravel()[None, :] - 2
-    on = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
-    win = np.where(on, smooth[np.clip(yy, 0, h - 1), np.clip(xx, 0, w - 1)].astype(np.int16),
-                   np.int16(-1))
-    j = np.argmax(win, axis=1)
-    ctr = np.column_stack((xs + dx.ravel()[j] - 2, ys + dy.ravel()[j] - 2)).astype(float)
-    # rank by the cross's signature: on a ring inside the disc the lines and the dark
-    # sectors alternate, a 2n-th angular harmonic holding much of the ring's variance
-    # (grass and blobs have little); times the contrast
-    # (the best of the 3 x 3 ring centres about the start: it may be a pixel off)
-    n_ang = 16
-    t = np.linspace(0.0, 2.0 * math.pi, n_ang, endpoint=False)
-    r_ring = max(2.0, 0.3 * d_px)
-    off = np.array([(dx, dy) for dy in (-1.0, 0.0, 1.0) for dx in (-1.0, 0.0, 1.0)])
-    cx = (ctr[:, None, 0] + off[None, :, 0]).reshape(-1, 1)
-    cy = (ctr[:, None, 1] + off[None, :, 1]).reshape(-1, 1)
-    mx = (cx + r_ring * np.cos(t)[None, :]).astype(np.float32)
-    my = (cy + r_ring * np.sin(t)[None, :]).astype(np.float32)
-    ring = cv2.remap(gray, mx, my, cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
-    ring -= ring.mean(axis=1, keepdims=True)
-    harm = 2 * max(1, n_lines)
-    # (elementwise, not a matrix product: a BLAS product this size may start threads, whose
-    # spinning costs more CPU time than the product)
-    f2 = np.sum(ring * np.cos(harm * t), axis=1) ** 2 + np.sum(ring * np.sin(harm * t), axis=1) ** 2
-    power = np.sum(ring ** 2, axis=1) + 1e-9
-    share = 2.0 * f2 / (n_ang * power)  # fraction of the ring's variance
-    share = share.reshape(len(ctr), len(off)).max(axis=1)
-    rank = np.argsort(-(np.asarray(vals) * share))
-    rank = rank[share[rank] >= cfg.small_min_share]  # (a cheap test before the costly fit)
-    # several contrast peaks of one disc lead to the same crossing: verify each place once
-    # (a repeat would only cost a verification and crowd out another candidate)
-    min_sep_px = max(1.5, 0.2 * d_px)
-    kept: list[int] = []
-    for i in rank:
-        if all(np.hypot(*(ctr[i] - ctr[k])) > min_sep_px for k in kept):
-            kept.append(int(i))
-            if len(kept) >= cfg.small_candidates:
-                break
-    return [(ctr[i], vals[i]) for i in kept]
-
 
 # Small-disc verification: sizes and shapes tried, in units of the candidate's radius
 _SMALL_REACH_Q, _SMALL_REACH_PAD_PX = 1.25 * 1.6, 3.0  # the window (a circle), radii + px

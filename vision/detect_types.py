@@ -82,14 +82,15 @@ class PatternConfig:
     small_max_diameter_px: float = pydantic.Field(default=16.0, ge=0,
                                                   description="discs up to this size also "
                                                   "get the small-disc path (0 = off)")
-    small_min_contrast_dn: float = pydantic.Field(default=14.0, ge=0,
-                                                  description="small-disc candidates: "
-                                                  "darkest parts against the sides")
+    small_min_contrast_dn: float = pydantic.Field(default=5.0, ge=0,
+                                                  description="small-disc candidates: the "
+                                                  "disc, its lines eroded away, darker than "
+                                                  "each of its four sides by more, DN")
     small_candidates: int = pydantic.Field(default=6, ge=0,
                                            description="small-disc candidates verified")
-    small_min_share: float = pydantic.Field(default=0.25, ge=0, le=1,
+    small_min_share: float = pydantic.Field(default=0.2, ge=0, le=1,
                                             description="small-disc candidates: the cross's "
-                                            "angular-harmonic share of a ring's variance")
+                                            "angular-harmonic share of the rings' variance")
     small_ncc_min: float = pydantic.Field(default=0.8, ge=-1, le=1,
                                           description="eq. 4.7, whole target model in "
                                           "linear light")
@@ -101,7 +102,7 @@ class PatternConfig:
     small_max_corner: float = pydantic.Field(default=0.12, gt=0,
                                              description="darkness just outside a small "
                                              "disc's rim, fraction of its contrast")
-    cross_max_diameter_px: float = pydantic.Field(default=64.0, ge=0,
+    cross_max_diameter_px: float = pydantic.Field(default=0.0, ge=0,
                                                   description="when nothing else is found, "
                                                   "candidates from the lines' crossing for "
                                                   "discs over small_max_diameter_px up to "

@@ -133,7 +133,7 @@ REAL_IMAGES = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata"
 def test_a_target_on_a_dark_real_photo_is_found_from_its_crossing() -> None:
     """A 20 m target composited onto a chessboard photograph (../shared/realdata) that the
     dark-mask regions lose (the disc is not darker than local_ratio of its surround): found
-    from its lines' crossing (cross_max_diameter_px), not with it turned off."""
+    from its lines' crossing with cross_max_diameter_px 64, not without (the default)."""
     path = REAL_IMAGES / "opencv_stereo_chessboard" / "left01.jpg"
     if not path.is_file():
         pytest.skip("../shared/realdata/images is absent")
@@ -147,8 +147,8 @@ def test_a_target_on_a_dark_real_photo_is_found_from_its_crossing() -> None:
     frame = render_scene(CAM, pose, placement, SceneOptions(background_radiance=radiance,
                                                             noise_sigma_dn=2.0,
                                                             blur_sigma_px=0.5), rng)
-    result = detect(frame.image)
+    on = DetectConfig(pattern=PatternConfig(cross_max_diameter_px=64.0))
+    result = detect(frame.image, "pattern", on)
     assert result.found
     assert np.hypot(*(result.best.center_px - frame.truth.center_px)) < 0.5
-    off = DetectConfig(pattern=PatternConfig(cross_max_diameter_px=0.0))
-    assert not detect(frame.image, "pattern", off).found
+    assert not detect(frame.image, "pattern").found  # (off by default)
