@@ -107,33 +107,54 @@ def _luts(gamma: float) -> tuple[NDArray, NDArray]:
     return g ** gamma, (255.0 / gamma) * g ** (1.0 - gamma)
 
 
-def _bars(d: NDArray, thetas: Sequence[float], half_widths: Sequence[float],
-          sigma_px: float) -> tuple[NDArray, NDArray]:
-    """Unbounded bars through the origin of the offsets d (N, 2) (angles rad,
-    half-widths px) blurred by a Gaussian of `sigma_px`: their union's brightness 0..1
-    and its derivative in sigma. (The disc's coverage ends them at the rim: a Gaussian is
-    separable, so blur(disc x bar) = blur(disc) x blur(bar) where a bar meets a straight
-    rim square on.)"""
+def _bar_offsets(d: NDArray, thetas: Sequence[float], half_widths: Sequence[float]
+                 ) -> NDArray:
+    """For unbounded bars through the origin of the offsets d (N, 2) (angles rad,
+    half-widths px): each pixel's distances to the bars' two edges, (hw - dist, hw + dist)
+    with dist its signed distance across the bar, as rows [edge 1 of each bar, edge 2 of
+    each bar] (2 x bars, N). They do not change with the blur: computed once a problem."""
+    dist = [-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1] for th in thetas]
+    return np.array([hw - di for hw, di in zip(half_widths, dist, strict=True)]
+                    + [hw + di for hw, di in zip(half_widths, dist, strict=True)])
+
+
+def _bars(edges: NDArray, sigma_px: float) -> tuple[NDArray, NDArray]:
+    """The bars of `_bar_offsets` (`edges`) blurred by a Gaussian of `sigma_px`: their
+    union's brightness 0..1 and its derivative in sigma. (The disc's coverage ends them at
+    the rim: a Gaussian is separable, so blur(disc x bar) = blur(disc) x blur(bar) where a
+    bar meets a straight rim square on.) One erf and one exp over all the edges at once."""
     k = 1.0 / (_SQRT2 * sigma_px)
-    miss = np.ones(len(d))
+    n_bars = len(edges) // 2
+    z = edges * k
+    ez = erf(z)
+    # d bar / d sigma = d bar / d k * d k / d sigma, dk/dsigma = -k / sigma
+    ex = np.exp(-z * z) * edges
+    dscale = -k / sigma_px / math.sqrt(math.pi)
     parts = []
-    for th, hw in zip(thetas, half_widths, strict=True):
-        dist = -math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1]
-        lo, hi = (hw - dist) * k, (hw + dist) * k
-        bar = 0.5 * (erf(lo) + erf(hi))
-        # d bar / d sigma = d bar / d k * d k / d sigma, dk/dsigma = -k / sigma
-        dbar = (np.exp(-lo * lo) * (hw - dist) + np.exp(-hi * hi) * (hw + dist)) \
-            * (-k / sigma_px / math.sqrt(math.pi))
+    miss = np.ones(edges.shape[1])
+    for i in range(n_bars):
+        bar = 0.5 * (ez[i] + ez[n_bars + i])
+        dbar = (ex[i] + ex[n_bars + i]) * dscale
         parts.append((1.0 - bar, dbar))
         miss *= 1.0 - bar
-    dmiss = np.zeros(len(d))
+    dmiss = np.zeros(edges.shape[1])
     for i, (_, dbar) in enumerate(parts):
-        others = np.ones(len(d))
+        others = np.ones(edges.shape[1])
         for j, (m_j, _) in enumerate(parts):
             if j != i:
                 others *= m_j
         dmiss -= others * dbar
     return 1.0 - miss, -dmiss
+
+
+def _median(v: NDArray) -> float:
+    """np.median's value (the middle one, or the mean of the middle two) by one partition:
+    np.median's own checks cost more than the partition on a band's few hundred pixels."""
+    n = len(v)
+    if n % 2:
+        return float(np.partition(v, n // 2)[n // 2])
+    part = np.partition(v, (n // 2 - 1, n // 2))
+    return float((part[n // 2 - 1] + part[n // 2]) / 2.0)
 
 
 def _half_widths(e_mat: NDArray, thetas: Sequence[float], half_width_q: float) -> list[float]:
@@ -174,8 +195,10 @@ class _Window:
         patch = gray[self.y0:self.y1, self.x0:self.x1]
         self.lin_img = lin_lut[patch]
         self.lin, self.sw = self.lin_img.ravel(), sw_lut[patch].ravel()
-        gy, gx = np.mgrid[self.y0:self.y1, self.x0:self.x1]
-        self.pix = np.column_stack((gx.ravel(), gy.ravel())).astype(np.float64)
+        n_x, n_y = self.x1 - self.x0, self.y1 - self.y0
+        self.pix = np.empty((n_x * n_y, 2))
+        self.pix[:, 0] = np.tile(np.arange(self.x0, self.x1, dtype=np.float64), n_y)
+        self.pix[:, 1] = np.repeat(np.arange(self.y0, self.y1, dtype=np.float64), n_x)
 
     def _line_fill(self, sel_a: NDArray, sel_b: NDArray, c: NDArray, quad: NDArray,
                    axis: int) -> tuple[NDArray, NDArray, NDArray]:
@@ -194,12 +217,16 @@ class _Window:
         lo = np.ceil(c[axis] + (-qab * db - root) / qa).astype(int) - a0
         hi = np.floor(c[axis] + (-qab * db + root) / qa).astype(int) - a0
         has = (disc > 0) & (hi >= lo)
-        sums, counts = np.zeros((2, n_b)), np.zeros((2, n_b))
-        for k in range(1, EDGE_PX + 1):
-            for side, idx in ((0, lo - k), (1, hi + k)):
-                ok = has & (idx >= 0) & (idx < n_a)
-                sums[side] += np.where(ok, img[lines, np.clip(idx, 0, n_a - 1)], 0.0)
-                counts[side] += ok
+        # the EDGE_PX pixels past either end of each line, gathered at once by their flat
+        # index in the window ([side, k, line]); those off the window count for nothing
+        steps = np.arange(1, EDGE_PX + 1)[:, None]
+        idx = np.stack((lo - steps, hi + steps))
+        ok = has & (idx >= 0) & (idx < n_a)
+        idx = np.clip(idx, 0, n_a - 1)
+        width = self.lin_img.shape[1]
+        flat = lines * width + idx if axis == 0 else idx * width + lines
+        vals = np.where(ok, self.lin[flat], 0.0)
+        sums, counts = vals.sum(axis=1), ok.sum(axis=1)
         means = sums / np.maximum(counts, 1)
         v_l = np.where(counts[0] > 0, means[0], means[1])
         v_r = np.where(counts[1] > 0, means[1], means[0])
@@ -227,7 +254,7 @@ class _Window:
         v_r, d_r, inside = self._line_fill(px, py, c, quad, 0)
         v_c, d_c, _ = self._line_fill(py, px, c, quad, 1)
         outside = ~inside
-        ref = float(np.median(lin[outside])) if outside.any() else float(np.median(lin))
+        ref = _median(lin[outside]) if outside.any() else _median(lin)
         floor2 = (FILL_AGREE_FLOOR * ref) ** 2
         w_r, w_c = 1.0 / (d_r * d_r + floor2), 1.0 / (d_c * d_c + floor2)
         return np.where(inside, (w_r * v_r + w_c * v_c) / (w_r + w_c), lin)
@@ -259,6 +286,7 @@ class _Problem:
             dist = -math.sin(th) * self.d_lines[:, 0] + math.cos(th) * self.d_lines[:, 1]
             near |= np.abs(dist) <= hw + reach
         self.near_lines = near
+        self.edges = _bar_offsets(self.d_lines[near], self.thetas, self.half_widths)
 
     def evaluate(self, theta: NDArray, with_jac: bool
                  ) -> tuple[NDArray, NDArray | None, NDArray]:
@@ -283,20 +311,24 @@ class _Problem:
             (axes[0] * st) ** 2 + (axes[1] * ct) ** 2, 1e-18) ** 1.5
         u = dist / sigma - 0.5 * kappa * sigma
         disc = 0.5 * (1.0 + erf(u / _SQRT2))
-        cols = [self.bg * (1.0 - disc), disc]
+        n_cols = 3 if self.thetas else 2
+        a_w = np.empty((len(self.pix), n_cols))
+        np.multiply(self.bg * (1.0 - disc), self.sw, out=a_w[:, 0])
+        np.multiply(disc, self.sw, out=a_w[:, 1])
         lines = dlines = None
         if self.thetas:
             lines, dlines = np.zeros(len(self.pix)), np.zeros(len(self.pix))
             near = self.near_lines
-            lines[near], dlines[near] = _bars(self.d_lines[near], self.thetas,
-                                              self.half_widths, sigma)
-            cols.append(disc * lines)
-        a_w = np.column_stack(cols) * self.sw[:, None]
+            lines[near], dlines[near] = _bars(self.edges, sigma)
+            np.multiply(disc * lines, self.sw, out=a_w[:, 2])
         y_w = self.lin * self.sw
         normal = a_w.T @ a_w
+        # (one inverse of the 3 x 3 normal matrix serves the levels and the projection)
         try:
-            x = np.linalg.solve(normal, a_w.T @ y_w)
+            normal_inv = np.linalg.inv(normal)
+            x = normal_inv @ (a_w.T @ y_w)
         except np.linalg.LinAlgError:
+            normal_inv = None
             x = np.linalg.lstsq(a_w, y_w, rcond=None)[0]
         r = y_w - a_w @ x
         if not with_jac:
@@ -304,31 +336,27 @@ class _Problem:
         dens = np.exp(-0.5 * u * u) / _SQRT_2PI
         inner = x[1] + (x[2] * lines if lines is not None else 0.0)
         dl_du = (inner - x[0] * self.bg) * dens  # d light / d u
-        # the distance's derivatives (exact but for the curvature's slow change): in the
-        # centre (dp'_i/dc_j = -U_ji; d|q|/dp'_i = q_i / (A_i |q|), d|w|/dp'_i = w_i /
-        # (A_i^2 |w|)) and in s_i (d|q|/ds_i = -q_i^2 / (s_i |q|), d|w|/ds_i = -2 w_i^2 /
-        # (s_i |w|))
-        dq_dp = q / (axes * rq[:, None])
-        dw_dp = w / (axes ** 2 * wn[:, None])
-        drq = [-(dq_dp @ self.u_mat[j]) for j in range(2)]
-        dwn = [-(dw_dp @ self.u_mat[j]) for j in range(2)]
-        for i in range(2):
-            drq.append(-q[:, i] ** 2 / (s[i] * rq))
-            dwn.append(-2.0 * w[:, i] ** 2 / (s[i] * wn))
-        ddist = [((1.0 - 2.0 * rq) * d_r * wn - (1.0 - rq) * rq * d_w) / (wn * wn)
-                 for d_r, d_w in zip(drq, dwn, strict=True)]
-        jm = np.column_stack((
-            dl_du * ddist[0] / sigma,
-            dl_du * ddist[1] / sigma,
-            dl_du * ddist[2] / sigma,
-            dl_du * ddist[3] / sigma,
-            dl_du * (-dist / sigma ** 2 - 0.5 * kappa)
-            + (disc * x[2] * dlines if dlines is not None else 0.0)))
-        jw = -jm * self.sw[:, None]
-        try:
-            jw -= a_w @ np.linalg.solve(normal, a_w.T @ jw)
-        except np.linalg.LinAlgError:
-            pass
+        # the distance's derivatives (exact but for the curvature's slow change), columns
+        # (cx, cy, s1, s2): in the centre (dp'_i/dc_j = -U_ji; d|q|/dp'_i = q_i / (A_i |q|),
+        # d|w|/dp'_i = w_i / (A_i^2 |w|)) and in s_i (d|q|/ds_i = -q_i^2 / (s_i |q|),
+        # d|w|/ds_i = -2 w_i^2 / (s_i |w|))
+        drq = np.empty((len(self.pix), 4))
+        dwn = np.empty((len(self.pix), 4))
+        drq[:, :2] = -((q / (axes * rq[:, None])) @ self.u_mat.T)
+        dwn[:, :2] = -((w / (axes ** 2 * wn[:, None])) @ self.u_mat.T)
+        drq[:, 2:] = -(q * q) / (s * rq[:, None])
+        dwn[:, 2:] = (-2.0 * (w * w)) / (s * wn[:, None])
+        wn2 = wn * wn
+        jw = np.empty((len(self.pix), 5))
+        # d light / d theta_j = dl_du * ddist_j / sigma, ddist = ((1 - 2|q|) d|q| |w| -
+        # (1 - |q|) |q| d|w|) / |w|^2; the residuals' sign and weight folded in
+        g = -(dl_du / sigma) * self.sw
+        jw[:, :4] = (((1.0 - 2.0 * rq) * wn / wn2 * g)[:, None] * drq
+                     - ((1.0 - rq) * rq / wn2 * g)[:, None] * dwn)
+        jw[:, 4] = -(dl_du * (-dist / sigma ** 2 - 0.5 * kappa)
+                     + (disc * x[2] * dlines if dlines is not None else 0.0)) * self.sw
+        if normal_inv is not None:
+            jw -= a_w @ (normal_inv @ (a_w.T @ jw))
         return r, jw, x
 
 
@@ -463,7 +491,7 @@ def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,
     if axes[1] > axes[0]:
         e_fit = e_fit[:, ::-1]
     e_fit = e_fit * np.array([major, minor]) / (2.0 * np.hypot(*e_fit))
-    bg_level = float(x[0]) * float(np.median(prob.bg))
+    bg_level = float(x[0]) * _median(prob.bg)
     contrast_dn = 255.0 * (max(bg_level, 0.0) ** (1.0 / gamma)
                            - max(float(x[1]), 0.0) ** (1.0 / gamma))
     return DiameterFit(theta[:2].copy(), e_fit, major, minor, float(theta[4]),
