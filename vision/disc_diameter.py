@@ -130,6 +130,12 @@ def _bars(edges: NDArray, sigma_px: float) -> tuple[NDArray, NDArray]:
     # d bar / d sigma = d bar / d k * d k / d sigma, dk/dsigma = -k / sigma
     ex = np.exp(-z * z) * edges
     dscale = -k / sigma_px / math.sqrt(math.pi)
+    if n_bars == 2:
+        # (the cross's two lines, written out: 1 - miss, miss = (1 - bar_0)(1 - bar_1))
+        m_0 = 1.0 - 0.5 * (ez[0] + ez[2])
+        m_1 = 1.0 - 0.5 * (ez[1] + ez[3])
+        return 1.0 - m_0 * m_1, m_1 * ((ex[0] + ex[2]) * dscale) \
+            + m_0 * ((ex[1] + ex[3]) * dscale)
     parts = []
     miss = np.ones(edges.shape[1])
     for i in range(n_bars):
@@ -157,16 +163,41 @@ def _median(v: NDArray) -> float:
     return float((part[n // 2 - 1] + part[n // 2]) / 2.0)
 
 
+def _inv2(m: NDArray) -> NDArray:
+    """The inverse of a 2 x 2 matrix in closed form (np.linalg.inv's call costs ~10x the
+    arithmetic); LinAlgError if singular."""
+    a, b, c, d = float(m[0, 0]), float(m[0, 1]), float(m[1, 0]), float(m[1, 1])
+    det = a * d - b * c
+    if det == 0.0 or not math.isfinite(det):
+        raise np.linalg.LinAlgError("singular matrix")
+    return np.array([[d / det, -b / det], [-c / det, a / det]])
+
+
+def _inv3(m: NDArray) -> NDArray:
+    """The inverse of a 3 x 3 matrix by its adjugate; LinAlgError if singular."""
+    (a, b, c), (d, e, f), (g, h, i) = m.tolist()
+    c00, c01, c02 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * c00 + b * c01 + c * c02
+    if det == 0.0 or not math.isfinite(det):
+        raise np.linalg.LinAlgError("singular matrix")
+    return np.array([[c00, c * h - b * i, b * f - c * e],
+                     [c01, a * i - c * g, c * d - a * f],
+                     [c02, b * g - a * h, a * e - b * d]]) / det
+
+
 def _half_widths(e_mat: NDArray, thetas: Sequence[float], half_width_q: float) -> list[float]:
     """The lines' half-widths (px) seen through the ellipse p = c + E q: a line of
     half-width `half_width_q` (in radii) along image angle theta is |E^-T n|^-1 times that,
     n its unit normal in the disc's frame."""
-    e_inv = np.linalg.inv(e_mat)
+    (i00, i01), (i10, i11) = _inv2(e_mat).tolist()
     out = []
     for th in thetas:
-        u = e_inv @ np.array([math.cos(th), math.sin(th)])  # the line's direction in q
-        n = np.array([-u[1], u[0]]) / max(float(np.hypot(*u)), 1e-12)
-        out.append(half_width_q / max(float(np.hypot(*(e_inv.T @ n))), 1e-12))
+        ct, st = math.cos(th), math.sin(th)
+        u0, u1 = i00 * ct + i01 * st, i10 * ct + i11 * st  # the line's direction in q
+        un = max(math.hypot(u0, u1), 1e-12)
+        n0, n1 = -u1 / un, u0 / un
+        out.append(half_width_q / max(math.hypot(i00 * n0 + i10 * n1, i01 * n0 + i11 * n1),
+                                      1e-12))
     return out
 
 
@@ -247,7 +278,7 @@ class _Window:
         diffusion fill, cv2.inpaint, pours the sky down into the disc, a linear ramp
         down a column across the horizon is as wrong.) Outside it, the pixel's own light."""
         lin = self.lin[sel]
-        qf = np.linalg.inv(e_fill)
+        qf = _inv2(e_fill)
         quad = qf.T @ qf
         px = self.pix[sel, 0].astype(int)
         py = self.pix[sel, 1].astype(int)
@@ -325,7 +356,7 @@ class _Problem:
         normal = a_w.T @ a_w
         # (one inverse of the 3 x 3 normal matrix serves the levels and the projection)
         try:
-            normal_inv = np.linalg.inv(normal)
+            normal_inv = _inv3(normal) if len(normal) == 3 else np.linalg.inv(normal)
             x = normal_inv @ (a_w.T @ y_w)
         except np.linalg.LinAlgError:
             normal_inv = None
@@ -424,8 +455,8 @@ def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,
     win = _Window(gray, c, reach, gamma)
     if not win.ok:
         return None
-    q_all = (win.pix - c) @ np.linalg.inv(e0).T
-    e0_inv = np.linalg.inv(e0)
+    e0_inv = _inv2(e0)
+    q_all = (win.pix - c) @ e0_inv.T
     lines = (np.asarray(lines_center_px, dtype=float), thetas, line_half_width)
 
     def problem(sel: NDArray, cc: NDArray, s: NDArray) -> _Problem:
