@@ -110,7 +110,8 @@ def _ring_harmonic(img: NDArray[np.uint8], pts: NDArray, radius_px: float, ratio
     my = (pts[:, 1:2] + radius_px * oy[None, :]).astype(np.float32)
     ring = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     ring = ring.astype(np.float32).reshape(len(pts), len(radii), CROSS_RING_ANGLES)
-    ring -= ring.mean(axis=2, keepdims=True)
+    # (np.mean's value, its sum over the count, without its call's overhead)
+    ring -= ring.sum(axis=2, keepdims=True) / CROSS_RING_ANGLES
     ring = ring.reshape(len(pts), -1)
     n = ring.shape[1]
     # (elementwise, not a matrix product: BLAS may start threads for it)
@@ -184,6 +185,8 @@ def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
                     c = (p + 0.5) * scale - 0.5
                     out.append(CrossCandidate(c, 0.5 * d_nom, ratio, float(amp[i]),
                                               float(share[i]), float(score[i])))
+        if 2.0 * d_lo >= d_max_px:
+            break  # (the next level's octave is past the sizes asked for: no resize)
         img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2),
                          interpolation=cv2.INTER_AREA)
         scale *= 2
