@@ -989,13 +989,13 @@ def _check_rim(rim: RimFit, cfg: PatternConfig, trace: list[str] | None) -> str 
     if rim.major_px < cfg.min_diameter_px:
         return f"too small ({rim.major_px:.1f} px)"
     if rim.inlier_fraction < cfg.min_rim_inliers:
-        return f"rim not elliptical ({rim.inlier_fraction:.2f} of its points on the ellipse)"
+        return f"{_NOT_ELLIPTICAL} ({rim.inlier_fraction:.2f} of its points on the ellipse)"
     _note(trace, f"squareness {rim.squareness:.3f} axes {rim.major_px:.1f} {rim.minor_px:.1f}")
     # a square's corners (below a mean diameter of ~14 px, e.g. a 19 px disc seen at 60
     # degrees, the rim's noise is as large: no test there)
     if math.sqrt(rim.major_px * rim.minor_px) >= _SQUARE_TEST_MIN_PX \
             and rim.squareness > cfg.max_rim_squareness:
-        return f"rim square ({rim.squareness:.3f} 4th harmonic of its radius)"
+        return f"{_SQUARE_RIM} ({rim.squareness:.3f} 4th harmonic of its radius)"
     if rim.minor_px / rim.major_px < cfg.min_axis_ratio:
         return f"axis ratio {rim.minor_px / rim.major_px:.2f}"
     return None
@@ -1066,6 +1066,31 @@ def _rim_ncc(win: _Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,
     return best
 
 
+_WIDE_LINES_FACTOR = 2.0  # the width test's alternative: lines this many times the target's
+# The verification's verdicts that a place holds no target of any size, whatever the path
+# (a rim fitted and found not elliptical, a cross wider than the target's): the small-disc
+# path does not look there again (it has neither test, and took such crosses on dark
+# squares). Not a square rim: at 14-18 px in high noise a target's rim reads as square
+# now and then (0.07 at 16 px), and the small path is what finds it then.
+_NOT_ELLIPTICAL = "rim not elliptical"
+_SQUARE_RIM = "rim square"
+_WIDE_LINES = "lines wider than the target's"
+_NOT_A_TARGET = (_NOT_ELLIPTICAL, _WIDE_LINES)
+
+
+def _wide_lines_gain(win: _Window, rq: NDArray, cross: _CrossFit, spec: TargetSpec,
+                     cfg: PatternConfig, ncc_cross: float) -> float:
+    """How much better (eq. 4.7 over the disc's core) the fitted lines match at
+    _WIDE_LINES_FACTOR times the target's width (line_width_m / diameter) than at it: a
+    bright cross drawn wider than the target's on a dark square fits the wide model
+    better; the target's own lines, blurred or not, do not (<= ~0.02)."""
+    core = rq < _CORE_Q
+    wide = _lines_within(win.pix[core], rq[core], spec.line_reach, cross.center_px,
+                         cross.thetas, _WIDE_LINES_FACTOR * cross.half_widths,
+                         _blur(cfg).sigma_px)
+    return _ncc(win.g[core], wide) - ncc_cross
+
+
 def _check_cross(win: _Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _CrossFit,
                  spec: TargetSpec, cfg: PatternConfig, trace: list[str] | None,
                  end_test_min_semi_px: float = _EXTENSION_MIN_SEMI_PX
@@ -1083,6 +1108,10 @@ def _check_cross(win: _Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _Cr
         _note(trace, f"spacing worst {worst:.1f}")
         if worst > cfg.max_line_angle_error_deg:
             return ncc_cross, f"lines {worst:.0f} deg off their spacing"
+    wide = _wide_lines_gain(win, rq, cross, spec, cfg, ncc_cross)
+    _note(trace, f"wide lines gain {wide:+.2f}")
+    if wide > cfg.max_wide_lines_gain:
+        return ncc_cross, f"{_WIDE_LINES} ({wide:+.2f} ncc at twice the width)"
     if 0.5 * rim.minor_px >= end_test_min_semi_px:
         ext = _line_extension(win.pix, win.g, rim.center_px, cross.center_px, rq,
                               cross.thetas, cross.half_widths)
@@ -1195,11 +1224,16 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
     regions = _dedupe(_regions(gray, cfg, f_line, d_min, d_max, full_width_px))
     regions = _looked(gray, regions[: cfg.max_candidates], spec, cfg)
     found: list[Detection] = []
+    not_target: list[tuple[NDArray, float]] = []  # (centre, radius px) ruled out
     for r in regions:
         if any(_inside(r.center, d, 0.5) for d in found):
             continue  # the same disc, already verified from another level or filter
-        det = _verify(gray, r, spec, cfg, looked=spec.has_lines)
+        why: list[str] = []
+        det = _verify(gray, r, spec, cfg, why, looked=spec.has_lines)
         if det is None:
+            frame = _ellipse_frame(r.cov)
+            if why and why[-1].startswith(_NOT_A_TARGET) and frame is not None:
+                not_target.append((r.center, 0.5 * frame[1]))
             continue
         if expected_diameter_px is not None and not d_min <= det.diameter_px <= d_max * 1.1:
             continue
@@ -1211,7 +1245,8 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
         d_px = expected_diameter_px or math.sqrt(max(d_min, 8.0) * d_hi_small)
         d_px = min(max(d_px, d_min), d_hi_small)
         for c in _small_path_candidates(gray, cfg, d_px, d_min, spec.line_count):
-            if any(_inside(c, d, 1.0) for d in found):
+            if any(_inside(c, d, 1.0) for d in found) \
+                    or any(np.hypot(*(c - p)) < r_px for p, r_px in not_target):
                 continue
             det = _verify_small(gray, c, np.eye(2) * 0.5 * d_px, spec, cfg)
             if det is None or not d_min <= det.diameter_px <= d_max * 1.1:

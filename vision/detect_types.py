@@ -68,6 +68,11 @@ class PatternConfig:
                                                "less beside them, fraction of the line "
                                                "contrast (darker: twice this of the "
                                                "disc's)")
+    max_wide_lines_gain: float = pydantic.Field(
+        default=0.08, gt=0, le=2,
+        description="eq. 4.7 over the disc of a model with lines twice the target's width "
+        "(0.1 of the diameter) may beat the target's own model by at most this (a bright "
+        "cross of wider lines on a dark square; 0-0.02 on targets)")
     ncc_rim_min_large: float = pydantic.Field(default=0.5, ge=-1, le=1,
                                               description="the same for discs over 24 px")
     camera_gamma: float = pydantic.Field(default=2.2, ge=1, le=3,

@@ -3,6 +3,7 @@ narrow oblique disc the pyramid used to lose."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import cv2
@@ -15,7 +16,7 @@ from scipy import ndimage
 from vision import detect_pattern as dp
 from vision.camera import CameraModel
 from vision.detect import DetectConfig, PatternConfig, detect
-from vision.render import SceneOptions, facing_target, render_scene
+from vision.render import SceneOptions, facing_target, make_background, render_scene
 from vision.target import TargetSpec
 
 CAM = CameraModel.from_focal_mm(5.4, 5.6, 640, 480)
@@ -152,3 +153,97 @@ def test_a_target_on_a_dark_real_photo_is_found_from_its_crossing() -> None:
     assert result.found
     assert np.hypot(*(result.best.center_px - frame.truth.center_px)) < 0.5
     assert not detect(frame.image, "pattern").found  # (off by default)
+
+
+HIGH_NOISE = {"noise_sigma_dn": 4.0, "shot_noise": 0.2, "blur_sigma_px": 0.8,
+              "jpeg_quality": 80}  # the bench's high noise (tools/bench_vision.NOISE)
+
+
+def _cross_on_square(seed: int, disc_px: float, width_factor: float, turn_deg: float,
+                     to_corners: bool = False) -> np.ndarray:
+    """A target-free frame with the bench's "crossing lines on a dark square" clutter
+    (vision.render's crossing_lines): a square of the target's darkness, as large as a disc
+    of `disc_px` (equal area), and two perpendicular bright lines through it `width_factor`
+    times the target's line width at that disc, `turn_deg` from the square's diagonals
+    (0: along them), as long as render's (d on a 0.7 d square) or, `to_corners`, ending at
+    its corners, in the bench's high noise, drawn 4x finer and averaged down."""
+    spec, rng = TargetSpec(), np.random.default_rng(seed)
+    pose0, _ = facing_target(50.0, camera_height_m=1.5)
+    radiance = make_background(CAM, pose0, SceneOptions(), rng)
+    k = 4
+    side = disc_px * np.sqrt(np.pi) / 2.0  # the square of the disc's area
+    width = width_factor * spec.line_width_fraction * disc_px
+    # (corner to corner: cv2's round caps included)
+    length = side * np.sqrt(2.0) - width if to_corners else side / 0.7
+    c = np.array([rng.uniform(0.3, 0.7) * CAM.width, rng.uniform(0.3, 0.7) * CAM.height])
+    big = cv2.resize(radiance, None, fx=k, fy=k, interpolation=cv2.INTER_NEAREST)
+    corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * side / 2 + c
+    cv2.fillPoly(big, [np.round(corners * k).astype(np.int32)], spec.disc_reflectance)
+    for a in np.radians([45.0 + turn_deg, 135.0 + turn_deg]):
+        d = 0.5 * length * np.array([np.cos(a), np.sin(a)])
+        p0, p1 = (np.round((c + s * d) * k).astype(int) for s in (-1, 1))
+        cv2.line(big, tuple(int(v) for v in p0), tuple(int(v) for v in p1),
+                 spec.line_reflectance, max(1, int(round(width * k))))
+    radiance = cv2.resize(big, (CAM.width, CAM.height), interpolation=cv2.INTER_AREA)
+    options = SceneOptions(background_radiance=np.clip(radiance, 0.0, 1.0), **HIGH_NOISE)
+    return render_scene(CAM, pose0, None, options, rng).image
+
+
+def test_a_wide_cross_on_a_dark_square_is_not_a_target() -> None:
+    """Crossing lines twice the target's width along a dark square's diagonals (a 20 px
+    square disc: its rim's squareness is at the noise's, the lines end at the corners) got
+    through the main path (seed 11's bench, high clutter): with the wide-lines test off
+    some frames still do; with it, none."""
+    spec = TargetSpec()
+    frames = [_cross_on_square(s, 20.0, 2.0, 0.0, to_corners=True) for s in range(8)]
+    off = dataclasses.replace(PatternConfig(), max_wide_lines_gain=2.0)
+    assert any(dp.detect_pattern(f, off, spec) for f in frames)
+    assert not any(dp.detect_pattern(f, PatternConfig(), spec) for f in frames)
+
+
+def _ruled_out(gray: np.ndarray, cfg: PatternConfig, spec: TargetSpec) -> list[np.ndarray]:
+    """The centres of the main path's regions its verification ruled out as no target."""
+    out = []
+    regions = dp._dedupe(dp._regions(gray, cfg, spec.line_width_fraction, cfg.min_diameter_px,
+                                     cfg.max_diameter_px, None))
+    for r in dp._looked(gray, regions[: cfg.max_candidates], spec, cfg):
+        why: list[str] = []
+        if dp._verify(gray, r, spec, cfg, why, looked=True) is None \
+                and why[-1].startswith(dp._NOT_A_TARGET):
+            out.append(r.center)
+    return out
+
+
+def test_the_small_path_does_not_take_what_the_main_path_ruled_out(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A target-width cross past the sides of a 15 px dark square: where the main path
+    found the rim not elliptical, the small-disc path (no such test) took it (seed 12's
+    bench, high clutter) until it stopped looking where the main path ruled a target out."""
+    spec, cfg = TargetSpec(), PatternConfig()
+    frames = [_cross_on_square(s, 15.0, 1.0, 25.0) for s in range(12)]
+    ruled = [(f, _ruled_out(f, cfg, spec)) for f in frames]
+    ruled = [(f, c) for f, c in ruled if c]
+    assert ruled  # (the fixture makes such places)
+
+    def taken(f: np.ndarray, centres: list[np.ndarray]) -> bool:
+        return any(np.hypot(*(d.center_px - c)) < 0.5 * d.diameter_px
+                   for d in dp.detect_pattern(f, cfg, spec) for c in centres)
+
+    assert not any(taken(f, c) for f, c in ruled)
+    monkeypatch.setattr(dp, "_NOT_A_TARGET", ())
+    assert any(taken(f, c) for f, c in ruled)
+
+
+def test_targets_the_size_of_those_squares_are_still_found() -> None:
+    """The target at the two squares' sizes (20 px: ~48 m; 15 px: ~64 m), straight on and
+    at 30 degrees, in the same high noise: found, each frame."""
+    for dist, obl in ((48.0, 0.0), (48.0, 30.0), (64.0, 0.0), (64.0, 30.0)):
+        for seed in range(2):
+            rng = np.random.default_rng(seed)
+            pose, placement = facing_target(dist, obl, camera_height_m=1.5,
+                                            roll_deg=float(rng.uniform(0, 90)),
+                                            center_up_m=0.75)
+            frame = render_scene(CAM, pose, placement, SceneOptions(**HIGH_NOISE), rng)
+            found = dp.detect_pattern(frame.image, PatternConfig(), TargetSpec())
+            assert found, (dist, obl, seed)
+            assert np.hypot(*(found[0].center_px - frame.truth.center_px)) < 1.0
