@@ -26,6 +26,8 @@ detect:
     max_line_angle_error_deg: 15.0  # the lines must be equally spaced seen through the ellipse
     max_line_extension: 0.25   # past the lines' ends as beside them: not line-bright (nor
                              # disc-dark beyond twice this)
+    min_line_width_px: 0.4   # the narrower line's image width (0.1 of the ellipse across
+                             # it) at least this, px: narrower, blurred, it is not seen
     max_wide_lines_gain: 0.08  # eq. 4.7 of lines twice the target's width (0.1 of the
                              # diameter) may beat the target's by at most this (0-0.02 on
                              # targets; a wide bright cross on a dark square: 0.18)

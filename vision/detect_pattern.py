@@ -1103,6 +1103,9 @@ def _check_cross(win: _Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _Cr
     ncc_cross = _ncc(win.g[core], cross.lines[core])
     if ncc_cross < cfg.ncc_cross_min:
         return ncc_cross, f"cross ncc {ncc_cross:.2f}"
+    narrow_px = 2.0 * float(np.min(cross.half_widths))
+    if narrow_px < cfg.min_line_width_px:
+        return ncc_cross, f"a line {narrow_px:.2f} px wide (unresolved)"
     if spec.line_count > 1:
         worst = _line_spacing_error_deg(rim.e_mat, cross.thetas, spec.line_count)
         _note(trace, f"spacing worst {worst:.1f}")

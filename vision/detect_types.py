@@ -73,6 +73,11 @@ class PatternConfig:
         description="eq. 4.7 over the disc of a model with lines twice the target's width "
         "(0.1 of the diameter) may beat the target's own model by at most this (a bright "
         "cross of wider lines on a dark square; 0-0.02 on targets)")
+    min_line_width_px: float = pydantic.Field(
+        default=0.4, ge=0,
+        description="the narrower line's width in the image (the target's 0.1 of the disc "
+        "seen through the ellipse), px: a line narrower keeps under ~20 % of its contrast "
+        "after a 0.5-0.8 px blur, the cross test has nothing to test (0 = off)")
     ncc_rim_min_large: float = pydantic.Field(default=0.5, ge=-1, le=1,
                                               description="the same for discs over 24 px")
     camera_gamma: float = pydantic.Field(default=2.2, ge=1, le=3,

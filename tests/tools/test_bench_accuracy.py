@@ -132,3 +132,33 @@ def test_json_rows_on_stdout_are_strict_json(tmp_path, capsys, monkeypatch) -> N
 
     out = json.loads(capsys.readouterr().out, parse_constant=refuse)
     assert len(out) == len(rows) and any(r["nees_mean"] is None for r in out)
+
+
+def test_no_false_detection_on_a_ground_speck_in_a_closed_loop_view(monkeypatch) -> None:
+    """Trial 33 of the 14.9 m closed-loop pipeline rows (seed 233): at view 2 the target
+    (dark on dark ground) was lost and a 10 x 3 px speck of the ground passed as a target
+    128 px lower (15 m off): its lines would be 0.3 px wide, too narrow to be seen. No
+    detection there now: whatever view 2 gives is the target."""
+    views = []
+    original = ba.detect
+
+    def spy(image, *args, **kwargs):
+        result = original(image, *args, **kwargs)
+        views.append(result.best)
+        return result
+
+    monkeypatch.setattr(ba, "detect", spy)
+    truths = []
+    render = ba.render_scene
+
+    def spy_render(*args, **kwargs):
+        frame = render(*args, **kwargs)
+        truths.append(frame.truth)
+        return frame
+
+    monkeypatch.setattr(ba, "render_scene", spy_render)
+    ba.pipeline_closed(14.9, 233)
+    assert len(views) == 2 and truths[1] is not None
+    best = views[1]
+    assert best is None or np.hypot(*(best.center_px - truths[1].center_px)) \
+        < 0.25 * truths[1].diameter_px
