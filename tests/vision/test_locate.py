@@ -658,3 +658,34 @@ def test_unequal_ranges_sampled_regions_describe_the_reported_estimate(
     assert methods == {method: trials}
     _assert_covers(in3, trials)
     _assert_covers(in2, trials)
+
+
+# The closed-loop scenario of `avloc bench accuracy` at 20.07 m (the thesis's baseline: the
+# target just inside the view from view 2, 5.49 m) with its two noisiest presets. The bench's
+# rows there (150 trials) read 90.0-92.7 %, outside 93-97 %; 1050 trials on the same seeds
+# read 93.8-95.0 % with RMSE/CRLB 0.99-1.02: the first 150 were an unlucky draw, not a
+# covariance too small. This pins it on independent views (what `locate` is told).
+CLOSED_LOOP_20M = (CAMERA, MAST, np.array([0.0, 20.07, 0.75]),
+                   [(0.0, 0.0, 0.0), (5.487, 0.0, 0.0)])
+LARGE_BEARING_NOISE = {
+    "compass_0.5deg": SigmaSpec(position_m=0.438, heading_deg=0.5, pixel=0.5),
+    "pixel_1px": SigmaSpec(position_m=0.438, heading_deg=0.25, pixel=1.0),
+}
+
+
+@pytest.mark.parametrize("trials", _trials_param(300, 2000))
+@pytest.mark.parametrize("name", sorted(LARGE_BEARING_NOISE))
+def test_large_bearing_noise_regions_hold_the_truth(name: str, trials: int) -> None:
+    """Compass 0.5 deg or pixel sigma 1 px at 20 m over a 5.5 m baseline: first order
+    suffices (`auto` keeps `linear`), the estimate is unbiased to a tenth of its sigma, and
+    the ellipsoid, the horizontal ellipse and the range interval hold the truth 95 %."""
+    rec = _trials(CLOSED_LOOP_20M, LARGE_BEARING_NOISE[name], trials, seed=17)
+    assert rec["failed"] == 0
+    assert rec["methods"].get("linear", 0) == trials
+    err = rec["err"]
+    sd = err.std(axis=0)
+    # bias within 4 standard errors plus 0.1 sigma
+    assert np.all(np.abs(err.mean(axis=0)) <= 4.0 * sd / math.sqrt(trials) + 0.1 * sd)
+    _assert_covers(float(np.mean(rec["in3"])), trials)
+    _assert_covers(float(np.mean(rec["in2"])), trials)
+    _assert_covers(float(np.mean(rec["in_range"])), trials)
