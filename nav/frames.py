@@ -61,6 +61,15 @@ def yaw_rad_to_heading_deg(yaw_rad: ArrayLike) -> NDArray[np.float64] | float:
     return wrap_heading_deg(90.0 - np.degrees(np.asarray(yaw_rad, dtype=float)))
 
 
+def pose_covariance_yaw_to_heading(covariance: ArrayLike) -> NDArray[np.float64]:
+    """A covariance over N poses' (x m, y m, yaw rad), 3N x 3N, as over (easting m,
+    northing m, heading deg): J C J^T with J the Jacobian of yaw_rad_to_heading_deg per
+    pose (-180 / pi on the angle, 1 on the position)."""
+    cov = np.asarray(covariance, dtype=float)
+    jac = np.kron(np.eye(cov.shape[0] // 3), np.diag([1.0, 1.0, -180.0 / math.pi]))
+    return jac @ cov @ jac.T
+
+
 def heading_difference_deg(to_deg: ArrayLike, from_deg: ArrayLike) -> NDArray[np.float64] | float:
     """Signed turn from `from_deg` to `to_deg`, in (-180, 180]: positive is clockwise."""
     return wrap_deg_180(np.asarray(to_deg, dtype=float) - np.asarray(from_deg, dtype=float))

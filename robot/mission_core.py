@@ -36,7 +36,12 @@ import numpy as np
 
 from config.errors import DegenerateGeometryError, InputError
 from nav.ekf import PoseClone, gate_distance, gps_sigma_m
-from nav.frames import heading_deg_to_yaw_rad, heading_difference_deg, yaw_rad_to_heading_deg
+from nav.frames import (
+    heading_deg_to_yaw_rad,
+    heading_difference_deg,
+    pose_covariance_yaw_to_heading,
+    yaw_rad_to_heading_deg,
+)
 from nav.geodesy import LocalEnuFrame, compass_to_grid_heading_deg
 from nav.samples import CompassReading, EncoderReading, GpsFix, PoseEstimate
 from nav.sources import DeadReckoningSource, EkfSource, NavSource, make_source
@@ -142,9 +147,6 @@ class ViewLink:
     heading_from_compass: bool
 
 
-_YAW_TO_HEADING_DEG = np.diag([1.0, 1.0, -180.0 / math.pi])
-
-
 def joint_view_covariance(clone_joint: np.ndarray, links: Sequence[ViewLink]) -> np.ndarray:
     """The joint covariance (3N x 3N over easting m, northing m, heading deg) of N views
     whose poses are settled poses, from the filter's joint covariance of their clones
@@ -159,7 +161,6 @@ def joint_view_covariance(clone_joint: np.ndarray, links: Sequence[ViewLink]) ->
     from the compass (the filter's was not trusted), the view's heading has the settled
     (compass) variance and no correlation with anything.
     """
-    n = len(links)
     cov = np.array(clone_joint, dtype=float, copy=True)
     for k, link in enumerate(links):
         assert link.clone is not None
@@ -173,8 +174,7 @@ def joint_view_covariance(clone_joint: np.ndarray, links: Sequence[ViewLink]) ->
             cov[:, h] = 0.0
             cov[h, h] = float(np.asarray(sp.covariance)[2, 2])
         cov[3 * k:3 * k + 3, 3 * k:3 * k + 3] += np.outer(d, d)
-    jac = np.kron(np.eye(n), _YAW_TO_HEADING_DEG)
-    out = jac @ cov @ jac.T
+    out = pose_covariance_yaw_to_heading(cov)
     return 0.5 * (out + out.T)
 
 

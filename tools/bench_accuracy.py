@@ -66,6 +66,7 @@ from nav.control import (
     heading_error_deg,
     wheel_efforts,
 )
+from nav.frames import pose_covariance_yaw_to_heading
 from nav.geodesy import LocalEnuFrame
 from nav.nav_config import EkfConfig, GpsNoiseConfig, NavConfig, OdometryConfig
 from nav.sources import make_source
@@ -665,20 +666,11 @@ def _pose_row(p) -> np.ndarray:
     return np.array([p.x_m, p.y_m, p.heading_deg])
 
 
-_YAW_TO_HEADING = np.diag([1.0, 1.0, -180.0 / math.pi])
-
-
-def _heading_cov(cov_xy_yaw: np.ndarray) -> np.ndarray:
-    return _YAW_TO_HEADING @ cov_xy_yaw @ _YAW_TO_HEADING
-
-
 def _ekf_joint(filt, clone_ids: Sequence[int]) -> np.ndarray:
     """Joint (3N, 3N) covariance over (e, n, heading deg) of the EKF's clones of the views'
     poses (nav.ekf stochastic cloning: the cross terms are the filter's own, the GPS bias
     the fixes share and the heading change the encoders measured included)."""
-    n = len(clone_ids)
-    jac = np.kron(np.eye(n), _YAW_TO_HEADING)
-    cov = jac @ filt.clone_covariance(list(clone_ids)) @ jac.T
+    cov = pose_covariance_yaw_to_heading(filt.clone_covariance(list(clone_ids)))
     return 0.5 * (cov + cov.T)
 
 
@@ -759,8 +751,8 @@ def pipeline_open(distance_m: float, baseline_m: float, seed: int) -> Trial | No
     if v1 is None or v2 is None:
         return None
     cov = np.zeros((6, 6))
-    cov[:3, :3] = _heading_cov(np.asarray(p1.covariance)) + np.diag([1e-6, 1e-6, 1e-6])
-    cov[3:, 3:] = _heading_cov(np.asarray(p2.covariance))
+    cov[:3, :3] = pose_covariance_yaw_to_heading(p1.covariance) + np.diag([1e-6, 1e-6, 1e-6])
+    cov[3:, 3:] = pose_covariance_yaw_to_heading(p2.covariance)
     diam = np.array([v1[1], v2[1]])
     plain = np.array([[1e-3, 1e-3], [math.sqrt(max(cov[3, 3], cov[4, 4])),
                                      math.sqrt(cov[5, 5])]])

@@ -138,3 +138,23 @@ def test_mount_angles_invert_rotation_body_mount(yaw_deg: float, pitch_deg: floa
 
     back = mount_angles_from_rotation(rotation_body_mount(yaw_deg, pitch_deg, roll_deg))
     assert back == pytest.approx((yaw_deg, pitch_deg, roll_deg), abs=1e-6)
+
+
+def test_pose_covariance_to_heading_is_the_conversions_jacobian() -> None:
+    """Two poses' (x, y, yaw) covariance carried through yaw_rad_to_heading_deg by sampling
+    agrees with pose_covariance_yaw_to_heading (the conversion is linear in yaw locally)."""
+    from nav.frames import pose_covariance_yaw_to_heading, yaw_rad_to_heading_deg
+
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(6, 6))
+    cov = a @ a.T * 1e-4
+    mean = np.array([3.0, -2.0, 0.4, 10.0, 5.0, 1.1])
+    draws = rng.multivariate_normal(mean, cov, 20000)
+    as_heading = draws.copy()
+    for k in (2, 5):
+        as_heading[:, k] = yaw_rad_to_heading_deg(draws[:, k])
+    expected = pose_covariance_yaw_to_heading(cov)
+    scale = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))
+    # every entry within 3 % of its row and column sigmas' product (sampling: ~1 %)
+    assert np.all(np.abs(np.cov(as_heading.T) - expected) <= 0.03 * scale)
+    assert np.all(np.diag(expected)[[2, 5]] > 100 * np.diag(cov)[[2, 5]])  # rad -> deg
