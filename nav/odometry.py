@@ -215,6 +215,7 @@ def integrate_pose_estimate(pose: PoseEstimate, step: OdometryStep) -> PoseEstim
     covariance = dead_reckoning_covariance(pose.covariance, 0.0)
     return integrate_dead_reckoning(pose, covariance, step)[0]
 
+
 def dead_reckoning_covariance(pose_covariance: NDArray, sigma_scale: float) -> NDArray[np.float64]:
     """The 5x5 covariance over (x, y, yaw, k_u, k_theta) of a start pose: its own 3x3 and
     the encoders' scale errors, independent of it, each with 1-sigma `sigma_scale`."""

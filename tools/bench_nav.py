@@ -236,6 +236,11 @@ def summarise(route_name: str, route: Sequence[tuple[float, float]], source: str
     }
 
 
+def nees_band95(runs: int, dof: int) -> list[float]:
+    """The 95 % band of a mean NEES over `runs` independent runs of `dof` each."""
+    return [float(chi2.ppf(0.025, runs * dof) / runs), float(chi2.ppf(0.975, runs * dof) / runs)]
+
+
 def nees(traces: Sequence[RunTrace], warmup_s: float = 2.0) -> dict:
     """Average NEES of position and heading over runs, at the GPS epochs after warm-up."""
     per_epoch_pos: list[list[float]] = []
@@ -257,11 +262,7 @@ def nees(traces: Sequence[RunTrace], warmup_s: float = 2.0) -> dict:
     pos = np.array([p[:n_epochs] for p in per_epoch_pos]).mean(axis=0)
     head = np.array([h[:n_epochs] for h in per_epoch_head]).mean(axis=0)
 
-    def band(dof: int) -> list[float]:
-        return [float(chi2.ppf(0.025, n_runs * dof) / n_runs),
-                float(chi2.ppf(0.975, n_runs * dof) / n_runs)]
-
-    pos_band, head_band = band(2), band(1)
+    pos_band, head_band = nees_band95(n_runs, 2), nees_band95(n_runs, 1)
     return {
         "nees_runs": n_runs,
         "nees_epochs": int(n_epochs),
@@ -470,8 +471,7 @@ def dead_reckoning_consistency(slip: str, distance_m: float, runs: int, seed: in
         "slip": slip, "sigma_odometry_scale": sigma_scale, "distance_m": distance_m,
         "runs": runs,
         "nees_position_mean": float(pos.mean()),
-        "position_band95": [float(chi2.ppf(0.025, 2 * runs) / runs),
-                            float(chi2.ppf(0.975, 2 * runs) / runs)],
+        "position_band95": nees_band95(runs, 2),
         "position_inside_95": float(np.mean(pos <= chi2.ppf(0.95, 2))),
         "nees_heading_mean": float(head.mean()),
         "heading_inside_95": float(np.mean(head <= chi2.ppf(0.95, 1))),
