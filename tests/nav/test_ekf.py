@@ -224,25 +224,31 @@ def test_encoder_scale_errors_are_learnt_from_gps() -> None:
     assert errors[70.0] < results[0.0][1][70.0]
 
 
+def _model_matched_drive(rng: np.random.Generator, seed: int, duration_s: float,
+                         bias_fraction: float):
+    """A straight drive whose truth is drawn from the filter's own model: the initial turn
+    rate and acceleration, the start (a draw from the filter's prior, _honest_start), the
+    encoders' scale errors and the GPS bias all from the filter's priors."""
+    initial_turn = (rng.normal(0.0, math.radians(NEES_PRIOR_DEG[0])),
+                    rng.normal(0.0, math.radians(NEES_PRIOR_DEG[1])))
+    prior = _honest_start()
+    start = tuple(rng.multivariate_normal([prior.x_m, prior.y_m, prior.yaw_rad],
+                                          prior.covariance))
+    scale = tuple(rng.normal(0.0, ODOMETRY_SCALE_SIGMA, 2))
+    return drive(seed=seed, duration_s=duration_s, turn_rad_s=0.0, speed_wobble=0.0,
+                 heading_jerk_rad_s3=NEES_JERK[0], path_jerk_m_s3=NEES_JERK[1],
+                 initial_turn=initial_turn, gps_bias_fraction=bias_fraction,
+                 gps_bias_tau_s=GPS_BIAS[1], start=start, odometry_scale=scale)
+
+
 def _nees_runs(n_runs: int, duration_s: float, checks: list[float], bias_fraction: float = 0.0,
                filter_bias_fraction: float | None = None):
     pos: dict[float, list[float]] = {c: [] for c in checks}
     head: dict[float, list[float]] = {c: [] for c in checks}
     signed: dict[float, list[float]] = {c: [] for c in checks}  # heading error / sigma
     for run in range(n_runs):
-        rng = np.random.default_rng(500 + run)
-        initial_turn = (rng.normal(0.0, math.radians(NEES_PRIOR_DEG[0])),
-                        rng.normal(0.0, math.radians(NEES_PRIOR_DEG[1])))
-        # The true start is a draw from the filter's prior (_honest_start) too.
-        prior = _honest_start()
-        start = tuple(rng.multivariate_normal([prior.x_m, prior.y_m, prior.yaw_rad],
-                                              prior.covariance))
-        scale = tuple(rng.normal(0.0, ODOMETRY_SCALE_SIGMA, 2))
-        scenario = drive(seed=3000 + run, duration_s=duration_s, turn_rad_s=0.0,
-                         speed_wobble=0.0, heading_jerk_rad_s3=NEES_JERK[0],
-                         path_jerk_m_s3=NEES_JERK[1], initial_turn=initial_turn,
-                         gps_bias_fraction=bias_fraction, gps_bias_tau_s=GPS_BIAS[1],
-                         start=start, odometry_scale=scale)
+        scenario = _model_matched_drive(np.random.default_rng(500 + run), 3000 + run,
+                                        duration_s, bias_fraction)
 
         def check(s, filt):
             c = round(s.t_s, 6)

@@ -13,11 +13,9 @@ from tests.nav.nav_scenario import drive
 from tests.nav.test_ekf import (
     GPS_BIAS,
     NEES_FORMS,
-    NEES_JERK,
-    NEES_PRIOR_DEG,
-    ODOMETRY_SCALE_SIGMA,
     _band,
     _honest_start,
+    _model_matched_drive,
     _nees_config,
     _run,
 )
@@ -66,18 +64,8 @@ def _clone_runs(n_runs: int) -> dict[str, list[float]]:
     NEES of both poses together (6 dof)."""
     out: dict[str, list[float]] = {"baseline": [], "baseline_no_cross": [], "joint": []}
     for run in range(n_runs):
-        rng = np.random.default_rng(700 + run)
-        initial_turn = (rng.normal(0.0, math.radians(NEES_PRIOR_DEG[0])),
-                        rng.normal(0.0, math.radians(NEES_PRIOR_DEG[1])))
-        prior = _honest_start()
-        start = tuple(rng.multivariate_normal([prior.x_m, prior.y_m, prior.yaw_rad],
-                                              prior.covariance))
-        scale = tuple(rng.normal(0.0, ODOMETRY_SCALE_SIGMA, 2))
-        scenario = drive(seed=5000 + run, duration_s=CLONE_AT_S[-1], turn_rad_s=0.0,
-                         speed_wobble=0.0, heading_jerk_rad_s3=NEES_JERK[0],
-                         path_jerk_m_s3=NEES_JERK[1], initial_turn=initial_turn,
-                         gps_bias_fraction=GPS_BIAS[0], gps_bias_tau_s=GPS_BIAS[1],
-                         start=start, odometry_scale=scale)
+        scenario = _model_matched_drive(np.random.default_rng(700 + run), 5000 + run,
+                                        CLONE_AT_S[-1], GPS_BIAS[0])
         errors: list[np.ndarray] = []
         ids: list[int] = []
 

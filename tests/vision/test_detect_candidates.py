@@ -6,23 +6,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from vision.camera import CameraModel
+from tests.vision.test_detect_pattern import _far_scene  # 100 m / 30 deg, high noise
 from vision.detect_candidates import cross_candidates
-from vision.render import SceneOptions, facing_target, render_scene
-
-CAM = CameraModel.from_focal_mm(5.4, 5.6, 640, 480)
-
-
-def _far_scene(seed: int):
-    """100 m, 30 degrees, the bench's high noise: a 10 px disc whose lines cover most of it."""
-    rng = np.random.default_rng(seed)
-    opts = SceneOptions(noise_sigma_dn=4.0, shot_noise=0.2, blur_sigma_px=0.8, jpeg_quality=80,
-                        exposure=float(rng.uniform(0.7, 1.3)))
-    pose, placement = facing_target(100.0, 30.0 if seed % 2 else -30.0, camera_height_m=1.5,
-                                    lateral_m=float(rng.uniform(-0.2, 0.2)) * 100,
-                                    roll_deg=float(rng.uniform(0, 90)),
-                                    center_up_m=float(rng.uniform(0.5, 1.0)))
-    return render_scene(CAM, pose, placement, opts, rng)
 
 
 def test_a_far_targets_crossing_is_the_best_candidate_to_a_fraction_of_a_pixel() -> None:
