@@ -49,6 +49,7 @@ model).
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import time
 from collections.abc import Sequence
@@ -769,15 +770,26 @@ def _open_job(args: tuple[float, float, int]) -> Trial | None:
     return pipeline_open(*args)
 
 
+def trial_seed(base: int, row: int, k: int, rows: int) -> int:
+    """The seed of trial `k` of row `row` (of `rows`): base + 100 row + k for the first 100
+    trials of a row (the seeds these rows always had), then blocks of 100 trials a row
+    after all rows' earlier blocks, so no two trials of any row share a seed."""
+    return base + 100 * row + k % 100 + 100 * rows * (k // 100)
+
+
 def pipeline_rows(distances: Sequence[float], open_cases: Sequence[tuple[float, float]],
                   count_closed: int, count_open: int, seed: int,
                   workers: Any = 2) -> list[dict[str, Any]]:
     """Pipeline rows; the simulated missions run in `workers` processes (each trial is
     seeded on its own, so the result does not depend on the number of workers)."""
-    closed_jobs = [(d, seed + 100 * d_i + k) for d_i, d in enumerate(distances)
-                   for k in range(count_closed)]
-    open_jobs = [(d, b, seed + 5000 + 100 * c_i + k) for c_i, (d, b) in enumerate(open_cases)
-                 for k in range(count_open)]
+    if count_closed > 1000 or count_open > 100:
+        # closed seeds stay below the open ones (seed + 5000), the open below the daemon's
+        raise InputError(f"pipeline trials: at most 1000 closed-loop a distance and 100 "
+                         f"open-loop a case (got {count_closed}, {count_open})")
+    closed_jobs = [(d, trial_seed(seed, d_i, k, len(distances)))
+                   for d_i, d in enumerate(distances) for k in range(count_closed)]
+    open_jobs = [(d, b, trial_seed(seed + 5000, c_i, k, len(open_cases)))
+                 for c_i, (d, b) in enumerate(open_cases) for k in range(count_open)]
     closed_all = _map(_closed_job, closed_jobs, workers)
     open_all = _map(_open_job, open_jobs, workers)
     rows = []
@@ -833,6 +845,15 @@ def pipeline_rows(distances: Sequence[float], open_cases: Sequence[tuple[float, 
 # Pipeline level on the mission daemon's path (robot.mission.Mission, `avloc run --sim`)
 # ------------------------------------------------------------------------------------
 
+@functools.cache
+def _default_settings():
+    """The shipped mission settings (`avloc run`'s defaults), parsed once a process: the
+    YAML files are the same for every mission (their parse was ~10 % of a mission)."""
+    from tools.run import load_settings
+
+    return load_settings()
+
+
 def _mission_job(job: tuple[float, int]) -> dict[str, Any]:
     """One `avloc run --sim` mission (closed loop, default sensors = the thesis's: OmniSTAR
     GPS, 0.25 deg compass) with the target `d` m north of the start, facing it; the
@@ -842,10 +863,10 @@ def _mission_job(job: tuple[float, int]) -> dict[str, Any]:
     from robot.mission import MemorySink, Mission
     from robot.mission_report import build_result
     from robot.mission_sim import build_sim
-    from tools.run import load_settings
+    from tools.run import with_overrides
 
     d, seed = job
-    settings = load_settings(overrides=[
+    settings = with_overrides(_default_settings(), [
         f"sim.seed={seed}", "mission.mode=closed_loop", "mission.simulation.target_east_m=0.0",
         f"mission.simulation.target_north_m={d}", f"mission.simulation.target_center_up_m="
         f"{TARGET_UP_M}", "mission.report.plot=false", "mission.report.annotate=false"])
@@ -871,8 +892,8 @@ def mission_rows(distances: Sequence[float], count: int, seed: int,
     """`mission_daemon` rows: range error of the located target seen from the start (the
     true start position; the mission's views and baselines are its own), coverage of the
     ellipse it reports, NEES, RMSE over the CRLB it reports."""
-    jobs = [(d, seed + 9000 + 100 * d_i + k) for d_i, d in enumerate(distances)
-            for k in range(count)]
+    jobs = [(d, trial_seed(seed + 9000, d_i, k, len(distances)))
+            for d_i, d in enumerate(distances) for k in range(count)]
     results = _map(_mission_job, jobs, workers)
     rows = []
     for d_i, d in enumerate(distances):
@@ -931,7 +952,11 @@ COLUMNS = ("level", "mode", "scenario", "sensors", "method", "views", "baseline_
            "nees_mean", "rmse_over_crlb", "thesis_range_error_pct")
 
 
-def run_bench(quick: bool = False, seed: int = 0) -> dict[str, Any]:
+def run_bench(quick: bool = False, seed: int = 0, pipeline_trials: int | None = None,
+              mission_trials: int | None = None) -> dict[str, Any]:
+    """The whole benchmark. `pipeline_trials` / `mission_trials`: closed-loop missions a
+    distance for the pipeline rows / the `mission_daemon` rows instead of the budgeted
+    defaults (a longer run, to resolve each row's coverage)."""
     t0 = time.perf_counter()
     distances = tuple(THESIS_CLOSED)
     if quick:
@@ -958,6 +983,11 @@ def run_bench(quick: bool = False, seed: int = 0) -> dict[str, Any]:
         nbv_distances = distances
         open_cases = [(d, b) for d, cases in THESIS_OPEN.items() for b in cases]
         presets = PRESETS
+
+    if pipeline_trials is not None:
+        pipe_closed = pipeline_trials
+    if mission_trials is not None:
+        mission_count = mission_trials
 
     def methods_for(s: Sensors) -> Sequence[str]:
         if s is THESIS:
@@ -1103,6 +1133,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", default=None, type=options.out_dir,
                         help="where to write accuracy.md/.json/.png (default bench_results/)")
     parser.add_argument("--seed", type=options.seed, default=0)
+    parser.add_argument("--pipeline-trials", metavar="N", type=options.count(min=1, max=1000),
+                        default=None, help="closed-loop missions a distance for the pipeline "
+                        "rows (default: what fits the 5-minute budget)")
+    parser.add_argument("--mission-trials", metavar="N", type=options.count(min=1, max=1000),
+                        default=None, help="`avloc run --sim` missions a distance for the "
+                        "mission_daemon rows (default: what fits the budget)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -1117,7 +1153,8 @@ def run(args: argparse.Namespace) -> int:
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out: {out_dir} is not a directory")
     out_dir.mkdir(parents=True, exist_ok=True)
-    payload = run_bench(quick=args.quick, seed=args.seed)
+    payload = run_bench(quick=args.quick, seed=args.seed, pipeline_trials=args.pipeline_trials,
+                        mission_trials=args.mission_trials)
     plot(payload["rows"], out_dir / "accuracy.png")
     text = render(payload)
     if args.json:

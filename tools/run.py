@@ -81,11 +81,15 @@ def load_settings(config_dir: str | Path | None = None, mission_file: str | Path
     for name, schema in SECTIONS.items():
         if name not in values:
             values[name] = validate_section(name, {}, f"<default {schema.__name__}>")
-    settings = MissionSettings(**values)
-    if overrides:
-        data = apply_overrides(settings.to_dict(), [parse_override(o) for o in overrides])
-        settings = settings_from_dict(data, "--set")
-    return settings
+    return with_overrides(MissionSettings(**values), overrides)
+
+
+def with_overrides(settings: MissionSettings, overrides: list[str] | None) -> MissionSettings:
+    """`settings` with `--set KEY=VALUE` overrides applied (validated as a whole again)."""
+    if not overrides:
+        return settings
+    data = apply_overrides(settings.to_dict(), [parse_override(o) for o in overrides])
+    return settings_from_dict(data, "--set")
 
 
 def _run_folder(text: str) -> Path:

@@ -124,7 +124,7 @@ def test_json_rows_on_stdout_are_strict_json(tmp_path, capsys, monkeypatch) -> N
     assert any(isinstance(r["nees_mean"], float) and math.isnan(r["nees_mean"]) for r in rows)
     summary = ba.summarise(rows)
     payload = {"rows": rows, "summary": summary, "wall_time_s": 1.0, "geometry_time_s": 1.0}
-    monkeypatch.setattr(ba, "run_bench", lambda quick, seed: payload)
+    monkeypatch.setattr(ba, "run_bench", lambda quick, seed, **_: payload)
     assert main(["bench", "accuracy", "--quick", "--json", "--out", str(tmp_path)]) == 0
 
     def refuse(name: str) -> None:
@@ -162,3 +162,29 @@ def test_no_false_detection_on_a_ground_speck_in_a_closed_loop_view(monkeypatch)
     best = views[1]
     assert best is None or np.hypot(*(best.center_px - truths[1].center_px)) \
         < 0.25 * truths[1].diameter_px
+
+
+def test_trial_seeds_keep_the_first_hundred_and_never_repeat() -> None:
+    seeds = [ba.trial_seed(0, row, k, 5) for row in range(5) for k in range(1000)]
+    assert len(set(seeds)) == len(seeds) and max(seeds) < 5000  # below the open-loop seeds
+    assert [ba.trial_seed(0, 2, k, 5) for k in range(100)] == [200 + k for k in range(100)]
+
+
+def test_trial_count_options_reach_run_bench(tmp_path, monkeypatch) -> None:
+    from tools.cli import main
+
+    rows = ba.geometry_rows((8.4,), (ba.THESIS,), lambda s: ("two_view",), 4, 5)
+    payload = {"rows": rows, "summary": ba.summarise(rows), "wall_time_s": 1.0,
+               "geometry_time_s": 1.0}
+    seen = {}
+
+    def fake(quick, seed, **kw):
+        seen.update(kw)
+        return payload
+
+    monkeypatch.setattr(ba, "run_bench", fake)
+    assert main(["bench", "accuracy", "--quick", "--pipeline-trials", "300",
+                 "--mission-trials", "50", "--out", str(tmp_path)]) == 0
+    assert seen == {"pipeline_trials": 300, "mission_trials": 50}
+    with pytest.raises(ValueError, match="at most 1000"):
+        ba.pipeline_rows((8.4,), (), 1001, 0, seed=0, workers=1)
