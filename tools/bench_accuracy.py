@@ -399,6 +399,23 @@ def geometry_rows(distances: Sequence[float], presets: Sequence[Sensors], method
     return [row for rows in _map(_geometry_job, jobs, workers) for row in rows]
 
 
+def one_thread_each() -> None:
+    """Hold this (worker) process's OpenBLAS and OpenCV to one thread: the benchmark's
+    parallelism is its worker processes. Each library otherwise starts a thread per core
+    in each worker, and with more threads than cores they wait on each other: the
+    (N, 3) @ (3, 3) rotation of a close target's ~240 k supersampled rays took ~130 ms
+    instead of ~1.5 ms on the loaded two cores. The same numbers (tested): the threads
+    split a product's rows or an image's rows, never a sum."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # (a dev/bench dependency)
+        return
+    threadpool_limits(1)
+
+
 def _map(fn, jobs: Sequence, workers: Any) -> list:
     """fn over jobs (results in job order): in `workers` processes when more than one, or
     on an executor given as `workers` (run_bench shares one pool across the stages)."""
@@ -407,7 +424,8 @@ def _map(fn, jobs: Sequence, workers: Any) -> list:
     if workers > 1 and len(jobs) > 1:
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
+                                 initializer=one_thread_each) as pool:
             return list(pool.map(fn, jobs))
     return [fn(j) for j in jobs]
 
@@ -996,7 +1014,7 @@ def run_bench(quick: bool = False, seed: int = 0, pipeline_trials: int | None = 
 
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(max_workers=2) as pool:
+    with ProcessPoolExecutor(max_workers=2, initializer=one_thread_each) as pool:
         times: dict[str, float] = {}
         mark = time.perf_counter()
         rows = geometry_rows(geo_distances, (THESIS,), methods_for, geo_count, seed, workers=pool)

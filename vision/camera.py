@@ -107,6 +107,25 @@ class CameraModel:
         rays = np.column_stack((xy, np.ones(len(xy))))
         return rays / np.linalg.norm(rays, axis=1, keepdims=True)
 
+    def rays_from_pixel_grid(self, us: ArrayLike, vs: ArrayLike) -> NDArray[np.float64]:
+        """rays_from_pixels of every (u, v) of the grid of columns `us` and rows `vs`, row
+        by row (as np.meshgrid(us, vs) ravelled), shape (len(vs) * len(us), 3). Without
+        distortion the normalised coordinates are worked out once a column and once a row
+        (the same numbers: the same arithmetic on each), which for a supersampled patch
+        saves most of the work."""
+        u = np.asarray(us, dtype=float).reshape(-1)
+        v = np.asarray(vs, dtype=float).reshape(-1)
+        if self.has_distortion:
+            gu, gv = np.meshgrid(u, v)
+            return self.rays_from_pixels(np.column_stack((gu.ravel(), gv.ravel())))
+        rays = np.empty((len(v), len(u), 3))
+        rays[:, :, 0] = ((u - self.cx) / self.fx)[None, :]
+        rays[:, :, 1] = ((v - self.cy) / self.fy)[:, None]
+        rays[:, :, 2] = 1.0
+        rays = rays.reshape(-1, 3)
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        return rays
+
     def project(self, points_camera: ArrayLike) -> NDArray[np.float64]:
         """Pixels of camera-frame points, shape (N, 2); points need z > 0."""
         p = np.asarray(points_camera, dtype=float).reshape(-1, 3)

@@ -258,14 +258,15 @@ def _draw_target(radiance: NDArray[np.float32], camera: CameraModel, camera_pose
     off = (np.arange(s) + 0.5) / s - 0.5
     us = (np.arange(x0, x1 + 1)[:, None] + off[None, :]).ravel()
     vs = (np.arange(y0, y1 + 1)[:, None] + off[None, :]).ravel()
-    gu, gv = np.meshgrid(us, vs)
-    rays_cam = camera.rays_from_pixels(np.column_stack((gu.ravel(), gv.ravel())))
+    rays_cam = camera.rays_from_pixel_grid(us, vs)  # row by row, as meshgrid(us, vs)
     rays = rays_cam @ camera_pose.r_world_camera.T
     denom = rays @ target.normal
     with np.errstate(divide="ignore", invalid="ignore"):
         t = ((target.center_m - camera_pose.center_enu_m) @ target.normal) / denom
     hit = camera_pose.center_enu_m + t[:, None] * rays - target.center_m
-    xy = np.column_stack((hit @ target.x_axis, hit @ target.y_axis))
+    xy = np.empty((len(hit), 2))  # the target-plane coordinates (column_stack's numbers)
+    xy[:, 0] = hit @ target.x_axis
+    xy[:, 1] = hit @ target.y_axis
     value, inside = reflectance(target.spec, xy)
     inside &= np.isfinite(t) & (t > 0)
     front = denom < 0  # the ray meets the face, not the back

@@ -188,3 +188,29 @@ def test_trial_count_options_reach_run_bench(tmp_path, monkeypatch) -> None:
     assert seen == {"pipeline_trials": 300, "mission_trials": 50}
     with pytest.raises(ValueError, match="at most 1000"):
         ba.pipeline_rows((8.4,), (), 1001, 0, seed=0, workers=1)
+
+
+def test_one_thread_a_worker_renders_and_detects_the_same_numbers() -> None:
+    import cv2
+
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    pose = camera_pose(0.4, 0.0, 2.0, ba.MOUNT)
+    placement = ba.TargetPlacement.standing(0.0, 8.4, 180.0, center_up_m=ba.TARGET_UP_M)
+
+    def view():
+        frame = ba.render_scene(ba.CAMERA, pose, placement, ba.SceneOptions(jpeg_quality=90),
+                                np.random.default_rng(3))
+        return frame.image, ba.detect(frame.image).best
+
+    image, best = view()
+    threads = cv2.getNumThreads()
+    with threadpoolctl.threadpool_limits(None):
+        try:
+            ba.one_thread_each()
+            image_1, best_1 = view()
+        finally:
+            cv2.setNumThreads(threads)
+    assert np.array_equal(image, image_1)
+    assert best is not None and best_1 is not None
+    assert np.array_equal(best.center_px, best_1.center_px)
+    assert best.diameter_px == best_1.diameter_px

@@ -159,3 +159,16 @@ def test_normalised_to_pixel_and_back_is_identity(camera, x, y):
     px = camera.pixels_from_normalized([[x, y]])
     assume(bool(camera.contains(px)[0]))
     np.testing.assert_allclose(camera.normalized_from_pixels(px), [[x, y]], atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(camera=st.one_of(cameras(), cameras(distorted=False)),
+       u0=st.floats(-10, 600, **finite), v0=st.floats(-10, 400, **finite),
+       nu=st.integers(1, 30), nv=st.integers(1, 30))
+def test_rays_from_a_pixel_grid_are_rays_from_pixels_bit_for_bit(camera, u0, v0, nu, nv):
+    # The renderer's supersampled patch: its images must not change by a bit.
+    us = u0 + 0.25 * np.arange(nu) - 0.375
+    vs = v0 + 0.25 * np.arange(nv) - 0.375
+    gu, gv = np.meshgrid(us, vs)
+    expected = camera.rays_from_pixels(np.column_stack((gu.ravel(), gv.ravel())))
+    assert np.array_equal(camera.rays_from_pixel_grid(us, vs), expected)
