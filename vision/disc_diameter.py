@@ -37,6 +37,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erf
 
+from vision.least_squares import levenberg_marquardt
+
 BAND_SIGMAS = 3.0      # the fit's band about the rim: +- this many blur sigmas ...
 BAND_PAD_PX = 2.0      # ... plus this many px (the first rim may be a pixel or so off)
 MAX_BAND_PX = 300      # pixels fitted at most (a large disc's band: a regular subsample)
@@ -405,31 +407,18 @@ def _levenberg_marquardt(prob: _Problem, theta: NDArray
                          ) -> tuple[NDArray, NDArray, NDArray, NDArray, float] | None:
     """Minimise the problem's weighted squares from theta (cx, cy, s1, s2, sigma): (theta,
     residuals, projected Jacobian, light levels, cost), or None if singular."""
-    r, jac, x = prob.evaluate(theta, True)
-    cost = float(r @ r)
-    lam = 1e-3
-    for _ in range(ITERATIONS):
-        jtj = jac.T @ jac
-        grad = jac.T @ r
-        improved = False
-        for _ in range(4):
-            try:
-                delta = -np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-12), grad)
-            except np.linalg.LinAlgError:
-                return None
-            trial = theta + delta
-            trial[4] = min(max(trial[4], BLUR_LIMITS_PX[0]), BLUR_LIMITS_PX[1])
-            rn, jn, xn = prob.evaluate(trial, True)
-            cn = float(rn @ rn)
-            if cn < cost:
-                theta, r, jac, x, cost = trial, rn, jn, xn, cn
-                lam = max(lam / 3.0, 1e-7)
-                improved = True
-                break
-            lam *= 10.0
-        if not improved or np.max(np.abs(delta[:4] / [1.0, 1.0, 1e-2, 1e-2])) < 1e-2:
-            break
-    return theta, r, jac, x, cost
+    def constrain(trial: NDArray) -> NDArray:
+        trial[4] = min(max(trial[4], BLUR_LIMITS_PX[0]), BLUR_LIMITS_PX[1])
+        return trial
+
+    def converged(delta: NDArray) -> bool:
+        return bool(np.max(np.abs(delta[:4] / [1.0, 1.0, 1e-2, 1e-2])) < 1e-2)
+
+    fit = levenberg_marquardt(lambda t: prob.evaluate(t, True), theta, ITERATIONS,
+                              converged=converged, lambda_min=1e-7, constrain=constrain)
+    if fit.singular:
+        return None
+    return fit.x, fit.residuals, fit.jacobian, fit.extra, fit.cost
 
 
 def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,

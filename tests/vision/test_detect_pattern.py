@@ -13,7 +13,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
+from vision import detect_fit as pf
 from vision import detect_pattern as dp
+from vision import detect_regions as rg
+from vision import detect_small as sp
 from vision.camera import CameraModel
 from vision.detect import DetectConfig, PatternConfig, detect
 from vision.render import SceneOptions, facing_target, make_background, render_scene
@@ -29,14 +32,14 @@ def test_line_model_jacobian_matches_central_differences(cx, cy, th0, th1, sigma
     pts = np.random.default_rng(0).uniform(-12, 12, (400, 2))
     hw = np.array([1.3, 0.9])
     x = np.array([cx, cy, th0, th1])
-    model, jac = dp._lines_model_jac(pts, x[:2], x[2:], hw, sigma)
-    assert np.allclose(model, dp._lines_model(pts, x[:2], x[2:], hw, sigma), atol=1e-12)
+    model, jac = pf.lines_model_jac(pts, x[:2], x[2:], hw, sigma)
+    assert np.allclose(model, pf.lines_model(pts, x[:2], x[2:], hw, sigma), atol=1e-12)
     step = 1e-6
     for j in range(4):
         e = np.zeros(4)
         e[j] = step
-        hi = dp._lines_model(pts, (x + e)[:2], (x + e)[2:], hw, sigma)
-        lo = dp._lines_model(pts, (x - e)[:2], (x - e)[2:], hw, sigma)
+        hi = pf.lines_model(pts, (x + e)[:2], (x + e)[2:], hw, sigma)
+        lo = pf.lines_model(pts, (x - e)[:2], (x - e)[2:], hw, sigma)
         assert np.allclose(jac[:, j], (hi - lo) / (2 * step), atol=1e-6)
 
 
@@ -51,7 +54,7 @@ def test_contour_regions_are_the_labelled_regions_with_holes_filled() -> None:
         cv2.circle(mask, c, r, 1, -1 if rng.random() < 0.6 else int(rng.integers(1, 3)))
     cv2.line(mask, (5, 5), (40, 40), 1, 1)  # 8-connected only
     mask |= (rng.random(mask.shape) < 0.01).astype(np.uint8)
-    rects, pixels = dp._components(mask, filled=True)
+    rects, pixels = rg._components(mask, filled=True)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     assert len(rects) == n - 1
     by_box = {tuple(int(v) for v in r[:4]): i for i, r in enumerate(rects)}
@@ -79,7 +82,7 @@ def test_a_narrow_oblique_disc_is_one_region_and_found() -> None:
     frame = render_scene(CAM, pose, placement, options, rng)
     truth = frame.truth
     cfg, spec = PatternConfig(), TargetSpec()
-    regions = dp._regions(frame.image, cfg, spec.line_width_fraction, cfg.min_diameter_px,
+    regions = rg.find_regions(frame.image, cfg, spec.line_width_fraction, cfg.min_diameter_px,
                           cfg.max_diameter_px)
     whole = [r for r in regions if np.hypot(*(r.center - truth.center_px)) < 2.0
              and abs(4.0 * np.sqrt(np.linalg.eigvalsh(r.cov)[1]) / truth.diameter_px - 1) < 0.25]
@@ -123,7 +126,7 @@ def test_small_disc_background_follows_the_horizon() -> None:
     lin = np.where(pix[:, 1] < 9, 0.8, 0.2)  # the horizon 6 px above the centre (15, 15)
     r = np.hypot(pix[:, 0] - 15, pix[:, 1] - 15)
     ring = (r > 10) & (r < 13)
-    bg = dp._row_background(pix, lin, ring, np.array([15.0, 15.0]))
+    bg = sp.row_background(pix, lin, ring, np.array([15.0, 15.0]))
     near = r < 9
     assert np.allclose(bg[near], lin[near])
 
@@ -204,7 +207,7 @@ def test_a_wide_cross_on_a_dark_square_is_not_a_target() -> None:
 def _ruled_out(gray: np.ndarray, cfg: PatternConfig, spec: TargetSpec) -> list[np.ndarray]:
     """The centres of the main path's regions its verification ruled out as no target."""
     out = []
-    regions = dp._dedupe(dp._regions(gray, cfg, spec.line_width_fraction, cfg.min_diameter_px,
+    regions = rg.dedupe(rg.find_regions(gray, cfg, spec.line_width_fraction, cfg.min_diameter_px,
                                      cfg.max_diameter_px, None))
     for r in dp._looked(gray, regions[: cfg.max_candidates], spec, cfg):
         why: list[str] = []

@@ -1,0 +1,394 @@
+"""The target's image model and the fits that the pattern detector's paths share
+(vision.detect_pattern, vision.detect_small): the blurred-bar model of the crossing lines
+and its least-squares fit (the centre, step 4 of vision.detect_pattern), the lines'
+template and normalised cross-correlation (eq. 4.7), the verification window, the line
+tests, and the disc's size with its 1-sigma.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import erf
+
+from vision.detect_types import PatternConfig
+from vision.disc_diameter import fit_diameter
+from vision.least_squares import levenberg_marquardt
+from vision.target import TargetSpec
+
+
+def quantile(x: NDArray, p: float) -> float:
+    """The p-quantile of a sample (nearest rank; faster than np.percentile)."""
+    k = min(len(x) - 1, max(0, int(round(p * (len(x) - 1)))))
+    return float(np.partition(x, k)[k])
+
+
+def ncc(x: NDArray, y: NDArray) -> float:
+    """Eq. 4.7: normalised cross-correlation of two equal-length samples."""
+    if len(x) < 4:
+        return 0.0
+    xd = x - x.mean()
+    yd = y - y.mean()
+    den = math.sqrt(float(xd @ xd) * float(yd @ yd))
+    return float(xd @ yd) / den if den > 0 else 0.0
+
+
+def ellipse_frame(cov: NDArray) -> tuple[NDArray, float, float, float] | None:
+    """E mapping the unit circle (q) onto the ellipse of a filled region's covariance
+    (p = E q), with the full axes and the major axis angle."""
+    lam, vec = np.linalg.eigh(cov)
+    if lam[0] <= 0:
+        return None
+    a, b = 2.0 * math.sqrt(lam[1]), 2.0 * math.sqrt(lam[0])
+    e = np.column_stack((vec[:, 1] * a, vec[:, 0] * b))
+    angle = math.degrees(math.atan2(vec[1, 1], vec[0, 1])) % 180.0
+    return e, 2.0 * a, 2.0 * b, angle
+
+
+def bar_profile(dist: NDArray, half_width: float, sigma: float) -> NDArray:
+    """A bar of half-width `half_width` blurred by a Gaussian of `sigma` (both px)."""
+    k = 1.0 / (math.sqrt(2.0) * sigma)
+    return 0.5 * (erf((half_width - dist) * k) + erf((half_width + dist) * k))
+
+
+def bar_slope(dist: NDArray, half_width: float, sigma: float) -> NDArray:
+    """d bar_profile / d dist (per px)."""
+    k = 1.0 / (math.sqrt(2.0) * sigma)
+    c = k / math.sqrt(math.pi)
+    return c * (np.exp(-((half_width + dist) * k) ** 2) - np.exp(-((half_width - dist) * k) ** 2))
+
+
+def lines_model(pts: NDArray, c: NDArray, thetas: NDArray, half_widths: NDArray,
+                 sigma: float) -> NDArray:
+    """The lines' brightness (0..1) at `pts`: blurred bars through `c` at `thetas`."""
+    miss = np.ones(len(pts))
+    d = pts - c
+    for th, hw in zip(thetas, half_widths, strict=True):
+        dist = -math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1]
+        miss *= 1.0 - bar_profile(dist, hw, sigma)
+    return 1.0 - miss
+
+
+def lines_model_jac(pts: NDArray, c: NDArray, thetas: NDArray, half_widths: NDArray,
+                     sigma: float) -> tuple[NDArray, NDArray]:
+    """`lines_model` and its analytic Jacobian (N, 2 + n_lines) in (cx, cy, thetas):
+    m = 1 - prod_k (1 - b_k), dm/db_k = prod_(j != k) (1 - b_j)."""
+    d = pts - c
+    n = len(thetas)
+    miss_k, slopes, axial = [], [], []
+    k = 1.0 / (math.sqrt(2.0) * sigma)
+    c_slope = k / math.sqrt(math.pi)
+    for th, hw in zip(thetas, half_widths, strict=True):
+        s, co = math.sin(th), math.cos(th)
+        dist = -s * d[:, 0] + co * d[:, 1]
+        # bar_profile and bar_slope from the same two arguments (computed once)
+        lo, hi = (hw - dist) * k, (hw + dist) * k
+        miss_k.append(1.0 - 0.5 * (erf(lo) + erf(hi)))
+        slopes.append(c_slope * (np.exp(-hi ** 2) - np.exp(-lo ** 2)))
+        axial.append(co * d[:, 0] + s * d[:, 1])  # -d dist / d theta
+    miss = miss_k[0].copy()
+    for mk in miss_k[1:]:
+        miss *= mk
+    jac = np.zeros((len(pts), 2 + n))
+    for i, th in enumerate(thetas):
+        others = np.ones(len(pts))
+        for j in range(n):
+            if j != i:
+                others *= miss_k[j]
+        dm_ddist = others * slopes[i]
+        jac[:, 0] += dm_ddist * math.sin(th)   # d dist / d cx = sin(theta)
+        jac[:, 1] -= dm_ddist * math.cos(th)   # d dist / d cy = -cos(theta)
+        jac[:, 2 + i] = -dm_ddist * axial[i]
+    return 1.0 - miss, jac
+
+
+def fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_widths: NDArray,
+               sigma: float, iterations: int) -> tuple[NDArray, NDArray, float]:
+    """Least-squares fit of the crossing point and line angles to the grey levels:
+    g ~ alpha + beta * lines(c, thetas), Levenberg-Marquardt with alpha and beta
+    projected out in closed form and the model's analytic Jacobian (Kaufman's variable
+    projection: J = -beta dm/dp, whose gradient J^T r is the exact one, as m_c^T r = 0),
+    each trial point's model and Jacobian from one evaluation. Returns (centre, angles,
+    beta)."""
+    x = np.concatenate((c0, thetas0))
+    g_c = g - float(g.mean())
+
+    def evaluate(p: NDArray) -> tuple[NDArray, NDArray, float]:
+        # the grey levels' best affine map of the model (alpha + beta * model), closed
+        # form: (residual, its Jacobian -beta d model / d p centred, beta)
+        m, dm = lines_model_jac(pts, p[:2], p[2:], half_widths, sigma)
+        m_c = m - m.mean()
+        den = float(m_c @ m_c)
+        beta = float(m_c @ g_c) / den if den > 0 else 0.0
+        return g_c - beta * m_c, -beta * (dm - dm.mean(axis=0)), beta
+
+    def converged(delta: NDArray) -> bool:
+        return bool(np.all(np.abs(delta[:2]) < 1e-3) and np.all(np.abs(delta[2:]) < 1e-4))
+
+    fit = levenberg_marquardt(evaluate, x, iterations, converged=converged, lambda_min=1e-6)
+    return fit.x[:2], fit.x[2:], fit.extra
+
+
+def line_template(pix: NDArray, ctr: NDArray, e_mat: NDArray, q: NDArray, rq: NDArray,
+                   g: NDArray, spec: TargetSpec, sigma: float, fast: bool = False
+                   ) -> tuple[NDArray, NDArray, NDArray]:
+    """The lines seen through the ellipse p = ctr + E q: their image angles and half-widths
+    and the model image. The pattern's turn comes from the 2n-th angular harmonic of the
+    brightness (n lines, equally spaced, look the same every 180/n degrees). `fast`: a
+    linear ramp for the blurred edge instead of erf (for a first look)."""
+    n_lines = spec.line_count
+    harm = 2 * n_lines
+    sel = (rq < 0.85) & (rq > 0.2)
+    zw = g[sel] - g[sel].mean()
+    ang = harm * np.arctan2(q[sel, 1], q[sel, 0])
+    beta0 = math.atan2(float(zw @ np.sin(ang)), float(zw @ np.cos(ang))) / harm
+    hw_q = 0.5 * spec.line_width_m / spec.radius_m
+    e_inv_t = np.linalg.inv(e_mat).T
+    thetas, half_widths = [], []
+    for k in range(n_lines):
+        b = beta0 + k * math.pi / n_lines
+        d_img = e_mat @ np.array([math.cos(b), math.sin(b)])
+        thetas.append(math.atan2(d_img[1], d_img[0]))
+        gvec = e_inv_t @ np.array([-math.sin(b), math.cos(b)])
+        half_widths.append(hw_q / float(np.linalg.norm(gvec)))
+    thetas_a, hw_a = np.array(thetas), np.array(half_widths)
+    return thetas_a, hw_a, lines_within(pix, rq, spec.line_reach, ctr, thetas_a, hw_a,
+                                         sigma, fast)
+
+
+def lines_within(pix: NDArray, rq: NDArray, reach_q: float, ctr: NDArray, thetas: NDArray,
+                  half_widths: NDArray, sigma: float, fast: bool = False) -> NDArray:
+    """The lines' model at `pix`, evaluated only within `reach_q` of the ellipse (where the
+    lines end; 0 beyond). `fast`: a linear ramp for the blurred edge instead of erf."""
+    inside = rq <= reach_q
+    lines = np.zeros(len(pix))
+    if fast:
+        d = pix[inside] - ctr
+        part = np.zeros(len(d))
+        for th, hw in zip(thetas, half_widths, strict=True):
+            dist = np.abs(-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1])
+            part = np.maximum(part, np.clip((hw - dist) / (RAMP_PER_SIGMA * sigma) + 0.5,
+                                            0.0, 1.0))
+        lines[inside] = part
+    else:
+        lines[inside] = lines_model(pix[inside], ctr, thetas, half_widths, sigma)
+    return lines
+
+
+# ------------------------------------------------------------- shared verification parts
+# Radii below are in units of the disc's ellipse: q, the unit circle seen through E
+# (p = centre + E q), so 1 is the rim whatever the obliquity.
+RAMP_PER_SIGMA = 2.5   # a Gaussian-blurred edge's ramp (~10-90 %) is ~2.5 sigma wide
+CORE_Q = 0.85          # the disc's inside, clear of the rim's blur
+LINE_BAND_SIGMAS, LINE_BAND_PAD_PX = 3.0, 2.0  # the line fit's pixels: the lines' bands
+# widened by this many blur sigmas + px
+MIN_LINE_FIT_PX = 12   # fewer pixels near the lines: fit on the whole core
+MAX_CENTRE_SHIFT = 0.35  # the fitted crossing within this fraction of the minor semi-axis
+
+
+def note(trace: list[str] | None, why: str) -> None:
+    """Record why a candidate failed (or how it passed) when tracing; returns None so a
+    check can `return note(trace, why)`."""
+    if trace is not None:
+        trace.append(why)
+
+
+@dataclass(frozen=True)
+class Blur:
+    """The template's blur: the ramp width of an edge and the Gaussian sigma, px."""
+
+    ramp_px: float
+    sigma_px: float
+
+
+def blur(cfg: PatternConfig) -> Blur:
+    """The template's edge blur from `template_blur_px` (a 1 px pixel footprint added)."""
+    ramp = math.sqrt(1.0 + (RAMP_PER_SIGMA * cfg.template_blur_px) ** 2)
+    return Blur(ramp, ramp / RAMP_PER_SIGMA)
+
+
+@dataclass(frozen=True)
+class Window:
+    """The pixels of a square window of an image: coordinates (N, 2) and grey levels."""
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+    pix: NDArray
+    g: NDArray
+
+
+def window(gray: NDArray[np.uint8], center: NDArray, reach_px: float, min_side_px: int
+            ) -> Window | None:
+    """The window of half-width `reach_px` about `center`, cut by the image; None if
+    narrower than `min_side_px`."""
+    h, w = gray.shape
+    x0, x1 = max(0, int(center[0] - reach_px)), min(w, int(center[0] + reach_px) + 2)
+    y0, y1 = max(0, int(center[1] - reach_px)), min(h, int(center[1] + reach_px) + 2)
+    if x1 - x0 < min_side_px or y1 - y0 < min_side_px:
+        return None
+    # (x, y) of each pixel, row by row: filled by broadcasting (np.mgrid and a column
+    # stack cost ~25x as much)
+    pix = np.empty((y1 - y0, x1 - x0, 2))
+    pix[:, :, 0] = np.arange(x0, x1)
+    pix[:, :, 1] = np.arange(y0, y1)[:, None]
+    return Window(x0, y0, x1, y1, pix.reshape(-1, 2),
+                   gray[y0:y1, x0:x1].ravel().astype(np.float64))
+
+
+def line_spacing_error_deg(e_mat: NDArray, thetas: NDArray, line_count: int) -> float:
+    """How far (deg, worst gap) the lines' angles, seen through the ellipse (undoing the
+    foreshortening), are from equally spaced as on the target."""
+    e_inv = np.linalg.inv(e_mat)
+    ang = np.sort([math.atan2(*(e_inv @ [math.cos(t), math.sin(t)])[::-1]) % math.pi
+                   for t in thetas])
+    gaps = np.diff(np.concatenate((ang, [ang[0] + math.pi])))
+    return math.degrees(float(np.max(np.abs(gaps - math.pi / line_count))))
+
+
+def bbox_inside(ctr: NDArray, e_mat: NDArray, shape: tuple[int, int]
+                 ) -> tuple[float, float, float, float] | None:
+    """The ellipse's bounding box, or None if it is not wholly inside the image (cut by
+    the edge its outline and size cannot be checked, and an edge row can mimic one)."""
+    h, w = shape
+    ext = np.sqrt(np.sum(e_mat ** 2, axis=1))  # half extent of the ellipse along x, y
+    bbox = (float(ctr[0] - ext[0]), float(ctr[1] - ext[1]),
+            float(ctr[0] + ext[0]), float(ctr[1] + ext[1]))
+    if bbox[0] < -0.5 or bbox[1] < -0.5 or bbox[2] > w - 0.5 or bbox[3] > h - 0.5:
+        return None
+    return bbox
+
+
+def q_coords(pix: NDArray, center: NDArray, e_mat: NDArray) -> tuple[NDArray, NDArray]:
+    """The pixels in the ellipse's frame (q) and their radius |q|."""
+    (a, b), (c, d) = e_mat
+    det = a * d - b * c
+    dx, dy = pix[:, 0] - center[0], pix[:, 1] - center[1]
+    q0 = (d * dx - b * dy) / det  # (the 2 x 2 inverse, column by column: faster than a
+    q1 = (a * dy - c * dx) / det  # matrix product of an (N, 2) array here)
+    return np.column_stack((q0, q1)), np.sqrt(q0 * q0 + q1 * q1)
+
+
+def lines_band(pix: NDArray, c: NDArray, thetas: NDArray, half_widths: NDArray) -> NDArray:
+    """1 on the (unbounded) lines' axes bands, else 0."""
+    out = np.zeros(len(pix))
+    d = pix - c
+    for th, hw in zip(thetas, half_widths, strict=True):
+        dist = np.abs(-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1])
+        out = np.maximum(out, (dist <= max(1.0, hw)).astype(float))
+    return out
+
+
+def line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq: NDArray,
+                    thetas: NDArray, half_widths: NDArray) -> float | None:
+    """Median over the lines' arms of (mean grey on the arm's continuation just past the
+    rim) - (mean grey beside it at the same distance), DN; None if too few pixels."""
+    outside = rq > 1.0  # (the band lies past the rim: the rest need not be looked at)
+    px, py, g, rq = pix[outside, 0], pix[outside, 1], g[outside], rq[outside]
+    r_all = np.hypot(px - ctr[0], py - ctr[1]) / rq
+    out_px = (rq - 1.0) * r_all
+    band = (out_px >= 2.0) & (out_px <= np.maximum(4.0, 0.35 * r_all))
+    dx, dy = px[band] - center[0], py[band] - center[1]
+    gb = g[band]
+    diffs = []
+    for th, hw in zip(thetas, half_widths, strict=True):
+        along = math.cos(th) * dx + math.sin(th) * dy
+        across = np.abs(-math.sin(th) * dx + math.cos(th) * dy)
+        on = across <= max(1.0, hw)
+        side = (across > max(1.0, hw) + 1.5) & (across <= max(1.0, hw) + 1.5 + max(3.0, 2 * hw))
+        for sign in (1.0, -1.0):
+            arm = (sign * along) > 0
+            on_arm, side_arm = on & arm, side & arm
+            if np.count_nonzero(on_arm) >= 2 and np.count_nonzero(side_arm) >= 4:
+                diffs.append(float(gb[on_arm].mean() - gb[side_arm].mean()))
+    return float(np.median(diffs)) if len(diffs) >= 2 else None
+
+
+# The rim-ray ellipse's diameter error model (1 sigma), now only for a detection whose
+# rim model cannot be fitted (vision.disc_diameter gives the others their diameter and
+# sigma); fitted to 520 detections on the bench's rendered scenes (20-100 m, 0-60
+# degrees, both noise levels; two seeds, one to fit, one to check):
+# a floor, a relative part, and a part that grows with the noise-to-contrast ratio about
+# the disc and as the disc gets smaller. Small noisy discs read large (their rim's
+# half-way level is read from a core that their blurred lines lift), by up to ~20 % at
+# 100 m in the bench's high noise: the sigma holds that error, so that known-size ranging
+# stays honest rather than precise there.
+SIGMA_FLOOR_PX = 0.1
+SIGMA_REL = 0.0041          # relative part at no noise
+SIGMA_NOISE = 0.296         # per unit noise / contrast, relative, at a 20 px disc ...
+SIGMA_SIZE_PX, SIGMA_SIZE_POWER = 20.0, 1.15  # ... times (20 px / D) ** 1.15
+NOISE_RING_Q = (1.25, 1.7)  # the ring about the disc where the noise is measured
+
+
+def noise_to_contrast(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tuple[float, float],
+                      angle_deg: float) -> float:
+    """The pixel noise about a detection over the disc's contrast (both DN): the noise
+    from the median absolute difference of horizontal neighbours on a ring outside the
+    rim (sigma = MAD / 0.6745 / sqrt 2), the contrast from the ring's median and the
+    disc's darker quartile."""
+    c = np.asarray(center_px, dtype=float)
+    t = math.radians(angle_deg)
+    u = np.array([math.cos(t), math.sin(t)])
+    v = np.array([-u[1], u[0]])
+    e_mat = np.column_stack((u * 0.5 * axes_px[0], v * 0.5 * axes_px[1]))
+    win = window(gray, c, NOISE_RING_Q[1] * 0.5 * axes_px[0] + 2.0, 3)
+    if win is None:
+        return math.nan
+    _, rq = q_coords(win.pix, c, e_mat)
+    width = win.x1 - win.x0
+    rq_img = rq.reshape(-1, width)
+    g_img = win.g.reshape(-1, width)
+    pair = (rq_img[:, 1:] > NOISE_RING_Q[0]) & (rq_img[:, 1:] < NOISE_RING_Q[1]) \
+        & (rq_img[:, :-1] > NOISE_RING_Q[0]) & (rq_img[:, :-1] < NOISE_RING_Q[1])
+    ring = (rq > NOISE_RING_Q[0]) & (rq < NOISE_RING_Q[1])
+    core = rq < 0.7
+    if pair.sum() < 8 or core.sum() < 4:
+        return math.nan
+    diffs = np.abs(np.diff(g_img, axis=1)[pair])
+    noise = float(np.median(diffs)) / 0.6745 / math.sqrt(2.0)
+    contrast = float(np.median(win.g[ring])) - quantile(win.g[core], 0.25)
+    return noise / max(contrast, 1.0)
+
+
+def diameter_sigma_px(diameter_px: float, noise_ratio: float) -> float:
+    """1-sigma of a detection's diameter_px (px), from its size and the noise-to-contrast
+    ratio about it (NaN, unmeasurable, is taken as a poor 0.5)."""
+    nr = noise_ratio if math.isfinite(noise_ratio) else 0.5
+    rel = math.hypot(SIGMA_REL, SIGMA_NOISE * nr
+                     * (SIGMA_SIZE_PX / max(diameter_px, 1.0)) ** SIGMA_SIZE_POWER)
+    return math.hypot(SIGMA_FLOOR_PX, rel * diameter_px)
+
+
+@dataclass(frozen=True)
+class DiscSize:
+    """A detection's apparent size: full axes and the major axis's 1-sigma, px."""
+
+    major_px: float
+    minor_px: float
+    sigma_px: float
+
+
+def disc_size(gray: NDArray[np.uint8], center: NDArray, e_mat: NDArray, angle_deg: float,
+          lines_center: NDArray, thetas: NDArray, spec: TargetSpec, cfg: PatternConfig,
+          blur: Blur, rough: bool = False) -> DiscSize:
+    """The apparent size: the target's model fitted to the rim (vision.disc_diameter;
+    `rough`: the first ellipse E may be far off) with the fit's own 1-sigma (its
+    covariance scaled to the scatter measured on rendered scenes), else (no fit: too few
+    pixels, a fit off its limits) the first ellipse's axes with the rim-ray model's
+    sigma below."""
+    # (lines that stop short of the rim are left out of the model: the band about the
+    # rim then sees little of them)
+    thetas = thetas if spec.line_reach >= 1.0 else np.zeros(0)
+    fit = fit_diameter(gray, center, e_mat, lines_center, thetas,
+                       0.5 * spec.line_width_m / spec.radius_m, cfg.camera_gamma,
+                       blur.sigma_px, rough)
+    if fit is not None:
+        return DiscSize(fit.major_px, fit.minor_px, fit.major_sigma_px)
+    sv = np.linalg.svd(e_mat, compute_uv=False)
+    axes = (2.0 * float(sv[0]), 2.0 * float(sv[1]))
+    nr = noise_to_contrast(gray, center, axes, angle_deg)
+    return DiscSize(axes[0], axes[1], diameter_sigma_px(axes[0], nr))

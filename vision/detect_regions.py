@@ -1,0 +1,358 @@
+"""Candidate regions for the pattern detector (steps 1-2 of vision.detect_pattern; thesis
+ch. 4, eqs. 4.4-4.6): the dark mask under a local background threshold, and its particle
+analysis over an image pyramid into plausible discs (centre, moment ellipse, box, shape
+cost).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from vision.detect_types import PatternConfig
+
+_LEVEL_D_LO, _LEVEL_D_HI = 8.0, 28.0  # disc diameters searched at each pyramid level, px
+# regions up to this size (px at the level) are kept too: a narrow oblique disc at the low
+# end of the next level's range (30 m at 60 degrees: 32 x 16 px) is blurred into its
+# lines there, so its dark mask falls apart; one level down it is still whole
+_LEVEL_ACCEPT_HI = 36.0
+
+
+def background(gray: NDArray[np.uint8], cfg: PatternConfig,
+               full_width_px: int | None = None, max_disc_px: float | None = None,
+               small: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+    """The local background brightness over a window wider than the largest disc,
+    computed on an image reduced to ~160 px wide (`small`, if already made) and returned
+    at that size. `max_disc_px`: the largest disc looked for, whose window (3 diameters,
+    at most `local_window_frac` of the width) can then be smaller: a window much wider
+    than the disc lets the sky's level (and bright things') spill past the horizon onto
+    the ground, where a disc just under the horizon then merges with the grass."""
+    h, w = gray.shape
+    width = full_width_px or w
+    s = max(1, int(round(width / 160.0)))
+    if small is None:
+        small = cv2.resize(gray, (max(1, w // s), max(1, h // s)),
+                           interpolation=cv2.INTER_AREA)
+    win_px = cfg.local_window_frac * width
+    if max_disc_px is not None:
+        win_px = min(win_px, 3.0 * max_disc_px)
+    win = max(3, int(win_px / s) | 1)
+    win = min(win, (min(small.shape) - 1) | 1) if min(small.shape) > 3 else 1
+    if win < 3:
+        return small
+    # the median ignores dark discs and bright blobs but rounds off the sky/ground edge;
+    # a grey closing keeps that edge (and fills dark things in) but bright blobs bleed
+    # into it: the lower of the two has neither fault
+    median = cv2.medianBlur(small, win)
+    closed = cv2.morphologyEx(small, cv2.MORPH_CLOSE, np.ones((win, win), np.uint8),
+                              borderType=cv2.BORDER_REPLICATE)
+    # then a 3x3 minimum so that, once enlarged, the sky's level does not spill past the
+    # horizon onto the ground's first rows
+    return cv2.erode(np.minimum(median, closed), np.ones((3, 3), np.uint8),
+                     borderType=cv2.BORDER_REPLICATE)
+
+
+def dark_mask(gray: NDArray[np.uint8], cfg: PatternConfig,
+              bg: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+    """Eq. 4.4: 1 where the pixel is dark (at or below the threshold), else 0.
+
+    `bg` is the local background (any size; resized to the image) for threshold=local."""
+    if cfg.threshold == "fixed":
+        return (gray <= cfg.fixed_threshold_dn).astype(np.uint8)
+    if cfg.threshold == "otsu":
+        _, mask = cv2.threshold(gray, 0, 1, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+        return mask
+    if bg is None:
+        bg = background(gray, cfg)
+    return _below(gray, _threshold_image(bg, gray.shape, cfg))
+
+
+def _below(img: NDArray[np.uint8], thr: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """1 where img < thr, else 0 (OpenCV's 0/255 mask made 0/1 in place: numpy's `// 255`
+    over a frame costs ten times the comparison)."""
+    mask = cv2.compare(img, thr, cv2.CMP_LT)
+    np.bitwise_and(mask, 1, out=mask)
+    return mask
+
+
+def _threshold_image(bg: NDArray[np.uint8], shape: tuple[int, int],
+                     cfg: PatternConfig) -> NDArray[np.uint8]:
+    """T of eq. 4.4 per pixel for threshold=local: a fraction of the local background."""
+    return _resized(_threshold_small(bg, cfg), shape)
+
+
+def _threshold_small(bg: NDArray[np.uint8], cfg: PatternConfig) -> NDArray[np.uint8]:
+    """T of eq. 4.4 at the background's own (reduced) size."""
+    thr = np.clip(np.ceil(np.float32(cfg.local_ratio) * bg.astype(np.float32)), 0, 255)
+    return thr.astype(np.uint8)
+
+
+def _resized(img: NDArray[np.uint8], shape: tuple[int, int]) -> NDArray[np.uint8]:
+    """`img` at size `shape` (bilinear), or itself if it has that size."""
+    h, w = shape
+    return img if img.shape == (h, w) else cv2.resize(img, (w, h),
+                                                       interpolation=cv2.INTER_LINEAR)
+
+
+class Region:
+    """A candidate region: centre, second-moment covariance and bbox in image pixels."""
+
+    __slots__ = ("center", "cov", "bbox", "shape_cost")
+
+    def __init__(self, center, cov, bbox, shape_cost):
+        self.center, self.cov, self.bbox, self.shape_cost = center, cov, bbox, shape_cost
+
+
+def _level_mask(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, cfg: PatternConfig,
+                f_line: float, hi: float, erase: str,
+                eroded: dict[int, NDArray[np.uint8]] | None = None
+                ) -> tuple[NDArray[np.uint8], int]:
+    """The dark mask of one pyramid level with the lines erased (`thr`: the threshold
+    image for threshold=local, else None); and the filter size. `eroded`: a cache of the
+    level's erosions by filter size, shared by its two filters (an opening is the
+    erosion dilated)."""
+    k = int(math.ceil(f_line * hi)) + 1 if f_line > 0 else 1
+    k |= 1
+    if cfg.presmooth_px > 0:  # sensor noise would otherwise speckle the mask
+        img = cv2.GaussianBlur(img, (0, 0), cfg.presmooth_px)
+    if k > 1:
+        kernel = np.ones((k, k), np.uint8)
+        ero = eroded.get(k) if eroded is not None else None
+        if ero is None:
+            ero = cv2.erode(img, kernel)
+            if eroded is not None:
+                eroded[k] = ero
+        img = ero if erase == "erode" else cv2.dilate(ero, kernel)
+    if thr is not None:
+        mask = _below(img, thr)
+    else:
+        mask = dark_mask(img, cfg)
+    if f_line > 0:
+        # blur widens the lines beyond the filter: close what is left of them
+        kc = cfg.small_closing_px if erase == "erode" else 3
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((kc, kc), np.uint8))
+    return mask, k
+
+
+def _eig2(cov: NDArray) -> tuple[float, float]:
+    """The eigenvalues (smaller, larger) of a symmetric 2 x 2 matrix, closed form."""
+    half_tr = 0.5 * (cov[0, 0] + cov[1, 1])
+    root = math.hypot(0.5 * (cov[0, 0] - cov[1, 1]), cov[0, 1])
+    return half_tr - root, half_tr + root
+
+
+def _level_regions(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, scale: int,
+                   cfg: PatternConfig, f_line: float, lo: float, hi: float,
+                   erase: str = "open", accept_hi: float | None = None,
+                   eroded: dict[int, NDArray[np.uint8]] | None = None) -> list[Region]:
+    """Particle analysis at one pyramid level (`scale` full-res px per px), for discs of
+    `lo`..`hi` px at this level (regions up to `accept_hi`, if given, are kept too). A
+    grey-level erosion (minimum filter) a little wider than the lines first erases them,
+    so the disc is one dark region rather than sectors (a small disc's lines are blurred
+    over most of it: only the minimum keeps it dark).
+    The region grows by half the filter; the verification refines it from the grey levels."""
+    mask, k = _level_mask(img, thr, cfg, f_line, hi, erase, eroded)
+    hi = max(hi, accept_hi or hi)
+    out = _mask_regions(mask, scale, cfg, f_line, lo, hi, (k - 1) if erase == "erode" else 0,
+                        0)
+    if cfg.split_px > 0 and erase == "open" and scale >= 2:  # (small discs: their own path)
+        # a disc touching something dark (grass under the horizon, a dark square next to
+        # it) is one region with it; a binary erosion cuts the thin join (the region is
+        # then grown back by the erosion)
+        e = cfg.split_px
+        eroded = cv2.erode(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
+                                                           (2 * e + 1, 2 * e + 1)))
+        out += _mask_regions(eroded, scale, cfg, f_line, lo, hi,
+                             (k - 1) if erase == "erode" else 0, e)
+    return out
+
+
+def _components(mask: NDArray[np.uint8], filled: bool
+                ) -> tuple[NDArray, Callable[[int], NDArray[np.uint8]]]:
+    """The 8-connected regions of a mask: their bounding boxes and pixel counts (K, 5:
+    x, y, w, h, area) and a function giving region i's pixels (its box, 0/1), with its
+    holes filled if `filled`. Filled regions come from the outer contours, which on a
+    level's sparse mask is several times faster than labelling every pixel; their areas
+    are counted only when asked for (`_Lazy.area`)."""
+    if not filled:
+        n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+            mask, 8, cv2.CV_32S, cv2.CCL_BBDT)
+
+        def pixels(i: int) -> NDArray[np.uint8]:
+            x, y, w, h = (int(v) for v in stats[i + 1, :4])
+            return (labels[y:y + h, x:x + w] == i + 1).astype(np.uint8)
+        return stats[1:].astype(np.float64), pixels
+    # two-level hierarchy: every region's outer contour (a region inside another's hole
+    # too) at the top level, holes below
+    found, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    top = np.nonzero(hierarchy[0][:, 3] < 0)[0] if hierarchy is not None else []
+    contours = [found[i] for i in top]
+    rects = _bounding_rects(contours)
+    cache: dict[int, NDArray[np.uint8]] = {}
+
+    def pixels(i: int) -> NDArray[np.uint8]:
+        if i not in cache:
+            x, y, w, h = (int(v) for v in rects[i])
+            canvas = np.zeros((h, w), np.uint8)
+            cv2.drawContours(canvas, contours, i, 1, cv2.FILLED, offset=(-x, -y))
+            cache[i] = canvas
+        return cache[i]
+
+    def area(i: int) -> float:
+        """Region i's own pixels: the mask's inside its outline, less the regions (with
+        their holes) that lie in its holes."""
+        x, y, w, h = (int(v) for v in rects[i])
+        own = cv2.bitwise_and(pixels(i), mask[y:y + h, x:x + w])
+        r = rects
+        inner = np.nonzero((r[:, 0] >= x) & (r[:, 1] >= y) & (r[:, 0] + r[:, 2] <= x + w)
+                           & (r[:, 1] + r[:, 3] <= y + h))[0]
+        for j in inner:
+            xj, yj = int(r[j, 0]), int(r[j, 1])
+            px, py = contours[j][0, 0]
+            if j != i and pixels(i)[py - y, px - x]:
+                sub = own[yj - y:yj - y + int(r[j, 3]), xj - x:xj - x + int(r[j, 2])]
+                sub &= 1 - pixels(int(j))
+        return float(cv2.countNonZero(own))
+    return np.column_stack((rects, np.zeros(len(rects)))), _Lazy(pixels, area)
+
+
+def _bounding_rects(contours: list[NDArray]) -> NDArray:
+    """cv2.boundingRect of each contour (K, 4: x, y, w, h), all at once."""
+    if not contours:
+        return np.zeros((0, 4))
+    pts = np.concatenate(contours).reshape(-1, 2)
+    starts = np.cumsum([0] + [len(c) for c in contours[:-1]])
+    lo = np.minimum.reduceat(pts, starts, axis=0)
+    hi = np.maximum.reduceat(pts, starts, axis=0)
+    return np.column_stack((lo, hi - lo + 1)).astype(np.float64)
+
+
+class _Lazy:
+    """A region's pixels by index (callable), with `area(i)` its pixel count."""
+
+    def __init__(self, pixels: Callable[[int], NDArray[np.uint8]],
+                 area: Callable[[int], float]) -> None:
+        self.pixels, self.area = pixels, area
+
+    def __call__(self, i: int) -> NDArray[np.uint8]:
+        return self.pixels(i)
+
+
+def _mask_regions(mask: NDArray[np.uint8], scale: int, cfg: PatternConfig, f_line: float,
+                  lo: float, hi: float, grown_px: int, eroded_px: int) -> list[Region]:
+    """Connected regions of a level's dark mask that may be discs of `lo`..`hi` px; the
+    mask's regions are `grown_px` wider (a minimum filter) or `eroded_px` a side smaller
+    (a binary erosion) than the dark pixels. With lines (`f_line` > 0) the regions' holes
+    are filled: the lines' crossing can survive the filter as a bright hole."""
+    st, pixels = _components(mask, f_line > 0)
+    out: list[Region] = []
+    if len(st) == 0:
+        return out
+    bw, bh = st[:, 2], st[:, 3]
+    size = np.maximum(bw, bh) - grown_px + 2 * eroded_px
+    ar = bw / bh  # eq. 4.6
+    keep = ((size >= lo) & (size <= hi) & (ar >= cfg.aspect_ratio_min)
+            & (ar <= cfg.aspect_ratio_max) & (bw >= 3) & (bh >= 3))
+    if isinstance(pixels, _Lazy):  # (the pixel counts only where needed)
+        for i in np.nonzero(keep)[0]:
+            st[i, 4] = pixels.area(int(i))
+    fill = st[:, 4] / (bw * bh)
+    keep &= (fill >= cfg.bbox_fill_min) & (fill <= cfg.bbox_fill_max)
+    s = float(scale)
+    for i in np.nonzero(keep)[0]:
+        x, y, bwi, bhi = (int(v) for v in st[i, :4])
+        sub = pixels(int(i))
+        mo = cv2.moments(sub, binaryImage=True)
+        m00 = mo["m00"]
+        if m00 <= 0:
+            continue
+        cov = np.array([[mo["mu20"], mo["mu11"]], [mo["mu11"], mo["mu02"]]]) / m00
+        lam0, lam1 = _eig2(cov)
+        if lam0 <= 0:
+            continue
+        a, b = 2.0 * math.sqrt(lam1), 2.0 * math.sqrt(lam0)
+        ell_fill = m00 / (math.pi * a * b)
+        if not 0.75 <= ell_fill <= 1.12:
+            continue
+        if eroded_px:  # grow each semi-axis back by the erosion: a = 2 sqrt(lambda)
+            f0, f1 = ((math.sqrt(v) + 0.5 * eroded_px) ** 2 for v in (lam0, lam1))
+            # the same eigenvectors, eigenvalues f: f(C) = alpha I + beta C for a 2 x 2 C
+            beta = (f1 - f0) / (lam1 - lam0) if lam1 - lam0 > 1e-12 * lam1 else 0.0
+            cov = (f0 - beta * lam0) * np.eye(2) + beta * cov
+            a, b = 2.0 * math.sqrt(f1), 2.0 * math.sqrt(f0)
+        if b / a < cfg.min_axis_ratio * 0.8:
+            continue
+        # pixel (x, y) of a reduced image covers full-res pixels s*x .. s*x + s - 1
+        cx = (x + mo["m10"] / m00 + 0.5) * s - 0.5
+        cy = (y + mo["m01"] / m00 + 0.5) * s - 0.5
+        out.append(Region(np.array([cx, cy]), cov * s * s,
+                           (x * s, y * s, (x + bwi) * s, (y + bhi) * s), abs(ell_fill - 1.0)))
+    return out
+
+
+def find_regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_min: float,
+             d_max: float, full_width_px: int | None = None) -> list[Region]:
+    """Candidate regions over an image pyramid: level L (2**L px per px) looks for discs
+    of _LEVEL_D_LO.._LEVEL_D_HI px there, so every level costs the same per pixel."""
+    local = cfg.threshold == "local"
+    h, w = gray.shape
+    s_bg = max(1, int(round((full_width_px or w) / 160.0)))
+    small = cv2.resize(gray, (max(1, w // s_bg), max(1, h // s_bg)),
+                       interpolation=cv2.INTER_AREA) if local else None
+    bg_cache: dict[int, NDArray[np.uint8]] = {}
+    out: list[Region] = []
+    img = gray
+    scale = 1
+    while True:
+        lo = (d_min if scale == 1 else _LEVEL_D_LO * scale) / scale
+        hi = _LEVEL_D_HI
+        if lo * scale > d_max or min(img.shape) < 8:
+            break
+        if hi * scale >= d_min:
+            # small discs (full resolution): their blurred lines need the minimum filter;
+            # larger ones keep their shape better with an opening
+            lo_l, hi_l = max(lo, d_min / scale), min(hi, d_max / scale)
+            # the background over a window fitted to this level's largest disc
+            thr = None
+            if local:
+                win_key = min(cfg.local_window_frac * (full_width_px or w), 3.0 * hi_l * scale)
+                win_key = int(win_key / s_bg) | 1
+                if win_key not in bg_cache:  # the same window for all the larger levels
+                    bg_cache[win_key] = _threshold_small(
+                        background(gray, cfg, full_width_px, hi_l * scale, small), cfg)
+                thr = _resized(bg_cache[win_key], img.shape)
+            if hi_l >= lo_l:
+                eroded: dict[int, NDArray[np.uint8]] = {}
+                for erase in (("erode", "open") if scale == 1 and f_line > 0 else ("open",)):
+                    out += _level_regions(img, thr, scale, cfg, f_line, lo_l, hi_l, erase,
+                                          min(_LEVEL_ACCEPT_HI, d_max / scale), eroded)
+        img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        scale *= 2
+    return out
+
+
+def dedupe(regions: list[Region]) -> list[Region]:
+    """The regions without repeats (the same place and size), best shape first."""
+    regions = sorted(regions, key=lambda r: r.shape_cost)
+    if not regions:
+        return []
+    covs = np.array([r.cov for r in regions])
+    tr = covs[:, 0, 0] + covs[:, 1, 1]
+    det = covs[:, 0, 0] * covs[:, 1, 1] - covs[:, 0, 1] ** 2
+    lam_min = 0.5 * tr - np.sqrt(np.maximum(0.25 * tr * tr - det, 0.0))
+    rad = 2.0 * np.sqrt(np.maximum(lam_min, 1e-9))
+    log_tr = np.log(np.maximum(tr, 1e-12))
+    ctr = np.array([r.center for r in regions])
+    # same[i, k]: region k repeats region i (all pairs at once; the greedy pass below then
+    # only looks the kept ones up)
+    diff = ctr[None, :, :] - ctr[:, None, :]
+    same = (np.hypot(diff[..., 0], diff[..., 1]) <= 0.3 * rad[:, None]) \
+        & (np.abs(log_tr[:, None] - log_tr[None, :]) <= 0.5)
+    kept = np.zeros(len(regions), dtype=bool)
+    for i in range(len(regions)):
+        kept[i] = not same[i, kept].any()
+    return [r for r, k in zip(regions, kept, strict=True) if k]

@@ -1,0 +1,338 @@
+"""The pattern detector's small-disc path (<= 16 px, 80-100 m at 640 x 480; step 5 of
+vision.detect_pattern): candidates where the lines cross on a disc darker than its sides,
+each verified by fitting the whole target model in linear light over a few sizes and
+shapes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import erf
+
+from vision import detect_fit as pf
+from vision.detect_candidates import cross_candidates
+from vision.detect_types import Detection, PatternConfig
+from vision.target import TargetSpec
+
+_CROSS_SAME_PX = 2.0        # two crossings this near are the same place
+
+
+def _dark_against_sides(gray: NDArray[np.uint8], center: NDArray, d_px: float) -> float:
+    """How much darker (DN) a small disc about `center` is, its lines erased by a grey
+    erosion (which keeps the dark corners between them), than the darkest of its four
+    sides (which a horizon does not mimic)."""
+    k_e = 5 if d_px >= 9 else 3
+    k_in = max(3, int(round(0.6 * d_px)) | 1)
+    off = int(round(0.5 * d_px + 0.5 * k_in + 1))
+    half = off + k_in // 2 + k_e // 2 + 1
+    h, w = gray.shape
+    x, y = int(round(center[0])), int(round(center[1]))
+    if not (half <= x < w - half and half <= y < h - half):
+        return -math.inf
+    patch = gray[y - half:y + half + 1, x - half:x + half + 1]
+    inner = cv2.blur(cv2.erode(patch, np.ones((k_e, k_e), np.uint8)), (k_in, k_in))
+    inner = inner.astype(np.float64)
+    c = half
+    sides = (inner[c, c + off], inner[c, c - off], inner[c + off, c], inner[c - off, c])
+    return float(min(sides) - inner[c, c])
+
+
+def candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
+                           d_min: float, n_lines: int) -> list[NDArray]:
+    """The small-disc path's candidates, best first: where the lines cross (vision.
+    detect_candidates, at full resolution, share of the rings' variance over
+    small_min_share) on a disc darker than its four sides by over small_min_contrast_dn
+    (without it a circuit board's crossing traces got through), each place once; at most
+    `small_candidates`. (They replace the local-contrast peaks: on the bench's cells they
+    found every target those did, and those cost ~3 ms a target-free frame.)"""
+    cands = cross_candidates(gray, d_min, cfg.small_max_diameter_px, n_lines,
+                             cfg.small_candidates, min_share=cfg.small_min_share)
+    out: list[NDArray] = []
+    for c in cands:
+        if _dark_against_sides(gray, c.center_px, d_px) > cfg.small_min_contrast_dn \
+                and all(np.hypot(*(c.center_px - p)) > _CROSS_SAME_PX for p in out):
+            out.append(c.center_px)
+    return out[: cfg.small_candidates]
+
+
+# ---------------------------------------------------------------- small discs (< ~16 px)
+# At 80-100 m the 1 m disc is 10-12 px across and its 0.1 m lines, blurred and lifted by
+# the camera's gamma, cover most of it: the dark mask of the disc falls apart and the rim
+# cannot be traced. Small discs get their own candidates (local contrast of the darkest
+# parts against the darkest of four sides, which a horizon does not mimic) and their own
+# verification: the whole target model, fitted in linear light.
+
+# Small-disc verification: sizes and shapes tried, in units of the candidate's radius
+_SMALL_REACH_Q, _SMALL_REACH_PAD_PX = 1.25 * 1.6, 3.0  # the window (a circle), radii + px
+_SMALL_RING_Q, _SMALL_RING_PX = 1.4, 3.0  # the background ring: from 1.4 radii, 3 px wide
+_SMALL_ROW_RING_Q = 1.8   # the ring the background's rows are read from: from 1.8 radii
+_SMALL_MIN_RING_PX = 16
+_SMALL_FIT_Q = 1.6        # the model is fitted within this radius
+_SMALL_SUPPORT_Q = 1.6 * 1.2  # ... of the largest size tried, for every shape
+_SMALL_MIN_FIT_PX = 30
+_SMALL_OUTSIDE_Q = (1.15, 1.5)  # just outside the rim: background in the model
+_SMALL_FIRST_SIZES = (0.85, 1.05)  # a first look (linear ramps), round
+_SMALL_SIZES = (0.8, 1.0, 1.2)     # the size, round
+_SMALL_RATIOS = (0.85, 0.65)       # then the shape: axis ratios x major-axis angles
+_SMALL_ANGLES_DEG = (0.0, 45.0, 90.0, 135.0)
+_SMALL_FINE_SIZES = (0.93, 1.07)   # then the size again, about the fitted crossing
+_SMALL_FIRST_NCC_SLACK = 0.2  # the first look may score this far below small_ncc_min
+_SMALL_SIZED_SLACK = 0.1      # ... and the sized fit (and its levels) this far
+_SMALL_MIN_DISC_RATIO = 0.05  # the lines must be at least twice max(disc ratio, this) bright
+
+
+@dataclass(frozen=True)
+class _SmallFit:
+    """The whole target model fitted in linear light through one ellipse: eq. 4.7 over
+    the disc and its surround (`ncc`) and over the model's fixed support (`ncc_support`,
+    which compares shapes), the lines' angles and half-widths, disc and line light /
+    background light, and the mean residual just outside the rim / the disc's contrast
+    (a dark square's corners)."""
+
+    ncc: float
+    thetas: NDArray
+    half_widths: NDArray
+    disc_ratio: float
+    line_ratio: float
+    corner: float
+    ncc_support: float
+    background_light: float  # the mean background light about the disc
+
+
+def _small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray,
+               e_mat: NDArray, spec: TargetSpec, blur: pf.Blur, fast: bool = False,
+               support: NDArray | None = None) -> _SmallFit | None:
+    """The target model fitted in linear light through the ellipse p = ctr + E q, or
+    None. `bg`: each pixel's background light (from around the disc). `fast`: a linear
+    ramp for the lines. `support`: the pixels it is fitted to (default: those within
+    _SMALL_FIT_Q of the ellipse); its correlation is also taken within _SMALL_FIT_Q."""
+    q, rq = pf.q_coords(pix, ctr, e_mat)
+    own = rq < _SMALL_FIT_Q
+    use = own if support is None else support
+    if own.sum() < _SMALL_MIN_FIT_PX or use.sum() < _SMALL_MIN_FIT_PX:
+        return None
+    thetas, hws, lines = pf.line_template(pix, ctr, e_mat, q, rq, g, spec, blur.sigma_px, fast)
+    grad = q @ np.linalg.inv(e_mat) / np.maximum(rq, 1e-9)[:, None]
+    px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
+    # the rim blurred by a Gaussian (a linear ramp of the same slope ends ~1 px out, where
+    # the blur still leaves 5-20 % of the disc's darkness: "dark outside the rim" on a
+    # clear target in the bench's high noise)
+    disc = 0.5 * (1.0 + erf((1.0 - rq) * px_per_q / (math.sqrt(2.0) * blur.sigma_px)))
+    # lin ~ (1 - disc) bg + disc (a + b lines): a and b by least squares
+    y = (lin - (1.0 - disc) * bg)[use]
+    a1, a2 = disc[use], (disc * lines)[use]
+    m = np.array([[a1 @ a1, a1 @ a2], [a1 @ a2, a2 @ a2]])
+    if abs(np.linalg.det(m)) < 1e-12:
+        return None
+    a, b = np.linalg.solve(m, np.array([a1 @ y, a2 @ y]))
+    model = (1.0 - disc) * bg + disc * (a + b * lines)
+    ncc = pf.ncc(lin[own], model[own])
+    ncc_support = ncc if support is None else pf.ncc(lin[use], model[use])
+    bg_all = float(bg[own].mean())
+    # just outside the rim the model is background: a dark square's corners are not
+    out = (rq > _SMALL_OUTSIDE_Q[0]) & (rq < _SMALL_OUTSIDE_Q[1])
+    corner = float((lin[out] - model[out]).mean()) / max(bg_all - a, 1e-6) \
+        if out.sum() >= 8 else 0.0
+    return _SmallFit(ncc, thetas, hws, a / max(bg_all, 1e-6), (a + b) / max(bg_all, 1e-6),
+                     corner, ncc_support, bg_all)
+
+
+@dataclass(frozen=True)
+class _SmallBest:
+    """The best small fit so far: its ellipse and its (size, axis ratio, angle rad)."""
+
+    fit: _SmallFit
+    e_mat: NDArray
+    shape: tuple[float, float, float]
+
+
+def row_background(pix: NDArray, lin: NDArray, ring: NDArray, center: NDArray) -> NDArray:
+    """Each pixel's background light: on its row, interpolated in x between the mean of
+    the ring's pixels left of the centre and of those right of it (rows with one side
+    only: its mean; rows with none: the nearest row that has). A small disc at 80-100 m
+    sits a few pixels under the horizon: a background by sectors of the ring puts the
+    sky's level on the grass just above the rim ("dark outside the rim", a correlation
+    of 0.6-0.8 on a clear target), a background by rows keeps the horizon where it is."""
+    row = (pix[:, 1] - pix[:, 1].min()).astype(int)
+    n_rows = int(row.max()) + 1
+    x = pix[:, 0]
+    sides = []
+    for side in (ring & (x < center[0]), ring & (x >= center[0])):
+        n = np.bincount(row[side], minlength=n_rows)
+        sum_v = np.bincount(row[side], weights=lin[side], minlength=n_rows)
+        sum_x = np.bincount(row[side], weights=x[side], minlength=n_rows)
+        sides.append((n, sum_v / np.maximum(n, 1), sum_x / np.maximum(n, 1)))
+    (n_l, v_l, x_l), (n_r, v_r, x_r) = sides
+    one_l, one_r = (n_l > 0) & (n_r == 0), (n_r > 0) & (n_l == 0)
+    v_r, x_r = np.where(one_l, v_l, v_r), np.where(one_l, x_l + 1.0, x_r)
+    v_l, x_l = np.where(one_r, v_r, v_l), np.where(one_r, x_r - 1.0, x_l)
+    have = np.nonzero((n_l > 0) | (n_r > 0))[0]
+    nearest = have[np.abs(np.arange(n_rows)[:, None] - have[None, :]).argmin(axis=1)]
+    v_l, v_r, x_l, x_r = v_l[nearest], v_r[nearest], x_l[nearest], x_r[nearest]
+    t = np.clip((x - x_l[row]) / np.maximum(x_r[row] - x_l[row], 1e-6), 0.0, 1.0)
+    return v_l[row] + (v_r[row] - v_l[row]) * t
+
+
+class _SmallModel:
+    """A small candidate's pixels (a circle about it), in grey and linear light, with each
+    pixel's background light from the ring outside the disc, row by row."""
+
+    def __init__(self, win: pf.Window, center: NDArray, a0: float, reach: float,
+                 cfg: PatternConfig) -> None:
+        inside = np.hypot(win.pix[:, 0] - center[0], win.pix[:, 1] - center[1]) < reach
+        self.pix, self.g = win.pix[inside], win.g[inside]  # (the corners are never used)
+        self.lin = (self.g / 255.0) ** cfg.camera_gamma
+        self.a0 = a0
+        d = self.pix - center
+        r_px = np.hypot(d[:, 0], d[:, 1])
+        self.ring = (r_px > _SMALL_RING_Q * a0) & (r_px < _SMALL_RING_Q * a0 + _SMALL_RING_PX)
+        # every shape is fitted on the same pixels, so that their correlations compare
+        self.support = r_px < _SMALL_SUPPORT_Q * a0
+        if self.ring.sum() >= _SMALL_MIN_RING_PX:
+            # (from a ring clear of the largest disc tried and of a dark square's corners)
+            row_ring = (r_px > _SMALL_ROW_RING_Q * a0) \
+                & (r_px < _SMALL_ROW_RING_Q * a0 + _SMALL_RING_PX)
+            self.bg = row_background(self.pix, self.lin, row_ring, center)
+
+    def ellipse(self, shape: tuple[float, float, float]) -> NDArray:
+        """E of a (size, axis ratio, major-axis angle rad) shape, sizes in radii."""
+        scale, ratio, ang = shape
+        u = np.array([math.cos(ang), math.sin(ang)])
+        v = np.array([-u[1], u[0]])
+        return np.column_stack((u * self.a0 * scale, v * self.a0 * scale * ratio))
+
+    def best_of(self, shapes, ctr: NDArray, spec: TargetSpec, blur: pf.Blur, fast: bool,
+                best: _SmallBest | None = None) -> _SmallBest | None:
+        """The best-correlating of `shapes` (and `best`, if given) about `ctr`."""
+        for shape in shapes:
+            e = self.ellipse(shape)
+            fit = _small_fit(self.lin, self.pix, self.g, self.bg, ctr, e, spec, blur, fast,
+                             self.support)
+            if fit is not None and (best is None or fit.ncc_support > best.fit.ncc_support):
+                best = _SmallBest(fit, e, shape)
+        return best
+
+
+def _small_search(m: _SmallModel, center: NDArray, spec: TargetSpec, cfg: PatternConfig,
+                  blur: pf.Blur, trace: list[str] | None) -> tuple[_SmallBest, NDArray] | str:
+    """The small model's size, then shape (obliquity), then size again about the fitted
+    crossing, with cheap tests between (they reject most candidates before the costly
+    shape search and centre fit): (best fit, centre) or the reason to reject."""
+    ctr = np.asarray(center, dtype=float)
+    best = m.best_of([(s, 1.0, 0.0) for s in _SMALL_FIRST_SIZES], ctr, spec, blur, True)
+    if best is None:
+        return "no fit"
+    pf.note(trace, f"first look {best.fit.ncc:.3f}")
+    if best.fit.ncc < cfg.small_ncc_min - _SMALL_FIRST_NCC_SLACK:
+        return f"small ncc {best.fit.ncc:.2f} (first look)"
+    best = m.best_of([(s, 1.0, 0.0) for s in _SMALL_SIZES], ctr, spec, blur, False)
+    if best is None:
+        return "no fit"
+    if best.fit.ncc < cfg.small_ncc_min - _SMALL_SIZED_SLACK:
+        return f"small ncc {best.fit.ncc:.2f} (sized)"
+    if best.fit.disc_ratio > cfg.small_max_disc_ratio + _SMALL_SIZED_SLACK \
+            or best.fit.line_ratio < cfg.small_min_line_ratio - _SMALL_SIZED_SLACK:
+        return (f"disc {best.fit.disc_ratio:.2f} lines {best.fit.line_ratio:.2f} of the "
+                "background (sized)")
+    s = best.shape[0]
+    best = m.best_of([(s, rr, aa) for rr in _SMALL_RATIOS
+                      for aa in np.radians(_SMALL_ANGLES_DEG)], ctr, spec, blur, False, best)
+    s, r, an = best.shape
+    shapes = [(s * f, r, an) for f in _SMALL_FINE_SIZES]
+    # the centre: the lines' crossing fitted to the grey levels
+    q, rq = pf.q_coords(m.pix, ctr, best.e_mat)
+    pad = pf.LINE_BAND_SIGMAS * blur.sigma_px + pf.LINE_BAND_PAD_PX
+    near = (rq < pf.CORE_Q) & (pf.lines_band(m.pix, ctr, best.fit.thetas,
+                                         best.fit.half_widths + pad) > 0)
+    if near.sum() >= pf.MIN_LINE_FIT_PX:
+        c_fit, _, beta = pf.fit_lines(m.pix[near], m.g[near], ctr, best.fit.thetas,
+                                    best.fit.half_widths, blur.sigma_px,
+                                    cfg.refine_iterations)
+        if beta > 0 and np.hypot(*(c_fit - ctr)) < pf.MAX_CENTRE_SHIFT * m.a0 * r:
+            ctr = c_fit
+            shapes.append((s, r, an))
+            best = m.best_of(shapes, ctr, spec, blur, False)
+            return (best, ctr) if best is not None else "no fit"
+    return m.best_of(shapes, ctr, spec, blur, False, best), ctr
+
+
+def _check_small(best: _SmallBest, spec: TargetSpec, cfg: PatternConfig) -> str | None:
+    """The small fit's tests: its correlation, a dark disc, bright lines, nothing dark
+    just outside the rim, equally spaced lines, the size."""
+    fit = best.fit
+    if fit.ncc < cfg.small_ncc_min:
+        return f"small ncc {fit.ncc:.2f}"
+    if fit.disc_ratio > cfg.small_max_disc_ratio:
+        return f"disc not dark ({fit.disc_ratio:.2f} of the background)"
+    if fit.line_ratio < max(cfg.small_min_line_ratio,
+                            2.0 * max(fit.disc_ratio, _SMALL_MIN_DISC_RATIO)):
+        return f"lines not bright ({fit.line_ratio:.2f})"
+    if fit.corner < -cfg.small_max_corner:
+        return f"dark outside the rim ({fit.corner:.2f})"
+    if spec.line_count > 1:
+        worst = pf.line_spacing_error_deg(best.e_mat, fit.thetas, spec.line_count)
+        if worst > cfg.max_line_angle_error_deg:
+            return f"lines {worst:.0f} deg off their spacing"
+    major = 2.0 * float(np.linalg.svd(best.e_mat, compute_uv=False)[0])
+    if major < cfg.min_diameter_px:
+        return f"too small ({major:.1f} px)"
+    return None
+
+
+def _small_line_end(m: _SmallModel, best: _SmallBest, ctr: NDArray) -> float | None:
+    """How much the lines go on past a small disc's rim (`detect_fit.line_extension` in linear
+    light, over the lines' light less the background's), or None if unmeasurable: the
+    target's lines end at the rim, a grid's, a chessboard's or crossing lines' do not."""
+    fit = best.fit
+    scale = fit.background_light * (fit.line_ratio - 1.0)
+    if scale <= 0:
+        return None
+    _, rq = pf.q_coords(m.pix, ctr, best.e_mat)
+    ext = pf.line_extension(m.pix, m.lin, ctr, ctr, rq, fit.thetas, fit.half_widths)
+    return None if ext is None else ext / scale
+
+
+def verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
+                  spec: TargetSpec, cfg: PatternConfig, trace: list | None = None
+                  ) -> Detection | None:
+    """A small candidate (centre, ellipse E) as a Detection, or None: its pixels ->
+    the model's size and shape search -> checks -> the detection."""
+    a0 = float(np.max(np.linalg.svd(e_mat0, compute_uv=False)))
+    reach = _SMALL_REACH_Q * a0 + _SMALL_REACH_PAD_PX
+    win = pf.window(gray, center, reach, 5)
+    if win is None:
+        return pf.note(trace, "outside the image")
+    m = _SmallModel(win, np.asarray(center, dtype=float), a0, reach, cfg)
+    if m.ring.sum() < _SMALL_MIN_RING_PX:
+        return pf.note(trace, "too few pixels")
+    found = _small_search(m, center, spec, cfg, pf.blur(cfg), trace)
+    if isinstance(found, str):
+        return pf.note(trace, found)
+    best, ctr = found
+    why = _check_small(best, spec, cfg)
+    if why is not None:
+        return pf.note(trace, why)
+    ext = _small_line_end(m, best, ctr)
+    if ext is not None and ext > cfg.max_line_extension:
+        return pf.note(trace, f"lines do not end at the rim ({ext:.2f})")
+    e_mat = best.e_mat
+    u = np.linalg.svd(e_mat)[0][:, 0]
+    angle = math.degrees(math.atan2(u[1], u[0])) % 180.0
+    bbox = pf.bbox_inside(ctr, e_mat, gray.shape)
+    if bbox is None:
+        return pf.note(trace, "not wholly inside the image")
+    fit = best.fit
+    pf.note(trace, f"ok small ncc {fit.ncc:.2f} disc {fit.disc_ratio:.2f} lines "
+                 f"{fit.line_ratio:.2f} corner {fit.corner:.2f}")
+    size = pf.disc_size(gray, ctr, e_mat, angle, ctr, fit.thetas, spec, cfg, pf.blur(cfg),
+                        rough=True)
+    return Detection(center_px=np.asarray(ctr, dtype=float), diameter_px=size.major_px,
+                     axes_px=(size.major_px, size.minor_px), angle_deg=angle,
+                     score=float(fit.ncc), bbox=bbox,
+                     ellipse_center_px=np.asarray(ctr, dtype=float), center_method="lines",
+                     diameter_sigma_px=size.sigma_px)
