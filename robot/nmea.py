@@ -58,6 +58,8 @@ REASONS = (
 
 _POSITION_TYPES = frozenset({"GGA", "RMC", "GLL", "GNS"})
 _HEADING_TYPES = frozenset({"HDG", "HDT", "HDM", "THS"})
+_HEADING_RANK = {"THS": 0, "HDT": 1, "HDG": 2, "HDM": 3}  # which kind headings come from
+HEADING_FALLBACK = 3  # valid headings of another kind in a row: the chosen kind has stopped
 _AUX_TYPES = frozenset({"GSA", "VTG", "GST", "ZDA"})
 _HANDLED = _POSITION_TYPES | _HEADING_TYPES | _AUX_TYPES
 # FAA mode indicator -> GGA-style quality.
@@ -250,6 +252,7 @@ class NmeaDecoder:
         self.ignored: Counter[str] = Counter()   # well-formed sentences of other types
         self.accepted: Counter[str] = Counter()  # valid sentences by type (aux ones too)
         self.same_epoch = 0                # repeats of an epoch's position, not re-emitted
+        self.same_heading = 0              # an epoch's heading again in another sentence
         self._buf = bytearray()
         self._discarding = False
         self._gps_talkers = frozenset(self.config.gps_talkers)
@@ -265,6 +268,9 @@ class NmeaDecoder:
         self._velocity: tuple[float | None, float | None, float | None] | None = None
         self._epoch_time: float | None = None     # UTC time of the latest timed sentence
         self._gsa_hdop: float | None = None
+        self._heading_kind: str | None = None    # the sentence the headings come from
+        self._heading_epoch: float | None = None  # _epoch_time when the last one was emitted
+        self._other_headings = 0  # valid headings of other kinds since the last of that one
 
     # ---- framing --------------------------------------------------------------------------
     def feed(self, data: bytes) -> list[NmeaRecord]:
@@ -402,7 +408,7 @@ class NmeaDecoder:
             return None
         if kind == "THS":  # not in pynmea2's table: heading, mode (NMEA 4.1)
             fields = body.decode("ascii").split(",")[1:]
-            return self._ths(talker, fields)
+            return self._one_heading(self._ths(talker, fields))
         try:
             msg = pynmea2.parse("$" + body.decode("ascii"), check=False)
         except pynmea2.ParseError:
@@ -410,7 +416,7 @@ class NmeaDecoder:
         if kind in _POSITION_TYPES:
             return self._position(kind, talker, msg)
         if kind in _HEADING_TYPES:
-            return self._heading(kind, talker, msg)
+            return self._one_heading(self._heading(kind, talker, msg))
         self._aux(kind, msg)
         self.accepted[kind] += 1
         return None
@@ -582,6 +588,40 @@ class NmeaDecoder:
             self._gga_follows_rmc = False  # the last epoch's GGA never came
             self._awaiting_gga = None
         return previous_rmc == t and self._last_emitted == here
+
+    def _one_heading(self, record: NmeaHeading) -> NmeaHeading | None:
+        """The record, or None when it repeats this epoch's heading in another sentence.
+
+        A receiver that sends one heading in two sentences (a dual-antenna receiver's THS
+        and HDT: skytraq-PX1172RH_DS.log; a compass's HDG and HDT) must give one reading,
+        or the EKF takes one measurement's error twice. Headings come from one kind: the
+        best one the stream sends (_HEADING_RANK: THS carries a validity mode, then HDT,
+        then the magnetic ones); a better kind takes over, without a second reading in
+        the epoch that it first appears in; if the chosen kind stops (HEADING_FALLBACK
+        valid headings of another kind in a row), the other kind takes over."""
+        if not self.config.one_heading_per_epoch:
+            return record
+        kind = record.sentence
+        same_epoch = self._epoch_time is not None and self._epoch_time == self._heading_epoch
+        chosen = self._heading_kind
+        if chosen is None or _HEADING_RANK[kind] < _HEADING_RANK[chosen]:
+            self._heading_kind, self._other_headings = kind, 0
+            if chosen is not None and same_epoch:
+                return self._repeat(record)
+        elif kind != chosen:
+            self._other_headings += 1
+            if self._other_headings < HEADING_FALLBACK:
+                return self._repeat(record)
+            self._heading_kind, self._other_headings = kind, 0
+        else:
+            self._other_headings = 0
+        self._heading_epoch = self._epoch_time
+        return record
+
+    def _repeat(self, record: NmeaHeading) -> None:
+        self.same_heading += 1
+        self.accepted[record.sentence] += 1
+        return None
 
     def _heading(self, kind: str, talker: str, msg: pynmea2.NMEASentence) -> NmeaHeading:
         heading = _float(_field(msg, "heading"))

@@ -39,3 +39,8 @@ class NmeaConfig(pydantic.BaseModel):
     # date. RMC/GLL give fixes when no valid GGA/GNS came within aux_max_age_s. False:
     # every valid position sentence is a fix (what gpsd's per-sentence reports show).
     one_fix_per_epoch: bool = True
+    # One heading per epoch: a receiver that sends each heading in two sentences (THS and
+    # HDT, HDG and HDT) gives one reading, from the best kind it sends (THS, HDT, HDG,
+    # HDM), the others counted as same_heading. False: every valid heading sentence is a
+    # reading (the EKF would then take one measurement's error twice).
+    one_heading_per_epoch: bool = True

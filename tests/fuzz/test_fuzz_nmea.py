@@ -190,7 +190,7 @@ def test_decode_line(lines: list, config: NmeaConfig) -> None:
 def test_every_handled_template_decodes() -> None:
     """The templates are valid (else the mutations test nothing): each decodes or is an
     aux/ignored sentence, none is rejected."""
-    dec = NmeaDecoder(NmeaConfig(one_fix_per_epoch=False))
+    dec = NmeaDecoder(NmeaConfig(one_fix_per_epoch=False, one_heading_per_epoch=False))
     out = dec.feed(b"".join(frame(b.encode()) for b in BODIES))
     check_records(out, dec)
     assert not dec.rejected, dec.rejected

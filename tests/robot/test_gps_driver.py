@@ -82,8 +82,8 @@ def test_garbage_and_bad_checksums_are_counted_valid_ones_still_come(tmp_path) -
         bad = bytearray(gga_at(1))
         bad[10] ^= 0x01  # a digit of the time: the checksum no longer matches
         dev.write(b"\x00\xff\xfe garbage\r\n" + bytes(bad) + gga_at(2)
-                  + sentence("HCHDG,90.0,,,,") + sentence("GPHDT,91.5,T"))
-        assert wait_until(lambda: rx.stats.fixes == 1 and rx.stats.headings == 2)
+                  + sentence("HCHDG,90.0,,,,") + gga_at(3) + sentence("GPHDT,91.5,T"))
+        assert wait_until(lambda: rx.stats.fixes == 2 and rx.stats.headings == 2)
         rej = rx.stats.rejected
         assert rej.get("checksum") == 1 and rej.get("garbage", 0) + rej.get("binary", 0) >= 1
         heads = rx.read_compass()

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from robot.nmea import REASONS, NmeaDecoder, NmeaHeading, NmeaPosition
+from robot.nmea import HEADING_FALLBACK, REASONS, NmeaDecoder, NmeaHeading, NmeaPosition
 from robot.nmea_config import NmeaConfig
 
 
@@ -32,7 +32,8 @@ def _decode(data: bytes, **cfg: object) -> tuple[list, NmeaDecoder]:
 
 
 def test_a_stream_decodes_into_fixes_and_headings() -> None:
-    out, dec = _decode(STREAM)
+    # every heading sentence decoded (by default an epoch's headings give one reading)
+    out, dec = _decode(STREAM, one_heading_per_epoch=False)
     fixes = [r for r in out if isinstance(r, NmeaPosition)]
     heads = [r for r in out if isinstance(r, NmeaHeading)]
     assert len(fixes) == 2  # the RMC repeats the first GGA's epoch
@@ -172,3 +173,47 @@ def test_decoder_is_total(data: bytes) -> None:
     assert set(dec.rejected) <= set(REASONS)
     assert sum(dec.rejected.values()) + sum(dec.ignored.values()) + sum(
         dec.accepted.values()) == dec.sentences
+
+
+def _epochs(n: int, *headings: str) -> bytes:
+    """n one-second epochs, each a GGA then the given heading sentences ({} = a heading)."""
+    out = b""
+    for k in range(n):
+        out += sentence(GGA.replace("123519", f"1235{19 + k:02d}"))
+        for h in headings:
+            out += sentence(h.format(f"{100.0 + k:.2f}"))
+    return out
+
+
+@pytest.mark.parametrize("order", [("GNTHS,{},A", "GNHDT,{},T"), ("GNHDT,{},T", "GNTHS,{},A")])
+def test_one_heading_an_epoch_from_two_sentences(order: tuple[str, str]) -> None:
+    out, dec = _decode(_epochs(5, *order))
+    heads = [r for r in out if isinstance(r, NmeaHeading)]
+    # one reading an epoch, the epoch's own value, from THS (the better kind) once it is seen
+    assert [h.heading_deg for h in heads] == pytest.approx([100.0, 101.0, 102.0, 103.0, 104.0])
+    assert [h.sentence for h in heads[1:]] == ["THS"] * 4
+    assert dec.same_heading == 5 and dec.accepted["THS"] == dec.accepted["HDT"] == 5
+    every, _ = _decode(_epochs(5, *order), one_heading_per_epoch=False)
+    assert sum(isinstance(r, NmeaHeading) for r in every) == 10
+
+
+def test_headings_fall_back_when_the_chosen_sentence_stops() -> None:
+    # THS valid for 2 epochs, then flagged not valid (V) for 5 while HDT goes on, then valid
+    data = (_epochs(2, "GNTHS,{},A", "GNHDT,{},T") + _epochs(5, "GNTHS,{},V", "GNHDT,{},T")
+            + _epochs(2, "GNTHS,{},A", "GNHDT,{},T"))
+    out, dec = _decode(data)
+    heads = [r.sentence for r in out if isinstance(r, NmeaHeading)]
+    # 2 THS; the third HDT in a row without a valid THS takes over (epoch 2's counts:
+    # one epoch has no heading), so HDT for epochs 4-7; then THS again from epoch 8
+    assert heads == ["THS", "THS"] + ["HDT"] * HEADING_FALLBACK + ["HDT", "THS", "THS"]
+    assert dec.rejected["no_fix_status"] == 5
+
+
+def test_a_compass_without_times_gives_one_reading_a_pair() -> None:
+    data = b"".join(sentence(f"HCHDG,{90.0 + k:.1f},,,") + sentence(f"HCHDT,{91.0 + k:.1f},T")
+                    for k in range(6))
+    out, dec = _decode(data)
+    heads = [r for r in out if isinstance(r, NmeaHeading)]
+    # the first HDG, then one HDT a pair (no epoch times: the first pair gives both)
+    assert [h.sentence for h in heads] == ["HDG"] + ["HDT"] * 6
+    assert dec.same_heading == 5

@@ -193,3 +193,19 @@ def test_hemi_dual_antenna_headings_are_true_and_empty_ones_refused() -> None:
     headings = [r for r in out if isinstance(r, NmeaHeading)]
     assert headings and all(h.is_true and h.sentence == "HDT" for h in headings)
     assert decoder.rejected["empty_fields"] > 0  # '$GPHDT,,T' while it had no solution
+
+
+def test_skytraq_dual_antenna_heading_once_an_epoch() -> None:
+    # The receiver sends each epoch's heading as $GNTHS and again as $GNHDT: one reading.
+    lines = _log_lines("skytraq-PX1172RH_DS.log")
+    decoder = NmeaDecoder()
+    out = [r for line in lines for r in decoder.feed(line + b"\n")]
+    headings = [r for r in out if isinstance(r, NmeaHeading)]
+    every = NmeaDecoder(NmeaConfig(one_heading_per_epoch=False))
+    all_headings = [r for line in lines for r in every.feed(line + b"\n")
+                    if isinstance(r, NmeaHeading)]
+    assert len(all_headings) == 2 * len(headings) == 2 * decoder.accepted["THS"] == 18
+    assert all(h.sentence == "THS" and h.is_true for h in headings)
+    assert decoder.same_heading == decoder.accepted["HDT"] == 9
+    # each suppressed HDT carried its epoch's THS value
+    assert [h.heading_deg for h in all_headings[1::2]] == [h.heading_deg for h in headings]
