@@ -39,6 +39,8 @@ def wrap_angle_rad(angle_rad: ArrayLike) -> NDArray[np.float64] | float:
 
 def wrap_deg_180(angle_deg: ArrayLike) -> NDArray[np.float64] | float:
     """Wrap a heading difference to (-180, 180] degrees."""
+    if isinstance(angle_deg, float):  # as wrap_angle_rad: Python's % is numpy's mod
+        return float(180.0 - (180.0 - angle_deg) % 360.0)
     a = np.asarray(angle_deg, dtype=float)
     wrapped = 180.0 - np.mod(180.0 - a, 360.0)
     return float(wrapped) if wrapped.ndim == 0 else wrapped
@@ -46,6 +48,9 @@ def wrap_deg_180(angle_deg: ArrayLike) -> NDArray[np.float64] | float:
 
 def wrap_heading_deg(heading_deg: ArrayLike) -> NDArray[np.float64] | float:
     """Wrap a heading to [0, 360) degrees."""
+    if isinstance(heading_deg, float):  # the same number without numpy's per-call cost
+        wrapped = float(heading_deg % 360.0)
+        return 0.0 if wrapped >= 360.0 else wrapped
     h = np.mod(np.asarray(heading_deg, dtype=float), 360.0)
     h = np.where(h >= 360.0, 0.0, h)  # mod of a tiny negative can round up to 360
     return float(h) if h.ndim == 0 else h
@@ -53,11 +58,15 @@ def wrap_heading_deg(heading_deg: ArrayLike) -> NDArray[np.float64] | float:
 
 def heading_deg_to_yaw_rad(heading_deg: ArrayLike) -> NDArray[np.float64] | float:
     """Clockwise-from-north degrees to counter-clockwise-from-East radians, in (-pi, pi]."""
+    if isinstance(heading_deg, float):  # math.radians is numpy's x * (pi / 180)
+        return wrap_angle_rad(math.radians(90.0 - heading_deg))
     return wrap_angle_rad(np.radians(90.0 - np.asarray(heading_deg, dtype=float)))
 
 
 def yaw_rad_to_heading_deg(yaw_rad: ArrayLike) -> NDArray[np.float64] | float:
     """Counter-clockwise-from-East radians to clockwise-from-north degrees, in [0, 360)."""
+    if isinstance(yaw_rad, float):  # math.degrees is numpy's x * (180 / pi)
+        return wrap_heading_deg(90.0 - math.degrees(yaw_rad))
     return wrap_heading_deg(90.0 - np.degrees(np.asarray(yaw_rad, dtype=float)))
 
 
@@ -72,6 +81,8 @@ def pose_covariance_yaw_to_heading(covariance: ArrayLike) -> NDArray[np.float64]
 
 def heading_difference_deg(to_deg: ArrayLike, from_deg: ArrayLike) -> NDArray[np.float64] | float:
     """Signed turn from `from_deg` to `to_deg`, in (-180, 180]: positive is clockwise."""
+    if isinstance(to_deg, float) and isinstance(from_deg, float):
+        return wrap_deg_180(float(to_deg - from_deg))
     return wrap_deg_180(np.asarray(to_deg, dtype=float) - np.asarray(from_deg, dtype=float))
 
 

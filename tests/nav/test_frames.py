@@ -158,3 +158,34 @@ def test_pose_covariance_to_heading_is_the_conversions_jacobian() -> None:
     # every entry within 3 % of its row and column sigmas' product (sampling: ~1 %)
     assert np.all(np.abs(np.cov(as_heading.T) - expected) <= 0.03 * scale)
     assert np.all(np.diag(expected)[[2, 5]] > 100 * np.diag(cov)[[2, 5]])  # rad -> deg
+
+
+_EDGES = [0.0, -0.0, 1e-300, -1e-300, 5e-324, -5e-324, 1e-17, -1e-17, 1e-14, -1e-14,
+          180.0, -180.0, 360.0, -360.0, 720.0, 359.99999999999994, -359.99999999999994,
+          math.pi, -math.pi, 2 * math.pi, 90.0, -90.0, 270.0, 1e10, -1e10, 1e300, -1e300,
+          math.inf, -math.inf, math.nan]
+
+
+@pytest.mark.parametrize("fn", [wrap_deg_180, wrap_heading_deg, heading_deg_to_yaw_rad,
+                                yaw_rad_to_heading_deg])
+def test_scalar_fast_paths_are_the_array_paths_bit_for_bit(fn) -> None:
+    rng = np.random.default_rng(4)
+    values = _EDGES + list(rng.uniform(-1e3, 1e3, 3000)) + list(rng.uniform(-10, 10, 3000)) \
+        + list(rng.normal(0.0, 1e-12, 500))
+    with np.errstate(invalid="ignore"):
+        arrays = np.asarray(fn(np.array(values)), dtype=float)
+        for v, expected in zip(values, arrays, strict=True):
+            for scalar in (float(v), np.float64(v)):
+                got = fn(scalar)
+                assert type(got) is float
+                assert np.array([got]).view(np.int64)[0] == np.array([expected]).view(
+                    np.int64)[0] or (math.isnan(got) and math.isnan(expected)), (v, got)
+
+
+def test_heading_difference_fast_path_is_the_array_path_bit_for_bit() -> None:
+    rng = np.random.default_rng(5)
+    to, frm = rng.uniform(-720, 720, 4000), rng.uniform(-720, 720, 4000)
+    expected = heading_difference_deg(to, frm)
+    got = np.array([heading_difference_deg(float(a), float(b)) for a, b in
+                    zip(to, frm, strict=True)])
+    assert np.array_equal(got.view(np.int64), np.asarray(expected).view(np.int64))
