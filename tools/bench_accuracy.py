@@ -29,7 +29,11 @@ Methods (each on the same trials):
   thesis's eq. 6.5 range sigma (forward differences in view 2's GPS and compass);
   coverage is that of the +-1.96 sigma range interval;
 - `two_view`: `avloc locate` (reprojection estimator, `auto` uncertainty) on each view's
-  GPS + compass with the sensors' sigmas, as if independent;
+  GPS + compass with the sensors' sigmas and (geometry level) each fix's time `time_s`,
+  from which locate shares the GPS bias between the views by the receiver's GPS model
+  as its user configures it (RECEIVER_GPS_MODEL; the same numbers as the simulator's,
+  so the covariance model is `joint_pose`'s, the estimator not); at pipeline level
+  without times, as if independent;
 - `joint_pose`: `locate` with the joint pose covariance (fused estimator): at geometry
   level the GPS errors' true correlation; at pipeline level the EKF poses of both views
   (encoders, compass and GPS fused) with their joint covariance as the filter carries it
@@ -53,7 +57,7 @@ import functools
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -129,6 +133,20 @@ PRESETS = (
 )
 
 
+# The GPS error model the bench's user configures in `locate` for each preset's receiver
+# (sigma.position_bias_fraction, sigma.position_bias_tau_s), used by `two_view` with each
+# fix's time: a preset not named here leaves locate's documented default (nav's EKF model:
+# 60 % of the variance a bias, tau 60 s, for an OmniSTAR-class receiver); single-point
+# fixes wander more and for longer (robot/sim_config's `single_point` GPS preset). Not
+# read from `Sensors` (the truth the trials are drawn from): the numbers agree because
+# the simulator's presets were set from the same models, so `two_view`'s covariance
+# model is `joint_pose`'s and the two rows differ in the estimator (the reprojection
+# triangulation against the fused least squares).
+RECEIVER_GPS_MODEL: dict[str, dict[str, float]] = {
+    "single_point_gps": {"position_bias_fraction": 0.8, "position_bias_tau_s": 120.0},
+}
+
+
 def closed_baseline_m(distance_m: float) -> float:
     """The thesis's baseline: the target just inside the field of view at view 2."""
     half = math.atan2(CAMERA.width / 2.0, CAMERA.fx) - math.radians(FOV_MARGIN_DEG)
@@ -154,7 +172,9 @@ def _project(pose: Sequence[float], target: np.ndarray) -> tuple[np.ndarray, flo
 @dataclass
 class Trial:
     """What one trial measured. poses (N, 3): measured (e, n, heading) local; pixels
-    (N, 2); diameters (N,); pose_cov (3N, 3N); the truth for scoring."""
+    (N, 2); diameters (N,); pose_cov (3N, 3N); the truth for scoring; with times_s, the
+    GPS model the plain methods' user configures (RECEIVER_GPS_MODEL; {} = locate's
+    default)."""
 
     poses: np.ndarray
     pixels: np.ndarray
@@ -166,6 +186,10 @@ class Trial:
     target: np.ndarray
     # per-view sigmas for the plain methods (position, heading)
     plain_sigma: np.ndarray
+    # when each view's GPS fix was taken (s); None: the plain methods take the views'
+    # position errors as independent
+    times_s: np.ndarray | None = None
+    receiver_gps: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -187,6 +211,11 @@ def _problem(trial: Trial, views: Sequence[int], joint: bool, sized: bool) -> di
                                 "pixel": [float(trial.pixels[i, 0]), float(trial.pixels[i, 1])],
                                 "sigma": {"position_m": float(trial.plain_sigma[i, 0]),
                                           "heading_deg": float(trial.plain_sigma[i, 1])}}
+        if not joint and trial.times_s is not None:
+            # The fix's time: locate then shares the GPS bias between the views by the
+            # receiver model the user configured (RECEIVER_GPS_MODEL), not by the
+            # simulator's Sensors fields the trial was drawn from.
+            view["time_s"] = float(trial.times_s[i])
         if sized:
             view["diameter_px"] = float(trial.diameters[i])
             view["sigma"]["diameter_px"] = float(trial.sigma_diameter_px[i])
@@ -199,6 +228,8 @@ def _problem(trial: Trial, views: Sequence[int], joint: bool, sized: bool) -> di
                   "heading_deg": float(trial.plain_sigma[0, 1]),
                   "pixel": float(trial.sigma_pixel)},
         "views": vs, "heading_reference": "grid"}
+    if not joint and trial.times_s is not None:
+        data["sigma"].update(trial.receiver_gps)
     if joint:
         idx = np.concatenate([np.arange(3 * i, 3 * i + 3) for i in views])
         cov = trial.pose_cov[np.ix_(idx, idx)]
@@ -349,7 +380,8 @@ def geometry_trials(distance_m: float, s: Sensors, count: int, seed: int,
             diameters=truth_d + rng.normal(0.0, s.sigma_diameter_px, len(xs)),
             pose_cov=cov, sigma_pixel=s.sigma_pixel,
             sigma_diameter_px=np.full(len(xs), s.sigma_diameter_px),
-            true_poses=true_poses, target=target, plain_sigma=plain))
+            true_poses=true_poses, target=target, plain_sigma=plain, times_s=times,
+            receiver_gps=RECEIVER_GPS_MODEL.get(s.name, {})))
     return out
 
 

@@ -93,20 +93,38 @@ PIXEL_MARGIN_FRACTION = 0.1
 DEFAULT_SIGMA_POSITION_M = 0.5    # thesis Table 6.3: OmniSTAR 1 m (2-sigma, eq. 6.2)
 DEFAULT_SIGMA_HEADING_DEG = 0.25  # compass 0.5 deg (2-sigma, eq. 6.2)
 DEFAULT_SIGMA_PIXEL = 0.5         # target centre found to about half a pixel
+# GPS error over a mission is mostly a slowly wandering bias (multipath, atmosphere, the
+# differential correction's own error), not white noise: the share of a fix's variance
+# that is a first-order Gauss-Markov bias, and its correlation time. The navigation
+# filter's defaults (nav.nav_config.GpsNoiseConfig, config/nav.yaml); used only for
+# views that carry `time_s`.
+DEFAULT_POSITION_BIAS_FRACTION = 0.6
+DEFAULT_POSITION_BIAS_TAU_S = 60.0
 
 INPUTS_PER_VIEW = ("easting", "northing", "heading_deg", "u", "v")
 
 
 @checked_dataclass(config=STRICT_CONFIG, frozen=True)
 class SigmaSpec:
-    """1-sigma noise. position_m is the sigma of easting and of northing (independent, per
-    view); focal_px (optional) the sigma of the focal length fx and fy together."""
+    """1-sigma noise. position_m is the sigma of easting and of northing (per view;
+    independent between views unless every view gives `time_s`, see
+    `position_bias_fraction`); focal_px (optional) the sigma of the focal length fx and
+    fy together.
+
+    position_bias_fraction, position_bias_tau_s: the GPS error model used when the views
+    carry `time_s`: that share of each fix's variance is a first-order Gauss-Markov bias
+    with that correlation time, shared by fixes taken close together in time (the
+    receiver's documented model; the defaults are nav's, config/nav.yaml `ekf.gps`)."""
 
     position_m: Sigma = DEFAULT_SIGMA_POSITION_M
     heading_deg: Sigma = DEFAULT_SIGMA_HEADING_DEG
     pixel: Sigma = DEFAULT_SIGMA_PIXEL
     focal_px: Sigma | None = None
     diameter_px: Sigma | None = None      # of each view's measured `diameter_px`
+    position_bias_fraction: Annotated[Real, pydantic.Field(ge=0.0, le=1.0)] = \
+        DEFAULT_POSITION_BIAS_FRACTION
+    position_bias_tau_s: Annotated[Real, pydantic.Field(gt=0.0, le=1e7)] = \
+        DEFAULT_POSITION_BIAS_TAU_S
 
 
 @checked_dataclass(config=STRICT_CONFIG, frozen=True)
@@ -130,6 +148,9 @@ class ViewSpec:
     pixel: tuple[Number, Number]
     sigma: ViewSigma | None = None
     diameter_px: Annotated[float, pydantic.Strict(), pydantic.Field(gt=0.0)] | None = None
+    # When the GPS fix was taken (s, any common origin): with it on every view, the views'
+    # position errors share the GPS bias (sigma.position_bias_fraction, _tau_s).
+    time_s: Annotated[Real, pydantic.Field(ge=-1e10, le=1e10)] | None = None
 
 
 @checked_dataclass(config=STRICT_CONFIG, frozen=True)
@@ -232,6 +253,14 @@ def check_problem(problem: LocateProblem, source: str = "problem") -> None:
         if w[0] < -1e-9 * max(float(w[-1]), 1e-300):
             raise InputError(f"{source}: pose_covariance: must be positive semi-definite "
                              f"(smallest eigenvalue {w[0]:.3g})")
+    timed = [v.time_s is not None for v in problem.views]
+    if any(timed) and not all(timed):
+        i = timed.index(False)
+        raise InputError(f"{source}: views[{i}].time_s: give time_s on every view or on none "
+                         "(the views' shared GPS bias needs all their times)")
+    if all(timed) and problem.pose_covariance is not None:
+        raise InputError(f"{source}: views[0].time_s: pose_covariance already gives the "
+                         "views' joint covariance; give one or the other")
     for i, view in enumerate(problem.views):
         if view.diameter_px is None:
             continue
@@ -472,6 +501,47 @@ def build_scene(problem: LocateProblem) -> Scene:
                  np.array(sigmas, dtype=float), origin, with_focal)
 
 
+def input_covariance(problem: LocateProblem, scene: Scene) -> NDArray[np.float64]:
+    """Covariance of the scene's inputs (n, n), in `Scene`'s order.
+
+    Independent inputs (the diagonal of the sigmas squared) unless every view gives
+    `time_s`; then the views' easting errors (and their northing errors) share a
+    first-order Gauss-Markov GPS bias: of view i's position variance sigma_i^2 the share
+    f = `sigma.position_bias_fraction` is a bias whose correlation between fixes taken
+    dt apart is exp(-|dt| / tau), tau = `sigma.position_bias_tau_s` (the model of
+    nav.ekf's bias states, discretised there as phi = exp(-dt / tau)), so
+    cov(e_i, e_j) = f exp(-|t_i - t_j| / tau) sigma_i sigma_j for i != j; the rest of each
+    fix's variance is white. Headings, pixels and the focal length stay independent.
+    """
+    cov = np.diag(scene.sigmas ** 2)
+    times = [v.time_s for v in problem.views]
+    if any(t is None for t in times):
+        return cov
+    t = np.asarray(times, dtype=float)
+    n = scene.n_views
+    sig_pos = scene.sigmas[: 5 * n].reshape(n, 5)[:, 0]
+    g = problem.sigma
+    corr = g.position_bias_fraction * np.exp(-np.abs(t[:, None] - t[None, :])
+                                             / g.position_bias_tau_s)
+    cross = corr * np.outer(sig_pos, sig_pos)
+    np.fill_diagonal(cross, 0.0)
+    idx = 5 * np.arange(n)
+    for k in (0, 1):            # easting with easting, northing with northing
+        cov[np.ix_(idx + k, idx + k)] += cross
+    return cov
+
+
+def pose_prior_covariance(problem: LocateProblem, scene: Scene) -> NDArray[np.float64]:
+    """The views' joint pose covariance (3N, 3N) over (easting m, northing m,
+    heading deg): `pose_covariance` when given, else the pose rows of
+    `input_covariance` (the sigmas, with the shared GPS bias when the views are timed)."""
+    if problem.pose_covariance is not None:
+        return np.asarray(problem.pose_covariance, dtype=float)
+    n = scene.n_views
+    idx = (5 * np.arange(n)[:, None] + np.arange(3)[None, :]).ravel()
+    return input_covariance(problem, scene)[np.ix_(idx, idx)]
+
+
 # --------------------------------------------------------------------------------------
 # The result
 # --------------------------------------------------------------------------------------
@@ -569,7 +639,7 @@ def locate(problem: LocateProblem) -> LocateResult:
     cams, poses, pixels = scene.cameras_and_poses(scene.nominal)
     tri = triangulate_views(cams, poses, pixels, min_angle_deg=problem.min_angle_deg)
     opts = problem.uncertainty
-    cov_x = np.diag(scene.sigmas ** 2)
+    cov_x = input_covariance(problem, scene)
     method = opts.method
     nonlinearity: float | None = None
     # The reported estimate's outputs [E, N, U, ranges]: the centre of every propagation.
@@ -658,10 +728,7 @@ def _crlb_setup(problem: LocateProblem, scene: Scene
     model = cr.ViewModel(problem.camera, problem.mount, n, with_diameter=with_d,
                          target_diameter_m=problem.target_diameter_m if any(with_d) else None,
                          with_focal=scene.with_focal)
-    if problem.pose_covariance is not None:
-        pose_cov = np.asarray(problem.pose_covariance, dtype=float)
-    else:
-        pose_cov = np.diag((sig[:, :3] ** 2).ravel())
+    pose_cov = pose_prior_covariance(problem, scene)
     sig_d = np.full(n, np.nan)
     for i, v in enumerate(problem.views):
         own = v.sigma.diameter_px if v.sigma is not None else None

@@ -46,6 +46,27 @@ def test_geometry_rows_contract_and_sanity() -> None:
         assert 0.6 < by[name]["rmse_over_crlb"] < 1.5
 
 
+def test_two_view_states_each_fixs_time_and_the_users_receiver_model() -> None:
+    """`two_view` gives locate each fix's time and the receiver model its user configures
+    (RECEIVER_GPS_MODEL, locate's default when a preset is not named), never the
+    simulator's own Sensors fields; the joint-covariance methods carry no times."""
+    from dataclasses import replace
+
+    for s in (ba.THESIS, ba.PRESETS[1]):
+        other_truth = replace(s, gps_bias_fraction=0.1, gps_tau_s=5.0)
+        for truth in (s, other_truth):
+            trial = ba.geometry_trials(14.9, truth, 1, seed=1)[0]
+            data = ba._problem(trial, [0, 1], False, False)
+            assert [v["time_s"] for v in data["views"]] == pytest.approx(trial.times_s[:2])
+            assert trial.times_s[1] - trial.times_s[0] == pytest.approx(
+                6.0 + ba.closed_baseline_m(14.9) / 0.5)
+            model = {k: v for k, v in data["sigma"].items() if k.startswith("position_bias")}
+            assert model == ba.RECEIVER_GPS_MODEL.get(s.name, {})
+            joint = ba._problem(trial, [0, 1], True, False)
+            assert all("time_s" not in v for v in joint["views"])
+    assert ba.RECEIVER_GPS_MODEL["single_point_gps"]["position_bias_fraction"] == 0.8
+
+
 def test_score_counts_coverage_and_failures() -> None:
     trials = ba.geometry_trials(20.07, ba.THESIS, 5, seed=1)
     truth = trials[0]
