@@ -138,10 +138,11 @@ def _level_mask(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, cfg: Patt
     return mask, k
 
 
-def _eig2(cov: NDArray) -> tuple[float, float]:
-    """The eigenvalues (smaller, larger) of a symmetric 2 x 2 matrix, closed form."""
-    half_tr = 0.5 * (cov[0, 0] + cov[1, 1])
-    root = math.hypot(0.5 * (cov[0, 0] - cov[1, 1]), cov[0, 1])
+def _eig2(c00: float, c01: float, c11: float) -> tuple[float, float]:
+    """The eigenvalues (smaller, larger) of the symmetric 2 x 2 matrix [[c00, c01], [c01,
+    c11]], closed form."""
+    half_tr = 0.5 * (c00 + c11)
+    root = math.hypot(0.5 * (c00 - c11), c01)
     return half_tr - root, half_tr + root
 
 
@@ -191,6 +192,8 @@ def _components(mask: NDArray[np.uint8], filled: bool
     found, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
     top = np.nonzero(hierarchy[0][:, 3] < 0)[0] if hierarchy is not None else []
     contours = [found[i] for i in top]
+    # (a region with no hole contour below it has nothing in its holes to take out)
+    holed = hierarchy[0][top, 2] >= 0 if hierarchy is not None else np.zeros(0, bool)
     rects = _bounding_rects(contours)
     cache: dict[int, NDArray[np.uint8]] = {}
 
@@ -207,6 +210,8 @@ def _components(mask: NDArray[np.uint8], filled: bool
         their holes) that lie in its holes."""
         x, y, w, h = (int(v) for v in rects[i])
         own = cv2.bitwise_and(pixels(i), mask[y:y + h, x:x + w])
+        if not holed[i]:
+            return float(cv2.countNonZero(own))
         r = rects
         inner = np.nonzero((r[:, 0] >= x) & (r[:, 1] >= y) & (r[:, 0] + r[:, 2] <= x + w)
                            & (r[:, 1] + r[:, 3] <= y + h))[0]
@@ -217,18 +222,17 @@ def _components(mask: NDArray[np.uint8], filled: bool
                 sub = own[yj - y:yj - y + int(r[j, 3]), xj - x:xj - x + int(r[j, 2])]
                 sub &= 1 - pixels(int(j))
         return float(cv2.countNonZero(own))
-    return np.column_stack((rects, np.zeros(len(rects)))), _Lazy(pixels, area)
+    stats = np.zeros((len(rects), 5))
+    stats[:, :4] = rects
+    return stats, _Lazy(pixels, area)
 
 
 def _bounding_rects(contours: list[NDArray]) -> NDArray:
-    """cv2.boundingRect of each contour (K, 4: x, y, w, h), all at once."""
+    """cv2.boundingRect of each contour (K, 4: x, y, w, h). (A level has a few dozen
+    contours at most: a call each costs less than numpy's concatenation and reductions.)"""
     if not contours:
         return np.zeros((0, 4))
-    pts = np.concatenate(contours).reshape(-1, 2)
-    starts = np.cumsum([0] + [len(c) for c in contours[:-1]])
-    lo = np.minimum.reduceat(pts, starts, axis=0)
-    hi = np.maximum.reduceat(pts, starts, axis=0)
-    return np.column_stack((lo, hi - lo + 1)).astype(np.float64)
+    return np.array([cv2.boundingRect(c) for c in contours], dtype=np.float64)
 
 
 class _Lazy:
@@ -264,16 +268,17 @@ def _mask_regions(mask: NDArray[np.uint8], scale: int, cfg: PatternConfig, f_lin
     keep &= (fill >= cfg.bbox_fill_min) & (fill <= cfg.bbox_fill_max)
     s = float(scale)
     for i in np.nonzero(keep)[0]:
-        x, y, bwi, bhi = (int(v) for v in st[i, :4])
+        x, y, bwi, bhi = map(int, st[i, :4])
         sub = pixels(int(i))
         mo = cv2.moments(sub, binaryImage=True)
         m00 = mo["m00"]
         if m00 <= 0:
             continue
-        cov = np.array([[mo["mu20"], mo["mu11"]], [mo["mu11"], mo["mu02"]]]) / m00
-        lam0, lam1 = _eig2(cov)
+        c20, c11, c02 = mo["mu20"] / m00, mo["mu11"] / m00, mo["mu02"] / m00
+        lam0, lam1 = _eig2(c20, c11, c02)
         if lam0 <= 0:
             continue
+        cov = np.array([[c20, c11], [c11, c02]])
         a, b = 2.0 * math.sqrt(lam1), 2.0 * math.sqrt(lam0)
         ell_fill = m00 / (math.pi * a * b)
         if not 0.75 <= ell_fill <= 1.12:
