@@ -88,7 +88,8 @@ def test_sentences_the_rig_writes_decode_to_what_the_sim_said() -> None:
     assert dec.decode_line(no_fix(1_700_000_001.0)[0]) == []
     (h,) = dec.decode_line(compass_sentence("HDT", "HC", 350.0, 15.0))
     assert h.is_true and h.heading_deg == pytest.approx(5.0)
-    (h,) = dec.decode_line(compass_sentence("HDG", "HC", 350.0, -7.5))
+    # a stream gives one heading kind (robot.nmea: one heading per epoch): a new decoder
+    (h,) = NmeaDecoder().decode_line(compass_sentence("HDG", "HC", 350.0, -7.5))
     assert not h.is_true and h.heading_deg == pytest.approx(350.0)
 
 
