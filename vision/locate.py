@@ -521,8 +521,9 @@ def input_covariance(problem: LocateProblem, scene: Scene) -> NDArray[np.float64
     n = scene.n_views
     sig_pos = scene.sigmas[: 5 * n].reshape(n, 5)[:, 0]
     g = problem.sigma
-    corr = g.position_bias_fraction * np.exp(-np.abs(t[:, None] - t[None, :])
-                                             / g.position_bias_tau_s)
+    with np.errstate(over="ignore"):        # a tau of 1e-300 s: exp(-inf) = 0, independent
+        corr = g.position_bias_fraction * np.exp(-np.abs(t[:, None] - t[None, :])
+                                                 / g.position_bias_tau_s)
     cross = corr * np.outer(sig_pos, sig_pos)
     np.fill_diagonal(cross, 0.0)
     idx = 5 * np.arange(n)

@@ -36,6 +36,15 @@ def demo(**changes: object) -> dict:
     return data
 
 
+def timed_demo(times: tuple[object, object], **sigma: object) -> dict:
+    """The demo problem with each view's fix time `time_s` and `sigma` fields set."""
+    data = demo()
+    for view, t in zip(data["views"], times, strict=True):
+        view["time_s"] = t
+    data["sigma"] = {**data.get("sigma", {}), **sigma}
+    return data
+
+
 def js(obj: object) -> bytes:
     return json.dumps(obj).encode()
 
@@ -190,6 +199,16 @@ CASES: list[Case] = [
          files={"p.json": js([demo(), 1, "x", None, [], {}, demo(camera__fx=True)])}),
     Case("locate-huge-coordinates", ("locate", "{d}/p.json"), 2,
          files={"p.json": js(demo(camera__cx=F, camera__cy=F))}),
+    # ---- locate: the views' fix times and the GPS bias model
+    Case("locate-time-string", ("locate", "{d}/p.json"), 2,
+         files={"p.json": js(timed_demo(("0", 10.0)))}),
+    Case("locate-time-1e308", ("locate", "{d}/p.json"), 2,
+         files={"p.json": js(timed_demo((0.0, F)))}),
+    Case("locate-time-one-view", ("locate", "{d}/p.json"), 2,
+         files={"p.json": js(timed_demo((0.0, None)))}),
+    Case("locate-bias-tau-tiny", ("locate", "{d}/p.json"), 0, json_out=True,
+         files={"p.json": js(timed_demo((0.0, 1e10), position_bias_fraction=1.0,
+                                        position_bias_tau_s=1e-300))}),
     # ---- detect
     Case("detect-roi-nan", ("detect", "{d}/n.png", "--roi", "nan,0,10,10"), 2,
          files={"n.png": noise_png}),
