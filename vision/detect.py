@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from vision.detect_hough import detect_hough
 from vision.detect_pattern import detect_pattern, verify_at
+from vision.detect_track import TrackedDetection, anchor, track_cheap
 from vision.detect_types import (
     DETECTORS,
     DetectConfig,
@@ -115,10 +116,14 @@ def track(image: NDArray, previous: Detection | None = None,
           ) -> DetectionResult:
     """The pattern detector's tracking mode: look for the target where it was (`previous`)
     or is predicted to be (`center_px`, `diameter_px`, e.g. from the robot's pose),
-    cheapest first: (1) verify it at that place and size; (2) search a window of
-    TRACK_WINDOW_DIAMETERS diameters + TRACK_WINDOW_PAD_PX about it for that size;
-    (3) search the whole image. `DetectionResult.search` says which answered. With no
-    prediction it is `detect`."""
+    cheapest first: (0) when `previous` is a tracked detection (this function's answer
+    for the last frame), the cheap check at the prediction (vision.detect_track: the line
+    fit, the rim on rays, the size against the last full verification's, ~10x cheaper);
+    (1) verify it at that place and size; (2) search a window of TRACK_WINDOW_DIAMETERS
+    diameters + TRACK_WINDOW_PAD_PX about it for that size; (3) search the whole image.
+    `DetectionResult.search` says which answered. Its detection is a TrackedDetection
+    (a Detection with what the next frame's cheap check needs). With no prediction it is
+    `detect`."""
     config = config or DetectConfig()
     target = target or TargetSpec()
     gray = as_gray(image)
@@ -133,7 +138,29 @@ def track(image: NDArray, previous: Detection | None = None,
         center = np.asarray(center_px, dtype=float)
         axes, angle = (float(diameter_px), float(diameter_px)), 0.0
     else:
-        return detect(gray, "pattern", config, target)
+        return _anchored(gray, detect(gray, "pattern", config, target), config, target)
+    if isinstance(previous, TrackedDetection):
+        scale = 1.0 if diameter_px is None else diameter_px / previous.diameter_px
+        det = track_cheap(gray, previous, center, scale, config.pattern, target)
+        if det is not None:
+            return DetectionResult("pattern", (det,), search="cheap")
+    return _anchored(gray, _track_search(gray, center, axes, angle, config, target),
+                     config, target)
+
+
+def _anchored(gray: NDArray[np.uint8], found: DetectionResult, config: DetectConfig,
+              target: TargetSpec) -> DetectionResult:
+    """`found` with its best detection as the anchor of the next frame's cheap check."""
+    if not found.found:
+        return found
+    best = anchor(gray, found.candidates[0], target, config.pattern)
+    return dataclasses.replace(found, candidates=(best, *found.candidates[1:]))
+
+
+def _track_search(gray: NDArray[np.uint8], center: NDArray, axes: tuple[float, float],
+                  angle: float, config: DetectConfig, target: TargetSpec) -> DetectionResult:
+    """Tracking's searches, cheapest first: verified at the prediction, in a window about
+    it, in the whole image."""
     h, w = gray.shape
     if np.all(np.isfinite(center)) and -0.5 <= center[0] <= w - 0.5 \
             and -0.5 <= center[1] <= h - 0.5:

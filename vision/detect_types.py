@@ -198,8 +198,8 @@ class Detection:
 class DetectionResult:
     detector: str
     candidates: tuple[Detection, ...]  # ranked, best first
-    search: str = "full"  # "full" (the image or ROI), or the tracking mode's "verify" or
-    # "window" (vision.detect.track)
+    search: str = "full"  # "full" (the image or ROI), or the tracking mode's "cheap",
+    # "verify" or "window" (vision.detect.track)
 
     @property
     def found(self) -> bool:
