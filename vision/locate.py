@@ -6,7 +6,9 @@ northing, the compass heading and the target's pixel. The target is triangulated
 vision.triangulate.triangulate_views (midpoint, then Gauss-Newton on the reprojection
 error), and every input's noise -- each view's easting, northing, heading, pixel u and v,
 and the focal length when `sigma.focal_px` is given -- is propagated to the full 3x3
-covariance of the target in ENU and to the sigma of each range.
+covariance of the target in ENU and to the sigma of each range. When every view gives
+its GPS fix's `time_s`, the views' position errors share a slowly wandering GPS bias
+(`input_covariance`); otherwise the inputs are independent.
 
 Uncertainty (`uncertainty.method`):
 
