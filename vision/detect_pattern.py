@@ -155,15 +155,23 @@ class _Levels:
         return self.background_dn - self.disc_dn
 
 
+_RIM_RAYS = 72
+_RIM_RAY_UNIT = np.vstack((np.cos(np.linspace(0.0, 2.0 * math.pi, _RIM_RAYS, endpoint=False)),
+                           np.sin(np.linspace(0.0, 2.0 * math.pi, _RIM_RAYS, endpoint=False))))
+_RIM_RAY_STEPS = np.arange(0.55, 1.6, 0.03)  # along each ray, in units of the current radius
+for _a in (_RIM_RAY_UNIT, _RIM_RAY_STEPS):
+    _a.setflags(write=False)
+
+
 def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_mat: NDArray,
-                 level: float, n_rays: int = 72) -> RimFit | None:
+                 level: float) -> RimFit | None:
     """The rim as an ellipse through the points where rays from `ctr` (spread through the
     current ellipse `e_mat`) first cross `level` going out of the dark disc; rays that
     start bright (on a line) or never cross are dropped, and points far from the fitted
     ellipse are rejected twice (grass or clutter touching the disc)."""
-    t = np.linspace(0.0, 2.0 * math.pi, n_rays, endpoint=False)
-    dirs = (e_mat @ np.vstack((np.cos(t), np.sin(t)))).T  # px per unit of q along each ray
-    s = np.arange(0.55, 1.6, 0.03)  # along each ray, in units of the current radius
+    n_rays = _RIM_RAYS
+    dirs = (e_mat @ _RIM_RAY_UNIT).T  # px per unit of q along each ray
+    s = _RIM_RAY_STEPS
     px = ctr[0] + dirs[:, 0:1] * s[None, :] - x0
     py = ctr[1] + dirs[:, 1:2] * s[None, :] - y0
     prof = cv2.remap(patch, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
@@ -190,9 +198,11 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
             return None
         c = np.array([ecx, ecy])
         th = math.radians(ang)
-        rot = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
-        e_new = rot @ np.diag([w_ax / 2.0, h_ax / 2.0])
-        q = (p - c) @ np.linalg.inv(e_new).T
+        cos_t, sin_t = math.cos(th), math.sin(th)
+        # p = c + rot diag(w/2, h/2) q, inverted in closed form (rot^T, then the axes)
+        dx, dy = p[:, 0] - ecx, p[:, 1] - ecy
+        q = np.column_stack(((cos_t * dx + sin_t * dy) / (w_ax / 2.0),
+                             (cos_t * dy - sin_t * dx) / (h_ax / 2.0)))
         resid = np.hypot(q[:, 0], q[:, 1]) - 1.0
         tol = max(0.06, 1.0 / (0.5 * min(w_ax, h_ax)))  # ~1 px
         new_keep = np.abs(resid) < tol
@@ -207,7 +217,8 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
     if near.sum() >= 8:
         phi = np.arctan2(q[near, 1], q[near, 0])
         r_n = resid[near] - resid[near].mean()
-        squareness = 2.0 * abs(complex(np.mean(r_n * np.exp(-4j * phi))))
+        squareness = 2.0 * math.hypot(float(np.mean(r_n * np.cos(4.0 * phi))),
+                                      float(np.mean(r_n * np.sin(4.0 * phi))))
     else:
         squareness = 0.0
     c, e_new, major, minor, angle = _ellipse_frame_axes(c, w_ax, h_ax, ang)
@@ -307,8 +318,13 @@ def _levels(g: NDArray, rq: NDArray, spec: TargetSpec, cfg: PatternConfig
     core = rq < pf.CORE_Q
     if ring.sum() < _MIN_LEVEL_PX or core.sum() < _MIN_LEVEL_PX:
         return "too few pixels"
-    lv = _Levels(pf.quantile(g[ring], _BG_QUANTILE), pf.quantile(g[core], _DISC_QUANTILE),
-                 pf.quantile(g[core], _LINE_QUANTILE))
+    # (the disc's two levels from one partition: the same nearest-rank values)
+    g_core = g[core]
+    n = len(g_core) - 1
+    k_disc, k_line = (min(n, max(0, int(round(p * n)))) for p in (_DISC_QUANTILE,
+                                                                   _LINE_QUANTILE))
+    part = np.partition(g_core, (k_disc, k_line))
+    lv = _Levels(pf.quantile(g[ring], _BG_QUANTILE), float(part[k_disc]), float(part[k_line]))
     if lv.contrast_dn < cfg.min_contrast_dn:
         return f"contrast {lv.contrast_dn:.1f} DN"
     if spec.has_lines and lv.lines_dn - lv.disc_dn < _MIN_LINE_CONTRAST * lv.contrast_dn:
@@ -322,7 +338,7 @@ def _fit_rim(gray: NDArray[np.uint8], win: pf.Window, c0: NDArray, e_mat: NDArra
     from the outline): where rays cross the level half-way between disc and background in
     light, not in grey levels (a camera's gamma would otherwise pull the crossing of a
     blurred edge towards the dark side by ~0.3 sigma of the blur); the levels last used."""
-    patch = gray[win.y0:win.y1, win.x0:win.x1].astype(np.float32)
+    patch = win.g.reshape(win.y1 - win.y0, win.x1 - win.x0).astype(np.float32)
     _, rq = pf.q_coords(win.pix, c0, e_mat)
     ctr, rim = c0, None
     for i in range(2):
