@@ -70,22 +70,23 @@ INSIDE_Q = (0.55, 0.65)    # samples on each ray inside the disc (clear of the l
 # blur near the rim, and of the crossing's)
 OUTSIDE_Q = (1.35, 1.5)    # ... and outside it (clear of the rim's blur)
 RIM_Q = tuple(np.linspace(0.78, 1.22, 12))  # ... across the rim, where it is read
-RIM_TOL_PX = 1.0           # a rim point within this of the harmonic fit is on it
+RIM_TOL_PX, RIM_TOL_Q = 1.0, 0.06  # a ray's rim within the larger of these (px, radii)
+# of the rays' median is on it (detect_pattern._rim_ellipse's tolerance)
 MIN_RAY_CONTRAST = 0.5     # a ray's outside minus inside at least this of the median's
 ARM_MIN_Q = 1.2            # the arms' samples past the rim: the ray's from this radius
 ARM_SIDE_RAD = 0.35        # ... and beside each arm, this far (angle in the ellipse's frame)
-# The rim radius's standard error (the rays' scatter about the harmonic fit over
-# sqrt(rays)) understates the scatter of the ratio of two frames' radii (neighbouring
-# rays share the background's texture, the fill level's noise, the lines' blur): its
-# 1-sigma times RADIUS_SIGMA_SCALE is the measured one: on bench vision's tracking
-# sequences (dev seeds 11 and 12 at 640 x 480, 11 at 1280 x 960; 570 tracked frames,
-# 19-100 px discs) the 95th percentile of |ratio error| / formal sigma over 1.96
-# (1.5-3.0 by size and resolution, no trend); checked on other seeds
-# (tests/vision/test_detect_track.py).
-RADIUS_SIGMA_SCALE = 2.33
-MAX_CORE_PX = 4000         # the core's pixels for the line fit at most (a regular
-# subsample beyond: a 1280 x 960 frame's 100 px disc has 5700; a subsample of every
-# other pixel moved a 48 px disc's crossing by 0.04 px, aliased with the pixel grid)
+# The rim radius's standard error (the rays' scatter about their mean over sqrt(rays))
+# understates the scatter of the ratio of two frames' radii (neighbouring rays share the
+# background's texture, the levels' noise, the lines' blur): its 1-sigma times
+# RADIUS_SIGMA_SCALE is the measured one: on bench vision's tracking sequences (dev seeds
+# 11 and 12 at 640 x 480, 11 at 1280 x 960; 575 tracked frames, 19-100 px discs) the 95th
+# percentile of |ratio error| / formal sigma over 1.96 (1.2-2.3 by size and resolution,
+# no trend); checked on other seeds (tests/vision/test_detect_track.py).
+RADIUS_SIGMA_SCALE = 1.75
+MAX_CORE_PX = 8000         # the core's pixels for the line fit at most (a regular
+# subsample beyond, for discs over ~125 px; a 1280 x 960 frame's 100 px disc has 5900;
+# a subsample of every other pixel moved a 48 px disc's crossing by 0.04 px, aliased
+# with the pixel grid)
 FIT_ITERATIONS = 4         # Gauss-Newton steps at most
 FIT_TOL_PX = 0.02          # ... until the centre moves by less than this
 
@@ -202,11 +203,11 @@ def read_rim(gray: NDArray[np.uint8], center: NDArray, frame: _Frame,
     of the lines (inside, outside and across the rim) and of each arm and its sides:
     each ray's rim where the grey crosses half-way, in light (the camera's gamma undone),
     between the ray's inside and outside (as detect_pattern._fit_rim reads it); the rays
-    within RIM_TOL_PX of their median radius are on it (the predicted ellipse's shape is
-    the last frame's: a change of shape or clutter on the rim moves rays off it), their
-    mean is the radius and their 4th harmonic the squareness. `clear_q`: a ray's inside
-    samples at least this far (units of the radius) from the lines' axes. None if fewer
-    than 8 rays read a rim."""
+    within RIM_TOL_PX or RIM_TOL_Q of their median radius are on it (the predicted
+    ellipse's shape is the last frame's: a change of shape or clutter on the rim moves
+    rays off it), their mean is the radius and their 4th harmonic the squareness.
+    `clear_q`: a ray's inside samples at least this far (units of the radius) from the
+    lines' axes. None if fewer than 8 rays read a rim."""
     t = _RAY_T
     if line_dirs_q:
         d = np.abs((t[:, None] - np.array(line_dirs_q)[None, :] + 0.5 * math.pi)
@@ -253,10 +254,10 @@ def read_rim(gray: NDArray[np.uint8], center: NDArray, frame: _Frame,
     r = _RIM_Q[jm] + f * (_RIM_Q[j] - _RIM_Q[jm])
     # the rays' radii about the predicted ellipse (its centre moved with the crossing,
     # its shape the last frame's): their median, then the rays within RIM_TOL_PX of it
-    px_per_q = np.hypot(dx[:n_rays], dy[:n_rays])
+    tol_q = np.maximum(RIM_TOL_Q, RIM_TOL_PX / np.hypot(dx[:n_rays], dy[:n_rays]))
     r_ok = r[ok]
     r_med = float(np.partition(r_ok, len(r_ok) // 2)[len(r_ok) // 2])
-    keep = ok & (np.abs(r - r_med) * px_per_q < RIM_TOL_PX)
+    keep = ok & (np.abs(r - r_med) < tol_q)
     n = int(keep.sum())
     if n < 8:
         return None
