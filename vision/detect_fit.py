@@ -30,8 +30,9 @@ def ncc(x: NDArray, y: NDArray) -> float:
     """Eq. 4.7: normalised cross-correlation of two equal-length samples."""
     if len(x) < 4:
         return 0.0
-    xd = x - x.mean()
-    yd = y - y.mean()
+    # (np.mean's value, the sum over the count, without its call's overhead)
+    xd = x - x.sum() / len(x)
+    yd = y - y.sum() / len(y)
     den = math.sqrt(float(xd @ xd) * float(yd @ yd))
     return float(xd @ yd) / den if den > 0 else 0.0
 
@@ -120,10 +121,10 @@ def fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_widt
         # the grey levels' best affine map of the model (alpha + beta * model), closed
         # form: (residual, its Jacobian -beta d model / d p centred, beta)
         m, dm = lines_model_jac(pts, p[:2], p[2:], half_widths, sigma)
-        m_c = m - m.mean()
+        m_c = m - m.sum() / len(m)
         den = float(m_c @ m_c)
         beta = float(m_c @ g_c) / den if den > 0 else 0.0
-        return g_c - beta * m_c, -beta * (dm - dm.mean(axis=0)), beta
+        return g_c - beta * m_c, -beta * (dm - dm.sum(axis=0) / len(dm)), beta
 
     def converged(delta: NDArray) -> bool:
         return bool(np.all(np.abs(delta[:2]) < 1e-3) and np.all(np.abs(delta[2:]) < 1e-4))
