@@ -87,8 +87,11 @@ MAX_CORE_PX = 8000         # the core's pixels for the line fit at most (a regul
 # subsample beyond, for discs over ~125 px; a 1280 x 960 frame's 100 px disc has 5900;
 # a subsample of every other pixel moved a 48 px disc's crossing by 0.04 px, aliased
 # with the pixel grid)
+COARSE_FIT_PX = 300        # more than twice this many pixels near the lines: the fit's
+# first step on about this many
 FIT_ITERATIONS = 4         # Gauss-Newton steps at most
-FIT_TOL_PX = 0.02          # ... until the centre moves by less than this
+FIT_TOL_PX = 0.1           # ... until the centre moves by less than this (Gauss-Newton's
+# error after a step of s px is ~0.2 s^2 px here: after 0.1 px, ~0.002 px)
 
 
 @dataclass(frozen=True)
@@ -495,8 +498,16 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
     near = np.any(np.abs(dist) <= band, axis=0)
     if near.sum() < MIN_LINE_FIT_PX:
         return doubt("too few pixels near the lines")
-    fit = _fit_crossing(pts[:, near], g[near], c_start, th_start, hws, sigma_px,
-                        FIT_ITERATIONS)
+    pts, g_near = pts[:, near], g[near]
+    if len(g_near) > 2 * COARSE_FIT_PX:
+        # a first step on a regular subsample (cheap, its answer biased by ~0.04 px by
+        # aliasing with the pixel grid), the last on all of them, whose answer it is
+        coarse = _fit_crossing(pts[:, ::len(g_near) // COARSE_FIT_PX],
+                               g_near[::len(g_near) // COARSE_FIT_PX], c_start, th_start, hws,
+                               sigma_px, 1)
+        if coarse is not None:
+            c_start, th_start = coarse[0], coarse[1]
+    fit = _fit_crossing(pts, g_near, c_start, th_start, hws, sigma_px, FIT_ITERATIONS)
     if fit is None:
         return doubt("line fit singular")
     c_fit, th_fit, beta, m_near = fit
