@@ -1017,17 +1017,17 @@ def run_bench(quick: bool = False, seed: int = 0, pipeline_trials: int | None = 
         open_cases: list[tuple[float, float]] = [(17.67, 5.0)]
         presets: tuple[Sensors, ...] = (THESIS,)
     else:
-        # Sized to the 5-minute budget on two cores: the pipeline rows' 36 missions a
-        # distance (180 pooled) tell a 95 % coverage from 100 % (0.95^36 = 16 % a row,
-        # 0.95^180 = 0.01 % pooled); the daemon's missions cost the most per trial.
-        # Geometry rows: 400 trials, a Wilson 95 % interval of about +-2.2 points at 95 %
-        # (150 could not tell 93 % from 97 %: the presets' rows at 150 read 90.0-92.7 % at
-        # 1 px and 0.5 deg where 1050 trials on the same seeds read 93.8-95.0 %), for the
-        # thesis's sensors and the other presets alike (CPU ~44 ms a trial for the six
-        # methods, ~26 ms for the presets' three). The
-        # daemon's missions (~1.1 s CPU each): 12 a distance, 60 pooled (16 would cost
-        # ~25 s more of the budget's margin).
-        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 36, 6, 40, 12
+        # Sized to the 5-minute budget on two cores. Geometry rows: 400 trials, a Wilson
+        # 95 % interval of about +-2.2 points at 95 % (150 could not tell 93 % from 97 %:
+        # the presets' rows at 150 read 90.0-92.7 % at 1 px and 0.5 deg where 1050 trials
+        # on the same seeds read 93.8-95.0 %), for the thesis's sensors and the other
+        # presets alike (CPU ~44 ms a trial for the six methods, ~26 ms for the presets'
+        # three). Pipeline rows: 72 closed-loop missions a distance (~0.5 s CPU each with
+        # one thread a worker; 36 before that fix), 360 pooled; a row's Wilson interval
+        # at 95 % is still ~+-5 points, so per-row coverage needs a longer run
+        # (--pipeline-trials 300: ~+-2.5). The daemon's missions (~0.6 s CPU each): 30 a
+        # distance, 150 pooled (--mission-trials for more).
+        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 72, 6, 40, 30
         preset_count = 400
         geo_distances, pipe_distances = distances, distances
         nbv_distances = distances
