@@ -488,6 +488,17 @@ class MissionCore:
             # measured): it replaces the per-view sigmas, and locate runs its fused
             # estimator over pixels and pose priors.
             data["pose_covariance"] = joint.tolist()
+        elif self.nav is not None and not isinstance(self.nav, DeadReckoningSource):
+            # Per-view sigmas: the views' positions come from GPS fixes seconds apart,
+            # whose errors share the receiver's slowly wandering bias (the EKF's own model,
+            # nav.ekf.gps); locate shares it between the views by each capture's time
+            # rather than take them as independent (which averages the bias away).
+            # Dead reckoning's errors are no GPS bias: its views stay as they are.
+            gps = s.nav.ekf.gps
+            sigma["position_bias_fraction"] = gps.bias_variance_fraction
+            sigma["position_bias_tau_s"] = gps.bias_tau_s
+            for view, v in zip(data["views"], views, strict=True):
+                view["time_s"] = v.t_s
         return data
 
     def locate(self) -> LocateOutcome:

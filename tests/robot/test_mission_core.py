@@ -18,6 +18,7 @@ from nav.frames import heading_difference_deg
 from nav.samples import CompassReading, EncoderReading, GpsFix
 from robot.mission_core import MissionCore
 from tools.run import load_settings
+from vision.locate import parse_problem
 
 LAT, LON = 42.6675, -83.218
 
@@ -174,10 +175,26 @@ def test_views_carry_the_filters_joint_pose_covariance(settings) -> None:
     assert corr_e > 0.5 and corr_n > 0.5
     problem = core.problem()
     assert np.array_equal(np.asarray(problem["pose_covariance"]), joint)
-    # the sensors' fixed sigmas instead: no joint covariance, views as independent
-    core.settings = load_settings(overrides=["mission.view_sigma=sensors"])
+    # the sensors' fixed sigmas instead: no joint covariance; the views share the GPS bias
+    # by their capture times (the EKF's bias model)
+    core.settings = load_settings(overrides=["mission.view_sigma=sensors",
+                                             "nav.ekf.gps.bias_tau_s=45.0"])
     try:
-        assert core.pose_covariance() is None and "pose_covariance" not in core.problem()
+        plain = core.problem()
+        assert core.pose_covariance() is None and "pose_covariance" not in plain
+        assert [v["time_s"] for v in plain["views"]] == [v1.t_s, v2.t_s]
+        assert plain["sigma"]["position_bias_tau_s"] == 45.0
+        assert plain["sigma"]["position_bias_fraction"] == \
+            core.settings.nav.ekf.gps.bias_variance_fraction
+        parse_problem(plain, "test")  # a valid locate problem
+        # dead reckoning's errors are no GPS bias: its views carry no times
+        from nav.sources import make_source
+        nav, core.nav = core.nav, make_source(
+            load_settings(overrides=["nav.source=encoders"]).nav, core.frame)
+        try:
+            assert all("time_s" not in v for v in core.problem()["views"])
+        finally:
+            core.nav = nav
     finally:
         core.settings = settings
 
