@@ -15,7 +15,8 @@ detect:
     aspect_ratio_max: 5.0
     bbox_fill_min: 0.4       # region area / bounding-box area
     bbox_fill_max: 1.0
-    min_axis_ratio: 0.3      # minor/major axis: down to ~70 degrees obliquity
+    min_axis_ratio: 0.25     # minor/major axis: down to ~75 degrees of obliquity (the bench
+                             # scope's 60 degrees seen 13 degrees off the axis: 0.30)
     min_contrast_dn: 12.0
     ncc_cross_min: 0.7       # eq. 4.7 over the disc (the lines)
     min_rim_inliers: 0.75    # fraction of the rim's points within ~1 px of the ellipse

@@ -284,10 +284,19 @@ def lines_band(pix: NDArray, c: NDArray, thetas: NDArray, half_widths: NDArray) 
     return out
 
 
+_MIN_SIDE_PX = 2  # pixels on each side of an arm past the rim to compare the sides
+
+
 def line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq: NDArray,
                     thetas: NDArray, half_widths: NDArray) -> float | None:
     """Median over the lines' arms of (mean grey on the arm's continuation just past the
-    rim) - (mean grey beside it at the same distance), DN; None if too few pixels."""
+    rim) - (mean grey beside it at the same distance), DN; None if too few pixels. An arm
+    darker than beside it counts only as far as it is darker than each side on its own (a
+    dark square's corner is darker than both): an arm that runs up across the horizon has
+    the sky on one side only, and the mean of both sides read it dark (-0.68 of the disc's
+    contrast on a target 2 px under the horizon). (An arm brighter than beside it keeps
+    the mean of both: a line that goes on to a dark square's corner has the square on one
+    side, and the nearer side alone read it 0.24 instead of 0.29 of the line contrast.)"""
     outside = rq > 1.0  # (the band lies past the rim: the rest need not be looked at)
     px, py, g, rq = pix[outside, 0], pix[outside, 1], g[outside], rq[outside]
     r_all = np.hypot(px - ctr[0], py - ctr[1]) / rq
@@ -298,14 +307,22 @@ def line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq: 
     diffs = []
     for th, hw in zip(thetas, half_widths, strict=True):
         along = math.cos(th) * dx + math.sin(th) * dy
-        across = np.abs(-math.sin(th) * dx + math.cos(th) * dy)
+        signed = -math.sin(th) * dx + math.cos(th) * dy
+        across = np.abs(signed)
         on = across <= max(1.0, hw)
         side = (across > max(1.0, hw) + 1.5) & (across <= max(1.0, hw) + 1.5 + max(3.0, 2 * hw))
         for sign in (1.0, -1.0):
             arm = (sign * along) > 0
             on_arm, side_arm = on & arm, side & arm
-            if np.count_nonzero(on_arm) >= 2 and np.count_nonzero(side_arm) >= 4:
-                diffs.append(float(gb[on_arm].mean() - gb[side_arm].mean()))
+            if np.count_nonzero(on_arm) < 2 or np.count_nonzero(side_arm) < 4:
+                continue
+            on_mean = float(gb[on_arm].mean())
+            diff = on_mean - float(gb[side_arm].mean())
+            halves = (side_arm & (signed > 0), side_arm & (signed < 0))
+            if diff < 0 and min(np.count_nonzero(h) for h in halves) >= _MIN_SIDE_PX:
+                # darker than the nearer side, or not at all if brighter than one of them
+                diff = min(0.0, max(on_mean - float(gb[h].mean()) for h in halves))
+            diffs.append(diff)
     return float(np.median(diffs)) if len(diffs) >= 2 else None
 
 

@@ -362,6 +362,13 @@ def _check_rim(rim: RimFit, cfg: PatternConfig, trace: list[str] | None) -> str 
     if rim.major_px < cfg.min_diameter_px:
         return f"too small ({rim.major_px:.1f} px)"
     if rim.inlier_fraction < cfg.min_rim_inliers:
+        mean_px = math.sqrt(rim.major_px * rim.minor_px)
+        if mean_px < _SQUARE_TEST_MIN_PX:
+            # (a rim under ~14 px has rim noise of about the ~1 px inlier tolerance, as
+            # for the squareness test below: a target's rim fails now and then, 80 m in
+            # high noise, so the place is not ruled out for the small-disc path)
+            return (f"rim off its ellipse ({rim.inlier_fraction:.2f} of its points on it, "
+                    f"{mean_px:.1f} px)")
         return f"{_NOT_ELLIPTICAL} ({rim.inlier_fraction:.2f} of its points on the ellipse)"
     pf.note(trace, f"squareness {rim.squareness:.3f} axes {rim.major_px:.1f} {rim.minor_px:.1f}")
     # a square's corners (below a mean diameter of ~14 px, e.g. a 19 px disc seen at 60
@@ -632,9 +639,26 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
     if spec.has_lines and not found and d_hi_cross > max(d_min, cfg.small_max_diameter_px):
         found += _cross_led(gray, cfg, spec, max(d_min, cfg.small_max_diameter_px), d_hi_cross)
     found.sort(key=lambda d: -d.score)
+    return _distinct(found)
+
+
+def _distinct(found: list[Detection]) -> list[Detection]:
+    """The detections (best first) less repeats of one disc: the same disc found at two
+    scales (centres within a quarter of the minor axis) keeps the better; a detection
+    whose centre lies inside another's ellipse while that one's centre lies outside its
+    own is a part of that disc (the half of a disc on one side of a line, fitted as a
+    narrow ellipse, with the crossing at its edge), and the whole disc is kept, better
+    score or not: two targets cannot overlap."""
     kept: list[Detection] = []
-    for d in found:  # the same disc found at two scales: keep the better
-        if all(np.hypot(*(d.center_px - k.center_px)) > 0.25 * k.axes_px[1] for k in kept):
+    for d in found:
+        if any(np.hypot(*(d.center_px - k.center_px)) <= 0.25 * k.axes_px[1] for k in kept):
+            continue
+        part_of = [i for i, k in enumerate(kept)
+                   if _inside(k.center_px, d, 1.0) and not _inside(d.center_px, k, 1.0)]
+        if part_of:
+            kept[part_of[0]] = d
+        elif not any(_inside(d.center_px, k, 1.0) and not _inside(k.center_px, d, 1.0)
+                     for k in kept):
             kept.append(d)
     return kept
 

@@ -45,8 +45,11 @@ class PatternConfig:
     bbox_fill_min: float = pydantic.Field(default=0.4, gt=0, le=1,
                                           description="region area / bounding box area")
     bbox_fill_max: float = pydantic.Field(default=1.0, gt=0, le=1)
-    min_axis_ratio: float = pydantic.Field(default=0.3, gt=0, le=1,
-                                           description="minor/major axis (obliquity limit)")
+    min_axis_ratio: float = pydantic.Field(default=0.25, gt=0, le=1,
+                                           description="minor/major axis (obliquity limit: "
+                                           "0.25 is ~75 degrees; a target turned 60 "
+                                           "degrees and seen 13 degrees off the camera's "
+                                           "axis reads 0.30)")
     min_contrast_dn: float = pydantic.Field(default=12.0, ge=0,
                                             description="background minus disc level")
     ncc_cross_min: float = pydantic.Field(default=0.7, ge=-1, le=1,

@@ -18,7 +18,7 @@ from vision import detect_pattern as dp
 from vision import detect_regions as rg
 from vision import detect_small as sp
 from vision.camera import CameraModel
-from vision.detect import DetectConfig, PatternConfig, detect
+from vision.detect import DetectConfig, Detection, PatternConfig, detect
 from vision.render import SceneOptions, facing_target, make_background, render_scene
 from vision.target import TargetSpec
 
@@ -250,3 +250,92 @@ def test_targets_the_size_of_those_squares_are_still_found() -> None:
             found = dp.detect_pattern(frame.image, PatternConfig(), TargetSpec())
             assert found, (dist, obl, seed)
             assert np.hypot(*(found[0].center_px - frame.truth.center_px)) < 1.0
+
+
+def _disc_with_lines(horizon_y: float, reach_px: float):
+    """Pixels of an 81 px square: a 12 px radius disc (40 DN) at (40, 40) on grass (110 DN)
+    under sky (200 DN) above `horizon_y`, two 2.4 px lines (200 DN) at 45 and 135 degrees
+    reaching `reach_px` from the centre; (pix, grey, centre, rq, thetas, half-widths)."""
+    yy, xx = np.mgrid[0:81, 0:81].astype(float)
+    pix = np.column_stack((xx.ravel(), yy.ravel()))
+    c = np.array([40.0, 40.0])
+    d = pix - c
+    r = np.hypot(d[:, 0], d[:, 1])
+    g = np.where(pix[:, 1] < horizon_y, 200.0, 110.0)
+    g[r <= 12.0] = 40.0
+    thetas = np.radians([45.0, 135.0])
+    for th in thetas:
+        across = np.abs(-np.sin(th) * d[:, 0] + np.cos(th) * d[:, 1])
+        g[(across <= 1.2) & (r <= reach_px)] = 200.0
+    return pix, g, c, r / 12.0, thetas, np.array([1.2, 1.2])
+
+
+def test_the_line_end_test_is_not_fooled_by_a_horizon_beside_the_arms() -> None:
+    """A horizon a few pixels above the disc runs through the upper arms' side bands, the
+    sky beside each arm on one side only: lines that end at the rim read as ending (an arm
+    counts as dark only against each side; the mean of both sides read -8 to -22 DN here,
+    and a bench target 2 px under the horizon -0.68 of its contrast, rejected), and lines
+    that go on past the rim still read as going on, horizon or not."""
+    for horizon_y in (27.0, 28.0, 29.0, 30.0):
+        pix, g, c, rq, thetas, hws = _disc_with_lines(horizon_y, 12.0)
+        ext = pf.line_extension(pix, g, c, c, rq, thetas, hws)
+        assert abs(ext) < 0.05 * (110.0 - 40.0), horizon_y
+    for horizon_y in (-1.0, 30.0):  # (no horizon; a horizon)
+        pix, g, c, rq, thetas, hws = _disc_with_lines(horizon_y, 20.0)
+        assert pf.line_extension(pix, g, c, c, rq, thetas, hws) > 0.25 * (200.0 - 110.0)
+
+
+def _det(cx: float, cy: float, axes: tuple[float, float], angle_deg: float, score: float):
+    c = np.array([cx, cy])
+    return Detection(center_px=c, diameter_px=axes[0], axes_px=axes, angle_deg=angle_deg,
+                        score=score, bbox=(0.0, 0.0, 1.0, 1.0), ellipse_center_px=c,
+                        center_method="lines")
+
+
+def test_a_part_of_a_disc_does_not_outrank_the_whole_disc() -> None:
+    """The half of a 19 px disc above its horizontal line, fitted as a 17 x 6 px ellipse
+    with the crossing at its edge, scored 0.82 against the whole disc's 0.79 and was the
+    best detection, 5 px off (50 m, high noise): the whole disc is kept in its place. The
+    same disc twice keeps the better; two discs apart are both kept."""
+    whole = _det(100.0, 100.0, (19.6, 19.4), 0.0, 0.79)
+    part = _det(100.1, 94.8, (17.0, 5.9), 0.0, 0.82)
+    assert dp._distinct([part, whole]) == [whole]
+    again = _det(100.3, 100.2, (19.5, 19.3), 0.0, 0.70)
+    apart = _det(300.0, 100.0, (19.6, 19.4), 0.0, 0.75)
+    assert dp._distinct([whole, again, apart]) == [whole, apart]
+
+
+def test_a_small_rim_off_its_ellipse_does_not_rule_the_place_out() -> None:
+    """Rim points off the ellipse rule a place out for the small-disc path only from a
+    mean rim diameter of 14 px (an 80 m, 12 px target's rim read 0.73 of its points on it
+    in high noise, and the small path, which finds it, did not look)."""
+    cfg = PatternConfig()
+    for size_px, ruled_out in ((12.0, False), (20.0, True)):
+        rim = dp.RimFit(np.zeros(2), np.eye(2) * 0.5 * size_px, size_px, size_px, 0.0,
+                        0.7, 0.0)
+        why = dp._check_rim(rim, cfg, None)
+        assert why is not None
+        assert why.startswith(dp._NOT_A_TARGET) == ruled_out
+
+
+def test_a_target_turned_60_degrees_at_the_edge_of_the_view_is_found() -> None:
+    """Turned 60 degrees and 0.23 of the width off the camera's axis (the bench's widest),
+    a 20 m target reads an axis ratio of 0.30: min_axis_ratio 0.25 takes it in every
+    frame, the former 0.3 lost some (measured 0.29-0.30)."""
+    spec, cfg = TargetSpec(), PatternConfig()
+    old = dataclasses.replace(cfg, min_axis_ratio=0.3)
+    lost = 0
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        pose, placement = facing_target(20.0, 60.0, camera_height_m=1.5, lateral_m=-0.23 * 20,
+                                        roll_deg=float(rng.uniform(0, 90)),
+                                        center_up_m=float(rng.uniform(0.5, 1.0)))
+        frame = render_scene(CAM, pose, placement,
+                             SceneOptions(noise_sigma_dn=2.0, blur_sigma_px=0.5), rng)
+        truth = frame.truth
+        assert truth.axes_px[1] / truth.axes_px[0] < 0.305
+        found = dp.detect_pattern(frame.image, cfg, spec)
+        assert found, seed
+        assert np.hypot(*(found[0].center_px - truth.center_px)) < 0.2, seed
+        lost += not dp.detect_pattern(frame.image, old, spec)
+    assert lost > 0
