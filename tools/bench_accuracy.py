@@ -1022,12 +1022,14 @@ def run_bench(quick: bool = False, seed: int = 0, pipeline_trials: int | None = 
         # the presets' rows at 150 read 90.0-92.7 % at 1 px and 0.5 deg where 1050 trials
         # on the same seeds read 93.8-95.0 %), for the thesis's sensors and the other
         # presets alike (CPU ~44 ms a trial for the six methods, ~26 ms for the presets'
-        # three). Pipeline rows: 72 closed-loop missions a distance (~0.5 s CPU each with
-        # one thread a worker; 36 before that fix), 360 pooled; a row's Wilson interval
-        # at 95 % is still ~+-5 points, so per-row coverage needs a longer run
-        # (--pipeline-trials 300: ~+-2.5). The daemon's missions (~0.6 s CPU each): 30 a
-        # distance, 150 pooled (--mission-trials for more).
-        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 72, 6, 40, 30
+        # three). Pipeline rows: 60 closed-loop missions a distance (36 before each
+        # worker ran on one thread), 300 pooled; a row's Wilson interval at 95 % is still
+        # ~+-5.5 points, so per-row coverage takes a longer run (--pipeline-trials 300:
+        # ~+-2.5). The daemon's missions: 24 a distance, 120 pooled (--mission-trials).
+        # Sized on last session's idle split (pipeline 80 s for 180 + 42 open trials,
+        # missions 26 s for 60, geometry 71 s) with no speed-up assumed: ~4 min 15 s;
+        # the one-thread fix cut CPU a trial by ~25 % on the loaded machine.
+        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 60, 6, 40, 24
         preset_count = 400
         geo_distances, pipe_distances = distances, distances
         nbv_distances = distances
