@@ -50,6 +50,10 @@ mission:
     target_facing_offset_deg: 0.0   # the target faces the start, turned by this
     jpeg_quality: 90
     image_noise_sigma_dn: 2.0
+  ground_gate:                  # a detection too small for where it is seen (a speck below the
+    enabled: true               # horizon, where a disc of the target's size would be near and
+    tilt_margin_deg: 3.0        # large) is not the target; allow the robot's pitch / mount error
+    size_fraction: 0.5          # and this fraction of that least size
   report:
     plot: true
     annotate: true

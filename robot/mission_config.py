@@ -122,6 +122,17 @@ class SimulationConfig(_Model):
     image_noise_sigma_dn: float = Field(2.0, ge=0.0)
 
 
+class GroundGateConfig(_Model):
+    """A detection smaller than a disc of the target's diameter would look where its line of
+    sight meets the ground (vision.plausibility) is not the target: ground specks far below
+    the horizon. `tilt_margin_deg`: the robot's pitch and the mount's error allowed for;
+    `size_fraction`: of that least size, a detection must have."""
+
+    enabled: bool = True
+    tilt_margin_deg: float = Field(3.0, ge=0.0, le=45.0)
+    size_fraction: float = Field(0.5, gt=0.0, le=1.0)
+
+
 class ReportConfig(_Model):
     plot: bool = True
     annotate: bool = True
@@ -143,4 +154,5 @@ class MissionConfig(_Model):
     settle: SettleConfig = SettleConfig()
     failsafe: FailsafeConfig = FailsafeConfig()
     simulation: SimulationConfig = SimulationConfig()
+    ground_gate: GroundGateConfig = GroundGateConfig()
     report: ReportConfig = ReportConfig()

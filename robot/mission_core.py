@@ -48,6 +48,7 @@ from nav.sources import DeadReckoningSource, EkfSource, NavSource, make_source
 from robot.mission_settings import MissionSettings
 from vision.detect import Detection, detect
 from vision.locate import LocateResult, locate, parse_problem
+from vision.plausibility import could_be_target
 from vision.ranging import range_from_known_size
 
 Sample = GpsFix | CompassReading | EncoderReading
@@ -392,7 +393,7 @@ class MissionCore:
             return outcome
         s = self.settings
         found = detect(image, s.detect.detector, s.detect, s.target)
-        det = found.best
+        det = self.best_plausible(found.candidates)
         if det is None:
             outcome = CaptureOutcome(index, capture.t_s, None, None, "not_found")
         else:
@@ -406,6 +407,18 @@ class MissionCore:
                 outcome = CaptureOutcome(index, capture.t_s, det, view, "found")
         self.outcomes.append(outcome)
         return outcome
+
+    def best_plausible(self, candidates: Sequence[Detection]) -> Detection | None:
+        """The best-ranked candidate that could be the target where it is seen
+        (mission.ground_gate, vision.plausibility), or None."""
+        s = self.settings
+        gate = s.mission.ground_gate
+        for det in candidates:
+            if not gate.enabled or could_be_target(
+                    det, s.camera, s.mount, s.target.diameter_m,
+                    tilt_margin_deg=gate.tilt_margin_deg, size_fraction=gate.size_fraction):
+                return det
+        return None
 
     def _link(self, settled: SettledPose) -> ViewLink:
         """Clone the filter's pose for a new view (an EKF source only): the joint covariance

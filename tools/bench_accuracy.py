@@ -75,6 +75,7 @@ from nav.frames import pose_covariance_yaw_to_heading
 from nav.geodesy import LocalEnuFrame
 from nav.nav_config import EkfConfig, GpsNoiseConfig, NavConfig, OdometryConfig
 from nav.sources import make_source
+from robot.mission_config import GroundGateConfig
 from robot.sim import SimulatedRobot
 from robot.sim_config import SimConfig
 from tools import options
@@ -85,6 +86,7 @@ from vision.camera import CameraModel
 from vision.detect import detect
 from vision.locate import locate_data
 from vision.planning import PlanLimits, PlanNoise, ViewPose, plan_next_view
+from vision.plausibility import could_be_target
 from vision.pose import CameraMount, camera_pose, relative_pose
 from vision.render import SceneOptions, TargetPlacement, render_scene
 from vision.triangulate import two_view_depths
@@ -95,6 +97,7 @@ CAMERA = CameraModel(fx=968.0, fy=968.0, cx=319.5, cy=239.5, width=640, height=4
 MOUNT = CameraMount(up_m=1.5)
 TARGET_UP_M = 0.75
 TARGET_DIAMETER_M = 1.0
+GROUND_GATE = GroundGateConfig()
 FOV_MARGIN_DEG = 3.0
 ORIGIN_EN = (500_000.0, 4_000_000.0)
 
@@ -700,7 +703,11 @@ class _Rig:
         pose = camera_pose(t.x_m, t.y_m, t.heading_deg, MOUNT)
         frame = render_scene(CAMERA, pose, self.placement,
                                   SceneOptions(jpeg_quality=90), self.rng)
-        best = detect(frame.image).best
+        # the mission's choice (robot.mission_core.best_plausible): the best candidate
+        # that could be the target where it is seen (mission.ground_gate's defaults)
+        best = next((d for d in detect(frame.image).candidates if could_be_target(
+            d, CAMERA, MOUNT, TARGET_DIAMETER_M, tilt_margin_deg=GROUND_GATE.tilt_margin_deg,
+            size_fraction=GROUND_GATE.size_fraction)), None)
         if best is None:
             return None
         sigma_d = float(best.diameter_sigma_px)
