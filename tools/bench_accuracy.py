@@ -1029,14 +1029,15 @@ def run_bench(quick: bool = False, seed: int = 0, pipeline_trials: int | None = 
         # the presets' rows at 150 read 90.0-92.7 % at 1 px and 0.5 deg where 1050 trials
         # on the same seeds read 93.8-95.0 %), for the thesis's sensors and the other
         # presets alike (CPU ~44 ms a trial for the six methods, ~26 ms for the presets'
-        # three). Pipeline rows: 60 closed-loop missions a distance (36 before each
-        # worker ran on one thread), 300 pooled; a row's Wilson interval at 95 % is still
-        # ~+-5.5 points, so per-row coverage takes a longer run (--pipeline-trials 300:
-        # ~+-2.5). The daemon's missions: 24 a distance, 120 pooled (--mission-trials).
-        # Sized on last session's idle split (pipeline 80 s for 180 + 42 open trials,
-        # missions 26 s for 60, geometry 71 s) with no speed-up assumed: ~4 min 15 s;
-        # the one-thread fix cut CPU a trial by ~25 % on the loaded machine.
-        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 60, 6, 40, 24
+        # three). Pipeline rows: 54 closed-loop missions a distance (36 before each
+        # worker ran on one thread), 270 pooled; a row's Wilson interval at 95 % is still
+        # ~+-6 points, so per-row coverage takes a longer run (--pipeline-trials 300:
+        # ~+-2.5). The daemon's missions: 20 a distance, 100 pooled (--mission-trials).
+        # Sized on last session's idle split (geometry 71 s; pipeline 80 s for 180 + 42
+        # open-loop trials, ~0.72 s CPU each; missions 26 s for 60, ~0.8 s) and this
+        # session's loaded runs (0.69-0.72 s CPU a closed-loop trial, ~0.95 s a mission):
+        # ~3 min 55 s on the idle machine.
+        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 54, 6, 40, 20
         preset_count = 400
         geo_distances, pipe_distances = distances, distances
         nbv_distances = distances
