@@ -632,7 +632,9 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
                     or any(np.hypot(*(c - p)) < r_px for p, r_px in not_target):
                 continue
             det = sp.verify_small(gray, c, np.eye(2) * 0.5 * d_px, spec, cfg)
-            if det is None or not d_min <= det.diameter_px <= d_max * 1.1:
+            # (its own sizes, as the other paths: a cross on a dark square the main path
+            # found square got through here at 18.7 px, at 1280 x 960)
+            if det is None or not d_min <= det.diameter_px <= d_hi_small * 1.1:
                 continue
             found.append(det)
     d_hi_cross = min(d_max, cfg.cross_max_diameter_px)

@@ -339,3 +339,16 @@ def test_a_target_turned_60_degrees_at_the_edge_of_the_view_is_found() -> None:
         assert np.hypot(*(found[0].center_px - truth.center_px)) < 0.2, seed
         lost += not dp.detect_pattern(frame.image, old, spec)
     assert lost > 0
+
+
+def test_the_small_path_keeps_to_its_own_sizes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The small-disc path looks for discs up to small_max_diameter_px: what it verifies
+    is accepted up to 1.1 of that, as the other paths' own ranges (it took a cross on a
+    dark square at 18.7 px, 1280 x 960, where the main path had found the rim square)."""
+    gray = np.full((120, 160), 128, np.uint8)  # (no dark region: the small path runs)
+    cfg, spec = PatternConfig(), TargetSpec()
+    monkeypatch.setattr(sp, "candidates", lambda *a, **k: [np.array([80.0, 60.0])])
+    for size_px, kept in ((15.0, True), (1.1 * cfg.small_max_diameter_px + 1.0, False)):
+        det = _det(80.0, 60.0, (size_px, size_px), 0.0, 0.9)
+        monkeypatch.setattr(sp, "verify_small", lambda *a, det=det, **k: det)
+        assert bool(dp.detect_pattern(gray, cfg, spec)) == kept, size_px
