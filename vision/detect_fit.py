@@ -22,8 +22,15 @@ from vision.target import TargetSpec
 
 def quantile(x: NDArray, p: float) -> float:
     """The p-quantile of a sample (nearest rank; faster than np.percentile)."""
-    k = min(len(x) - 1, max(0, int(round(p * (len(x) - 1)))))
-    return float(np.partition(x, k)[k])
+    return quantiles(x, (p,))[0]
+
+
+def quantiles(x: NDArray, ps: tuple[float, ...]) -> tuple[float, ...]:
+    """The nearest-rank ps-quantiles of a sample, from one partition."""
+    n = len(x) - 1
+    ks = tuple(min(n, max(0, int(round(p * n)))) for p in ps)
+    part = np.partition(x, ks)
+    return tuple(float(part[k]) for k in ks)
 
 
 def ncc(x: NDArray, y: NDArray) -> float:
@@ -186,6 +193,10 @@ RAMP_PER_SIGMA = 2.5   # a Gaussian-blurred edge's ramp (~10-90 %) is ~2.5 sigma
 CORE_Q = 0.85          # the disc's inside, clear of the rim's blur
 LINE_BAND_SIGMAS, LINE_BAND_PAD_PX = 3.0, 2.0  # the line fit's pixels: the lines' bands
 # widened by this many blur sigmas + px
+# Thresholds the full verification (vision.detect_pattern) and tracking's cheap check
+# (vision.detect_track) apply alike:
+MIN_LINE_CONTRAST = 0.3  # lines minus disc, at least this fraction of the disc's contrast
+SQUARE_TEST_MIN_PX = 14.0  # discs of this mean diameter get the rim's squareness test
 MIN_LINE_FIT_PX = 12   # fewer pixels near the lines: fit on the whole core
 MAX_CENTRE_SHIFT = 0.35  # the fitted crossing within this fraction of the minor semi-axis
 

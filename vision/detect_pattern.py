@@ -66,7 +66,6 @@ from vision.detect_candidates import cross_candidates
 from vision.detect_types import Detection, PatternConfig
 from vision.target import TargetSpec
 
-_SQUARE_TEST_MIN_PX = 14.0  # discs of this mean diameter get the rim's squareness test
 _N_SECTORS = 8          # background sectors about the disc (sky above, ground below differ)
 _LEVEL_RING_Q = (1.25, 1.6)   # the ring outside the disc that gives the background level
 _SECTOR_RING_Q = (1.2, 1.6)   # the ring whose sectors give the rim model's background
@@ -76,7 +75,6 @@ _REACH_PAD_PX = 2.0
 _BG_QUANTILE = 0.3      # the ring's level: its darker side (ground, not sky)
 _DISC_QUANTILE = 0.25   # the disc's level
 _LINE_QUANTILE = 0.97   # the lines' level
-_MIN_LINE_CONTRAST = 0.3  # lines minus disc, at least this fraction of the disc's contrast
 _MIN_LEVEL_PX = 8       # pixels needed in the ring and in the core to take their levels
 _FIRST_LOOK_NCC_SLACK = 0.4  # the first look may score this far below ncc_cross_min
 _PRE_FIT_NCC_SLACK = 0.25    # ... and the template before the line fit this far
@@ -318,16 +316,11 @@ def _levels(g: NDArray, rq: NDArray, spec: TargetSpec, cfg: PatternConfig
     core = rq < pf.CORE_Q
     if ring.sum() < _MIN_LEVEL_PX or core.sum() < _MIN_LEVEL_PX:
         return "too few pixels"
-    # (the disc's two levels from one partition: the same nearest-rank values)
-    g_core = g[core]
-    n = len(g_core) - 1
-    k_disc, k_line = (min(n, max(0, int(round(p * n)))) for p in (_DISC_QUANTILE,
-                                                                   _LINE_QUANTILE))
-    part = np.partition(g_core, (k_disc, k_line))
-    lv = _Levels(pf.quantile(g[ring], _BG_QUANTILE), float(part[k_disc]), float(part[k_line]))
+    disc_dn, lines_dn = pf.quantiles(g[core], (_DISC_QUANTILE, _LINE_QUANTILE))
+    lv = _Levels(pf.quantile(g[ring], _BG_QUANTILE), disc_dn, lines_dn)
     if lv.contrast_dn < cfg.min_contrast_dn:
         return f"contrast {lv.contrast_dn:.1f} DN"
-    if spec.has_lines and lv.lines_dn - lv.disc_dn < _MIN_LINE_CONTRAST * lv.contrast_dn:
+    if spec.has_lines and lv.lines_dn - lv.disc_dn < pf.MIN_LINE_CONTRAST * lv.contrast_dn:
         return "no bright lines on the disc"
     return lv
 
@@ -363,7 +356,7 @@ def _check_rim(rim: RimFit, cfg: PatternConfig, trace: list[str] | None) -> str 
         return f"too small ({rim.major_px:.1f} px)"
     if rim.inlier_fraction < cfg.min_rim_inliers:
         mean_px = math.sqrt(rim.major_px * rim.minor_px)
-        if mean_px < _SQUARE_TEST_MIN_PX:
+        if mean_px < pf.SQUARE_TEST_MIN_PX:
             # (a rim under ~14 px has rim noise of about the ~1 px inlier tolerance, as
             # for the squareness test below: a target's rim fails now and then, 80 m in
             # high noise, so the place is not ruled out for the small-disc path)
@@ -373,7 +366,7 @@ def _check_rim(rim: RimFit, cfg: PatternConfig, trace: list[str] | None) -> str 
     pf.note(trace, f"squareness {rim.squareness:.3f} axes {rim.major_px:.1f} {rim.minor_px:.1f}")
     # a square's corners (below a mean diameter of ~14 px, e.g. a 19 px disc seen at 60
     # degrees, the rim's noise is as large: no test there)
-    if math.sqrt(rim.major_px * rim.minor_px) >= _SQUARE_TEST_MIN_PX \
+    if math.sqrt(rim.major_px * rim.minor_px) >= pf.SQUARE_TEST_MIN_PX \
             and rim.squareness > cfg.max_rim_squareness:
         return f"{_SQUARE_RIM} ({rim.squareness:.3f} 4th harmonic of its radius)"
     if rim.minor_px / rim.major_px < cfg.min_axis_ratio:

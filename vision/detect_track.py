@@ -51,10 +51,11 @@ from vision.detect_fit import (
     LINE_BAND_PAD_PX,
     LINE_BAND_SIGMAS,
     MAX_CENTRE_SHIFT,
+    MIN_LINE_CONTRAST,
     MIN_LINE_FIT_PX,
+    SQUARE_TEST_MIN_PX,
     blur,
 )
-from vision.detect_pattern import _MIN_LINE_CONTRAST, _SQUARE_TEST_MIN_PX
 from vision.detect_types import Detection, PatternConfig
 from vision.target import TargetSpec
 
@@ -538,11 +539,11 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
         return doubt("no rim")
     if rim.contrast_dn < cfg.min_contrast_dn:
         return doubt(f"contrast {rim.contrast_dn:.1f}")
-    if beta < _MIN_LINE_CONTRAST * rim.contrast_dn:
+    if beta < MIN_LINE_CONTRAST * rim.contrast_dn:
         return doubt("lines not bright")
     if rim.inliers < cfg.min_rim_inliers:
         return doubt(f"rim inliers {rim.inliers:.2f}")
-    if math.sqrt(axes[0] * axes[1]) >= _SQUARE_TEST_MIN_PX \
+    if math.sqrt(axes[0] * axes[1]) >= SQUARE_TEST_MIN_PX \
             and rim.squareness > cfg.max_rim_squareness:
         return doubt(f"rim square {rim.squareness:.3f}")
     if abs(rim.radius_q - 1.0) > MAX_SCALE_CHANGE:
