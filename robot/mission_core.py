@@ -48,7 +48,7 @@ from nav.sources import DeadReckoningSource, EkfSource, NavSource, make_source
 from robot.mission_settings import MissionSettings
 from vision.detect import Detection, detect
 from vision.locate import LocateResult, locate, parse_problem
-from vision.plausibility import could_be_target
+from vision.plausibility import first_plausible
 from vision.ranging import range_from_known_size
 
 Sample = GpsFix | CompassReading | EncoderReading
@@ -413,12 +413,11 @@ class MissionCore:
         (mission.ground_gate, vision.plausibility), or None."""
         s = self.settings
         gate = s.mission.ground_gate
-        for det in candidates:
-            if not gate.enabled or could_be_target(
-                    det, s.camera, s.mount, s.target.diameter_m,
-                    tilt_margin_deg=gate.tilt_margin_deg, size_fraction=gate.size_fraction):
-                return det
-        return None
+        if not gate.enabled:
+            return candidates[0] if candidates else None
+        return first_plausible(candidates, s.camera, s.mount, s.target.diameter_m,
+                               tilt_margin_deg=gate.tilt_margin_deg,
+                               size_fraction=gate.size_fraction)
 
     def _link(self, settled: SettledPose) -> ViewLink:
         """Clone the filter's pose for a new view (an EKF source only): the joint covariance

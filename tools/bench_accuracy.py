@@ -86,7 +86,7 @@ from vision.camera import CameraModel
 from vision.detect import detect
 from vision.locate import locate_data
 from vision.planning import PlanLimits, PlanNoise, ViewPose, plan_next_view
-from vision.plausibility import could_be_target
+from vision.plausibility import first_plausible
 from vision.pose import CameraMount, camera_pose, relative_pose
 from vision.render import SceneOptions, TargetPlacement, render_scene
 from vision.triangulate import two_view_depths
@@ -705,9 +705,9 @@ class _Rig:
                                   SceneOptions(jpeg_quality=90), self.rng)
         # the mission's choice (robot.mission_core.best_plausible): the best candidate
         # that could be the target where it is seen (mission.ground_gate's defaults)
-        best = next((d for d in detect(frame.image).candidates if could_be_target(
-            d, CAMERA, MOUNT, TARGET_DIAMETER_M, tilt_margin_deg=GROUND_GATE.tilt_margin_deg,
-            size_fraction=GROUND_GATE.size_fraction)), None)
+        best = first_plausible(detect(frame.image).candidates, CAMERA, MOUNT,
+                               TARGET_DIAMETER_M, tilt_margin_deg=GROUND_GATE.tilt_margin_deg,
+                               size_fraction=GROUND_GATE.size_fraction)
         if best is None:
             return None
         sigma_d = float(best.diameter_sigma_px)

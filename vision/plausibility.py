@@ -12,6 +12,7 @@ would be ~5 m away and ~180 px).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -45,3 +46,12 @@ def could_be_target(det: Detection, camera: CameraModel, mount: CameraMount,
     obliquity)."""
     r_m = max_range_m(camera, mount, det.center_px, target_diameter_m, tilt_margin_deg)
     return bool(det.diameter_px >= size_fraction * camera.fx * target_diameter_m / r_m)
+
+
+def first_plausible(candidates: Sequence[Detection], camera: CameraModel, mount: CameraMount,
+                    target_diameter_m: float, *, tilt_margin_deg: float,
+                    size_fraction: float) -> Detection | None:
+    """The best-ranked of `candidates` (best first) that could_be_target, or None."""
+    return next((d for d in candidates if could_be_target(
+        d, camera, mount, target_diameter_m, tilt_margin_deg=tilt_margin_deg,
+        size_fraction=size_fraction)), None)

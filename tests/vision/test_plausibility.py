@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from vision.camera import CameraModel
 from vision.detect_types import Detection
-from vision.plausibility import could_be_target, max_range_m
+from vision.plausibility import could_be_target, first_plausible, max_range_m
 from vision.pose import CameraMount, camera_pose
 
 CAMERA = CameraModel(fx=968.0, fy=968.0, cx=319.5, cy=239.5, width=640, height=480)
@@ -62,3 +62,12 @@ def test_max_range_is_where_the_line_of_sight_meets_the_disc_height() -> None:
     assert max_range_m(CAMERA, MOUNT, (CAMERA.cx, CAMERA.cy - 5.0), D_M, 0.0) == math.inf
     # within the margin of the horizon: no bound
     assert max_range_m(CAMERA, MOUNT, (CAMERA.cx, v), D_M, 10.5) == math.inf
+
+
+def test_the_best_plausible_candidate_is_taken() -> None:
+    speck, target = _det(np.array([128.4, 471.3]), 15.1), _det(np.array([319.5, 263.3]), 31.7)
+    kw = {"tilt_margin_deg": 3.0, "size_fraction": 0.5}
+    assert first_plausible([speck, target], CAMERA, MOUNT, D_M, **kw) is target
+    assert first_plausible([target, speck], CAMERA, MOUNT, D_M, **kw) is target
+    assert first_plausible([speck], CAMERA, MOUNT, D_M, **kw) is None
+    assert first_plausible([], CAMERA, MOUNT, D_M, **kw) is None
