@@ -44,7 +44,14 @@ from nav.control import (
 from nav.frames import bearing_deg, heading_difference_deg, wrap_heading_deg
 from nav.samples import CompassReading, EncoderReading, GpsFix, PoseEstimate, WheelCommand
 from robot.interfaces import RobotBackend
-from robot.mission_core import Capture, CaptureOutcome, LocateOutcome, MissionCore
+from robot.mission_core import (
+    Capture,
+    CaptureOutcome,
+    LocateOutcome,
+    MissionCore,
+    half_fov_deg,
+    reacquire_headings_deg,
+)
 from robot.mission_settings import MissionSettings
 from vision.planning import (
     PlanLimits,
@@ -242,8 +249,7 @@ class Mission:
         self.target_report: dict[str, Any] | None = None
         self.dt_s = 1.0 / self.cfg.control_rate_hz
         cam = settings.camera
-        self.half_fov_deg = math.degrees(math.atan(min(cam.cx + 0.5, cam.width - cam.cx - 0.5)
-                                                   / cam.fx))
+        self.half_fov_deg = half_fov_deg(cam.cx, cam.width, cam.fx)
         self.state = State.WAIT_READY
         self.state_since_s = 0.0
         self.status = "running"
@@ -559,11 +565,9 @@ class Mission:
                            f"{self._searched_deg:g} deg in {step:g} deg steps")
             return
         if self._reacquire is None and not self.waypoint_drive:
-            a = 0.8 * self.half_fov_deg
             face = self._face_deg if self._face_deg is not None else pose.heading_deg
-            self._reacquire = [face + sign * k * a
-                               for k in range(1, self.cfg.search.reacquire_steps + 1)
-                               for sign in (1.0, -1.0)]
+            self._reacquire = reacquire_headings_deg(face, self.half_fov_deg,
+                                                     self.cfg.search.reacquire_steps)
         if self._reacquire:
             target = self._reacquire.pop(0)
             self._turn_to(target, f"target not in view at viewpoint {views + 1}; looking at "

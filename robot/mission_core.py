@@ -179,6 +179,21 @@ def joint_view_covariance(clone_joint: np.ndarray, links: Sequence[ViewLink]) ->
     return 0.5 * (out + out.T)
 
 
+def half_fov_deg(cx_px: float, width_px: int, fx_px: float) -> float:
+    """The horizontal half field of view (deg) to the nearer image edge from the principal
+    point (pixel centres 0.5 px inside the edges)."""
+    return math.degrees(math.atan(min(cx_px + 0.5, width_px - cx_px - 0.5) / fx_px))
+
+
+def reacquire_headings_deg(face_deg: float, half_fov: float, steps: int) -> list[float]:
+    """Where a later view looks when it misses the target: `steps` turns of 0.8 half field
+    of view (so consecutive views overlap) either side of the heading the mission meant
+    to face, nearest first and the positive side first."""
+    step_deg = 0.8 * half_fov
+    return [face_deg + sign * k * step_deg for k in range(1, steps + 1)
+            for sign in (1.0, -1.0)]
+
+
 def _robust_keep(offsets: np.ndarray, floor: float) -> np.ndarray:
     """Mask of the values within max(3 MAD-sigma, floor) of their median."""
     med = float(np.median(offsets))

@@ -75,7 +75,8 @@ from nav.frames import pose_covariance_yaw_to_heading
 from nav.geodesy import LocalEnuFrame
 from nav.nav_config import EkfConfig, GpsNoiseConfig, NavConfig, OdometryConfig
 from nav.sources import make_source
-from robot.mission_config import GroundGateConfig
+from robot.mission_config import GroundGateConfig, SearchConfig
+from robot.mission_core import half_fov_deg, reacquire_headings_deg
 from robot.sim import SimulatedRobot
 from robot.sim_config import SimConfig
 from tools import options
@@ -98,6 +99,7 @@ MOUNT = CameraMount(up_m=1.5)
 TARGET_UP_M = 0.75
 TARGET_DIAMETER_M = 1.0
 GROUND_GATE = GroundGateConfig()
+SEARCH = SearchConfig()
 FOV_MARGIN_DEG = 3.0
 ORIGIN_EN = (500_000.0, 4_000_000.0)
 
@@ -748,11 +750,26 @@ def pipeline_closed(distance_m: float, seed: int) -> dict[str, Trial] | None:
     e1 = rig.pose("ekf")
     ekf = rig.nav["ekf"].filter
     c1 = ekf.clone_pose()
+    time1_s = rig.sim.now_s()
     b = closed_baseline_m(distance_m)
     rig.drive_to("ekf", b, 0.0)
     rig.turn_to("ekf", 0.0)
     rig.wait(1.0)
     v2 = rig.capture()
+    # As the mission daemon does when a later view misses the target (robot.mission
+    # Mission._capture): turn to look either side of the heading it meant to face and
+    # look again. The thesis's baseline leaves the disc's edge at the image's edge, so
+    # view 2 is cut off exactly when the robot overshot east (its navigation's east error
+    # most negative); scoring only the trials that saw it would drop that tail.
+    looks = reacquire_headings_deg(0.0, half_fov_deg(CAMERA.cx, CAMERA.width, CAMERA.fx),
+                                   SEARCH.reacquire_steps)
+    for heading_deg in ([] if v1 is None else looks):
+        if v2 is not None:
+            break
+        rig.turn_to("ekf", heading_deg)
+        rig.wait(1.0)
+        v2 = rig.capture()
+    time2_s = rig.sim.now_s()
     t2 = rig.true_pose()
     g2 = _pose_row(rig.pose("gps_compass"))
     e2 = rig.pose("ekf")
@@ -765,8 +782,12 @@ def pipeline_closed(distance_m: float, seed: int) -> dict[str, Trial] | None:
     plain = np.tile([s.sigma_position_m, s.sigma_heading_deg], (2, 1))
     sd = np.array([v1[2], v2[2]])
     true_poses = np.array([t1, t2])
-    gps_trial = Trial(np.array([g1, g2]), pixels, diam, gps_covariance(
-        np.array([0.0, 6.0 + b / 0.5]), s), s.sigma_pixel, sd, true_poses, rig.target, plain)
+    # two_view: each view's GPS fix time, from which locate shares the receiver's GPS bias
+    # between the views (as the geometry rows and the daemon's plain-sigma views do).
+    times_s = np.array([time1_s, time2_s])
+    gps_trial = Trial(np.array([g1, g2]), pixels, diam, gps_covariance(times_s, s),
+                      s.sigma_pixel, sd, true_poses, rig.target, plain, times_s=times_s,
+                      receiver_gps=RECEIVER_GPS_MODEL.get(s.name, {}))
     joint = _ekf_joint(ekf, (c1.clone_id, c2.clone_id))
     ekf_trial = Trial(np.array([_pose_row(e1), _pose_row(e2)]), pixels, diam, joint, s.sigma_pixel,
                       sd, true_poses, rig.target,

@@ -179,10 +179,47 @@ def test_no_false_detection_on_a_ground_speck_in_a_closed_loop_view(monkeypatch)
 
     monkeypatch.setattr(ba, "render_scene", spy_render)
     ba.pipeline_closed(14.9, 233)
-    assert len(views) == 2 and truths[1] is not None
-    best = views[1]
-    assert best is None or np.hypot(*(best.center_px - truths[1].center_px)) \
-        < 0.25 * truths[1].diameter_px
+    # view 1, then view 2 and any re-acquisition looks after it: none takes the speck
+    assert len(views) >= 2 and len(truths) == len(views)
+    for best, truth in zip(views[1:], truths[1:], strict=True):
+        assert best is None or (truth is not None and np.hypot(
+            *(best.center_px - truth.center_px)) < 0.25 * truth.diameter_px)
+
+
+def test_reacquisition_looks_either_side_of_the_facing_heading() -> None:
+    from robot.mission_core import half_fov_deg, reacquire_headings_deg
+
+    half = half_fov_deg(ba.CAMERA.cx, ba.CAMERA.width, ba.CAMERA.fx)
+    assert half == pytest.approx(ba.CAMERA.horizontal_fov_deg() / 2.0)
+    looks = reacquire_headings_deg(10.0, half, 2)
+    assert looks == pytest.approx([10.0 + 0.8 * half, 10.0 - 0.8 * half,
+                                   10.0 + 1.6 * half, 10.0 - 1.6 * half])
+    assert reacquire_headings_deg(10.0, half, 0) == []
+
+
+def test_closed_loop_view_two_is_reacquired_when_the_edge_cuts_the_target(monkeypatch) -> None:
+    """Seed 200006 at 8.4 m (not a bench seed): the robot overshoots the baseline east by
+    ~0.27 m, the disc's edge leaves the image and the first look at view 2 misses. As the
+    daemon does, the trial looks either side of the heading it faced and keeps the view
+    (before, the trial was lost: that tail of the navigation error went unscored)."""
+    looks = []
+    original = ba._Rig.capture
+
+    def spy(self):
+        got = original(self)
+        looks.append((self.true_pose(), got))
+        return got
+
+    monkeypatch.setattr(ba._Rig, "capture", spy)
+    sets = ba.pipeline_closed(8.4, 200006)
+    assert len(looks) >= 3 and looks[1][1] is None        # view 2's first look missed
+    assert sets is not None
+    heading_deg = math.remainder(looks[-1][0][2], 360.0)
+    half = ba.CAMERA.horizontal_fov_deg() / 2.0
+    assert abs(heading_deg) > 0.5 * half                  # seen from a turned heading
+    trial = sets["ekf"]
+    assert trial.true_poses[1] == pytest.approx(looks[-1][0])
+    assert trial.true_poses[1][0] > ba.closed_baseline_m(8.4)   # the overshoot is kept
 
 
 def test_trial_seeds_keep_the_first_hundred_and_never_repeat() -> None:
