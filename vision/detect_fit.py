@@ -113,6 +113,14 @@ def lines_model_jac(pts: NDArray, c: NDArray, thetas: NDArray, half_widths: NDAr
     return 1.0 - miss, jac
 
 
+# The line fit stops after a step under these (centre px, angles rad): near the minimum
+# Gauss-Newton's steps shrink quadratically, so the step just taken bounds what is left
+# (the next is ~ its square): after a 0.01 px step the centre moves ~1e-4 px more, far
+# under its noise; the 1e-3 px asked before cost one more evaluation in most fits.
+LINE_FIT_CONVERGED_PX = 1e-2
+LINE_FIT_CONVERGED_RAD = 1e-3
+
+
 def fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_widths: NDArray,
                sigma: float, iterations: int) -> tuple[NDArray, NDArray, float]:
     """Least-squares fit of the crossing point and line angles to the grey levels:
@@ -134,7 +142,8 @@ def fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_widt
         return g_c - beta * m_c, -beta * (dm - dm.sum(axis=0) / len(dm)), beta
 
     def converged(delta: NDArray) -> bool:
-        return bool(np.all(np.abs(delta[:2]) < 1e-3) and np.all(np.abs(delta[2:]) < 1e-4))
+        return bool(np.all(np.abs(delta[:2]) < LINE_FIT_CONVERGED_PX)
+                    and np.all(np.abs(delta[2:]) < LINE_FIT_CONVERGED_RAD))
 
     fit = levenberg_marquardt(evaluate, x, iterations, converged=converged, lambda_min=1e-6)
     return fit.x[:2], fit.x[2:], fit.extra

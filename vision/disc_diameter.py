@@ -44,6 +44,14 @@ BAND_PAD_PX = 2.0      # ... plus this many px (the first rim may be a pixel or 
 MAX_BAND_PX = 300      # pixels fitted at most (a large disc's band: a regular subsample)
 MIN_BAND_PX = 40       # fewer pixels in the band: no fit
 ITERATIONS = 4         # Levenberg-Marquardt steps at most (a fit)
+# A fit stops after a step under these (the centre and the blur, px; the axis scales,
+# relative): near the minimum Gauss-Newton's steps shrink quadratically, so the step just
+# taken bounds what is left (the next is ~ its square). The blur counts too: a sharp rim's
+# blur moves slowly, and the axes with it. The centre's step is looser: the size, all that
+# is kept, moves with it only to second order.
+CONVERGED_CENTRE_PX = 0.05
+CONVERGED_SCALE = 1e-3
+CONVERGED_BLUR_PX = 5e-3
 FIT_ROUNDS = 2         # fits at most, each with the band and background about the last
 REFIT_PX = 0.5         # ... until a fit moves the axes by less than this (px)
 SCALE_LIMITS = (0.5, 1.5)     # the fitted axes within these factors of the first rim's
@@ -412,7 +420,9 @@ def _levenberg_marquardt(prob: _Problem, theta: NDArray
         return trial
 
     def converged(delta: NDArray) -> bool:
-        return bool(np.max(np.abs(delta[:4] / [1.0, 1.0, 1e-2, 1e-2])) < 1e-2)
+        return bool(abs(delta[0]) < CONVERGED_CENTRE_PX and abs(delta[1]) < CONVERGED_CENTRE_PX
+                    and abs(delta[2]) < CONVERGED_SCALE and abs(delta[3]) < CONVERGED_SCALE
+                    and abs(delta[4]) < CONVERGED_BLUR_PX)
 
     fit = levenberg_marquardt(lambda t: prob.evaluate(t, True), theta, ITERATIONS,
                               converged=converged, lambda_min=1e-7, constrain=constrain)
