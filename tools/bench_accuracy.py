@@ -561,15 +561,22 @@ def next_best_view_trial(trial: Trial, times_s: Sequence[float], s: Sensors,
     return out, current, steps
 
 
-def _nbv_job(job: tuple[float, Sensors, int, int]) -> tuple[list, list, list]:
-    d, s, count, seed = job
-    trials = geometry_trials(d, s, count, seed)
+# Next-best-view trials per job: a row's trials run in chunks so that the two workers
+# share the rows (a 30.51 m trial costs ~3x an 8.4 m one: one job a row left a worker idle).
+NBV_CHUNK = 50
+
+
+def _nbv_job(job: tuple[float, Sensors, int, int, int]) -> tuple[list, list, list]:
+    """Trials start..stop-1 of a row (views 1-2: the geometry rows' trials of the same
+    seed); each trial's later views are drawn from its own seed, so a row does not depend
+    on how it is chunked."""
+    d, s, seed, start, stop = job
+    trials = geometry_trials(d, s, stop, seed)[start:stop]
     b = closed_baseline_m(d)
     times = [0.0, _TURN_S + b / _SPEED_M_S]
-    rng = np.random.default_rng(seed + 31)
     outs, used, steps = [], [], []
-    for t in trials:
-        o, tr, st = next_best_view_trial(t, times, s, rng)
+    for k, t in zip(range(start, stop), trials, strict=True):
+        o, tr, st = next_best_view_trial(t, times, s, np.random.default_rng([seed + 31, k]))
         outs.append(o)
         used.append(tr)
         steps.append(st)
@@ -580,10 +587,16 @@ def next_best_view_rows(distances: Sequence[float], s: Sensors, count: int, seed
                         workers: Any = 1) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """The `next_best_view` rows (same trials' views 1-2 as the other geometry rows of
     `seed`) and the views-used-against-error table."""
-    jobs = [(d, s, count, seed + d_i) for d_i, d in enumerate(distances)]
+    chunks = [(d_i, lo, min(lo + NBV_CHUNK, count)) for d_i in range(len(distances))
+              for lo in range(0, count, NBV_CHUNK)]
+    done = _map(_nbv_job, [(distances[d_i], s, seed + d_i, lo, hi)
+                           for d_i, lo, hi in chunks], workers)
+    per_row: list[tuple[list, list, list]] = [([], [], []) for _ in distances]
+    for (d_i, _, _), part in zip(chunks, done, strict=True):
+        for into, got in zip(per_row[d_i], part, strict=True):
+            into.extend(got)
     rows, table = [], []
-    for d, (outs, used, steps) in zip(distances, _map(_nbv_job, jobs, workers),
-                                      strict=True):
+    for d, (outs, used, steps) in zip(distances, per_row, strict=True):
         n_views = [len(st) + 1 for st in steps if st]
         b_en = np.mean([bound_en(t, list(range(len(t.poses))), False) for t in used], axis=0)
         row = {"scenario": f"closed_{d:g}m", "mode": "closed_loop", "level": "geometry",
@@ -1031,10 +1044,12 @@ COLUMNS = ("level", "mode", "scenario", "sensors", "method", "views", "baseline_
 
 
 def run_bench(quick: bool = False, seed: int = 0, pipeline_trials: int | None = None,
-              mission_trials: int | None = None) -> dict[str, Any]:
-    """The whole benchmark. `pipeline_trials` / `mission_trials`: closed-loop missions a
-    distance for the pipeline rows / the `mission_daemon` rows instead of the budgeted
-    defaults (a longer run, to resolve each row's coverage)."""
+              mission_trials: int | None = None, nbv_trials: int | None = None
+              ) -> dict[str, Any]:
+    """The whole benchmark. `pipeline_trials` / `mission_trials` / `nbv_trials`:
+    closed-loop missions a distance for the pipeline rows / the `mission_daemon` rows /
+    trials a distance for the `next_best_view` rows instead of the budgeted defaults (a
+    longer run, to resolve each row's coverage)."""
     t0 = time.perf_counter()
     distances = tuple(THESIS_CLOSED)
     if quick:
@@ -1054,11 +1069,12 @@ def run_bench(quick: bool = False, seed: int = 0, pipeline_trials: int | None = 
         # worker ran on one thread), 270 pooled; a row's Wilson interval at 95 % is still
         # ~+-6 points, so per-row coverage takes a longer run (--pipeline-trials 300:
         # ~+-2.5). The daemon's missions: 20 a distance, 100 pooled (--mission-trials).
-        # Sized on last session's idle split (geometry 71 s; pipeline 80 s for 180 + 42
-        # open-loop trials, ~0.72 s CPU each; missions 26 s for 60, ~0.8 s) and this
-        # session's loaded runs (0.69-0.72 s CPU a closed-loop trial, ~0.95 s a mission):
-        # ~3 min 55 s on the idle machine.
-        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 54, 6, 40, 20
+        # Next-best view: 100 trials a distance (~87 ms CPU each; a row's interval
+        # ~+-4.3 points: --nbv-trials 400 to judge a row, ~+-2.2). Sized on the idle
+        # default run of 2026-12-20 (4 min 1 s: geometry 88 s with 40 next-best-view
+        # trials a distance, pipeline 103 s, missions 45 s) plus ~17 s for the 300 more
+        # next-best-view trials.
+        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 54, 6, 100, 20
         preset_count = 400
         geo_distances, pipe_distances = distances, distances
         nbv_distances = distances
@@ -1069,6 +1085,8 @@ def run_bench(quick: bool = False, seed: int = 0, pipeline_trials: int | None = 
         pipe_closed = pipeline_trials
     if mission_trials is not None:
         mission_count = mission_trials
+    if nbv_trials is not None:
+        nbv_count = nbv_trials
 
     def methods_for(s: Sensors) -> Sequence[str]:
         if s is THESIS:
@@ -1220,6 +1238,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mission-trials", metavar="N", type=options.count(min=1, max=1000),
                         default=None, help="`avloc run --sim` missions a distance for the "
                         "mission_daemon rows (default: what fits the budget)")
+    parser.add_argument("--nbv-trials", metavar="N", type=options.count(min=1, max=5000),
+                        default=None, help="trials a distance for the next_best_view rows "
+                        "(default: what fits the budget)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -1235,7 +1256,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--out: {out_dir} is not a directory")
     out_dir.mkdir(parents=True, exist_ok=True)
     payload = run_bench(quick=args.quick, seed=args.seed, pipeline_trials=args.pipeline_trials,
-                        mission_trials=args.mission_trials)
+                        mission_trials=args.mission_trials, nbv_trials=args.nbv_trials)
     plot(payload["rows"], out_dir / "accuracy.png")
     text = render(payload)
     if args.json:

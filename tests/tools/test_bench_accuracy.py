@@ -112,6 +112,12 @@ def test_next_best_view_adds_views_until_the_ellipse_is_small() -> None:
     assert by_k[2]["median_error_m"] == pytest.approx(two["median_horizontal_error_m"])
 
 
+def test_next_best_view_rows_do_not_depend_on_the_chunking(monkeypatch) -> None:
+    whole = ba.next_best_view_rows((20.07,), ba.THESIS, 5, seed=3)
+    monkeypatch.setattr(ba, "NBV_CHUNK", 2)
+    assert ba.next_best_view_rows((20.07,), ba.THESIS, 5, seed=3) == whole
+
+
 def test_mission_rows_score_the_daemons_missions() -> None:
     (row,) = ba.mission_rows((14.9,), 1, seed=0, workers=1)
     assert row["method"] == "mission_daemon" and row["level"] == "pipeline"
@@ -242,8 +248,8 @@ def test_trial_count_options_reach_run_bench(tmp_path, monkeypatch) -> None:
 
     monkeypatch.setattr(ba, "run_bench", fake)
     assert main(["bench", "accuracy", "--quick", "--pipeline-trials", "300",
-                 "--mission-trials", "50", "--out", str(tmp_path)]) == 0
-    assert seen == {"pipeline_trials": 300, "mission_trials": 50}
+                 "--mission-trials", "50", "--nbv-trials", "400", "--out", str(tmp_path)]) == 0
+    assert seen == {"pipeline_trials": 300, "mission_trials": 50, "nbv_trials": 400}
     with pytest.raises(ValueError, match="at most 1000"):
         ba.pipeline_rows((8.4,), (), 1001, 0, seed=0, workers=1)
 
