@@ -119,8 +119,9 @@ def track(image: NDArray, previous: Detection | None = None,
     cheapest first: (0) when `previous` is a tracked detection (this function's answer
     for the last frame), the cheap check at the prediction (vision.detect_track: the line
     fit, the rim on rays, the size against the last full verification's, ~10x cheaper);
-    (1) verify it at that place and size; (2) search a window of TRACK_WINDOW_DIAMETERS
-    diameters + TRACK_WINDOW_PAD_PX about it for that size; (3) search the whole image.
+    (1) verify it at that place and size (not a small disc: its window search is
+    cheaper); (2) search a window of TRACK_WINDOW_DIAMETERS diameters +
+    TRACK_WINDOW_PAD_PX about it for that size; (3) search the whole image.
     `DetectionResult.search` says which answered. Its detection is a TrackedDetection
     (a Detection with what the next frame's cheap check needs). With no prediction it is
     `detect`."""
@@ -159,14 +160,20 @@ def _anchored(gray: NDArray[np.uint8], found: DetectionResult, config: DetectCon
 
 def _track_search(gray: NDArray[np.uint8], center: NDArray, axes: tuple[float, float],
                   angle: float, config: DetectConfig, target: TargetSpec) -> DetectionResult:
-    """Tracking's searches, cheapest first: verified at the prediction, in a window about
-    it, in the whole image."""
+    """Tracking's searches, cheapest first: verified at the prediction (not a small
+    disc), in a window about it, in the whole image."""
     h, w = gray.shape
     if np.all(np.isfinite(center)) and -0.5 <= center[0] <= w - 0.5 \
             and -0.5 <= center[1] <= h - 0.5:
-        det = verify_at(gray, center, axes, angle, config.pattern, target)
-        if det is not None:
-            return DetectionResult("pattern", (det,), search="verify")
+        # a small disc (the small-disc path's sizes) goes to the window search: its
+        # verification at the prediction (the small model's size and shape search, then
+        # the diameter fit) took 20 ms where the window search took 8 ms on the same 80 m
+        # frames of bench vision's sequences (dev seed 11, one process), and its first
+        # look fails a prediction 2-3 px off, as theirs often are
+        if axes[0] > config.pattern.small_max_diameter_px:
+            det = verify_at(gray, center, axes, angle, config.pattern, target)
+            if det is not None:
+                return DetectionResult("pattern", (det,), search="verify")
         reach = TRACK_WINDOW_DIAMETERS * axes[0] + TRACK_WINDOW_PAD_PX
         roi = (center[0] - reach, center[1] - reach, center[0] + reach, center[1] + reach)
         found = detect(gray, "pattern", config, target, roi=roi, expected_diameter_px=axes[0])

@@ -57,6 +57,7 @@ from vision.detect_fit import (
     blur,
 )
 from vision.detect_types import Detection, PatternConfig
+from vision.disc_diameter import median
 from vision.target import TargetSpec
 
 FULL_EVERY = 10            # a full verification at least every this many frames
@@ -88,10 +89,10 @@ MAX_CORE_PX = 8000         # the core's pixels for the line fit at most (a regul
 # subsample beyond, for discs over ~125 px; a 1280 x 960 frame's 100 px disc has 5900;
 # a subsample of every other pixel moved a 48 px disc's crossing by 0.04 px, aliased
 # with the pixel grid)
-COARSE_FIT_PX = 300        # more than twice this many pixels near the lines: the fit's
+COARSE_FIT_PX = 700        # more than twice this many pixels near the lines: the fit's
 # first step on about this many
 FIT_ITERATIONS = 4         # Gauss-Newton steps at most
-FIT_TOL_PX = 0.1           # ... until the centre moves by less than this (Gauss-Newton's
+FIT_TOL_PX = 0.3           # ... until the centre moves by less than this (Gauss-Newton's
 # error after a step of s px is ~0.2 s^2 px here: after 0.1 px, ~0.002 px)
 
 
@@ -177,28 +178,35 @@ _S = np.array(INSIDE_Q + OUTSIDE_Q + RIM_Q)  # the samples along each ray, radii
 _N_IN, _N_OUT = len(INSIDE_Q), len(OUTSIDE_Q)
 _RIM_Q = np.array(RIM_Q)
 _ARM_COLS = _S >= ARM_MIN_Q
-for _a in (_RAY_T, _S, _RIM_Q, _ARM_COLS):
+_N_ARM = int(_ARM_COLS.sum())
+_W_IO = np.zeros((_N_IN + _N_OUT, 2))  # a ray's inside and outside samples -> their means
+_W_IO[:_N_IN, 0], _W_IO[_N_IN:, 1] = 1.0 / _N_IN, 1.0 / _N_OUT
+_RIM_Q0, _RIM_DQ = RIM_Q[0], RIM_Q[1] - RIM_Q[0]  # (equally spaced)
+_RAY_STEP = 2.0 * math.pi / RIM_RAYS
+_RAY_C4S4 = np.array((np.cos(4.0 * _RAY_T), np.sin(4.0 * _RAY_T)))  # the 4th harmonic's
+for _a in (_RAY_T, _S, _RIM_Q, _ARM_COLS, _RAY_C4S4, _W_IO):
     _a.setflags(write=False)
 
 
-def _solve(a: list[list[float]], b: list[float]) -> list[float] | None:
-    """a x = b for a small system (Gaussian elimination with partial pivoting, in floats:
-    np.linalg.solve's overhead is ~30 us); None if singular."""
-    n = len(b)
-    m = [row[:] + [b[i]] for i, row in enumerate(a)]
-    for col in range(n):
-        piv = max(range(col, n), key=lambda r: abs(m[r][col]))
-        if abs(m[piv][col]) < 1e-300:
-            return None
-        m[col], m[piv] = m[piv], m[col]
-        for r in range(col + 1, n):
-            f = m[r][col] / m[col][col]
-            if f:
-                m[r] = [x - f * y for x, y in zip(m[r], m[col], strict=True)]
-    x = [0.0] * n
-    for r in range(n - 1, -1, -1):
-        x[r] = (m[r][n] - sum(m[r][j] * x[j] for j in range(r + 1, n))) / m[r][r]
-    return x
+def _clear_rays(line_dirs_q: list[float], half_rad: float) -> list[int]:
+    """The rays (indices of _RAY_T) further than `half_rad` from every line direction
+    (either way along it), by index ranges (a few Python steps, not a (rays x lines)
+    array's)."""
+    drop: set[int] = set()
+    for b in line_dirs_q:
+        for m in range(-2, 4):
+            mid = (b + m * math.pi) / _RAY_STEP
+            lo = max(0, math.ceil(mid - half_rad / _RAY_STEP))
+            hi = min(RIM_RAYS - 1, math.floor(mid + half_rad / _RAY_STEP))
+            drop.update(range(lo, hi + 1))
+    return [k for k in range(RIM_RAYS) if k not in drop]
+
+
+def _solve(a: NDArray, b: NDArray) -> NDArray | None:
+    """a x = b for a small system (LU with partial pivoting: cv2.solve, ~3 us, where
+    np.linalg.solve's overhead is ~10 us); None if singular."""
+    ok, x = cv2.solve(a, b.reshape(-1, 1), flags=cv2.DECOMP_LU)
+    return x.ravel() if ok else None
 
 
 def read_rim(gray: NDArray[np.uint8], center: NDArray, frame: _Frame,
@@ -212,53 +220,48 @@ def read_rim(gray: NDArray[np.uint8], center: NDArray, frame: _Frame,
     rays off it), their mean is the radius and their 4th harmonic the squareness.
     `clear_q`: a ray's inside samples at least this far (units of the radius) from the
     lines' axes. None if fewer than 8 rays read a rim."""
-    t = _RAY_T
-    if line_dirs_q:
-        d = np.abs((t[:, None] - np.array(line_dirs_q)[None, :] + 0.5 * math.pi)
-                   % math.pi - 0.5 * math.pi)
-        t = t[np.min(d, axis=1) > math.asin(min(1.0, clear_q / INSIDE_Q[0]))]
-    n_rays = len(t)
+    kept = _clear_rays(line_dirs_q, math.asin(min(1.0, clear_q / INSIDE_Q[0])))
+    n_rays = len(kept)
     if n_rays < 8:
         return None
     arms = [b + k * math.pi + side for b in line_dirs_q for k in (0, 1)
             for side in (0.0, ARM_SIDE_RAD, -ARM_SIDE_RAD)]
-    t_all = np.concatenate((t, arms)) if arms else t
-    cos_t, sin_t = np.cos(t_all), np.sin(t_all)
-    a, b, c, d = frame.e
-    dx, dy = a * cos_t + b * sin_t, c * cos_t + d * sin_t  # px per unit q along each
-    px = (center[0] + dx[:, None] * _S).astype(np.float32)
-    py = (center[1] + dy[:, None] * _S).astype(np.float32)
-    prof = cv2.remap(gray, px, py, cv2.INTER_LINEAR,
+    t_all = np.array([_RAY_STEP * k for k in kept] + arms)
+    dxy = np.array(frame.e).reshape(2, 2) @ np.array((np.cos(t_all), np.sin(t_all)))
+    # px per unit q along each ray (dxy), then each sample's (x, y)
+    pts = (center.reshape(2, 1, 1) + dxy[:, :, None] * _S).astype(np.float32)
+    prof = cv2.remap(gray, pts[0], pts[1], cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
     arm_excess = 0.0
     if arms:
-        arm = prof[n_rays:, _ARM_COLS].sum(axis=1).reshape(-1, 3)
-        arm_excess = float(np.median(arm[:, 0] - 0.5 * (arm[:, 1] + arm[:, 2]))) \
-            / int(_ARM_COLS.sum())
+        arm = prof[n_rays:, _ARM_COLS].sum(axis=1)
+        arm_excess = median(arm[0::3] - 0.5 * (arm[1::3] + arm[2::3])) / _N_ARM
     prof = prof[:n_rays]
-    inside = prof[:, :_N_IN].sum(axis=1) / _N_IN
-    outside = prof[:, _N_IN:_N_IN + _N_OUT].sum(axis=1) / _N_OUT
-    disc_dn = float(np.median(inside))
-    bg_dn = float(np.median(outside))
+    io = prof[:, :_N_IN + _N_OUT] @ _W_IO  # each ray's inside and outside means (DN)
+    inside, outside = io[:, 0], io[:, 1]
+    disc_dn = median(inside)
+    bg_dn = median(outside)
     if not bg_dn > disc_dn:
         return None
     rim = prof[:, _N_IN + _N_OUT:]
-    mid = 255.0 * (0.5 * ((inside * (1.0 / 255.0)) ** gamma
-                          + (outside * (1.0 / 255.0)) ** gamma)) ** (1.0 / gamma)
+    # half-way in light between the two (the camera's gamma undone), in DN
+    mid = 255.0 * (0.5 * ((io * (1.0 / 255.0)) ** gamma).sum(axis=1)) ** (1.0 / gamma)
     bright = rim > mid[:, None]
     j = np.argmax(bright, axis=1)
     rows = np.arange(n_rays)
+    hi = rim[rows, j]
     ok = (outside - inside > MIN_RAY_CONTRAST * (bg_dn - disc_dn)) & (j > 0) \
-        & bright[rows, j]
+        & (hi > mid)
     if ok.sum() < 8:
         return None
-    jm = np.maximum(j - 1, 0)
-    lo, hi = rim[rows, jm], rim[rows, j]
-    f = np.where(hi != lo, (mid - lo) / np.where(hi != lo, hi - lo, 1.0), 0.5)
-    r = _RIM_Q[jm] + f * (_RIM_Q[j] - _RIM_Q[jm])
+    jm = j - 1  # (where ok: the sample before the first bright one, darker than mid)
+    lo = rim[rows, jm]
+    den = hi - lo
+    den[~ok] = 1.0
+    r = _RIM_Q0 + _RIM_DQ * (jm + (mid - lo) / den)
     # the rays' radii about the predicted ellipse (its centre moved with the crossing,
     # its shape the last frame's): their median, then the rays within RIM_TOL_PX of it
-    tol_q = np.maximum(RIM_TOL_Q, RIM_TOL_PX / np.hypot(dx[:n_rays], dy[:n_rays]))
+    tol_q = np.maximum(RIM_TOL_Q, RIM_TOL_PX / np.hypot(dxy[0, :n_rays], dxy[1, :n_rays]))
     r_ok = r[ok]
     r_med = float(np.partition(r_ok, len(r_ok) // 2)[len(r_ok) // 2])
     keep = ok & (np.abs(r - r_med) < tol_q)
@@ -268,8 +271,8 @@ def read_rim(gray: NDArray[np.uint8], center: NDArray, frame: _Frame,
     r_in = r[keep]
     r0 = float(r_in.sum()) / n
     res = r_in - r0
-    tk = 4.0 * t[keep]
-    square = 2.0 * math.hypot(float(res @ np.cos(tk)), float(res @ np.sin(tk))) / n
+    c4, s4 = res @ _RAY_C4S4[:, np.array(kept)[keep]].T
+    square = 2.0 * math.hypot(float(c4), float(s4)) / n
     sigma = math.sqrt(float(res @ res) / max(n - 1, 1) / n)
     return _Rim(r0, sigma, n / n_rays, square / r0, disc_dn, bg_dn, arm_excess)
 
@@ -369,15 +372,19 @@ def _fit_crossing(pts: NDArray, g: NDArray, c0: NDArray, thetas0: list[float],
                        + [[c, s] for s, c in zip(sn, cs, strict=True)])
         proj = rot @ pts_k - (rot @ np.array([x[0] * k, x[1] * k]))[:, None]
         dk = proj[:n]
-        lo, hi = hwk - dk, hwk + dk
-        keep = 1.0 - 0.5 * (erf(lo) + erf(hi))  # 1 - each bar
+        z = np.concatenate((hwk - dk, hwk + dk))  # each bar's two edges
+        e = erf(z)
+        keep = 1.0 - 0.5 * (e[:n] + e[n:])  # 1 - each bar
         miss = keep[0] * keep[1] if n == 2 else np.prod(keep, axis=0)
         m_c = miss.sum() / n_px - miss  # the model (1 - miss), centred
         den = float(m_c @ m_c)
         if not den > 0:
             return None
         beta = float(m_c @ g_c) / den
-        slope = np.exp(-hi * hi) - np.exp(-lo * lo)
+        # the Jacobian in float32 (cv2.exp, ~10x np.exp's speed): it sets the step, not
+        # the fixed point (J^T r = 0 with the float64 model's residual r)
+        ez = cv2.exp((-(z * z)).astype(np.float32))
+        slope = ez[n:] - ez[:n]
         if n == 2:
             dm = slope * keep[::-1]
         else:
@@ -386,11 +393,12 @@ def _fit_crossing(pts: NDArray, g: NDArray, c0: NDArray, thetas0: list[float],
         # d model / d (cx, cy, thetas), over c_slope: d dist / d cx = sin, / d cy = -cos,
         # d dist / d theta = -along
         jac = np.concatenate((np.array([sn, [-c for c in cs]]) @ dm,
-                              -dm * (proj[n:] * sigma_px * math.sqrt(2.0))))
+                              dm * (proj[n:] * (-sigma_px * math.sqrt(2.0)))))
         jac -= (jac.sum(axis=1) / n_px)[:, None]
-        step = _solve((jac @ jac.T).tolist(), (jac @ (g_c - beta * m_c)).tolist())
+        step = _solve(jac @ jac.T, jac @ (g_c - beta * m_c))
         if step is None:
             return None
+        step = step.tolist()
         x = [xi + di / (beta * c_slope) for xi, di in zip(x, step, strict=True)]
         if abs(step[0]) < FIT_TOL_PX * beta * c_slope \
                 and abs(step[1]) < FIT_TOL_PX * beta * c_slope:
@@ -404,6 +412,8 @@ ARM_ALONG_Q = (-0.65, -0.45, 0.45, 0.65)  # the pre-centring's profiles across e
 ARM_ACROSS_Q = tuple(np.linspace(-0.4, 0.4, 11))  # ... each sampled over this span
 _ALONG = np.array(ARM_ALONG_Q)
 _ACROSS = np.array(ARM_ACROSS_Q)
+_PRE_GRID = np.array([[a for a in ARM_ALONG_Q for _ in ARM_ACROSS_Q],
+                      [b for _ in ARM_ALONG_Q for b in ARM_ACROSS_Q]])  # (along, across)
 
 
 def _pre_centre(gray: NDArray[np.uint8], c0: NDArray, thetas: list[float], semi_minor: float
@@ -412,18 +422,21 @@ def _pre_centre(gray: NDArray[np.uint8], c0: NDArray, thetas: list[float], semi_
     line's width): each line's offset and turn from the bright centroids of profiles
     across it (one remap), the lines' crossing. None if the lines do not cross."""
     n = len(thetas)
-    cs = np.cos(thetas)[:, None, None]
-    sn = np.sin(thetas)[:, None, None]
-    along = semi_minor * _ALONG[None, :, None]
-    across = semi_minor * _ACROSS[None, None, :]
-    px = (c0[0] + cs * along - sn * across).reshape(n * len(_ALONG), -1)
-    py = (c0[1] + sn * along + cs * across).reshape(n * len(_ALONG), -1)
-    prof = cv2.remap(gray, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
+    cs = [math.cos(t) for t in thetas]
+    sn = [math.sin(t) for t in thetas]
+    # each line's profiles: c0 + semi_minor (along u + across n), u = (cos, sin), by one
+    # product with the (along, across) grid: rows 0..n-1 the x offsets, n..2n-1 the y
+    rot = np.array([[c, -s] for c, s in zip(cs, sn, strict=True)]
+                   + [[s, c] for c, s in zip(cs, sn, strict=True)])
+    xy = (rot @ _PRE_GRID * semi_minor
+          + np.array([c0[0]] * n + [c0[1]] * n)[:, None]).astype(np.float32)
+    shape = (n * len(_ALONG), len(_ACROSS))
+    prof = cv2.remap(gray, xy[:n].reshape(shape), xy[n:].reshape(shape), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
     level = 0.5 * (prof.max(axis=1) + prof.sum(axis=1) / prof.shape[1])
     w = np.maximum(prof - level[:, None], 0.0)
     w_sum = w.sum(axis=1)
-    if not np.all(w_sum > 0):
+    if not w_sum.min() > 0:
         return None
     off = ((w @ _ACROSS) / w_sum * semi_minor).reshape(n, len(_ALONG)).tolist()
     # each line: offset o(a) = p + s a over the profiles' positions a, least squares
@@ -440,10 +453,16 @@ def _pre_centre(gray: NDArray[np.uint8], c0: NDArray, thetas: list[float], semi_
         rhs.append(nx * pt[0] + ny * pt[1])
         new_thetas.append(th_new)
     # the crossing: least squares over the lines (exact for two)
-    ata = [[sum(r[i] * r[j] for r in rows) for j in range(2)] for i in range(2)]
-    atb = [sum(r[i] * b for r, b in zip(rows, rhs, strict=True)) for i in range(2)]
-    c = _solve(ata, atb)
-    return (np.array(c), new_thetas) if c is not None else None
+    s_xx = sum(r[0] * r[0] for r in rows)
+    s_xy = sum(r[0] * r[1] for r in rows)
+    s_yy = sum(r[1] * r[1] for r in rows)
+    b_x = sum(r[0] * b for r, b in zip(rows, rhs, strict=True))
+    b_y = sum(r[1] * b for r, b in zip(rows, rhs, strict=True))
+    det = s_xx * s_yy - s_xy * s_xy
+    if abs(det) < 1e-12:
+        return None
+    return np.array([(s_yy * b_x - s_xy * b_y) / det, (s_xx * b_y - s_xy * b_x) / det]), \
+        new_thetas
 
 
 def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDArray,
@@ -571,3 +590,4 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
         ellipse_center_px=ell, center_method="lines",
         diameter_sigma_px=float(diameter * rel), line_angles_rad=tuple(th_fit),
         frames_since_full=prev.frames_since_full + 1)
+

@@ -163,7 +163,7 @@ def _bars(edges: NDArray, sigma_px: float) -> tuple[NDArray, NDArray]:
     return 1.0 - miss, -dmiss
 
 
-def _median(v: NDArray) -> float:
+def median(v: NDArray) -> float:
     """np.median's value (the middle one, or the mean of the middle two) by one partition:
     np.median's own checks cost more than the partition on a band's few hundred pixels."""
     n = len(v)
@@ -295,7 +295,7 @@ class _Window:
         v_r, d_r, inside = self._line_fill(px, py, c, quad, 0)
         v_c, d_c, _ = self._line_fill(py, px, c, quad, 1)
         outside = ~inside
-        ref = _median(lin[outside]) if outside.any() else _median(lin)
+        ref = median(lin[outside]) if outside.any() else median(lin)
         floor2 = (FILL_AGREE_FLOOR * ref) ** 2
         w_r, w_c = 1.0 / (d_r * d_r + floor2), 1.0 / (d_c * d_c + floor2)
         return np.where(inside, (w_r * v_r + w_c * v_c) / (w_r + w_c), lin)
@@ -521,7 +521,7 @@ def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,
     if axes[1] > axes[0]:
         e_fit = e_fit[:, ::-1]
     e_fit = e_fit * np.array([major, minor]) / (2.0 * np.hypot(*e_fit))
-    bg_level = float(x[0]) * _median(prob.bg)
+    bg_level = float(x[0]) * median(prob.bg)
     contrast_dn = 255.0 * (max(bg_level, 0.0) ** (1.0 / gamma)
                            - max(float(x[1]), 0.0) ** (1.0 / gamma))
     return DiameterFit(theta[:2].copy(), e_fit, major, minor, float(theta[4]),

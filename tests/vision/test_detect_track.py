@@ -198,3 +198,16 @@ def test_track_without_an_anchor_verifies_in_full() -> None:
     again = track(colour, got.best)
     assert again.search == "cheap"
     np.testing.assert_allclose(again.best.center_px, got.best.center_px, atol=0.05)
+
+
+def test_a_small_disc_is_tracked_by_the_window_search_as_the_full_search_finds_it() -> None:
+    # 80 m at 640 x 480: a ~12 px disc, the small-disc path's; its verification at the
+    # prediction is skipped (costlier than the window search), never the cheap check
+    searches = []
+    for frame, got in _tracked(_sequence(80.0, 5, seed=21)):
+        assert got.found
+        full = detect(frame.image, "pattern").best
+        assert full is not None and got.best.diameter_px <= CFG.small_max_diameter_px
+        searches.append(got.search)
+        np.testing.assert_allclose(got.best.center_px, full.center_px, atol=0.05)
+    assert searches[0] == "full" and set(searches[1:]) == {"window"}, searches
