@@ -277,11 +277,11 @@ def read_rim(gray: NDArray[np.uint8], center: NDArray, frame: _Frame,
     return _Rim(r0, sigma, n / n_rays, square / r0, disc_dn, bg_dn, arm_excess)
 
 
-def _clear_q(spec: TargetSpec, cfg: PatternConfig, semi_minor_px: float) -> float:
+def _clear_q(spec: TargetSpec, blur_sigma_px: float, semi_minor_px: float) -> float:
     """How far (units of the radius) the rim's rays keep from the lines' axes: a line's
     half-width and RAY_CLEAR_SIGMAS of the blur."""
     return 0.5 * spec.line_width_m / spec.radius_m \
-        + RAY_CLEAR_SIGMAS * blur(cfg).sigma_px / semi_minor_px
+        + RAY_CLEAR_SIGMAS * blur_sigma_px / semi_minor_px
 
 
 def _line_thetas(gray: NDArray[np.uint8], center: NDArray, frame: _Frame, n_lines: int
@@ -311,7 +311,8 @@ def anchor(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec, cfg: Patte
     thetas = _line_thetas(gray, det.center_px, frame, spec.line_count) \
         if spec.has_lines else []
     rim = read_rim(gray, det.ellipse_center_px, frame, [frame.q_angle(t) for t in thetas],
-                   _clear_q(spec, cfg, 0.5 * det.axes_px[1]), cfg.camera_gamma)
+                   _clear_q(spec, blur(cfg).sigma_px, 0.5 * det.axes_px[1]),
+                   cfg.camera_gamma)
     if rim is None:
         return TrackedDetection(**fields)
     a_px = 0.5 * det.axes_px[0]
@@ -485,29 +486,33 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
     axes = (prev.axes_px[0] * scale, prev.axes_px[1] * scale)
     if axes[0] < MIN_DIAMETER_PX:
         return doubt("small disc")
-    c0 = np.asarray(center_px, dtype=float)
+    # (2-vectors as floats: numpy's calls on them cost more than their arithmetic)
+    c0x, c0y = float(center_px[0]), float(center_px[1])
+    c0 = np.array([c0x, c0y])
     semi_minor = 0.5 * axes[1]
-    if math.hypot(c0[0] - prev.center_px[0], c0[1] - prev.center_px[1]) \
-            > MAX_PREDICTION_JUMP * axes[0]:
+    pcx, pcy = float(prev.center_px[0]), float(prev.center_px[1])
+    if math.hypot(c0x - pcx, c0y - pcy) > MAX_PREDICTION_JUMP * axes[0]:
         return doubt("prediction far from the last detection")
     frame = _Frame.of(axes, prev.angle_deg)
     # the rim's centre keeps its offset from the crossing (an oblique view's)
-    ell0 = c0 + scale * (prev.ellipse_center_px - prev.center_px)
+    e0x = c0x + scale * (float(prev.ellipse_center_px[0]) - pcx)
+    e0y = c0y + scale * (float(prev.ellipse_center_px[1]) - pcy)
     h, w = gray.shape
     ex, ey = frame.extent_px(OUTSIDE_Q[-1])
-    if ell0[0] - ex < 1 or ell0[1] - ey < 1 or ell0[0] + ex > w - 2 or ell0[1] + ey > h - 2:
+    if e0x - ex < 1 or e0y - ey < 1 or e0x + ex > w - 2 or e0y + ey > h - 2:
         return doubt("near the image's edge")
     sigma_px = blur(cfg).sigma_px
     # 1. the crossing: the full verification's line fit on the core's pixels near the
     # lines, from the last frame's angles
     thetas = list(prev.line_angles_rad)
     start = _pre_centre(gray, c0, thetas, semi_minor)
-    if start is None or math.hypot(*(start[0] - c0)) > MAX_CENTRE_SHIFT * semi_minor:
+    if start is None or math.hypot(start[0][0] - c0x, start[0][1] - c0y) \
+            > MAX_CENTRE_SHIFT * semi_minor:
         return doubt("pre-centring failed")
     c_start, th_start = start
     hw_q = 0.5 * spec.line_width_m / spec.radius_m
     hws = [frame.half_width_px(frame.q_angle(t), hw_q) for t in thetas]
-    core = _core_pixels(gray, ell0, frame, MAX_CORE_PX)
+    core = _core_pixels(gray, (e0x, e0y), frame, MAX_CORE_PX)
     if core is None:
         return doubt("no core")
     pts, g = core
@@ -531,13 +536,14 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
     if fit is None:
         return doubt("line fit singular")
     c_fit, th_fit, beta, m_near = fit
-    if not beta > 0 or math.hypot(*(c_fit - c0)) > MAX_CENTRE_SHIFT * semi_minor:
+    fx, fy = float(c_fit[0]), float(c_fit[1])
+    if not beta > 0 or math.hypot(fx - c0x, fy - c0y) > MAX_CENTRE_SHIFT * semi_minor:
         return doubt("line fit off")
     # eq. 4.7 over the core: the model is nil off the lines' bands (< 1e-6 past 3 blur
     # sigmas), so the core's sums and the near pixels' model give it
     n_core = len(g)
     g_sum, m_sum = float(g.sum()), float(m_near.sum())
-    cov = float(g[near] @ m_near) - g_sum * m_sum / n_core
+    cov = float(g_near @ m_near) - g_sum * m_sum / n_core
     var_g = float(g @ g) - g_sum * g_sum / n_core
     var_m = float(m_near @ m_near) - m_sum * m_sum / n_core
     ncc = cov / math.sqrt(var_g * var_m) if var_g > 0 and var_m > 0 else 0.0
@@ -552,8 +558,9 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
             > cfg.max_line_angle_error_deg:
         return doubt("line spacing")
     # 2. the disc and its rim, about the rim's centre moved with the crossing
-    ell = ell0 + (c_fit - c0)
-    rim = read_rim(gray, ell, frame, dirs, _clear_q(spec, cfg, semi_minor), cfg.camera_gamma)
+    ell = np.array([e0x + fx - c0x, e0y + fy - c0y])
+    rim = read_rim(gray, ell, frame, dirs, _clear_q(spec, sigma_px, semi_minor),
+                   cfg.camera_gamma)
     if rim is None:
         return doubt("no rim")
     if rim.contrast_dn < cfg.min_contrast_dn:
@@ -582,11 +589,11 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
                      RADIUS_SIGMA_SCALE * ratio_rel)
     k_axes = diameter / prev.axes_px[0]
     new_axes = (prev.axes_px[0] * k_axes, prev.axes_px[1] * k_axes)
-    bx, by = _Frame.of(new_axes, prev.angle_deg).extent_px(1.0)
+    bx, by = frame.extent_px(diameter / axes[0])  # (the frame scaled to the new axes)
+    ecx, ecy = float(ell[0]), float(ell[1])
     return dataclasses.replace(
         prev, center_px=c_fit, diameter_px=float(diameter), axes_px=new_axes,
-        score=float(ncc), bbox=(float(ell[0] - bx), float(ell[1] - by),
-                                float(ell[0] + bx), float(ell[1] + by)),
+        score=float(ncc), bbox=(ecx - bx, ecy - by, ecx + bx, ecy + by),
         ellipse_center_px=ell, center_method="lines",
         diameter_sigma_px=float(diameter * rel), line_angles_rad=tuple(th_fit),
         frames_since_full=prev.frames_since_full + 1)
