@@ -352,3 +352,26 @@ def test_the_small_path_keeps_to_its_own_sizes(monkeypatch: pytest.MonkeyPatch) 
         det = _det(80.0, 60.0, (size_px, size_px), 0.0, 0.9)
         monkeypatch.setattr(sp, "verify_small", lambda *a, det=det, **k: det)
         assert bool(dp.detect_pattern(gray, cfg, spec)) == kept, size_px
+
+
+def test_a_far_target_in_high_noise_is_not_dark_outside_its_rim(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """80 and 100 m at 30 degrees in the bench's high noise (0.8 px blur, JPEG 80): the
+    small model's disc at the configured 0.7 px edge is too sharp for these rims and left
+    the blur's tail "dark outside the rim" (corner -0.12 to -0.17 on held-out seed 11's
+    bench frames); refitted at the softer edge when it reads so, the target is found
+    within 0.5 px, and was not without that refit."""
+    for dist in (80.0, 100.0):
+        rng = np.random.default_rng(118)
+        options = SceneOptions(**HIGH_NOISE, exposure=float(rng.uniform(0.7, 1.3)))
+        pose, placement = facing_target(dist, -30.0, camera_height_m=1.5,
+                                        lateral_m=float(rng.uniform(-0.2, 0.2)) * dist,
+                                        roll_deg=float(rng.uniform(0, 90)),
+                                        center_up_m=float(rng.uniform(0.5, 1.0)))
+        frame = render_scene(CAM, pose, placement, options, rng)
+        result = detect(frame.image)
+        assert result.found, dist
+        assert np.hypot(*(result.best.center_px - frame.truth.center_px)) < 0.5, dist
+        with monkeypatch.context() as m:
+            m.setattr(sp, "_sharper_or_softer", lambda _m, best, *a: best)
+            assert not detect(frame.image).found, dist
