@@ -183,23 +183,24 @@ _W_IO = np.zeros((_N_IN + _N_OUT, 2))  # a ray's inside and outside samples -> t
 _W_IO[:_N_IN, 0], _W_IO[_N_IN:, 1] = 1.0 / _N_IN, 1.0 / _N_OUT
 _RIM_Q0, _RIM_DQ = RIM_Q[0], RIM_Q[1] - RIM_Q[0]  # (equally spaced)
 _RAY_STEP = 2.0 * math.pi / RIM_RAYS
-_RAY_C4S4 = np.array((np.cos(4.0 * _RAY_T), np.sin(4.0 * _RAY_T)))  # the 4th harmonic's
-for _a in (_RAY_T, _S, _RIM_Q, _ARM_COLS, _RAY_C4S4, _W_IO):
+_RAY_TAB = np.array((np.cos(_RAY_T), np.sin(_RAY_T), np.cos(4.0 * _RAY_T),
+                     np.sin(4.0 * _RAY_T)))  # each ray's direction and 4th harmonic
+for _a in (_RAY_T, _S, _RIM_Q, _ARM_COLS, _RAY_TAB, _W_IO):
     _a.setflags(write=False)
 
 
 def _clear_rays(line_dirs_q: list[float], half_rad: float) -> list[int]:
     """The rays (indices of _RAY_T) further than `half_rad` from every line direction
-    (either way along it), by index ranges (a few Python steps, not a (rays x lines)
-    array's)."""
-    drop: set[int] = set()
+    (either way along it): each line's index range, modulo half a turn (a few Python
+    steps, not a (rays x lines) array's)."""
+    half_turn = RIM_RAYS // 2
+    keep = [True] * RIM_RAYS
+    h = half_rad / _RAY_STEP
     for b in line_dirs_q:
-        for m in range(-2, 4):
-            mid = (b + m * math.pi) / _RAY_STEP
-            lo = max(0, math.ceil(mid - half_rad / _RAY_STEP))
-            hi = min(RIM_RAYS - 1, math.floor(mid + half_rad / _RAY_STEP))
-            drop.update(range(lo, hi + 1))
-    return [k for k in range(RIM_RAYS) if k not in drop]
+        c = (b / _RAY_STEP) % half_turn
+        for k in range(math.ceil(c - h), math.floor(c + h) + 1):
+            keep[k % half_turn] = keep[k % half_turn + half_turn] = False
+    return [k for k in range(RIM_RAYS) if keep[k]]
 
 
 def _solve(a: NDArray, b: NDArray) -> NDArray | None:
@@ -226,8 +227,11 @@ def read_rim(gray: NDArray[np.uint8], center: NDArray, frame: _Frame,
         return None
     arms = [b + k * math.pi + side for b in line_dirs_q for k in (0, 1)
             for side in (0.0, ARM_SIDE_RAD, -ARM_SIDE_RAD)]
-    t_all = np.array([_RAY_STEP * k for k in kept] + arms)
-    dxy = np.array(frame.e).reshape(2, 2) @ np.array((np.cos(t_all), np.sin(t_all)))
+    tab = _RAY_TAB[:, kept]  # the rays' cos, sin and 4th harmonic's
+    cs = tab[:2] if not arms else np.concatenate(
+        (tab[:2], [[math.cos(t) for t in arms], [math.sin(t) for t in arms]]), axis=1)
+    a, b, c, d = frame.e
+    dxy = np.array(((a, b), (c, d))) @ cs
     # px per unit q along each ray (dxy), then each sample's (x, y)
     pts = (center.reshape(2, 1, 1) + dxy[:, :, None] * _S).astype(np.float32)
     prof = cv2.remap(gray, pts[0], pts[1], cv2.INTER_LINEAR,
@@ -271,7 +275,7 @@ def read_rim(gray: NDArray[np.uint8], center: NDArray, frame: _Frame,
     r_in = r[keep]
     r0 = float(r_in.sum()) / n
     res = r_in - r0
-    c4, s4 = res @ _RAY_C4S4[:, np.array(kept)[keep]].T
+    c4, s4 = tab[2:, keep] @ res
     square = 2.0 * math.hypot(float(c4), float(s4)) / n
     sigma = math.sqrt(float(res @ res) / max(n - 1, 1) / n)
     return _Rim(r0, sigma, n / n_rays, square / r0, disc_dn, bg_dn, arm_excess)
