@@ -21,7 +21,9 @@ Levels:
   (nav.sources, waypoint controller), vision.render renders each view from the true
   camera pose, vision.detect finds the target, and the estimators locate it from what
   the navigation sources report (this bench's own harness over the library calls the
-  mission uses).
+  mission uses). A view 2 that misses the target looks again where the mission daemon
+  would (robot.mission_core.reacquire_headings_deg); a trial whose view 1 misses is
+  counted `not_detected`.
 
 Methods (each on the same trials):
 
@@ -29,11 +31,11 @@ Methods (each on the same trials):
   thesis's eq. 6.5 range sigma (forward differences in view 2's GPS and compass);
   coverage is that of the +-1.96 sigma range interval;
 - `two_view`: `avloc locate` (reprojection estimator, `auto` uncertainty) on each view's
-  GPS + compass with the sensors' sigmas and (geometry level) each fix's time `time_s`,
-  from which locate shares the GPS bias between the views by the receiver's GPS model
-  as its user configures it (RECEIVER_GPS_MODEL; the same numbers as the simulator's,
-  so the covariance model is `joint_pose`'s, the estimator not); at pipeline level
-  without times, as if independent;
+  GPS + compass with the sensors' sigmas and each fix's time `time_s` (at pipeline level
+  the capture's simulated time), from which locate shares the GPS bias between the views
+  by the receiver's GPS model as its user configures it (RECEIVER_GPS_MODEL; the same
+  numbers as the simulator's, so the covariance model is `joint_pose`'s, the estimator
+  not);
 - `joint_pose`: `locate` with the joint pose covariance (fused estimator): at geometry
   level the GPS errors' true correlation; at pipeline level the EKF poses of both views
   (encoders, compass and GPS fused) with their joint covariance as the filter carries it
