@@ -449,6 +449,7 @@ _NOT_ELLIPTICAL = "rim not elliptical"
 _SQUARE_RIM = "rim square"
 _WIDE_LINES = "lines wider than the target's"
 _NOT_A_TARGET = (_NOT_ELLIPTICAL, _WIDE_LINES)
+_SMALL_ACCEPT = 1.1  # the small path takes discs up to this times small_max_diameter_px
 
 
 def _wide_lines_gain(win: pf.Window, rq: NDArray, cross: _CrossFit, spec: TargetSpec,
@@ -608,7 +609,11 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
         det = _verify(gray, r, spec, cfg, why, looked=spec.has_lines)
         if det is None:
             frame = pf.ellipse_frame(r.cov)
-            if why and why[-1].startswith(_NOT_A_TARGET) and frame is not None:
+            # (a region larger than any disc the small path takes says nothing of a small
+            # disc inside it: an 80 m target merged with clutter into a 28 px region whose
+            # rim was not elliptical, and the small path, which finds it, did not look)
+            if why and why[-1].startswith(_NOT_A_TARGET) and frame is not None \
+                    and frame[1] <= _SMALL_ACCEPT * cfg.small_max_diameter_px:
                 not_target.append((r.center, 0.5 * frame[1]))
             continue
         if expected_diameter_px is not None and not d_min <= det.diameter_px <= d_max * 1.1:
@@ -627,7 +632,7 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
             det = sp.verify_small(gray, c, np.eye(2) * 0.5 * d_px, spec, cfg)
             # (its own sizes, as the other paths: a cross on a dark square the main path
             # found square got through here at 18.7 px, at 1280 x 960)
-            if det is None or not d_min <= det.diameter_px <= d_hi_small * 1.1:
+            if det is None or not d_min <= det.diameter_px <= d_hi_small * _SMALL_ACCEPT:
                 continue
             found.append(det)
     d_hi_cross = min(d_max, cfg.cross_max_diameter_px)

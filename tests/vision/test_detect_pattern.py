@@ -375,3 +375,30 @@ def test_a_far_target_in_high_noise_is_not_dark_outside_its_rim(
         with monkeypatch.context() as m:
             m.setattr(sp, "_sharper_or_softer", lambda _m, best, *a: best)
             assert not detect(frame.image).found, dist
+
+
+def test_a_region_larger_than_a_small_disc_does_not_rule_out_one_inside_it(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A region whose rim is not elliptical rules the place out for the small-disc path
+    only if it is no larger than the discs that path takes (1.1 x small_max_diameter_px):
+    an 80 m target merged with the grass under the horizon into a 28 px region (held-out
+    seed 11, 30 deg, high noise, clutter) was not looked at, and the small path finds
+    it; a 15 px cross on a dark square's region still rules its place out."""
+    gray = np.full((120, 160), 128, np.uint8)
+    cfg, spec = PatternConfig(), TargetSpec()
+    centre = np.array([80.0, 60.0])
+    monkeypatch.setattr(sp, "candidates", lambda *a, **k: [centre + 1.0])
+    monkeypatch.setattr(sp, "verify_small", lambda *a, **k: _det(81.0, 61.0, (12.0, 12.0),
+                                                                   0.0, 0.9))
+    monkeypatch.setattr(dp, "_looked", lambda gray, regions, *a: regions)
+
+    def not_elliptical(*a, trace=None, **k):
+        a[4].append(f"{dp._NOT_ELLIPTICAL} (0.74 of its points on the ellipse)")
+
+    monkeypatch.setattr(dp, "_verify", lambda g, r, s, c, why, **k: not_elliptical(
+        g, r, s, c, why))
+    for region_px, found in ((28.0, True), (15.0, False)):
+        cov = np.eye(2) * (0.25 * region_px) ** 2  # a filled disc of that diameter
+        region = rg.Region(centre, cov, (0, 0, 0, 0), 0.0)
+        monkeypatch.setattr(rg, "find_regions", lambda *a, region=region, **k: [region])
+        assert bool(dp.detect_pattern(gray, cfg, spec)) == found, region_px
