@@ -225,22 +225,35 @@ def motion_model(x: NDArray[np.float64], dt_s: float,
     Constant acceleration in heading and path length; position moves along the chord at
     the mid-step heading; the GPS bias decays by `bias_phi` = exp(-dt / tau).
     """
-    # Python floats: this runs at every predict step, and numpy scalar indexing costs more
-    # than the arithmetic (the values are the same IEEE doubles either way).
-    v = x.tolist()
-    s = v[DUD] * dt_s + 0.5 * v[DUDD] * dt_s * dt_s
-    mid = v[TH] + 0.5 * v[THD] * dt_s
-    turn = v[THD] * dt_s + 0.5 * v[THDD] * dt_s * dt_s
-    v[X] += s * math.cos(mid)
-    v[Y] += s * math.sin(mid)
-    v[TH] = wrap_angle_rad(v[TH] + turn)
-    v[THD] += v[THDD] * dt_s
-    v[DU] += s
-    v[DTH] += turn
-    v[DUD] += v[DUDD] * dt_s
-    v[BE] *= bias_phi
-    v[BN] *= bias_phi
-    return np.array(v)
+    return np.array(_motion(x.tolist(), dt_s, bias_phi)[0])
+
+
+def _motion(v: list[float], dt_s: float, bias_phi: float
+            ) -> tuple[list[float], tuple[float, ...], float, float]:
+    """motion_model on the state as Python floats (numpy scalar indexing costs more than
+    the arithmetic; the values are the same IEEE doubles either way), with what its
+    Jacobian and the process noise reuse: (new state, F's entries at _F_AT, cos and sin
+    of the mid-step heading). One predict sub-step evaluates them once for all three."""
+    dt = dt_s
+    s = v[DUD] * dt + 0.5 * v[DUDD] * dt * dt
+    mid = v[TH] + 0.5 * v[THD] * dt
+    c, sn = math.cos(mid), math.sin(mid)
+    half_dt2 = 0.5 * dt * dt
+    f_values = (-s * sn, s * c, -0.5 * dt * s * sn, 0.5 * dt * s * c,
+                c * dt, sn * dt, dt, c * half_dt2, sn * half_dt2, half_dt2,
+                dt, half_dt2, dt, dt, half_dt2, dt, bias_phi, bias_phi)
+    out = list(v)
+    turn = v[THD] * dt + 0.5 * v[THDD] * dt * dt
+    out[X] += s * c
+    out[Y] += s * sn
+    out[TH] = wrap_angle_rad(v[TH] + turn)
+    out[THD] += v[THDD] * dt
+    out[DU] += s
+    out[DTH] += turn
+    out[DUD] += v[DUDD] * dt
+    out[BE] *= bias_phi
+    out[BN] *= bias_phi
+    return out, f_values, c, sn
 
 
 def _flat(pairs: list[tuple[int, int]]) -> NDArray[np.intp]:
@@ -267,16 +280,8 @@ _Q_AT = _flat([(a, b) for a in _HEAD for b in _HEAD] + [(a, b) for a in _PATH fo
 def motion_jacobian(x: NDArray[np.float64], dt_s: float,
                     bias_phi: float = 1.0) -> NDArray[np.float64]:
     """F = d motion_model / dx at x (hand-derived; tests check it by finite differences)."""
-    dt = dt_s
-    v = x.tolist()
-    s = v[DUD] * dt + 0.5 * v[DUDD] * dt * dt
-    mid = v[TH] + 0.5 * v[THD] * dt
-    c, sn = math.cos(mid), math.sin(mid)
-    half_dt2 = 0.5 * dt * dt
     f = _EYE.copy()
-    f.flat[_F_AT] = (-s * sn, s * c, -0.5 * dt * s * sn, 0.5 * dt * s * c,
-                     c * dt, sn * dt, dt, c * half_dt2, sn * half_dt2, half_dt2,
-                     dt, half_dt2, dt, dt, half_dt2, dt, bias_phi, bias_phi)
+    f.flat[_F_AT] = _motion(x.tolist(), dt_s, bias_phi)[1]
     return f
 
 
@@ -490,11 +495,16 @@ class NavFilter:
     # ----------------------------------------------------------------------- predict
     def _transition_parts(self, dt: float) -> tuple[NDArray, list[float]]:
         """F for a step dt, and the nonzero entries of its process noise Q (at _Q_AT)."""
-        x = self._x
-        phi = math.exp(-dt / self._bias_tau_s)
-        f = motion_jacobian(x, dt, phi)
-        mid = x.item(TH) + 0.5 * x.item(THD) * dt
-        c, sn = math.cos(mid), math.sin(mid)
+        _, f, values = self._sub_step(dt, math.exp(-dt / self._bias_tau_s))
+        return f, values
+
+    def _sub_step(self, dt: float, phi: float) -> tuple[list[float], NDArray, list[float]]:
+        """One predict sub-step of dt from the current state (phi = exp(-dt / tau)): the
+        new state (motion_model), F (motion_jacobian) and Q's nonzero entries (at _Q_AT),
+        from one evaluation of the motion model's terms."""
+        state, f_values, c, sn = _motion(self._x.tolist(), dt, phi)
+        f = _EYE.copy()
+        f.reshape(-1)[_F_AT] = np.fromiter(f_values, np.float64, _F_AT.size)
         # Heading noise moves theta and the heading change since the last encoder step
         # alike: Q = M qh M^T, M mapping the jerk chain's (angle, rate, accel) onto
         # (theta and dtheta, theta', theta''); M's entries are ones, so Q's are qh's.
@@ -526,7 +536,7 @@ class NavFilter:
             qu[1][0] * c, qu[1][0] * sn, qu[1][0], qu[1][1], qu[1][2],
             qu[2][0] * c, qu[2][0] * sn, qu[2][0], qu[2][1], qu[2][2],
             q_scale, q_scale, q_be, q_bn]
-        return f, values
+        return state, f, values
 
     def _transition(self, dt: float) -> tuple[NDArray, NDArray]:
         """Jacobian F of the motion model and its process noise Q for a step dt."""
@@ -562,10 +572,13 @@ class NavFilter:
         p = self._p
         cross = self._cross
         for _ in range(n):
-            f, q_values = self._transition_parts(dt)
-            self._x = motion_model(self._x, dt, phi)
+            state, f, q_values = self._sub_step(dt, phi)
+            self._x = np.fromiter(state, np.float64, DIM_X)
             p = f @ p @ f.T
-            p.flat[_Q_AT] += q_values  # + Q (its nonzero entries)
+            # + Q (its nonzero entries; a float64 array from the list at once: numpy's
+            # conversion of a list costs more than the add). p, just made by matmul,
+            # is C-contiguous, so reshape is a view of it.
+            p.reshape(-1)[_Q_AT] += np.fromiter(q_values, np.float64, _Q_AT.size)
             if cross is not None:
                 cross = f @ cross  # the clones are constant: F_aug = blockdiag(F, I)
         self._p = 0.5 * (p + p.T)

@@ -117,6 +117,19 @@ class MemorySink:
         self.events.append((topic, t_s, payload))
 
 
+class DiscardSink:
+    """Keeps nothing: for runs whose log nobody reads (bench accuracy's missions). The
+    mission skips building its per-tick records (the samples, the pose with its lat/lon,
+    the command, the truth: ~6 % of a simulated mission's CPU) for a sink whose
+    `keeps_events` is False; what it decides is the same with any sink (it never reads
+    one back)."""
+
+    keeps_events = False
+
+    def write(self, topic: str, t_s: float, payload: Any) -> None:
+        return None
+
+
 class MissionInterrupted(BaseException):
     """SIGINT/SIGTERM arrived: stop the motors, write what we have, exit 128 + signal."""
 
@@ -235,6 +248,8 @@ class Mission:
         self.camera = camera
         self.pacer = pacer
         self.sink = sink if sink is not None else MemorySink()
+        # Per-tick records only for a sink that keeps them (DiscardSink does not).
+        self._log_ticks = bool(getattr(self.sink, "keeps_events", True))
         self.progress = progress or (lambda text: None)
         self.truth = truth
         self.truth_target = truth_target
@@ -351,13 +366,16 @@ class Mission:
         batch = [*self.backend.read_encoders(), *self.backend.read_compass(),
                  *self.backend.read_gps()]
         batch.sort(key=lambda s: s.t_s)  # stable: ties keep the order read
+        log = self._log_ticks
         for sample in batch:
             topic = SAMPLE_TOPICS[type(sample)]
-            self.sink.write(topic, sample.t_s, sample)
+            if log:
+                self.sink.write(topic, sample.t_s, sample)
             self.core.add_sample(sample)
             self.last_seen[topic] = now
         pose = self.core.tick(now)
-        self.sink.write(TOPIC_POSE, now, pose_dict(now, pose, self.core))
+        if log:
+            self.sink.write(TOPIC_POSE, now, pose_dict(now, pose, self.core))
         self._record_path(now, pose)
         problem = self._failsafe(now, pose)
         if problem is not None:
@@ -370,9 +388,10 @@ class Mission:
     def _send(self, command: WheelCommand) -> None:
         self.backend.command(command)
         self._command = command
-        self.sink.write(TOPIC_COMMAND, self.now, {"t_s": self.now, "left": command.left,
-                                                  "right": command.right,
-                                                  "state": str(self.state)})
+        if self._log_ticks:
+            self.sink.write(TOPIC_COMMAND, self.now, {"t_s": self.now, "left": command.left,
+                                                      "right": command.right,
+                                                      "state": str(self.state)})
 
     def _stop_motors(self) -> None:
         try:
@@ -395,8 +414,9 @@ class Mission:
             self._last_truth_s = now
             e, n, h = self.truth()
             self.truth_path.append((now, e, n, h))
-            self.sink.write(TOPIC_TRUTH, now, {"t_s": now, "easting": e, "northing": n,
-                                               "heading_deg": h})
+            if self._log_ticks:
+                self.sink.write(TOPIC_TRUTH, now, {"t_s": now, "easting": e, "northing": n,
+                                                   "heading_deg": h})
 
     # ---- fail-safes ----------------------------------------------------------------------
     def _failsafe(self, now: float, pose: PoseEstimate | None) -> str | None:

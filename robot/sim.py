@@ -26,8 +26,8 @@ import numpy as np
 
 from config.errors import InputError
 from nav.frames import (
+    TWO_PI,
     heading_deg_to_yaw_rad,
-    wrap_angle_rad,
     wrap_heading_deg,
     yaw_rad_to_heading_deg,
 )
@@ -201,9 +201,14 @@ class SimulatedRobot:
             return
         n = max(1, math.ceil(dt / self.config.integration_dt_s - 1e-9))
         h = dt / n
+        nxt = self._next
         for _ in range(n):
             self._substep(h)
-            self._emit_due()
+            # _emit_due's own test, inlined: most sub-steps emit nothing (a daemon mission
+            # steps 4 sub-steps a 50 Hz tick through here, ~7500 a mission).
+            t_due = self._t + _EPS_S
+            if t_due >= nxt["enc"] or t_due >= nxt["compass"] or t_due >= nxt["gps"]:
+                self._emit_due()
 
     def run_for(self, duration_s: float, cmd: WheelCommand | None = None,
                 dt_s: float = 0.02) -> None:
@@ -225,33 +230,66 @@ class SimulatedRobot:
         return cached
 
     def _substep(self, h: float) -> None:
-        g = self.config.robot
+        # Written on local names (each wheel spelled out, clamps as comparisons, the slip
+        # stream's buffer read in place) because it runs ~7500 times a mission; the
+        # arithmetic is the same expressions in the same order as the per-wheel loop it
+        # replaced, and the draws the same in the same order, so the same numbers come out.
         sp = self._slip
         alpha, phi, q = self._phis(h)
-        v_max = g.max_wheel_speed_mps
-        if sp.bump_rate_hz > 0.0 and self._rng_slip.uniform() < sp.bump_rate_hz * h:
-            wheel = 0 if self._rng_slip.uniform() < 0.5 else 1
-            self._bump_left_s[wheel] = sp.bump_duration_s
-        for i in (0, 1):
-            self._rim[i] += alpha * (self._effort[i] * v_max - self._rim[i])
-            if sp.sigma > 0.0:
-                self._slip_gm[i] = phi * self._slip_gm[i] + q * sp.sigma * self._rng_slip.normal()
-            slip = sp.mean + self._slip_gm[i]
-            if self._bump_left_s[i] > 0.0:
-                slip += sp.bump_slip
-                self._bump_left_s[i] -= h
-            slip = min(0.95, max(0.0, slip))
-            self._slip_now[i] = slip
-            self._ground[i] = self._rim[i] * (1.0 - slip)
-            self._wheel_m[i] += self._rim[i] * h
-        v = 0.5 * (self._ground[0] + self._ground[1])                         # eq. 3.1
-        w = (self._ground[1] - self._ground[0]) / (g.track_width_m * sp.track_scale)  # 3.2
+        v_max = self.config.robot.max_wheel_speed_mps
+        bump = self._bump_left_s
+        stream = self._rng_slip
+        if sp.bump_rate_hz > 0.0 and stream.uniform() < sp.bump_rate_hz * h:
+            wheel = 0 if stream.uniform() < 0.5 else 1
+            bump[wheel] = sp.bump_duration_s
+        effort_l, effort_r = self._effort
+        rim, gm = self._rim, self._slip_gm
+        rim_l = rim[0] + alpha * (effort_l * v_max - rim[0])
+        rim_r = rim[1] + alpha * (effort_r * v_max - rim[1])
+        rim[0], rim[1] = rim_l, rim_r
+        sigma = sp.sigma
+        if sigma > 0.0:
+            i = stream._i_n
+            if i + 2 <= stream._block:  # both draws from the buffer as normal() gives them
+                draws = stream._normals
+                stream._i_n = i + 2
+                n_l, n_r = float(draws[i]), float(draws[i + 1])
+            else:
+                n_l = stream.normal()
+                n_r = stream.normal()
+            gm[0] = phi * gm[0] + q * sigma * n_l
+            gm[1] = phi * gm[1] + q * sigma * n_r
+        mean = sp.mean
+        slip_l = mean + gm[0]
+        if bump[0] > 0.0:
+            slip_l += sp.bump_slip
+            bump[0] -= h
+        slip_r = mean + gm[1]
+        if bump[1] > 0.0:
+            slip_r += sp.bump_slip
+            bump[1] -= h
+        # min(0.95, max(0.0, slip)) as comparisons (the same value, NaN included: 0.95)
+        slip_l = slip_l if slip_l > 0.0 else 0.0
+        slip_l = slip_l if slip_l < 0.95 else 0.95
+        slip_r = slip_r if slip_r > 0.0 else 0.0
+        slip_r = slip_r if slip_r < 0.95 else 0.95
+        self._slip_now[0], self._slip_now[1] = slip_l, slip_r
+        ground_l = rim_l * (1.0 - slip_l)
+        ground_r = rim_r * (1.0 - slip_r)
+        self._ground[0], self._ground[1] = ground_l, ground_r
+        wheel_m = self._wheel_m
+        wheel_m[0] += rim_l * h
+        wheel_m[1] += rim_r * h
+        v = 0.5 * (ground_l + ground_r)                                        # eq. 3.1
+        w = (ground_r - ground_l) / (self.config.robot.track_width_m * sp.track_scale)  # 3.2
         half = 0.5 * w * h
         # Exact for a step of constant wheel speeds: the chord of the arc at mid-heading.
         chord = v * h * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
-        self._x += chord * math.cos(self._yaw + half)
-        self._y += chord * math.sin(self._yaw + half)
-        self._yaw = float(wrap_angle_rad(self._yaw + w * h))
+        yaw = self._yaw
+        self._x += chord * math.cos(yaw + half)
+        self._y += chord * math.sin(yaw + half)
+        # wrap_angle_rad's float path (Python's % is numpy's floor-mod), without its call.
+        self._yaw = math.pi - (math.pi - (yaw + w * h)) % TWO_PI
         self._path_m += abs(v) * h
         self._t += h
 

@@ -953,7 +953,7 @@ def _mission_job(job: tuple[float, int]) -> dict[str, Any]:
     daemon's own search, planner, settling, detector, estimator and stopping rule."""
     from pathlib import Path
 
-    from robot.mission import MemorySink, Mission
+    from robot.mission import DiscardSink, Mission
     from robot.mission_report import build_result
     from robot.mission_sim import build_sim
     from tools.run import with_overrides
@@ -965,7 +965,7 @@ def _mission_job(job: tuple[float, int]) -> dict[str, Any]:
         f"{TARGET_UP_M}", "mission.report.plot=false", "mission.report.annotate=false"])
     rig = build_sim(settings)
     start = rig.truth_pose_utm()
-    outcome = Mission(settings, rig.robot, rig.camera, rig.pacer, sink=MemorySink(),
+    outcome = Mission(settings, rig.robot, rig.camera, rig.pacer, sink=DiscardSink(),
                       truth=rig.truth_pose_utm, truth_target=rig.target_utm).run()
     res = build_result(outcome, Path("-"), rig.target_utm)
     out: dict[str, Any] = {"status": outcome.status, "views": res.get("views", 0),

@@ -7,13 +7,13 @@ import math
 
 import pytest
 
-from robot.mission import EXIT_INCOMPLETE, MemorySink, Mission, MissionInterrupted
+from robot.mission import EXIT_INCOMPLETE, DiscardSink, MemorySink, Mission, MissionInterrupted
 from robot.mission_report import build_result
 from robot.mission_sim import FaultyBackend, build_sim
 from tools.run import load_settings
 
 
-def _run(overrides=(), silent=None, camera=None, pacer_hook=None):
+def _run(overrides=(), silent=None, camera=None, pacer_hook=None, sink=None):
     settings = load_settings(overrides=list(overrides))
     rig = build_sim(settings)
     backend = FaultyBackend(rig.robot, silent)
@@ -27,7 +27,7 @@ def _run(overrides=(), silent=None, camera=None, pacer_hook=None):
                 inner.wait(dt_s)
 
         pacer = HookPacer()
-    sink = MemorySink()
+    sink = sink if sink is not None else MemorySink()
     mission = Mission(settings, backend, camera or rig.camera, pacer, sink=sink,
                       truth=rig.truth_pose_utm, truth_target=rig.target_utm)
     outcome = mission.run()
@@ -78,6 +78,21 @@ def test_closed_loop_mission_logs_every_input_in_order(closed_loop) -> None:
         times = [t for name, t, _ in sink.events if name == topic]
         assert times == sorted(times)
     assert topics.count("/camera/image") == outcome.core.captures
+
+
+def test_a_mission_that_keeps_no_log_decides_the_same(closed_loop) -> None:
+    # DiscardSink (bench accuracy's missions) skips the per-tick records; the daemon never
+    # reads its sink, so every command, transition, view and the result are the same.
+    outcome, result, backend, sink = closed_loop
+    quiet, quiet_result, quiet_backend, _ = _run(["sim.seed=3"], sink=DiscardSink())
+    assert quiet_backend.drive_log == backend.drive_log
+    assert [(t.t_s, t.state, t.reason) for t in quiet.transitions] == \
+        [(t.t_s, t.state, t.reason) for t in outcome.transitions]
+    assert quiet.core.views == outcome.core.views
+    assert quiet.path == outcome.path and quiet.truth_path == outcome.truth_path
+    assert quiet_result == result
+    # and the logged run did write its per-tick records
+    assert sum(topic == "/nav/pose" for topic, _, _ in sink.events) > 100
 
 
 def test_open_loop_mission_locates_the_target_inside_its_ellipse() -> None:
