@@ -1070,13 +1070,14 @@ def run_bench(quick: bool = False, seed: int = 0, pipeline_trials: int | None = 
         # three). Pipeline rows: 54 closed-loop missions a distance (36 before each
         # worker ran on one thread), 270 pooled; a row's Wilson interval at 95 % is still
         # ~+-6 points, so per-row coverage takes a longer run (--pipeline-trials 300:
-        # ~+-2.5). The daemon's missions: 20 a distance, 100 pooled (--mission-trials).
+        # ~+-2.5). The daemon's missions: 24 a distance, 120 pooled (--mission-trials).
         # Next-best view: 100 trials a distance (~87 ms CPU each; a row's interval
         # ~+-4.3 points: --nbv-trials 400 to judge a row, ~+-2.2). Sized on the idle
         # default run of 2026-12-20 (4 min 1 s: geometry 88 s with 40 next-best-view
-        # trials a distance, pipeline 103 s, missions 45 s) plus ~17 s for the 300 more
-        # next-best-view trials.
-        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 54, 6, 100, 20
+        # trials a distance, pipeline 103 s, missions 45 s for 20 a distance) plus ~17 s
+        # for the 300 more next-best-view trials; missions 0.80x CPU since (add9489:
+        # 24 a distance ~41 s), a closed-loop pipeline trial ~0.93x (same numbers).
+        geo_count, pipe_closed, pipe_open, nbv_count, mission_count = 400, 54, 6, 100, 24
         preset_count = 400
         geo_distances, pipe_distances = distances, distances
         nbv_distances = distances
