@@ -545,9 +545,16 @@ def _verify(gray: NDArray[np.uint8], region: rg.Region, spec: TargetSpec,
         if why is not None:
             return pf.note(trace, f"{why} (rim {ncc_rim:.2f})")
         score = min(ncc_cross, ncc_rim)
-    pf.note(trace, f"ok rim {ncc_rim:.2f} score {score:.2f} a {0.5 * rim.major_px:.1f}")
     size = pf.disc_size(gray, rim.center_px, rim.e_mat, rim.angle_deg, cross.center_px,
                  cross.thetas, spec, cfg, blur)
+    if spec.has_lines and size.major_px <= _SMALL_ACCEPT * cfg.small_max_diameter_px:
+        # a small disc passes the small model too: below ~12 px the tests above thin out
+        # (no square test, no line-end test) and a grass blob got through them
+        why = sp.small_model_rejects(gray, cross.center_px, (size.major_px, size.minor_px),
+                                     rim.angle_deg, spec, cfg)
+        if why is not None:
+            return pf.note(trace, f"small model: {why} (rim {ncc_rim:.2f})")
+    pf.note(trace, f"ok rim {ncc_rim:.2f} score {score:.2f} a {0.5 * rim.major_px:.1f}")
     return Detection(center_px=np.asarray(cross.center_px, dtype=float),
                      diameter_px=size.major_px, axes_px=(size.major_px, size.minor_px),
                      angle_deg=float(rim.angle_deg), score=float(score), bbox=bbox,

@@ -233,12 +233,9 @@ def _small_search(m: _SmallModel, center: NDArray, spec: TargetSpec, cfg: Patter
     best = m.best_of([(s, 1.0, 0.0) for s in _SMALL_SIZES], ctr, spec, blur, False)
     if best is None:
         return "no fit"
-    if best.fit.ncc < cfg.small_ncc_min - _SMALL_SIZED_SLACK:
-        return f"small ncc {best.fit.ncc:.2f} (sized)"
-    if best.fit.disc_ratio > cfg.small_max_disc_ratio + _SMALL_SIZED_SLACK \
-            or best.fit.line_ratio < cfg.small_min_line_ratio - _SMALL_SIZED_SLACK:
-        return (f"disc {best.fit.disc_ratio:.2f} lines {best.fit.line_ratio:.2f} of the "
-                "background (sized)")
+    why = _sized_rejects(best, cfg)
+    if why is not None:
+        return why
     s = best.shape[0]
     best = m.best_of([(s, rr, aa) for rr in _SMALL_RATIOS
                       for aa in np.radians(_SMALL_ANGLES_DEG)], ctr, spec, blur, False, best)
@@ -317,6 +314,50 @@ def _small_line_end(m: _SmallModel, best: _SmallBest, ctr: NDArray) -> float | N
     _, rq = pf.q_coords(m.pix, ctr, best.e_mat)
     ext = pf.line_extension(m.pix, m.lin, ctr, ctr, rq, fit.thetas, fit.half_widths)
     return None if ext is None else ext / scale
+
+
+def small_model_rejects(gray: NDArray[np.uint8], center: NDArray,
+                        axes_px: tuple[float, float], angle_deg: float, spec: TargetSpec,
+                        cfg: PatternConfig, trace: list | None = None) -> str | None:
+    """Why the small model's cheap stages reject a small disc another path found (the
+    whole target fitted in linear light through its ellipse - full axes, major-axis angle
+    - first with linear ramps, then sized: `_small_search`'s first two tests, with their
+    slack), or None if they pass. Under ~12 px the region verification's own tests thin
+    out (no square test, no line-end test) and dark grass blobs with a brighter streak
+    across them passed them; the small model's final correlation is not asked for (80-100
+    m targets at 60 degrees and on real photographs, which the region verification finds,
+    read 0.73-0.79 there)."""
+    major, minor = float(max(axes_px)), float(min(axes_px))
+    a0 = 0.5 * major
+    reach = _SMALL_REACH_Q * a0 + _SMALL_REACH_PAD_PX
+    ctr = np.asarray(center, dtype=float)
+    win = pf.window(gray, ctr, reach, 5)
+    if win is None:
+        return "outside the image"
+    m = _SmallModel(win, ctr, a0, reach, cfg)
+    if m.ring.sum() < _SMALL_MIN_RING_PX:
+        return "too few pixels"
+    shape, blur = (minor / major, math.radians(angle_deg)), pf.blur(cfg)
+    best = m.best_of([(s, *shape) for s in _SMALL_FIRST_SIZES], ctr, spec, blur, True)
+    if best is None:
+        return "no fit"
+    pf.note(trace, f"small first look {best.fit.ncc:.3f}")
+    if best.fit.ncc < cfg.small_ncc_min - _SMALL_FIRST_NCC_SLACK:
+        return f"small ncc {best.fit.ncc:.2f} (first look)"
+    best = m.best_of([(s, *shape) for s in _SMALL_SIZES], ctr, spec, blur, False)
+    return "no fit" if best is None else _sized_rejects(best, cfg)
+
+
+def _sized_rejects(best: _SmallBest, cfg: PatternConfig) -> str | None:
+    """The sized fit's tests (with their slack): its correlation, a dark disc, bright
+    lines."""
+    if best.fit.ncc < cfg.small_ncc_min - _SMALL_SIZED_SLACK:
+        return f"small ncc {best.fit.ncc:.2f} (sized)"
+    if best.fit.disc_ratio > cfg.small_max_disc_ratio + _SMALL_SIZED_SLACK \
+            or best.fit.line_ratio < cfg.small_min_line_ratio - _SMALL_SIZED_SLACK:
+        return (f"disc {best.fit.disc_ratio:.2f} lines {best.fit.line_ratio:.2f} of the "
+                "background (sized)")
+    return None
 
 
 def verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,

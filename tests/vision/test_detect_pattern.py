@@ -402,3 +402,53 @@ def test_a_region_larger_than_a_small_disc_does_not_rule_out_one_inside_it(
         region = rg.Region(centre, cov, (0, 0, 0, 0), 0.0)
         monkeypatch.setattr(rg, "find_regions", lambda *a, region=region, **k: [region])
         assert bool(dp.detect_pattern(gray, cfg, spec)) == found, region_px
+
+
+def test_a_grass_blob_is_not_taken_for_a_small_target(monkeypatch: pytest.MonkeyPatch) -> None:
+    """bench accuracy's closed loop at 8.4 m, seed 590, view 2 (the scene re-rendered from
+    the trial's poses and its renderer's stream): the 115 px target is cut by the image's
+    edge (29 % outside, rightly not taken) and the region verification took a 10 px dark
+    grass blob for it (rim 0.82, cross 0.76: NEES 595, 7.8 m off). Under ~12 px its own
+    tests thin out; the small model's cheap stages, which small main-path discs now pass
+    too, reject the blob (sized fit 0.62). The target of view 1 is still found."""
+    from vision.pose import CameraMount, camera_pose
+    from vision.render import TargetPlacement
+
+    cam = CameraModel(fx=968.0, fy=968.0, cx=319.5, cy=239.5, width=640, height=480,
+                      pixel_pitch_m=5.6e-6)
+    mount = CameraMount(up_m=1.5)
+    placement = TargetPlacement.standing(0.0, 8.4, 180.0, center_up_m=0.75)
+    rng = np.random.default_rng(590 + 77)
+    frames = [render_scene(cam, camera_pose(x, y, h, mount), placement,
+                           SceneOptions(jpeg_quality=90), rng)
+              for x, y, h in ((0.0, 0.0, 0.0),
+                              (2.713554928668732, -0.09521701363095007, 358.6799076282834))]
+    cfg, spec = PatternConfig(), TargetSpec()
+    first, second = (dp.detect_pattern(f.image, cfg, spec) for f in frames)
+    assert first and np.hypot(*(first[0].center_px - frames[0].truth.center_px)) < 0.5
+    assert frames[1].truth.in_image_fraction < 0.75
+    assert second == []
+    monkeypatch.setattr(sp, "small_model_rejects", lambda *a, **k: None)
+    blob = dp.detect_pattern(frames[1].image, cfg, spec)  # (without the small model's look)
+    assert blob and np.hypot(*(blob[0].center_px - [207.5, 271.8])) < 1.0
+    assert blob[0].diameter_px < 12.0
+
+
+def test_small_targets_the_region_verification_finds_pass_the_small_model(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """80 m (12 px) targets straight on and at 30 degrees, low and high noise, with the
+    small-disc path's candidates taken away (so what is found is the region
+    verification's, confirmed by the small model's cheap stages): found within 0.5 px."""
+    monkeypatch.setattr(sp, "candidates", lambda *a, **k: [])
+    cfg, spec = PatternConfig(), TargetSpec()
+    for seed, (obl, noise) in enumerate([(0.0, {"noise_sigma_dn": 2.0, "blur_sigma_px": 0.5}),
+                                         (30.0, {"noise_sigma_dn": 2.0, "blur_sigma_px": 0.5}),
+                                         (0.0, HIGH_NOISE), (30.0, HIGH_NOISE)]):
+        rng = np.random.default_rng(seed)
+        pose, placement = facing_target(80.0, obl, camera_height_m=1.5,
+                                        roll_deg=float(rng.uniform(0, 90)), center_up_m=0.75)
+        frame = render_scene(CAM, pose, placement, SceneOptions(**noise), rng)
+        found = dp.detect_pattern(frame.image, cfg, spec)
+        assert found, (obl, seed)
+        assert found[0].diameter_px <= 1.1 * cfg.small_max_diameter_px
+        assert np.hypot(*(found[0].center_px - frame.truth.center_px)) < 0.5, (obl, seed)
