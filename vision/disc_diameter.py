@@ -35,7 +35,7 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import erf
+from scipy.special import erf, ndtr
 
 from vision.least_squares import levenberg_marquardt
 
@@ -163,6 +163,28 @@ def _bars(edges: NDArray, sigma_px: float) -> tuple[NDArray, NDArray]:
     return 1.0 - miss, -dmiss
 
 
+def _bar_end_moment(edges: NDArray, sigma_px: float) -> NDArray:
+    """For the pixels of `_bar_offsets` (`edges`): m = E[y^2 - d^2 | y in a bar] (px^2),
+    over the blur's offsets that land in a bar (weighed by each bar's brightness), d the
+    pixel's distance across the bar, y = d + t the sample's, t ~ N(0, sigma^2). A pixel n
+    inside the rim sees the (radial) bar's end at n + kappa (d^2 - y^2) / 2 along the bar,
+    to second order: the blurred end moves inward by kappa m / 2 (the whole rim's, y
+    unbounded, is the disc's kappa sigma^2 / 2). With t cut to the bar's edges
+    e_1 = hw - d, e_2 = hw + d away (its mass Z the bar's brightness):
+    E[t] = sigma (phi_2 - phi_1) / Z, E[t^2] = sigma^2 - sigma (e_1 phi_1 + e_2 phi_2) / Z
+    (phi_i = phi(e_i / sigma)), so m = E[t^2] + 2 d E[t] = sigma^2 - sigma (e_1 phi_2 +
+    e_2 phi_1) / Z. For a bar narrower than the blur m hardly moves with sigma (the
+    samples are held to the bar): it is taken once a problem."""
+    n_bars = len(edges) // 2
+    z = edges / (_SQRT2 * sigma_px)
+    ez, expz = erf(z), np.exp(-z * z)
+    num = (edges[:n_bars] * expz[n_bars:] + edges[n_bars:] * expz[:n_bars]).sum(axis=0)
+    z_sum = 0.5 * (ez[:n_bars] + ez[n_bars:]).sum(axis=0)
+    # (where no bar is lit the moment is moot, the lines' light nil: the floor keeps it
+    # finite)
+    return sigma_px ** 2 - sigma_px * num / (_SQRT_2PI * np.maximum(z_sum, 1e-9))
+
+
 def median(v: NDArray) -> float:
     """np.median's value (the middle one, or the mean of the middle two) by one partition:
     np.median's own checks cost more than the partition on a band's few hundred pixels."""
@@ -221,6 +243,16 @@ def _rim_distance(q0: NDArray, e0_inv: NDArray, s: NDArray
     grad = ((q / s) @ e0_inv) / rq[:, None]  # grad_p |q| = M^T q / |q|, M = diag(1/s) E0^-1
     gnorm = np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-12)
     return q, rq, gnorm, (1.0 - rq) / gnorm
+
+
+def _curvature(q: NDArray, axes: NDArray, rq: NDArray | None = None) -> NDArray:
+    """The rim's curvature (1/px) at each point's angle t on the ellipse of semi-axes
+    `axes` (q the points over the axes, rq |q|): A0 A1 / (A0^2 sin^2 t + A1^2 cos^2 t)^1.5."""
+    if rq is None:
+        rq = np.maximum(np.hypot(q[:, 0], q[:, 1]), 1e-9)
+    ct, st = q[:, 0] / rq, q[:, 1] / rq
+    return axes[0] * axes[1] / np.maximum(
+        (axes[0] * st) ** 2 + (axes[1] * ct) ** 2, 1e-18) ** 1.5
 
 
 class _Window:
@@ -307,7 +339,8 @@ class _Problem:
 
     def __init__(self, win: _Window, sel: NDArray, c: NDArray, e0: NDArray, s: NDArray,
                  sigma0: float, bg: NDArray, lines_center: NDArray,
-                 thetas: Sequence[float], half_width_q: float) -> None:
+                 thetas: Sequence[float], half_width_q: float, bar_ends: bool = True
+                 ) -> None:
         self.sigma0 = sigma0
         self.lin, self.sw, self.bg = win.lin[sel], win.sw[sel], bg
         self.e0 = e0
@@ -327,7 +360,20 @@ class _Problem:
             dist = -math.sin(th) * self.d_lines[:, 0] + math.cos(th) * self.d_lines[:, 1]
             near |= np.abs(dist) <= hw + reach
         self.near_lines = near
+        self.near_idx = np.flatnonzero(near)
+        self.sw_near = self.sw[near]
         self.edges = _bar_offsets(self.d_lines[near], self.thetas, self.half_widths)
+        self.bar_shift: NDArray | float = 0.0
+        self.half_kappa_bar: NDArray | float = 0.0
+        if self.thetas and bar_ends:
+            # the bars' ends' inward shift at the rim, kappa m / 2 (`_bar_end_moment`; the
+            # curvature through the problem's first ellipse, as the widths). (Not for the
+            # rough size scan, which only ranks sizes 10 % apart: the ends left unshifted,
+            # a few hundredths of a pixel, and a scan's problem costs less.)
+            pr = (self.pix[near] - c) @ self.u_mat
+            axes = self.sv * s
+            self.half_kappa_bar = 0.5 * _curvature(pr / axes, axes)
+            self.bar_shift = self.half_kappa_bar * _bar_end_moment(self.edges, sigma0)
 
     def evaluate(self, theta: NDArray, with_jac: bool
                  ) -> tuple[NDArray, NDArray | None, NDArray]:
@@ -347,21 +393,29 @@ class _Problem:
         wn = np.maximum(np.hypot(w[:, 0], w[:, 1]), 1e-12)
         dist = (1.0 - rq) * rq / wn
         # the rim's curvature at each pixel's angle t: A0 A1 / (A0^2 sin^2 t + A1^2 cos^2 t)^1.5
-        ct, st = q[:, 0] / rq, q[:, 1] / rq
-        kappa = axes[0] * axes[1] / np.maximum(
-            (axes[0] * st) ** 2 + (axes[1] * ct) ** 2, 1e-18) ** 1.5
+        kappa = _curvature(q, axes, rq)
         u = dist / sigma - 0.5 * kappa * sigma
-        disc = 0.5 * (1.0 + erf(u / _SQRT2))
+        disc = ndtr(u)  # (the normal CDF: 0.5 (1 + erf(u / sqrt 2)) in one call)
         n_cols = 3 if self.thetas else 2
         a_w = np.empty((len(self.pix), n_cols))
         np.multiply(self.bg * (1.0 - disc), self.sw, out=a_w[:, 0])
         np.multiply(disc, self.sw, out=a_w[:, 1])
         lines = dlines = None
         if self.thetas:
-            lines, dlines = np.zeros(len(self.pix)), np.zeros(len(self.pix))
-            near = self.near_lines
-            lines[near], dlines[near] = _bars(self.edges, sigma)
-            np.multiply(disc * lines, self.sw, out=a_w[:, 2])
+            # The lines' light is blur(disc x bars), not blur(disc) x blur(bars): where a
+            # bar ends at the rim only the blur's offsets that stay in the bar see the rim's
+            # bend, so its end moves inward by kappa E[y^2 - d^2 | bar] / 2
+            # (`_bar_end_moment`), not the disc's kappa sigma^2 / 2 (at 80 m, a 6 px radius
+            # and 0.85 px blur, the 1.2 px bar's blurred end sits 0.05 px further out than
+            # the disc's rim, by the integral; beside the bar its light is 10-20 % above
+            # the product's)
+            # (on the pixels near the lines only: elsewhere the column is 0)
+            near = self.near_idx
+            lines, dlines = _bars(self.edges, sigma)
+            u_bar = (dist.take(near) - self.bar_shift) / sigma
+            disc_bar = ndtr(u_bar)
+            a_w[:, 2] = 0.0
+            a_w[near, 2] = disc_bar * lines * self.sw_near
         y_w = self.lin * self.sw
         normal = a_w.T @ a_w
         # (one inverse of the 3 x 3 normal matrix serves the levels and the projection)
@@ -375,8 +429,10 @@ class _Problem:
         if not with_jac:
             return r, None, x
         dens = np.exp(-0.5 * u * u) / _SQRT_2PI
-        inner = x[1] + (x[2] * lines if lines is not None else 0.0)
-        dl_du = (inner - x[0] * self.bg) * dens  # d light / d u
+        dl_du = (x[1] - x[0] * self.bg) * dens  # d light / d u (u_bar - u is u-free)
+        if lines is not None:
+            dl_du_bar = x[2] * lines * (np.exp(-0.5 * u_bar * u_bar) / _SQRT_2PI)
+            dl_du[self.near_idx] += dl_du_bar
         # the distance's derivatives (exact but for the curvature's slow change), columns
         # (cx, cy, s1, s2): in the centre (dp'_i/dc_j = -U_ji; d|q|/dp'_i = q_i / (A_i |q|),
         # d|w|/dp'_i = w_i / (A_i^2 |w|)) and in s_i (d|q|/ds_i = -q_i^2 / (s_i |q|),
@@ -394,8 +450,14 @@ class _Problem:
         g = -(dl_du / sigma) * self.sw
         jw[:, :4] = (((1.0 - 2.0 * rq) * wn / wn2 * g)[:, None] * drq
                      - ((1.0 - rq) * rq / wn2 * g)[:, None] * dwn)
-        jw[:, 4] = -(dl_du * (-dist / sigma ** 2 - 0.5 * kappa)
-                     + (disc * x[2] * dlines if dlines is not None else 0.0)) * self.sw
+        dsig = dl_du * (-dist / sigma ** 2 - 0.5 * kappa)
+        if lines is not None:
+            # (d u_bar / d sigma = -u_bar / sigma, the shift fixed: d u / d sigma less
+            # kappa m / (2 sigma^2) + kappa / 2)
+            dsig[self.near_idx] += dl_du_bar * (self.bar_shift / sigma ** 2
+                                                + self.half_kappa_bar) \
+                + disc_bar * x[2] * dlines
+        jw[:, 4] = -dsig * self.sw
         if normal_inv is not None:
             jw -= a_w @ (normal_inv @ (a_w.T @ jw))
         return r, jw, x
@@ -458,10 +520,10 @@ def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,
     q_all = (win.pix - c) @ e0_inv.T
     lines = (np.asarray(lines_center_px, dtype=float), thetas, line_half_width)
 
-    def problem(sel: NDArray, cc: NDArray, s: NDArray) -> _Problem:
+    def problem(sel: NDArray, cc: NDArray, s: NDArray, bar_ends: bool = True) -> _Problem:
         e_fill = u_mat * (sv * s + fill_px)
         return _Problem(win, sel, cc, e0, s, blur_sigma_px, win.background(sel, cc, e_fill),
-                        *lines)
+                        *lines, bar_ends=bar_ends)
 
     theta = np.array([c[0], c[1], 1.0, 1.0, blur_sigma_px])
     if small:
@@ -473,7 +535,7 @@ def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,
         costs = []
         for scale in SCAN_SCALES:
             s = np.array([scale, scale])
-            rs = problem(common, c, s).evaluate(
+            rs = problem(common, c, s, bar_ends=False).evaluate(
                 np.array([c[0], c[1], scale, scale, blur_sigma_px]), False)[0]
             costs.append(float(rs @ rs))
         theta[2:4] = SCAN_SCALES[int(np.argmin(costs))]

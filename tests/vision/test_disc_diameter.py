@@ -1,6 +1,7 @@
 """vision/disc_diameter: the rim model's fit on rendered discs (clean, with a horizon just
-above a 100 m disc), its covariance against Monte Carlo in white noise, and a round disc's
-major axis (not the larger of two noisy axes)."""
+above a 100 m disc), the model against the physics where the bars meet the rim, its
+covariance against Monte Carlo in white noise, and a round disc's major axis (not the
+larger of two noisy axes)."""
 
 from __future__ import annotations
 
@@ -141,3 +142,51 @@ def test_a_round_discs_major_axis_is_not_the_larger_of_two_noisy_axes() -> None:
         half = math.sqrt(fit.axes_cov_px2[0, 0])
         sig.append(half)
     assert abs(float(np.mean(err))) < 0.25 * float(np.mean(sig))
+
+
+def _exact_render(radius_px, sigma_px, background, line_reflectance, center, theta0,
+                  fine=16):
+    """A plain-grid image of the target by the physics itself, not the renderer: the
+    scene (disc, two radial bars of SPEC's width, background; linear light) on a grid
+    `fine` times finer than the pixels, blurred by a Gaussian of `sigma_px` there, then
+    averaged over each pixel's square (its footprint), then the camera's gamma."""
+    from scipy.ndimage import gaussian_filter
+
+    n_px = int(2 * radius_px + 14)
+    xs = (np.arange(n_px * fine) + 0.5) / fine - 0.5  # pixel i spans [i - 0.5, i + 0.5)
+    gx, gy = np.meshgrid(xs, xs)
+    dx, dy = gx - center[0], gy - center[1]
+    disc = dx * dx + dy * dy <= radius_px ** 2
+    bars = np.zeros_like(disc)
+    thetas = [theta0, theta0 + 0.5 * math.pi]
+    for th in thetas:
+        bars |= np.abs(-math.sin(th) * dx + math.cos(th) * dy) <= HALF_WIDTH_Q * radius_px
+    scene = np.where(disc, np.where(bars, line_reflectance, SPEC.disc_reflectance),
+                     background)
+    light = gaussian_filter(scene, sigma_px * fine, mode="nearest")
+    light = light.reshape(n_px, fine, n_px, fine).mean(axis=(1, 3))
+    return np.clip(np.rint(255.0 * light ** (1.0 / GAMMA)), 0, 255).astype(np.uint8), thetas
+
+
+@pytest.mark.parametrize("background", [0.22, 0.6])
+def test_the_model_is_the_blurred_targets_light_where_the_bars_meet_the_rim(background) -> None:
+    # An 80 m disc (12 px) with a 0.8 px blur rendered from the physics (a Gaussian PSF
+    # and the pixel's square over the scene): the model must be that light, the bars' ends
+    # at the curved rim included (blur(disc x bar); blur(disc) x blur(bar) left 0.80-0.87
+    # DN RMS on the dark background, 0.54-0.56 on the light one, and read the mean axis
+    # +0.05 % / -0.36 %; this model 0.23-0.27 DN, -0.06 % / -0.09 %). 8-bit rounding
+    # alone leaves ~0.29 DN RMS.
+    rng = np.random.default_rng(3)
+    errs = []
+    for _ in range(4):
+        r_px = 6.0
+        c = 13.0 + rng.uniform(-0.5, 0.5, 2)
+        img, thetas = _exact_render(r_px, 0.8, background, SPEC.line_reflectance, c,
+                                    float(rng.uniform(0.0, 0.5 * math.pi)))
+        fit = dd.fit_diameter(img, c + 0.1, np.eye(2) * r_px * 1.05, c, thetas,
+                              HALF_WIDTH_Q, GAMMA, BLUR0_PX)
+        assert fit is not None
+        assert fit.residual_dn < 0.45
+        assert fit.blur_sigma_px == pytest.approx(math.sqrt(0.8 ** 2 + 1.0 / 12.0), abs=0.03)
+        errs.append(0.5 * (fit.major_px + fit.minor_px) / (2.0 * r_px) - 1.0)
+    assert abs(float(np.mean(errs))) < 0.0015, errs
