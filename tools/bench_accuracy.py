@@ -481,6 +481,7 @@ NBV_PATH_BUDGET_M = 40.0    # path driven after view 2
 NBV_LIMITS = PlanLimits(max_leg_m=10.0, min_leg_m=2.0, min_standoff_m=4.0,
                         fov_margin_deg=FOV_MARGIN_DEG, max_view_angle_deg=50.0,
                         grid_step_m=2.0, grid_step_deg=20.0)
+_HALF_FOV_DEG = half_fov_deg(CAMERA.cx, CAMERA.width, CAMERA.fx)
 _SPEED_M_S = 0.5            # the geometry level's drive: 0.5 m/s plus ~6 s of turns
 _TURN_S = 6.0
 
@@ -550,11 +551,20 @@ def next_best_view_trial(trial: Trial, times_s: Sequence[float], s: Sensors,
         cov = gps_covariance(np.array(times), s)
         err = _draw_conditional(rng, cov, np.concatenate(errors))
         true = meas - err
-        try:
-            uv, _ = _project(true, trial.target)
-        except ValueError:
-            break
-        if not (0.0 <= uv[0] < CAMERA.width and 0.0 <= uv[1] < CAMERA.height):
+        # A planned view that misses the target looks again where the daemon would
+        # (robot.mission_core.reacquire_headings_deg about the heading it meant to face).
+        uv = None
+        for turn_deg in (0.0, *reacquire_headings_deg(0.0, _HALF_FOV_DEG,
+                                                      SEARCH.reacquire_steps)):
+            looked = true + np.array([0.0, 0.0, turn_deg])
+            try:
+                got, _ = _project(looked, trial.target)
+            except ValueError:
+                continue
+            if 0.0 <= got[0] < CAMERA.width and 0.0 <= got[1] < CAMERA.height:
+                uv, true, meas = got, looked, meas + np.array([0.0, 0.0, turn_deg])
+                break
+        if uv is None:
             break
         path += plan.leg_m
         true_poses.append(true)
@@ -776,8 +786,7 @@ def pipeline_closed(distance_m: float, seed: int) -> dict[str, Trial] | None:
     # look again. The thesis's baseline leaves the disc's edge at the image's edge, so
     # view 2 is cut off exactly when the robot overshot east (its navigation's east error
     # most negative); scoring only the trials that saw it would drop that tail.
-    looks = reacquire_headings_deg(0.0, half_fov_deg(CAMERA.cx, CAMERA.width, CAMERA.fx),
-                                   SEARCH.reacquire_steps)
+    looks = reacquire_headings_deg(0.0, _HALF_FOV_DEG, SEARCH.reacquire_steps)
     for heading_deg in ([] if v1 is None else looks):
         if v2 is not None:
             break
