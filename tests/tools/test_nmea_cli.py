@@ -18,9 +18,15 @@ from tools.cli import main
 
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "nmea_gpsd"
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"{DATA} absent (shared data)")
-from tests.robot.test_hil import TOOL  # noqa: E402
+from tests.robot.test_hil import RUNNER  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
+# Ctrl-C reaches a foreground tool whose SIGINT is Python's default handler; a test run started
+# as a background job of a non-interactive shell passes SIGINT on ignored, so the tool under
+# test restores the default first (else the SIGINT test waits for nothing).
+INTERRUPTIBLE_TOOL = [sys.executable, "-c",
+                      "import signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+                      + RUNNER]
 
 
 @needs_data
@@ -108,7 +114,8 @@ def test_a_live_port_streams_until_sigint_then_summarises() -> None:
         stop = threading.Event()
         feeder = threading.Thread(target=_serve, args=(dev, sentence(GGA), stop))
         feeder.start()
-        proc = subprocess.Popen([*TOOL, "tools.nmea", dev.path, "--json"], cwd=REPO,
+        proc = subprocess.Popen([*INTERRUPTIBLE_TOOL, "tools.nmea", dev.path, "--json"],
+                                cwd=REPO,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             first = proc.stdout.readline()
