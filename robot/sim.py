@@ -26,8 +26,8 @@ import numpy as np
 
 from config.errors import InputError
 from nav.frames import (
-    TWO_PI,
     heading_deg_to_yaw_rad,
+    wrap_angle_rad,
     wrap_heading_deg,
     yaw_rad_to_heading_deg,
 )
@@ -76,6 +76,14 @@ class _Stream:
         value = self._normals[self._i_n]
         self._i_n += 1
         return float(value)
+
+    def normal_pair(self) -> tuple[float, float]:
+        """Two normal() draws, in order (one buffer read when both are in it)."""
+        i = self._i_n
+        if i + 2 > self._block:
+            return self.normal(), self.normal()
+        self._i_n = i + 2
+        return float(self._normals[i]), float(self._normals[i + 1])
 
     def uniform(self) -> float:
         if self._i_u >= self._block:
@@ -231,7 +239,7 @@ class SimulatedRobot:
 
     def _substep(self, h: float) -> None:
         # Written on local names (each wheel spelled out, clamps as comparisons, the slip
-        # stream's buffer read in place) because it runs ~7500 times a mission; the
+        # two slip draws at once) because it runs ~7500 times a mission; the
         # arithmetic is the same expressions in the same order as the per-wheel loop it
         # replaced, and the draws the same in the same order, so the same numbers come out.
         sp = self._slip
@@ -249,14 +257,7 @@ class SimulatedRobot:
         rim[0], rim[1] = rim_l, rim_r
         sigma = sp.sigma
         if sigma > 0.0:
-            i = stream._i_n
-            if i + 2 <= stream._block:  # both draws from the buffer as normal() gives them
-                draws = stream._normals
-                stream._i_n = i + 2
-                n_l, n_r = float(draws[i]), float(draws[i + 1])
-            else:
-                n_l = stream.normal()
-                n_r = stream.normal()
+            n_l, n_r = stream.normal_pair()
             gm[0] = phi * gm[0] + q * sigma * n_l
             gm[1] = phi * gm[1] + q * sigma * n_r
         mean = sp.mean
@@ -288,8 +289,7 @@ class SimulatedRobot:
         yaw = self._yaw
         self._x += chord * math.cos(yaw + half)
         self._y += chord * math.sin(yaw + half)
-        # wrap_angle_rad's float path (Python's % is numpy's floor-mod), without its call.
-        self._yaw = math.pi - (math.pi - (yaw + w * h)) % TWO_PI
+        self._yaw = float(wrap_angle_rad(yaw + w * h))
         self._path_m += abs(v) * h
         self._t += h
 
