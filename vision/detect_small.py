@@ -224,18 +224,9 @@ def _small_search(m: _SmallModel, center: NDArray, spec: TargetSpec, cfg: Patter
     crossing, with cheap tests between (they reject most candidates before the costly
     shape search and centre fit): (best fit, centre) or the reason to reject."""
     ctr = np.asarray(center, dtype=float)
-    best = m.best_of([(s, 1.0, 0.0) for s in _SMALL_FIRST_SIZES], ctr, spec, blur, True)
-    if best is None:
-        return "no fit"
-    pf.note(trace, f"first look {best.fit.ncc:.3f}")
-    if best.fit.ncc < cfg.small_ncc_min - _SMALL_FIRST_NCC_SLACK:
-        return f"small ncc {best.fit.ncc:.2f} (first look)"
-    best = m.best_of([(s, 1.0, 0.0) for s in _SMALL_SIZES], ctr, spec, blur, False)
-    if best is None:
-        return "no fit"
-    why = _sized_rejects(best, cfg)
-    if why is not None:
-        return why
+    best = _cheap_stages(m, ctr, (1.0, 0.0), spec, cfg, blur, trace)
+    if isinstance(best, str):
+        return best
     s = best.shape[0]
     best = m.best_of([(s, rr, aa) for rr in _SMALL_RATIOS
                       for aa in np.radians(_SMALL_ANGLES_DEG)], ctr, spec, blur, False, best)
@@ -328,24 +319,46 @@ def small_model_rejects(gray: NDArray[np.uint8], center: NDArray,
     m targets at 60 degrees and on real photographs, which the region verification finds,
     read 0.73-0.79 there)."""
     major, minor = float(max(axes_px)), float(min(axes_px))
-    a0 = 0.5 * major
-    reach = _SMALL_REACH_Q * a0 + _SMALL_REACH_PAD_PX
     ctr = np.asarray(center, dtype=float)
+    m = _small_model(gray, ctr, 0.5 * major, cfg)
+    if isinstance(m, str):
+        return m
+    best = _cheap_stages(m, ctr, (minor / major, math.radians(angle_deg)), spec, cfg,
+                         pf.blur(cfg), trace)
+    return best if isinstance(best, str) else None
+
+
+def _small_model(gray: NDArray[np.uint8], ctr: NDArray, a0: float, cfg: PatternConfig
+                 ) -> _SmallModel | str:
+    """The small model's pixels about `ctr` for a disc of semi-axis ~a0 (px), or why
+    there are none to fit."""
+    reach = _SMALL_REACH_Q * a0 + _SMALL_REACH_PAD_PX
     win = pf.window(gray, ctr, reach, 5)
     if win is None:
         return "outside the image"
     m = _SmallModel(win, ctr, a0, reach, cfg)
     if m.ring.sum() < _SMALL_MIN_RING_PX:
         return "too few pixels"
-    shape, blur = (minor / major, math.radians(angle_deg)), pf.blur(cfg)
+    return m
+
+
+def _cheap_stages(m: _SmallModel, ctr: NDArray, shape: tuple[float, float], spec: TargetSpec,
+                  cfg: PatternConfig, blur: pf.Blur, trace: list[str] | None
+                  ) -> _SmallBest | str:
+    """The small model's first two stages at one shape (axis ratio, major-axis angle rad):
+    the first look over its sizes (linear ramps), then the sized fit, each with its test
+    and slack: the sized fit, or the reason to reject."""
     best = m.best_of([(s, *shape) for s in _SMALL_FIRST_SIZES], ctr, spec, blur, True)
     if best is None:
         return "no fit"
-    pf.note(trace, f"small first look {best.fit.ncc:.3f}")
+    pf.note(trace, f"first look {best.fit.ncc:.3f}")
     if best.fit.ncc < cfg.small_ncc_min - _SMALL_FIRST_NCC_SLACK:
         return f"small ncc {best.fit.ncc:.2f} (first look)"
     best = m.best_of([(s, *shape) for s in _SMALL_SIZES], ctr, spec, blur, False)
-    return "no fit" if best is None else _sized_rejects(best, cfg)
+    if best is None:
+        return "no fit"
+    why = _sized_rejects(best, cfg)
+    return best if why is None else why
 
 
 def _sized_rejects(best: _SmallBest, cfg: PatternConfig) -> str | None:
@@ -366,13 +379,9 @@ def verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
     """A small candidate (centre, ellipse E) as a Detection, or None: its pixels ->
     the model's size and shape search -> checks -> the detection."""
     a0 = float(np.max(np.linalg.svd(e_mat0, compute_uv=False)))
-    reach = _SMALL_REACH_Q * a0 + _SMALL_REACH_PAD_PX
-    win = pf.window(gray, center, reach, 5)
-    if win is None:
-        return pf.note(trace, "outside the image")
-    m = _SmallModel(win, np.asarray(center, dtype=float), a0, reach, cfg)
-    if m.ring.sum() < _SMALL_MIN_RING_PX:
-        return pf.note(trace, "too few pixels")
+    m = _small_model(gray, np.asarray(center, dtype=float), a0, cfg)
+    if isinstance(m, str):
+        return pf.note(trace, m)
     found = _small_search(m, center, spec, cfg, pf.blur(cfg), trace)
     if isinstance(found, str):
         return pf.note(trace, found)
