@@ -354,8 +354,8 @@ def _check_rim(rim: RimFit, cfg: PatternConfig, trace: list[str] | None) -> str 
     """Stage 2: the outline's size, ellipticity, squareness and obliquity."""
     if rim.major_px < cfg.min_diameter_px:
         return f"too small ({rim.major_px:.1f} px)"
+    mean_px = math.sqrt(rim.major_px * rim.minor_px)
     if rim.inlier_fraction < cfg.min_rim_inliers:
-        mean_px = math.sqrt(rim.major_px * rim.minor_px)
         if mean_px < pf.SQUARE_TEST_MIN_PX:
             # (a rim under ~14 px has rim noise of about the ~1 px inlier tolerance, as
             # for the squareness test below: a target's rim fails now and then, 80 m in
@@ -366,8 +366,7 @@ def _check_rim(rim: RimFit, cfg: PatternConfig, trace: list[str] | None) -> str 
     pf.note(trace, f"squareness {rim.squareness:.3f} axes {rim.major_px:.1f} {rim.minor_px:.1f}")
     # a square's corners (below a mean diameter of ~14 px, e.g. a 19 px disc seen at 60
     # degrees, the rim's noise is as large: no test there)
-    if math.sqrt(rim.major_px * rim.minor_px) >= pf.SQUARE_TEST_MIN_PX \
-            and rim.squareness > cfg.max_rim_squareness:
+    if mean_px >= pf.SQUARE_TEST_MIN_PX and rim.squareness > cfg.max_rim_squareness:
         return f"{_SQUARE_RIM} ({rim.squareness:.3f} 4th harmonic of its radius)"
     if rim.minor_px / rim.major_px < cfg.min_axis_ratio:
         return f"axis ratio {rim.minor_px / rim.major_px:.2f}"
