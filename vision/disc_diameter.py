@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erf, ndtr
 
+from vision import detect_kernels as kn
 from vision.least_squares import levenberg_marquardt
 
 BAND_SIGMAS = 3.0      # the fit's band about the rim: +- this many blur sigmas ...
@@ -374,9 +375,28 @@ class _Problem:
             axes = self.sv * s
             self.half_kappa_bar = 0.5 * _curvature(pr / axes, axes)
             self.bar_shift = self.half_kappa_bar * _bar_end_moment(self.edges, sigma0)
+        # the compiled kernel's inputs: arrays throughout (a bar shift left at 0 as zeros)
+        n_near = len(self.near_idx)
+        self._k_edges = self.edges if self.thetas else np.zeros((0, n_near))
+        self._k_shift = np.broadcast_to(self.bar_shift, n_near).astype(np.float64)
+        self._k_half_kappa = np.broadcast_to(self.half_kappa_bar, n_near).astype(np.float64)
 
     def evaluate(self, theta: NDArray, with_jac: bool
                  ) -> tuple[NDArray, NDArray | None, NDArray]:
+        """Weighted residuals (grey levels); the Jacobian with the light levels projected
+        out, or None; the light levels x = [k, a, b]: `evaluate_numpy`'s, computed by the
+        compiled kernel (vision.detect_kernels.disc_model: one loop over the band instead
+        of ~60 numpy calls), the numpy form where its normal matrix is singular."""
+        r, jw, x, ok = kn.disc_model(self.pix, self.lin, self.sw, self.bg, self.u_mat,
+                                     self.sv, theta, self.near_idx, self._k_edges,
+                                     self._k_shift, self._k_half_kappa, bool(self.thetas),
+                                     with_jac)
+        if not ok:
+            return self.evaluate_numpy(theta, with_jac)
+        return r, (jw if with_jac else None), x
+
+    def evaluate_numpy(self, theta: NDArray, with_jac: bool
+                       ) -> tuple[NDArray, NDArray | None, NDArray]:
         """Weighted residuals (grey levels); the Jacobian with the light levels projected
         out (variable projection, Kaufman's form; analytic, the slow dependences of the
         curvature and the lines' widths on the axes left out) or None; the light levels

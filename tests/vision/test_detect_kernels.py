@@ -1,0 +1,94 @@
+"""The compiled kernels (vision.detect_kernels) against the numpy forms they replace."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.special import ndtr
+
+from vision import detect_kernels as kn
+from vision import disc_diameter as dd
+from vision.camera import CameraModel
+from vision.render import SceneOptions, facing_target, render_scene
+from vision.target import TargetSpec
+
+CAM = CameraModel.from_focal_mm(5.4, 5.6, 640, 480)
+SPEC = TargetSpec()
+HALF_WIDTH_Q = 0.5 * SPEC.line_width_m / SPEC.radius_m
+
+
+@given(st.floats(-40.0, 40.0, allow_nan=False))
+def test_ndtr_is_scipys(u: float) -> None:
+    # to a unit in the last place of 1 (the model adds it to 1 - it), and the tails to
+    # 1e-9 relative (erfc keeps the digits 1 - erf would lose; libm's and scipy's erfc
+    # differ there by ~1e-11)
+    assert kn._ndtr(u) == pytest.approx(float(ndtr(u)), rel=1e-9, abs=2e-16)
+
+
+def test_a_singular_normal_matrix_is_reported_not_inverted() -> None:
+    assert not kn._inv3(np.ones((3, 3)))[1]
+    assert not kn._inv2(np.array([[1.0, 2.0], [2.0, 4.0]]))[1]
+    m = np.array([[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 2.0]])
+    inv, ok = kn._inv3(m)
+    assert ok and np.allclose(inv @ m, np.eye(3), atol=1e-14)
+
+
+def _problems(dist_m: float, obliq_deg: float, roll_deg: float, seed: int, lines: bool,
+              rough: bool) -> list[tuple[dd._Problem, np.ndarray, bool]]:
+    """The problems (and the points they were evaluated at) of one disc fit on a noisy
+    textured render, as fit_diameter builds them."""
+    pose, placement = facing_target(dist_m, obliq_deg, center_up_m=0.75, roll_deg=roll_deg,
+                                    lateral_m=0.03 * dist_m, spec=SPEC)
+    options = SceneOptions(background="outdoor", noise_sigma_dn=4.0, blur_sigma_px=0.7)
+    frame = render_scene(CAM, pose, placement, options, np.random.default_rng(seed))
+    t = frame.truth
+    th = math.radians(t.angle_deg)
+    rot = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+    e = rot @ np.diag([0.5 * t.axes_px[0] * 1.05, 0.5 * t.axes_px[1] * 1.05])
+    thetas = []
+    if lines:
+        for a in SPEC.line_angles_rad():
+            p = placement.center_m + 0.3 * (math.cos(a) * placement.x_axis
+                                            + math.sin(a) * placement.y_axis)
+            d = CAM.project(pose.to_camera(p[None, :]))[0] - t.center_px
+            thetas.append(math.atan2(d[1], d[0]))
+    seen: list[tuple[dd._Problem, np.ndarray, bool]] = []
+    original = dd._Problem.evaluate
+
+    def record(self, theta, with_jac):
+        seen.append((self, theta.copy(), with_jac))
+        return original(self, theta, with_jac)
+
+    dd._Problem.evaluate = record
+    try:
+        dd.fit_diameter(frame.image, t.ellipse_center_px + 0.3, e, t.center_px, thetas,
+                        HALF_WIDTH_Q, 2.2, 0.8, rough)
+    finally:
+        dd._Problem.evaluate = original
+    return seen
+
+
+@settings(max_examples=12, deadline=None)
+@given(dist_m=st.sampled_from([15.0, 30.0, 60.0, 90.0]), obliq_deg=st.floats(0.0, 55.0),
+       roll_deg=st.floats(0.0, 90.0), seed=st.integers(0, 10_000), lines=st.booleans(),
+       rough=st.booleans(), step=st.floats(-0.3, 0.3))
+def test_the_disc_models_kernel_is_its_numpy_form(dist_m, obliq_deg, roll_deg, seed, lines,
+                                                  rough, step) -> None:
+    """Residuals, projected Jacobian and light levels to float noise, at the fit's own
+    points and at points moved off them (centre, scales, blur), with and without the
+    lines, the small disc's size scan (no Jacobian) included."""
+    problems = _problems(dist_m, obliq_deg, roll_deg, seed, lines, rough)
+    assert problems
+    for prob, theta, with_jac in problems:
+        for t in (theta, theta + step * np.array([1.0, -1.0, 0.1, 0.05, 0.2])):
+            r, jw, x = prob.evaluate(t, with_jac)
+            r0, jw0, x0 = prob.evaluate_numpy(t, with_jac)
+            np.testing.assert_allclose(r, r0, rtol=1e-9, atol=1e-9 * np.abs(r0).max())
+            np.testing.assert_allclose(x, x0, rtol=1e-9, atol=1e-12)
+            assert (jw is None) == (jw0 is None)
+            if jw0 is not None:
+                np.testing.assert_allclose(jw, jw0, rtol=1e-9, atol=1e-9 * np.abs(jw0).max())
