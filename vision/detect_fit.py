@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erf
 
+from vision import detect_kernels as kn
 from vision.detect_types import PatternConfig
 from vision.disc_diameter import fit_diameter
 from vision.least_squares import levenberg_marquardt
@@ -121,6 +122,18 @@ LINE_FIT_CONVERGED_PX = 1e-2
 LINE_FIT_CONVERGED_RAD = 1e-3
 
 
+def lines_fit_numpy(pts: NDArray, g_c: NDArray, p: NDArray, half_widths: NDArray,
+                    sigma: float) -> tuple[NDArray, NDArray, float]:
+    """`fit_lines`' evaluation in numpy (the reference of vision.detect_kernels.
+    lines_fit_model): the grey levels' best affine map of the model (alpha + beta *
+    model), closed form: (residual, its Jacobian -beta d model / d p centred, beta)."""
+    m, dm = lines_model_jac(pts, p[:2], p[2:], half_widths, sigma)
+    m_c = m - m.sum() / len(m)
+    den = float(m_c @ m_c)
+    beta = float(m_c @ g_c) / den if den > 0 else 0.0
+    return g_c - beta * m_c, -beta * (dm - dm.sum(axis=0) / len(dm)), beta
+
+
 def fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_widths: NDArray,
                sigma: float, iterations: int) -> tuple[NDArray, NDArray, float]:
     """Least-squares fit of the crossing point and line angles to the grey levels:
@@ -131,15 +144,12 @@ def fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_widt
     beta)."""
     x = np.concatenate((c0, thetas0))
     g_c = g - float(g.mean())
+    hw = np.asarray(half_widths, dtype=np.float64)
 
     def evaluate(p: NDArray) -> tuple[NDArray, NDArray, float]:
-        # the grey levels' best affine map of the model (alpha + beta * model), closed
-        # form: (residual, its Jacobian -beta d model / d p centred, beta)
-        m, dm = lines_model_jac(pts, p[:2], p[2:], half_widths, sigma)
-        m_c = m - m.sum() / len(m)
-        den = float(m_c @ m_c)
-        beta = float(m_c @ g_c) / den if den > 0 else 0.0
-        return g_c - beta * m_c, -beta * (dm - dm.sum(axis=0) / len(dm)), beta
+        # (compiled: vision.detect_kernels.lines_fit_model is `lines_model_jac` and these
+        # sums in one loop, `_lines_fit_numpy` below the numpy form)
+        return kn.lines_fit_model(pts, g_c, p, hw, sigma)
 
     def converged(delta: NDArray) -> bool:
         return bool(np.all(np.abs(delta[:2]) < LINE_FIT_CONVERGED_PX)
@@ -191,7 +201,11 @@ def lines_within(pix: NDArray, rq: NDArray, reach_q: float, ctr: NDArray, thetas
                                             0.0, 1.0))
         lines[inside] = part
     else:
-        lines[inside] = lines_model(pix[inside], ctr, thetas, half_widths, sigma)
+        # (compiled: vision.detect_kernels.lines_brightness is `lines_model` in one loop)
+        lines[inside] = kn.lines_brightness(pix[inside], float(ctr[0]), float(ctr[1]),
+                                            np.asarray(thetas, dtype=np.float64),
+                                            np.asarray(half_widths, dtype=np.float64),
+                                            sigma)
     return lines
 
 

@@ -224,3 +224,85 @@ def disc_model(pix: NDArray, lin: NDArray, sw: NDArray, bg: NDArray, u_mat: NDAr
                 acc += a_w[i, a] * coef[a, b]
             jw[i, b] -= acc
     return r, jw, x, True
+
+
+@njit(cache=True)
+def lines_brightness(pts: NDArray, cx: float, cy: float, thetas: NDArray,
+                     half_widths: NDArray, sigma: float) -> NDArray:
+    """vision.detect_fit.lines_model in one loop: the lines' brightness (0..1) at `pts`
+    (N, 2), blurred bars through (cx, cy) at `thetas`, 1 - prod_k (1 - bar_k)."""
+    n = pts.shape[0]
+    k = 1.0 / (math.sqrt(2.0) * sigma)
+    sins, coss = np.sin(thetas), np.cos(thetas)
+    out = np.empty(n)
+    for i in range(n):
+        dx, dy = pts[i, 0] - cx, pts[i, 1] - cy
+        miss = 1.0
+        for b in range(thetas.shape[0]):
+            dist = -sins[b] * dx + coss[b] * dy
+            hw = half_widths[b]
+            miss *= 1.0 - 0.5 * (math.erf((hw - dist) * k) + math.erf((hw + dist) * k))
+        out[i] = 1.0 - miss
+    return out
+
+
+@njit(cache=True)
+def lines_fit_model(pts: NDArray, g_c: NDArray, p: NDArray, half_widths: NDArray,
+                    sigma: float) -> tuple[NDArray, NDArray, float]:
+    """vision.detect_fit.fit_lines' evaluation in one pass: the lines' model m and its
+    Jacobian dm/dp in p = (cx, cy, thetas) (detect_fit.lines_model_jac: dm/db_k =
+    prod_(j != k) (1 - b_j)), then the grey levels' best affine map of the model
+    projected out (Kaufman's variable projection): residuals g_c - beta m_c, Jacobian
+    -beta (dm - mean dm), and beta (0 where the model is flat)."""
+    n = pts.shape[0]
+    n_lines = p.shape[0] - 2
+    cx, cy = p[0], p[1]
+    k = 1.0 / (math.sqrt(2.0) * sigma)
+    c_slope = k / math.sqrt(math.pi)
+    sins, coss = np.sin(p[2:]), np.cos(p[2:])
+    m = np.empty(n)
+    dm = np.zeros((n, 2 + n_lines))
+    miss_k = np.empty(n_lines)
+    slope = np.empty(n_lines)
+    axial = np.empty(n_lines)
+    m_sum = 0.0
+    dm_sum = np.zeros(2 + n_lines)
+    for i in range(n):
+        dx, dy = pts[i, 0] - cx, pts[i, 1] - cy
+        miss = 1.0
+        for b in range(n_lines):
+            s, co, hw = sins[b], coss[b], half_widths[b]
+            dist = -s * dx + co * dy
+            lo, hi = (hw - dist) * k, (hw + dist) * k
+            miss_k[b] = 1.0 - 0.5 * (math.erf(lo) + math.erf(hi))
+            slope[b] = c_slope * (math.exp(-hi * hi) - math.exp(-lo * lo))
+            axial[b] = co * dx + s * dy  # -d dist / d theta
+            miss *= miss_k[b]
+        for b in range(n_lines):
+            others = 1.0
+            for j in range(n_lines):
+                if j != b:
+                    others *= miss_k[j]
+            dm_ddist = others * slope[b]
+            dm[i, 0] += dm_ddist * sins[b]  # d dist / d cx = sin(theta)
+            dm[i, 1] -= dm_ddist * coss[b]  # d dist / d cy = -cos(theta)
+            dm[i, 2 + b] = -dm_ddist * axial[b]
+        m[i] = 1.0 - miss
+        m_sum += m[i]
+        for j in range(2 + n_lines):
+            dm_sum[j] += dm[i, j]
+    m_mean = m_sum / n
+    den = 0.0
+    num = 0.0
+    for i in range(n):
+        mc = m[i] - m_mean
+        m[i] = mc
+        den += mc * mc
+        num += mc * g_c[i]
+    beta = num / den if den > 0 else 0.0
+    r = np.empty(n)
+    for i in range(n):
+        r[i] = g_c[i] - beta * m[i]
+        for j in range(2 + n_lines):
+            dm[i, j] = -beta * (dm[i, j] - dm_sum[j] / n)
+    return r, dm, beta

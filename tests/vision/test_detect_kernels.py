@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import ndtr
 
+from vision import detect_fit as pf
 from vision import detect_kernels as kn
 from vision import disc_diameter as dd
 from vision.camera import CameraModel
@@ -92,3 +93,43 @@ def test_the_disc_models_kernel_is_its_numpy_form(dist_m, obliq_deg, roll_deg, s
             assert (jw is None) == (jw0 is None)
             if jw0 is not None:
                 np.testing.assert_allclose(jw, jw0, rtol=1e-9, atol=1e-9 * np.abs(jw0).max())
+
+
+_LINES = dict(n_lines=st.integers(1, 4), seed=st.integers(0, 10_000),
+              sigma=st.floats(0.3, 3.0), n_px=st.integers(1, 400))
+
+
+def _lines_case(n_lines: int, seed: int, n_px: int):
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-20.0, 20.0, (n_px, 2))
+    c = rng.uniform(-2.0, 2.0, 2)
+    thetas = rng.uniform(0.0, math.pi, n_lines)
+    half_widths = rng.uniform(0.3, 3.0, n_lines)
+    return rng, pts, c, thetas, half_widths
+
+
+@settings(max_examples=40, deadline=None)
+@given(**_LINES)
+def test_the_lines_brightness_kernel_is_lines_model(n_lines, seed, sigma, n_px) -> None:
+    _, pts, c, thetas, half_widths = _lines_case(n_lines, seed, n_px)
+    got = kn.lines_brightness(pts, float(c[0]), float(c[1]), thetas, half_widths, sigma)
+    np.testing.assert_allclose(got, pf.lines_model(pts, c, thetas, half_widths, sigma),
+                               rtol=1e-12, atol=1e-14)
+
+
+@settings(max_examples=40, deadline=None)
+@given(**_LINES)
+def test_the_line_fits_kernel_is_its_numpy_form(n_lines, seed, sigma, n_px) -> None:
+    """Residuals, projected Jacobian and beta, on grey levels of the lines' model (beta
+    ~40 DN) plus noise; and with the lines moved 500 px off (a model flat or nearly)."""
+    rng, pts, c, thetas, half_widths = _lines_case(n_lines, seed, n_px)
+    g = 40.0 * pf.lines_model(pts, c + 0.3, thetas + 0.02, half_widths, sigma) \
+        + rng.normal(0.0, 3.0, n_px)
+    g_c = g - g.mean()
+    for p in (np.concatenate((c, thetas)), np.concatenate((c + 500.0, thetas))):
+        r, jac, beta = kn.lines_fit_model(pts, g_c, p, half_widths, sigma)
+        r0, jac0, beta0 = pf.lines_fit_numpy(pts, g_c, p, half_widths, sigma)
+        assert beta == pytest.approx(beta0, rel=1e-9, abs=1e-12)
+        np.testing.assert_allclose(r, r0, rtol=1e-9, atol=1e-9 * (np.abs(r0).max() + 1.0))
+        np.testing.assert_allclose(jac, jac0, rtol=1e-9,
+                                   atol=1e-9 * (np.abs(jac0).max() + 1e-12))
