@@ -306,3 +306,91 @@ def lines_fit_model(pts: NDArray, g_c: NDArray, p: NDArray, half_widths: NDArray
         for j in range(2 + n_lines):
             dm[i, j] = -beta * (dm[i, j] - dm_sum[j] / n)
     return r, dm, beta
+
+
+@njit(cache=True)
+def filled_region_moments(mask: NDArray, x0: int, y0: int, w: int, h: int, seed_x: int,
+                          seed_y: int) -> tuple[float, float, float, float, float, float,
+                                                float]:
+    """One region of a 0/1 mask, the 8-connected one through pixel (seed_x, seed_y) whose
+    bounding box is (x0, y0, w, h): its own pixel count, and the moments of the region
+    with its holes filled (cv2.moments of its outer contour drawn filled, binary, in the
+    box's coordinates): m00, m10, m01 and the central mu20, mu11, mu02. Filled is
+    everything in the box that the box's border cannot reach 4-connected without
+    crossing the region's own pixels (scipy.ndimage.binary_fill_holes of the region).
+    One pass each for the region, the fill and the sums, instead of drawContours,
+    bitwise_and, countNonZero, a loop over the regions in its holes and cv2.moments."""
+    own = np.zeros((h, w), np.uint8)
+    stack = np.empty(w * h, np.int64)
+    sx, sy = seed_x - x0, seed_y - y0
+    own[sy, sx] = 1
+    stack[0] = sy * w + sx
+    top = 1
+    area = 0
+    while top > 0:
+        top -= 1
+        j = stack[top]
+        yy, xx = j // w, j % w
+        area += 1
+        for dy in range(-1, 2):
+            ny = yy + dy
+            if ny < 0 or ny >= h:
+                continue
+            for dx in range(-1, 2):
+                nx = xx + dx
+                if nx < 0 or nx >= w or own[ny, nx] or mask[y0 + ny, x0 + nx] == 0:
+                    continue
+                own[ny, nx] = 1
+                stack[top] = ny * w + nx
+                top += 1
+    # the outside: 4-connected from the box's border through pixels not the region's
+    # (own 1: region, 2: reached from outside)
+    top = 0
+    for xx in range(w):
+        for yy in (0, h - 1):
+            if own[yy, xx] == 0:
+                own[yy, xx] = 2
+                stack[top] = yy * w + xx
+                top += 1
+    for yy in range(1, h - 1):
+        for xx in (0, w - 1):
+            if own[yy, xx] == 0:
+                own[yy, xx] = 2
+                stack[top] = yy * w + xx
+                top += 1
+    while top > 0:
+        top -= 1
+        j = stack[top]
+        yy, xx = j // w, j % w
+        if yy > 0 and own[yy - 1, xx] == 0:
+            own[yy - 1, xx] = 2
+            stack[top] = j - w
+            top += 1
+        if yy < h - 1 and own[yy + 1, xx] == 0:
+            own[yy + 1, xx] = 2
+            stack[top] = j + w
+            top += 1
+        if xx > 0 and own[yy, xx - 1] == 0:
+            own[yy, xx - 1] = 2
+            stack[top] = j - 1
+            top += 1
+        if xx < w - 1 and own[yy, xx + 1] == 0:
+            own[yy, xx + 1] = 2
+            stack[top] = j + 1
+            top += 1
+    m00 = m10 = m01 = m20 = m11 = m02 = 0.0
+    for yy in range(h):
+        for xx in range(w):
+            if own[yy, xx] != 2:
+                m00 += 1.0
+                m10 += xx
+                m01 += yy
+                m20 += xx * xx
+                m11 += xx * yy
+                m02 += yy * yy
+    if m00 == 0.0:
+        return float(area), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    # (cv2.moments' central moments: mu20 = m20 - m10 x_mean, ...)
+    inv_m00 = 1.0 / m00
+    cx, cy = m10 * inv_m00, m01 * inv_m00
+    return (float(area), m00, m10, m01, m20 - m10 * cx, m11 - m10 * cy, m02 - m01 * cy)

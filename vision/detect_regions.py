@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from vision import detect_kernels as kn
 from vision.detect_types import PatternConfig
 
 _LEVEL_D_LO, _LEVEL_D_HI = 8.0, 28.0  # disc diameters searched at each pyramid level, px
@@ -192,8 +193,6 @@ def _components(mask: NDArray[np.uint8], filled: bool
     found, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
     top = np.nonzero(hierarchy[0][:, 3] < 0)[0] if hierarchy is not None else []
     contours = [found[i] for i in top]
-    # (a region with no hole contour below it has nothing in its holes to take out)
-    holed = hierarchy[0][top, 2] >= 0 if hierarchy is not None else np.zeros(0, bool)
     rects = _bounding_rects(contours)
     cache: dict[int, NDArray[np.uint8]] = {}
 
@@ -205,26 +204,17 @@ def _components(mask: NDArray[np.uint8], filled: bool
             cache[i] = canvas
         return cache[i]
 
-    def area(i: int) -> float:
-        """Region i's own pixels: the mask's inside its outline, less the regions (with
-        their holes) that lie in its holes."""
+    def moments(i: int) -> tuple[float, float, float, float, float, float, float]:
+        """Region i's own pixels (not those of the regions in its holes) and its filled
+        moments (m00, m10, m01, mu20, mu11, mu02, in its box), compiled
+        (vision.detect_kernels.filled_region_moments: one pass instead of a drawn
+        outline, a mask and a loop over the regions in its holes)."""
         x, y, w, h = (int(v) for v in rects[i])
-        own = cv2.bitwise_and(pixels(i), mask[y:y + h, x:x + w])
-        if not holed[i]:
-            return float(cv2.countNonZero(own))
-        r = rects
-        inner = np.nonzero((r[:, 0] >= x) & (r[:, 1] >= y) & (r[:, 0] + r[:, 2] <= x + w)
-                           & (r[:, 1] + r[:, 3] <= y + h))[0]
-        for j in inner:
-            xj, yj = int(r[j, 0]), int(r[j, 1])
-            px, py = contours[j][0, 0]
-            if j != i and pixels(i)[py - y, px - x]:
-                sub = own[yj - y:yj - y + int(r[j, 3]), xj - x:xj - x + int(r[j, 2])]
-                sub &= 1 - pixels(int(j))
-        return float(cv2.countNonZero(own))
+        px, py = contours[i][0, 0]  # (a pixel of the region: its outline's first)
+        return kn.filled_region_moments(mask, x, y, w, h, int(px), int(py))
     stats = np.zeros((len(rects), 5))
     stats[:, :4] = rects
-    return stats, _Lazy(pixels, area)
+    return stats, _Lazy(pixels, moments)
 
 
 def _bounding_rects(contours: list[NDArray]) -> NDArray:
@@ -236,14 +226,18 @@ def _bounding_rects(contours: list[NDArray]) -> NDArray:
 
 
 class _Lazy:
-    """A region's pixels by index (callable), with `area(i)` its pixel count."""
+    """A region's pixels by index (callable), with `moments(i)` its pixel count and its
+    filled moments, and `area(i)` the count alone."""
 
     def __init__(self, pixels: Callable[[int], NDArray[np.uint8]],
-                 area: Callable[[int], float]) -> None:
-        self.pixels, self.area = pixels, area
+                 moments: Callable[[int], tuple[float, ...]]) -> None:
+        self.pixels, self.moments = pixels, moments
 
     def __call__(self, i: int) -> NDArray[np.uint8]:
         return self.pixels(i)
+
+    def area(self, i: int) -> float:
+        return self.moments(i)[0]
 
 
 def _mask_regions(mask: NDArray[np.uint8], scale: int, cfg: PatternConfig, f_line: float,
@@ -261,20 +255,25 @@ def _mask_regions(mask: NDArray[np.uint8], scale: int, cfg: PatternConfig, f_lin
     ar = bw / bh  # eq. 4.6
     keep = ((size >= lo) & (size <= hi) & (ar >= cfg.aspect_ratio_min)
             & (ar <= cfg.aspect_ratio_max) & (bw >= 3) & (bh >= 3))
+    moments: dict[int, tuple[float, ...]] = {}
     if isinstance(pixels, _Lazy):  # (the pixel counts only where needed)
         for i in np.nonzero(keep)[0]:
-            st[i, 4] = pixels.area(int(i))
+            moments[int(i)] = pixels.moments(int(i))
+            st[i, 4] = moments[int(i)][0]
     fill = st[:, 4] / (bw * bh)
     keep &= (fill >= cfg.bbox_fill_min) & (fill <= cfg.bbox_fill_max)
     s = float(scale)
     for i in np.nonzero(keep)[0]:
         x, y, bwi, bhi = map(int, st[i, :4])
-        sub = pixels(int(i))
-        mo = cv2.moments(sub, binaryImage=True)
-        m00 = mo["m00"]
+        if int(i) in moments:
+            _, m00, m10, m01, mu20, mu11, mu02 = moments[int(i)]
+        else:
+            mo = cv2.moments(pixels(int(i)), binaryImage=True)
+            m00, m10, m01 = mo["m00"], mo["m10"], mo["m01"]
+            mu20, mu11, mu02 = mo["mu20"], mo["mu11"], mo["mu02"]
         if m00 <= 0:
             continue
-        c20, c11, c02 = mo["mu20"] / m00, mo["mu11"] / m00, mo["mu02"] / m00
+        c20, c11, c02 = mu20 / m00, mu11 / m00, mu02 / m00
         lam0, lam1 = _eig2(c20, c11, c02)
         if lam0 <= 0:
             continue
@@ -292,8 +291,8 @@ def _mask_regions(mask: NDArray[np.uint8], scale: int, cfg: PatternConfig, f_lin
         if b / a < cfg.min_axis_ratio * 0.8:
             continue
         # pixel (x, y) of a reduced image covers full-res pixels s*x .. s*x + s - 1
-        cx = (x + mo["m10"] / m00 + 0.5) * s - 0.5
-        cy = (y + mo["m01"] / m00 + 0.5) * s - 0.5
+        cx = (x + m10 / m00 + 0.5) * s - 0.5
+        cy = (y + m01 / m00 + 0.5) * s - 0.5
         out.append(Region(np.array([cx, cy]), cov * s * s,
                            (x * s, y * s, (x + bwi) * s, (y + bhi) * s), abs(ell_fill - 1.0)))
     return out

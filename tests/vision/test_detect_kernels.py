@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -133,3 +134,31 @@ def test_the_line_fits_kernel_is_its_numpy_form(n_lines, seed, sigma, n_px) -> N
         np.testing.assert_allclose(r, r0, rtol=1e-9, atol=1e-9 * (np.abs(r0).max() + 1.0))
         np.testing.assert_allclose(jac, jac0, rtol=1e-9,
                                    atol=1e-9 * (np.abs(jac0).max() + 1e-12))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 100_000))
+def test_a_filled_regions_moments_are_cv2s_of_its_filled_outline(seed) -> None:
+    """Rings, blobs, diagonals and specks, regions inside others' holes: the kernel's pixel
+    count is the 8-connected label's, its moments cv2.moments of the outer contour drawn
+    filled (the form it replaces in detect_regions)."""
+    rng = np.random.default_rng(seed)
+    mask = np.zeros((60, 80), np.uint8)
+    for _ in range(int(rng.integers(1, 15))):
+        c = (int(rng.integers(0, 80)), int(rng.integers(0, 60)))
+        r = int(rng.integers(1, 12))
+        cv2.circle(mask, c, r, 1, -1 if rng.random() < 0.5 else int(rng.integers(1, 3)))
+    cv2.line(mask, (int(rng.integers(0, 80)), 0), (int(rng.integers(0, 80)), 59), 1, 1)
+    mask |= (rng.random(mask.shape) < 0.02).astype(np.uint8)
+    found, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    for i in np.nonzero(hierarchy[0][:, 3] < 0)[0]:
+        x, y, w, h = cv2.boundingRect(found[i])
+        canvas = np.zeros((h, w), np.uint8)
+        cv2.drawContours(canvas, found, int(i), 1, cv2.FILLED, offset=(-x, -y))
+        mo = cv2.moments(canvas, binaryImage=True)
+        px, py = found[i][0, 0]
+        got = kn.filled_region_moments(mask, x, y, w, h, int(px), int(py))
+        assert got[0] == stats[labels[py, px], 4]
+        want = (mo["m00"], mo["m10"], mo["m01"], mo["mu20"], mo["mu11"], mo["mu02"])
+        np.testing.assert_allclose(got[1:], want, rtol=1e-12, atol=1e-9)
