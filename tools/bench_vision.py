@@ -46,6 +46,7 @@ from tools import options
 from tools.benchio import DEFAULT_DIR, format_table, publish
 from vision.camera import CameraModel
 from vision.detect import DETECTORS, DetectConfig, Detection, detect, track
+from vision.detect_track import warm_up as warm_up_tracking
 from vision.pose import CameraPose
 from vision.render import (
     SceneOptions,
@@ -348,6 +349,7 @@ def _track_rows(plan: Plan, res: str, camera: CameraModel, config: DetectConfig,
     (0.5 m a frame) while its camera sways; each frame is tracked from a constant-velocity
     prediction of the last two detections and also searched in full, for comparison."""
     spec = TargetSpec()
+    warm_up_tracking()  # (numba's compile, once a checkout, is not a frame's time)
     rows = []
     for dist in TRACK_DISTANCES_M:
         for noise, clutter in TRACK_CONDITIONS:

@@ -394,3 +394,487 @@ def filled_region_moments(mask: NDArray, x0: int, y0: int, w: int, h: int, seed_
     inv_m00 = 1.0 / m00
     cx, cy = m10 * inv_m00, m01 * inv_m00
     return (float(area), m00, m10, m01, m20 - m10 * cx, m11 - m10 * cy, m02 - m01 * cy)
+
+
+# ---- tracking (vision.detect_track)
+# Tracking's cheap check as three kernels: the pre-centring's profiles across the lines,
+# the line fit on the core's pixels near the lines with its correlation, and the rim read
+# on rays. Grey levels are sampled by exact bilinear interpolation (cv2.remap's samples
+# are rounded to whole DN and its coordinates to 1/32 px).
+
+_SINGULAR_PIVOT = 100.0 * np.finfo(np.float64).eps  # cv2.solve's LU test, absolute
+_ERF_ONE = 6.0  # erf(z) is 1.0 in float64 from z ~ 5.9 on, and exp(-z^2) under 3e-16
+
+
+@njit(cache=True)
+def bilinear(gray: np.ndarray, x: float, y: float) -> float:
+    """The grey level at (x, y) px (pixel centres at integers), bilinear, the border
+    replicated (as cv2.remap's INTER_LINEAR, BORDER_REPLICATE, without its rounding)."""
+    h, w = gray.shape
+    fx, fy = math.floor(x), math.floor(y)
+    ax, ay = x - fx, y - fy
+    ix, iy = int(fx), int(fy)
+    x0, x1 = min(max(ix, 0), w - 1), min(max(ix + 1, 0), w - 1)
+    y0, y1 = min(max(iy, 0), h - 1), min(max(iy + 1, 0), h - 1)
+    top = (1.0 - ax) * gray[y0, x0] + ax * gray[y0, x1]
+    bottom = (1.0 - ax) * gray[y1, x0] + ax * gray[y1, x1]
+    return (1.0 - ay) * top + ay * bottom
+
+
+@njit(cache=True)
+def track_pre_centre(gray: np.ndarray, c0x: float, c0y: float, thetas: np.ndarray,
+                     semi_minor_px: float, along_q: np.ndarray, across_q: np.ndarray
+                     ) -> tuple[bool, float, float, np.ndarray]:
+    """detect_track._pre_centre's start for the line fit: profiles across each line (at
+    `along_q` x `across_q` semi-minor axes about c0), each profile's bright centroid (the
+    samples above half-way between its maximum and mean), each line's offset and turn by
+    least squares over its profiles, the lines' crossing. (ok, x, y, thetas); not ok if a
+    profile has no bright part or the lines do not cross."""
+    n, n_a, n_b = thetas.shape[0], along_q.shape[0], across_q.shape[0]
+    new_thetas = np.empty(n)
+    prof = np.empty(n_b)
+    a_var = 0.0
+    for ia in range(n_a):
+        a_var += (semi_minor_px * along_q[ia]) ** 2
+    s_xx = s_xy = s_yy = b_x = b_y = 0.0
+    for i in range(n):
+        co, sn = math.cos(thetas[i]), math.sin(thetas[i])
+        off_sum = off_a = 0.0
+        for ia in range(n_a):
+            a = along_q[ia]
+            v_max, v_sum = -np.inf, 0.0
+            for ib in range(n_b):
+                b = across_q[ib]
+                v = bilinear(gray, c0x + semi_minor_px * (co * a - sn * b),
+                             c0y + semi_minor_px * (sn * a + co * b))
+                prof[ib] = v
+                v_max = max(v_max, v)
+                v_sum += v
+            level = 0.5 * (v_max + v_sum / n_b)
+            w_sum = w_b = 0.0
+            for ib in range(n_b):
+                wv = prof[ib] - level
+                if wv > 0.0:
+                    w_sum += wv
+                    w_b += wv * across_q[ib]
+            if not w_sum > 0.0:
+                return False, 0.0, 0.0, new_thetas
+            off = w_b / w_sum * semi_minor_px
+            off_sum += off
+            off_a += semi_minor_px * a * off
+        p = off_sum / n_a
+        th = thetas[i] + math.atan(off_a / a_var)
+        # the line through c0 + p n (n = (-sin, cos) of the old angle) at the new angle
+        nx, ny = -math.sin(th), math.cos(th)
+        rhs = nx * (c0x - p * sn) + ny * (c0y + p * co)
+        s_xx += nx * nx
+        s_xy += nx * ny
+        s_yy += ny * ny
+        b_x += nx * rhs
+        b_y += ny * rhs
+        new_thetas[i] = th
+    det = s_xx * s_yy - s_xy * s_xy
+    if abs(det) < 1e-12:
+        return False, 0.0, 0.0, new_thetas
+    return True, (s_yy * b_x - s_xy * b_y) / det, (s_xx * b_y - s_xy * b_x) / det, new_thetas
+
+
+@njit(cache=True)
+def erf_of(z: float, exp_minus_z2: float) -> float:
+    """erf(z) from exp(-z^2), which the caller has (Abramowitz & Stegun 7.1.26, |error|
+    < 1.5e-7): numba's math.erf costs ~3x an exp, and at 1.5e-7 of a bar's contrast the
+    line model's error is ~1e-5 DN, far under the images' noise (the fitted crossing
+    moves by < 1e-4 px: tests/vision/test_detect_kernels.py)."""
+    t = 1.0 / (1.0 + 0.3275911 * abs(z))
+    y = 1.0 - t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (
+        -1.453152027 + t * 1.061405429)))) * exp_minus_z2
+    return y if z >= 0.0 else -y
+
+
+@njit(cache=True)
+def _solve_in_place(a: np.ndarray, b: np.ndarray) -> bool:
+    """a x = b for a small system by Gaussian elimination with partial pivoting, x left in
+    b; False if a pivot is under _SINGULAR_PIVOT (cv2.solve's DECOMP_LU test)."""
+    m = b.shape[0]
+    for k in range(m):
+        p = k
+        for i in range(k + 1, m):
+            if abs(a[i, k]) > abs(a[p, k]):
+                p = i
+        if not abs(a[p, k]) >= _SINGULAR_PIVOT:
+            return False
+        if p != k:
+            for j in range(m):
+                a[k, j], a[p, j] = a[p, j], a[k, j]
+            b[k], b[p] = b[p], b[k]
+        for i in range(k + 1, m):
+            f = a[i, k] / a[k, k]
+            for j in range(k, m):
+                a[i, j] -= f * a[k, j]
+            b[i] -= f * b[k]
+    for k in range(m - 1, -1, -1):
+        s = b[k]
+        for j in range(k + 1, m):
+            s -= a[k, j] * b[j]
+        b[k] = s / a[k, k]
+    return True
+
+
+@njit(cache=True)
+def track_gn_crossing(px: np.ndarray, py: np.ndarray, g: np.ndarray, cx: float, cy: float,
+                      thetas: np.ndarray, half_widths_px: np.ndarray, sigma_px: float,
+                      iterations: int, tol_px: float, model: np.ndarray
+                      ) -> tuple[bool, float, float, np.ndarray, float]:
+    """detect_track's crossing fit: detect_fit.fit_lines's model (blurred bars of
+    half-widths `half_widths_px` through (cx, cy) at `thetas`, g ~ alpha + beta (1 - prod
+    (1 - bar)), alpha and beta projected out) by Gauss-Newton on the pixels (px, py),
+    all lines at once; stops when the centre moves by less than `tol_px`. (ok, x, y,
+    thetas, beta); `model` gets the model (1 - prod) at the last step's start. Not ok if
+    the model is flat or the normal equations singular."""
+    n, n_px = thetas.shape[0], g.shape[0]
+    k = 1.0 / (math.sqrt(2.0) * sigma_px)  # units of sqrt(2) blur sigmas
+    c_slope = k / math.sqrt(math.pi)
+    g_mean = g.sum() / n_px
+    th = thetas.copy()
+    keep = np.empty((n, n_px))
+    slope = np.empty((n, n_px))
+    along = np.empty((n, n_px))
+    miss = np.empty(n_px)
+    m = n + 2
+    jj = np.empty((m, m))
+    jr = np.empty(m)
+    jrow = np.empty(m)
+    jsum = np.empty(m)
+    sn, cs = np.empty(n), np.empty(n)
+    beta = 0.0
+    for _ in range(iterations):
+        for i in range(n):
+            sn[i], cs[i] = math.sin(th[i]), math.cos(th[i])
+        miss_sum = 0.0
+        for j in range(n_px):
+            dx, dy = px[j] - cx, py[j] - cy
+            mj = 1.0
+            for i in range(n):
+                d = k * (cs[i] * dy - sn[i] * dx)  # signed distance to line i
+                hw = k * half_widths_px[i]
+                along[i, j] = cs[i] * dx + sn[i] * dy
+                if abs(d) - hw > _ERF_ONE:
+                    # far off the bar (most pixels, for all lines but the nearest): its
+                    # erfs are +-1 exactly, its slope under 1e-15
+                    keep[i, j], slope[i, j] = 1.0, 0.0
+                    continue
+                z1, z2 = hw - d, hw + d  # the bar's two edges
+                e1, e2 = math.exp(-z1 * z1), math.exp(-z2 * z2)
+                kp = 1.0 - 0.5 * (erf_of(z1, e1) + erf_of(z2, e2))  # 1 - the bar
+                keep[i, j] = kp
+                slope[i, j] = e2 - e1
+                mj *= kp
+            miss[j] = mj
+            miss_sum += mj
+        miss_mean = miss_sum / n_px
+        den = num = 0.0
+        for j in range(n_px):
+            m_c = miss_mean - miss[j]  # the model, centred
+            den += m_c * m_c
+            num += m_c * (g[j] - g_mean)
+        if not den > 0.0:
+            return False, cx, cy, th, beta
+        beta = num / den
+        # J J^T and J r of the centred Jacobian (over c_slope; d dist / d cx = -sin,
+        # d dist / d cy = cos, d dist / d theta = -along): sum J J^T - N mu mu^T, and
+        # sum J r (r sums to nil, both g and the model centred)
+        jj[:, :] = 0.0
+        jr[:] = 0.0
+        jsum[:] = 0.0
+        for j in range(n_px):
+            jrow[0] = jrow[1] = 0.0
+            for i in range(n):
+                dm = slope[i, j]
+                for l in range(n):
+                    if l != i:
+                        dm *= keep[l, j]
+                jrow[0] += sn[i] * dm
+                jrow[1] -= cs[i] * dm
+                jrow[2 + i] = -dm * along[i, j]
+            r = (g[j] - g_mean) - beta * (miss_mean - miss[j])
+            for a in range(m):
+                jsum[a] += jrow[a]
+                jr[a] += jrow[a] * r
+                for b in range(a + 1):
+                    jj[a, b] += jrow[a] * jrow[b]
+        for a in range(m):
+            for b in range(a + 1):
+                jj[a, b] -= jsum[a] * jsum[b] / n_px
+                jj[b, a] = jj[a, b]
+        if not _solve_in_place(jj, jr):
+            return False, cx, cy, th, beta
+        scale = 1.0 / (beta * c_slope)
+        cx += jr[0] * scale
+        cy += jr[1] * scale
+        for i in range(n):
+            th[i] += jr[2 + i] * scale
+        if abs(jr[0]) < tol_px * beta * c_slope and abs(jr[1]) < tol_px * beta * c_slope:
+            break  # (the model and beta of the last pass, tol_px off, serve the checks)
+    for j in range(n_px):
+        model[j] = 1.0 - miss[j]
+    return True, cx, cy, th, beta
+
+
+# track_line_fit's answers besides "ok"
+FIT_AT_EDGE, FIT_FEW_PIXELS, FIT_SINGULAR = 1, 2, 3
+
+
+@njit(cache=True)
+def track_line_fit(gray: np.ndarray, ecx: float, ecy: float, inv: np.ndarray,
+                   extent_x_px: float, extent_y_px: float, core_q: float, max_px: int,
+                   start_x: float, start_y: float, thetas: np.ndarray,
+                   half_widths_px: np.ndarray, pad_px: float, sigma_px: float,
+                   min_fit_px: int, coarse_px: int, iterations: int, tol_px: float
+                   ) -> tuple[int, float, float, np.ndarray, float, float]:
+    """detect_track's crossing: the core's pixels (q < core_q of the ellipse about (ecx,
+    ecy), `inv` its E^-1 row by row, `extent_*` its half bounding box; a regular subsample
+    of at most about `max_px`), those within a line's half-width + `pad_px` of the lines
+    from (start, thetas), the line fit on them (a first step on about `coarse_px` of them
+    when they are over twice that many), and its correlation over the core (eq. 4.7: the
+    model is nil off the lines' bands). (status, x, y, thetas, beta, ncc); status 0 or one
+    of FIT_AT_EDGE, FIT_FEW_PIXELS, FIT_SINGULAR."""
+    nan_th = np.full(thetas.shape[0], np.nan)
+    x0, x1 = int(ecx - extent_x_px - 1.0), int(ecx + extent_x_px + 1.0) + 2
+    y0, y1 = int(ecy - extent_y_px - 1.0), int(ecy + extent_y_px + 1.0) + 2
+    h, w = gray.shape
+    if x0 < 0 or y0 < 0 or x1 > w or y1 > h:
+        return FIT_AT_EDGE, np.nan, np.nan, nan_th, np.nan, np.nan
+    ia, ib, ic, id_ = inv[0], inv[1], inv[2], inv[3]
+    n_box = (x1 - x0) * (y1 - y0)
+    inside = np.empty(n_box, dtype=np.int64)
+    n_in = 0
+    r2 = core_q * core_q
+    for row in range(y1 - y0):
+        yy = y0 + row - ecy
+        for col in range(x1 - x0):
+            xx = x0 + col - ecx
+            q0, q1 = ia * xx + ib * yy, ic * xx + id_ * yy
+            if q0 * q0 + q1 * q1 < r2:
+                inside[n_in] = row * (x1 - x0) + col
+                n_in += 1
+    step = -(-n_in // max_px) if n_in > max_px else 1
+    n_core = (n_in + step - 1) // step
+    n_lines = thetas.shape[0]
+    band = np.empty(n_lines)
+    sn, cs = np.empty(n_lines), np.empty(n_lines)
+    for i in range(n_lines):
+        band[i] = max(1.0, half_widths_px[i] + pad_px)
+        sn[i], cs[i] = math.sin(thetas[i]), math.cos(thetas[i])
+    px, py, g = np.empty(n_core), np.empty(n_core), np.empty(n_core)
+    g_sum = g_sq = 0.0
+    n_near = 0
+    for t in range(n_core):
+        idx = inside[t * step]
+        row, col = idx // (x1 - x0), idx % (x1 - x0)
+        v = float(gray[y0 + row, x0 + col])
+        g_sum += v
+        g_sq += v * v
+        x, y = float(x0 + col), float(y0 + row)
+        for i in range(n_lines):
+            if abs(cs[i] * (y - start_y) - sn[i] * (x - start_x)) <= band[i]:
+                px[n_near], py[n_near], g[n_near] = x, y, v
+                n_near += 1
+                break
+    if n_near < min_fit_px:
+        return FIT_FEW_PIXELS, np.nan, np.nan, nan_th, np.nan, np.nan
+    px, py, g = px[:n_near], py[:n_near], g[:n_near]
+    model = np.empty(n_near)
+    cx, cy, th = start_x, start_y, thetas
+    if n_near > 2 * coarse_px:
+        # a first step on a regular subsample (cheap, its answer biased by ~0.04 px by
+        # aliasing with the pixel grid), the last on all of them, whose answer it is
+        s = n_near // coarse_px
+        n_c = (n_near + s - 1) // s
+        px_c, py_c, g_c = np.empty(n_c), np.empty(n_c), np.empty(n_c)
+        for t in range(n_c):
+            px_c[t], py_c[t], g_c[t] = px[t * s], py[t * s], g[t * s]
+        ok, x_c, y_c, th_c, _ = track_gn_crossing(px_c, py_c, g_c, cx, cy, th,
+                                                  half_widths_px, sigma_px, 1, tol_px,
+                                                  np.empty(n_c))
+        if ok:
+            cx, cy, th = x_c, y_c, th_c
+    ok, cx, cy, th, beta = track_gn_crossing(px, py, g, cx, cy, th, half_widths_px, sigma_px,
+                                             iterations, tol_px, model)
+    if not ok:
+        return FIT_SINGULAR, np.nan, np.nan, nan_th, np.nan, np.nan
+    m_sum = m_sq = gm = 0.0
+    for j in range(n_near):
+        m_sum += model[j]
+        m_sq += model[j] * model[j]
+        gm += g[j] * model[j]
+    cov = gm - g_sum * m_sum / n_core
+    var_g = g_sq - g_sum * g_sum / n_core
+    var_m = m_sq - m_sum * m_sum / n_core
+    ncc = cov / math.sqrt(var_g * var_m) if var_g > 0.0 and var_m > 0.0 else 0.0
+    return 0, cx, cy, th, beta, ncc
+
+
+@njit(cache=True)
+def _sorted_copy(v: np.ndarray) -> np.ndarray:
+    """v sorted, by insertion (its few dozen values; np.sort's compiled code costs seconds
+    to compile for nothing gained here)."""
+    out = v.copy()
+    for i in range(1, out.shape[0]):
+        x = out[i]
+        j = i - 1
+        while j >= 0 and out[j] > x:
+            out[j + 1] = out[j]
+            j -= 1
+        out[j + 1] = x
+    return out
+
+
+@njit(cache=True)
+def _median(v: np.ndarray) -> float:
+    """np.median's value: the middle one, or the mean of the middle two."""
+    s = _sorted_copy(v)
+    n = s.shape[0]
+    return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
+
+
+@njit(cache=True)
+def _upper_median(v: np.ndarray) -> float:
+    """The element of rank n // 2 (np.partition(v, n // 2)[n // 2])."""
+    return _sorted_copy(v)[v.shape[0] // 2]
+
+
+@njit(cache=True)
+def track_read_rim(gray: np.ndarray, cx: float, cy: float, e: np.ndarray,
+                   line_dirs_q: np.ndarray, clear_rad: float, gamma: float, n_rays: int,
+                   samples_q: np.ndarray, n_inside: int, n_outside: int, rim_q0: float,
+                   rim_dq: float, arm_min_q: float, arm_side_rad: float, tol_px: float,
+                   tol_q: float, min_ray_contrast: float
+                   ) -> tuple[bool, float, float, float, float, float, float, float]:
+    """detect_track.read_rim's reading: `n_rays` rays from (cx, cy) equally spaced in the
+    ellipse's frame (p = c + E q, `e` E row by row), those further than `clear_rad` from
+    every line direction (either way along it), sampled at `samples_q` radii (n_inside
+    inside, n_outside outside, then across the rim from rim_q0 by rim_dq); and each arm
+    and its two sides (arm_side_rad either way) past arm_min_q. Each ray's rim where the
+    grey crosses half-way in light between its inside and outside; the rays within
+    tol_px or tol_q of their median are on it. (ok, radius_q, its sigma, the fraction of
+    rays on the rim, squareness, disc DN, background DN, the arms' excess DN); not ok if
+    fewer than 8 rays read a rim."""
+    fail = (False, np.nan, np.nan, np.nan, np.nan, np.nan, np.nan, np.nan)
+    half_turn = n_rays // 2
+    ray_step = 2.0 * math.pi / n_rays
+    clear = np.ones(n_rays, dtype=np.bool_)
+    h = clear_rad / ray_step
+    n_lines = line_dirs_q.shape[0]
+    for i in range(n_lines):
+        c = line_dirs_q[i] / ray_step
+        c -= half_turn * math.floor(c / half_turn)  # (modulo half a turn)
+        for kk in range(math.ceil(c - h), math.floor(c + h) + 1):
+            kh = ((kk % half_turn) + half_turn) % half_turn
+            clear[kh] = False
+            clear[kh + half_turn] = False
+    n_kept = 0
+    for kk in range(n_rays):
+        if clear[kk]:
+            n_kept += 1
+    if n_kept < 8:
+        return fail
+    a, b, c_, d = e[0], e[1], e[2], e[3]
+    n_s = samples_q.shape[0]
+    n_rim = n_s - n_inside - n_outside
+    # the arms: each line's two arms and their sides, summed past arm_min_q
+    n_arm_cols = 0
+    for s in range(n_s):
+        if samples_q[s] >= arm_min_q:
+            n_arm_cols += 1
+    arm_excess = 0.0
+    if n_lines > 0:
+        excess = np.empty(2 * n_lines)
+        for i in range(n_lines):
+            for half in range(2):
+                sums = np.zeros(3)
+                for side in range(3):
+                    t = line_dirs_q[i] + half * math.pi \
+                        + (0.0, arm_side_rad, -arm_side_rad)[side]
+                    dx = a * math.cos(t) + b * math.sin(t)
+                    dy = c_ * math.cos(t) + d * math.sin(t)
+                    for s in range(n_s):
+                        if samples_q[s] >= arm_min_q:
+                            sums[side] += bilinear(gray, cx + dx * samples_q[s],
+                                                   cy + dy * samples_q[s])
+                excess[2 * i + half] = sums[0] - 0.5 * (sums[1] + sums[2])
+        arm_excess = _median(excess) / n_arm_cols
+    inside = np.empty(n_kept)
+    outside = np.empty(n_kept)
+    rim = np.empty((n_kept, n_rim))
+    px_per_q = np.empty(n_kept)
+    c4, s4 = np.empty(n_kept), np.empty(n_kept)
+    r = 0
+    for kk in range(n_rays):
+        if not clear[kk]:
+            continue
+        t = kk * ray_step
+        co, sn = math.cos(t), math.sin(t)
+        dx, dy = a * co + b * sn, c_ * co + d * sn
+        px_per_q[r] = math.hypot(dx, dy)
+        c4[r], s4[r] = math.cos(4.0 * t), math.sin(4.0 * t)
+        v_in = v_out = 0.0
+        for s in range(n_s):
+            v = bilinear(gray, cx + dx * samples_q[s], cy + dy * samples_q[s])
+            if s < n_inside:
+                v_in += v
+            elif s < n_inside + n_outside:
+                v_out += v
+            else:
+                rim[r, s - n_inside - n_outside] = v
+        inside[r], outside[r] = v_in / n_inside, v_out / n_outside
+        r += 1
+    disc_dn, bg_dn = _median(inside), _median(outside)
+    if not bg_dn > disc_dn:
+        return fail
+    radius = np.full(n_kept, np.nan)
+    n_ok = 0
+    for r in range(n_kept):
+        if not outside[r] - inside[r] > min_ray_contrast * (bg_dn - disc_dn):
+            continue
+        # half-way in light between the two (the camera's gamma undone), in DN
+        mid = 255.0 * (0.5 * ((inside[r] / 255.0) ** gamma + (outside[r] / 255.0) ** gamma)
+                       ) ** (1.0 / gamma)
+        j = 0
+        while j < n_rim and not rim[r, j] > mid:
+            j += 1
+        if j == 0 or j == n_rim:
+            continue
+        lo, hi = rim[r, j - 1], rim[r, j]
+        radius[r] = rim_q0 + rim_dq * (j - 1 + (mid - lo) / (hi - lo))
+        n_ok += 1
+    if n_ok < 8:
+        return fail
+    ok_radii = np.empty(n_ok)
+    n_ok = 0
+    for r in range(n_kept):
+        if not math.isnan(radius[r]):
+            ok_radii[n_ok] = radius[r]
+            n_ok += 1
+    r_med = _upper_median(ok_radii)
+    n = 0
+    r_sum = 0.0
+    on = np.zeros(n_kept, dtype=np.bool_)
+    for r in range(n_kept):
+        if not math.isnan(radius[r]) \
+                and abs(radius[r] - r_med) < max(tol_q, tol_px / px_per_q[r]):
+            on[r] = True
+            n += 1
+            r_sum += radius[r]
+    if n < 8:
+        return fail
+    r0 = r_sum / n
+    res2 = cc = ss = 0.0
+    for r in range(n_kept):
+        if on[r]:
+            res = radius[r] - r0
+            res2 += res * res
+            cc += c4[r] * res
+            ss += s4[r] * res
+    square = 2.0 * math.hypot(cc, ss) / n
+    sigma = math.sqrt(res2 / max(n - 1, 1) / n)
+    return True, r0, sigma, n / n_kept, square / r0, disc_dn, bg_dn, arm_excess

@@ -44,7 +44,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import erf
 
 from vision.detect_fit import (
     CORE_Q,
@@ -56,8 +55,15 @@ from vision.detect_fit import (
     SQUARE_TEST_MIN_PX,
     blur,
 )
+from vision.detect_kernels import (
+    FIT_AT_EDGE,
+    FIT_FEW_PIXELS,
+    FIT_SINGULAR,
+    track_line_fit,
+    track_pre_centre,
+    track_read_rim,
+)
 from vision.detect_types import Detection, PatternConfig
-from vision.disc_diameter import median
 from vision.target import TargetSpec
 
 FULL_EVERY = 10            # a full verification at least every this many frames
@@ -173,112 +179,32 @@ class _Frame:
         return q * math.hypot(a, b), q * math.hypot(c, d)
 
 
-_RAY_T = np.linspace(0.0, 2.0 * math.pi, RIM_RAYS, endpoint=False)
 _S = np.array(INSIDE_Q + OUTSIDE_Q + RIM_Q)  # the samples along each ray, radii
+_S.setflags(write=False)
 _N_IN, _N_OUT = len(INSIDE_Q), len(OUTSIDE_Q)
-_RIM_Q = np.array(RIM_Q)
-_ARM_COLS = _S >= ARM_MIN_Q
-_N_ARM = int(_ARM_COLS.sum())
-_W_IO = np.zeros((_N_IN + _N_OUT, 2))  # a ray's inside and outside samples -> their means
-_W_IO[:_N_IN, 0], _W_IO[_N_IN:, 1] = 1.0 / _N_IN, 1.0 / _N_OUT
 _RIM_Q0, _RIM_DQ = RIM_Q[0], RIM_Q[1] - RIM_Q[0]  # (equally spaced)
-_RAY_STEP = 2.0 * math.pi / RIM_RAYS
-_RAY_TAB = np.array((np.cos(_RAY_T), np.sin(_RAY_T), np.cos(4.0 * _RAY_T),
-                     np.sin(4.0 * _RAY_T)))  # each ray's direction and 4th harmonic
-for _a in (_RAY_T, _S, _RIM_Q, _ARM_COLS, _RAY_TAB, _W_IO):
-    _a.setflags(write=False)
 
-
-def _clear_rays(line_dirs_q: list[float], half_rad: float) -> list[int]:
-    """The rays (indices of _RAY_T) further than `half_rad` from every line direction
-    (either way along it): each line's index range, modulo half a turn (a few Python
-    steps, not a (rays x lines) array's)."""
-    half_turn = RIM_RAYS // 2
-    keep = [True] * RIM_RAYS
-    h = half_rad / _RAY_STEP
-    for b in line_dirs_q:
-        c = (b / _RAY_STEP) % half_turn
-        for k in range(math.ceil(c - h), math.floor(c + h) + 1):
-            keep[k % half_turn] = keep[k % half_turn + half_turn] = False
-    return [k for k in range(RIM_RAYS) if keep[k]]
-
-
-def _solve(a: NDArray, b: NDArray) -> NDArray | None:
-    """a x = b for a small system (LU with partial pivoting: cv2.solve, ~3 us, where
-    np.linalg.solve's overhead is ~10 us); None if singular."""
-    ok, x = cv2.solve(a, b.reshape(-1, 1), flags=cv2.DECOMP_LU)
-    return x.ravel() if ok else None
 
 
 def read_rim(gray: NDArray[np.uint8], center: NDArray, frame: _Frame,
              line_dirs_q: list[float], clear_q: float, gamma: float) -> _Rim | None:
-    """The rim about the ellipse p = center + E q, from one remap of RIM_RAYS rays clear
-    of the lines (inside, outside and across the rim) and of each arm and its sides:
-    each ray's rim where the grey crosses half-way, in light (the camera's gamma undone),
-    between the ray's inside and outside (as detect_pattern._fit_rim reads it); the rays
-    within RIM_TOL_PX or RIM_TOL_Q of their median radius are on it (the predicted
-    ellipse's shape is the last frame's: a change of shape or clutter on the rim moves
-    rays off it), their mean is the radius and their 4th harmonic the squareness.
-    `clear_q`: a ray's inside samples at least this far (units of the radius) from the
-    lines' axes. None if fewer than 8 rays read a rim."""
-    kept = _clear_rays(line_dirs_q, math.asin(min(1.0, clear_q / INSIDE_Q[0])))
-    n_rays = len(kept)
-    if n_rays < 8:
+    """The rim about the ellipse p = center + E q, from RIM_RAYS rays clear of the lines
+    (inside, outside and across the rim) and of each arm and its sides (one kernel,
+    detect_kernels.track_read_rim): each ray's rim where the grey crosses half-way, in
+    light (the camera's gamma undone), between the ray's inside and outside (as
+    detect_pattern._fit_rim reads it); the rays within RIM_TOL_PX or RIM_TOL_Q of their
+    median radius are on it (the predicted ellipse's shape is the last frame's: a change
+    of shape or clutter on the rim moves rays off it), their mean is the radius and their
+    4th harmonic the squareness. `clear_q`: a ray's inside samples at least this far
+    (units of the radius) from the lines' axes. None if fewer than 8 rays read a rim."""
+    ok, radius_q, sigma_q, inliers, square, disc_dn, bg_dn, arm_excess = track_read_rim(
+        gray, float(center[0]), float(center[1]), np.array(frame.e),
+        np.array(line_dirs_q, dtype=np.float64), math.asin(min(1.0, clear_q / INSIDE_Q[0])),
+        gamma, RIM_RAYS, _S, _N_IN, _N_OUT, _RIM_Q0, _RIM_DQ, ARM_MIN_Q, ARM_SIDE_RAD,
+        RIM_TOL_PX, RIM_TOL_Q, MIN_RAY_CONTRAST)
+    if not ok:
         return None
-    arms = [b + k * math.pi + side for b in line_dirs_q for k in (0, 1)
-            for side in (0.0, ARM_SIDE_RAD, -ARM_SIDE_RAD)]
-    tab = _RAY_TAB[:, kept]  # the rays' cos, sin and 4th harmonic's
-    cs = tab[:2] if not arms else np.concatenate(
-        (tab[:2], [[math.cos(t) for t in arms], [math.sin(t) for t in arms]]), axis=1)
-    a, b, c, d = frame.e
-    dxy = np.array(((a, b), (c, d))) @ cs
-    # px per unit q along each ray (dxy), then each sample's (x, y)
-    pts = (center.reshape(2, 1, 1) + dxy[:, :, None] * _S).astype(np.float32)
-    prof = cv2.remap(gray, pts[0], pts[1], cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
-    arm_excess = 0.0
-    if arms:
-        arm = prof[n_rays:, _ARM_COLS].sum(axis=1)
-        arm_excess = median(arm[0::3] - 0.5 * (arm[1::3] + arm[2::3])) / _N_ARM
-    prof = prof[:n_rays]
-    io = prof[:, :_N_IN + _N_OUT] @ _W_IO  # each ray's inside and outside means (DN)
-    inside, outside = io[:, 0], io[:, 1]
-    disc_dn = median(inside)
-    bg_dn = median(outside)
-    if not bg_dn > disc_dn:
-        return None
-    rim = prof[:, _N_IN + _N_OUT:]
-    # half-way in light between the two (the camera's gamma undone), in DN
-    mid = 255.0 * (0.5 * ((io * (1.0 / 255.0)) ** gamma).sum(axis=1)) ** (1.0 / gamma)
-    bright = rim > mid[:, None]
-    j = np.argmax(bright, axis=1)
-    rows = np.arange(n_rays)
-    hi = rim[rows, j]
-    ok = (outside - inside > MIN_RAY_CONTRAST * (bg_dn - disc_dn)) & (j > 0) \
-        & (hi > mid)
-    if ok.sum() < 8:
-        return None
-    jm = j - 1  # (where ok: the sample before the first bright one, darker than mid)
-    lo = rim[rows, jm]
-    den = hi - lo
-    den[~ok] = 1.0
-    r = _RIM_Q0 + _RIM_DQ * (jm + (mid - lo) / den)
-    # the rays' radii about the predicted ellipse (its centre moved with the crossing,
-    # its shape the last frame's): their median, then the rays within RIM_TOL_PX of it
-    tol_q = np.maximum(RIM_TOL_Q, RIM_TOL_PX / np.hypot(dxy[0, :n_rays], dxy[1, :n_rays]))
-    r_ok = r[ok]
-    r_med = float(np.partition(r_ok, len(r_ok) // 2)[len(r_ok) // 2])
-    keep = ok & (np.abs(r - r_med) < tol_q)
-    n = int(keep.sum())
-    if n < 8:
-        return None
-    r_in = r[keep]
-    r0 = float(r_in.sum()) / n
-    res = r_in - r0
-    c4, s4 = tab[2:, keep] @ res
-    square = 2.0 * math.hypot(float(c4), float(s4)) / n
-    sigma = math.sqrt(float(res @ res) / max(n - 1, 1) / n)
-    return _Rim(r0, sigma, n / n_rays, square / r0, disc_dn, bg_dn, arm_excess)
+    return _Rim(radius_q, sigma_q, inliers, square, disc_dn, bg_dn, arm_excess)
 
 
 def _clear_q(spec: TargetSpec, blur_sigma_px: float, semi_minor_px: float) -> float:
@@ -305,6 +231,25 @@ def _line_thetas(gray: NDArray[np.uint8], center: NDArray, frame: _Frame, n_line
     return [frame.image_angle(beta0 + k * math.pi / n_lines) for k in range(n_lines)]
 
 
+def warm_up() -> None:
+    """Compile the cheap check's kernels (numba: ~10-40 s on the first call of a fresh
+    checkout, then ~0.1 s from numba's on-disk cache) on a small synthetic disc, with the
+    argument types track_cheap passes, so that a caller timing frames (bench vision) or
+    a robot's first tracked frame does not pay for it."""
+    yy, xx = np.mgrid[0:48, 0:48]
+    gray = np.where((xx - 24.0) ** 2 + (yy - 24.0) ** 2 < 144.0, 60, 200).astype(np.uint8)
+    gray[22:27, 6:42] = gray[6:42, 22:27] = 220
+    frame = _Frame.of((24.0, 24.0), 0.0)
+    read_rim(gray, np.array([24.0, 24.0]), frame, [0.0, 0.5 * math.pi], 0.3, 1.0)
+    start = _pre_centre(gray, np.array([24.0, 24.0]), [0.0, 0.5 * math.pi], 12.0)
+    thetas = [0.0, 0.5 * math.pi] if start is None else start[1]
+    ex, ey = frame.extent_px(CORE_Q)
+    for coarse in (COARSE_FIT_PX, 10):  # (with and without the coarse first step)
+        track_line_fit(gray, 24.0, 24.0, np.array(frame.inv), ex, ey, CORE_Q, MAX_CORE_PX,
+                       24.0, 24.0, np.array(thetas, dtype=np.float64), np.array([2.5, 2.5]),
+                       4.0, 0.8, MIN_LINE_FIT_PX, coarse, FIT_ITERATIONS, FIT_TOL_PX)
+
+
 def anchor(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec, cfg: PatternConfig
            ) -> TrackedDetection:
     """A fully verified detection as the anchor of the frames tracked after it (its rim
@@ -327,147 +272,26 @@ def anchor(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec, cfg: Patte
                             frames_since_full=0, line_angles_rad=tuple(thetas))
 
 
-def _core_pixels(gray: NDArray[np.uint8], ell: NDArray, frame: _Frame, max_px: int
-                 ) -> tuple[NDArray, NDArray] | None:
-    """The pixels inside the core (q < CORE_Q) of the ellipse p = ell + E q: their (x, y)
-    (2, N) and grey levels; at most about `max_px` of them (a regular subsample); None at
-    the image's edge."""
-    ex, ey = frame.extent_px(CORE_Q)
-    x0, x1 = int(ell[0] - ex - 1.0), int(ell[0] + ex + 1.0) + 2
-    y0, y1 = int(ell[1] - ey - 1.0), int(ell[1] + ey + 1.0) + 2
-    h, w = gray.shape
-    if x0 < 0 or y0 < 0 or x1 > w or y1 > h:
-        return None
-    ia, ib, ic, id_ = frame.inv
-    xs = np.arange(x0 - ell[0], x1 - ell[0])
-    ys = np.arange(y0 - ell[1], y1 - ell[1])[:, None]
-    q0 = ia * xs + ib * ys
-    q1 = ic * xs + id_ * ys
-    idx = np.flatnonzero(q0 * q0 + q1 * q1 < CORE_Q * CORE_Q)
-    if len(idx) > max_px:
-        idx = idx[:: -(-len(idx) // max_px)]
-    pts = np.array(np.divmod(idx, x1 - x0), dtype=np.float64)[::-1]  # (col, row)
-    pts += np.array([[x0], [y0]], dtype=np.float64)
-    return pts, gray[y0:y1, x0:x1].ravel()[idx].astype(np.float64)
-
-
-def _fit_crossing(pts: NDArray, g: NDArray, c0: NDArray, thetas0: list[float],
-                  half_widths: list[float], sigma_px: float, iterations: int
-                  ) -> tuple[NDArray, list[float], float, NDArray] | None:
-    """The least-squares crossing of detect_fit.fit_lines (its model: blurred bars
-    through c at thetas, g ~ alpha + beta lines, alpha and beta projected out; its
-    Jacobian) on the pixels `pts` (2, N), by Gauss-Newton from a close start, all lines
-    at once, in units of sqrt(2) blur sigmas: (centre, angles, beta, the model at the
-    last step's start), or None if singular. Stops when the centre moves by less than
-    FIT_TOL_PX."""
-    k = 1.0 / (math.sqrt(2.0) * sigma_px)
-    c_slope = k / math.sqrt(math.pi)
-    n = len(thetas0)
-    n_px = len(g)
-    g_c = g - g.sum() / n_px
-    x = [float(c0[0]), float(c0[1]), *thetas0]
-    hwk = (np.array(half_widths) * k)[:, None]
-    pts_k = pts * k
-    beta, miss = 0.0, np.ones(n_px)
-    for _ in range(iterations):
-        sn = [math.sin(t) for t in x[2:]]
-        cs = [math.cos(t) for t in x[2:]]
-        # each line's signed distance (rows 0..n-1) and position along it (n..2n-1)
-        rot = np.array([[-s, c] for s, c in zip(sn, cs, strict=True)]
-                       + [[c, s] for s, c in zip(sn, cs, strict=True)])
-        proj = rot @ pts_k - (rot @ np.array([x[0] * k, x[1] * k]))[:, None]
-        dk = proj[:n]
-        z = np.concatenate((hwk - dk, hwk + dk))  # each bar's two edges
-        e = erf(z)
-        keep = 1.0 - 0.5 * (e[:n] + e[n:])  # 1 - each bar
-        miss = keep[0] * keep[1] if n == 2 else np.prod(keep, axis=0)
-        m_c = miss.sum() / n_px - miss  # the model (1 - miss), centred
-        den = float(m_c @ m_c)
-        if not den > 0:
-            return None
-        beta = float(m_c @ g_c) / den
-        # the Jacobian in float32 (cv2.exp, ~10x np.exp's speed): it sets the step, not
-        # the fixed point (J^T r = 0 with the float64 model's residual r)
-        ez = cv2.exp((-(z * z)).astype(np.float32))
-        slope = ez[n:] - ez[:n]
-        if n == 2:
-            dm = slope * keep[::-1]
-        else:
-            dm = np.stack([slope[i] * np.prod(np.delete(keep, i, axis=0), axis=0)
-                           for i in range(n)])
-        # d model / d (cx, cy, thetas), over c_slope: d dist / d cx = sin, / d cy = -cos,
-        # d dist / d theta = -along
-        jac = np.concatenate((np.array([sn, [-c for c in cs]]) @ dm,
-                              dm * (proj[n:] * (-sigma_px * math.sqrt(2.0)))))
-        jac -= (jac.sum(axis=1) / n_px)[:, None]
-        step = _solve(jac @ jac.T, jac @ (g_c - beta * m_c))
-        if step is None:
-            return None
-        step = step.tolist()
-        x = [xi + di / (beta * c_slope) for xi, di in zip(x, step, strict=True)]
-        if abs(step[0]) < FIT_TOL_PX * beta * c_slope \
-                and abs(step[1]) < FIT_TOL_PX * beta * c_slope:
-            break  # (the model and beta of the last pass, FIT_TOL_PX off, serve the checks)
-    return np.array(x[:2]), x[2:], beta, 1.0 - miss
-
-
 ARM_ALONG_Q = (-0.65, -0.45, 0.45, 0.65)  # the pre-centring's profiles across each line,
 # at these positions along it (minor semi-axes: clear of the other lines and of the rim
 # for a prediction up to ~0.3 of the radius off) ...
 ARM_ACROSS_Q = tuple(np.linspace(-0.4, 0.4, 11))  # ... each sampled over this span
 _ALONG = np.array(ARM_ALONG_Q)
 _ACROSS = np.array(ARM_ACROSS_Q)
-_PRE_GRID = np.array([[a for a in ARM_ALONG_Q for _ in ARM_ACROSS_Q],
-                      [b for _ in ARM_ALONG_Q for b in ARM_ACROSS_Q]])  # (along, across)
+for _a in (_ALONG, _ACROSS):
+    _a.setflags(write=False)
 
 
 def _pre_centre(gray: NDArray[np.uint8], c0: NDArray, thetas: list[float], semi_minor: float
                 ) -> tuple[NDArray, list[float]] | None:
     """A start for the line fit when the prediction is off by more than its reach (a
     line's width): each line's offset and turn from the bright centroids of profiles
-    across it (one remap), the lines' crossing. None if the lines do not cross."""
-    n = len(thetas)
-    cs = [math.cos(t) for t in thetas]
-    sn = [math.sin(t) for t in thetas]
-    # each line's profiles: c0 + semi_minor (along u + across n), u = (cos, sin), by one
-    # product with the (along, across) grid: rows 0..n-1 the x offsets, n..2n-1 the y
-    rot = np.array([[c, -s] for c, s in zip(cs, sn, strict=True)]
-                   + [[s, c] for c, s in zip(cs, sn, strict=True)])
-    xy = (rot @ _PRE_GRID * semi_minor
-          + np.array([c0[0]] * n + [c0[1]] * n)[:, None]).astype(np.float32)
-    shape = (n * len(_ALONG), len(_ACROSS))
-    prof = cv2.remap(gray, xy[:n].reshape(shape), xy[n:].reshape(shape), cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
-    level = 0.5 * (prof.max(axis=1) + prof.sum(axis=1) / prof.shape[1])
-    w = np.maximum(prof - level[:, None], 0.0)
-    w_sum = w.sum(axis=1)
-    if not w_sum.min() > 0:
-        return None
-    off = ((w @ _ACROSS) / w_sum * semi_minor).reshape(n, len(_ALONG)).tolist()
-    # each line: offset o(a) = p + s a over the profiles' positions a, least squares
-    a_pos = [semi_minor * a for a in ARM_ALONG_Q]
-    a_var = sum(a * a for a in a_pos)
-    rows, rhs, new_thetas = [], [], []
-    for th, o in zip(thetas, off, strict=True):
-        p = sum(o) / len(o)
-        th_new = th + math.atan(sum(a * oi for a, oi in zip(a_pos, o, strict=True)) / a_var)
-        # the line through c0 + p n (n = (-sin th, cos th)) at th_new: n' . x = n' . point
-        nx, ny = -math.sin(th_new), math.cos(th_new)
-        pt = (c0[0] - p * math.sin(th), c0[1] + p * math.cos(th))
-        rows.append([nx, ny])
-        rhs.append(nx * pt[0] + ny * pt[1])
-        new_thetas.append(th_new)
-    # the crossing: least squares over the lines (exact for two)
-    s_xx = sum(r[0] * r[0] for r in rows)
-    s_xy = sum(r[0] * r[1] for r in rows)
-    s_yy = sum(r[1] * r[1] for r in rows)
-    b_x = sum(r[0] * b for r, b in zip(rows, rhs, strict=True))
-    b_y = sum(r[1] * b for r, b in zip(rows, rhs, strict=True))
-    det = s_xx * s_yy - s_xy * s_xy
-    if abs(det) < 1e-12:
-        return None
-    return np.array([(s_yy * b_x - s_xy * b_y) / det, (s_xx * b_y - s_xy * b_x) / det]), \
-        new_thetas
+    across it, the lines' crossing (detect_kernels.track_pre_centre). None if the lines
+    do not cross."""
+    ok, x, y, new_thetas = track_pre_centre(gray, float(c0[0]), float(c0[1]),
+                                            np.array(thetas, dtype=np.float64), semi_minor,
+                                            _ALONG, _ACROSS)
+    return (np.array([x, y]), new_thetas.tolist()) if ok else None
 
 
 def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDArray,
@@ -516,41 +340,20 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
     c_start, th_start = start
     hw_q = 0.5 * spec.line_width_m / spec.radius_m
     hws = [frame.half_width_px(frame.q_angle(t), hw_q) for t in thetas]
-    core = _core_pixels(gray, (e0x, e0y), frame, MAX_CORE_PX)
-    if core is None:
-        return doubt("no core")
-    pts, g = core
-    pad = LINE_BAND_SIGMAS * sigma_px + LINE_BAND_PAD_PX
-    rot = np.array([[-math.sin(t), math.cos(t)] for t in th_start])
-    dist = rot @ pts - (rot @ c_start)[:, None]
-    band = np.maximum(1.0, np.array(hws) + pad)[:, None]
-    near = np.any(np.abs(dist) <= band, axis=0)
-    if near.sum() < MIN_LINE_FIT_PX:
-        return doubt("too few pixels near the lines")
-    pts, g_near = pts[:, near], g[near]
-    if len(g_near) > 2 * COARSE_FIT_PX:
-        # a first step on a regular subsample (cheap, its answer biased by ~0.04 px by
-        # aliasing with the pixel grid), the last on all of them, whose answer it is
-        coarse = _fit_crossing(pts[:, ::len(g_near) // COARSE_FIT_PX],
-                               g_near[::len(g_near) // COARSE_FIT_PX], c_start, th_start, hws,
-                               sigma_px, 1)
-        if coarse is not None:
-            c_start, th_start = coarse[0], coarse[1]
-    fit = _fit_crossing(pts, g_near, c_start, th_start, hws, sigma_px, FIT_ITERATIONS)
-    if fit is None:
-        return doubt("line fit singular")
-    c_fit, th_fit, beta, m_near = fit
-    fx, fy = float(c_fit[0]), float(c_fit[1])
+    ex_core, ey_core = frame.extent_px(CORE_Q)
+    status, fx, fy, th_arr, beta, ncc = track_line_fit(
+        gray, e0x, e0y, np.array(frame.inv), ex_core, ey_core, CORE_Q, MAX_CORE_PX,
+        float(c_start[0]), float(c_start[1]), np.array(th_start, dtype=np.float64),
+        np.array(hws), LINE_BAND_SIGMAS * sigma_px + LINE_BAND_PAD_PX, sigma_px,
+        MIN_LINE_FIT_PX, COARSE_FIT_PX, FIT_ITERATIONS, FIT_TOL_PX)
+    if status:
+        return doubt({FIT_AT_EDGE: "no core", FIT_FEW_PIXELS: "too few pixels near the lines",
+                      FIT_SINGULAR: "line fit singular"}[status])
+    th_fit = th_arr.tolist()
     if not beta > 0 or math.hypot(fx - c0x, fy - c0y) > MAX_CENTRE_SHIFT * semi_minor:
         return doubt("line fit off")
-    # eq. 4.7 over the core: the model is nil off the lines' bands (< 1e-6 past 3 blur
-    # sigmas), so the core's sums and the near pixels' model give it
-    n_core = len(g)
-    g_sum, m_sum = float(g.sum()), float(m_near.sum())
-    cov = float(g_near @ m_near) - g_sum * m_sum / n_core
-    var_g = float(g @ g) - g_sum * g_sum / n_core
-    var_m = float(m_near @ m_near) - m_sum * m_sum / n_core
-    ncc = cov / math.sqrt(var_g * var_m) if var_g > 0 and var_m > 0 else 0.0
+    # eq. 4.7 over the core (the kernel's: the model is nil off the lines' bands, < 1e-6
+    # past 3 blur sigmas, so the core's sums and the near pixels' model give it)
     if ncc < cfg.ncc_cross_min:
         return doubt(f"cross ncc {ncc:.2f}")
     # the lines equally spaced seen through the ellipse (detect_fit.
@@ -596,7 +399,7 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
     bx, by = frame.extent_px(diameter / axes[0])  # (the frame scaled to the new axes)
     ecx, ecy = float(ell[0]), float(ell[1])
     return dataclasses.replace(
-        prev, center_px=c_fit, diameter_px=float(diameter), axes_px=new_axes,
+        prev, center_px=np.array([fx, fy]), diameter_px=float(diameter), axes_px=new_axes,
         score=float(ncc), bbox=(ecx - bx, ecy - by, ecx + bx, ecy + by),
         ellipse_center_px=ell, center_method="lines",
         diameter_sigma_px=float(diameter * rel), line_angles_rad=tuple(th_fit),
