@@ -316,6 +316,8 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
         return doubt("small disc")
     # (2-vectors as floats: numpy's calls on them cost more than their arithmetic)
     c0x, c0y = float(center_px[0]), float(center_px[1])
+    if not (math.isfinite(c0x) and math.isfinite(c0y) and math.isfinite(axes[0])):
+        return doubt("prediction not finite")  # (the kernels index pixels by it)
     c0 = np.array([c0x, c0y])
     semi_minor = 0.5 * axes[1]
     pcx, pcy = float(prev.center_px[0]), float(prev.center_px[1])
@@ -334,8 +336,8 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
     # lines, from the last frame's angles
     thetas = list(prev.line_angles_rad)
     start = _pre_centre(gray, c0, thetas, semi_minor)
-    if start is None or math.hypot(start[0][0] - c0x, start[0][1] - c0y) \
-            > MAX_CENTRE_SHIFT * semi_minor:
+    if start is None or not math.hypot(start[0][0] - c0x, start[0][1] - c0y) \
+            <= MAX_CENTRE_SHIFT * semi_minor:  # (not <=: a NaN fails too)
         return doubt("pre-centring failed")
     c_start, th_start = start
     hw_q = 0.5 * spec.line_width_m / spec.radius_m
@@ -350,7 +352,7 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
         return doubt({FIT_AT_EDGE: "no core", FIT_FEW_PIXELS: "too few pixels near the lines",
                       FIT_SINGULAR: "line fit singular"}[status])
     th_fit = th_arr.tolist()
-    if not beta > 0 or math.hypot(fx - c0x, fy - c0y) > MAX_CENTRE_SHIFT * semi_minor:
+    if not beta > 0 or not math.hypot(fx - c0x, fy - c0y) <= MAX_CENTRE_SHIFT * semi_minor:
         return doubt("line fit off")
     # eq. 4.7 over the core (the kernel's: the model is nil off the lines' bands, < 1e-6
     # past 3 blur sigmas, so the core's sums and the near pixels' model give it)

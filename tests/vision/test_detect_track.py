@@ -164,6 +164,20 @@ def test_a_partly_hidden_or_leaving_target_goes_to_the_full_verification() -> No
     assert track(cut, prev, center_px=prev.center_px).search != "cheap"
 
 
+def test_a_prediction_that_is_not_finite_is_refused_before_any_pixel_is_read() -> None:
+    # the compiled kernels index pixels by the prediction: NaN or inf never reaches them
+    frames = list(_sequence(20.0, 2, seed=7))
+    prev = _anchored(frames[0])
+    image = frames[1].image
+    for bad in ((math.nan, 100.0), (100.0, math.inf), (-math.inf, math.nan)):
+        trace: list[str] = []
+        assert track_cheap(image, prev, np.array(bad), 1.0, CFG, SPEC, trace) is None
+        assert trace == ["prediction not finite"]
+    assert track_cheap(image, prev, prev.center_px, math.nan, CFG, SPEC) is None
+    got = track(image, prev, center_px=np.array([math.nan, 100.0]))
+    assert got.search == "full" and got.found
+
+
 def test_tracked_diameter_sigma_holds_the_truth() -> None:
     # Monte Carlo of the tracked frames' diameter sigma (the anchor's and the rim ratio's):
     # the 95 % interval holds the true apparent diameter about 95 % of the time (seeds
