@@ -396,6 +396,59 @@ def filled_region_moments(mask: NDArray, x0: int, y0: int, w: int, h: int, seed_
     return (float(area), m00, m10, m01, m20 - m10 * cx, m11 - m10 * cy, m02 - m01 * cy)
 
 
+@njit(cache=True)
+def line_fill(lin_img: NDArray, a0: int, b0: int, sel_a: NDArray, sel_b: NDArray,
+              c_a: float, c_b: float, qa: float, qb: float, qab: float, axis: int,
+              edge_px: int) -> tuple[NDArray, NDArray, NDArray]:
+    """vision.disc_diameter._Window._line_fill in one pass: along the window's rows (axis
+    0: x varies, a = x) or columns (axis 1, a = y), each line's span inside the ellipse
+    qa da^2 + 2 qab da db + qb db^2 <= 1 about (c_a, c_b) filled linearly between the means
+    of the `edge_px` pixels past either end (one side only at the window's edge); at the
+    pixels (sel_a, sel_b): (value, the ends' difference, whether inside)."""
+    n_b = lin_img.shape[0] if axis == 0 else lin_img.shape[1]
+    n_a = lin_img.shape[1] if axis == 0 else lin_img.shape[0]
+    lo = np.empty(n_b, np.int64)
+    hi = np.empty(n_b, np.int64)
+    has = np.zeros(n_b, np.bool_)
+    v_l = np.empty(n_b)
+    v_r = np.empty(n_b)
+    for line in range(n_b):
+        db = line + b0 - c_b
+        disc = qab * qab * db * db - qa * (qb * db * db - 1.0)
+        root = math.sqrt(max(disc, 0.0))
+        lo_i = int(math.ceil(c_a + (-qab * db - root) / qa)) - a0
+        hi_i = int(math.floor(c_a + (-qab * db + root) / qa)) - a0
+        lo[line], hi[line] = lo_i, hi_i
+        has[line] = disc > 0 and hi_i >= lo_i
+        sums = np.zeros(2)
+        counts = np.zeros(2, np.int64)
+        if has[line]:
+            for side in range(2):
+                for k in range(1, edge_px + 1):
+                    idx = lo_i - k if side == 0 else hi_i + k
+                    if 0 <= idx < n_a:
+                        sums[side] += lin_img[line, idx] if axis == 0 else lin_img[idx, line]
+                        counts[side] += 1
+        m0 = sums[0] / max(counts[0], 1)
+        m1 = sums[1] / max(counts[1], 1)
+        v_l[line] = m0 if counts[0] > 0 else m1
+        v_r[line] = m1 if counts[1] > 0 else m0
+    n = sel_a.shape[0]
+    value = np.empty(n)
+    diff = np.empty(n)
+    inside = np.empty(n, np.bool_)
+    half = 0.5 * (edge_px + 1)
+    for i in range(n):
+        b = sel_b[i] - b0
+        a = sel_a[i] - a0
+        inside[i] = has[b] and lo[b] <= a <= hi[b]
+        x_l, x_r = lo[b] - half, hi[b] + half
+        t = (a - x_l) / max(x_r - x_l, 1e-9)
+        value[i] = v_l[b] + (v_r[b] - v_l[b]) * t
+        diff[i] = abs(v_r[b] - v_l[b])
+    return value, diff, inside
+
+
 # ---- tracking (vision.detect_track)
 # Tracking's cheap check as three kernels: the pre-centring's profiles across the lines,
 # the line fit on the core's pixels near the lines with its correlation, and the rim read

@@ -325,8 +325,11 @@ class _Window:
         quad = qf.T @ qf
         px = self.pix[sel, 0].astype(int)
         py = self.pix[sel, 1].astype(int)
-        v_r, d_r, inside = self._line_fill(px, py, c, quad, 0)
-        v_c, d_c, _ = self._line_fill(py, px, c, quad, 1)
+        # (compiled: vision.detect_kernels.line_fill is `_line_fill` in one pass)
+        v_r, d_r, inside = kn.line_fill(self.lin_img, self.x0, self.y0, px, py, c[0], c[1],
+                                        quad[0, 0], quad[1, 1], quad[0, 1], 0, EDGE_PX)
+        v_c, d_c, _ = kn.line_fill(self.lin_img, self.y0, self.x0, py, px, c[1], c[0],
+                                   quad[1, 1], quad[0, 0], quad[0, 1], 1, EDGE_PX)
         outside = ~inside
         ref = median(lin[outside]) if outside.any() else median(lin)
         floor2 = (FILL_AGREE_FLOOR * ref) ** 2

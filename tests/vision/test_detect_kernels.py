@@ -162,3 +162,29 @@ def test_a_filled_regions_moments_are_cv2s_of_its_filled_outline(seed) -> None:
         assert got[0] == stats[labels[py, px], 4]
         want = (mo["m00"], mo["m10"], mo["m01"], mo["mu20"], mo["mu11"], mo["mu02"])
         np.testing.assert_allclose(got[1:], want, rtol=1e-12, atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), cx=st.floats(-5.0, 45.0), cy=st.floats(-5.0, 35.0),
+       a_px=st.floats(0.5, 15.0), b_px=st.floats(0.5, 15.0), angle=st.floats(0.0, 3.2))
+def test_the_background_fill_kernel_is_line_fill(seed, cx, cy, a_px, b_px, angle) -> None:
+    """Rows and columns through ellipses inside, across and off a window's edge (one end
+    only, none): the same values, differences and insides as `_Window._line_fill`."""
+    rng = np.random.default_rng(seed)
+    gray = rng.integers(0, 256, (48, 64), dtype=np.uint8)
+    win = dd._Window(gray, np.array([30.0, 20.0]), 18.0, 2.2)
+    rot = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    e_inv = np.linalg.inv(rot @ np.diag([a_px, b_px]))
+    quad = e_inv.T @ e_inv
+    c = np.array([cx + win.x0, cy + win.y0])
+    sel = rng.choice(len(win.pix), size=min(200, len(win.pix)), replace=False)
+    px, py = win.pix[sel, 0].astype(int), win.pix[sel, 1].astype(int)
+    for axis, (sa, sb) in enumerate(((px, py), (py, px))):
+        want = win._line_fill(sa, sb, c, quad, axis)
+        a0, b0 = (win.x0, win.y0) if axis == 0 else (win.y0, win.x0)
+        got = kn.line_fill(win.lin_img, a0, b0, sa, sb, c[axis], c[1 - axis],
+                           quad[axis, axis], quad[1 - axis, 1 - axis], quad[0, 1], axis,
+                           dd.EDGE_PX)
+        assert np.array_equal(got[2], want[2])
+        np.testing.assert_allclose(got[0], want[0], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(got[1], want[1], rtol=1e-12, atol=1e-15)
