@@ -10,8 +10,9 @@ nav:
     counter_bits: 32              # counter roll-over width; null if it never rolls over
     max_wheel_speed_m_s: 5.0      # a faster-looking jump is a counter reset
     sigma_wheel_per_sqrt_m: 0.01  # per wheel, grows with sqrt(distance)
-    sigma_slip_per_sqrt_m: 0.06   # terrain slip per wheel (grass with bumps)
-    sigma_turn_per_sqrt_rad: 0.05 # extra heading error per sqrt(rad) turned (skid scrub)
+    sigma_slip: 0.055             # terrain slip, fraction of a wheel's travel (grass with bumps)
+    sigma_scrub: 0.03             # skid-steer scrub, fraction of a turn in place
+    slip_tau_s: 1.0               # how long slip and scrub stay alike (nav/odometry.py)
   ekf:
     gps_update: kalman            # kalman | blend (the thesis's fixed weights, eqs. 3.25-3.27)
     declination_deg: -7.5         # at the site, east positive (-7.5: the simulator's site)

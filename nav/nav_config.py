@@ -35,8 +35,12 @@ class OdometryConfig:
     max_wheel_speed_m_s: float = pydantic.Field(default=5.0, gt=0,
                                                 description="faster = a counter reset")
     sigma_wheel_per_sqrt_m: float = pydantic.Field(default=0.01, ge=0)
-    sigma_slip_per_sqrt_m: float = pydantic.Field(default=0.06, ge=0)
-    sigma_turn_per_sqrt_rad: float = pydantic.Field(default=0.05, ge=0)
+    sigma_slip: float = pydantic.Field(default=0.055, ge=0,
+                                       description="slip, fraction of a wheel's travel")
+    sigma_scrub: float = pydantic.Field(default=0.03, ge=0,
+                                        description="turn scrub, fraction of the turn")
+    slip_tau_s: float = pydantic.Field(default=1.0, gt=0,
+                                       description="correlation time of slip and scrub")
 
     def params(self) -> OdometryParams:
         return OdometryParams(
@@ -44,8 +48,8 @@ class OdometryConfig:
             gear_ratio=self.gear_ratio, track_width_m=self.track_width_m,
             counter_bits=self.counter_bits, max_wheel_speed_m_s=self.max_wheel_speed_m_s,
             sigma_wheel_per_sqrt_m=self.sigma_wheel_per_sqrt_m,
-            sigma_slip_per_sqrt_m=self.sigma_slip_per_sqrt_m,
-            sigma_turn_per_sqrt_rad=self.sigma_turn_per_sqrt_rad)
+            sigma_slip=self.sigma_slip, sigma_scrub=self.sigma_scrub,
+            slip_tau_s=self.slip_tau_s)
 
 
 @dataclass(config=STRICT_CONFIG, frozen=True)

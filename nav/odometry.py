@@ -7,10 +7,18 @@ with a 2x2 covariance over (d_center, d_theta) so a filter can weigh the step:
 - dU_L,R = c_m N_L,R (3.5); dU = (dU_R + dU_L) / 2 (3.6); dtheta = (dU_R - dU_L) / l (3.7);
 - pose integration (3.8-3.10), done along the arc (exact for a constant-curvature step).
 
-Noise model (all 1-sigma, random-walk so it does not depend on the sample rate): each
-wheel's distance error has variance (sigma_wheel^2 + sigma_slip^2) * |dU_wheel| (encoder /
-wheel-radius randomness plus terrain slip; slip also makes turning in place uncertain),
-and the heading change gets an extra sigma_turn^2 * |dtheta| (skid-steer scrub on turns).
+Noise model (all 1-sigma, in a form that does not depend on the sample rate): each
+wheel's distance error over a step of travel dU in dt has variance
+sigma_wheel^2 |dU| + 2 sigma_slip^2 tau_slip dU^2 / dt, and the heading change gets an
+extra 2 sigma_scrub^2 tau_slip dtheta^2 / dt. The first term is the encoder / wheel-radius
+randomness, a random walk in distance. The others are terrain slip (and a skid-steer's
+scrub on turns), which is a fraction of the travel that wanders over a correlation time
+tau_slip (a wet patch, a rut), as robot/sim.py's slip does (a Gauss-Markov fraction plus
+bumps): integrated over many tau_slip at speed v its error has variance
+2 sigma^2 tau v^2 t, the white noise the terms above are. A random walk in distance
+instead (this model until 2026-12-20) takes a wheel creeping at 3 mm/s as noisy per metre
+as one driving at 0.6 m/s: around every stop the filter took encoders reading no turn as
+~0.3 deg of heading noise a step and let its heading ride the compass.
 Systematic errors (a wrong wheel diameter, steady slip on grass, a skid-steer's turn
 scrub) are not white: an error k of scale grows the error with the distance, not with its
 square root. `integrate_dead_reckoning` carries them as two constant unknowns (the true
@@ -50,17 +58,20 @@ class OdometryParams:
     counter_bits: int | None = 32  # roll-over width of the counters; None = no roll-over
     max_wheel_speed_m_s: float = 5.0  # a faster-looking step is a counter reset
     sigma_wheel_per_sqrt_m: float = 0.01
-    sigma_slip_per_sqrt_m: float = 0.06  # grass with bumps (the thesis's terrain)
-    sigma_turn_per_sqrt_rad: float = 0.05
+    # Grass with bumps (the thesis's terrain): at the daemon's 0.6 m/s the slip terms are
+    # the 0.06 per sqrt(m) of the random walk they replace, and 0.05 per sqrt(rad) of scrub
+    # at its 1.43 rad/s turn in place (module docstring).
+    sigma_slip: float = 0.055  # per wheel, fraction of the travel
+    sigma_scrub: float = 0.03  # fraction of the turn
+    slip_tau_s: float = 1.0  # their correlation time
 
     def __post_init__(self) -> None:
         for name in ("wheel_diameter_m", "counts_per_rev", "gear_ratio", "track_width_m",
-                     "max_wheel_speed_m_s"):
+                     "max_wheel_speed_m_s", "slip_tau_s"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise InputError(f"odometry.{name}: must be a finite number > 0 (got {value!r})")
-        for name in ("sigma_wheel_per_sqrt_m", "sigma_slip_per_sqrt_m",
-                     "sigma_turn_per_sqrt_rad"):
+        for name in ("sigma_wheel_per_sqrt_m", "sigma_slip", "sigma_scrub"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise InputError(f"odometry.{name}: must be a finite number >= 0 (got {value!r})")
@@ -95,22 +106,28 @@ class OdometryStep:
         covariance when it carries no model."""
         if self.params is None:
             return np.asarray(self.covariance, dtype=float)
-        return noise_covariance(self.params, abs_left_m, abs_right_m, abs_turn_rad)
+        return noise_covariance(self.params, abs_left_m, abs_right_m, abs_turn_rad,
+                                self.dt_s)
 
 
 def noise_covariance(params: OdometryParams, abs_left_m: float, abs_right_m: float,
-                     abs_turn_rad: float) -> NDArray[np.float64]:
+                     abs_turn_rad: float, dt_s: float) -> NDArray[np.float64]:
     """The noise model: 2x2 covariance over (d_center, d_theta) for wheel travels |dU_L,R|
-    and a heading change |dtheta| (the module docstring gives the terms)."""
+    and a heading change |dtheta| over dt_s (the module docstring gives the terms)."""
+    if not dt_s > 0.0:
+        raise InputError(f"odometry noise: dt_s must be > 0 (got {dt_s!r})")
     track = params.track_width_m
-    var_wheel = params.sigma_wheel_per_sqrt_m ** 2 + params.sigma_slip_per_sqrt_m ** 2
-    var_l = var_wheel * abs_left_m
-    var_r = var_wheel * abs_right_m
+    wheel = params.sigma_wheel_per_sqrt_m ** 2
+    # 2 sigma^2 tau / dt: the white equivalent of a slip fraction correlated over tau.
+    per_travel = 2.0 * params.slip_tau_s / dt_s
+    slip = params.sigma_slip ** 2 * per_travel
+    var_l = (wheel + slip * abs_left_m) * abs_left_m
+    var_r = (wheel + slip * abs_right_m) * abs_right_m
     # J diag(var_l, var_r) J^T with J = d(d_center, d_theta)/d(d_left, d_right).
     return np.array([
         [0.25 * (var_l + var_r), 0.5 * (var_r - var_l) / track],
         [0.5 * (var_r - var_l) / track, (var_l + var_r) / track ** 2
-         + params.sigma_turn_per_sqrt_rad ** 2 * abs_turn_rad],
+         + params.sigma_scrub ** 2 * per_travel * abs_turn_rad * abs_turn_rad],
     ])
 
 
@@ -119,7 +136,7 @@ def step_from_wheels(params: OdometryParams, d_left_m: float, d_right_m: float, 
     """Eqs. 3.6-3.7 and the noise model for given wheel distances."""
     d_center = 0.5 * (d_right_m + d_left_m)
     d_theta = (d_right_m - d_left_m) / params.track_width_m
-    cov = noise_covariance(params, abs(d_left_m), abs(d_right_m), abs(d_theta))
+    cov = noise_covariance(params, abs(d_left_m), abs(d_right_m), abs(d_theta), dt_s)
     return OdometryStep(t_s=t_s, dt_s=dt_s, d_left_m=d_left_m, d_right_m=d_right_m,
                         d_center_m=d_center, d_theta_rad=d_theta, covariance=cov,
                         params=params)

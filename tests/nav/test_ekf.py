@@ -15,7 +15,7 @@ from nav.ekf import DIM_X, NavFilter, fixed_gain_update, gps_sigma_m
 from nav.geodesy import LocalEnuFrame
 from nav.nav_config import EkfConfig, GpsNoiseConfig, nav_config_from
 from nav.samples import CompassReading, GpsFix, PoseEstimate
-from tests.nav.nav_scenario import PARAMS, Scenario, drive
+from tests.nav.nav_scenario import Scenario, drive
 
 # Process noise matched to the gentle synthetic drive (the defaults are for abrupt robots);
 # the drive's GPS is white unless a test asks for a bias.
@@ -167,10 +167,9 @@ def test_coasts_through_a_10_s_gps_dropout_and_reconverges() -> None:
     during = [sigma[round(20.0 + 0.5 * k, 2)] for k in range(1, 20)]
     assert all(b > a for a, b in zip(during, during[1:], strict=False))  # grows while coasting
     # It grows at least by what the encoder noise model and side slip add over the gap.
-    distance = sum(s.step.d_center_m for s in scenario.samples if 20.0 < s.t_s <= 29.5)
-    params = PARAMS
-    var_wheel = params.sigma_wheel_per_sqrt_m ** 2 + params.sigma_slip_per_sqrt_m ** 2
-    added = 0.5 * var_wheel * distance + MATCHED.process.sigma_lateral_m_per_sqrt_s ** 2 * 9.5
+    # (the steps' own travel variance, summed: the noise model is white from step to step)
+    travel_var = sum(s.step.covariance[0, 0] for s in scenario.samples if 20.0 < s.t_s <= 29.5)
+    added = travel_var + MATCHED.process.sigma_lateral_m_per_sqrt_s ** 2 * 9.5
     assert during[-1] ** 2 > sigma[20.0] ** 2 + 0.8 * added
     assert error[29.98] < 3.0 * sigma[29.98]
     assert all(d.accepted for d in decisions)  # the first fixes after the gap pass the gate

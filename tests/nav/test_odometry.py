@@ -161,25 +161,49 @@ def test_duplicates_out_of_order_and_invalid_are_counted_not_used() -> None:
     assert stats["accepted"] == 1
 
 
-def test_noise_model_grows_with_distance_and_is_psd() -> None:
+def _wheel_var(params: OdometryParams, d_m: float, dt_s: float) -> float:
+    """A wheel's travel variance over a step (the module docstring's terms)."""
+    return (params.sigma_wheel_per_sqrt_m ** 2 * abs(d_m)
+            + 2.0 * params.sigma_slip ** 2 * params.slip_tau_s * d_m * d_m / dt_s)
+
+
+def _scrub_sigma(params: OdometryParams, d_theta_rad: float, dt_s: float) -> float:
+    return params.sigma_scrub * math.sqrt(2.0 * params.slip_tau_s / dt_s) * abs(d_theta_rad)
+
+
+def test_noise_model_terms_are_psd_and_do_not_depend_on_the_step_rate() -> None:
     short = step_from_wheels(PARAMS, 0.1, 0.12, 1.0, 0.1)
     long = step_from_wheels(PARAMS, 1.0, 1.2, 1.0, 0.1)
     for step in (short, long):
         assert np.all(np.linalg.eigvalsh(step.covariance) >= -1e-18)
-    assert long.covariance[0, 0] == pytest.approx(10 * short.covariance[0, 0])
     assert long.covariance[1, 1] > short.covariance[1, 1]
-    var_wheel = PARAMS.sigma_wheel_per_sqrt_m ** 2 + PARAMS.sigma_slip_per_sqrt_m ** 2
-    assert long.covariance[0, 0] == pytest.approx(0.25 * var_wheel * 2.2)
+    var_l, var_r = _wheel_var(PARAMS, 1.0, 0.1), _wheel_var(PARAMS, 1.2, 0.1)
+    assert long.covariance[0, 0] == pytest.approx(0.25 * (var_l + var_r))
+    # Slip is a fraction of the travel: a wheel creeping at 15 mm/s (a robot coming to
+    # rest) is far less uncertain per metre than the random walk in distance (0.06 per
+    # sqrt(m)) that this model replaced, which is what it is at the daemon's 0.6 m/s.
+    creep = step_from_wheels(PARAMS, 0.0003, 0.0003, 1.0, 0.02)
+    drive = step_from_wheels(PARAMS, 0.012, 0.012, 1.0, 0.02)
+    walk = PARAMS.sigma_wheel_per_sqrt_m ** 2 + 0.06 ** 2
+    assert 2 * creep.covariance[0, 0] < 0.1 * walk * 0.0003
+    assert 2 * drive.covariance[0, 0] == pytest.approx(walk * 0.012, rel=0.02)
+    # The same travel at the same speed in 1 step or 10: the same summed covariance.
+    one = step_from_wheels(PARAMS, 0.05, 0.08, 1.0, 0.2)
+    ten = step_from_wheels(PARAMS, 0.005, 0.008, 1.0, 0.02)
+    np.testing.assert_allclose(10 * ten.covariance, one.covariance, rtol=1e-12)
+
+
+def test_noise_model_needs_a_positive_step_time() -> None:
+    with pytest.raises(InputError, match="dt_s"):
+        step_from_wheels(PARAMS, 0.01, 0.01, 1.0, 0.0)
 
 
 def test_dead_reckoning_covariance_matches_monte_carlo() -> None:
     rng = np.random.default_rng(7)
     # Noise small enough for first-order propagation to hold (heading sigma ~10 deg).
-    params = replace(PARAMS, sigma_wheel_per_sqrt_m=0.01, sigma_slip_per_sqrt_m=0.03,
-                     sigma_turn_per_sqrt_rad=0.05)
+    params = replace(PARAMS, sigma_wheel_per_sqrt_m=0.01, sigma_slip=0.02, sigma_scrub=0.06)
     n_steps, n_runs = 200, 4000
     d_l, d_r = 0.02, 0.024  # a gentle left arc
-    var_wheel = params.sigma_wheel_per_sqrt_m ** 2 + params.sigma_slip_per_sqrt_m ** 2
     nominal = step_from_wheels(params, d_l, d_r, 0.0, 0.02)
     pose = PoseEstimate(0.0, 0.0, 0.0, 0.3, np.zeros((3, 3)))
     for k in range(n_steps):
@@ -189,11 +213,11 @@ def test_dead_reckoning_covariance_matches_monte_carlo() -> None:
     y = np.zeros(n_runs)
     yaw = np.full(n_runs, 0.3)
     for _ in range(n_steps):
-        el = d_l + rng.normal(0, math.sqrt(var_wheel * d_l), n_runs)
-        er = d_r + rng.normal(0, math.sqrt(var_wheel * d_r), n_runs)
+        el = d_l + rng.normal(0, math.sqrt(_wheel_var(params, d_l, 0.02)), n_runs)
+        er = d_r + rng.normal(0, math.sqrt(_wheel_var(params, d_r, 0.02)), n_runs)
         du = 0.5 * (el + er)
         dth = (er - el) / params.track_width_m + rng.normal(
-            0, params.sigma_turn_per_sqrt_rad * math.sqrt(abs(nominal.d_theta_rad)), n_runs)
+            0, _scrub_sigma(params, nominal.d_theta_rad, 0.02), n_runs)
         half = 0.5 * dth
         chord = du * np.sinc(half / math.pi)
         x += chord * np.cos(yaw + half)
@@ -224,8 +248,7 @@ def test_dead_reckoning_with_scale_errors_matches_monte_carlo(sigma_scale: float
     covariance of integrate_dead_reckoning, which never sees k, must hold the truth as a
     chi-square (NEES) and match the spread; without the scale states it cannot."""
     rng = np.random.default_rng(11)
-    params = replace(PARAMS, sigma_wheel_per_sqrt_m=0.01, sigma_slip_per_sqrt_m=0.02,
-                     sigma_turn_per_sqrt_rad=0.03)
+    params = replace(PARAMS, sigma_wheel_per_sqrt_m=0.01, sigma_slip=0.01, sigma_scrub=0.03)
     true_steps = _turn_drive_turn_back(params)
     n_runs = 3000
     k_u = rng.normal(0.0, sigma_scale, n_runs)
