@@ -682,13 +682,15 @@ def track_line_fit(gray: np.ndarray, ecx: float, ecy: float, inv: np.ndarray,
                    extent_x_px: float, extent_y_px: float, core_q: float, max_px: int,
                    start_x: float, start_y: float, thetas: np.ndarray,
                    half_widths_px: np.ndarray, pad_px: float, sigma_px: float,
-                   min_fit_px: int, coarse_px: int, iterations: int, tol_px: float
+                   min_fit_px: int, coarse_px: int, coarse_iterations: int,
+                   iterations: int, tol_px: float
                    ) -> tuple[int, float, float, np.ndarray, float, float]:
     """detect_track's crossing: the core's pixels (q < core_q of the ellipse about (ecx,
     ecy), `inv` its E^-1 row by row, `extent_*` its half bounding box; a regular subsample
     of at most about `max_px`), those within a line's half-width + `pad_px` of the lines
-    from (start, thetas), the line fit on them (a first step on about `coarse_px` of them
-    when they are over twice that many), and its correlation over the core (eq. 4.7: the
+    from (start, thetas), the line fit on them (`coarse_iterations` first steps on about
+    `coarse_px` of them when they are over twice that many; an argument, not a literal 1,
+    so the fit compiles once), and its correlation over the core (eq. 4.7: the
     model is nil off the lines' bands). (status, x, y, thetas, beta, ncc); status 0 or one
     of FIT_AT_EDGE, FIT_FEW_PIXELS, FIT_SINGULAR."""
     nan_th = np.full(thetas.shape[0], np.nan)
@@ -747,7 +749,8 @@ def track_line_fit(gray: np.ndarray, ecx: float, ecy: float, inv: np.ndarray,
         for t in range(n_c):
             px_c[t], py_c[t], g_c[t] = px[t * s], py[t * s], g[t * s]
         ok, x_c, y_c, th_c, _ = track_gn_crossing(px_c, py_c, g_c, cx, cy, th,
-                                                  half_widths_px, sigma_px, 1, tol_px,
+                                                  half_widths_px, sigma_px,
+                                                  coarse_iterations, tol_px,
                                                   np.empty(n_c))
         if ok:
             cx, cy, th = x_c, y_c, th_c

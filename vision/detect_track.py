@@ -97,6 +97,7 @@ MAX_CORE_PX = 8000         # the core's pixels for the line fit at most (a regul
 # with the pixel grid)
 COARSE_FIT_PX = 700        # more than twice this many pixels near the lines: the fit's
 # first step on about this many
+COARSE_ITERATIONS = 1      # ... that many steps on them
 FIT_ITERATIONS = 4         # Gauss-Newton steps at most
 FIT_TOL_PX = 0.3           # ... until the centre moves by less than this (Gauss-Newton's
 # error after a step of s px is ~0.2 s^2 px here: after 0.1 px, ~0.002 px)
@@ -247,7 +248,8 @@ def warm_up() -> None:
     for coarse in (COARSE_FIT_PX, 10):  # (with and without the coarse first step)
         track_line_fit(gray, 24.0, 24.0, np.array(frame.inv), ex, ey, CORE_Q, MAX_CORE_PX,
                        24.0, 24.0, np.array(thetas, dtype=np.float64), np.array([2.5, 2.5]),
-                       4.0, 0.8, MIN_LINE_FIT_PX, coarse, FIT_ITERATIONS, FIT_TOL_PX)
+                       4.0, 0.8, MIN_LINE_FIT_PX, coarse, COARSE_ITERATIONS, FIT_ITERATIONS,
+                       FIT_TOL_PX)
 
 
 def anchor(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec, cfg: PatternConfig
@@ -347,7 +349,7 @@ def track_cheap(gray: NDArray[np.uint8], prev: TrackedDetection, center_px: NDAr
         gray, e0x, e0y, np.array(frame.inv), ex_core, ey_core, CORE_Q, MAX_CORE_PX,
         float(c_start[0]), float(c_start[1]), np.array(th_start, dtype=np.float64),
         np.array(hws), LINE_BAND_SIGMAS * sigma_px + LINE_BAND_PAD_PX, sigma_px,
-        MIN_LINE_FIT_PX, COARSE_FIT_PX, FIT_ITERATIONS, FIT_TOL_PX)
+        MIN_LINE_FIT_PX, COARSE_FIT_PX, COARSE_ITERATIONS, FIT_ITERATIONS, FIT_TOL_PX)
     if status:
         return doubt({FIT_AT_EDGE: "no core", FIT_FEW_PIXELS: "too few pixels near the lines",
                       FIT_SINGULAR: "line fit singular"}[status])

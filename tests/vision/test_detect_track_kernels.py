@@ -186,7 +186,7 @@ def test_line_fit_kernel_takes_the_core_and_correlates_over_it(scene) -> None:
         gray, float(det.ellipse_center_px[0]), float(det.ellipse_center_px[1]),
         np.array(frame.inv), ex, ey, 0.85, 10**6, float(det.center_px[0]),
         float(det.center_px[1]), thetas, np.array(hws),
-        LINE_BAND_SIGMAS * SIGMA_PX + LINE_BAND_PAD_PX, SIGMA_PX, 12, 10**6, 12, 0.0)
+        LINE_BAND_SIGMAS * SIGMA_PX + LINE_BAND_PAD_PX, SIGMA_PX, 12, 10**6, 1, 12, 0.0)
     assert status == 0
     ref_c, _, ref_beta, ref_model = _numpy_fit_crossing(px, py, g, det.center_px, thetas, hws,
                                                         SIGMA_PX, 12)
@@ -202,7 +202,7 @@ def test_line_fit_kernel_takes_the_core_and_correlates_over_it(scene) -> None:
     assert ncc > CFG.ncc_cross_min
     # off the image's edge it says so
     status = track_line_fit(gray, 3.0, 3.0, np.array(frame.inv), ex, ey, 0.85, 10**6, 3.0,
-                            3.0, thetas, np.array(hws), 2.0, SIGMA_PX, 12, 700, 4, 0.3)[0]
+                            3.0, thetas, np.array(hws), 2.0, SIGMA_PX, 12, 700, 1, 4, 0.3)[0]
     assert status != 0
 
 
