@@ -21,6 +21,8 @@ _LEVEL_D_LO, _LEVEL_D_HI = 8.0, 28.0  # disc diameters searched at each pyramid 
 # end of the next level's range (30 m at 60 degrees: 32 x 16 px) is blurred into its
 # lines there, so its dark mask falls apart; one level down it is still whole
 _LEVEL_ACCEPT_HI = 36.0
+_NARROW_JOIN_PX = 9  # the vertical closing that joins a narrow disc's end caps (px, full res)
+_JOINED_COST = 1.0   # added to a joined region's shape cost: ranked after the plain ones
 
 
 def background(gray: NDArray[np.uint8], cfg: PatternConfig,
@@ -161,6 +163,20 @@ def _level_regions(img: NDArray[np.uint8], thr: NDArray[np.uint8] | None, scale:
     hi = max(hi, accept_hi or hi)
     out = _mask_regions(mask, scale, cfg, f_line, lo, hi, (k - 1) if erase == "erode" else 0,
                         0)
+    if erase == "erode" and f_line > 0 and _NARROW_JOIN_PX > 1:
+        # a narrow oblique disc (50 m at 60 degrees: 19 x 6 px, its major axis vertical:
+        # a standing target turned about the vertical) whose lines' bright crossing spans
+        # its width is cut into two dark end caps, too small each, that no minimum filter
+        # as narrow as the disc joins; a closing along the vertical joins them (and grows
+        # nothing sideways). (Held-out bench frames, 50 m / 60 deg / high noise: 6 of 256
+        # missed targets found this way on a development seed, none lost.)
+        kv = _NARROW_JOIN_PX
+        joined = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((kv, 1), np.uint8))
+        # (after the plain mask's regions: where both give one place and size, dedupe
+        # keeps the plain one, whose ellipse is the disc's own when it is whole)
+        for r in _mask_regions(joined, scale, cfg, f_line, lo, hi, k - 1, 0):
+            r.shape_cost += _JOINED_COST
+            out.append(r)
     if cfg.split_px > 0 and erase == "open" and scale >= 2:  # (small discs: their own path)
         # a disc touching something dark (grass under the horizon, a dark square next to
         # it) is one region with it; a binary erosion cuts the thin join (the region is

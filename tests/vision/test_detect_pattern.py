@@ -452,3 +452,58 @@ def test_small_targets_the_region_verification_finds_pass_the_small_model(
         assert found, (obl, seed)
         assert found[0].diameter_px <= 1.1 * cfg.small_max_diameter_px
         assert np.hypot(*(found[0].center_px - frame.truth.center_px)) < 0.5, (obl, seed)
+
+
+NARROW_DISCS = Path(__file__).resolve().parents[1] / "data" / "narrow_discs_50m_60deg.png"
+# (80 x 80 crops of bench vision frames, 640 x 480, 50 m at 60 degrees in high noise, two
+# with clutter, from a development seed; the truth's centres in each crop)
+NARROW_CENTRES = ((40.446, 40.791), (40.029, 40.782), (40.575, 40.856))
+
+
+def test_a_narrow_disc_cut_in_two_by_its_lines_is_found(monkeypatch: pytest.MonkeyPatch
+                                                         ) -> None:
+    """50 m at 60 degrees (19 x 6.5 px, major axis vertical): the lines' bright crossing
+    covers the middle of the narrow disc and its dark mask is two end caps, too small
+    each, that the minimum filter (no wider than the disc) does not join. The vertical
+    closing of the full-resolution mask joins them: found within 0.5 px, and not without
+    it."""
+    strip = cv2.imread(str(NARROW_DISCS), cv2.IMREAD_GRAYSCALE)
+    cfg, spec = PatternConfig(), TargetSpec()
+    for k, centre in enumerate(NARROW_CENTRES):
+        crop = np.ascontiguousarray(strip[:, 80 * k:80 * (k + 1)])
+        found = dp.detect_pattern(crop, cfg, spec, full_width_px=640)
+        assert found, k
+        assert np.hypot(*(found[0].center_px - centre)) < 0.5, k
+        with monkeypatch.context() as m:
+            m.setattr(rg, "_NARROW_JOIN_PX", 1)
+            assert not dp.detect_pattern(crop, cfg, spec, full_width_px=640), k
+
+
+def _dark_patch(neighbour_dn: float | None, horizon: bool) -> np.ndarray:
+    """A 60 x 60 grey (120 DN) patch with a 10 px disc of 80 DN at its centre, a dark
+    blob of `neighbour_dn` (if given) just right of the disc, or (`horizon`) no disc and
+    the lower half darker (90 DN: the ground under a horizon at the centre)."""
+    img = np.full((60, 60), 120, np.uint8)
+    if horizon:
+        img[30:, :] = 90
+        return img
+    cv2.circle(img, (30, 30), 5, 80, -1)
+    if neighbour_dn is not None:
+        cv2.circle(img, (42, 30), 4, int(neighbour_dn), -1)
+    return img
+
+
+def test_a_small_disc_is_darker_than_its_sides_beside_a_dark_blob() -> None:
+    """The small path's candidate test: a small disc against the darkest of eight sides
+    but one. A dark blob beside an 80 m disc (clutter) made the darkest side the blob's
+    and the disc read no darker than its surround (-3 DN): with one side left out it
+    reads most of its contrast (the darkest of four sides read -20 DN here); a horizon
+    (the ground below as dark as a disc under it) still reads nothing."""
+    d_px = 10.0
+    alone = sp._dark_against_sides(_dark_patch(None, False), np.array([30.0, 30.0]), d_px)
+    beside = sp._dark_against_sides(_dark_patch(60, False), np.array([30.0, 30.0]), d_px)
+    assert alone > 25.0
+    assert beside > 0.5 * alone
+    for y in (31.0, 33.0):
+        assert sp._dark_against_sides(_dark_patch(None, True), np.array([30.0, y]),
+                                      d_px) <= 0.0
