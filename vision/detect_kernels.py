@@ -449,6 +449,52 @@ def line_fill(lin_img: NDArray, a0: int, b0: int, sel_a: NDArray, sel_b: NDArray
     return value, diff, inside
 
 
+@njit(cache=True)
+def rim_points(prof: NDArray, cmp_level: float, level: float, steps: NDArray, cx: float,
+               cy: float, dirs: NDArray) -> NDArray:
+    """vision.detect_pattern._rim_ellipse's rim points: on each ray (a row of `prof`, the
+    samples at `steps` along `dirs` from (cx, cy)) that starts dark for 4 samples (below
+    `cmp_level`: the level as the numpy form compares it, in the profile's float32 where
+    it is a Python float) and then turns bright, the point where it crosses `level`,
+    linearly between the two samples about the crossing (the middle where they are
+    equal). (K, 2), the rays in order."""
+    n_rays, n_s = prof.shape
+    out = np.empty((n_rays, 2))
+    k = 0
+    for r in range(n_rays):
+        j = -1
+        for i in range(n_s):
+            if not prof[r, i] < cmp_level:
+                j = i
+                break
+        if j < 4:  # (no crossing, or not dark for the first 4 samples)
+            continue
+        a, b = np.float64(prof[r, j - 1]), np.float64(prof[r, j])
+        f = (level - a) / (b - a) if b != a else 0.5
+        sj = steps[j - 1] + f * (steps[j] - steps[j - 1])
+        out[k, 0] = cx + dirs[r, 0] * sj
+        out[k, 1] = cy + dirs[r, 1] * sj
+        k += 1
+    return out[:k]
+
+
+@njit(cache=True)
+def rim_residuals(p: NDArray, ecx: float, ecy: float, w_ax: float, h_ax: float,
+                  th: float) -> tuple[NDArray, NDArray]:
+    """The rim points `p` in the frame of cv2.fitEllipse's ellipse (centre, full axes,
+    angle `th` rad): q = diag(w/2, h/2)^-1 rot(th)^T (p - c), and |q| - 1."""
+    n = p.shape[0]
+    q = np.empty((n, 2))
+    resid = np.empty(n)
+    cos_t, sin_t = math.cos(th), math.sin(th)
+    for i in range(n):
+        dx, dy = p[i, 0] - ecx, p[i, 1] - ecy
+        q[i, 0] = (cos_t * dx + sin_t * dy) / (w_ax / 2.0)
+        q[i, 1] = (cos_t * dy - sin_t * dx) / (h_ax / 2.0)
+        resid[i] = math.hypot(q[i, 0], q[i, 1]) - 1.0
+    return q, resid
+
+
 # ---- tracking (vision.detect_track)
 # Tracking's cheap check as three kernels: the pre-centring's profiles across the lines,
 # the line fit on the core's pixels near the lines with its correlation, and the rim read

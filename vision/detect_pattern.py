@@ -60,6 +60,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vision import detect_fit as pf
+from vision import detect_kernels as kn
 from vision import detect_regions as rg
 from vision import detect_small as sp
 from vision.detect_candidates import cross_candidates
@@ -167,26 +168,20 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
     current ellipse `e_mat`) first cross `level` going out of the dark disc; rays that
     start bright (on a line) or never cross are dropped, and points far from the fitted
     ellipse are rejected twice (grass or clutter touching the disc)."""
-    n_rays = _RIM_RAYS
     dirs = (e_mat @ _RIM_RAY_UNIT).T  # px per unit of q along each ray
     s = _RIM_RAY_STEPS
     px = ctr[0] + dirs[:, 0:1] * s[None, :] - x0
     py = ctr[1] + dirs[:, 1:2] * s[None, :] - y0
     prof = cv2.remap(patch, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
-    dark = prof < level
-    bright = ~dark
-    j = np.argmax(bright, axis=1)  # the first sample past the rim on each ray
-    # keep rays that start dark (not on a line nor off the disc) and do cross the level
-    ok = dark[:, :4].all(axis=1) & bright[np.arange(n_rays), j]
-    if ok.sum() < 8:
+    # the rays that start dark (not on a line nor off the disc) and do cross the level,
+    # where they cross it (compiled: vision.detect_kernels.rim_points; a Python float
+    # level compared as numpy compares it with the float32 profile, in float32)
+    cmp_level = float(np.float32(level)) if type(level) is float else float(level)
+    p = kn.rim_points(prof, cmp_level, float(level), s, float(ctr[0]), float(ctr[1]),
+                      np.ascontiguousarray(dirs))
+    if len(p) < 8:
         return None
-    rows = np.nonzero(ok)[0]
-    j = j[rows]
-    a, b = prof[rows, j - 1].astype(np.float64), prof[rows, j].astype(np.float64)
-    f = np.where(b != a, (level - a) / np.where(b != a, b - a, 1.0), 0.5)
-    sj = s[j - 1] + f * (s[j] - s[j - 1])
-    p = ctr + dirs[rows] * sj[:, None]
     keep = np.ones(len(p), dtype=bool)
     for _ in range(3):
         if keep.sum() < 6:
@@ -195,13 +190,8 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
         if not (w_ax > 0 and h_ax > 0):
             return None
         c = np.array([ecx, ecy])
-        th = math.radians(ang)
-        cos_t, sin_t = math.cos(th), math.sin(th)
         # p = c + rot diag(w/2, h/2) q, inverted in closed form (rot^T, then the axes)
-        dx, dy = p[:, 0] - ecx, p[:, 1] - ecy
-        q = np.column_stack(((cos_t * dx + sin_t * dy) / (w_ax / 2.0),
-                             (cos_t * dy - sin_t * dx) / (h_ax / 2.0)))
-        resid = np.hypot(q[:, 0], q[:, 1]) - 1.0
+        q, resid = kn.rim_residuals(p, ecx, ecy, w_ax, h_ax, math.radians(ang))
         tol = max(0.06, 1.0 / (0.5 * min(w_ax, h_ax)))  # ~1 px
         new_keep = np.abs(resid) < tol
         if new_keep.sum() == keep.sum() and np.all(new_keep == keep):

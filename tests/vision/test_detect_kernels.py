@@ -188,3 +188,58 @@ def test_the_background_fill_kernel_is_line_fill(seed, cx, cy, a_px, b_px, angle
         assert np.array_equal(got[2], want[2])
         np.testing.assert_allclose(got[0], want[0], rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(got[1], want[1], rtol=1e-12, atol=1e-15)
+
+
+def _rim_points_numpy(prof, level, s, ctr, dirs):
+    """The numpy form detect_pattern._rim_ellipse had (the reference)."""
+    dark = prof < level
+    bright = ~dark
+    j = np.argmax(bright, axis=1)
+    ok = dark[:, :4].all(axis=1) & bright[np.arange(len(prof)), j]
+    rows = np.nonzero(ok)[0]
+    j = j[rows]
+    a, b = prof[rows, j - 1].astype(np.float64), prof[rows, j].astype(np.float64)
+    f = np.where(b != a, (level - a) / np.where(b != a, b - a, 1.0), 0.5)
+    sj = s[j - 1] + f * (s[j] - s[j - 1])
+    return ctr + dirs[rows] * sj[:, None]
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), level=st.floats(20.0, 200.0),
+       as_numpy_scalar=st.booleans())
+def test_the_rim_points_kernel_is_the_ray_crossings_numpy_form(seed, level,
+                                                               as_numpy_scalar) -> None:
+    """Rays that start dark, bright, never cross, cross at once or with equal samples; the
+    level a Python float (numpy compares it in the profile's float32) or a float64."""
+    rng = np.random.default_rng(seed)
+    s = np.arange(0.55, 1.6, 0.03)
+    # dark to bright at a random step per ray, noisy, some rays held on the level itself
+    edge = rng.integers(-3, len(s) + 3, 72)
+    prof = np.where(np.arange(len(s))[None, :] < edge[:, None], level - 30.0, level + 30.0)
+    prof = (prof + rng.normal(0.0, 25.0, prof.shape)).astype(np.float32)
+    # rays that start on the level (float32) and then turn bright: dark or not by how
+    # the level is compared
+    prof[rng.random(72) < 0.2, :10] = np.float32(level)
+    lvl = np.float64(level) if as_numpy_scalar else float(level)
+    ctr, dirs = rng.uniform(10.0, 50.0, 2), rng.normal(0.0, 8.0, (72, 2))
+    want = _rim_points_numpy(prof, lvl, s, ctr, dirs)
+    cmp_level = float(np.float32(lvl)) if type(lvl) is float else float(lvl)
+    got = kn.rim_points(prof, cmp_level, float(lvl), s, float(ctr[0]), float(ctr[1]), dirs)
+    assert got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-12)
+
+
+@given(seed=st.integers(0, 100_000))
+def test_the_rim_residuals_kernel_is_its_numpy_form(seed) -> None:
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(0.0, 60.0, (50, 2))
+    ecx, ecy, w_ax, h_ax = (float(v) for v in rng.uniform((20, 20, 2, 2), (40, 40, 40, 40)))
+    th = float(rng.uniform(0.0, math.pi))
+    cos_t, sin_t = math.cos(th), math.sin(th)
+    dx, dy = p[:, 0] - ecx, p[:, 1] - ecy
+    q0 = np.column_stack(((cos_t * dx + sin_t * dy) / (w_ax / 2.0),
+                          (cos_t * dy - sin_t * dx) / (h_ax / 2.0)))
+    q, resid = kn.rim_residuals(p, ecx, ecy, w_ax, h_ax, th)
+    np.testing.assert_allclose(q, q0, rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(resid, np.hypot(q0[:, 0], q0[:, 1]) - 1.0, rtol=1e-13,
+                               atol=1e-14)
