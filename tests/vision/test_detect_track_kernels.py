@@ -206,6 +206,37 @@ def test_line_fit_kernel_takes_the_core_and_correlates_over_it(scene) -> None:
     assert status != 0
 
 
+def test_line_fit_kernel_subsamples_the_core_regularly(scene) -> None:
+    # a core over max_px pixels: every ceil(n / max_px)-th in raster order, then the near
+    # ones (a 1280 x 960 frame's 100 px disc); and the coarse first step on fewer still
+    gray, det = scene
+    anchor = dt.anchor(gray, det, SPEC, CFG)
+    _, _, _, hws, frame, core = _core_near(gray, det, anchor)
+    thetas = np.array(anchor.line_angles_rad)
+    ex, ey = frame.extent_px(0.85)
+    pad = LINE_BAND_SIGMAS * SIGMA_PX + LINE_BAND_PAD_PX
+    ys, xs = np.nonzero(core)  # (raster order)
+    max_px = len(xs) // 3 + 1
+    step = -(-len(xs) // max_px)
+    xs, ys = xs[::step].astype(np.float64), ys[::step].astype(np.float64)
+    near = np.zeros(len(xs), bool)
+    for t, hw in zip(thetas, hws, strict=True):
+        d = math.cos(t) * (ys - det.center_px[1]) - math.sin(t) * (xs - det.center_px[0])
+        near |= np.abs(d) <= max(1.0, hw + pad)
+    g = gray[ys.astype(int), xs.astype(int)].astype(np.float64)
+    ref_c, _, _, ref_model = _numpy_fit_crossing(xs[near], ys[near], g[near], det.center_px,
+                                                 thetas, hws, SIGMA_PX, 12)
+    status, x, y, _, _, ncc = track_line_fit(
+        gray, float(det.ellipse_center_px[0]), float(det.ellipse_center_px[1]),
+        np.array(frame.inv), ex, ey, 0.85, max_px, float(det.center_px[0]),
+        float(det.center_px[1]), thetas, np.array(hws), pad, SIGMA_PX, 12, 50, 1, 12, 0.0)
+    assert status == 0
+    np.testing.assert_allclose([x, y], ref_c, atol=1e-4)
+    m = np.zeros(len(g))
+    m[near] = ref_model
+    assert ncc == pytest.approx(np.corrcoef(g, m)[0, 1], abs=1e-5)
+
+
 def _numpy_read_rim(gray, center, frame, line_dirs_q, clear_q, gamma):
     """detect_track.read_rim as numpy (before the kernel): a tuple of the _Rim's fields,
     or None."""
