@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 import tools.bench_accuracy as ba
 from vision.pose import camera_pose
@@ -116,6 +117,40 @@ def test_next_best_view_rows_do_not_depend_on_the_chunking(monkeypatch) -> None:
     whole = ba.next_best_view_rows((20.07,), ba.THESIS, 5, seed=3)
     monkeypatch.setattr(ba, "NBV_CHUNK", 2)
     assert ba.next_best_view_rows((20.07,), ba.THESIS, 5, seed=3) == whole
+
+
+# (trials a distance, distances): the quick form at one distance, the long form pooled
+# over the five.
+NBV_MC_FORMS = [(16, (11.7,)),
+                pytest.param(60, tuple(ba.THESIS_CLOSED), marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize(("count", "distances"), NBV_MC_FORMS)
+def test_next_best_view_stopped_ellipse_is_honest_on_monte_carlo(
+        count: int, distances: tuple[float, ...]) -> None:
+    """Stopping when the reported ellipse falls under the tolerance would select trials
+    whose ellipse came out small if that ellipse depended on the views' noise (e.g. a
+    range under-estimate giving a smaller linearised covariance). The stopped ellipse must
+    be the one of the truth (the CRLB at the true target and true poses of the views
+    used) and its NEES chi-square with 2 dof."""
+    nees, ratio = [], []
+    for d_i, d in enumerate(distances):
+        outs, used, _ = ba._nbv_job((d, ba.THESIS, 900 + d_i, 0, count))
+        for out, tr in zip(outs, used, strict=True):
+            assert out is not None
+            e = out.point[:2] - tr.target[:2]
+            nees.append(float(e @ np.linalg.solve(out.cov_en, e)))
+            truth = ba.bound_en(tr, list(range(len(tr.poses))), False)
+            ratio.append(math.sqrt(np.linalg.eigvalsh(out.cov_en)[-1]
+                                   / np.linalg.eigvalsh(truth)[-1]))
+    n = len(nees)
+    # Over 4000 trials on seeds 9100-9204 the stopped semi-major was the truth's to
+    # sd 0.5 % (0.982-1.022): a stop biased to small ellipses would read well under 1.
+    assert 0.97 < min(ratio) and max(ratio) < 1.03
+    assert abs(float(np.mean(ratio)) - 1.0) < 0.01
+    # The mean of n chi-square(2) NEES lies in this range with probability 0.998.
+    lo, hi = chi2.ppf([0.001, 0.999], 2 * n) / n
+    assert lo < float(np.mean(nees)) < hi
 
 
 def test_mission_rows_score_the_daemons_missions() -> None:
