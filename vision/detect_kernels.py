@@ -495,6 +495,151 @@ def rim_residuals(p: NDArray, ecx: float, ecy: float, w_ax: float, h_ax: float,
     return q, resid
 
 
+@njit(cache=True)
+def _ncc_sel(x: NDArray, y: NDArray, sel: NDArray) -> float:
+    """vision.detect_fit.ncc of x[sel] and y[sel] (eq. 4.7; 0 under 4 samples)."""
+    n = 0
+    sx = sy = 0.0
+    for i in range(x.shape[0]):
+        if sel[i]:
+            n += 1
+            sx += x[i]
+            sy += y[i]
+    if n < 4:
+        return 0.0
+    mx, my = sx / n, sy / n
+    sxx = syy = sxy = 0.0
+    for i in range(x.shape[0]):
+        if sel[i]:
+            xd, yd = x[i] - mx, y[i] - my
+            sxx += xd * xd
+            syy += yd * yd
+            sxy += xd * yd
+    den = math.sqrt(sxx * syy)
+    return sxy / den if den > 0 else 0.0
+
+
+@njit(cache=True)
+def small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, cx: float, cy: float,
+              e_mat: NDArray, n_lines: int, hw_q: float, reach_q: float, sigma: float,
+              ramp_per_sigma: float, fast: bool, support: NDArray, has_support: bool,
+              fit_q: float, out_q0: float, out_q1: float, min_fit_px: int
+              ) -> tuple[int, float, float, NDArray, NDArray, float, float, float, float]:
+    """vision.detect_small._small_fit in one pass per stage: the pixels in the ellipse's
+    frame (detect_fit.q_coords), the lines' turn from the 2n-th angular harmonic and their
+    template (detect_fit.line_template; `fast`: its linear ramp, `ramp_per_sigma` wide), the
+    blurred rim, the disc's two light levels by least squares, the correlations (eq. 4.7)
+    and the corner test. (status: 1 fitted, 0 too few pixels or singular; ncc, ncc over
+    the support, thetas, half-widths, a, b, mean background light, corner.)"""
+    n = pix.shape[0]
+    e00, e01, e10, e11 = e_mat[0, 0], e_mat[0, 1], e_mat[1, 0], e_mat[1, 1]
+    det = e00 * e11 - e01 * e10
+    q0 = np.empty(n)
+    q1 = np.empty(n)
+    rq = np.empty(n)
+    own = np.zeros(n, np.bool_)
+    n_own = n_use = 0
+    g_sum = 0.0
+    n_sel = 0
+    for i in range(n):
+        dx, dy = pix[i, 0] - cx, pix[i, 1] - cy
+        q0[i] = (e11 * dx - e01 * dy) / det
+        q1[i] = (e00 * dy - e10 * dx) / det
+        rq[i] = math.sqrt(q0[i] * q0[i] + q1[i] * q1[i])
+        own[i] = rq[i] < fit_q
+        n_own += own[i]
+        if 0.2 < rq[i] < 0.85:
+            g_sum += g[i]
+            n_sel += 1
+    use = support if has_support else own
+    for i in range(n):
+        n_use += use[i]
+    thetas = np.zeros(n_lines)
+    hws = np.zeros(n_lines)
+    if n_own < min_fit_px or n_use < min_fit_px:
+        return 0, 0.0, 0.0, thetas, hws, 0.0, 0.0, 0.0, 0.0
+    # the pattern's turn: the 2n-th harmonic of the grey levels over 0.2 < |q| < 0.85
+    harm = 2 * n_lines
+    g_mean = g_sum / n_sel if n_sel > 0 else np.nan
+    zs = zc = 0.0
+    for i in range(n):
+        if 0.2 < rq[i] < 0.85:
+            zw = g[i] - g_mean
+            ang = harm * math.atan2(q1[i], q0[i])
+            zs += zw * math.sin(ang)
+            zc += zw * math.cos(ang)
+    beta0 = math.atan2(zs, zc) / harm
+    i00, i01, i10, i11 = e11 / det, -e01 / det, -e10 / det, e00 / det  # E^-1
+    for k in range(n_lines):
+        b = beta0 + k * math.pi / n_lines
+        cb, sb = math.cos(b), math.sin(b)
+        thetas[k] = math.atan2(e10 * cb + e11 * sb, e00 * cb + e01 * sb)
+        # E^-T (-sin b, cos b)
+        gv0 = i00 * -sb + i10 * cb
+        gv1 = i01 * -sb + i11 * cb
+        hws[k] = hw_q / math.sqrt(gv0 * gv0 + gv1 * gv1)
+    sins, coss = np.sin(thetas), np.cos(thetas)
+    kk = 1.0 / (math.sqrt(2.0) * sigma)
+    lines = np.zeros(n)
+    disc = np.empty(n)
+    for i in range(n):
+        if rq[i] <= reach_q:
+            dx, dy = pix[i, 0] - cx, pix[i, 1] - cy
+            if fast:
+                part = 0.0
+                for k in range(n_lines):
+                    dist = abs(-sins[k] * dx + coss[k] * dy)
+                    part = max(part, min(max((hws[k] - dist) / (ramp_per_sigma * sigma) + 0.5,
+                                             0.0), 1.0))
+                lines[i] = part
+            else:
+                miss = 1.0
+                for k in range(n_lines):
+                    dist = -sins[k] * dx + coss[k] * dy
+                    miss *= 1.0 - 0.5 * (math.erf((hws[k] - dist) * kk)
+                                         + math.erf((hws[k] + dist) * kk))
+                lines[i] = 1.0 - miss
+        # the rim blurred by a Gaussian, its distance to first order (1 - |q|) / |grad |q||
+        r9 = max(rq[i], 1e-9)
+        gr0 = (q0[i] * i00 + q1[i] * i10) / r9
+        gr1 = (q0[i] * i01 + q1[i] * i11) / r9
+        px_per_q = 1.0 / max(math.hypot(gr0, gr1), 1e-9)
+        disc[i] = 0.5 * (1.0 + math.erf((1.0 - rq[i]) * px_per_q / (math.sqrt(2.0) * sigma)))
+    # lin ~ (1 - disc) bg + disc (a + b lines): a and b by least squares
+    m00 = m01 = m11 = r0 = r1 = 0.0
+    for i in range(n):
+        if use[i]:
+            y = lin[i] - (1.0 - disc[i]) * bg[i]
+            a1, a2 = disc[i], disc[i] * lines[i]
+            m00 += a1 * a1
+            m01 += a1 * a2
+            m11 += a2 * a2
+            r0 += a1 * y
+            r1 += a2 * y
+    d2 = m00 * m11 - m01 * m01
+    if abs(d2) < 1e-12:
+        return 0, 0.0, 0.0, thetas, hws, 0.0, 0.0, 0.0, 0.0
+    a = (m11 * r0 - m01 * r1) / d2
+    b = (m00 * r1 - m01 * r0) / d2
+    model = np.empty(n)
+    bg_sum = 0.0
+    out_sum = 0.0
+    n_out = 0
+    for i in range(n):
+        model[i] = (1.0 - disc[i]) * bg[i] + disc[i] * (a + b * lines[i])
+        if own[i]:
+            bg_sum += bg[i]
+        if out_q0 < rq[i] < out_q1:
+            out_sum += lin[i] - model[i]
+            n_out += 1
+    ncc = _ncc_sel(lin, model, own)
+    ncc_support = _ncc_sel(lin, model, use) if has_support else ncc
+    bg_all = bg_sum / n_own
+    # just outside the rim the model is background: a dark square's corners are not
+    corner = (out_sum / n_out) / max(bg_all - a, 1e-6) if n_out >= 8 else 0.0
+    return 1, ncc, ncc_support, thetas, hws, a, b, bg_all, corner
+
+
 # ---- tracking (vision.detect_track)
 # Tracking's cheap check as three kernels: the pre-centring's profiles across the lines,
 # the line fit on the core's pixels near the lines with its correlation, and the rim read

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from scipy.special import erf
 
 from vision import detect_fit as pf
+from vision import detect_kernels as kn
 from vision.detect_candidates import cross_candidates
 from vision.detect_types import Detection, PatternConfig
 from vision.target import TargetSpec
@@ -120,7 +121,28 @@ def _small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray
     """The target model fitted in linear light through the ellipse p = ctr + E q, or
     None. `bg`: each pixel's background light (from around the disc). `fast`: a linear
     ramp for the lines. `support`: the pixels it is fitted to (default: those within
-    _SMALL_FIT_Q of the ellipse); its correlation is also taken within _SMALL_FIT_Q."""
+    _SMALL_FIT_Q of the ellipse); its correlation is also taken within _SMALL_FIT_Q.
+    `_small_fit_numpy`'s, computed by vision.detect_kernels.small_fit (one kernel for
+    its ~50 numpy calls: the small path fits 10-15 shapes a candidate)."""
+    ok, ncc, ncc_support, thetas, hws, a, b, bg_all, corner = kn.small_fit(
+        lin, pix, g, bg, float(ctr[0]), float(ctr[1]), np.ascontiguousarray(e_mat, np.float64),
+        spec.line_count, 0.5 * spec.line_width_m / spec.radius_m, spec.line_reach,
+        blur.sigma_px, pf.RAMP_PER_SIGMA, fast,
+        support if support is not None else _NO_SUPPORT, support is not None, _SMALL_FIT_Q,
+        _SMALL_OUTSIDE_Q[0], _SMALL_OUTSIDE_Q[1], _SMALL_MIN_FIT_PX)
+    if not ok:
+        return None
+    return _SmallFit(ncc, thetas, hws, a / max(bg_all, 1e-6), (a + b) / max(bg_all, 1e-6),
+                     corner, ncc_support, bg_all)
+
+
+_NO_SUPPORT = np.zeros(0, dtype=bool)  # (the kernel's `support` when there is none)
+
+
+def _small_fit_numpy(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray,
+                     e_mat: NDArray, spec: TargetSpec, blur: pf.Blur, fast: bool = False,
+                     support: NDArray | None = None) -> _SmallFit | None:
+    """`_small_fit` in numpy (the reference of its kernel's test)."""
     q, rq = pf.q_coords(pix, ctr, e_mat)
     own = rq < _SMALL_FIT_Q
     use = own if support is None else support

@@ -243,3 +243,41 @@ def test_the_rim_residuals_kernel_is_its_numpy_form(seed) -> None:
     np.testing.assert_allclose(q, q0, rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(resid, np.hypot(q0[:, 0], q0[:, 1]) - 1.0, rtol=1e-13,
                                atol=1e-14)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), radius_px=st.floats(2.0, 12.0), ratio=st.floats(0.4, 1.0),
+       angle=st.floats(0.0, 3.2), fast=st.booleans(), with_support=st.booleans(),
+       window_px=st.integers(4, 20))
+def test_the_small_fit_kernel_is_its_numpy_form(seed, radius_px, ratio, angle, fast,
+                                                with_support, window_px) -> None:
+    """A small disc with a cross on a sloped background plus noise, through ellipses of
+    any shape, with and without a support, windows too small for a fit included: the same
+    fit (or None) as detect_small._small_fit_numpy."""
+    from vision import detect_small as sp
+    from vision.detect_fit import Blur
+
+    rng = np.random.default_rng(seed)
+    xs, ys = np.meshgrid(np.arange(-window_px, window_px + 1.0),
+                         np.arange(-window_px, window_px + 1.0))
+    pix = np.column_stack((xs.ravel(), ys.ravel())) + 100.0
+    ctr = np.array([100.0, 100.0]) + rng.uniform(-1.0, 1.0, 2)
+    u = np.array([math.cos(angle), math.sin(angle)])
+    e = np.column_stack((u * radius_px, np.array([-u[1], u[0]]) * radius_px * ratio))
+    r = np.hypot(*(pix - ctr).T)
+    bg = 0.4 + 0.002 * (pix[:, 1] - 100.0)
+    on_lines = pf.lines_model(pix, ctr, np.array([0.3, 0.3 + math.pi / 2]),
+                              np.array([0.6, 0.6]), 0.8)
+    lin = np.where(r < radius_px, 0.05 + 0.5 * on_lines, bg) + rng.normal(0.0, 0.02, len(r))
+    g = 255.0 * np.clip(lin, 0.0, 1.0) ** (1 / 2.2)
+    support = r < 1.9 * radius_px if with_support else None
+    blur = Blur(ramp_px=2.0, sigma_px=0.8)
+    got = sp._small_fit(lin, pix, g, bg, ctr, e, SPEC, blur, fast, support)
+    want = sp._small_fit_numpy(lin, pix, g, bg, ctr, e, SPEC, blur, fast, support)
+    assert (got is None) == (want is None)
+    if want is not None:
+        for f in ("ncc", "disc_ratio", "line_ratio", "corner", "ncc_support",
+                  "background_light"):
+            assert getattr(got, f) == pytest.approx(getattr(want, f), rel=1e-9, abs=1e-12), f
+        np.testing.assert_allclose(got.thetas, want.thetas, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(got.half_widths, want.half_widths, rtol=1e-12)
