@@ -233,8 +233,9 @@ def _line_thetas(gray: NDArray[np.uint8], center: NDArray, frame: _Frame, n_line
 
 
 def warm_up() -> None:
-    """Compile the cheap check's kernels (numba: ~10-40 s on the first call of a fresh
-    checkout, then ~0.1 s from numba's on-disk cache) on a small synthetic disc, with the
+    """Compile the cheap check's kernels (numba: 30-40 s on the first call of a fresh
+    checkout, then ~1 s to load them from numba's on-disk cache; both measured at load
+    ~10 on 2 cores) on a small synthetic disc, with the
     argument types track_cheap passes, so that a caller timing frames (bench vision) or
     a robot's first tracked frame does not pay for it."""
     yy, xx = np.mgrid[0:48, 0:48]
