@@ -337,6 +337,11 @@ class _Window:
         return np.where(inside, (w_r * v_r + w_c * v_c) / (w_r + w_c), lin)
 
 
+def _as_array(v: NDArray | float, n: int) -> NDArray:
+    """`v` as a float64 array of n (a scalar repeated)."""
+    return v if isinstance(v, np.ndarray) else np.full(n, float(v))
+
+
 class _Problem:
     """The band's pixels, their light, weights and background, and the model with its
     Jacobian in (cx, cy, s1, s2, sigma)."""
@@ -381,8 +386,8 @@ class _Problem:
         # the compiled kernel's inputs: arrays throughout (a bar shift left at 0 as zeros)
         n_near = len(self.near_idx)
         self._k_edges = self.edges if self.thetas else np.zeros((0, n_near))
-        self._k_shift = np.broadcast_to(self.bar_shift, n_near).astype(np.float64)
-        self._k_half_kappa = np.broadcast_to(self.half_kappa_bar, n_near).astype(np.float64)
+        self._k_shift = _as_array(self.bar_shift, n_near)
+        self._k_half_kappa = _as_array(self.half_kappa_bar, n_near)
 
     def evaluate(self, theta: NDArray, with_jac: bool
                  ) -> tuple[NDArray, NDArray | None, NDArray]:
