@@ -640,6 +640,73 @@ def small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, cx: float, cy
     return 1, ncc, ncc_support, thetas, hws, a, b, bg_all, corner
 
 
+@njit(cache=True)
+def first_look_ncc(g: NDArray, dx: NDArray, dy: NDArray, e_mats: NDArray, t: NDArray,
+                   harm_sel: NDArray, r: NDArray, n_lines: int, hw_q: float,
+                   ramp_px: float, line_reach: float) -> NDArray:
+    """vision.detect_pattern._first_looks after its one remap, a candidate a row: eq. 4.7
+    of the samples g (K, S) (at image offsets dx, dy from the centre; polar angle t and
+    radius r of each sample in the disc's frame) against the lines' template turned by
+    the 2n-th angular harmonic of the samples at `harm_sel`, the lines' edges a linear
+    ramp `ramp_px` wide (px per unit of the ramp: RAMP_PER_SIGMA sigma). (K,)."""
+    n_k, n_s = g.shape
+    harm = 2 * n_lines
+    out = np.zeros(n_k)
+    lines = np.empty(n_s)
+    sin_h = np.sin(harm * t)
+    cos_h = np.cos(harm * t)
+    for c in range(n_k):
+        n_sel = 0
+        g_sum = 0.0
+        for i in range(n_s):
+            if harm_sel[i]:
+                g_sum += g[c, i]
+                n_sel += 1
+        g_mean = g_sum / n_sel
+        zs = zc = 0.0
+        for i in range(n_s):
+            if harm_sel[i]:
+                zw = g[c, i] - g_mean
+                zs += zw * sin_h[i]
+                zc += zw * cos_h[i]
+        beta0 = math.atan2(zs, zc) / harm
+        e00, e01, e10, e11 = e_mats[c, 0, 0], e_mats[c, 0, 1], e_mats[c, 1, 0], e_mats[c, 1, 1]
+        det = e00 * e11 - e01 * e10
+        i00, i01, i10, i11 = e11 / det, -e01 / det, -e10 / det, e00 / det  # E^-1
+        for i in range(n_s):
+            lines[i] = 0.0
+        for k in range(n_lines):
+            b = beta0 + k * math.pi / n_lines
+            cb, sb = math.cos(b), math.sin(b)
+            theta = math.atan2(e10 * cb + e11 * sb, e00 * cb + e01 * sb)
+            gv0 = i00 * -sb + i10 * cb  # E^-T (-sin b, cos b)
+            gv1 = i01 * -sb + i11 * cb
+            hw = hw_q / math.hypot(gv0, gv1)
+            st, ct = math.sin(theta), math.cos(theta)
+            for i in range(n_s):
+                dist = abs(-st * dx[c, i] + ct * dy[c, i])
+                ramp = min(max((hw - dist) / ramp_px + 0.5, 0.0), 1.0)
+                lines[i] = max(lines[i], ramp)
+        for i in range(n_s):
+            if r[i] > line_reach:
+                lines[i] = 0.0
+        gm = lm = 0.0
+        for i in range(n_s):
+            gm += g[c, i]
+            lm += lines[i]
+        gm /= n_s
+        lm /= n_s
+        sgg = sll = sgl = 0.0
+        for i in range(n_s):
+            gd, ld = g[c, i] - gm, lines[i] - lm
+            sgg += gd * gd
+            sll += ld * ld
+            sgl += gd * ld
+        den = math.sqrt(sgg * sll)
+        out[c] = sgl / den if den > 0 else 0.0
+    return out
+
+
 # ---- tracking (vision.detect_track)
 # Tracking's cheap check as three kernels: the pre-centring's profiles across the lines,
 # the line fit on the core's pixels near the lines with its correlation, and the rim read

@@ -263,6 +263,19 @@ def _first_looks(gray: NDArray[np.uint8], centers: NDArray, e_mats: NDArray,
     g = cv2.remap(gray, (centers[:, 0:1] + dx).astype(np.float32),
                   (centers[:, 1:2] + dy).astype(np.float32),
                   cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+    # (compiled: vision.detect_kernels.first_look_ncc is `_first_looks_numpy`'s rest, a
+    # candidate a loop, instead of ~30 numpy calls over all of them)
+    reach = spec.line_reach if spec.line_reach < pf.CORE_Q else np.inf
+    return kn.first_look_ncc(g, dx, dy, np.ascontiguousarray(e_mats, dtype=np.float64), t,
+                             _FIRST_LOOK_HARM_SEL, _FIRST_LOOK_R, spec.line_count,
+                             0.5 * spec.line_width_m / spec.radius_m,
+                             pf.RAMP_PER_SIGMA * blur.sigma_px, reach)
+
+
+def _first_looks_numpy(g: NDArray, dx: NDArray, dy: NDArray, e_mats: NDArray,
+                       spec: TargetSpec, blur: pf.Blur) -> NDArray:
+    """`_first_looks` after its remap, in numpy (the reference of its kernel's test)."""
+    t = _FIRST_LOOK_T
     n_lines = spec.line_count
     harm = 2 * n_lines
     sel = _FIRST_LOOK_HARM_SEL

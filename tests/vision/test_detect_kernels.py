@@ -281,3 +281,33 @@ def test_the_small_fit_kernel_is_its_numpy_form(seed, radius_px, ratio, angle, f
             assert getattr(got, f) == pytest.approx(getattr(want, f), rel=1e-9, abs=1e-12), f
         np.testing.assert_allclose(got.thetas, want.thetas, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(got.half_widths, want.half_widths, rtol=1e-12)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 100_000), n_cand=st.integers(1, 12), reach=st.floats(0.5, 1.0))
+def test_the_first_look_kernel_is_its_numpy_form(seed, n_cand, reach) -> None:
+    """Candidates of any size and shape about a rendered target and elsewhere, the lines'
+    reach short of the core or not: the same correlations as _first_looks_numpy."""
+    import dataclasses
+
+    from vision import detect_pattern as dp
+    from vision.detect_fit import Blur
+
+    rng = np.random.default_rng(seed)
+    pose, placement = facing_target(float(rng.uniform(10.0, 60.0)), 0.0, center_up_m=0.75,
+                                    roll_deg=float(rng.uniform(0.0, 90.0)), spec=SPEC)
+    frame = render_scene(CAM, pose, placement, SceneOptions(noise_sigma_dn=3.0),
+                         np.random.default_rng(seed))
+    centers = frame.truth.center_px + rng.normal(0.0, 20.0, (n_cand, 2))
+    e_mats = rng.normal(0.0, 6.0, (n_cand, 2, 2)) + np.eye(2) * 8.0
+    spec = dataclasses.replace(SPEC, line_reach=reach) if reach < 1.0 else SPEC
+    blur = Blur(ramp_px=2.0, sigma_px=0.8)
+    got = dp._first_looks(frame.image, centers, e_mats, spec, blur)
+    q = dp._FIRST_LOOK_Q
+    dx = e_mats[:, 0, 0:1] * q[None, :, 0] + e_mats[:, 0, 1:2] * q[None, :, 1]
+    dy = e_mats[:, 1, 0:1] * q[None, :, 0] + e_mats[:, 1, 1:2] * q[None, :, 1]
+    g = cv2.remap(frame.image, (centers[:, 0:1] + dx).astype(np.float32),
+                  (centers[:, 1:2] + dy).astype(np.float32), cv2.INTER_LINEAR,
+                  borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+    want = dp._first_looks_numpy(g, dx, dy, e_mats, spec, blur)
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
