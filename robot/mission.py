@@ -53,6 +53,7 @@ from robot.mission_core import (
     reacquire_headings_deg,
 )
 from robot.mission_settings import MissionSettings
+from vision.detect import warm_up
 from vision.planning import (
     PlanLimits,
     PlanNoise,
@@ -79,6 +80,7 @@ TOPIC_GOTO = "/mission/goto"      # a waypoint sent to an autopilot
 TOPIC_TARGET_REPORT = "/mission/target_report"  # the located target sent to it
 TOPIC_TRUTH = "/sim/truth"
 TOPIC_TRUTH_TARGET = "/sim/target"  # the simulated target's UTM position, once at the start
+TOPIC_WARM_UP = "/mission/warm_up"  # the detector's compile (vision.detect.warm_up), seconds
 SAMPLE_TOPICS = {GpsFix: TOPIC_GPS, CompassReading: TOPIC_COMPASS, EncoderReading: TOPIC_ENCODERS}
 
 # A backend that drives by waypoint (an autopilot in GUIDED: position targets only, no
@@ -297,9 +299,15 @@ class Mission:
 
     # ---- the loop ------------------------------------------------------------------------
     def run(self) -> MissionOutcome:
+        # The detector's kernels compile (30-60 s in a fresh checkout, ~1 s from numba's
+        # cache) before the clock starts, any motor command and the first frame: not on
+        # view 1's frame while the start-up timeouts run
+        warm_up_s = warm_up()
         self.t0 = self.now = self.backend.now_s()
         self.state_since_s = self.t0
         self.sink.write(TOPIC_CONFIG, self.t0, self.settings.to_dict())
+        self.sink.write(TOPIC_WARM_UP, self.t0, {"seconds": warm_up_s})
+        self.progress(f"detector warm-up: {warm_up_s:.2f} s")
         if self.truth_target is not None:
             e, n, u = self.truth_target
             self.sink.write(TOPIC_TRUTH_TARGET, self.t0, {"easting": e, "northing": n, "up": u})

@@ -45,8 +45,7 @@ from config.compose import load_detect_config
 from tools import options
 from tools.benchio import DEFAULT_DIR, format_table, publish
 from vision.camera import CameraModel
-from vision.detect import DETECTORS, DetectConfig, Detection, detect, track
-from vision.detect_track import warm_up as warm_up_tracking
+from vision.detect import DETECTORS, DetectConfig, Detection, detect, track, warm_up
 from vision.pose import CameraPose
 from vision.render import (
     SceneOptions,
@@ -349,7 +348,6 @@ def _track_rows(plan: Plan, res: str, camera: CameraModel, config: DetectConfig,
     (0.5 m a frame) while its camera sways; each frame is tracked from a constant-velocity
     prediction of the last two detections and also searched in full, for comparison."""
     spec = TargetSpec()
-    warm_up_tracking()  # (numba's compile, once a checkout, is not a frame's time)
     rows = []
     for dist in TRACK_DISTANCES_M:
         for noise, clutter in TRACK_CONDITIONS:
@@ -449,6 +447,10 @@ def _run(plan: Plan, config: DetectConfig, seed: int, detectors: tuple[str, ...]
     spec = TargetSpec()
     rows: list[dict[str, Any]] = []
     aruco = _Aruco()
+    # numba's compile of the detector's kernels (once a checkout) and ArUco's first call
+    # are no frame's time: both run once before any timed frame
+    warm_up()
+    aruco(np.zeros((48, 64), np.uint8))
     reals, _ = real_images() if plan.real_frames else ([], "")
     for res in plan.resolutions:
         camera = camera_for(res)

@@ -17,6 +17,13 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+# The kernels the detector calls from Python (the rest are called only from these):
+# vision.detect.warm_up compiles each, and tests/vision/test_detect_warm_up.py checks
+# that every kernel a detector module imports is listed here.
+__all__ = ["disc_model", "filled_region_moments", "line_fill", "lines_brightness",
+           "lines_fit_model", "rim_points", "rim_residuals", "small_fit", "track_line_fit",
+           "track_pre_centre", "track_read_rim"]
+
 _SQRT1_2 = math.sqrt(0.5)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)

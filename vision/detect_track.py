@@ -232,27 +232,6 @@ def _line_thetas(gray: NDArray[np.uint8], center: NDArray, frame: _Frame, n_line
     return [frame.image_angle(beta0 + k * math.pi / n_lines) for k in range(n_lines)]
 
 
-def warm_up() -> None:
-    """Compile the cheap check's kernels (numba: 30-40 s on the first call of a fresh
-    checkout, then ~1 s to load them from numba's on-disk cache; both measured at load
-    ~10 on 2 cores) on a small synthetic disc, with the
-    argument types track_cheap passes, so that a caller timing frames (bench vision) or
-    a robot's first tracked frame does not pay for it."""
-    yy, xx = np.mgrid[0:48, 0:48]
-    gray = np.where((xx - 24.0) ** 2 + (yy - 24.0) ** 2 < 144.0, 60, 200).astype(np.uint8)
-    gray[22:27, 6:42] = gray[6:42, 22:27] = 220
-    frame = _Frame.of((24.0, 24.0), 0.0)
-    read_rim(gray, np.array([24.0, 24.0]), frame, [0.0, 0.5 * math.pi], 0.3, 1.0)
-    start = _pre_centre(gray, np.array([24.0, 24.0]), [0.0, 0.5 * math.pi], 12.0)
-    thetas = [0.0, 0.5 * math.pi] if start is None else start[1]
-    ex, ey = frame.extent_px(CORE_Q)
-    for coarse in (COARSE_FIT_PX, 10):  # (with and without the coarse first step)
-        track_line_fit(gray, 24.0, 24.0, np.array(frame.inv), ex, ey, CORE_Q, MAX_CORE_PX,
-                       24.0, 24.0, np.array(thetas, dtype=np.float64), np.array([2.5, 2.5]),
-                       4.0, 0.8, MIN_LINE_FIT_PX, coarse, COARSE_ITERATIONS, FIT_ITERATIONS,
-                       FIT_TOL_PX)
-
-
 def anchor(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec, cfg: PatternConfig
            ) -> TrackedDetection:
     """A fully verified detection as the anchor of the frames tracked after it (its rim

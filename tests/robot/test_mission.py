@@ -78,6 +78,11 @@ def test_closed_loop_mission_logs_every_input_in_order(closed_loop) -> None:
         times = [t for name, t, _ in sink.events if name == topic]
         assert times == sorted(times)
     assert topics.count("/camera/image") == outcome.core.captures
+    # the detector's compile (vision.detect.warm_up) is logged before any motor command
+    # and the first frame, with its seconds
+    warm = topics.index("/mission/warm_up")
+    assert warm < topics.index("/control/command") and warm < topics.index("/camera/image")
+    assert sink.events[warm][2]["seconds"] >= 0.0
 
 
 def test_a_mission_that_keeps_no_log_decides_the_same(closed_loop) -> None:

@@ -1,0 +1,71 @@
+"""vision.detect.warm_up: every compiled kernel of the detector is compiled by it, so no
+real call compiles one later (inside a moving mission or a timed frame). From numba's
+on-disk cache it costs ~1-2 s (a fresh checkout compiles for 30-60 s once)."""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+
+import numpy as np
+import pytest
+
+import vision
+from vision import detect_kernels
+from vision.camera import CameraModel
+from vision.detect import detect, track, warm_up
+from vision.render import SceneOptions, facing_target, render_scene
+
+CAM = CameraModel.from_focal_mm(5.4, 5.6, 640, 480)
+
+
+def _dispatchers() -> dict[str, object]:
+    return {name: k for name, k in vars(detect_kernels).items() if hasattr(k, "signatures")}
+
+
+def _signatures() -> dict[str, set[str]]:
+    return {name: {str(s) for s in k.signatures} for name, k in _dispatchers().items()}
+
+
+@pytest.fixture(scope="module")
+def warmed() -> float:
+    return warm_up()
+
+
+def test_warm_up_compiles_every_exported_kernel(warmed: float) -> None:
+    assert warmed >= 0.0
+    missing = [name for name in detect_kernels.__all__
+               if not getattr(detect_kernels, name).signatures]
+    assert missing == []
+    assert set(detect_kernels.__all__) <= set(_dispatchers())
+
+
+def test_every_kernel_a_detector_module_calls_is_exported() -> None:
+    """A kernel called from Python but missing from __all__ would escape the warm-up."""
+    kernels = {id(k): name for name, k in _dispatchers().items()}
+    used: dict[str, str] = {}
+    for info in pkgutil.iter_modules(vision.__path__):
+        if info.name == "detect_kernels":
+            continue
+        module = importlib.import_module(f"vision.{info.name}")
+        for value in vars(module).values():
+            if id(value) in kernels:
+                used[kernels[id(value)]] = info.name
+    assert used, "no module calls a kernel: this test looks in the wrong place"
+    assert {name: mod for name, mod in used.items() if name not in detect_kernels.__all__} == {}
+
+
+def test_real_calls_add_no_signature_after_warm_up(warmed: float) -> None:
+    """Full-size frames (a 58 px and a 12 px disc at 640 x 480, oblique, high noise):
+    detection, tracking's cheap check and its window search compile nothing new."""
+    before = _signatures()
+    rng = np.random.default_rng(5)
+    options = SceneOptions(noise_sigma_dn=4.0, shot_noise=0.2, blur_sigma_px=0.8)
+    for distance_m, obliquity_deg in ((16.5, 30.0), (80.0, 0.0)):
+        pose, placement = facing_target(distance_m, obliquity_deg, roll_deg=10.0)
+        image = render_scene(CAM, pose, placement, options, rng).image
+        found = detect(image)
+        assert found.found
+        tracked = track(image, track(image).best)
+        assert tracked.found
+    assert _signatures() == before
