@@ -20,9 +20,9 @@ from numpy.typing import NDArray
 # The kernels the detector calls from Python (the rest are called only from these):
 # vision.detect.warm_up compiles each, and tests/vision/test_detect_warm_up.py checks
 # that every kernel a detector module imports is listed here.
-__all__ = ["disc_model", "filled_region_moments", "line_fill", "lines_brightness",
-           "lines_fit_model", "rim_points", "rim_residuals", "small_fit", "track_line_fit",
-           "track_pre_centre", "track_read_rim"]
+__all__ = ["disc_model", "filled_region_moments", "first_look_ncc", "line_fill",
+           "lines_brightness", "lines_fit_model", "rim_points", "rim_residuals", "small_fit",
+           "track_line_fit", "track_pre_centre", "track_read_rim"]
 
 _SQRT1_2 = math.sqrt(0.5)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)

@@ -4,8 +4,8 @@ on-disk cache it costs ~1-2 s (a fresh checkout compiles for 30-60 s once)."""
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
+import ast
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -40,18 +40,32 @@ def test_warm_up_compiles_every_exported_kernel(warmed: float) -> None:
     assert set(detect_kernels.__all__) <= set(_dispatchers())
 
 
+def _kernels_called_from(source: str) -> set[str]:
+    """The detect_kernels names a module's source reaches: `from vision.detect_kernels
+    import NAME` and `ALIAS.NAME` after `from vision import detect_kernels as ALIAS`."""
+    tree = ast.parse(source)
+    names, aliases = set(), set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module == "vision.detect_kernels":
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module == "vision":
+            aliases |= {a.asname or a.name for a in node.names if a.name == "detect_kernels"}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                and node.value.id in aliases:
+            names.add(node.attr)
+    return names
+
+
 def test_every_kernel_a_detector_module_calls_is_exported() -> None:
     """A kernel called from Python but missing from __all__ would escape the warm-up."""
-    kernels = {id(k): name for name, k in _dispatchers().items()}
+    kernels = set(_dispatchers())
     used: dict[str, str] = {}
-    for info in pkgutil.iter_modules(vision.__path__):
-        if info.name == "detect_kernels":
-            continue
-        module = importlib.import_module(f"vision.{info.name}")
-        for value in vars(module).values():
-            if id(value) in kernels:
-                used[kernels[id(value)]] = info.name
-    assert used, "no module calls a kernel: this test looks in the wrong place"
+    for path in sorted(Path(vision.__file__).parent.glob("*.py")):
+        if path.stem != "detect_kernels":
+            for name in _kernels_called_from(path.read_text()) & kernels:
+                used[name] = path.stem
+    assert len(used) >= 8, f"found only {sorted(used)}: this test looks in the wrong place"
     assert {name: mod for name, mod in used.items() if name not in detect_kernels.__all__} == {}
 
 
