@@ -40,7 +40,7 @@ detect:
     # small discs (80-100 m at 640x480), tried when the particle analysis finds nothing:
     # local-contrast candidates and the whole target model fitted in linear light
     small_max_diameter_px: 16.0  # 0 turns the small-disc path off
-    small_min_contrast_dn: 5.0   # candidates: the disc (lines eroded) darker than its 8 sides but the darkest by, DN
+    small_min_contrast_dn: 5.0   # candidates: the disc (lines eroded) darker than its 4 sides by, DN
     small_candidates: 6          # verified per image
     small_min_share: 0.2         # candidates: the crossing's angular harmonic's share of the rings
     small_ncc_min: 0.8           # eq. 4.7 of the fitted model

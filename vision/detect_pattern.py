@@ -35,7 +35,7 @@
 5. Small discs (<= 16 px: 80-100 m at 640 x 480), when the above finds nothing: their
    blurred lines, lifted by the camera's gamma, cover most of the disc, so the dark
    mask falls apart. Candidates are local-contrast peaks (the grey-eroded centre darker
-   than the darkest of eight sides but one, which a horizon does not mimic, with bright lines
+   than the darkest of four sides, which a horizon does not mimic, with bright lines
    inside), each place once, and only where the cross's angular harmonic holds a
    quarter of a ring's variance (most grass and blob peaks fall there, unverified);
    each is verified by fitting the whole target model (background per sector,

@@ -23,16 +23,10 @@ from vision.target import TargetSpec
 _CROSS_SAME_PX = 2.0        # two crossings this near are the same place
 
 
-_SIDES_IGNORED = 1  # the darkest side(s) left out: a dark neighbour (a clutter blob beside
-# an 80 m disc) darkens one or two of the eight, and the darkest alone then reads the disc
-# as no darker than its surround (-3 DN where the others read 15-23)
-
-
 def _dark_against_sides(gray: NDArray[np.uint8], center: NDArray, d_px: float) -> float:
     """How much darker (DN) a small disc about `center` is, its lines erased by a grey
-    erosion (which keeps the dark corners between them), than its surround: the darkest
-    of eight sides but `_SIDES_IGNORED` (a horizon, dark below, leaves three of them as
-    dark as the ground: it does not mimic a disc)."""
+    erosion (which keeps the dark corners between them), than the darkest of its four
+    sides (which a horizon does not mimic)."""
     k_e = 5 if d_px >= 9 else 3
     k_in = max(3, int(round(0.6 * d_px)) | 1)
     off = int(round(0.5 * d_px + 0.5 * k_in + 1))
@@ -45,22 +39,18 @@ def _dark_against_sides(gray: NDArray[np.uint8], center: NDArray, d_px: float) -
     inner = cv2.blur(cv2.erode(patch, np.ones((k_e, k_e), np.uint8)), (k_in, k_in))
     inner = inner.astype(np.float64)
     c = half
-    o2 = int(round(off / math.sqrt(2.0)))  # the diagonals at the same distance
-    sides = np.sort([inner[c, c + off], inner[c, c - off], inner[c + off, c],
-                     inner[c - off, c], inner[c + o2, c + o2], inner[c - o2, c - o2],
-                     inner[c + o2, c - o2], inner[c - o2, c + o2]])
-    return float(sides[_SIDES_IGNORED] - inner[c, c])
+    sides = (inner[c, c + off], inner[c, c - off], inner[c + off, c], inner[c - off, c])
+    return float(min(sides) - inner[c, c])
 
 
 def candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
                            d_min: float, n_lines: int) -> list[NDArray]:
     """The small-disc path's candidates, best first: where the lines cross (vision.
     detect_candidates, at full resolution, share of the rings' variance over
-    small_min_share) on a disc darker than its sides (`_dark_against_sides`) by over
-    small_min_contrast_dn (without it a circuit board's crossing traces got through),
-    each place once; at most `small_candidates`. (They replace the local-contrast peaks:
-    on the bench's cells they found every target those did, and those cost ~3 ms a
-    target-free frame.)"""
+    small_min_share) on a disc darker than its four sides by over small_min_contrast_dn
+    (without it a circuit board's crossing traces got through), each place once; at most
+    `small_candidates`. (They replace the local-contrast peaks: on the bench's cells they
+    found every target those did, and those cost ~3 ms a target-free frame.)"""
     cands = cross_candidates(gray, d_min, cfg.small_max_diameter_px, n_lines,
                              cfg.small_candidates, min_share=cfg.small_min_share)
     out: list[NDArray] = []
@@ -75,7 +65,7 @@ def candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
 # At 80-100 m the 1 m disc is 10-12 px across and its 0.1 m lines, blurred and lifted by
 # the camera's gamma, cover most of it: the dark mask of the disc falls apart and the rim
 # cannot be traced. Small discs get their own candidates (local contrast of the darkest
-# parts against the darkest of eight sides but one, which a horizon does not mimic) and their own
+# parts against the darkest of four sides, which a horizon does not mimic) and their own
 # verification: the whole target model, fitted in linear light.
 
 # Small-disc verification: sizes and shapes tried, in units of the candidate's radius

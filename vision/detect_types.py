@@ -98,7 +98,7 @@ class PatternConfig:
     small_min_contrast_dn: float = pydantic.Field(default=5.0, ge=0,
                                                   description="small-disc candidates: the "
                                                   "disc, its lines eroded away, darker than "
-                                                  "its eight sides but the darkest by more, DN")
+                                                  "each of its four sides by more, DN")
     small_candidates: int = pydantic.Field(default=6, ge=0,
                                            description="small-disc candidates verified")
     small_min_share: float = pydantic.Field(default=0.2, ge=0, le=1,

@@ -478,32 +478,3 @@ def test_a_narrow_disc_cut_in_two_by_its_lines_is_found(monkeypatch: pytest.Monk
             m.setattr(rg, "_NARROW_JOIN_PX", 1)
             assert not dp.detect_pattern(crop, cfg, spec, full_width_px=640), k
 
-
-def _dark_patch(neighbour_dn: float | None, horizon: bool) -> np.ndarray:
-    """A 60 x 60 grey (120 DN) patch with a 10 px disc of 80 DN at its centre, a dark
-    blob of `neighbour_dn` (if given) just right of the disc, or (`horizon`) no disc and
-    the lower half darker (90 DN: the ground under a horizon at the centre)."""
-    img = np.full((60, 60), 120, np.uint8)
-    if horizon:
-        img[30:, :] = 90
-        return img
-    cv2.circle(img, (30, 30), 5, 80, -1)
-    if neighbour_dn is not None:
-        cv2.circle(img, (42, 30), 4, int(neighbour_dn), -1)
-    return img
-
-
-def test_a_small_disc_is_darker_than_its_sides_beside_a_dark_blob() -> None:
-    """The small path's candidate test: a small disc against the darkest of eight sides
-    but one. A dark blob beside an 80 m disc (clutter) made the darkest side the blob's
-    and the disc read no darker than its surround (-3 DN): with one side left out it
-    reads most of its contrast (the darkest of four sides read -20 DN here); a horizon
-    (the ground below as dark as a disc under it) still reads nothing."""
-    d_px = 10.0
-    alone = sp._dark_against_sides(_dark_patch(None, False), np.array([30.0, 30.0]), d_px)
-    beside = sp._dark_against_sides(_dark_patch(60, False), np.array([30.0, 30.0]), d_px)
-    assert alone > 25.0
-    assert beside > 0.5 * alone
-    for y in (31.0, 33.0):
-        assert sp._dark_against_sides(_dark_patch(None, True), np.array([30.0, y]),
-                                      d_px) <= 0.0
