@@ -302,7 +302,7 @@ class Mission:
         # The detector's kernels compile (30-60 s in a fresh checkout, ~1 s from numba's
         # cache) before the clock starts, any motor command and the first frame: not on
         # view 1's frame while the start-up timeouts run
-        warm_up_s = warm_up()
+        warm_up_s = warm_up(self.settings.detect, self.settings.target)
         self.t0 = self.now = self.backend.now_s()
         self.state_since_s = self.t0
         self.sink.write(TOPIC_CONFIG, self.t0, self.settings.to_dict())

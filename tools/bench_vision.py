@@ -449,7 +449,7 @@ def _run(plan: Plan, config: DetectConfig, seed: int, detectors: tuple[str, ...]
     aruco = _Aruco()
     # numba's compile of the detector's kernels (once a checkout) and ArUco's first call
     # are no frame's time: both run once before any timed frame
-    warm_up()
+    warm_up(config)
     aruco(np.zeros((48, 64), np.uint8))
     reals, _ = real_images() if plan.real_frames else ([], "")
     for res in plan.resolutions:

@@ -183,16 +183,18 @@ def _track_search(gray: NDArray[np.uint8], center: NDArray, axes: tuple[float, f
     return dataclasses.replace(detect(gray, "pattern", config, target), search="full")
 
 
-WARM_UP_DISTANCES_M = (30.0, 70.0)  # the warm-up's targets: a 32 px disc (the main path,
-# its rim and diameter fits) and a 14 px one (the small-disc path), in a 160 x 120 frame
+WARM_UP_DISTANCES_M = (30.0, 70.0)  # the warm-up's targets, per metre of disc diameter: a
+# 32 px disc (the main path, its rim and diameter fits) and a 14 px one (the small-disc
+# path) in a 160 x 120 frame
 
 
-def warm_up() -> float:
+def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None) -> float:
     """Compile every kernel of vision.detect_kernels (numba) before a caller needs them, by
-    running the detector and the tracker once on tiny rendered frames with a target: the
+    running the detector (`config`, `target`: the caller's, so its paths are the ones
+    compiled) and the tracker once on tiny rendered frames with a target: the
     main path, the small-disc path, the cheap check, its pre-centring and the window
     search, so each kernel is compiled for the argument types the real calls pass. Returns
-    the seconds it took: 30-40 s in a fresh checkout (compiling), ~1 s once numba's
+    the seconds it took: 30-60 s in a fresh checkout (compiling), ~1-2 s once numba's
     on-disk cache holds them (loading), ~0 when this process has them already. A mission
     calls it before its first motor command, bench vision before its timing loops, so
     the compile lands in neither a moving mission nor a timed frame."""
@@ -203,26 +205,29 @@ def warm_up() -> float:
     t0 = time.perf_counter()
     if all(getattr(detect_kernels, name).signatures for name in detect_kernels.__all__):
         return time.perf_counter() - t0  # (compiled already in this process)
+    config = config or DetectConfig()
+    target = target or TargetSpec()
     camera = CameraModel.from_focal_mm(5.4, 5.6, 160, 120)
     options = SceneOptions(noise_sigma_dn=2.0, blur_sigma_px=0.5)
     rng = np.random.default_rng(0)
-    for distance_m in WARM_UP_DISTANCES_M:
+    for distance_per_diameter in WARM_UP_DISTANCES_M:
+        distance_m = distance_per_diameter * target.diameter_m
         frames = []
         for k in range(3):  # (a target that moves a few px a frame, as tracked ones do)
             pose, placement = facing_target(distance_m, 0.0, center_up_m=1.5,
                                             lateral_m=0.02 * k * distance_m / 30.0,
-                                            roll_deg=20.0 + k)
+                                            roll_deg=20.0 + k, spec=target)
             frames.append(render_scene(camera, pose, placement, options, rng).image)
-        found = track(frames[0])  # the full search, anchored
+        found = track(frames[0], config=config, target=target)  # the full search, anchored
         if not found.found:
             continue
         best = found.best
-        again = track(frames[1], best)  # the cheap check at the last place
+        again = track(frames[1], best, config, target)  # the cheap check at the last place
         if again.found:
             best = again.best
         # a prediction off by half a radius (the pre-centring), then one with no previous
         # detection (verified at the prediction, then the window search)
         off = np.asarray(best.center_px, dtype=float) + 0.25 * best.diameter_px
-        track(frames[2], best, center_px=off)
-        track(frames[2], center_px=off, diameter_px=best.diameter_px)
+        track(frames[2], best, config, target, center_px=off)
+        track(frames[2], None, config, target, center_px=off, diameter_px=best.diameter_px)
     return time.perf_counter() - t0
