@@ -48,10 +48,11 @@ detect:
     small_min_line_ratio: 1.1    # lines' light / background light (white lines)
     small_max_corner: 0.12       # darkness just outside the rim (a dark square's corners)
     # when nothing is found: candidates from the lines' crossing (their angular harmonic),
-    # not from a dark region, for discs over small_max_diameter_px up to this (0 = off;
-    # 64 finds more targets on real photos and at 50 m / 60 deg, but costs target-free
-    # frames 4-12 ms and let one cross on a dark square through in 64 cluttered frames)
-    cross_max_diameter_px: 0.0
+    # not from a dark region, for discs over small_max_diameter_px up to this (0 = off).
+    # On dark grass a 20-50 m disc merges with the ground and forms no region: on held-out
+    # seed 21 this found 52 of 160 in-scope misses (0 of 240 hits lost), at +1 cross on a
+    # dark square per 400 cluttered target-free frames and 1.26x on target-free frames
+    cross_max_diameter_px: 64.0
   hough:
     method: gradient         # gradient | gradient_alt (cv2.HOUGH_GRADIENT[_ALT])
     median_blur_px: 5

@@ -115,7 +115,7 @@ class PatternConfig:
     small_max_corner: float = pydantic.Field(default=0.12, gt=0,
                                              description="darkness just outside a small "
                                              "disc's rim, fraction of its contrast")
-    cross_max_diameter_px: float = pydantic.Field(default=0.0, ge=0,
+    cross_max_diameter_px: float = pydantic.Field(default=64.0, ge=0,
                                                   description="when nothing else is found, "
                                                   "candidates from the lines' crossing for "
                                                   "discs over small_max_diameter_px up to "

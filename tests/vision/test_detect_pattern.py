@@ -137,7 +137,7 @@ REAL_IMAGES = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata"
 def test_a_target_on_a_dark_real_photo_is_found_from_its_crossing() -> None:
     """A 20 m target composited onto a chessboard photograph (../shared/realdata) that the
     dark-mask regions lose (the disc is not darker than local_ratio of its surround): found
-    from its lines' crossing with cross_max_diameter_px 64, not without (the default)."""
+    from its lines' crossing with cross_max_diameter_px 64 (the default), not without."""
     path = REAL_IMAGES / "opencv_stereo_chessboard" / "left01.jpg"
     if not path.is_file():
         pytest.skip("../shared/realdata/images is absent")
@@ -155,7 +155,8 @@ def test_a_target_on_a_dark_real_photo_is_found_from_its_crossing() -> None:
     result = detect(frame.image, "pattern", on)
     assert result.found
     assert np.hypot(*(result.best.center_px - frame.truth.center_px)) < 0.5
-    assert not detect(frame.image, "pattern").found  # (off by default)
+    off = DetectConfig(pattern=PatternConfig(cross_max_diameter_px=0.0))
+    assert not detect(frame.image, "pattern", off).found
 
 
 HIGH_NOISE = {"noise_sigma_dn": 4.0, "shot_noise": 0.2, "blur_sigma_px": 0.8,
@@ -466,9 +467,9 @@ def test_a_narrow_disc_cut_in_two_by_its_lines_is_found(monkeypatch: pytest.Monk
     covers the middle of the narrow disc and its dark mask is two end caps, too small
     each, that the minimum filter (no wider than the disc) does not join. The vertical
     closing of the full-resolution mask joins them: found within 0.5 px, and not without
-    it."""
+    it by the dark-mask regions (the crossing-led search, off here, finds these too)."""
     strip = cv2.imread(str(NARROW_DISCS), cv2.IMREAD_GRAYSCALE)
-    cfg, spec = PatternConfig(), TargetSpec()
+    cfg, spec = PatternConfig(cross_max_diameter_px=0.0), TargetSpec()
     for k, centre in enumerate(NARROW_CENTRES):
         crop = np.ascontiguousarray(strip[:, 80 * k:80 * (k + 1)])
         found = dp.detect_pattern(crop, cfg, spec, full_width_px=640)
