@@ -23,6 +23,7 @@ camera silent. Long computations (detection, locate, planning) run only while st
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -302,7 +303,9 @@ class Mission:
         # The detector's kernels compile (30-60 s in a fresh checkout, ~1 s from numba's
         # cache) before the clock starts, any motor command and the first frame: not on
         # view 1's frame while the start-up timeouts run
-        warm_up_s = warm_up(self.settings.detect, self.settings.target)
+        wall_start_s = time.perf_counter()  # wall time: compiling is no simulated time
+        warm_up(self.settings.detect, self.settings.target)
+        warm_up_s = time.perf_counter() - wall_start_s
         self.t0 = self.now = self.backend.now_s()
         self.state_since_s = self.t0
         self.sink.write(TOPIC_CONFIG, self.t0, self.settings.to_dict())

@@ -18,7 +18,6 @@ returns a `DetectionResult`: ``found``, the ranked ``candidates`` and the ``best
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 from numpy.typing import NDArray
@@ -188,23 +187,23 @@ WARM_UP_DISTANCES_M = (30.0, 70.0)  # the warm-up's targets, per metre of disc d
 # path) in a 160 x 120 frame
 
 
-def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None) -> float:
+def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None) -> None:
     """Compile every kernel of vision.detect_kernels (numba) before a caller needs them, by
     running the detector (`config`, `target`: the caller's, so its paths are the ones
     compiled) and the tracker once on tiny rendered frames with a target: the
     main path, the small-disc path, the cheap check, its pre-centring and the window
-    search, so each kernel is compiled for the argument types the real calls pass. Returns
-    the seconds it took: 30-60 s in a fresh checkout (compiling), ~1-2 s once numba's
-    on-disk cache holds them (loading), ~0 when this process has them already. A mission
+    search, so each kernel is compiled for the argument types the real calls pass. It takes
+    30-60 s in a fresh checkout (compiling), ~1-2 s once numba's on-disk cache holds them
+    (loading), ~0 when this process has them already; the caller times it (vision/ reads
+    no clock). A mission
     calls it before its first motor command, bench vision before its timing loops, so
     the compile lands in neither a moving mission nor a timed frame."""
     from vision import detect_kernels
     from vision.camera import CameraModel
     from vision.render import SceneOptions, facing_target, render_scene
 
-    t0 = time.perf_counter()
     if all(getattr(detect_kernels, name).signatures for name in detect_kernels.__all__):
-        return time.perf_counter() - t0  # (compiled already in this process)
+        return  # (compiled already in this process)
     config = config or DetectConfig()
     target = target or TargetSpec()
     camera = CameraModel.from_focal_mm(5.4, 5.6, 160, 120)
@@ -230,4 +229,3 @@ def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None
         off = np.asarray(best.center_px, dtype=float) + 0.25 * best.diameter_px
         track(frames[2], best, config, target, center_px=off)
         track(frames[2], None, config, target, center_px=off, diameter_px=best.diameter_px)
-    return time.perf_counter() - t0

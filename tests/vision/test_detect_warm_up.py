@@ -28,12 +28,11 @@ def _signatures() -> dict[str, set[str]]:
 
 
 @pytest.fixture(scope="module")
-def warmed() -> float:
-    return warm_up()
+def warmed() -> None:
+    warm_up()
 
 
-def test_warm_up_compiles_every_exported_kernel(warmed: float) -> None:
-    assert warmed >= 0.0
+def test_warm_up_compiles_every_exported_kernel(warmed: None) -> None:
     missing = [name for name in detect_kernels.__all__
                if not getattr(detect_kernels, name).signatures]
     assert missing == []
@@ -69,7 +68,7 @@ def test_every_kernel_a_detector_module_calls_is_exported() -> None:
     assert {name: mod for name, mod in used.items() if name not in detect_kernels.__all__} == {}
 
 
-def test_real_calls_add_no_signature_after_warm_up(warmed: float) -> None:
+def test_real_calls_add_no_signature_after_warm_up(warmed: None) -> None:
     """Full-size frames (a 58 px and a 12 px disc at 640 x 480, oblique, high noise):
     detection, tracking's cheap check and its window search compile nothing new."""
     before = _signatures()
