@@ -48,7 +48,8 @@ def test_mission_through_the_rig_with_faults_completes(tmp_path: Path, capsys) -
         "--hil-option=--unplug=gps:9:1", "--hil-option=--motors-lost-reply=0.02",
         "--hil-option=--motors-bad-crc=0.02"])
     captured = capsys.readouterr()
-    assert code == 0, captured.err
+    # (the mission's status line is on stdout: a failure says why the mission ended)
+    assert code == 0, captured.err + captured.out[-3000:]
     result = json.loads(captured.out)
     assert result["status"] == "ok", result["reason"]
     assert result["views"] >= 2
