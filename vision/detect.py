@@ -182,9 +182,9 @@ def _track_search(gray: NDArray[np.uint8], center: NDArray, axes: tuple[float, f
     return dataclasses.replace(detect(gray, "pattern", config, target), search="full")
 
 
-WARM_UP_DISTANCES_M = (30.0, 70.0)  # the warm-up's targets, per metre of disc diameter: a
-# 32 px disc (the main path, its rim and diameter fits) and a 14 px one (the small-disc
-# path) in a 160 x 120 frame
+WARM_UP_DISTANCES_PER_DIAMETER = (30.0, 70.0)  # the warm-up's targets' distances over the
+# disc's diameter: a 32 px disc (the main path, its rim and diameter fits) and a 14 px one
+# (the small-disc path) in a 160 x 120 frame
 
 
 def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None) -> None:
@@ -195,9 +195,8 @@ def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None
     search, so each kernel is compiled for the argument types the real calls pass. It takes
     30-60 s in a fresh checkout (compiling), ~1-2 s once numba's on-disk cache holds them
     (loading), ~0 when this process has them already; the caller times it (vision/ reads
-    no clock). A mission
-    calls it before its first motor command, bench vision before its timing loops, so
-    the compile lands in neither a moving mission nor a timed frame."""
+    no clock). A mission calls it before its first motor command, bench vision before its
+    timing loops, so the compile lands in neither a moving mission nor a timed frame."""
     from vision import detect_kernels
     from vision.camera import CameraModel
     from vision.render import SceneOptions, facing_target, render_scene
@@ -209,7 +208,7 @@ def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None
     camera = CameraModel.from_focal_mm(5.4, 5.6, 160, 120)
     options = SceneOptions(noise_sigma_dn=2.0, blur_sigma_px=0.5)
     rng = np.random.default_rng(0)
-    for distance_per_diameter in WARM_UP_DISTANCES_M:
+    for distance_per_diameter in WARM_UP_DISTANCES_PER_DIAMETER:
         distance_m = distance_per_diameter * target.diameter_m
         frames = []
         for k in range(3):  # (a target that moves a few px a frame, as tracked ones do)

@@ -176,12 +176,17 @@ def test_crossing_fit_kernel_reaches_the_numpy_fit_s_fixed_point(scene, dx: floa
     assert math.hypot(x - det.center_px[0], y - det.center_px[1]) < 0.1
 
 
-def test_line_fit_kernel_takes_the_core_and_correlates_over_it(scene) -> None:
+def _line_fit_inputs(scene):
+    """The scene's frame, detection and the line fit's inputs as detect_track gives them."""
     gray, det = scene
     anchor = dt.anchor(gray, det, SPEC, CFG)
     px, py, g, hws, frame, core = _core_near(gray, det, anchor)
-    thetas = np.array(anchor.line_angles_rad)
     ex, ey = frame.extent_px(0.85)
+    return gray, det, np.array(anchor.line_angles_rad), px, py, g, hws, frame, core, ex, ey
+
+
+def test_line_fit_kernel_takes_the_core_and_correlates_over_it(scene) -> None:
+    gray, det, thetas, px, py, g, hws, frame, core, ex, ey = _line_fit_inputs(scene)
     status, x, y, th, beta, ncc = track_line_fit(
         gray, float(det.ellipse_center_px[0]), float(det.ellipse_center_px[1]),
         np.array(frame.inv), ex, ey, 0.85, 10**6, float(det.center_px[0]),
@@ -209,11 +214,7 @@ def test_line_fit_kernel_takes_the_core_and_correlates_over_it(scene) -> None:
 def test_line_fit_kernel_subsamples_the_core_regularly(scene) -> None:
     # a core over max_px pixels: every ceil(n / max_px)-th in raster order, then the near
     # ones (a 1280 x 960 frame's 100 px disc); and the coarse first step on fewer still
-    gray, det = scene
-    anchor = dt.anchor(gray, det, SPEC, CFG)
-    _, _, _, hws, frame, core = _core_near(gray, det, anchor)
-    thetas = np.array(anchor.line_angles_rad)
-    ex, ey = frame.extent_px(0.85)
+    gray, det, thetas, _, _, _, hws, frame, core, ex, ey = _line_fit_inputs(scene)
     pad = LINE_BAND_SIGMAS * SIGMA_PX + LINE_BAND_PAD_PX
     ys, xs = np.nonzero(core)  # (raster order)
     max_px = len(xs) // 3 + 1
