@@ -5,8 +5,9 @@ Each subcommand lives in its own module under tools/ exposing
 avloc's own errors (config.errors.AvlocError) become one line on stderr and their exit
 code: 2 for malformed input, 3 for degenerate geometry. A bad option is one line too
 (exit 2; tools/options.py checks them at parse time). numpy's RuntimeWarnings (overflow,
-invalid values) are not shown: a computation that goes wrong raises an AvlocError. Any
-other exception is a bug: one "internal error" line and exit 1, never a traceback.
+invalid values) are not shown: a computation that goes wrong raises an AvlocError. A
+package missing from the environment is one line naming it (exit 1). Any other exception
+is a bug: one "internal error" line and exit 1, never a traceback.
 
 Start-up: only the subcommand on the command line is imported (`avloc --help` imports
 none), so a command pays for OpenCV, the EKF or the simulator only if it uses them
@@ -111,9 +112,19 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def missing_package(err: ModuleNotFoundError) -> str:
+    """The one line for an import that fails because a package is not installed."""
+    return (f"avloc: error: the Python package {err.name!r} is not installed: this environment "
+            f"is incomplete (run `make .venv/.installed`, or `pip install .` in avloc's folder)")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser(argv)
+    try:
+        parser = build_parser(argv)
+    except ModuleNotFoundError as err:  # a broken install, not a bug of the command
+        print(missing_package(err), file=sys.stderr)
+        return 1
     try:
         args = parser.parse_args(argv)
         if not hasattr(args, "handler"):  # a registered tool that is not part of this build
@@ -134,6 +145,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except ModuleNotFoundError as err:  # a lazily imported dependency is not installed
+        print(missing_package(err), file=sys.stderr)
+        return 1
     except BrokenPipeError:
         # stdout closed early (e.g. piped into `head`): not an error of ours.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -23,3 +23,19 @@ def test_help_lists_commands(capsys: pytest.CaptureFixture[str]) -> None:
     for name, _, _ in cli.COMMANDS:
         assert name in out
     assert "bench" in out
+
+
+def test_a_missing_package_is_one_line_naming_it(monkeypatch: pytest.MonkeyPatch,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    # a broken install (numba missing, say) must not end in a traceback
+    real_import = importlib.import_module
+
+    def import_module(name: str, package: str | None = None):
+        if name == "tools.detect":
+            raise ModuleNotFoundError("No module named 'numba'", name="numba")
+        return real_import(name, package)
+
+    monkeypatch.setattr(cli.importlib, "import_module", import_module)
+    assert cli.main(["detect", "--help"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "'numba'" in err and "not installed" in err
