@@ -143,11 +143,13 @@ class RimFit:
 
 @dataclass(frozen=True)
 class _Levels:
-    """Grey levels (DN) about a candidate: background ring, disc, lines."""
+    """Grey levels (DN) about a candidate: background ring, disc, lines; the ring's spread
+    (its interquartile range as a normal sigma: texture, noise, a horizon)."""
 
     background_dn: float
     disc_dn: float
     lines_dn: float
+    background_spread_dn: float
 
     @property
     def contrast_dn(self) -> float:
@@ -320,7 +322,8 @@ def _levels(g: NDArray, rq: NDArray, spec: TargetSpec, cfg: PatternConfig
     if ring.sum() < _MIN_LEVEL_PX or core.sum() < _MIN_LEVEL_PX:
         return "too few pixels"
     disc_dn, lines_dn = pf.quantiles(g[core], (_DISC_QUANTILE, _LINE_QUANTILE))
-    lv = _Levels(pf.quantile(g[ring], _BG_QUANTILE), disc_dn, lines_dn)
+    bg_dn, q1, q3 = pf.quantiles(g[ring], (_BG_QUANTILE, 0.25, 0.75))
+    lv = _Levels(bg_dn, disc_dn, lines_dn, (q3 - q1) / _IQR_PER_SIGMA)
     if lv.contrast_dn < cfg.min_contrast_dn:
         return f"contrast {lv.contrast_dn:.1f} DN"
     if spec.has_lines and lv.lines_dn - lv.disc_dn < pf.MIN_LINE_CONTRAST * lv.contrast_dn:
@@ -353,18 +356,23 @@ def _fit_rim(gray: NDArray[np.uint8], win: pf.Window, c0: NDArray, e_mat: NDArra
     return rim, lv
 
 
-def _check_rim(rim: RimFit, cfg: PatternConfig, trace: list[str] | None) -> str | None:
-    """Stage 2: the outline's size, ellipticity, squareness and obliquity."""
+def _check_rim(rim: RimFit, lv: _Levels, cfg: PatternConfig, trace: list[str] | None
+               ) -> str | None:
+    """Stage 2: the outline's size, ellipticity, squareness and obliquity (`lv`: the
+    levels the rim was traced at)."""
     if rim.major_px < cfg.min_diameter_px:
         return f"too small ({rim.major_px:.1f} px)"
     mean_px = math.sqrt(rim.major_px * rim.minor_px)
     if rim.inlier_fraction < cfg.min_rim_inliers:
-        if mean_px < pf.SQUARE_TEST_MIN_PX:
+        spread = lv.background_spread_dn / max(lv.contrast_dn, 1.0)
+        if mean_px < pf.SQUARE_TEST_MIN_PX or spread > _UNIFORM_BACKGROUND_SPREAD:
             # (a rim under ~14 px has rim noise of about the ~1 px inlier tolerance, as
-            # for the squareness test below: a target's rim fails now and then, 80 m in
-            # high noise, so the place is not ruled out for the small-disc path)
+            # for the squareness test below; and on a background whose own spread is a
+            # good part of the disc's contrast, a disc's rim is broken by it: a target's
+            # rim fails now and then, 80 m in high noise or on dark grass, so the place
+            # is not ruled out for the small-disc path)
             return (f"rim off its ellipse ({rim.inlier_fraction:.2f} of its points on it, "
-                    f"{mean_px:.1f} px)")
+                    f"{mean_px:.1f} px, background spread {spread:.2f} of the contrast)")
         return f"{_NOT_ELLIPTICAL} ({rim.inlier_fraction:.2f} of its points on the ellipse)"
     pf.note(trace, f"squareness {rim.squareness:.3f} axes {rim.major_px:.1f} {rim.minor_px:.1f}")
     # a square's corners (below a mean diameter of ~14 px, e.g. a 19 px disc seen at 60
@@ -440,6 +448,17 @@ def _rim_ncc(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,
         best = max(best, pf.ncc(g[band], model))
     return best
 
+
+# A rim off its ellipse says "no disc" only on a background uniform against the disc's
+# contrast: the rim is traced at the level half-way between disc and background, and with
+# the background's spread at most this fraction of the contrast that level lies 2.5 spreads
+# under the background, where ~0.6 % of a normal background's pixels fall, so the rim of a
+# disc is elliptical there. On a background as varied as grass that dark (80 m targets on
+# dark grass: spread 0.27-0.69 of a 14-27 DN contrast, dev seeds 71/72) dark patches touch
+# the rim and move its points as a square's corners do (the tests' crosses on dark
+# squares: 0.04-0.06 of 124-142 DN).
+_UNIFORM_BACKGROUND_SPREAD = 0.2
+_IQR_PER_SIGMA = 1.349    # a normal sample's interquartile range, in sigmas
 
 _WIDE_LINES_FACTOR = 2.0  # the width test's alternative: lines this many times the target's
 # The verification's verdicts that a place holds no target of any size, whatever the path
@@ -525,7 +544,7 @@ def _verify(gray: NDArray[np.uint8], region: rg.Region, spec: TargetSpec,
     if isinstance(fitted, str):
         return pf.note(trace, fitted)
     rim, lv = fitted
-    why = _check_rim(rim, cfg, trace)
+    why = _check_rim(rim, lv, cfg, trace)
     if why is not None:
         return pf.note(trace, why)
     bbox = pf.bbox_inside(rim.center_px, rim.e_mat, gray.shape)

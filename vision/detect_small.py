@@ -36,8 +36,10 @@ def _dark_against_sides(gray: NDArray[np.uint8], center: NDArray, d_px: float) -
     if not (half <= x < w - half and half <= y < h - half):
         return -math.inf
     patch = gray[y - half:y + half + 1, x - half:x + half + 1]
-    inner = cv2.blur(cv2.erode(patch, np.ones((k_e, k_e), np.uint8)), (k_in, k_in))
-    inner = inner.astype(np.float64)
+    # (the mean in float: cv2.blur of uint8 rounds it to whole DN, and a 100 m disc 5.2
+    # DN darker read 5, not over small_min_contrast_dn 5)
+    eroded = cv2.erode(patch, np.ones((k_e, k_e), np.uint8)).astype(np.float32)
+    inner = cv2.blur(eroded, (k_in, k_in)).astype(np.float64)
     c = half
     sides = (inner[c, c + off], inner[c, c - off], inner[c + off, c], inner[c - off, c])
     return float(min(sides) - inner[c, c])

@@ -4,6 +4,7 @@ narrow oblique disc the pyramid used to lose."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import cv2
@@ -115,6 +116,18 @@ def test_far_targets_in_high_noise_that_were_missed_are_found() -> None:
         result = detect(frame.image)
         assert result.found, seed
         assert np.hypot(*(result.best.center_px - frame.truth.center_px)) < 0.5, seed
+
+
+def test_small_candidates_darkness_is_not_rounded_to_whole_dn() -> None:
+    """The small-disc candidates' darkness against the sides is the mean of the grey
+    erosion in float: a dark pixel of 90 DN on 100 DN, eroded (5 x 5) and averaged (7 x 7)
+    about the centre, is (25 x 10) / 49 = 5.10 DN darker, over small_min_contrast_dn 5
+    (uint8's blur rounded it to 5 DN, and 100 m discs 5.1-5.3 DN darker on dark grass,
+    dev seeds 71/72, were no candidates)."""
+    gray = np.full((41, 41), 100, np.uint8)
+    gray[20, 20] = 90
+    dark = sp._dark_against_sides(gray, np.array([20.0, 20.0]), math.sqrt(8.0 * 16.0))
+    assert dark == pytest.approx(250.0 / 49.0, abs=1e-4)
 
 
 def test_small_disc_background_follows_the_horizon() -> None:
@@ -311,10 +324,26 @@ def test_a_small_rim_off_its_ellipse_does_not_rule_the_place_out() -> None:
     mean rim diameter of 14 px (an 80 m, 12 px target's rim read 0.73 of its points on it
     in high noise, and the small path, which finds it, did not look)."""
     cfg = PatternConfig()
+    uniform = dp._Levels(120.0, 20.0, 200.0, 5.0)  # (spread 0.05 of the contrast)
     for size_px, ruled_out in ((12.0, False), (20.0, True)):
         rim = dp.RimFit(np.zeros(2), np.eye(2) * 0.5 * size_px, size_px, size_px, 0.0,
                         0.7, 0.0)
-        why = dp._check_rim(rim, cfg, None)
+        why = dp._check_rim(rim, uniform, cfg, None)
+        assert why is not None
+        assert why.startswith(dp._NOT_A_TARGET) == ruled_out
+
+
+def test_a_rim_off_its_ellipse_on_a_varied_background_does_not_rule_the_place_out() -> None:
+    """On a background whose spread is a good part of the disc's contrast (dark grass) a
+    disc's rim is broken by the grass, and a rim off its ellipse does not rule the place
+    out for the small-disc path (80 m targets on dark grass, dev seeds 71/72: their 14-16
+    px rims read 0.57-0.74 of their points on the ellipse, background spread 0.27-0.69
+    of the contrast, and the small path, which finds them, did not look); on a uniform
+    one it still does."""
+    cfg = PatternConfig()
+    rim = dp.RimFit(np.zeros(2), np.eye(2) * 8.0, 16.0, 16.0, 0.0, 0.7, 0.0)
+    for spread_dn, ruled_out in ((2.0, True), (12.0, False)):  # (contrast 20 DN)
+        why = dp._check_rim(rim, dp._Levels(100.0, 80.0, 200.0, spread_dn), cfg, None)
         assert why is not None
         assert why.startswith(dp._NOT_A_TARGET) == ruled_out
 
