@@ -74,11 +74,21 @@ def _points(img: NDArray[np.uint8], radius_px: float, ratios: tuple[float, ...]
     """For each axis ratio, the (N, 2) points (px of `img`) where lines may cross on a
     disc of `radius_px`: maxima of the smoothed image that stand `CROSS_MIN_LIFT_DN` above
     the mean over the disc's ellipse (a box of its size: cheap)."""
-    sm = cv2.GaussianBlur(img, (0, 0), max(0.6, CROSS_SMOOTH_PER_RADIUS * radius_px))
+    sigma = max(0.6, CROSS_SMOOTH_PER_RADIUS * radius_px)
+    sm = cv2.GaussianBlur(img, (0, 0), sigma)
     k = CROSS_PEAK_PX
     peak = cv2.compare(sm, cv2.dilate(sm, np.ones((k, k), np.uint8)), cv2.CMP_GE)
     out = []
     for ratio in ratios:
+        if ratio < 1.0:
+            # a narrow disc's lines run near the vertical (the view squeezes their
+            # across-part by the ratio), so along them the crossing's lift is flat and
+            # noise puts the maximum a pixel or two up or down the lines, where the
+            # rings' harmonic is lost (share 0.01 against 0.24 at the crossing on a 50 m
+            # disc at 60 degrees); smoothed as the disc is stretched (sigma / ratio
+            # vertically) the maximum is the crossing
+            sm = cv2.GaussianBlur(img, (0, 0), sigmaX=sigma, sigmaY=sigma / ratio)
+            peak = cv2.compare(sm, cv2.dilate(sm, np.ones((k, k), np.uint8)), cv2.CMP_GE)
         k_y = max(3, int(round(2.0 * CROSS_BOX_HALF_PER_RADIUS * radius_px)) | 1)
         k_x = max(3, int(round(ratio * k_y)) | 1)
         lift = cv2.subtract(sm, cv2.blur(img, (k_x, k_y)))

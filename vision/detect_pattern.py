@@ -314,9 +314,11 @@ def _first_look(gray: NDArray[np.uint8], c0: NDArray, e_mat: NDArray, spec: Targ
     return None
 
 
-def _levels(g: NDArray, rq: NDArray, spec: TargetSpec, cfg: PatternConfig
-            ) -> _Levels | str:
-    """The background, disc and line levels about the current ellipse, or why not."""
+def _levels(win: pf.Window, rq: NDArray, ctr: NDArray, e_mat: NDArray, spec: TargetSpec,
+            cfg: PatternConfig) -> _Levels | str:
+    """The background, disc and line levels about the current ellipse (p = ctr + E q,
+    rq its radius of each window pixel), or why not."""
+    g = win.g
     ring = (rq > _LEVEL_RING_Q[0]) & (rq < _LEVEL_RING_Q[1])
     core = rq < pf.CORE_Q
     if ring.sum() < _MIN_LEVEL_PX or core.sum() < _MIN_LEVEL_PX:
@@ -324,11 +326,36 @@ def _levels(g: NDArray, rq: NDArray, spec: TargetSpec, cfg: PatternConfig
     disc_dn, lines_dn = pf.quantiles(g[core], (_DISC_QUANTILE, _LINE_QUANTILE))
     bg_dn, q1, q3 = pf.quantiles(g[ring], (_BG_QUANTILE, 0.25, 0.75))
     lv = _Levels(bg_dn, disc_dn, lines_dn, (q3 - q1) / _IQR_PER_SIGMA)
-    if lv.contrast_dn < cfg.min_contrast_dn:
-        return f"contrast {lv.contrast_dn:.1f} DN"
+    contrast_dn = lv.contrast_dn
+    if contrast_dn < cfg.min_contrast_dn and spec.has_lines:
+        contrast_dn = max(contrast_dn, _off_lines_contrast_dn(win, rq, ctr, e_mat, spec, cfg,
+                                                              lv.background_dn))
+    if contrast_dn < cfg.min_contrast_dn:
+        return f"contrast {contrast_dn:.1f} DN"
     if spec.has_lines and lv.lines_dn - lv.disc_dn < pf.MIN_LINE_CONTRAST * lv.contrast_dn:
         return "no bright lines on the disc"
     return lv
+
+
+def _off_lines_contrast_dn(win: pf.Window, rq: NDArray, ctr: NDArray, e_mat: NDArray,
+                           spec: TargetSpec, cfg: PatternConfig, background_dn: float
+                           ) -> float:
+    """The disc's contrast (DN) from its core less the lines (the lines' template through
+    the ellipse, eq. 4.7's, where it is under _OFF_LINES): on a narrow oblique disc (50 m
+    at 60 degrees, 6-9 px across) the lines cover much of the core and lift its low
+    quantile to the background's on dark grass; -inf with too few such pixels, or none
+    dark enough. Only where the whole core's contrast fails (the template costs a pass
+    over the window)."""
+    core = rq < pf.CORE_Q
+    if background_dn - float(np.min(win.g[core])) < cfg.min_contrast_dn:
+        return -math.inf  # (no quantile of the core's pixels can pass: no template)
+    q, _ = pf.q_coords(win.pix, ctr, e_mat)
+    lines = pf.line_template(win.pix, ctr, e_mat, q, rq, win.g, spec, pf.blur(cfg).sigma_px,
+                             fast=True)[2]
+    free = core & (lines < _OFF_LINES)
+    if free.sum() < _MIN_LEVEL_PX:
+        return -math.inf
+    return background_dn - pf.quantile(win.g[free], _DISC_QUANTILE)
 
 
 def _fit_rim(gray: NDArray[np.uint8], win: pf.Window, c0: NDArray, e_mat: NDArray,
@@ -341,7 +368,7 @@ def _fit_rim(gray: NDArray[np.uint8], win: pf.Window, c0: NDArray, e_mat: NDArra
     _, rq = pf.q_coords(win.pix, c0, e_mat)
     ctr, rim = c0, None
     for i in range(2):
-        lv = _levels(win.g, rq, spec, cfg)
+        lv = _levels(win, rq, ctr, e_mat, spec, cfg)
         if isinstance(lv, str):
             return lv
         gam = cfg.camera_gamma

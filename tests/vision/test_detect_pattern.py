@@ -508,3 +508,67 @@ def test_a_narrow_disc_cut_in_two_by_its_lines_is_found(monkeypatch: pytest.Monk
             m.setattr(rg, "_NARROW_JOIN_PX", 1)
             assert not dp.detect_pattern(crop, cfg, spec, full_width_px=640), k
 
+
+
+
+def _narrow_disc(disc_dn: int, background_dn: int, turn_deg: float, seed: int):
+    """A 19.2 x 7.8 px disc (50 m at 60 degrees: a round one squeezed across by 26/64)
+    with the target's two lines (a tenth of the diameter wide, 200 DN), turned by
+    `turn_deg`, blurred 0.6 px, in 3 DN of noise: (image, centre, E of p = centre + E q)."""
+    ss, n, side = 8, 64, 26
+    big = np.full((n * ss, n * ss), background_dn, np.uint8)
+    c = n * ss // 2
+    cv2.circle(big, (c, c), int(9.6 * ss), disc_dn, -1)
+    for a in (turn_deg, turn_deg + 90.0):
+        d = 9.6 * ss * np.array([np.cos(np.radians(a)), np.sin(np.radians(a))])
+        cv2.line(big, tuple((c - d).astype(int)), tuple((c + d).astype(int)), 200,
+                 int(1.9 * ss))
+    img = cv2.copyMakeBorder(cv2.resize(big, (side, n), interpolation=cv2.INTER_AREA),
+                             0, 0, 20, 20, cv2.BORDER_REPLICATE).astype(np.float32)
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(img, (0, 0), 0.6) + 3.0 * rng.standard_normal(img.shape)
+    center = np.array([20.0 + (c + 0.5) * side / (n * ss) - 0.5, (c + 0.5) / ss - 0.5])
+    e_mat = np.diag([9.6 * side / n, 9.6])
+    return np.clip(img, 0, 255).astype(np.uint8), center, e_mat
+
+
+def test_a_narrow_discs_contrast_is_read_off_its_lines() -> None:
+    """A narrow disc 16 DN under its background: its two lines cover most of its core and
+    lift the core's low quantile to within ~12 DN of the background (the contrast check
+    refused such 50 m / 60 degree targets on dark grass); read off the lines it passes.
+    The same lines on no disc still fail it."""
+    cfg, spec = PatternConfig(), TargetSpec()
+    for turn in (10.0, 30.0, 60.0):
+        for disc_dn, passes in ((104, True), (120, False)):
+            img, c, e_mat = _narrow_disc(disc_dn, 120, turn, int(turn))
+            win = pf.window(img, c, 2.0 * 9.6, 3)
+            _, rq = pf.q_coords(win.pix, c, e_mat)
+            lv = dp._levels(win, rq, c, e_mat, spec, cfg)
+            assert isinstance(lv, str) != passes, (turn, disc_dn, lv)
+            if passes:  # (and the whole core's quantile alone would have refused it)
+                core_dn = np.quantile(win.g[rq < pf.CORE_Q], 0.25)
+                assert lv.background_dn - core_dn < cfg.min_contrast_dn, (turn, core_dn)
+
+
+def _narrow_scene(seed: int):
+    """50 m at 60 degrees (19 x 6-9 px) in the bench's high noise, on procedural grass."""
+    rng = np.random.default_rng(seed)
+    options = SceneOptions(noise_sigma_dn=4.0, shot_noise=0.2, blur_sigma_px=0.8,
+                           jpeg_quality=80, exposure=float(rng.uniform(0.7, 1.3)))
+    pose, placement = facing_target(50.0, 60.0 if seed % 2 else -60.0, camera_height_m=1.5,
+                                    lateral_m=float(rng.uniform(-0.2, 0.2)) * 50,
+                                    roll_deg=float(rng.uniform(0, 90)),
+                                    center_up_m=float(rng.uniform(0.5, 1.0)))
+    return render_scene(CAM, pose, placement, options, rng)
+
+
+def test_a_narrow_discs_crossing_is_a_cross_led_candidate() -> None:
+    """The crossing of a narrow disc's lines (50 m at 60 degrees, high noise) is among the
+    cross-led candidates, within 1.5 px: these seeds had none there (the smoothed maximum
+    sat a pixel or two along the near-vertical lines, where the rings' harmonic is lost)."""
+    from vision.detect_candidates import cross_candidates
+    for seed in (3, 25, 27, 28, 31):
+        frame = _narrow_scene(seed)
+        cands = cross_candidates(frame.image, 16.0, 64.0, 2, 4)
+        err = [float(np.hypot(*(k.center_px - frame.truth.center_px))) for k in cands]
+        assert min(err, default=np.inf) < 1.5, (seed, err)
