@@ -94,9 +94,13 @@ def test_sigterm_through_the_rig_leaves_zero_duty_and_a_readable_log(tmp_path: P
     # the log is closed and reads to the end, undamaged: driven, then stopped last
     run = read_run(out)
     assert run.damage is None and run.closed_cleanly
-    commands = [r.value.command for r in run.records if r.kind == "command"]
-    assert any(c.left or c.right for c in commands)
-    assert (commands[-1].left, commands[-1].right) == (0.0, 0.0)
-    assert sum(1 for r in run.records if r.kind == "encoders") > 50
+    commands = [(r.t_s, r.value.command) for r in run.records if r.kind == "command"]
+    driven = [t for t, c in commands if c.left or c.right]
+    assert driven
+    assert (commands[-1][1].left, commands[-1][1].right) == (0.0, 0.0)
+    # the encoder stream is in it through the drive (a count would measure the poll rate
+    # of a loaded machine: 27 readings in the 4 s before the signal at load 26)
+    encoders = [r.t_s for r in run.records if r.kind == "encoders"]
+    assert encoders and encoders[0] < driven[0] < encoders[-1]
     states = [r.value.state for r in run.records if r.kind == "state"]
     assert "drive" in states and states[-1] == "interrupted"
