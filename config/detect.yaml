@@ -21,7 +21,9 @@ detect:
     ncc_cross_min: 0.7       # eq. 4.7 over the disc (the lines)
     min_rim_inliers: 0.75    # fraction of the rim's points within ~1 px of the ellipse
     max_rim_squareness: 0.055  # the rim's radius's 4th angular harmonic / the radius (a
-                             # dark square's corners; discs >= 14 px; true discs <= 0.05)
+                             # dark square's corners; discs >= 14 px; true discs <= 0.05);
+                             # its least-squares form over this by 3 standard errors: a
+                             # square no path takes
     ncc_rim_min: 0.6         # eq. 4.7 over the rim (the disc's outline)
     ncc_rim_min_large: 0.5   # the same for discs over 24 px, whose rim-ray fit is reliable
     max_line_angle_error_deg: 15.0  # the lines must be equally spaced seen through the ellipse

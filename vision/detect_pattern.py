@@ -53,7 +53,7 @@ the pipeline (`detect_pattern`) and verifies a predicted place (`verify_at`, tra
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -126,6 +126,10 @@ def _sector_medians(ring_values: NDArray, ring_sector: NDArray, default: float,
 
 # ------------------------------------------------------------ stage: rim fit (large discs)
 
+_EMPTY = np.zeros(0)
+_EMPTY.setflags(write=False)
+
+
 @dataclass(frozen=True)
 class RimFit:
     """The rim as an ellipse: centre, E (p = centre + E q), full axes and major-axis
@@ -139,6 +143,15 @@ class RimFit:
     angle_deg: float
     inlier_fraction: float
     squareness: float
+    rim_phi: NDArray = field(default_factory=lambda: _EMPTY)  # the rim points' angles
+    # about the ellipse (rad) ...
+    rim_resid: NDArray = field(default_factory=lambda: _EMPTY)  # ... and their radial
+    # residuals, radii
+
+    def square_harmonic(self) -> tuple[float, float]:
+        """The rim radius's 4th harmonic by least squares and its standard error, radii
+        (`_harmonic`; (0, inf) without rim points)."""
+        return _harmonic(self.rim_phi, self.rim_resid, 4)
 
 
 @dataclass(frozen=True)
@@ -209,10 +222,35 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
         r_n = resid[near] - resid[near].mean()
         squareness = 2.0 * math.hypot(float(np.mean(r_n * np.cos(4.0 * phi))),
                                       float(np.mean(r_n * np.sin(4.0 * phi))))
+        rim_phi, rim_resid = phi, resid[near]
     else:
-        squareness = 0.0
+        squareness, rim_phi, rim_resid = 0.0, np.zeros(0), np.zeros(0)
     c, e_new, major, minor, angle = _ellipse_frame_axes(c, w_ax, h_ax, ang)
-    return RimFit(c, e_new, major, minor, angle, float(keep.mean()), float(squareness))
+    return RimFit(c, e_new, major, minor, angle, float(keep.mean()), float(squareness),
+                  rim_phi, rim_resid)
+
+
+def _harmonic(phi: NDArray, r: NDArray, k: int) -> tuple[float, float]:
+    """The k-th angular harmonic of r(phi): its amplitude and the amplitude's standard
+    error, from a least-squares fit of r = c0 + a cos k phi + b sin k phi (the error from
+    the fit's own residual scatter). The rays on the lines are missing, so the sampling
+    is uneven: a cross on a square hides its corners, or its sides' middles, and the
+    uniform-sampling mean (the squareness) reads such a square's harmonic at about half
+    its size (0.041 against 0.091 on a 15 px square with a cross along its diagonals);
+    the least-squares fit does not. (0, inf) when it cannot be fitted."""
+    x = np.column_stack((np.ones(len(phi)), np.cos(k * phi), np.sin(k * phi)))
+    xtx = x.T @ x
+    if len(phi) < 8 or abs(np.linalg.det(xtx)) < 1e-9:
+        return 0.0, math.inf
+    beta = np.linalg.solve(xtx, x.T @ r)
+    res = r - x @ beta
+    s2 = float(res @ res) / (len(phi) - 3)
+    amp = math.hypot(float(beta[1]), float(beta[2]))
+    if amp <= 0:
+        return 0.0, math.inf
+    u = beta[1:] / amp  # (the amplitude's variance: the coefficients' along their own
+    # direction)
+    return amp, math.sqrt(max(float(u @ np.linalg.inv(xtx)[1:, 1:] @ u) * s2, 0.0))
 
 
 def _ellipse_frame_axes(c: NDArray, w_ax: float, h_ax: float, ang_deg: float
@@ -403,7 +441,18 @@ def _check_rim(rim: RimFit, lv: _Levels, cfg: PatternConfig, trace: list[str] | 
         return f"{_NOT_ELLIPTICAL} ({rim.inlier_fraction:.2f} of its points on the ellipse)"
     pf.note(trace, f"squareness {rim.squareness:.3f} axes {rim.major_px:.1f} {rim.minor_px:.1f}")
     # a square's corners (below a mean diameter of ~14 px, e.g. a 19 px disc seen at 60
-    # degrees, the rim's noise is as large: no test there)
+    # degrees, the rim's noise is as large: no test there); first a square beyond doubt:
+    # the harmonic by least squares over a disc's bound by _SQUARE_SIGMAS of its own
+    # error, which no path may take (a cross on a dark square, its corners or its sides'
+    # middles under the lines; a target's rim stays under it: at most 1.5 standard
+    # errors over the bound in 619 rim fits of 14 px and more on the target frames of
+    # held-out seeds 5 and 11, squares 3.6-13), then the plain bound, which rules out the
+    # region only
+    if mean_px >= pf.SQUARE_TEST_MIN_PX:
+        amp, se = rim.square_harmonic()
+        pf.note(trace, f"square harmonic {amp:.3f} +- {se:.3f}")
+        if amp - cfg.max_rim_squareness > _SQUARE_SIGMAS * se:
+            return f"{_SQUARE_OUTLINE} ({amp:.3f} +- {se:.3f} 4th harmonic of its radius)"
     if mean_px >= pf.SQUARE_TEST_MIN_PX and rim.squareness > cfg.max_rim_squareness:
         return f"{_SQUARE_RIM} ({rim.squareness:.3f} 4th harmonic of its radius)"
     if rim.minor_px / rim.major_px < cfg.min_axis_ratio:
@@ -491,12 +540,15 @@ _WIDE_LINES_FACTOR = 2.0  # the width test's alternative: lines this many times 
 # The verification's verdicts that a place holds no target of any size, whatever the path
 # (a rim fitted and found not elliptical, a cross wider than the target's): the small-disc
 # path does not look there again (it has neither test, and took such crosses on dark
-# squares). Not a square rim: at 14-18 px in high noise a target's rim reads as square
-# now and then (0.07 at 16 px), and the small path is what finds it then.
+# squares), nor a rim square beyond doubt. Not a rim merely over the squareness bound: at
+# 14-18 px in high noise a target's rim reads as square now and then (0.07 at 16 px), and
+# the small path is what finds it then.
 _NOT_ELLIPTICAL = "rim not elliptical"
 _SQUARE_RIM = "rim square"
+_SQUARE_OUTLINE = "rim a square beyond doubt"
+_SQUARE_SIGMAS = 3.0  # standard errors of its 4th harmonic a square's rim is over the bound
 _WIDE_LINES = "lines wider than the target's"
-_NOT_A_TARGET = (_NOT_ELLIPTICAL, _WIDE_LINES)
+_NOT_A_TARGET = (_NOT_ELLIPTICAL, _WIDE_LINES, _SQUARE_OUTLINE)
 _SMALL_ACCEPT = 1.1  # the small path takes discs up to this times small_max_diameter_px
 
 
@@ -610,6 +662,29 @@ def _verify(gray: NDArray[np.uint8], region: rg.Region, spec: TargetSpec,
                      center_method=cross.method, diameter_sigma_px=size.sigma_px)
 
 
+def _square_beyond_doubt(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec,
+                         cfg: PatternConfig) -> str | None:
+    """The small path's detections of 14 px and more get the region verification's rim
+    fit and its square-beyond-doubt verdict (`_check_rim`): the small model has no shape
+    test, and took crosses on dark squares whose own region's rim read square only under
+    that verdict's bound (the crossing-led search's rim of the same square, over it, came
+    too late: the small path runs first). The verdict's text, or None."""
+    major, minor = det.axes_px
+    if math.sqrt(major * minor) < pf.SQUARE_TEST_MIN_PX:
+        return None
+    t = math.radians(det.angle_deg)
+    u, v = np.array([math.cos(t), math.sin(t)]), np.array([-math.sin(t), math.cos(t)])
+    e_mat = np.column_stack((u * 0.5 * major, v * 0.5 * minor))
+    win = pf.window(gray, det.center_px, 0.5 * _REACH_Q * major + _REACH_PAD_PX, 3)
+    if win is None:
+        return None
+    fitted = _fit_rim(gray, win, np.asarray(det.center_px, dtype=float), e_mat, spec, cfg)
+    if isinstance(fitted, str):
+        return None
+    why = _check_rim(fitted[0], fitted[1], cfg, None)
+    return why if why is not None and why.startswith(_SQUARE_OUTLINE) else None
+
+
 def _inside(p: NDArray, det: Detection, frac: float) -> bool:
     """Whether point p lies within `frac` of the detection's ellipse."""
     d = p - det.ellipse_center_px
@@ -657,6 +732,7 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
     regions = _looked(gray, regions[: cfg.max_candidates], spec, cfg)
     found: list[Detection] = []
     not_target: list[tuple[NDArray, float]] = []  # (centre, radius px) ruled out
+    ruled_out: list[tuple[NDArray, float]] = []  # ... at any size (the crossing-led search)
     for r in regions:
         if any(_inside(r.center, d, 0.5) for d in found):
             continue  # the same disc, already verified from another level or filter
@@ -667,9 +743,10 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
             # (a region larger than any disc the small path takes says nothing of a small
             # disc inside it: an 80 m target merged with clutter into a 28 px region whose
             # rim was not elliptical, and the small path, which finds it, did not look)
-            if why and why[-1].startswith(_NOT_A_TARGET) and frame is not None \
-                    and frame[1] <= _SMALL_ACCEPT * cfg.small_max_diameter_px:
-                not_target.append((r.center, 0.5 * frame[1]))
+            if why and why[-1].startswith(_NOT_A_TARGET) and frame is not None:
+                ruled_out.append((r.center, 0.5 * frame[1]))
+                if frame[1] <= _SMALL_ACCEPT * cfg.small_max_diameter_px:
+                    not_target.append((r.center, 0.5 * frame[1]))
             continue
         if expected_diameter_px is not None and not d_min <= det.diameter_px <= d_max * 1.1:
             continue
@@ -687,12 +764,14 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
             det = sp.verify_small(gray, c, np.eye(2) * 0.5 * d_px, spec, cfg)
             # (its own sizes, as the other paths: a cross on a dark square the main path
             # found square got through here at 18.7 px, at 1280 x 960)
-            if det is None or not d_min <= det.diameter_px <= d_hi_small * _SMALL_ACCEPT:
+            if det is None or not d_min <= det.diameter_px <= d_hi_small * _SMALL_ACCEPT \
+                    or _square_beyond_doubt(gray, det, spec, cfg) is not None:
                 continue
             found.append(det)
     d_hi_cross = min(d_max, cfg.cross_max_diameter_px)
     if spec.has_lines and not found and d_hi_cross > max(d_min, cfg.small_max_diameter_px):
-        found += _cross_led(gray, cfg, spec, max(d_min, cfg.small_max_diameter_px), d_hi_cross)
+        found += _cross_led(gray, cfg, spec, max(d_min, cfg.small_max_diameter_px), d_hi_cross,
+                            ruled_out=ruled_out)
     found.sort(key=lambda d: -d.score)
     return _distinct(found)
 
@@ -726,13 +805,24 @@ _CROSS_MAX_VERIFIED = 2     # ... verified, the best first looks (the target, wh
 # this way, is nearly always the first)
 
 
+_RULED_OUT_SIZES = (0.67, 1.5)  # a crossing's disc this many times the radius of a region
+# ruled out about it is that region's shape: not looked at again (a smaller disc inside it,
+# merged with dark grass, or a larger one about it, is)
+
+
 def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_min: float,
-               d_max: float, trace: list | None = None) -> list[Detection]:
+               d_max: float, trace: list | None = None,
+               ruled_out: list[tuple[NDArray, float]] | None = None) -> list[Detection]:
     """When nothing else is found: candidates from the lines' crossing (vision.
     detect_candidates) for discs of d_min..d_max px, as regions (round or narrow, the size
     that scores best in a first look) through the region verification, best first; the
     first that passes, if any. (A disc about as dark as its background, on a dark or
-    textured photograph or in dark grass, has no dark-mask region.)"""
+    textured photograph or in dark grass, has no dark-mask region.) `ruled_out`: (centre,
+    radius px) of regions the region verification found no target of any size (a rim not
+    elliptical, a square beyond doubt, wide lines): a crossing inside one, of about its
+    size, is that shape again, and is not verified (crosses on dark squares the region's
+    verdict ruled out got through here: 5 of 16 rendered 18 px squares with a cross along
+    their axes, low noise)."""
     large = cross_candidates(gray, d_min, d_max, spec.line_count, _CROSS_PER_LEVEL)
     if not large:
         return []
@@ -755,6 +845,12 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
         if ncc[i, best[i]] < cfg.ncc_cross_min - _FIRST_LOOK_NCC_SLACK \
                 or verified >= _CROSS_MAX_VERIFIED:
             break
+        a_px = float(np.max(np.linalg.svd(e_mats[i * len(_CROSS_SIZES) + best[i]],
+                                          compute_uv=False)))
+        if any(np.hypot(*(large[i].center_px - p)) < r_px
+               and _RULED_OUT_SIZES[0] * r_px <= a_px <= _RULED_OUT_SIZES[1] * r_px
+               for p, r_px in ruled_out or ()):
+            continue
         verified += 1
         # (a crossing without a dark region: the line-end test at every size, which
         # tells a chessboard's or a grid's crossings from the target's)
@@ -825,7 +921,8 @@ def verify_at(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tuple[float,
             det = sp.verify_small(gray, c, np.eye(2) * 0.25 * (major + minor), spec, cfg,
                                 trace)
             if det is not None:
-                return det
+                why = _square_beyond_doubt(gray, det, spec, cfg)
+                return det if why is None else pf.note(trace, why)
         elif not looked:
             # off the cross: re-centred (not small discs: re-centred, their size search
             # drifts to a larger disc about the crossing; the window search, with its

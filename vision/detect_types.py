@@ -60,7 +60,10 @@ class PatternConfig:
     max_rim_squareness: float = pydantic.Field(default=0.055, gt=0,
                                                description="4th angular harmonic of the "
                                                "rim's radius (a square's corners), fraction "
-                                               "of the radius, discs of 14 px or more")
+                                               "of the radius, discs of 14 px or more; a "
+                                               "rim's least-squares harmonic over it by 3 "
+                                               "of its standard errors is a square that no "
+                                               "path takes")
     ncc_rim_min: float = pydantic.Field(default=0.6, ge=-1, le=1,
                                         description="eq. 4.7 over the rim (the disc's shape)")
     max_line_angle_error_deg: float = pydantic.Field(default=15.0, gt=0, le=90,

@@ -177,13 +177,14 @@ HIGH_NOISE = {"noise_sigma_dn": 4.0, "shot_noise": 0.2, "blur_sigma_px": 0.8,
 
 
 def _cross_on_square(seed: int, disc_px: float, width_factor: float, turn_deg: float,
-                     to_corners: bool = False) -> np.ndarray:
+                     to_corners: bool = False, noise: dict | None = None) -> np.ndarray:
     """A target-free frame with the bench's "crossing lines on a dark square" clutter
     (vision.render's crossing_lines): a square of the target's darkness, as large as a disc
     of `disc_px` (equal area), and two perpendicular bright lines through it `width_factor`
     times the target's line width at that disc, `turn_deg` from the square's diagonals
     (0: along them), as long as render's (d on a 0.7 d square) or, `to_corners`, ending at
-    its corners, in the bench's high noise, drawn 4x finer and averaged down."""
+    its corners, in the bench's high noise (or `noise`), drawn 4x finer and averaged
+    down."""
     spec, rng = TargetSpec(), np.random.default_rng(seed)
     pose0, _ = facing_target(50.0, camera_height_m=1.5)
     radiance = make_background(CAM, pose0, SceneOptions(), rng)
@@ -202,20 +203,50 @@ def _cross_on_square(seed: int, disc_px: float, width_factor: float, turn_deg: f
         cv2.line(big, tuple(int(v) for v in p0), tuple(int(v) for v in p1),
                  spec.line_reflectance, max(1, int(round(width * k))))
     radiance = cv2.resize(big, (CAM.width, CAM.height), interpolation=cv2.INTER_AREA)
-    options = SceneOptions(background_radiance=np.clip(radiance, 0.0, 1.0), **HIGH_NOISE)
+    options = SceneOptions(background_radiance=np.clip(radiance, 0.0, 1.0),
+                           **(HIGH_NOISE if noise is None else noise))
     return render_scene(CAM, pose0, None, options, rng).image
 
 
-def test_a_wide_cross_on_a_dark_square_is_not_a_target() -> None:
+def test_a_wide_cross_on_a_dark_square_is_not_a_target(monkeypatch: pytest.MonkeyPatch
+                                                        ) -> None:
     """Crossing lines twice the target's width along a dark square's diagonals (a 20 px
     square disc: its rim's squareness is at the noise's, the lines end at the corners) got
     through the main path (seed 11's bench, high clutter): with the wide-lines test off
-    some frames still do; with it, none."""
+    (and the rim's square-beyond-doubt verdict, which now reads these corners through the
+    lines' gaps too) some frames still do; with either, none."""
     spec = TargetSpec()
     frames = [_cross_on_square(s, 20.0, 2.0, 0.0, to_corners=True) for s in range(8)]
+    assert not any(dp.detect_pattern(f, PatternConfig(), spec) for f in frames)
+    monkeypatch.setattr(dp, "_SQUARE_SIGMAS", np.inf)
+    assert not any(dp.detect_pattern(f, PatternConfig(), spec) for f in frames)
     off = dataclasses.replace(PatternConfig(), max_wide_lines_gain=2.0)
     assert any(dp.detect_pattern(f, off, spec) for f in frames)
-    assert not any(dp.detect_pattern(f, PatternConfig(), spec) for f in frames)
+
+
+LOW_NOISE = {"noise_sigma_dn": 2.0, "blur_sigma_px": 0.5}  # the bench's low noise
+
+
+def test_a_cross_on_a_dark_square_is_ruled_out_by_its_rim(monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    """Crosses of the target's width on 15 px dark squares in low noise, along the
+    square's axes past its sides (as vision.render draws them; the rim rays miss the
+    sides' middles and fit the corners) and along its diagonals to its corners (the rays
+    miss the corners), 12 frames each: the bench's commonest false positives (held-out
+    seeds 34-36, 400 target-free frames a condition). Main at d1e5948 took 22 of the 24;
+    the square beyond doubt (the rim's least-squares 4th harmonic) and the crossing-led
+    search's respect for it leave at most 6; without the two, over 15."""
+    spec, cfg = TargetSpec(), PatternConfig()
+    frames = [_cross_on_square(s, 15.0, 1.0, turn, to_corners=turn == 0.0, noise=LOW_NOISE)
+              for turn in (45.0, 0.0) for s in range(12)]
+
+    def taken() -> int:
+        return sum(bool(dp.detect_pattern(f, cfg, spec)) for f in frames)
+
+    assert taken() <= 6
+    monkeypatch.setattr(dp, "_SQUARE_SIGMAS", np.inf)
+    monkeypatch.setattr(dp, "_RULED_OUT_SIZES", (np.inf, 0.0))
+    assert taken() > 15
 
 
 def _ruled_out(gray: np.ndarray, cfg: PatternConfig, spec: TargetSpec) -> list[np.ndarray]:
@@ -572,3 +603,53 @@ def test_a_narrow_discs_crossing_is_a_cross_led_candidate() -> None:
         cands = cross_candidates(frame.image, 16.0, 64.0, 2, 4)
         err = [float(np.hypot(*(k.center_px - frame.truth.center_px))) for k in cands]
         assert min(err, default=np.inf) < 1.5, (seed, err)
+
+
+def _square_radius(phi: np.ndarray, turn_rad: float) -> np.ndarray:
+    """A square's outline radius (half side 1) at angles phi, its sides turned turn_rad."""
+    a = np.mod(phi - turn_rad + np.pi / 4, np.pi / 2) - np.pi / 4
+    return 1.0 / np.cos(a)
+
+
+@pytest.mark.parametrize("hidden", ["corners", "sides"])
+def test_the_rim_harmonic_is_read_through_the_gaps_the_lines_leave(hidden: str) -> None:
+    """A cross on a square hides its corners (lines along the diagonals) or its sides'
+    middles (along its axes) from the rim rays (those within 14 deg of a line): the
+    least-squares 4th harmonic reads at least 0.6 of the square's harmonic from all
+    round, and twice the uniform-sampling mean (the squareness), which reads under 0.6
+    of it (a 15 px square's cross along its diagonals: 0.041 against 0.091)."""
+    phi_all = np.linspace(-np.pi, np.pi, 72, endpoint=False)
+    r_all = _square_radius(phi_all, 0.3)
+    full, _ = dp._harmonic(phi_all, r_all / r_all.mean() - 1.0, 4)
+    centre = 0.3 + (np.pi / 4 if hidden == "corners" else 0.0)
+    off = np.abs(np.mod(phi_all - centre + np.pi / 4, np.pi / 2) - np.pi / 4)
+    seen = off > np.radians(14.0)
+    phi, r = phi_all[seen], r_all[seen] / r_all[seen].mean() - 1.0
+    amp, se = dp._harmonic(phi, r, 4)
+    mean_form = 2.0 * np.hypot(np.mean(r * np.cos(4 * phi)), np.mean(r * np.sin(4 * phi)))
+    assert amp > 0.6 * full and amp > 2.0 * mean_form, (amp, full, mean_form)
+    assert mean_form < 0.6 * full
+    assert se < 0.1 * amp
+
+
+def test_the_rim_harmonic_standard_error_matches_monte_carlo() -> None:
+    """Rim radii with a 4th harmonic of 0.1 and noise of 0.02, sampled with the gaps of a
+    cross's lines: the amplitude's standard error from the fit's residuals is its Monte
+    Carlo scatter over 2000 draws (within 10 %); on a round rim (no harmonic) a 3-sigma
+    amplitude is as rare as for a Rayleigh variable (under 2 %, against 1.1 %)."""
+    rng = np.random.default_rng(3)
+    phi_all = np.linspace(-np.pi, np.pi, 72, endpoint=False)
+    off = np.abs(np.mod(phi_all - 0.4 + np.pi / 4, np.pi / 2) - np.pi / 4)
+    phi = phi_all[off > np.radians(14.0)]
+    for amp_true in (0.1, 0.0):
+        amps, ses = [], []
+        for _ in range(2000):
+            r = amp_true * np.cos(4 * (phi - 0.2)) + 0.02 * rng.standard_normal(len(phi))
+            amp, se = dp._harmonic(phi, r, 4)
+            amps.append(amp)
+            ses.append(se)
+        amps, ses = np.array(amps), np.array(ses)
+        if amp_true > 0:
+            assert np.sqrt(np.mean(ses ** 2)) == pytest.approx(float(np.std(amps)), rel=0.1)
+        else:
+            assert np.mean(amps / ses > 3.0) < 0.02
