@@ -565,6 +565,36 @@ def _wide_lines_gain(win: pf.Window, rq: NDArray, cross: _CrossFit, spec: Target
     return pf.ncc(win.g[core], wide) - ncc_cross
 
 
+_ARM_Q = (0.3, 0.8)   # an arm's pixels: this far out along it (radii), clear of the
+# crossing and of the rim's blur ...
+_ARM_HALF_WIDTH = (0.75, 0.6)  # ... and within max(px, fraction of its half-width) of it
+_MIN_ARM_PX = 2
+_MIN_ARM_SHARE = 0.25  # the weakest arm at least this share of the arms' mean brightness
+
+
+def _weakest_arm_share(win: pf.Window, rq: NDArray, cross: _CrossFit, lv: _Levels) -> float:
+    """The weakest of the lines' arms (each line, each side of the crossing) over their
+    mean, in grey above the disc: two lines that cross have four bright arms (a target
+    at 60 degrees, its arms along the minor axis short and blurred, reads 0.45 and more:
+    352 hits of seed 5), a junction where a bar ends at another (an L or a T: a window
+    frame, a tripod's leg on the cameraman photograph) has an arm missing (-0.11 there).
+    1.0 when an arm has too few pixels to say (a small disc)."""
+    d = win.pix - cross.center_px
+    ring = (rq > _ARM_Q[0]) & (rq < _ARM_Q[1])
+    arms = []
+    for th, hw in zip(cross.thetas, cross.half_widths, strict=True):
+        along = math.cos(th) * d[:, 0] + math.sin(th) * d[:, 1]
+        across = np.abs(-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1])
+        on = ring & (across <= max(_ARM_HALF_WIDTH[0], _ARM_HALF_WIDTH[1] * hw))
+        for side in (along > 0, along < 0):
+            arm = on & side
+            if np.count_nonzero(arm) < _MIN_ARM_PX:
+                return 1.0
+            arms.append(float(win.g[arm].mean()) - lv.disc_dn)
+    mean = float(np.mean(arms))
+    return min(arms) / mean if mean > 0 else 1.0
+
+
 def _check_cross(win: pf.Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _CrossFit,
                  spec: TargetSpec, cfg: PatternConfig, trace: list[str] | None,
                  end_test_min_semi_px: float = _EXTENSION_MIN_SEMI_PX
@@ -585,6 +615,10 @@ def _check_cross(win: pf.Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _
         pf.note(trace, f"spacing worst {worst:.1f}")
         if worst > cfg.max_line_angle_error_deg:
             return ncc_cross, f"lines {worst:.0f} deg off their spacing"
+    share = _weakest_arm_share(win, rq, cross, lv)
+    pf.note(trace, f"weakest arm {share:.2f}")
+    if spec.line_count > 1 and share < _MIN_ARM_SHARE:
+        return ncc_cross, f"an arm missing (the weakest {share:.2f} of the arms' brightness)"
     wide = _wide_lines_gain(win, rq, cross, spec, cfg, ncc_cross)
     pf.note(trace, f"wide lines gain {wide:+.2f}")
     if wide > cfg.max_wide_lines_gain:

@@ -653,3 +653,23 @@ def test_the_rim_harmonic_standard_error_matches_monte_carlo() -> None:
             assert np.sqrt(np.mean(ses ** 2)) == pytest.approx(float(np.std(amps)), rel=0.1)
         else:
             assert np.mean(amps / ses > 3.0) < 0.02
+
+
+FP_DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+@pytest.mark.parametrize("name", ["fp_board_letter_1.png", "fp_board_letter_2.png",
+                                  "fp_camera_junction.png"])
+def test_a_junction_or_a_letter_with_an_arm_missing_is_not_a_target(
+        name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Target-free frames of bench vision (real photographs, low noise; cut about its false
+    positives): a letter on the circuit board (board.jpg x1.52 and x1.14 mirrored, seed 35),
+    11 and 8 px, its light strokes curved, and the cameraman's tripod (skimage camera, seed
+    36), a bar ending at another, 20 px: the lines fitted through them have an arm that is
+    not bright (their weakest arm 0.24 and -0.11 of the arms' mean, a target's 0.45 and
+    more). Not found; with the arms test off, found (as on main at d1e5948)."""
+    img = cv2.imread(str(FP_DATA / name), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    assert not detect(img, "pattern").found
+    monkeypatch.setattr(dp, "_MIN_ARM_SHARE", -np.inf)
+    assert detect(img, "pattern").found
