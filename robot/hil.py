@@ -131,6 +131,7 @@ class StreamStats:
     lost_unplugged: int = 0
     samples: int = 0          # fixes or headings produced (before faults)
     samples_written: int = 0  # ... that reached the wire intact (in some sentence)
+    late: int = 0             # not sent: a newer one was due in the same tick (rig behind)
 
 
 class _Stream:
@@ -392,6 +393,17 @@ class HilRig:
             headings: list[CompassReading] = self.sim.read_compass()
             self.sim.read_encoders()  # the RoboClaw answers from the counters themselves
             truth = self.sim.truth
+        # A tick that catches up after the rig was kept from the CPU finds several samples
+        # of one sensor due; written together they reach the client microseconds apart,
+        # which no device on a 4800-baud line can do (one HDG sentence is 54 ms of wire),
+        # and the client stamps them so: three headings 6 deg apart 1 us apart read as a
+        # turn rate of thousands of deg/s, and the EKF's heading ran away while driving
+        # (a loaded run of the faulted mission: distance budget spent). Only the newest of each
+        # is sent, as a device whose older output was lost; the others are counted `late`.
+        fixes, late_fixes = fixes[-1:], len(fixes[:-1])
+        headings, late_headings = headings[-1:], len(headings[:-1])
+        self._gps.stats.late += late_fixes
+        self._compass.stats.late += late_headings
         if self.vehicle is not None:
             for fix in fixes:
                 self.vehicle.feed_gps(fix)

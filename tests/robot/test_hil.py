@@ -128,6 +128,37 @@ def rig_start_wall(rig: HilRig) -> float:
     return t0
 
 
+def test_a_rig_that_fell_behind_sends_each_sensors_newest_sample_only() -> None:
+    # A tick that catches up 0.3 s (the rig kept from the CPU) finds 6 headings and a fix
+    # or two due. Written together they would reach the client microseconds apart, which
+    # no device on a serial line does: only the newest of each goes out, the rest counted.
+    config = HilConfig(rate=1.0)
+    sim = sim_for_rig(config, SimConfig().with_changes(compass={"spike_rate_hz": 0.0}))
+    rig = HilRig(config, sim)
+    try:
+        rig.start()
+        compass = NmeaCompass(rig.endpoints()["links"]["compass"]).start()
+        gps = NmeaGps(rig.endpoints()["links"]["gps"]).start()
+        try:
+            with rig.sim_lock:
+                sim.step(0.3)
+            due = len(sim._queues["compass"]), len(sim._queues["gps"])
+            newest_deg = sim._queues["compass"][-1].heading_deg
+            rig._emit(time.monotonic())
+            (heads, fixes) = _drain(time.monotonic() + 0.3, (compass.read_compass, 0),
+                                    (gps.read_gps, 0))
+        finally:
+            compass.stop()
+            gps.stop()
+        assert due[0] >= 6 and due[1] >= 1
+        assert len(heads) == 1 and len(fixes) == 1
+        assert rig.stats.compass.late == due[0] - 1 and rig.stats.gps.late == due[1] - 1
+        # and it is the newest (HDG carries 2 decimals)
+        assert abs(heads[0].heading_deg - newest_deg) <= 0.006
+    finally:
+        rig.close()
+
+
 def test_drivers_drive_the_simulated_robot(rig) -> None:
     r = rig(target={"range_m": 25.0, "bearing_deg": 10.0})
     ep = r.endpoints
