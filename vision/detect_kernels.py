@@ -21,7 +21,8 @@ from numpy.typing import NDArray
 # vision.detect.warm_up compiles each, and tests/vision/test_detect_warm_up.py checks
 # that every kernel a detector module imports is listed here.
 __all__ = ["disc_model", "filled_region_moments", "first_look_ncc", "line_fill",
-           "lines_brightness", "lines_fit_model", "rim_points", "rim_residuals", "small_fit",
+           "lines_brightness", "lines_fit_model", "mask_regions", "rim_points",
+           "rim_residuals", "small_fit",
            "track_line_fit", "track_pre_centre", "track_read_rim"]
 
 _SQRT1_2 = math.sqrt(0.5)
@@ -1199,3 +1200,117 @@ def track_read_rim(gray: np.ndarray, cx: float, cy: float, e: np.ndarray,
     square = 2.0 * math.hypot(cc, ss) / n
     sigma = math.sqrt(res2 / max(n - 1, 1) / n)
     return True, r0, sigma, n / n_kept, square / r0, disc_dn, bg_dn, arm_excess
+
+
+@njit(cache=True)
+def _root(parent: NDArray, i: int) -> int:
+    """The root of run i in the union-find forest (with path halving)."""
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@njit(cache=True)
+def mask_regions(mask: NDArray, size_lo: float, size_hi: float, grown_px: float,
+                 eroded_px: float, ar_min: float, ar_max: float) -> NDArray:
+    """The 8-connected regions of a 0/1 mask whose size and aspect may be a disc's, with
+    their moments: a row (x, y, w, h, own pixel count, then the filled moments m00, m10,
+    m01, mu20, mu11, mu02 of `filled_region_moments`) for each region whose size (box's
+    longer side - grown_px + 2 eroded_px) is in size_lo..size_hi, whose aspect w / h
+    (eq. 4.6) is in ar_min..ar_max and whose box is 3 px or more each way; in raster order
+    of the regions' first pixels, reversed (cv2.findContours' order of their outer
+    contours, which the ranking's ties keep). The regions come from the mask's runs of dark pixels,
+    each row's runs joined to the touching runs of the row above (union-find): one pass
+    over the mask, where cv2.findContours, a boundingRect and a moments call a region,
+    then numpy's filters over them, cost ~20 Python calls a region."""
+    h, w = mask.shape
+    # (room for the most runs a mask can have, allocated once: arrays grown inside the
+    # loop would make numba count their references on every access, 10x slower)
+    cap = h * ((w + 1) // 2)
+    r_x0 = np.empty(cap, np.int64)  # the runs: first x, last x + 1, row
+    r_x1 = np.empty(cap, np.int64)
+    r_y = np.empty(cap, np.int64)
+    parent = np.empty(cap, np.int64)
+    # (8 pixels at a time where the rows are whole words: most of a mask is not dark)
+    flat = mask.ravel()
+    wide = w % 8 == 0
+    words = flat.view(np.uint64) if wide else np.zeros(1, np.uint64)
+    n = 0
+    prev_lo = prev_hi = 0  # the previous row's runs
+    for y in range(h):
+        row = mask[y]
+        row_lo = n
+        j = prev_lo  # the first run above that may touch the current one
+        x = 0
+        base = y * w
+        while x < w:
+            if wide and (x & 7) == 0 and words[(base + x) >> 3] == 0:
+                x += 8
+                continue
+            if row[x] == 0:
+                x += 1
+                continue
+            xs = x
+            while x < w and row[x] != 0:
+                x += 1
+            r_x0[n], r_x1[n], r_y[n], parent[n] = xs, x, y, n
+            # 8-connected: a run above touches it if it spans xs - 1 .. x (inclusive)
+            while j < prev_hi and r_x1[j] < xs:
+                j += 1
+            k = j
+            while k < prev_hi and r_x0[k] <= x:
+                a, b = _root(parent, k), _root(parent, n)
+                if a != b:  # (the earlier run's root: a region's root is its first run)
+                    if a < b:
+                        parent[b] = a
+                    else:
+                        parent[a] = b
+                k += 1
+            # (the last run above this one touched may touch the next run too)
+            if k > j:
+                j = k - 1
+            n += 1
+        prev_lo, prev_hi = row_lo, n
+    # each region's box and pixel count, on its root (its first run)
+    bx0 = np.empty(n, np.int64)
+    bx1 = np.empty(n, np.int64)
+    by1 = np.empty(n, np.int64)
+    area = np.zeros(n, np.int64)
+    for i in range(n):
+        p = _root(parent, i)
+        parent[i] = p
+        if p == i:
+            bx0[i], bx1[i], by1[i] = r_x0[i], r_x1[i], r_y[i]
+        else:
+            bx0[p] = min(bx0[p], r_x0[i])
+            bx1[p] = max(bx1[p], r_x1[i])
+            by1[p] = max(by1[p], r_y[i])
+        area[p] += r_x1[i] - r_x0[i]
+    kept = np.zeros(n, np.bool_)
+    rows = 0
+    for i in range(n):
+        if parent[i] != i:
+            continue
+        bw, bh = float(bx1[i] - bx0[i]), float(by1[i] - r_y[i] + 1)
+        size = max(bw, bh) - grown_px + 2.0 * eroded_px
+        ar = bw / bh
+        if (size >= size_lo and size <= size_hi and ar >= ar_min and ar <= ar_max
+                and bw >= 3.0 and bh >= 3.0):
+            kept[i] = True
+            rows += 1
+    out = np.empty((rows, 11))
+    row_i = 0
+    for i in range(n - 1, -1, -1):
+        if not kept[i]:
+            continue
+        x0, y0 = int(bx0[i]), int(r_y[i])
+        bw_i, bh_i = int(bx1[i] - bx0[i]), int(by1[i] - r_y[i] + 1)
+        mo = filled_region_moments(mask, x0, y0, bw_i, bh_i, int(r_x0[i]), y0)
+        out[row_i, 0], out[row_i, 1], out[row_i, 2], out[row_i, 3] = x0, y0, bw_i, bh_i
+        for m in range(7):
+            out[row_i, 4 + m] = mo[m]
+        out[row_i, 4] = float(area[i])
+        row_i += 1
+    return out
+

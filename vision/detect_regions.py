@@ -256,38 +256,57 @@ class _Lazy:
         return self.moments(i)[0]
 
 
+def _candidate_rows(mask: NDArray[np.uint8], filled: bool, lo: float, hi: float,
+                    grown_px: int, eroded_px: int, cfg: PatternConfig) -> NDArray:
+    """The regions of a mask whose size (the box's longer side, less `grown_px`, plus
+    twice `eroded_px`) is lo..hi, whose aspect (eq. 4.6) is plausible and whose box is
+    3 px or more each way, as rows (x, y, w, h, own pixel count, m00, m10, m01, mu20,
+    mu11, mu02: the moments of the region, filled if `filled`). Filled: the compiled
+    vision.detect_kernels.mask_regions (`_candidate_rows_numpy` is its numpy form)."""
+    if filled:
+        return kn.mask_regions(mask, float(lo), float(hi), float(grown_px),
+                               float(eroded_px), float(cfg.aspect_ratio_min),
+                               float(cfg.aspect_ratio_max))
+    return _candidate_rows_numpy(mask, False, lo, hi, grown_px, eroded_px, cfg)
+
+
+def _candidate_rows_numpy(mask: NDArray[np.uint8], filled: bool, lo: float, hi: float,
+                          grown_px: int, eroded_px: int, cfg: PatternConfig) -> NDArray:
+    """`_candidate_rows` from OpenCV's regions (`_components`) and numpy's filters."""
+    st, pixels = _components(mask, filled)
+    rows = np.zeros((0, 11))
+    if len(st) == 0:
+        return rows
+    bw, bh = st[:, 2], st[:, 3]
+    size = np.maximum(bw, bh) - grown_px + 2 * eroded_px
+    ar = bw / bh  # eq. 4.6
+    keep = ((size >= lo) & (size <= hi) & (ar >= cfg.aspect_ratio_min)
+            & (ar <= cfg.aspect_ratio_max) & (bw >= 3) & (bh >= 3))
+    out = []
+    for i in np.nonzero(keep)[0]:
+        if isinstance(pixels, _Lazy):
+            mo = pixels.moments(int(i))
+        else:
+            m = cv2.moments(pixels(int(i)), binaryImage=True)
+            mo = (st[i, 4], m["m00"], m["m10"], m["m01"], m["mu20"], m["mu11"], m["mu02"])
+        out.append(np.concatenate((st[i, :4], mo)))
+    return np.array(out) if out else rows
+
+
 def _mask_regions(mask: NDArray[np.uint8], scale: int, cfg: PatternConfig, f_line: float,
                   lo: float, hi: float, grown_px: int, eroded_px: int) -> list[Region]:
     """Connected regions of a level's dark mask that may be discs of `lo`..`hi` px; the
     mask's regions are `grown_px` wider (a minimum filter) or `eroded_px` a side smaller
     (a binary erosion) than the dark pixels. With lines (`f_line` > 0) the regions' holes
     are filled: the lines' crossing can survive the filter as a bright hole."""
-    st, pixels = _components(mask, f_line > 0)
+    rows = _candidate_rows(mask, f_line > 0, lo, hi, grown_px, eroded_px, cfg)
     out: list[Region] = []
-    if len(st) == 0:
-        return out
-    bw, bh = st[:, 2], st[:, 3]
-    size = np.maximum(bw, bh) - grown_px + 2 * eroded_px
-    ar = bw / bh  # eq. 4.6
-    keep = ((size >= lo) & (size <= hi) & (ar >= cfg.aspect_ratio_min)
-            & (ar <= cfg.aspect_ratio_max) & (bw >= 3) & (bh >= 3))
-    moments: dict[int, tuple[float, ...]] = {}
-    if isinstance(pixels, _Lazy):  # (the pixel counts only where needed)
-        for i in np.nonzero(keep)[0]:
-            moments[int(i)] = pixels.moments(int(i))
-            st[i, 4] = moments[int(i)][0]
-    fill = st[:, 4] / (bw * bh)
-    keep &= (fill >= cfg.bbox_fill_min) & (fill <= cfg.bbox_fill_max)
     s = float(scale)
-    for i in np.nonzero(keep)[0]:
-        x, y, bwi, bhi = map(int, st[i, :4])
-        if int(i) in moments:
-            _, m00, m10, m01, mu20, mu11, mu02 = moments[int(i)]
-        else:
-            mo = cv2.moments(pixels(int(i)), binaryImage=True)
-            m00, m10, m01 = mo["m00"], mo["m10"], mo["m01"]
-            mu20, mu11, mu02 = mo["mu20"], mo["mu11"], mo["mu02"]
-        if m00 <= 0:
+    for row in rows:
+        x, y, bwi, bhi = (int(v) for v in row[:4])
+        own, m00, m10, m01, mu20, mu11, mu02 = (float(v) for v in row[4:])
+        fill = own / (bwi * bhi)
+        if not cfg.bbox_fill_min <= fill <= cfg.bbox_fill_max or m00 <= 0:
             continue
         c20, c11, c02 = mu20 / m00, mu11 / m00, mu02 / m00
         lam0, lam1 = _eig2(c20, c11, c02)

@@ -13,8 +13,10 @@ from scipy.special import ndtr
 
 from vision import detect_fit as pf
 from vision import detect_kernels as kn
+from vision import detect_regions as rg
 from vision import disc_diameter as dd
 from vision.camera import CameraModel
+from vision.detect_types import PatternConfig
 from vision.render import SceneOptions, facing_target, render_scene
 from vision.target import TargetSpec
 
@@ -162,6 +164,34 @@ def test_a_filled_regions_moments_are_cv2s_of_its_filled_outline(seed) -> None:
         assert got[0] == stats[labels[py, px], 4]
         want = (mo["m00"], mo["m10"], mo["m01"], mo["mu20"], mo["mu11"], mo["mu02"])
         np.testing.assert_allclose(got[1:], want, rtol=1e-12, atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), h=st.integers(1, 70), w=st.integers(1, 90),
+       density=st.floats(0.0, 0.7), lo=st.floats(0.0, 12.0), span=st.floats(0.0, 60.0),
+       grown_px=st.integers(0, 4), eroded_px=st.integers(0, 2))
+def test_the_mask_regions_kernel_is_its_numpy_form(seed, h, w, density, lo, span, grown_px,
+                                                   eroded_px) -> None:
+    """Specks, blobs, rings (regions inside others' holes), lines and regions on the
+    mask's border: the kernel's regions are those of cv2.findContours and numpy's filters
+    (detect_regions._candidate_rows_numpy), in the same order, the same boxes and counts
+    and the same filled moments."""
+    rng = np.random.default_rng(seed)
+    mask = (rng.random((h, w)) < density).astype(np.uint8)
+    for _ in range(int(rng.integers(0, 8))):
+        c = (int(rng.integers(0, w)), int(rng.integers(0, h)))
+        cv2.circle(mask, c, int(rng.integers(1, 15)), 1,
+                   -1 if rng.random() < 0.5 else int(rng.integers(1, 3)))
+    if rng.random() < 0.5:
+        cv2.line(mask, (int(rng.integers(0, w)), 0), (int(rng.integers(0, w)), h - 1), 1, 1)
+    cfg = PatternConfig()
+    want = rg._candidate_rows_numpy(mask, True, lo, lo + span, grown_px, eroded_px, cfg)
+    got = kn.mask_regions(mask, lo, lo + span, float(grown_px), float(eroded_px),
+                          cfg.aspect_ratio_min, cfg.aspect_ratio_max)
+    assert got.shape == want.reshape(-1, 11).shape
+    if len(want):
+        assert np.array_equal(got[:, :5], want[:, :5])
+        np.testing.assert_allclose(got[:, 5:], want[:, 5:], rtol=1e-12, atol=1e-9)
 
 
 @settings(max_examples=40, deadline=None)
