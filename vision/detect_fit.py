@@ -142,6 +142,25 @@ def fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_widt
     projection: J = -beta dm/dp, whose gradient J^T r is the exact one, as m_c^T r = 0),
     each trial point's model and Jacobian from one evaluation. Returns (centre, angles,
     beta)."""
+    x = np.concatenate((c0, thetas0)).astype(np.float64)
+    g_c = g - float(g.mean())
+    hw = np.asarray(half_widths, dtype=np.float64)
+    # (compiled: vision.detect_kernels.lines_fit_lm, the steps of `fit_lines_numpy`)
+    x, beta = kn.lines_fit_lm(np.ascontiguousarray(pts, dtype=np.float64),
+                              np.ascontiguousarray(g_c, dtype=np.float64), x, hw,
+                              float(sigma), int(iterations), _LINE_FIT_LAMBDA_MIN,
+                              LINE_FIT_CONVERGED_PX, LINE_FIT_CONVERGED_RAD)
+    return x[:2], x[2:], float(beta)
+
+
+_LINE_FIT_LAMBDA_MIN = 1e-6  # the line fit's damping floor
+
+
+def fit_lines_numpy(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray,
+                    half_widths: NDArray, sigma: float, iterations: int
+                    ) -> tuple[NDArray, NDArray, float]:
+    """`fit_lines` by vision.least_squares.levenberg_marquardt over the compiled model
+    (the form vision.detect_kernels.lines_fit_lm replaces)."""
     x = np.concatenate((c0, thetas0))
     g_c = g - float(g.mean())
     hw = np.asarray(half_widths, dtype=np.float64)
@@ -155,7 +174,8 @@ def fit_lines(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray, half_widt
         return bool(np.all(np.abs(delta[:2]) < LINE_FIT_CONVERGED_PX)
                     and np.all(np.abs(delta[2:]) < LINE_FIT_CONVERGED_RAD))
 
-    fit = levenberg_marquardt(evaluate, x, iterations, converged=converged, lambda_min=1e-6)
+    fit = levenberg_marquardt(evaluate, x, iterations, converged=converged,
+                              lambda_min=_LINE_FIT_LAMBDA_MIN)
     return fit.x[:2], fit.x[2:], fit.extra
 
 

@@ -17,12 +17,20 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from vision.least_squares import (
+    DIAGONAL_FLOOR,
+    LAMBDA_DOWN,
+    LAMBDA_START,
+    LAMBDA_UP,
+    TRIES_PER_STEP,
+)
+
 # The kernels the detector calls from Python (the rest are called only from these):
 # vision.detect.warm_up compiles each, and tests/vision/test_detect_warm_up.py checks
 # that every kernel a detector module imports is listed here.
-__all__ = ["disc_model", "filled_region_moments", "first_look_ncc", "line_fill",
-           "lines_brightness", "lines_fit_model", "mask_regions", "rim_points",
-           "rim_residuals", "small_fit",
+__all__ = ["disc_fit_lm", "disc_model", "filled_region_moments", "first_look_ncc",
+           "line_fill", "lines_brightness", "lines_fit_lm", "lines_fit_model", "mask_regions",
+           "rim_points", "rim_residuals", "small_fit",
            "track_line_fit", "track_pre_centre", "track_read_rim"]
 
 _SQRT1_2 = math.sqrt(0.5)
@@ -1314,3 +1322,151 @@ def mask_regions(mask: NDArray, size_lo: float, size_hi: float, grown_px: float,
         row_i += 1
     return out
 
+
+# ------------------------------------------------ Levenberg-Marquardt (vision.least_squares)
+
+@njit(cache=True)
+def _dot(a: NDArray, b: NDArray) -> float:
+    s = 0.0
+    for i in range(len(a)):
+        s += a[i] * b[i]
+    return s
+
+
+@njit(cache=True)
+def _normal(jac: NDArray, r: NDArray) -> tuple[NDArray, NDArray]:
+    """J^T J and J^T r."""
+    n, p = jac.shape
+    jtj = np.zeros((p, p))
+    grad = np.zeros(p)
+    for k in range(n):
+        for i in range(p):
+            v = jac[k, i]
+            grad[i] += v * r[k]
+            for j in range(i, p):
+                jtj[i, j] += v * jac[k, j]
+    for i in range(p):
+        for j in range(i):
+            jtj[i, j] = jtj[j, i]
+    return jtj, grad
+
+
+@njit(cache=True)
+def _damped_step(jtj: NDArray, grad: NDArray, lam: float) -> tuple[NDArray, bool]:
+    """least_squares.levenberg_marquardt's step: -(J^T J + lam (diag(J^T J) + floor))^-1
+    J^T r by Gaussian elimination with partial pivoting, and False where a pivot is 0 (as
+    np.linalg.solve's LAPACK gesv fails: a singular system)."""
+    p = len(grad)
+    a = jtj.copy()
+    b = -grad
+    for i in range(p):
+        a[i, i] += lam * (jtj[i, i] + DIAGONAL_FLOOR)
+    for k in range(p):
+        piv = k
+        for i in range(k + 1, p):
+            if abs(a[i, k]) > abs(a[piv, k]):
+                piv = i
+        if a[piv, k] == 0.0:
+            return b, False
+        if piv != k:
+            for j in range(p):
+                a[k, j], a[piv, j] = a[piv, j], a[k, j]
+            b[k], b[piv] = b[piv], b[k]
+        for i in range(k + 1, p):
+            f = a[i, k] / a[k, k]
+            for j in range(k, p):
+                a[i, j] -= f * a[k, j]
+            b[i] -= f * b[k]
+    for k in range(p - 1, -1, -1):
+        s = b[k]
+        for j in range(k + 1, p):
+            s -= a[k, j] * b[j]
+        b[k] = s / a[k, k]
+    return b, True
+
+
+@njit(cache=True)
+def lines_fit_lm(pts: NDArray, g_c: NDArray, x0: NDArray, half_widths: NDArray,
+                 sigma: float, iterations: int, lambda_min: float, converged_px: float,
+                 converged_rad: float) -> tuple[NDArray, float]:
+    """vision.detect_fit.fit_lines' Levenberg-Marquardt (vision.least_squares.
+    levenberg_marquardt, the same steps, damping and stops) over `lines_fit_model`, in
+    one call instead of ~10 numpy calls a try: the parameters (cx, cy, angles) at the
+    lowest cost found and the model's gain beta there."""
+    x = x0.copy()
+    r, jac, extra = lines_fit_model(pts, g_c, x, half_widths, sigma)
+    cost = _dot(r, r)
+    lam = LAMBDA_START
+    for _ in range(iterations):
+        jtj, grad = _normal(jac, r)
+        taken = False
+        done = False
+        for _ in range(TRIES_PER_STEP):
+            step, ok = _damped_step(jtj, grad, lam)
+            if not ok:
+                return x, extra
+            trial = x + step
+            rn, jn, en = lines_fit_model(pts, g_c, trial, half_widths, sigma)
+            cn = _dot(rn, rn)
+            if cn < cost:
+                x, r, jac, extra, cost = trial, rn, jn, en, cn
+                lam = max(lam / LAMBDA_DOWN, lambda_min)
+                taken = True
+                done = abs(step[0]) < converged_px and abs(step[1]) < converged_px
+                for i in range(2, len(step)):
+                    done = done and abs(step[i]) < converged_rad
+                break
+            lam *= LAMBDA_UP
+        if not taken or done:
+            break
+    return x, extra
+
+
+@njit(cache=True)
+def disc_fit_lm(pix: NDArray, lin: NDArray, sw: NDArray, bg: NDArray, u_mat: NDArray,
+                sv: NDArray, theta0: NDArray, near_idx: NDArray, edges: NDArray,
+                bar_shift: NDArray, half_kappa_bar: NDArray, has_lines: bool,
+                iterations: int, lambda_min: float, blur_lo_px: float, blur_hi_px: float,
+                converged_px: float, converged_scale: float, converged_blur_px: float
+                ) -> tuple[NDArray, NDArray, NDArray, NDArray, float, int]:
+    """vision.disc_diameter._levenberg_marquardt (vision.least_squares.
+    levenberg_marquardt over `disc_model`, the blur clamped to blur_lo_px..blur_hi_px, the
+    same steps, damping and stops) in one call: (theta, residuals, projected Jacobian,
+    light levels, cost, status): status 0 fitted, 1 a singular step (no fit), 2 a normal
+    matrix `disc_model` could not invert (the caller then fits with the numpy form,
+    which takes its least-squares solution there)."""
+    theta = theta0.copy()
+    r, jac, x, ok = disc_model(pix, lin, sw, bg, u_mat, sv, theta, near_idx, edges,
+                               bar_shift, half_kappa_bar, has_lines, True)
+    if not ok:
+        return theta, r, jac, x, 0.0, 2
+    cost = _dot(r, r)
+    lam = LAMBDA_START
+    for _ in range(iterations):
+        jtj, grad = _normal(jac, r)
+        taken = False
+        done = False
+        for _ in range(TRIES_PER_STEP):
+            step, ok = _damped_step(jtj, grad, lam)
+            if not ok:
+                return theta, r, jac, x, cost, 1
+            trial = theta + step
+            trial[4] = min(max(trial[4], blur_lo_px), blur_hi_px)
+            rn, jn, xn, ok = disc_model(pix, lin, sw, bg, u_mat, sv, trial, near_idx, edges,
+                                        bar_shift, half_kappa_bar, has_lines, True)
+            if not ok:
+                return theta, r, jac, x, cost, 2
+            cn = _dot(rn, rn)
+            if cn < cost:
+                theta, r, jac, x, cost = trial, rn, jn, xn, cn
+                lam = max(lam / LAMBDA_DOWN, lambda_min)
+                taken = True
+                done = (abs(step[0]) < converged_px and abs(step[1]) < converged_px
+                        and abs(step[2]) < converged_scale
+                        and abs(step[3]) < converged_scale
+                        and abs(step[4]) < converged_blur_px)
+                break
+            lam *= LAMBDA_UP
+        if not taken or done:
+            break
+    return theta, r, jac, x, cost, 0

@@ -504,7 +504,24 @@ def _subsample(idx: NDArray) -> NDArray:
 def _levenberg_marquardt(prob: _Problem, theta: NDArray
                          ) -> tuple[NDArray, NDArray, NDArray, NDArray, float] | None:
     """Minimise the problem's weighted squares from theta (cx, cy, s1, s2, sigma): (theta,
-    residuals, projected Jacobian, light levels, cost), or None if singular."""
+    residuals, projected Jacobian, light levels, cost), or None if singular. Compiled
+    (vision.detect_kernels.disc_fit_lm: `_levenberg_marquardt_numpy`'s steps over the
+    compiled model); where that model meets a normal matrix it cannot invert, the
+    numpy form's fit (whose model then takes the least-squares levels)."""
+    th, r, jac, x, cost, status = kn.disc_fit_lm(
+        prob.pix, prob.lin, prob.sw, prob.bg, prob.u_mat, prob.sv,
+        np.asarray(theta, dtype=np.float64), prob.near_idx, prob._k_edges, prob._k_shift,
+        prob._k_half_kappa, bool(prob.thetas), ITERATIONS, _LAMBDA_MIN,
+        BLUR_LIMITS_PX[0], BLUR_LIMITS_PX[1], CONVERGED_CENTRE_PX, CONVERGED_SCALE,
+        CONVERGED_BLUR_PX)
+    if status == 0:
+        return th, r, jac, x, cost
+    return None if status == 1 else _levenberg_marquardt_numpy(prob, theta)
+
+
+def _levenberg_marquardt_numpy(prob: _Problem, theta: NDArray
+                               ) -> tuple[NDArray, NDArray, NDArray, NDArray, float] | None:
+    """`_levenberg_marquardt` by vision.least_squares.levenberg_marquardt."""
     def constrain(trial: NDArray) -> NDArray:
         trial[4] = min(max(trial[4], BLUR_LIMITS_PX[0]), BLUR_LIMITS_PX[1])
         return trial
@@ -515,10 +532,14 @@ def _levenberg_marquardt(prob: _Problem, theta: NDArray
                     and abs(delta[4]) < CONVERGED_BLUR_PX)
 
     fit = levenberg_marquardt(lambda t: prob.evaluate(t, True), theta, ITERATIONS,
-                              converged=converged, lambda_min=1e-7, constrain=constrain)
+                              converged=converged, lambda_min=_LAMBDA_MIN,
+                              constrain=constrain)
     if fit.singular:
         return None
     return fit.x, fit.residuals, fit.jacobian, fit.extra, fit.cost
+
+
+_LAMBDA_MIN = 1e-7  # the rim fit's damping floor
 
 
 def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,

@@ -61,18 +61,22 @@ def _problems(dist_m: float, obliq_deg: float, roll_deg: float, seed: int, lines
             d = CAM.project(pose.to_camera(p[None, :]))[0] - t.center_px
             thetas.append(math.atan2(d[1], d[0]))
     seen: list[tuple[dd._Problem, np.ndarray, bool]] = []
-    original = dd._Problem.evaluate
+    original, original_lm = dd._Problem.evaluate, dd._levenberg_marquardt
 
     def record(self, theta, with_jac):
         seen.append((self, theta.copy(), with_jac))
         return original(self, theta, with_jac)
 
-    dd._Problem.evaluate = record
+    def record_lm(prob, theta):  # (the compiled fit evaluates without _Problem.evaluate)
+        seen.append((prob, theta.copy(), True))
+        return original_lm(prob, theta)
+
+    dd._Problem.evaluate, dd._levenberg_marquardt = record, record_lm
     try:
         dd.fit_diameter(frame.image, t.ellipse_center_px + 0.3, e, t.center_px, thetas,
                         HALF_WIDTH_Q, 2.2, 0.8, rough)
     finally:
-        dd._Problem.evaluate = original
+        dd._Problem.evaluate, dd._levenberg_marquardt = original, original_lm
     return seen
 
 
@@ -136,6 +140,50 @@ def test_the_line_fits_kernel_is_its_numpy_form(n_lines, seed, sigma, n_px) -> N
         np.testing.assert_allclose(r, r0, rtol=1e-9, atol=1e-9 * (np.abs(r0).max() + 1.0))
         np.testing.assert_allclose(jac, jac0, rtol=1e-9,
                                    atol=1e-9 * (np.abs(jac0).max() + 1e-12))
+
+
+@settings(max_examples=40, deadline=None)
+@given(**{**_LINES, "n_px": st.integers(50, 400)}, iterations=st.integers(1, 8),
+       off_px=st.floats(-1.5, 1.5))
+def test_the_line_fits_lm_kernel_is_its_numpy_form(n_lines, seed, sigma, n_px, iterations,
+                                                   off_px) -> None:
+    """The compiled Levenberg-Marquardt (steps, damping, stops) against vision.
+    least_squares over the same model: the same crossing, angles and beta, from starts
+    off the truth and on a flat model (lines 500 px off). (Fits of a few pixels, as many
+    as the parameters, are left out: their normal matrix is near-singular, and the
+    summation order's last bits, BLAS's or the loop's, then pick different steps; the
+    detector's fits take hundreds.)"""
+    rng, pts, c, thetas, half_widths = _lines_case(n_lines, seed, n_px)
+    g = 40.0 * pf.lines_model(pts, c + 0.3, thetas + 0.02, half_widths, sigma) \
+        + rng.normal(0.0, 3.0, n_px)
+    for c0 in (c + off_px, c + 500.0):
+        got = pf.fit_lines(pts, g, c0, thetas - 0.03, half_widths, sigma, iterations)
+        want = pf.fit_lines_numpy(pts, g, c0, thetas - 0.03, half_widths, sigma, iterations)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+
+
+@settings(max_examples=12, deadline=None)
+@given(dist_m=st.sampled_from([15.0, 30.0, 60.0, 90.0]), obliq_deg=st.floats(0.0, 55.0),
+       roll_deg=st.floats(0.0, 90.0), seed=st.integers(0, 10_000), lines=st.booleans(),
+       step=st.floats(-0.3, 0.3))
+def test_the_disc_fits_lm_kernel_is_its_numpy_form(dist_m, obliq_deg, roll_deg, seed, lines,
+                                                   step) -> None:
+    """The rim fit's compiled Levenberg-Marquardt against vision.least_squares over the
+    same problems (the fit's own, started at its points and moved off them): the same
+    parameters, residuals, Jacobian, levels and cost, or both singular."""
+    problems = [(p, t) for p, t, with_jac in _problems(dist_m, obliq_deg, roll_deg, seed,
+                                                        lines, False) if with_jac]
+    assert problems
+    for prob, theta in problems:
+        start = theta + step * np.array([1.0, -1.0, 0.1, 0.05, 0.2])
+        got = dd._levenberg_marquardt(prob, start.copy())
+        want = dd._levenberg_marquardt_numpy(prob, start.copy())
+        assert (got is None) == (want is None)
+        if want is not None:
+            for a, b in zip(got, want, strict=True):
+                np.testing.assert_allclose(a, b, rtol=1e-8,
+                                           atol=1e-8 * (np.abs(b).max() + 1e-12))
 
 
 @settings(max_examples=25, deadline=None)
