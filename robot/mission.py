@@ -82,6 +82,7 @@ TOPIC_TARGET_REPORT = "/mission/target_report"  # the located target sent to it
 TOPIC_TRUTH = "/sim/truth"
 TOPIC_TRUTH_TARGET = "/sim/target"  # the simulated target's UTM position, once at the start
 TOPIC_WARM_UP = "/mission/warm_up"  # the detector's compile (vision.detect.warm_up), seconds
+TOPIC_BEFORE_START = "/mission/before_start"  # samples stamped before the clock started: dropped
 SAMPLE_TOPICS = {GpsFix: TOPIC_GPS, CompassReading: TOPIC_COMPASS, EncoderReading: TOPIC_ENCODERS}
 
 # A backend that drives by waypoint (an autopilot in GUIDED: position targets only, no
@@ -297,6 +298,7 @@ class Mission:
         self._command = STOP
         self.t0 = 0.0
         self.now = 0.0
+        self.samples_before_start = 0  # dropped: stamped before the mission's clock started
 
     # ---- the loop ------------------------------------------------------------------------
     def run(self) -> MissionOutcome:
@@ -376,6 +378,7 @@ class Mission:
         now = self.now = self.backend.now_s()
         batch = [*self.backend.read_encoders(), *self.backend.read_compass(),
                  *self.backend.read_gps()]
+        batch = self._drop_before_start(batch)
         batch.sort(key=lambda s: s.t_s)  # stable: ties keep the order read
         log = self._log_ticks
         for sample in batch:
@@ -395,6 +398,39 @@ class Mission:
             return
         command = self._step(now, pose)
         self._send(command)
+
+    def _drop_before_start(self, batch: list[GpsFix | CompassReading | EncoderReading]
+                           ) -> list[GpsFix | CompassReading | EncoderReading]:
+        """The batch without the samples stamped before the mission's clock started.
+
+        Live drivers read from the moment their ports open, which is before run() warms
+        the detector up: a fresh compile takes 30-60 s idle and measured 248 s on the
+        loaded 2-core machine (3 missions at once, load 16), and it holds the GIL for
+        seconds at a time, so the reader threads deliver what they queued in bursts of a
+        second or two stamped microseconds apart. Fed to the filter in the first tick,
+        that backlog (6000 compass readings, 4000 encoder readings) took that tick 18-20 s,
+        and in 2 runs of 3 the EKF's heading rates ran away inside it (a 1.9 s hole with
+        its turn acceleration at 148 deg/s^2, then a burst that pins the heading but not
+        its rates) and never came back: the heading spun through 150 deg while the robot
+        stood still, and the mission failed on its distance budget with the nav pose
+        jittering about. None of it is the mission's: the clock starts after the
+        warm-up, the start-up timeout counts from there, and the robot may have been
+        carried meanwhile. A sample with a non-finite time is kept (the filter refuses
+        and counts it). The simulator stamps nothing before its start: no change there.
+        """
+        t0 = self.t0
+        kept = [s for s in batch if not s.t_s < t0]
+        dropped = len(batch) - len(kept)
+        if dropped:
+            self.samples_before_start += dropped
+            times = [s.t_s for s in batch if s.t_s < t0]
+            self.sink.write(TOPIC_BEFORE_START, self.now, {
+                "t_s": self.now, "samples": dropped, "oldest_s": min(times),
+                "newest_s": max(times)})
+            self.progress(f"[{self.now - t0:7.1f} s] {dropped} sensor samples stamped before "
+                          f"the start dropped (queued {t0 - min(times):.1f} s, while the "
+                          "detector compiled)")
+        return kept
 
     def _send(self, command: WheelCommand) -> None:
         self.backend.command(command)

@@ -64,22 +64,25 @@ class PtyPort:
                     pass
 
     def unplug(self) -> None:
-        """Close the pty: the client sees its port fail; the link dangles until replug."""
+        """Close the pty: the client sees its port fail; the link is gone until replug.
+
+        The link goes first: once the pty is closed its /dev/pts number is free for any
+        process, and a client reopening the link in between would reach that stranger."""
         if self._master is None:
             return
-        self._close()
-        self.unplugs += 1
         if self.link_path is not None:
             self.link_path.unlink(missing_ok=True)
+        self._close()
+        self.unplugs += 1
 
     def replug(self) -> None:
         if self._master is None:
             self._open()
 
     def close(self) -> None:
-        self._close()
-        if self.link_path is not None:
+        if self.link_path is not None:  # first, as in unplug
             self.link_path.unlink(missing_ok=True)
+        self._close()
 
     def write(self, data: bytes) -> int:
         """Write what the pty takes now; the rest is dropped (counted). 0 when unplugged."""

@@ -31,6 +31,12 @@ class RoboClawConfig(pydantic.BaseModel):
     full_speed_duty: int = Field(DUTY_MAX, gt=0, le=DUTY_MAX)  # effort 1.0
     timeout_s: float = Field(0.05, gt=0.0, le=5.0)   # per request
     retries: int = Field(2, ge=0, le=10)            # extra attempts per request
+    # start() asks the controller its version until it answers or this long has passed.
+    # A controller answers in ms; what delays the first reply is the host: the drivers'
+    # threads short of CPU went 0.3-0.57 s without a byte with nothing wrong (the rig at
+    # load 6-20, README), longer than one request's 3 attempts (~0.19 s). 1 s outlasts
+    # that; a wrong port is still named within 1.2 s.
+    probe_s: float = Field(1.0, gt=0.0, le=30.0)
     fail_stop_after: int = Field(2, ge=1, le=100)   # consecutive failed requests
     watchdog_s: float = Field(0.5, gt=0.0)          # zero duty without a command for this long
     poll_hz: float = Field(50.0, gt=0.0, le=500.0)  # encoder reads (and duty refresh)

@@ -9,6 +9,10 @@ timeout; a bad CRC, a wrong acknowledgement or a missing reply is retried up to
 zero duty when no `command()` came for `watchdog_s` (default 0.5 s): a daemon that hangs
 cannot leave the robot driving.
 
+`start()` asks the controller its version until it answers, for up to `probe_s` (1 s): a
+controller answers in ms, but a loaded host can keep the first reply from the driver for
+longer than one request's attempts, and the daemon must not call that a wrong port.
+
 Encoder readings are stamped on the host monotonic clock at the moment the controller
 read its counters: when the request was written plus the request's time on the wire. The
 moment the reply is picked up is no stamp at all: a worker thread kept from the CPU (the
@@ -75,9 +79,12 @@ class RoboClawDriver:
         """Open the port and ask the controller its version (InputError naming the port
         when nothing valid answers: wrong port, baud rate or address)."""
         self.link.start()
+        request = rc.read_request(self.config.address, rc.READ_VERSION)
+        deadline = time.monotonic() + self.config.probe_s
         try:
-            data = self._transaction(rc.read_request(self.config.address, rc.READ_VERSION),
-                                     rc.READ_VERSION)
+            data = self._transaction(request, rc.READ_VERSION)
+            while data is None and time.monotonic() < deadline:  # (config: probe_s, why)
+                data = self._transaction(request, rc.READ_VERSION)
         except Exception:
             self.link.stop()
             raise

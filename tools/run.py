@@ -379,7 +379,13 @@ def open_backend(args: argparse.Namespace, settings: MissionSettings,
 
             backend.closers.append(stop_rig)
             rate = float(args.hil)
-            gps, compass, motors, camera = ends["gps"], ends["compass"], ends["motors"], \
+            # The drivers open the rig's stable links, never its /dev/pts/N: an injected
+            # unplug frees that number, any process may be given it next (another rig, a
+            # terminal), and a driver reopening it reads a stranger. Three concurrent
+            # `--hil` missions at load 20 swapped streams that way (one daemon drove on
+            # another rig's compass and a third rig's GPS: 3 of 3 ended with exit 4).
+            links = ends["links"]
+            gps, compass, motors, camera = links["gps"], links["compass"], links["motors"], \
                 ends.get("camera")
             if not camera:
                 raise InputError("--hil: the rig has no camera in this build (robot/camera.py, "

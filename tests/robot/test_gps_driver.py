@@ -172,3 +172,42 @@ def test_stamps_of_split_and_joined_chunks_strictly_increase() -> None:
     opened = NmeaReceiver.__new__(NmeaReceiver)
     opened._byte_s, opened._last_stamp_s = 10 / 4800, 50.0
     assert all(s > 50.0 for _, s in opened._sentence_times(b"$D*00\r\n" * 40, 50.01))
+
+
+def test_an_unplugged_ports_link_is_gone_before_its_pty_number_is_freed(tmp_path,
+                                                                        monkeypatch) -> None:
+    # Once a pty is closed, its /dev/pts number is the next one any process is given
+    # (another rig, a terminal): a client still reading the number, or a link that still
+    # names it, reaches that stranger. So unplug and close remove the link first.
+    import os
+
+    import robot.pty_port
+
+    port = PtyPort(tmp_path / "compass")
+    link = tmp_path / "compass"
+    seen: list[bool] = []
+    real_close = os.close
+
+    def close(fd: int) -> None:
+        seen.append(link.exists() or link.is_symlink())
+        real_close(fd)
+
+    monkeypatch.setattr(robot.pty_port.os, "close", close)
+    freed = port.pty_name
+    port.unplug()
+    assert seen and not any(seen)  # no fd closed while the link still named the pty
+    monkeypatch.setattr(robot.pty_port.os, "close", real_close)
+    stranger, stranger_slave = os.openpty()
+    try:
+        # (usually the kernel hands the freed number straight to the next pty)
+        if os.ttyname(stranger_slave) == freed:
+            port.replug()
+            assert os.path.realpath(link) == port.pty_name != freed
+        seen.clear()
+        monkeypatch.setattr(robot.pty_port.os, "close", close)
+        port.close()
+        assert not any(seen) and not link.exists()
+    finally:
+        monkeypatch.setattr(robot.pty_port.os, "close", real_close)
+        os.close(stranger)
+        os.close(stranger_slave)

@@ -191,3 +191,58 @@ def test_an_unexpected_error_stops_the_motors_first() -> None:
     assert outcome.status == "error" and outcome.exit_code == 1
     assert "camera fell off" in outcome.reason
     assert backend.drive_log[-1][1:] == (0.0, 0.0)
+
+
+class _BacklogBackend(FaultyBackend):
+    """Live drivers' view of a slow start: each sensor's first read also returns what its
+    reader queued before the mission's clock started (while the detector compiled)."""
+
+    def __init__(self, backend, backlog: dict[str, list]) -> None:
+        super().__init__(backend)
+        self.backlog = backlog
+
+    def _with_backlog(self, sensor: str, fresh: list) -> list:
+        return [*self.backlog.pop(sensor, []), *fresh]
+
+    def read_gps(self):
+        return self._with_backlog("gps", super().read_gps())
+
+    def read_compass(self):
+        return self._with_backlog("compass", super().read_compass())
+
+    def read_encoders(self):
+        return self._with_backlog("encoders", super().read_encoders())
+
+
+def test_samples_queued_before_the_start_are_not_the_missions(closed_loop) -> None:
+    # A minute of samples stamped before the clock starts, from somewhere else (20 m
+    # north, facing south, the wheels turned): the mission must decide exactly as without
+    # them, and count them in the log.
+    from nav.geodesy import utm_to_latlon
+    from nav.samples import CompassReading, EncoderReading, GpsFix
+
+    settings = load_settings(overrides=["sim.seed=3"])
+    rig = build_sim(settings)
+    lat, lon = utm_to_latlon(rig.robot.origin_en[0], rig.robot.origin_en[1] + 20.0,
+                             rig.robot.zone)
+    backlog = {
+        "gps": [GpsFix(-60.0 + 0.5 * k, lat, lon, 0.0, 2, 9, 0.9) for k in range(120)],
+        "compass": [CompassReading(-60.0 + 0.05 * k, 180.0) for k in range(1200)],
+        "encoders": [EncoderReading(-60.0 + 0.02 * k, 40 * k, -40 * k) for k in range(3000)],
+    }
+    backend = _BacklogBackend(rig.robot, backlog)
+    sink = MemorySink()
+    mission = Mission(settings, backend, rig.camera, rig.pacer, sink=sink,
+                      truth=rig.truth_pose_utm, truth_target=rig.target_utm)
+    outcome = mission.run()
+    clean, _, clean_backend, clean_sink = closed_loop
+    assert outcome.status == clean.status == "ok", outcome.reason
+    assert backend.drive_log == clean_backend.drive_log
+    assert outcome.core.views == clean.core.views
+    assert mission.samples_before_start == 4320
+    dropped = [p for topic, _, p in sink.events if topic == "/mission/before_start"]
+    assert [(d["samples"], d["oldest_s"]) for d in dropped] == [(4320, -60.0)]
+    # no sample before the start reaches the log (replay feeds what the daemon fed)
+    assert min(t for topic, t, _ in sink.events if topic.startswith("/sensors/")) >= 0.0
+    assert [(topic, t) for topic, t, _ in sink.events if topic != "/mission/before_start"] \
+        == [(topic, t) for topic, t, _ in clean_sink.events]

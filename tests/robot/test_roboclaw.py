@@ -230,6 +230,23 @@ def test_nothing_answering_is_a_clear_error_naming_the_port() -> None:
         assert time.monotonic() - t0 < 2.0
 
 
+def test_a_controller_that_answers_late_at_start_is_found(served) -> None:
+    # The first replies held back 0.4 s (a host short of CPU as the rig starts: driver
+    # threads went 0.3-0.57 s without a byte at load 6-20), longer than one request's
+    # three attempts: start() keeps asking for probe_s (1 s) before it gives up.
+    held_until = time.monotonic() + 0.4
+
+    def late(command: int, reply: bytes) -> bytes:
+        return reply if time.monotonic() >= held_until else b""
+
+    s = served(late)
+    drv = RoboClawDriver(s.port.path, RoboClawConfig(timeout_s=0.05)).start()
+    try:
+        assert drv.version and drv.stats.failures.get("timeout", 0) >= 3
+    finally:
+        drv.close()
+
+
 def test_duty_packet_layout() -> None:
     packet = rc.duty_packet(0x80, -1, 32767)
     assert packet[:6] == bytes((0x80, 34)) + struct.pack(">hh", -1, 32767)

@@ -35,6 +35,47 @@ LOADED_MACHINE = ["--set", "mission.failsafe.encoders_timeout_s=2.0",
                   "--set", "mission.failsafe.pose_timeout_s=2.0"]
 
 
+def test_the_drivers_open_the_rigs_stable_links(monkeypatch, tmp_path: Path) -> None:
+    # Not the rig's /dev/pts/N: after an injected unplug that number is free for any
+    # process, and a driver reopening it reads a stranger (three concurrent faulted
+    # missions swapped compass and GPS streams that way).
+    import argparse
+
+    import robot.mission_hw
+    import robot.serial_backend
+    from tools import run
+
+    links = {name: str(tmp_path / name) for name in ("gps", "compass", "motors")}
+    ends = {"gps": "/dev/pts/90", "compass": "/dev/pts/91", "motors": "/dev/pts/92",
+            "camera": "mjpeg://127.0.0.1:1/", "links": links,
+            "utm": {"origin_easting_m": 0.0, "origin_northing_m": 0.0},
+            "target": {"east_m": 3.0, "north_m": 12.0, "up_m": 0.5}}
+    monkeypatch.setattr(run, "_start_rig", lambda args, settings, run_dir: (None, ends))
+    monkeypatch.setattr(run, "_stop_rig", lambda proc: None)
+
+    class FakeSource:
+        def close(self) -> None:
+            pass
+
+    monkeypatch.setattr(robot.mission_hw, "open_camera_source", lambda spec: FakeSource())
+    opened: list[tuple] = []
+
+    class Refused(Exception):
+        pass
+
+    class RecordingRobot:
+        def __init__(self, gps, compass, motors, **kwargs) -> None:
+            opened.append((gps, compass, motors))
+            raise Refused
+
+    monkeypatch.setattr(robot.serial_backend, "SerialRobot", RecordingRobot)
+    args = argparse.Namespace(sim=False, hil=1.0, gps=None, compass=None, motors=None,
+                              mavlink=None, camera=None)
+    with pytest.raises(Refused):
+        run.open_backend(args, run.load_settings(), tmp_path)
+    assert opened == [(links["gps"], links["compass"], links["motors"])]
+
+
 @pytest.mark.slow
 def test_mission_through_the_rig_with_faults_completes(tmp_path: Path, capsys) -> None:
     out = tmp_path / "hil"
