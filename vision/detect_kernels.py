@@ -1424,22 +1424,20 @@ def lines_fit_lm(pts: NDArray, g_c: NDArray, x0: NDArray, half_widths: NDArray,
 
 @njit(cache=True)
 def disc_fit_lm(pix: NDArray, lin: NDArray, sw: NDArray, bg: NDArray, u_mat: NDArray,
-                sv: NDArray, theta0: NDArray, near_idx: NDArray, edges: NDArray,
-                bar_shift: NDArray, half_kappa_bar: NDArray, has_lines: bool,
-                iterations: int, lambda_min: float, blur_lo_px: float, blur_hi_px: float,
+                sv: NDArray, theta0: NDArray, r0: NDArray, jac0: NDArray, x0: NDArray,
+                near_idx: NDArray, edges: NDArray, bar_shift: NDArray,
+                half_kappa_bar: NDArray, has_lines: bool, iterations: int,
+                lambda_min: float, blur_lo_px: float, blur_hi_px: float,
                 converged_px: float, converged_scale: float, converged_blur_px: float
                 ) -> tuple[NDArray, NDArray, NDArray, NDArray, float, int]:
     """vision.disc_diameter._levenberg_marquardt (vision.least_squares.
     levenberg_marquardt over `disc_model`, the blur clamped to blur_lo_px..blur_hi_px, the
-    same steps, damping and stops) in one call: (theta, residuals, projected Jacobian,
-    light levels, cost, status): status 0 fitted, 1 a singular step (no fit), 2 a normal
-    matrix `disc_model` could not invert (the caller then fits with the numpy form,
-    which takes its least-squares solution there)."""
-    theta = theta0.copy()
-    r, jac, x, ok = disc_model(pix, lin, sw, bg, u_mat, sv, theta, near_idx, edges,
-                               bar_shift, half_kappa_bar, has_lines, True)
-    if not ok:
-        return theta, r, jac, x, 0.0, 2
+    same steps, damping and stops) in one call, from theta0 and `disc_model`'s r0, jac0,
+    x0 there: (theta, residuals, projected Jacobian, light levels, cost, status): status
+    0 fitted, 1 a singular step (no fit), 2 a normal matrix `disc_model` could not invert
+    (the caller then fits with the numpy form, which takes its least-squares solution
+    there)."""
+    theta, r, jac, x = theta0.copy(), r0, jac0, x0
     cost = _dot(r, r)
     lam = LAMBDA_START
     for _ in range(iterations):

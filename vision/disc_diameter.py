@@ -507,10 +507,18 @@ def _levenberg_marquardt(prob: _Problem, theta: NDArray
     residuals, projected Jacobian, light levels, cost), or None if singular. Compiled
     (vision.detect_kernels.disc_fit_lm: `_levenberg_marquardt_numpy`'s steps over the
     compiled model); where that model meets a normal matrix it cannot invert, the
-    numpy form's fit (whose model then takes the least-squares levels)."""
+    numpy form's fit (whose model then takes the least-squares levels). (The start is
+    evaluated here, from Python, so that vision.detect.warm_up's main-path fits compile
+    `disc_model`'s own entry too: the rough size scan calls it.)"""
+    theta = np.asarray(theta, dtype=np.float64)
+    r, jac, x, ok = kn.disc_model(prob.pix, prob.lin, prob.sw, prob.bg, prob.u_mat, prob.sv,
+                                  theta, prob.near_idx, prob._k_edges, prob._k_shift,
+                                  prob._k_half_kappa, bool(prob.thetas), True)
+    if not ok:
+        return _levenberg_marquardt_numpy(prob, theta)
     th, r, jac, x, cost, status = kn.disc_fit_lm(
-        prob.pix, prob.lin, prob.sw, prob.bg, prob.u_mat, prob.sv,
-        np.asarray(theta, dtype=np.float64), prob.near_idx, prob._k_edges, prob._k_shift,
+        prob.pix, prob.lin, prob.sw, prob.bg, prob.u_mat, prob.sv, theta, r, jac, x,
+        prob.near_idx, prob._k_edges, prob._k_shift,
         prob._k_half_kappa, bool(prob.thetas), ITERATIONS, _LAMBDA_MIN,
         BLUR_LIMITS_PX[0], BLUR_LIMITS_PX[1], CONVERGED_CENTRE_PX, CONVERGED_SCALE,
         CONVERGED_BLUR_PX)
