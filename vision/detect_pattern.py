@@ -75,6 +75,8 @@ _REACH_Q = 1.65         # the verification window's half-width, radii (+ _REACH_
 _REACH_PAD_PX = 2.0
 _BG_QUANTILE = 0.3      # the ring's level: its darker side (ground, not sky)
 _DISC_QUANTILE = 0.25   # the disc's level
+_OFF_LINES_DISC_QUANTILE = 0.5  # ... and off its lines: their middle (the lines, which a low
+# quantile gets under, are out)
 _LINE_QUANTILE = 0.97   # the lines' level
 _MIN_LEVEL_PX = 8       # pixels needed in the ring and in the core to take their levels
 _FIRST_LOOK_NCC_SLACK = 0.4  # the first look may score this far below ncc_cross_min
@@ -379,11 +381,13 @@ def _off_lines_contrast_dn(win: pf.Window, rq: NDArray, ctr: NDArray, e_mat: NDA
                            spec: TargetSpec, cfg: PatternConfig, background_dn: float
                            ) -> float:
     """The disc's contrast (DN) from its core less the lines (the lines' template through
-    the ellipse, eq. 4.7's, where it is under _OFF_LINES): on a narrow oblique disc (50 m
-    at 60 degrees, 6-9 px across) the lines cover much of the core and lift its low
-    quantile to the background's on dark grass; -inf with too few such pixels, or none
-    dark enough. Only where the whole core's contrast fails (the template costs a pass
-    over the window)."""
+    the ellipse, eq. 4.7's, where it is under _OFF_LINES), their median: on a narrow
+    oblique disc (50 m at 60 degrees, 6-9 px across) the lines cover much of the core and
+    lift its low quantile to the background's on dark grass. The median, not a low
+    quantile: a disc is dark through its core, a cross laid over a dark blob only in part
+    of it (a low quantile took one, seed 35's negatives). -inf with too few such pixels,
+    or none dark enough. Only where the whole core's contrast fails (the template costs a
+    pass over the window)."""
     core = rq < pf.CORE_Q
     if background_dn - float(np.min(win.g[core])) < cfg.min_contrast_dn:
         return -math.inf  # (no quantile of the core's pixels can pass: no template)
@@ -393,7 +397,7 @@ def _off_lines_contrast_dn(win: pf.Window, rq: NDArray, ctr: NDArray, e_mat: NDA
     free = core & (lines < _OFF_LINES)
     if free.sum() < _MIN_LEVEL_PX:
         return -math.inf
-    return background_dn - pf.quantile(win.g[free], _DISC_QUANTILE)
+    return background_dn - pf.quantile(win.g[free], _OFF_LINES_DISC_QUANTILE)
 
 
 def _fit_rim(gray: NDArray[np.uint8], win: pf.Window, c0: NDArray, e_mat: NDArray,

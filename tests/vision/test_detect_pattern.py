@@ -542,14 +542,17 @@ def test_a_narrow_disc_cut_in_two_by_its_lines_is_found(monkeypatch: pytest.Monk
 
 
 
-def _narrow_disc(disc_dn: int, background_dn: int, turn_deg: float, seed: int):
+def _narrow_disc(disc_dn: int, background_dn: int, turn_deg: float, seed: int,
+                 dark_sector_deg: float = 360.0):
     """A 19.2 x 7.8 px disc (50 m at 60 degrees: a round one squeezed across by 26/64)
     with the target's two lines (a tenth of the diameter wide, 200 DN), turned by
-    `turn_deg`, blurred 0.6 px, in 3 DN of noise: (image, centre, E of p = centre + E q)."""
+    `turn_deg`, blurred 0.6 px, in 3 DN of noise: (image, centre, E of p = centre + E q).
+    `dark_sector_deg`: only a sector of the disc this wide is dark (a blob under a cross)."""
     ss, n, side = 8, 64, 26
     big = np.full((n * ss, n * ss), background_dn, np.uint8)
     c = n * ss // 2
-    cv2.circle(big, (c, c), int(9.6 * ss), disc_dn, -1)
+    cv2.ellipse(big, (c, c), (int(9.6 * ss), int(9.6 * ss)), 0.0, 0.0, dark_sector_deg,
+                disc_dn, -1)
     for a in (turn_deg, turn_deg + 90.0):
         d = 9.6 * ss * np.array([np.cos(np.radians(a)), np.sin(np.radians(a))])
         cv2.line(big, tuple((c - d).astype(int)), tuple((c + d).astype(int)), 200,
@@ -564,14 +567,18 @@ def _narrow_disc(disc_dn: int, background_dn: int, turn_deg: float, seed: int):
 
 
 def test_a_narrow_discs_contrast_is_read_off_its_lines() -> None:
-    """A narrow disc 16 DN under its background: its two lines cover most of its core and
-    lift the core's low quantile to within ~12 DN of the background (the contrast check
-    refused such 50 m / 60 degree targets on dark grass); read off the lines it passes.
-    The same lines on no disc still fail it."""
+    """A narrow disc 20 DN under its background: its two lines cover most of its core and
+    lift the core's low quantile to within ~10 DN of the background (the contrast check
+    refused such 50 m / 60 degree targets on dark grass); read off the lines (14-16 DN)
+    it passes.
+    The same lines on no disc still fail it, and so do they on a dark blob under a third
+    of the disc (its core's off-line pixels are dark in part only: their median, not a
+    low quantile)."""
     cfg, spec = PatternConfig(), TargetSpec()
     for turn in (10.0, 30.0, 60.0):
-        for disc_dn, passes in ((104, True), (120, False)):
-            img, c, e_mat = _narrow_disc(disc_dn, 120, turn, int(turn))
+        for disc_dn, sector_deg, passes in ((100, 360.0, True), (120, 360.0, False),
+                                            (80, 120.0, False)):
+            img, c, e_mat = _narrow_disc(disc_dn, 120, turn, int(turn), sector_deg)
             win = pf.window(img, c, 2.0 * 9.6, 3)
             _, rq = pf.q_coords(win.pix, c, e_mat)
             lv = dp._levels(win, rq, c, e_mat, spec, cfg)
