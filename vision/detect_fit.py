@@ -159,16 +159,14 @@ _LINE_FIT_LAMBDA_MIN = 1e-6  # the line fit's damping floor
 def fit_lines_numpy(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray,
                     half_widths: NDArray, sigma: float, iterations: int
                     ) -> tuple[NDArray, NDArray, float]:
-    """`fit_lines` by vision.least_squares.levenberg_marquardt over the compiled model
-    (the form vision.detect_kernels.lines_fit_lm replaces)."""
+    """`fit_lines` in numpy: vision.least_squares.levenberg_marquardt over `lines_fit_numpy`
+    (the forms vision.detect_kernels.lines_fit_lm and lines_fit_model replace)."""
     x = np.concatenate((c0, thetas0))
     g_c = g - float(g.mean())
     hw = np.asarray(half_widths, dtype=np.float64)
 
     def evaluate(p: NDArray) -> tuple[NDArray, NDArray, float]:
-        # (compiled: vision.detect_kernels.lines_fit_model is `lines_model_jac` and these
-        # sums in one loop, `_lines_fit_numpy` below the numpy form)
-        return kn.lines_fit_model(pts, g_c, p, hw, sigma)
+        return lines_fit_numpy(pts, g_c, p, hw, sigma)
 
     def converged(delta: NDArray) -> bool:
         return bool(np.all(np.abs(delta[:2]) < LINE_FIT_CONVERGED_PX)

@@ -28,8 +28,9 @@ from vision.least_squares import (
 # The kernels the detector calls from Python (the rest are called only from these):
 # vision.detect.warm_up compiles each, and tests/vision/test_detect_warm_up.py checks
 # that every kernel a detector module imports is listed here.
-__all__ = ["disc_fit_lm", "disc_model", "filled_region_moments", "first_look_ncc",
-           "line_fill", "lines_brightness", "lines_fit_lm", "lines_fit_model", "mask_regions",
+__all__ = ["dedupe_kept", "disc_fit_lm", "disc_model", "filled_region_moments",
+           "first_look_ncc",
+           "line_fill", "lines_brightness", "lines_fit_lm", "mask_regions",
            "rim_points", "rim_residuals", "small_fit",
            "track_line_fit", "track_pre_centre", "track_read_rim"]
 
@@ -1222,16 +1223,16 @@ def _root(parent: NDArray, i: int) -> int:
 @njit(cache=True)
 def mask_regions(mask: NDArray, size_lo: float, size_hi: float, grown_px: float,
                  eroded_px: float, ar_min: float, ar_max: float) -> NDArray:
-    """The 8-connected regions of a 0/1 mask whose size and aspect may be a disc's, with
-    their moments: a row (x, y, w, h, own pixel count, then the filled moments m00, m10,
-    m01, mu20, mu11, mu02 of `filled_region_moments`) for each region whose size (box's
-    longer side - grown_px + 2 eroded_px) is in size_lo..size_hi, whose aspect w / h
-    (eq. 4.6) is in ar_min..ar_max and whose box is 3 px or more each way; in raster order
-    of the regions' first pixels, reversed (cv2.findContours' order of their outer
-    contours, which the ranking's ties keep). The regions come from the mask's runs of dark pixels,
-    each row's runs joined to the touching runs of the row above (union-find): one pass
-    over the mask, where cv2.findContours, a boundingRect and a moments call a region,
-    then numpy's filters over them, cost ~20 Python calls a region."""
+    """The 8-connected regions of a 0/1 mask whose size and aspect may be a disc's: a row
+    (x, y, w, h, own pixel count, and its first pixel's x, y: the seed
+    `filled_region_moments` takes) for each region whose size (box's longer side -
+    grown_px + 2 eroded_px) is in size_lo..size_hi, whose aspect w / h (eq. 4.6) is in
+    ar_min..ar_max and whose box is 3 px or more each way; in raster order of the
+    regions' first pixels, reversed (cv2.findContours' order of their outer contours,
+    which the ranking's ties keep). The regions come from the mask's runs of dark
+    pixels, each row's runs joined to the touching runs of the row above (union-find):
+    one pass over the mask, where cv2.findContours, a boundingRect a region and numpy's
+    filters over them cost ~10 Python calls a region."""
     h, w = mask.shape
     # (room for the most runs a mask can have, allocated once: arrays grown inside the
     # loop would make numba count their references on every access, 10x slower)
@@ -1307,18 +1308,14 @@ def mask_regions(mask: NDArray, size_lo: float, size_hi: float, grown_px: float,
                 and bw >= 3.0 and bh >= 3.0):
             kept[i] = True
             rows += 1
-    out = np.empty((rows, 11))
+    out = np.empty((rows, 7), np.int64)
     row_i = 0
     for i in range(n - 1, -1, -1):
         if not kept[i]:
             continue
-        x0, y0 = int(bx0[i]), int(r_y[i])
-        bw_i, bh_i = int(bx1[i] - bx0[i]), int(by1[i] - r_y[i] + 1)
-        mo = filled_region_moments(mask, x0, y0, bw_i, bh_i, int(r_x0[i]), y0)
-        out[row_i, 0], out[row_i, 1], out[row_i, 2], out[row_i, 3] = x0, y0, bw_i, bh_i
-        for m in range(7):
-            out[row_i, 4 + m] = mo[m]
-        out[row_i, 4] = float(area[i])
+        out[row_i, 0], out[row_i, 1] = bx0[i], r_y[i]
+        out[row_i, 2], out[row_i, 3] = bx1[i] - bx0[i], by1[i] - r_y[i] + 1
+        out[row_i, 4], out[row_i, 5], out[row_i, 6] = area[i], r_x0[i], r_y[i]
         row_i += 1
     return out
 
@@ -1468,3 +1465,31 @@ def disc_fit_lm(pix: NDArray, lin: NDArray, sw: NDArray, bg: NDArray, u_mat: NDA
         if not taken or done:
             break
     return theta, r, jac, x, cost, 0
+
+
+@njit(cache=True)
+def dedupe_kept(ctr: NDArray, covs: NDArray) -> NDArray:
+    """vision.detect_regions.dedupe's greedy pass: for regions in rank order (centres
+    (N, 2), second-moment covariances (N, 2, 2)), whether each is kept: not within 0.3 of
+    its own minor radius (2 sqrt(lambda_min)) of a kept one's centre with a trace within
+    a factor e^0.5 of it. The same terms as the numpy form's all-pairs arrays, only the
+    pairs the pass looks up."""
+    n = ctr.shape[0]
+    rad = np.empty(n)
+    log_tr = np.empty(n)
+    for i in range(n):
+        tr = covs[i, 0, 0] + covs[i, 1, 1]
+        det = covs[i, 0, 0] * covs[i, 1, 1] - covs[i, 0, 1] * covs[i, 0, 1]
+        lam_min = 0.5 * tr - math.sqrt(max(0.25 * tr * tr - det, 0.0))
+        rad[i] = 2.0 * math.sqrt(max(lam_min, 1e-9))
+        log_tr[i] = math.log(max(tr, 1e-12))
+    kept = np.zeros(n, np.bool_)
+    for i in range(n):
+        same = False
+        for k in range(i):
+            if kept[k] and math.hypot(ctr[k, 0] - ctr[i, 0], ctr[k, 1] - ctr[i, 1]) \
+                    <= 0.3 * rad[i] and abs(log_tr[i] - log_tr[k]) <= 0.5:
+                same = True
+                break
+        kept[i] = not same
+    return kept

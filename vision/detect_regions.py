@@ -263,11 +263,16 @@ def _candidate_rows(mask: NDArray[np.uint8], filled: bool, lo: float, hi: float,
     3 px or more each way, as rows (x, y, w, h, own pixel count, m00, m10, m01, mu20,
     mu11, mu02: the moments of the region, filled if `filled`). Filled: the compiled
     vision.detect_kernels.mask_regions (`_candidate_rows_numpy` is its numpy form)."""
-    if filled:
-        return kn.mask_regions(mask, float(lo), float(hi), float(grown_px),
-                               float(eroded_px), float(cfg.aspect_ratio_min),
-                               float(cfg.aspect_ratio_max))
-    return _candidate_rows_numpy(mask, False, lo, hi, grown_px, eroded_px, cfg)
+    if not filled:
+        return _candidate_rows_numpy(mask, False, lo, hi, grown_px, eroded_px, cfg)
+    found = kn.mask_regions(mask, float(lo), float(hi), float(grown_px), float(eroded_px),
+                            float(cfg.aspect_ratio_min), float(cfg.aspect_ratio_max))
+    rows = np.empty((len(found), 11))
+    for j, (x, y, w, h, own, sx, sy) in enumerate(found.tolist()):
+        rows[j, :4] = x, y, w, h
+        rows[j, 4:] = kn.filled_region_moments(mask, x, y, w, h, sx, sy)
+        rows[j, 4] = own
+    return rows
 
 
 def _candidate_rows_numpy(mask: NDArray[np.uint8], filled: bool, lo: float, hi: float,
@@ -375,7 +380,18 @@ def find_regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_m
 
 
 def dedupe(regions: list[Region]) -> list[Region]:
-    """The regions without repeats (the same place and size), best shape first."""
+    """The regions without repeats (the same place and size), best shape first
+    (compiled: vision.detect_kernels.dedupe_kept; `dedupe_numpy` its numpy form)."""
+    regions = sorted(regions, key=lambda r: r.shape_cost)
+    if not regions:
+        return []
+    kept = kn.dedupe_kept(np.array([r.center for r in regions], dtype=np.float64),
+                          np.array([r.cov for r in regions], dtype=np.float64))
+    return [r for r, k in zip(regions, kept, strict=True) if k]
+
+
+def dedupe_numpy(regions: list[Region]) -> list[Region]:
+    """`dedupe` in numpy."""
     regions = sorted(regions, key=lambda r: r.shape_cost)
     if not regions:
         return []

@@ -186,6 +186,24 @@ def test_the_disc_fits_lm_kernel_is_its_numpy_form(dist_m, obliq_deg, roll_deg, 
                                            atol=1e-8 * (np.abs(b).max() + 1e-12))
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), n=st.integers(0, 60), spread_px=st.floats(0.5, 200.0))
+def test_the_dedupe_kernel_is_its_numpy_form(seed, n, spread_px) -> None:
+    """Regions crowded at a few places with a few sizes (repeats, near-repeats, ties of
+    shape cost): the same regions kept, in the same order."""
+    rng = np.random.default_rng(seed)
+    places = rng.uniform(0.0, spread_px, (3, 2))
+    regions = []
+    for _ in range(n):
+        a, b = rng.choice([4.0, 4.5, 9.0, 30.0]) * rng.uniform(0.9, 1.1, 2)
+        t = rng.uniform(0.0, math.pi)
+        rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+        center = places[rng.integers(0, 3)] + rng.normal(0.0, 1.0, 2)
+        regions.append(rg.Region(center, rot @ np.diag([a, b]) @ rot.T, (0, 0, 0, 0),
+                                 float(rng.choice([0.0, 0.1, rng.uniform(0.0, 0.3)]))))
+    assert [id(r) for r in rg.dedupe(regions)] == [id(r) for r in rg.dedupe_numpy(regions)]
+
+
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 100_000))
 def test_a_filled_regions_moments_are_cv2s_of_its_filled_outline(seed) -> None:
@@ -234,8 +252,7 @@ def test_the_mask_regions_kernel_is_its_numpy_form(seed, h, w, density, lo, span
         cv2.line(mask, (int(rng.integers(0, w)), 0), (int(rng.integers(0, w)), h - 1), 1, 1)
     cfg = PatternConfig()
     want = rg._candidate_rows_numpy(mask, True, lo, lo + span, grown_px, eroded_px, cfg)
-    got = kn.mask_regions(mask, lo, lo + span, float(grown_px), float(eroded_px),
-                          cfg.aspect_ratio_min, cfg.aspect_ratio_max)
+    got = rg._candidate_rows(mask, True, lo, lo + span, grown_px, eroded_px, cfg)
     assert got.shape == want.reshape(-1, 11).shape
     if len(want):
         assert np.array_equal(got[:, :5], want[:, :5])
