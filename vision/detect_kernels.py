@@ -1222,7 +1222,7 @@ def _root(parent: NDArray, i: int) -> int:
 
 @njit(cache=True)
 def mask_regions(mask: NDArray, size_lo: float, size_hi: float, grown_px: float,
-                 eroded_px: float, ar_min: float, ar_max: float) -> NDArray:
+                 eroded_px: float, ar_min: float, ar_max: float, max_runs: int) -> NDArray:
     """The 8-connected regions of a 0/1 mask whose size and aspect may be a disc's: a row
     (x, y, w, h, own pixel count, and its first pixel's x, y: the seed
     `filled_region_moments` takes) for each region whose size (box's longer side -
@@ -1232,11 +1232,13 @@ def mask_regions(mask: NDArray, size_lo: float, size_hi: float, grown_px: float,
     which the ranking's ties keep). The regions come from the mask's runs of dark
     pixels, each row's runs joined to the touching runs of the row above (union-find):
     one pass over the mask, where cv2.findContours, a boundingRect a region and numpy's
-    filters over them cost ~10 Python calls a region."""
+    filters over them cost ~10 Python calls a region. `max_runs`: at least the mask's
+    number of runs (its count of dark pixels will do)."""
     h, w = mask.shape
-    # (room for the most runs a mask can have, allocated once: arrays grown inside the
-    # loop would make numba count their references on every access, 10x slower)
-    cap = h * ((w + 1) // 2)
+    # (room for all the runs, allocated once: arrays grown inside the loop would make
+    # numba count their references on every access, 10x slower; and no more than that:
+    # a frame-sized allocation a call cost more than the pass)
+    cap = min(max(max_runs, 1), h * ((w + 1) // 2))
     r_x0 = np.empty(cap, np.int64)  # the runs: first x, last x + 1, row
     r_x1 = np.empty(cap, np.int64)
     r_y = np.empty(cap, np.int64)
