@@ -43,11 +43,6 @@ detect:
     # local-contrast candidates and the whole target model fitted in linear light
     small_max_diameter_px: 16.0  # 0 turns the small-disc path off
     small_min_contrast_dn: 5.0   # candidates: the disc (lines eroded) darker than its 4 sides by, DN
-    # the first crossing, when its disc is no darker than its sides (dark grass's blotches
-    # are as dark as the disc at 80-100 m), is taken only on the small fit's ncc_support
-    # (eq. 4.7 over the model's fixed support) at this or over; set between the real photos'
-    # verified crossings (<= 0.885) and the dark-grass targets (>= 0.94) of seeds 71/72/81/82
-    small_undark_min_ncc_support: 0.91
     small_candidates: 6          # verified per image
     small_min_share: 0.2         # candidates: the crossing's angular harmonic's share of the rings
     small_ncc_min: 0.8           # eq. 4.7 of the fitted model

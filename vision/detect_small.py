@@ -46,30 +46,20 @@ def _dark_against_sides(gray: NDArray[np.uint8], center: NDArray, d_px: float) -
 
 
 def candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
-               d_min: float, n_lines: int) -> list[tuple[NDArray, float | None]]:
-    """The small-disc path's candidates, best first, each as (centre, the least
-    ncc_support its small fit needs, or None): where the lines cross (vision.
+                           d_min: float, n_lines: int) -> list[NDArray]:
+    """The small-disc path's candidates, best first: where the lines cross (vision.
     detect_candidates, at full resolution, share of the rings' variance over
     small_min_share) on a disc darker than its four sides by over small_min_contrast_dn
     (without it a circuit board's crossing traces got through), each place once; at most
-    `small_candidates`. The strongest crossing stays even when its disc is not that dark,
-    needing small_undark_min_ncc_support: on dark grass at 80-100 m the grass's blotches
-    are as dark as the disc (176 of 4096 targets of seeds 71/72/81/82 failed the dark test,
-    135 of them passed the small verification). (They replace the local-contrast peaks: on
-    the bench's cells they found every target those did, and those cost ~3 ms a
-    target-free frame.)"""
+    `small_candidates`. (They replace the local-contrast peaks: on the bench's cells they
+    found every target those did, and those cost ~3 ms a target-free frame.)"""
     cands = cross_candidates(gray, d_min, cfg.small_max_diameter_px, n_lines,
                              cfg.small_candidates, min_share=cfg.small_min_share)
-    out: list[tuple[NDArray, float | None]] = []
-    for k, c in enumerate(cands):
-        # (the same place as a dark one taken already; not as the undark first crossing,
-        # whose neighbour may be darker)
-        if any(np.hypot(*(c.center_px - p)) <= _CROSS_SAME_PX for p, m in out if m is None):
-            continue
-        if _dark_against_sides(gray, c.center_px, d_px) > cfg.small_min_contrast_dn:
-            out.append((c.center_px, None))
-        elif k == 0:
-            out.append((c.center_px, cfg.small_undark_min_ncc_support))
+    out: list[NDArray] = []
+    for c in cands:
+        if _dark_against_sides(gray, c.center_px, d_px) > cfg.small_min_contrast_dn \
+                and all(np.hypot(*(c.center_px - p)) > _CROSS_SAME_PX for p in out):
+            out.append(c.center_px)
     return out[: cfg.small_candidates]
 
 
@@ -408,12 +398,10 @@ def _sized_rejects(best: _SmallBest, cfg: PatternConfig) -> str | None:
 
 
 def verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
-                  spec: TargetSpec, cfg: PatternConfig, trace: list | None = None,
-                  min_ncc_support: float | None = None) -> Detection | None:
+                  spec: TargetSpec, cfg: PatternConfig, trace: list | None = None
+                  ) -> Detection | None:
     """A small candidate (centre, ellipse E) as a Detection, or None: its pixels ->
-    the model's size and shape search -> checks (and the fit's ncc_support at least
-    `min_ncc_support`, for a crossing whose disc is no darker than its sides) -> the
-    detection."""
+    the model's size and shape search -> checks -> the detection."""
     a0 = float(np.max(np.linalg.svd(e_mat0, compute_uv=False)))
     m = _small_model(gray, np.asarray(center, dtype=float), a0, cfg)
     if isinstance(m, str):
@@ -425,11 +413,6 @@ def verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
     why = _check_small(best, spec, cfg)
     if why is not None:
         return pf.note(trace, why)
-    if min_ncc_support is not None and best.fit.ncc_support < min_ncc_support:
-        # (the real photos' crossings the checks above let through fit the whole model
-        # at most 0.885 over its support; the dark-grass targets at 0.94 and over)
-        return pf.note(trace, f"disc no darker than its sides, ncc_support "
-                              f"{best.fit.ncc_support:.2f}")
     ext = _small_line_end(m, best, ctr)
     if ext is not None and ext > cfg.max_line_extension:
         return pf.note(trace, f"lines do not end at the rim ({ext:.2f})")

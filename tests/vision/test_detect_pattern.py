@@ -408,7 +408,7 @@ def test_the_small_path_keeps_to_its_own_sizes(monkeypatch: pytest.MonkeyPatch) 
     dark square at 18.7 px, 1280 x 960, where the main path had found the rim square)."""
     gray = np.full((120, 160), 128, np.uint8)  # (no dark region: the small path runs)
     cfg, spec = PatternConfig(), TargetSpec()
-    monkeypatch.setattr(sp, "candidates", lambda *a, **k: [(np.array([80.0, 60.0]), None)])
+    monkeypatch.setattr(sp, "candidates", lambda *a, **k: [np.array([80.0, 60.0])])
     for size_px, kept in ((15.0, True), (1.1 * cfg.small_max_diameter_px + 1.0, False)):
         det = _det(80.0, 60.0, (size_px, size_px), 0.0, 0.9)
         monkeypatch.setattr(sp, "verify_small", lambda *a, det=det, **k: det)
@@ -448,7 +448,7 @@ def test_a_region_larger_than_a_small_disc_does_not_rule_out_one_inside_it(
     gray = np.full((120, 160), 128, np.uint8)
     cfg, spec = PatternConfig(), TargetSpec()
     centre = np.array([80.0, 60.0])
-    monkeypatch.setattr(sp, "candidates", lambda *a, **k: [(centre + 1.0, None)])
+    monkeypatch.setattr(sp, "candidates", lambda *a, **k: [centre + 1.0])
     monkeypatch.setattr(sp, "verify_small", lambda *a, **k: _det(81.0, 61.0, (12.0, 12.0),
                                                                    0.0, 0.9))
     monkeypatch.setattr(dp, "_looked", lambda gray, regions, *a: regions)
@@ -680,48 +680,3 @@ def test_a_junction_or_a_letter_with_an_arm_missing_is_not_a_target(
     assert not detect(img, "pattern").found
     monkeypatch.setattr(dp, "_MIN_ARM_SHARE", -np.inf)
     assert detect(img, "pattern").found
-
-
-# 96 x 96 tiles of bench-vision target frames on dark grass (dev seed 72, 640 x 480, high
-# noise, 100 m): the truth's centre in each tile, px
-_DARK_GRASS_TRUTH_PX = ((48.364, 47.740), (47.745, 48.120), (47.925, 47.996))
-
-
-def test_a_far_target_no_darker_than_the_dark_grass_is_found() -> None:
-    """At 100 m on dark grass the disc is no darker than the grass's blotches beside it (the
-    first crossing fails small_min_contrast_dn): it is still verified, on the small fit's
-    ncc_support, and found within 0.5 px; with small_undark_min_ncc_support over 1 (off),
-    not found (as on main before it)."""
-    img = cv2.imread(str(FP_DATA / "dark_grass_100m_targets.png"), cv2.IMREAD_GRAYSCALE)
-    assert img is not None
-    cfg = PatternConfig()
-    off = DetectConfig(pattern=PatternConfig(small_undark_min_ncc_support=1.01))
-    for k, truth in enumerate(_DARK_GRASS_TRUTH_PX):
-        tile = np.ascontiguousarray(img[:, 96 * k:96 * (k + 1)])
-        first = sp.candidates(tile, cfg, math.sqrt(8.0 * 16.0), cfg.min_diameter_px, 2)[0]
-        assert np.hypot(*(first[0] - truth)) < 1.5, k
-        assert first[1] == cfg.small_undark_min_ncc_support, k  # it failed the dark test
-        result = detect(tile, "pattern")
-        assert result.found, k
-        assert np.hypot(*(result.best.center_px - truth)) < 0.5, k
-        assert not detect(tile, "pattern", off).found, k
-
-
-def test_a_crossing_no_darker_than_its_sides_needs_the_whole_model() -> None:
-    """board.jpg (../shared/realdata): its first small crossing fails the dark test and
-    passes the small verification's checks (ncc_support 0.77); the ncc_support it then
-    needs, small_undark_min_ncc_support, turns it down."""
-    paths = sorted(REAL_IMAGES.glob("*/board.jpg"))
-    if not paths:
-        pytest.skip("../shared/realdata/images is absent")
-    gray = cv2.imread(str(paths[0]), cv2.IMREAD_GRAYSCALE)
-    cfg = PatternConfig()
-    d_px = math.sqrt(8.0 * 16.0)
-    center, min_support = sp.candidates(gray, cfg, d_px, cfg.min_diameter_px, 2)[0]
-    assert min_support == cfg.small_undark_min_ncc_support
-    e_mat0 = np.eye(2) * 0.5 * d_px
-    assert sp.verify_small(gray, center, e_mat0, TargetSpec(), cfg) is not None
-    trace: list = []
-    assert sp.verify_small(gray, center, e_mat0, TargetSpec(), cfg, trace,
-                           min_ncc_support=min_support) is None
-    assert "no darker than its sides" in trace[-1]
