@@ -731,6 +731,9 @@ def first_look_ncc(g: NDArray, dx: NDArray, dy: NDArray, e_mats: NDArray, t: NDA
 # are rounded to whole DN and its coordinates to 1/32 px).
 
 _SINGULAR_PIVOT = 100.0 * np.finfo(np.float64).eps  # cv2.solve's LU test, absolute
+# the smallest pivot that is not 0: a pivot under it is exactly 0 (np.linalg.solve's LAPACK
+# gesv fails only then)
+_ZERO_PIVOT = float(np.nextafter(0.0, 1.0))
 _ERF_ONE = 6.0  # erf(z) is 1.0 in float64 from z ~ 5.9 on, and exp(-z^2) under 3e-16
 
 
@@ -820,16 +823,17 @@ def erf_of(z: float, exp_minus_z2: float) -> float:
 
 
 @njit(cache=True)
-def _solve_in_place(a: np.ndarray, b: np.ndarray) -> bool:
+def _solve_in_place(a: np.ndarray, b: np.ndarray, min_pivot: float) -> bool:
     """a x = b for a small system by Gaussian elimination with partial pivoting, x left in
-    b; False if a pivot is under _SINGULAR_PIVOT (cv2.solve's DECOMP_LU test)."""
+    b (a overwritten); False if a pivot's size is under `min_pivot` (or not a number):
+    _SINGULAR_PIVOT is cv2.solve's DECOMP_LU test, _ZERO_PIVOT LAPACK gesv's exact zero."""
     m = b.shape[0]
     for k in range(m):
         p = k
         for i in range(k + 1, m):
             if abs(a[i, k]) > abs(a[p, k]):
                 p = i
-        if not abs(a[p, k]) >= _SINGULAR_PIVOT:
+        if not abs(a[p, k]) >= min_pivot:
             return False
         if p != k:
             for j in range(m):
@@ -934,7 +938,7 @@ def track_gn_crossing(px: np.ndarray, py: np.ndarray, g: np.ndarray, cx: float, 
             for b in range(a + 1):
                 jj[a, b] -= jsum[a] * jsum[b] / n_px
                 jj[b, a] = jj[a, b]
-        if not _solve_in_place(jj, jr):
+        if not _solve_in_place(jj, jr, _SINGULAR_PIVOT):
             return False, cx, cy, th, beta
         scale = 1.0 / (beta * c_slope)
         cx += jr[0] * scale
@@ -1360,28 +1364,7 @@ def _damped_step(jtj: NDArray, grad: NDArray, lam: float) -> tuple[NDArray, bool
     b = -grad
     for i in range(p):
         a[i, i] += lam * (jtj[i, i] + DIAGONAL_FLOOR)
-    for k in range(p):
-        piv = k
-        for i in range(k + 1, p):
-            if abs(a[i, k]) > abs(a[piv, k]):
-                piv = i
-        if a[piv, k] == 0.0:
-            return b, False
-        if piv != k:
-            for j in range(p):
-                a[k, j], a[piv, j] = a[piv, j], a[k, j]
-            b[k], b[piv] = b[piv], b[k]
-        for i in range(k + 1, p):
-            f = a[i, k] / a[k, k]
-            for j in range(k, p):
-                a[i, j] -= f * a[k, j]
-            b[i] -= f * b[k]
-    for k in range(p - 1, -1, -1):
-        s = b[k]
-        for j in range(k + 1, p):
-            s -= a[k, j] * b[j]
-        b[k] = s / a[k, k]
-    return b, True
+    return b, _solve_in_place(a, b, _ZERO_PIVOT)
 
 
 @njit(cache=True)

@@ -93,17 +93,24 @@ def test_a_narrow_oblique_disc_is_one_region_and_found() -> None:
     assert np.hypot(*(result.best.center_px - truth.center_px)) < 0.3
 
 
-def _far_scene(seed: int):
-    """100 m at 30 degrees in the bench's high noise (4 DN + shot noise, blur 0.8 px, JPEG
-    80): a 10 px disc a few pixels under the horizon, its lines over most of it."""
+def _high_noise_scene(seed: int, distance_m: float, obliquity_deg: float):
+    """A target at `distance_m` and +-`obliquity_deg` (by the seed's parity) in the bench's
+    high noise (4 DN + shot noise, blur 0.8 px, JPEG 80), its place and roll drawn."""
     rng = np.random.default_rng(seed)
     options = SceneOptions(noise_sigma_dn=4.0, shot_noise=0.2, blur_sigma_px=0.8,
                            jpeg_quality=80, exposure=float(rng.uniform(0.7, 1.3)))
-    pose, placement = facing_target(100.0, 30.0 if seed % 2 else -30.0, camera_height_m=1.5,
-                                    lateral_m=float(rng.uniform(-0.2, 0.2)) * 100,
+    pose, placement = facing_target(distance_m, obliquity_deg if seed % 2 else -obliquity_deg,
+                                    camera_height_m=1.5,
+                                    lateral_m=float(rng.uniform(-0.2, 0.2)) * distance_m,
                                     roll_deg=float(rng.uniform(0, 90)),
                                     center_up_m=float(rng.uniform(0.5, 1.0)))
     return render_scene(CAM, pose, placement, options, rng)
+
+
+def _far_scene(seed: int):
+    """100 m at 30 degrees in high noise: a 10 px disc a few pixels under the horizon, its
+    lines over most of it."""
+    return _high_noise_scene(seed, 100.0, 30.0)
 
 
 def test_far_targets_in_high_noise_that_were_missed_are_found() -> None:
@@ -589,15 +596,8 @@ def test_a_narrow_discs_contrast_is_read_off_its_lines() -> None:
 
 
 def _narrow_scene(seed: int):
-    """50 m at 60 degrees (19 x 6-9 px) in the bench's high noise, on procedural grass."""
-    rng = np.random.default_rng(seed)
-    options = SceneOptions(noise_sigma_dn=4.0, shot_noise=0.2, blur_sigma_px=0.8,
-                           jpeg_quality=80, exposure=float(rng.uniform(0.7, 1.3)))
-    pose, placement = facing_target(50.0, 60.0 if seed % 2 else -60.0, camera_height_m=1.5,
-                                    lateral_m=float(rng.uniform(-0.2, 0.2)) * 50,
-                                    roll_deg=float(rng.uniform(0, 90)),
-                                    center_up_m=float(rng.uniform(0.5, 1.0)))
-    return render_scene(CAM, pose, placement, options, rng)
+    """50 m at 60 degrees (19 x 6-9 px) in high noise, on procedural grass."""
+    return _high_noise_scene(seed, 50.0, 60.0)
 
 
 def test_a_narrow_discs_crossing_is_a_cross_led_candidate() -> None:
