@@ -394,6 +394,15 @@ SIGMA_SIZE_PX, SIGMA_SIZE_POWER = 20.0, 1.15  # ... times (20 px / D) ** 1.15
 NOISE_RING_Q = (1.25, 1.7)  # the ring about the disc where the noise is measured
 
 
+def ellipse_matrix(axes_px: tuple[float, float], angle_deg: float) -> NDArray:
+    """E of a detection's ellipse (p = centre + E q, |q| = 1 on the rim) from its full
+    axes (px) and the first axis's angle (deg, image x toward y)."""
+    t = math.radians(angle_deg)
+    u = np.array([math.cos(t), math.sin(t)])
+    v = np.array([-u[1], u[0]])
+    return np.column_stack((u * 0.5 * axes_px[0], v * 0.5 * axes_px[1]))
+
+
 def noise_to_contrast(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tuple[float, float],
                       angle_deg: float) -> float:
     """The pixel noise about a detection over the disc's contrast (both DN): the noise
@@ -401,10 +410,7 @@ def noise_to_contrast(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tupl
     rim (sigma = MAD / 0.6745 / sqrt 2), the contrast from the ring's median and the
     disc's darker quartile."""
     c = np.asarray(center_px, dtype=float)
-    t = math.radians(angle_deg)
-    u = np.array([math.cos(t), math.sin(t)])
-    v = np.array([-u[1], u[0]])
-    e_mat = np.column_stack((u * 0.5 * axes_px[0], v * 0.5 * axes_px[1]))
+    e_mat = ellipse_matrix(axes_px, angle_deg)
     win = window(gray, c, NOISE_RING_Q[1] * 0.5 * axes_px[0] + 2.0, 3)
     if win is None:
         return math.nan

@@ -710,9 +710,7 @@ def _square_beyond_doubt(gray: NDArray[np.uint8], det: Detection, spec: TargetSp
     major, minor = det.axes_px
     if math.sqrt(major * minor) < pf.SQUARE_TEST_MIN_PX:
         return None
-    t = math.radians(det.angle_deg)
-    u, v = np.array([math.cos(t), math.sin(t)]), np.array([-math.sin(t), math.cos(t)])
-    e_mat = np.column_stack((u * 0.5 * major, v * 0.5 * minor))
+    e_mat = pf.ellipse_matrix(det.axes_px, det.angle_deg)
     win = pf.window(gray, det.center_px, 0.5 * _REACH_Q * major + _REACH_PAD_PX, 3)
     if win is None:
         return None
@@ -883,12 +881,13 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
         if ncc[i, best[i]] < cfg.ncc_cross_min - _FIRST_LOOK_NCC_SLACK \
                 or verified >= _CROSS_MAX_VERIFIED:
             break
-        a_px = float(np.max(np.linalg.svd(e_mats[i * len(_CROSS_SIZES) + best[i]],
-                                          compute_uv=False)))
-        if any(np.hypot(*(large[i].center_px - p)) < r_px
-               and _RULED_OUT_SIZES[0] * r_px <= a_px <= _RULED_OUT_SIZES[1] * r_px
-               for p, r_px in ruled_out or ()):
-            continue
+        if ruled_out:  # (the disc's semi-major axis only where something was ruled out)
+            a_px = float(np.max(np.linalg.svd(e_mats[i * len(_CROSS_SIZES) + best[i]],
+                                              compute_uv=False)))
+            if any(np.hypot(*(large[i].center_px - p)) < r_px
+                   and _RULED_OUT_SIZES[0] * r_px <= a_px <= _RULED_OUT_SIZES[1] * r_px
+                   for p, r_px in ruled_out):
+                continue
         verified += 1
         # (a crossing without a dark region: the line-end test at every size, which
         # tells a chessboard's or a grid's crossings from the target's)
