@@ -22,6 +22,7 @@ import dataclasses
 import numpy as np
 from numpy.typing import NDArray
 
+from vision.detect_candidates import cross_candidates
 from vision.detect_hough import detect_hough
 from vision.detect_pattern import detect_pattern, verify_at
 from vision.detect_track import TrackedDetection, anchor, track_cheap
@@ -216,6 +217,10 @@ def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None
                                             lateral_m=0.02 * k * distance_m / 30.0,
                                             roll_deg=20.0 + k, spec=target)
             frames.append(render_scene(camera, pose, placement, options, rng).image)
+        # the crossing-led candidates' kernel (their search runs only on a frame where
+        # nothing else is found, which these are not)
+        cross_candidates(frames[0], config.pattern.min_diameter_px,
+                         config.pattern.cross_max_diameter_px, target.line_count, 1)
         found = track(frames[0], config=config, target=target)  # the full search, anchored
         if not found.found:
             continue

@@ -28,6 +28,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from vision import detect_kernels as kn
+
 # Disc diameters (px at a level) each pyramid level's filter is tuned to: one octave.
 CROSS_LEVEL_D_LO_PX = 8.0
 # Ellipse shapes looked for (minor / major axis; the minor axis horizontal, as a standing
@@ -73,7 +75,29 @@ def _points(img: NDArray[np.uint8], radius_px: float, ratios: tuple[float, ...]
             ) -> list[NDArray[np.float64]]:
     """For each axis ratio, the (N, 2) points (px of `img`) where lines may cross on a
     disc of `radius_px`: maxima of the smoothed image that stand `CROSS_MIN_LIFT_DN` above
-    the mean over the disc's ellipse (a box of its size: cheap)."""
+    the mean over the disc's ellipse (a box of its size: cheap). The lift test first, over
+    the image; the maximum test only on the ~1 % of pixels that pass it (compiled:
+    vision.detect_kernels.local_peaks), not a dilation and two more passes over the whole
+    image (`_points_numpy`, the same points in the same order)."""
+    sigma = max(0.6, CROSS_SMOOTH_PER_RADIUS * radius_px)
+    sm = cv2.GaussianBlur(img, (0, 0), sigma)
+    out = []
+    for ratio in ratios:
+        if ratio < 1.0:  # (why: `_points_numpy`)
+            sm = cv2.GaussianBlur(img, (0, 0), sigmaX=sigma, sigmaY=sigma / ratio)
+        k_y = max(3, int(round(2.0 * CROSS_BOX_HALF_PER_RADIUS * radius_px)) | 1)
+        k_x = max(3, int(round(ratio * k_y)) | 1)
+        lift = cv2.subtract(sm, cv2.blur(img, (k_x, k_y)))
+        nz = cv2.findNonZero(cv2.compare(lift, CROSS_MIN_LIFT_DN, cv2.CMP_GT))
+        out.append(np.zeros((0, 2)) if nz is None
+                   else kn.local_peaks(sm, nz.reshape(-1, 2), CROSS_PEAK_PX // 2))
+    return out
+
+
+def _points_numpy(img: NDArray[np.uint8], radius_px: float, ratios: tuple[float, ...]
+            ) -> list[NDArray[np.float64]]:
+    """`_points` with OpenCV's whole-image filters: the maxima (a dilation) and the lift
+    test each over the whole image."""
     sigma = max(0.6, CROSS_SMOOTH_PER_RADIUS * radius_px)
     sm = cv2.GaussianBlur(img, (0, 0), sigma)
     k = CROSS_PEAK_PX

@@ -30,7 +30,7 @@ from vision.least_squares import (
 # that every kernel a detector module imports is listed here.
 __all__ = ["dedupe_kept", "disc_fit_lm", "disc_model", "filled_region_moments",
            "first_look_ncc",
-           "line_fill", "lines_brightness", "lines_fit_lm", "mask_regions",
+           "line_fill", "lines_brightness", "lines_fit_lm", "local_peaks", "mask_regions",
            "rim_points", "rim_residuals", "small_fit",
            "track_line_fit", "track_pre_centre", "track_read_rim"]
 
@@ -1478,3 +1478,31 @@ def dedupe_kept(ctr: NDArray, covs: NDArray) -> NDArray:
                 break
         kept[i] = not same
     return kept
+
+
+@njit(cache=True)
+def local_peaks(img: NDArray, pts: NDArray, half_px: int) -> NDArray:
+    """The points (N, 2: x, y, whole px, as cv2.findNonZero gives them) where `img` is at
+    least its maximum over the (2 half_px + 1)^2 square about them (clipped to the image:
+    cv2.dilate's border), in their order, as float64 (M, 2): the local-maximum test of
+    vision.detect_candidates._points on the few points that pass its lift test, instead
+    of a dilation and two passes over the whole image."""
+    h, w = img.shape
+    out = np.empty((pts.shape[0], 2))
+    n = 0
+    for i in range(pts.shape[0]):
+        x, y = pts[i, 0], pts[i, 1]
+        v = img[y, x]
+        peak = True
+        for yy in range(max(0, y - half_px), min(h, y + half_px + 1)):
+            for xx in range(max(0, x - half_px), min(w, x + half_px + 1)):
+                if img[yy, xx] > v:
+                    peak = False
+                    break
+            if not peak:
+                break
+        if peak:
+            out[n, 0], out[n, 1] = x, y
+            n += 1
+    return out[:n]
+

@@ -406,3 +406,47 @@ def test_the_first_look_kernel_is_its_numpy_form(seed, n_cand, reach) -> None:
                   borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
     want = dp._first_looks_numpy(g, dx, dy, e_mats, spec, blur)
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), h=st.integers(16, 90), w=st.integers(16, 120),
+       radius_px=st.floats(2.0, 12.0), levels=st.integers(2, 40), noise=st.floats(0.0, 30.0))
+def test_the_cross_points_maximum_test_is_the_dilations(seed, h, w, radius_px, levels,
+                                                        noise) -> None:
+    """Crossing candidates' points (vision.detect_candidates._points: the lift test over
+    the image, then the compiled local-maximum test on the points that pass it) are
+    `_points_numpy`'s (a dilation over the whole image), in the same order: images with
+    plateaus (few grey levels: ties at the maximum), noise, bright crosses, the image's
+    edges."""
+    from vision import detect_candidates as dc
+
+    rng = np.random.default_rng(seed)
+    img = rng.integers(0, levels, (h, w)) * (255 // max(levels - 1, 1))
+    img = np.clip(img + noise * rng.standard_normal((h, w)), 0, 255).astype(np.uint8)
+    for _ in range(int(rng.integers(0, 4))):  # bright crosses, some at the edges
+        x, y = int(rng.integers(0, w)), int(rng.integers(0, h))
+        cv2.line(img, (x - 6, y - 6), (x + 6, y + 6), 255, 1)
+        cv2.line(img, (x - 6, y + 6), (x + 6, y - 6), 255, 1)
+    ratios = (1.0, 0.45)
+    got, want = dc._points(img, radius_px, ratios), dc._points_numpy(img, radius_px, ratios)
+    assert len(got) == len(want) == 2
+    for g, wnt in zip(got, want, strict=True):
+        assert g.dtype == wnt.dtype == np.float64
+        np.testing.assert_array_equal(g, wnt)
+
+
+def test_the_cross_points_of_a_frame_are_the_dilations() -> None:
+    """The same on a rendered 640 x 480 frame (a 50 m target, outdoor texture, noise), at
+    full and half resolution: hundreds of points, not a vacuous match."""
+    from vision import detect_candidates as dc
+
+    pose, placement = facing_target(50.0, 30.0, center_up_m=0.75, roll_deg=20.0, spec=SPEC)
+    options = SceneOptions(background="outdoor", noise_sigma_dn=4.0, blur_sigma_px=0.7)
+    img = render_scene(CAM, pose, placement, options, np.random.default_rng(3)).image
+    n = 0
+    for im in (img, cv2.resize(img, (320, 240), interpolation=cv2.INTER_AREA)):
+        for g, wnt in zip(dc._points(im, 5.66, (1.0, 0.45)),
+                          dc._points_numpy(im, 5.66, (1.0, 0.45)), strict=True):
+            np.testing.assert_array_equal(g, wnt)
+            n += len(g)
+    assert n > 300
