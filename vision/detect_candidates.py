@@ -81,14 +81,18 @@ def _points(img: NDArray[np.uint8], radius_px: float, ratios: tuple[float, ...]
     image (`_points_numpy`, the same points in the same order)."""
     sigma = max(0.6, CROSS_SMOOTH_PER_RADIUS * radius_px)
     sm = cv2.GaussianBlur(img, (0, 0), sigma)
+    # (each filter into the same two images: a fresh 1.2 MB image a step costs its page
+    # faults, ~0.17 of this function's time at 1280 x 960)
+    lift = np.empty_like(img)
     out = []
     for ratio in ratios:
         if ratio < 1.0:  # (why: `_points_numpy`)
-            sm = cv2.GaussianBlur(img, (0, 0), sigmaX=sigma, sigmaY=sigma / ratio)
+            cv2.GaussianBlur(img, (0, 0), sigmaX=sigma, sigmaY=sigma / ratio, dst=sm)
         k_y = max(3, int(round(2.0 * CROSS_BOX_HALF_PER_RADIUS * radius_px)) | 1)
         k_x = max(3, int(round(ratio * k_y)) | 1)
-        lift = cv2.subtract(sm, cv2.blur(img, (k_x, k_y)))
-        nz = cv2.findNonZero(cv2.compare(lift, CROSS_MIN_LIFT_DN, cv2.CMP_GT))
+        cv2.blur(img, (k_x, k_y), dst=lift)
+        cv2.subtract(sm, lift, dst=lift)
+        nz = cv2.findNonZero(cv2.compare(lift, CROSS_MIN_LIFT_DN, cv2.CMP_GT, dst=lift))
         out.append(np.zeros((0, 2)) if nz is None
                    else kn.local_peaks(sm, nz.reshape(-1, 2), CROSS_PEAK_PX // 2))
     return out
