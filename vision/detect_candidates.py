@@ -142,7 +142,22 @@ def _ring_harmonic(img: NDArray[np.uint8], pts: NDArray, radius_px: float, ratio
                    harmonic: int, radii: tuple[float, ...]) -> tuple[NDArray, NDArray]:
     """The `harmonic`-th angular harmonic on rings of `radii` (fractions of `radius_px`)
     about each point, through the ellipse of `ratio` (minor axis horizontal): its amplitude
-    (DN) and its share of the rings' variance (each ring about its own mean)."""
+    (DN) and its share of the rings' variance (each ring about its own mean). The maps and
+    the harmonic compiled (vision.detect_kernels.ring_maps, ring_harmonic), the sampling
+    OpenCV's: `_ring_harmonic_numpy`'s values to the bit."""
+    if not len(pts):  # (cv2.remap refuses empty maps)
+        return np.zeros(0, np.float32), np.zeros(0, np.float32)
+    ox, oy, cos_k, sin_k = _ring_tables(radii, harmonic)
+    mx, my = kn.ring_maps(np.ascontiguousarray(pts, dtype=np.float64),
+                          float(ratio * radius_px), float(radius_px), ox, oy)
+    ring = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return kn.ring_harmonic(ring, cos_k, sin_k, CROSS_RING_ANGLES)
+
+
+def _ring_harmonic_numpy(img: NDArray[np.uint8], pts: NDArray, radius_px: float,
+                         ratio: float, harmonic: int, radii: tuple[float, ...]
+                         ) -> tuple[NDArray, NDArray]:
+    """`_ring_harmonic` in numpy."""
     ox, oy, cos_k, sin_k = _ring_tables(radii, harmonic)
     mx = (pts[:, 0:1] + (ratio * radius_px) * ox[None, :]).astype(np.float32)
     my = (pts[:, 1:2] + radius_px * oy[None, :]).astype(np.float32)

@@ -31,7 +31,7 @@ from vision.least_squares import (
 __all__ = ["dedupe_kept", "disc_fit_lm", "disc_model", "filled_region_moments",
            "first_look_ncc",
            "line_fill", "lines_brightness", "lines_fit_lm", "local_peaks", "mask_regions",
-           "rim_points", "rim_residuals", "small_fit",
+           "rim_points", "rim_residuals", "ring_harmonic", "ring_maps", "small_fit",
            "track_line_fit", "track_pre_centre", "track_read_rim"]
 
 _SQRT1_2 = math.sqrt(0.5)
@@ -1506,3 +1506,79 @@ def local_peaks(img: NDArray, pts: NDArray, half_px: int) -> NDArray:
             n += 1
     return out[:n]
 
+
+@njit(cache=True)
+def _pairwise_sum_f32(v: NDArray, lo: int, n: int) -> np.float32:
+    """The float32 sum of v[lo:lo + n] (n <= 128) in numpy's order (its pairwise
+    summation: eight running sums, then a tree), so a kernel's sums are numpy's to the
+    bit."""
+    if n < 8:
+        res = np.float32(0.0)
+        for i in range(n):
+            res = np.float32(res + v[lo + i])
+        return res
+    r0, r1, r2, r3 = v[lo], v[lo + 1], v[lo + 2], v[lo + 3]
+    r4, r5, r6, r7 = v[lo + 4], v[lo + 5], v[lo + 6], v[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        j = lo + i
+        r0, r1, r2, r3 = r0 + v[j], r1 + v[j + 1], r2 + v[j + 2], r3 + v[j + 3]
+        r4, r5, r6, r7 = r4 + v[j + 4], r5 + v[j + 5], r6 + v[j + 6], r7 + v[j + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res = np.float32(res + v[lo + i])
+        i += 1
+    return res
+
+
+@njit(cache=True)
+def ring_maps(pts: NDArray, rx_px: float, ry_px: float, ox: NDArray, oy: NDArray
+              ) -> tuple[NDArray, NDArray]:
+    """cv2.remap's maps (float32, N x n) of the rings about each point (N, 2): x + rx_px
+    ox, y + ry_px oy, in float64 then rounded, as numpy's broadcast and astype do."""
+    n_pts, n = pts.shape[0], ox.shape[0]
+    mx = np.empty((n_pts, n), np.float32)
+    my = np.empty((n_pts, n), np.float32)
+    for i in range(n_pts):
+        for j in range(n):
+            mx[i, j] = pts[i, 0] + rx_px * ox[j]
+            my[i, j] = pts[i, 1] + ry_px * oy[j]
+    return mx, my
+
+
+@njit(cache=True)
+def ring_harmonic(ring: NDArray, cos_k: NDArray, sin_k: NDArray, n_angles: int
+                  ) -> tuple[NDArray, NDArray]:
+    """vision.detect_candidates._ring_harmonic_numpy's amplitude and share (float32, to
+    the bit) from the rings' samples (uint8, N x n, cv2.remap's): each ring (n_angles
+    samples) less its mean, the harmonic's cos and sin sums and the power, each float32
+    step rounded as numpy rounds it and each sum in numpy's order. One loop over a
+    point's samples instead of ~12 numpy passes over a frame's thousands of points."""
+    n_pts, n = ring.shape
+    amp = np.empty(n_pts, np.float32)
+    share = np.empty(n_pts, np.float32)
+    r = np.empty(n, np.float32)
+    prod = np.empty(n, np.float32)
+    count = np.float32(n_angles)
+    for i in range(n_pts):
+        for j in range(n):
+            r[j] = ring[i, j]
+        for lo in range(0, n, n_angles):
+            mean = np.float32(_pairwise_sum_f32(r, lo, n_angles) / count)
+            for j in range(lo, lo + n_angles):
+                r[j] = np.float32(r[j] - mean)
+        for j in range(n):
+            prod[j] = np.float32(r[j] * cos_k[j])
+        re = _pairwise_sum_f32(prod, 0, n)
+        for j in range(n):
+            prod[j] = np.float32(r[j] * sin_k[j])
+        im = _pairwise_sum_f32(prod, 0, n)
+        for j in range(n):
+            prod[j] = np.float32(r[j] * r[j])
+        power = np.float32(_pairwise_sum_f32(prod, 0, n) + np.float32(1e-6))
+        f2 = np.float32(np.float32(re * re) + np.float32(im * im))
+        amp[i] = np.float32(np.float32(np.float32(2.0) * np.sqrt(f2)) / np.float32(n))
+        share[i] = np.float32(np.float32(np.float32(2.0) * f2)
+                              / np.float32(np.float32(n) * power))
+    return amp, share

@@ -450,3 +450,27 @@ def test_the_cross_points_of_a_frame_are_the_dilations() -> None:
             np.testing.assert_array_equal(g, wnt)
             n += len(g)
     assert n > 300
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), n_pts=st.integers(1, 80), radius_px=st.floats(2.0, 12.0),
+       ratio=st.sampled_from([1.0, 0.45, 0.7]), harmonic=st.sampled_from([4, 6]),
+       radii=st.sampled_from([(0.55,), (0.35, 0.55, 0.75), (0.5, 0.9)]))
+def test_the_ring_harmonic_kernels_are_its_numpy_form(seed, n_pts, radius_px, ratio,
+                                                     harmonic, radii) -> None:
+    """Crossing candidates' ring harmonic (vision.detect_candidates: compiled maps and
+    harmonic, OpenCV's sampling) is `_ring_harmonic_numpy`'s to the bit, float32 and all:
+    points inside the image, at its edges and outside it, on noise and on bright crosses."""
+    from vision import detect_candidates as dc
+
+    rng = np.random.default_rng(seed)
+    h, w = int(rng.integers(16, 80)), int(rng.integers(16, 100))
+    img = np.clip(rng.normal(120.0, 40.0, (h, w)), 0, 255).astype(np.uint8)
+    cv2.line(img, (0, 0), (w - 1, h - 1), 250, 2)
+    cv2.line(img, (0, h - 1), (w - 1, 0), 250, 2)
+    pts = rng.uniform(-10.0, 10.0, (n_pts, 2)) + rng.uniform(0.0, 1.0, (n_pts, 2)) * (w, h)
+    got = dc._ring_harmonic(img, pts, radius_px, ratio, harmonic, radii)
+    want = dc._ring_harmonic_numpy(img, pts, radius_px, ratio, harmonic, radii)
+    for g, wnt in zip(got, want, strict=True):
+        assert g.dtype == wnt.dtype == np.float32
+        np.testing.assert_array_equal(g, wnt)
