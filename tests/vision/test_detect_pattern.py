@@ -184,14 +184,15 @@ HIGH_NOISE = {"noise_sigma_dn": 4.0, "shot_noise": 0.2, "blur_sigma_px": 0.8,
 
 
 def _cross_on_square(seed: int, disc_px: float, width_factor: float, turn_deg: float,
-                     to_corners: bool = False, noise: dict | None = None) -> np.ndarray:
+                     to_corners: bool = False, noise: dict | None = None,
+                     crossing_deg: float = 90.0) -> np.ndarray:
     """A target-free frame with the bench's "crossing lines on a dark square" clutter
     (vision.render's crossing_lines): a square of the target's darkness, as large as a disc
     of `disc_px` (equal area), and two perpendicular bright lines through it `width_factor`
     times the target's line width at that disc, `turn_deg` from the square's diagonals
     (0: along them), as long as render's (d on a 0.7 d square) or, `to_corners`, ending at
     its corners, in the bench's high noise (or `noise`), drawn 4x finer and averaged
-    down."""
+    down; the second line `crossing_deg` from the first (render's 34-92 degrees)."""
     spec, rng = TargetSpec(), np.random.default_rng(seed)
     pose0, _ = facing_target(50.0, camera_height_m=1.5)
     radiance = make_background(CAM, pose0, SceneOptions(), rng)
@@ -204,7 +205,7 @@ def _cross_on_square(seed: int, disc_px: float, width_factor: float, turn_deg: f
     big = cv2.resize(radiance, None, fx=k, fy=k, interpolation=cv2.INTER_NEAREST)
     corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * side / 2 + c
     cv2.fillPoly(big, [np.round(corners * k).astype(np.int32)], spec.disc_reflectance)
-    for a in np.radians([45.0 + turn_deg, 135.0 + turn_deg]):
+    for a in np.radians([45.0 + turn_deg, 45.0 + turn_deg + crossing_deg]):
         d = 0.5 * length * np.array([np.cos(a), np.sin(a)])
         p0, p1 = (np.round((c + s * d) * k).astype(int) for s in (-1, 1))
         cv2.line(big, tuple(int(v) for v in p0), tuple(int(v) for v in p1),
@@ -679,4 +680,94 @@ def test_a_junction_or_a_letter_with_an_arm_missing_is_not_a_target(
     assert img is not None
     assert not detect(img, "pattern").found
     monkeypatch.setattr(dp, "_MIN_ARM_SHARE", -np.inf)
+    assert detect(img, "pattern").found
+
+
+def test_a_cross_over_a_dark_square_at_a_narrow_angle_is_not_a_target(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Lines crossing at 46 degrees over a 39 px dark square, as long as vision.render
+    draws them, low noise, 12 frames: seen through a narrow ellipse about them the lines
+    are equally spaced, and such an X got through (held-out seed 37, low noise with
+    clutter, 50 px, from the crossing-led search); but the two sectors between the arms
+    along the lines' narrow bisector lie mostly off the square, in the background (0.06
+    of the disc's contrast there), where a target's disc is dark in all four (0.69 and
+    more over 896 hits of seeds 5 and 11). None taken; without the sectors' test, some."""
+    spec, cfg = TargetSpec(), PatternConfig()
+    frames = [_cross_on_square(s, 44.0, 1.0, 90.0 - 45.0 - 23.0, noise=LOW_NOISE,
+                               crossing_deg=46.0) for s in range(12)]
+
+    def taken() -> int:
+        return sum(bool(dp.detect_pattern(f, cfg, spec)) for f in frames)
+
+    assert taken() == 0
+    monkeypatch.setattr(dp, "_MIN_SECTOR_DARKNESS", -np.inf)
+    assert taken() > 0
+
+
+def test_a_cross_past_a_dark_squares_sides_is_not_a_target(monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    """A bench frame (held-out seed 37, high noise with clutter, cut about its false
+    positive): thick lines past a small dark square's sides, the rim fitted about their
+    ends (21 px), two of the sectors between the arms the background's (0.20 and 0.28 of
+    the disc's contrast; a target's lightest read 0.69 and more over 896 hits of seeds 5
+    and 11). Not found; with the sectors' test off, found (as on main at 476e9e9)."""
+    img = cv2.imread(str(FP_DATA / "fp_cross_past_a_square.png"), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    assert not detect(img, "pattern").found
+    monkeypatch.setattr(dp, "_MIN_SECTOR_DARKNESS", -np.inf)
+    assert detect(img, "pattern").found
+
+
+@pytest.mark.parametrize("name", ["fp_crossed_square_13px.png", "fp_crossed_square_14px.png"])
+def test_a_crossed_square_under_14_px_is_a_square_beyond_doubt(
+        name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Bench frames (held-out seeds 111 and 36, low noise with clutter, cut about their
+    false positives): crosses along 13-14 px dark squares' diagonals, to their corners,
+    under the 14 px floor of the squareness test, where their rims' 4th harmonic reads
+    8-16 of its own standard errors over the bound (a 12-14 px target's: under 2). Not
+    found; with the square beyond doubt from 14 px again, found (as on main at 476e9e9)."""
+    img = cv2.imread(str(FP_DATA / name), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    assert not detect(img, "pattern").found
+    monkeypatch.setattr(dp, "_SQUARE_DOUBT_MIN_PX", pf.SQUARE_TEST_MIN_PX)
+    assert detect(img, "pattern").found
+
+
+def test_crosses_on_13_px_dark_squares_are_squares_beyond_doubt(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Rendered: target-width crosses along 13 px dark squares' diagonals to their corners
+    (the rim rays lose the corners under the lines and see the sides' middles), low noise,
+    12 frames: 11 were taken; with the square beyond doubt from 12 px at most 6 (the
+    rest read 2-2.3 standard errors over the bound)."""
+    spec, cfg = TargetSpec(), PatternConfig()
+    frames = [_cross_on_square(s, 13.0, 1.0, 0.0, to_corners=True, noise=LOW_NOISE)
+              for s in range(12)]
+
+    def taken() -> int:
+        return sum(bool(dp.detect_pattern(f, cfg, spec)) for f in frames)
+
+    assert taken() <= 6
+    monkeypatch.setattr(dp, "_SQUARE_DOUBT_MIN_PX", pf.SQUARE_TEST_MIN_PX)
+    assert taken() > 9
+
+
+@pytest.mark.parametrize("name, verdict", [("fp_small_cross_square_1.png", "region"),
+                                           ("fp_small_cross_spacing_1.png", "spacing"),
+                                           ("fp_small_cross_spacing_2.png", "spacing")])
+def test_the_small_path_takes_no_cross_on_a_square_its_rim_rules_out(
+        name: str, verdict: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Bench frames (held-out seeds 111-113, high noise with clutter, cut about their false
+    positives): crosses on 16 px dark squares that the region verification rejected and
+    the small-disc path then took, its model's ellipse shaped to the lines: the region's
+    rim a square beyond doubt, but the region (17.9 px) larger than the small path's discs,
+    so its place was not ruled out for it; or the lines 19-23 degrees off their spacing
+    through the rim, which the small path's detection, its rim fitted again, now reads too.
+    Not found; without the verdict that rejects it, found (as on main at 476e9e9)."""
+    img = cv2.imread(str(FP_DATA / name), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    assert not detect(img, "pattern").found
+    if verdict == "region":
+        monkeypatch.setattr(dp, "_RULES_OUT_ANY_SIZE", ())
+    else:
+        monkeypatch.setattr(dp, "_SMALL_SPACING_MIN_PX", np.inf)
     assert detect(img, "pattern").found
