@@ -43,6 +43,13 @@ detect:
     # local-contrast candidates and the whole target model fitted in linear light
     small_max_diameter_px: 16.0  # 0 turns the small-disc path off
     small_min_contrast_dn: 5.0   # candidates: the disc (lines eroded) darker than its 4 sides by, DN
+    # the first crossing, when its disc is no darker than its sides (dark grass's blotches
+    # are as dark as the disc at 80-100 m), is taken only if the whole model fits (eq. 4.7
+    # over its support) and its lines end at the rim (the model with them running on leaves
+    # this many times the residual): of 59 crossings in target-free frames and real photos
+    # that passed the small checks none reached both; 167 of 168 dev dark-grass targets did
+    small_undark_min_ncc_support: 0.91
+    small_undark_min_lines_end_gain: 1.4
     small_candidates: 6          # verified per image
     small_min_share: 0.2         # candidates: the crossing's angular harmonic's share of the rings
     small_ncc_min: 0.8           # eq. 4.7 of the fitted model

@@ -872,11 +872,11 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
     if spec.has_lines and cfg.small_candidates > 0 and d_hi_small >= d_min and not found:
         d_px = expected_diameter_px or math.sqrt(max(d_min, 8.0) * d_hi_small)
         d_px = min(max(d_px, d_min), d_hi_small)
-        for c in sp.candidates(gray, cfg, d_px, d_min, spec.line_count):
+        for c, undark in sp.candidates(gray, cfg, d_px, d_min, spec.line_count):
             if any(_inside(c, d, 1.0) for d in found) \
                     or any(np.hypot(*(c - p)) < r_px for p, r_px in not_target):
                 continue
-            det = sp.verify_small(gray, c, np.eye(2) * 0.5 * d_px, spec, cfg)
+            det = sp.verify_small(gray, c, np.eye(2) * 0.5 * d_px, spec, cfg, undark=undark)
             # (its own sizes, as the other paths: a cross on a dark square the main path
             # found square got through here at 18.7 px, at 1280 x 960)
             if det is None or not d_min <= det.diameter_px <= d_hi_small * _SMALL_ACCEPT \

@@ -46,20 +46,32 @@ def _dark_against_sides(gray: NDArray[np.uint8], center: NDArray, d_px: float) -
 
 
 def candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
-                           d_min: float, n_lines: int) -> list[NDArray]:
-    """The small-disc path's candidates, best first: where the lines cross (vision.
-    detect_candidates, at full resolution, share of the rings' variance over
-    small_min_share) on a disc darker than its four sides by over small_min_contrast_dn
+               d_min: float, n_lines: int) -> list[tuple[NDArray, bool]]:
+    """The small-disc path's candidates, best first, each as (centre, undark): where the
+    lines cross (vision.detect_candidates, at full resolution, share of the rings' variance
+    over small_min_share) on a disc darker than its four sides by over small_min_contrast_dn
     (without it a circuit board's crossing traces got through), each place once; at most
-    `small_candidates`. (They replace the local-contrast peaks: on the bench's cells they
-    found every target those did, and those cost ~3 ms a target-free frame.)"""
+    `small_candidates`. The strongest crossing stays (undark True) when its disc, measured,
+    is not that dark: on dark grass at 80-100 m the grass's blotches are as dark as the disc
+    (168 of 8704 far targets of dev seeds 71/72/81/82/91/92/101/102/111-114 failed the dark
+    test and passed the small checks); `verify_small` then asks more of it. (They replace the
+    local-contrast peaks: on the bench's cells they found every target those did, and those
+    cost ~3 ms a target-free frame.)"""
     cands = cross_candidates(gray, d_min, cfg.small_max_diameter_px, n_lines,
                              cfg.small_candidates, min_share=cfg.small_min_share)
-    out: list[NDArray] = []
-    for c in cands:
-        if _dark_against_sides(gray, c.center_px, d_px) > cfg.small_min_contrast_dn \
-                and all(np.hypot(*(c.center_px - p)) > _CROSS_SAME_PX for p in out):
-            out.append(c.center_px)
+    out: list[tuple[NDArray, bool]] = []
+    for k, c in enumerate(cands):
+        # (the same place as a dark one taken already; not as the undark first crossing,
+        # whose neighbour may be darker)
+        if any(np.hypot(*(c.center_px - p)) <= _CROSS_SAME_PX for p, u in out if not u):
+            continue
+        dark = _dark_against_sides(gray, c.center_px, d_px)
+        if dark > cfg.small_min_contrast_dn:
+            out.append((c.center_px, False))
+        elif k == 0 and math.isfinite(dark):
+            # (not where the darkness cannot be measured, within ~3 radii of the border:
+            # the dark test is the candidates' guard, and a crossing there has no sides)
+            out.append((c.center_px, True))
     return out[: cfg.small_candidates]
 
 
@@ -331,6 +343,53 @@ def _small_line_end(m: _SmallModel, best: _SmallBest, ctr: NDArray) -> float | N
     return None if ext is None else ext / scale
 
 
+def _lines_end_gain(m: _SmallModel, best: _SmallBest, ctr: NDArray, spec: TargetSpec,
+                    blur: pf.Blur) -> float:
+    """How much better the fitted target explains its support than the same model with its
+    lines running on past the rim (lines crossing over a dark blob: clutter lines, a
+    window's bars, a letter's strokes): the ratio of their residual sums of squares in
+    linear light. Each is the background (`_SmallModel.bg`) plus, by least squares, an
+    offset (the background's own error), the disc's darkening (its blurred rim, as in
+    `_small_fit`) and the lines' light: the same pixels and parameter count, so n/2 times
+    the ratio's log is their likelihood ratio for Gaussian residuals. The target's lines
+    end at the rim."""
+    use = m.support
+    pix, lin, bg = m.pix[use], m.lin[use], m.bg[use]
+    q, rq = pf.q_coords(pix, ctr, best.e_mat)
+    grad = q @ np.linalg.inv(best.e_mat) / np.maximum(rq, 1e-9)[:, None]
+    px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
+    disc = 0.5 * (1.0 + erf((1.0 - rq) * px_per_q / (math.sqrt(2.0) * blur.sigma_px)))
+    th, hw = best.fit.thetas, best.fit.half_widths
+    rss = []
+    for lines in (disc * pf.lines_within(pix, rq, spec.line_reach, ctr, th, hw,
+                                         blur.sigma_px),
+                  pf.lines_within(pix, rq, math.inf, ctr, th, hw, blur.sigma_px)):
+        a = np.column_stack((np.ones(len(pix)), disc, lines))
+        coef, *_ = np.linalg.lstsq(a, lin - bg, rcond=None)
+        r = lin - bg - a @ coef
+        rss.append(float(r @ r))
+    return rss[1] / max(rss[0], 1e-12)
+
+
+def _undark_rejects(m: _SmallModel, best: _SmallBest, ctr: NDArray, spec: TargetSpec,
+                    cfg: PatternConfig) -> str | None:
+    """Why a crossing whose disc is no darker than its sides is not taken, or None. Its
+    darkness says nothing then, so the whole model must explain the pixels (eq. 4.7 over the
+    model's support at least small_undark_min_ncc_support) and its lines must end at the
+    rim (`_lines_end_gain` at least small_undark_min_lines_end_gain). Both: of 59 crossings
+    of target-free frames and real photos (seeds 34/35/75/83/93/103, the photos at their
+    size and as the bench's 640 crops) that passed the small checks, one read 0.95 (a
+    clutter line, gain 1.01) and one a gain of 1.66 (an X on a dark blob, 0.90); none passed
+    both. 167 of the dev seeds' 168 dark-grass targets did (gain 1.66 and over, ncc_support
+    0.94 and over but one)."""
+    if best.fit.ncc_support < cfg.small_undark_min_ncc_support:
+        return f"disc no darker than its sides, ncc_support {best.fit.ncc_support:.2f}"
+    gain = _lines_end_gain(m, best, ctr, spec, pf.blur(cfg))
+    if gain < cfg.small_undark_min_lines_end_gain:
+        return f"disc no darker than its sides, lines end gain {gain:.2f}"
+    return None
+
+
 def small_model_rejects(gray: NDArray[np.uint8], center: NDArray,
                         axes_px: tuple[float, float], angle_deg: float, spec: TargetSpec,
                         cfg: PatternConfig, trace: list | None = None) -> str | None:
@@ -398,10 +457,11 @@ def _sized_rejects(best: _SmallBest, cfg: PatternConfig) -> str | None:
 
 
 def verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
-                  spec: TargetSpec, cfg: PatternConfig, trace: list | None = None
-                  ) -> Detection | None:
+                  spec: TargetSpec, cfg: PatternConfig, trace: list | None = None,
+                  undark: bool = False) -> Detection | None:
     """A small candidate (centre, ellipse E) as a Detection, or None: its pixels ->
-    the model's size and shape search -> checks -> the detection."""
+    the model's size and shape search -> checks (`undark`, a crossing whose disc is no
+    darker than its sides: `_undark_rejects` too) -> the detection."""
     a0 = float(np.max(np.linalg.svd(e_mat0, compute_uv=False)))
     m = _small_model(gray, np.asarray(center, dtype=float), a0, cfg)
     if isinstance(m, str):
@@ -416,6 +476,9 @@ def verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
     ext = _small_line_end(m, best, ctr)
     if ext is not None and ext > cfg.max_line_extension:
         return pf.note(trace, f"lines do not end at the rim ({ext:.2f})")
+    why = _undark_rejects(m, best, ctr, spec, cfg) if undark else None
+    if why is not None:
+        return pf.note(trace, why)
     e_mat = best.e_mat
     u = np.linalg.svd(e_mat)[0][:, 0]
     angle = math.degrees(math.atan2(u[1], u[0])) % 180.0

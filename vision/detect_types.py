@@ -102,6 +102,15 @@ class PatternConfig:
                                                   description="small-disc candidates: the "
                                                   "disc, its lines eroded away, darker than "
                                                   "each of its four sides by more, DN")
+    small_undark_min_ncc_support: float = pydantic.Field(
+        default=0.91, ge=-1, le=2,
+        description="the first small-disc crossing, when its disc fails "
+        "small_min_contrast_dn, is taken only if the small fit's eq. 4.7 over the model's "
+        "support reaches this (unitless; over 1 = never)")
+    small_undark_min_lines_end_gain: float = pydantic.Field(
+        default=1.4, ge=0,
+        description="... and the model with its lines running on past the rim leaves this "
+        "many times its residual sum of squares (the lines end at the rim; unitless)")
     small_candidates: int = pydantic.Field(default=6, ge=0,
                                            description="small-disc candidates verified")
     small_min_share: float = pydantic.Field(default=0.2, ge=0, le=1,

@@ -416,7 +416,7 @@ def test_the_small_path_keeps_to_its_own_sizes(monkeypatch: pytest.MonkeyPatch) 
     dark square at 18.7 px, 1280 x 960, where the main path had found the rim square)."""
     gray = np.full((120, 160), 128, np.uint8)  # (no dark region: the small path runs)
     cfg, spec = PatternConfig(), TargetSpec()
-    monkeypatch.setattr(sp, "candidates", lambda *a, **k: [np.array([80.0, 60.0])])
+    monkeypatch.setattr(sp, "candidates", lambda *a, **k: [(np.array([80.0, 60.0]), False)])
     for size_px, kept in ((15.0, True), (1.1 * cfg.small_max_diameter_px + 1.0, False)):
         det = _det(80.0, 60.0, (size_px, size_px), 0.0, 0.9)
         monkeypatch.setattr(sp, "verify_small", lambda *a, det=det, **k: det)
@@ -456,7 +456,7 @@ def test_a_region_larger_than_a_small_disc_does_not_rule_out_one_inside_it(
     gray = np.full((120, 160), 128, np.uint8)
     cfg, spec = PatternConfig(), TargetSpec()
     centre = np.array([80.0, 60.0])
-    monkeypatch.setattr(sp, "candidates", lambda *a, **k: [centre + 1.0])
+    monkeypatch.setattr(sp, "candidates", lambda *a, **k: [(centre + 1.0, False)])
     monkeypatch.setattr(sp, "verify_small", lambda *a, **k: _det(81.0, 61.0, (12.0, 12.0),
                                                                    0.0, 0.9))
     monkeypatch.setattr(dp, "_looked", lambda gray, regions, *a: regions)
@@ -771,3 +771,69 @@ def test_the_small_path_takes_no_cross_on_a_square_its_rim_rules_out(
     else:
         monkeypatch.setattr(dp, "_SMALL_SPACING_MIN_PX", np.inf)
     assert detect(img, "pattern").found
+
+
+# 96 x 96 tiles of bench-vision target frames on dark grass (dev seed 72, 640 x 480, high
+# noise, 100 m): the truth's centre in each tile, px
+_DARK_GRASS_TRUTH_PX = ((48.364, 47.740), (47.745, 48.120), (47.925, 47.996))
+_SMALL_D_PX = math.sqrt(8.0 * 16.0)  # the small path's nominal disc with no expected size
+
+
+def test_a_far_target_no_darker_than_the_dark_grass_is_found() -> None:
+    """At 100 m on dark grass the disc is no darker than the grass's blotches beside it:
+    the first crossing fails small_min_contrast_dn, is kept as undark, and the target is
+    found within 0.5 px; with the undark crossing's lines-end test out of reach, not found
+    (as on main before it)."""
+    img = cv2.imread(str(FP_DATA / "dark_grass_100m_targets.png"), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    cfg = PatternConfig()
+    off = DetectConfig(pattern=PatternConfig(small_undark_min_lines_end_gain=1e9))
+    for k, truth in enumerate(_DARK_GRASS_TRUTH_PX):
+        tile = np.ascontiguousarray(img[:, 96 * k:96 * (k + 1)])
+        centre, undark = sp.candidates(tile, cfg, _SMALL_D_PX, cfg.min_diameter_px, 2)[0]
+        assert np.hypot(*(centre - truth)) < 1.5, k
+        assert undark, k  # it failed the dark test
+        result = detect(tile, "pattern")
+        assert result.found, k
+        assert np.hypot(*(result.best.center_px - truth)) < 0.5, k
+        assert not detect(tile, "pattern", off).found, k
+
+
+def test_no_crossing_is_undark_where_its_darkness_cannot_be_measured() -> None:
+    """A crossing within the dark test's reach of the border has no sides to be darker
+    than: not a candidate at all, undark or not (a 9 px crossing of stripes at a photo's
+    top edge got through as one)."""
+    img = cv2.imread(str(FP_DATA / "dark_grass_100m_targets.png"), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    cfg = PatternConfig()
+    tile = np.ascontiguousarray(img[:, :96])
+    truth = np.array(_DARK_GRASS_TRUTH_PX[0])
+    assert sp.candidates(tile, cfg, _SMALL_D_PX, cfg.min_diameter_px, 2)[0][1]
+    top = np.ascontiguousarray(tile[40:])  # the same target 8 px from the top
+    cands = sp.candidates(top, cfg, _SMALL_D_PX, cfg.min_diameter_px, 2)
+    assert not any(np.hypot(*(c - (truth - (0.0, 40.0)))) < 3.0 for c, _ in cands)
+
+
+# 64 x 64 tiles of target-free bench frames (seeds 34 and 75, 640 x 480): a small crossing
+# that passes the small checks at the centre of each, px
+_UNDARK_NULL_PX = ((32.5, 32.03), (32.5, 31.956))
+
+
+def test_a_crossing_no_darker_than_its_sides_needs_the_whole_model_and_ended_lines(
+        ) -> None:
+    """Crossings that pass the small verification's checks as they are, and are turned
+    down when their disc is no darker than its sides: a clutter line on grass (ncc_support
+    0.95: the model fits, but its lines run on past the rim, lines-end gain 1.01) and an X
+    on a dark blob (gain 1.66, but ncc_support 0.90). Neither test alone would do."""
+    img = cv2.imread(str(FP_DATA / "undark_crossings.png"), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    cfg, spec = PatternConfig(), TargetSpec()
+    e_mat0 = np.eye(2) * 0.5 * _SMALL_D_PX
+    for k, (centre, why) in enumerate(zip(_UNDARK_NULL_PX, ("lines end gain", "ncc_support"),
+                                          strict=True)):
+        tile = np.ascontiguousarray(img[:, 64 * k:64 * (k + 1)])
+        assert sp.verify_small(tile, np.array(centre), e_mat0, spec, cfg) is not None, k
+        trace: list = []
+        assert sp.verify_small(tile, np.array(centre), e_mat0, spec, cfg, trace,
+                               undark=True) is None, k
+        assert why in trace[-1], (k, trace[-1])
