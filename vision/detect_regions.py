@@ -311,9 +311,10 @@ def _mask_regions(mask: NDArray[np.uint8], scale: int, cfg: PatternConfig, f_lin
     rows = _candidate_rows(mask, f_line > 0, lo, hi, grown_px, eroded_px, cfg)
     out: list[Region] = []
     s = float(scale)
-    for row in rows:
-        x, y, bwi, bhi = (int(v) for v in row[:4])
-        own, m00, m10, m01, mu20, mu11, mu02 = (float(v) for v in row[4:])
+    # (the rows as Python floats at once: a generator of numpy scalars a row cost ~0.1 of
+    # the pyramid's time)
+    for x_f, y_f, bw_f, bh_f, own, m00, m10, m01, mu20, mu11, mu02 in rows.tolist():
+        x, y, bwi, bhi = int(x_f), int(y_f), int(bw_f), int(bh_f)
         fill = own / (bwi * bhi)
         if not cfg.bbox_fill_min <= fill <= cfg.bbox_fill_max or m00 <= 0:
             continue
