@@ -451,11 +451,11 @@ def _check_rim(rim: RimFit, lv: _Levels, cfg: PatternConfig, trace: list[str] | 
     # middles under the lines; a target's rim stays under it: at most 1.5 standard
     # errors over the bound in 619 rim fits of 14 px and more on the target frames of
     # held-out seeds 5 and 11, squares 3.6-13), then the plain bound, which rules out the
-    # region only. The square beyond doubt from _SQUARE_DOUBT_MIN_PX: its own error holds
-    # the rim's noise, and a 12-14 px target's harmonic stays under 2 errors over the
-    # bound (seeds 5 and 11's hits), where crosses on 13-14 px dark squares in low noise
-    # read 8-16 (seeds 36, 111); under 12 px the pixel grid biases a target's harmonic
-    # (up to 3.5 errors over at 8-10 px).
+    # region only. The square beyond doubt from _SQUARE_DOUBT_MIN_PX, the plain bound's
+    # 14 px: below it the least-squares error is too small for the rim's noise. 9.6-12 px
+    # targets in high noise, their rims fitted at 12.1-13.8 px, read 4-6 errors over the
+    # bound (fresh seeds 141-142, 80-100 m), and under 12 px the pixel grid biases a
+    # target's harmonic too (up to 3.5 errors over at 8-10 px).
     if mean_px >= _SQUARE_DOUBT_MIN_PX:
         amp, se = rim.square_harmonic()
         pf.note(trace, f"square harmonic {amp:.3f} +- {se:.3f}")
@@ -555,8 +555,8 @@ _NOT_ELLIPTICAL = "rim not elliptical"
 _SQUARE_RIM = "rim square"
 _SQUARE_OUTLINE = "rim a square beyond doubt"
 _SQUARE_SIGMAS = 3.0  # standard errors of its 4th harmonic a square's rim is over the bound
-_SQUARE_DOUBT_MIN_PX = 12.0  # ... tested from this mean diameter (the plain bound from
-# detect_fit.SQUARE_TEST_MIN_PX)
+_SQUARE_DOUBT_MIN_PX = pf.SQUARE_TEST_MIN_PX  # ... tested from this mean diameter, as the
+# plain bound
 _WIDE_LINES = "lines wider than the target's"
 _NOT_A_TARGET = (_NOT_ELLIPTICAL, _WIDE_LINES, _SQUARE_OUTLINE)
 _RULES_OUT_ANY_SIZE = (_SQUARE_OUTLINE,)  # the verdicts whose region, of any size, the
@@ -755,7 +755,7 @@ def _verify(gray: NDArray[np.uint8], region: rg.Region, spec: TargetSpec,
 
 def _square_beyond_doubt(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec,
                          cfg: PatternConfig) -> str | None:
-    """The small path's detections of 12 px and more get the region verification's rim
+    """The small path's detections of 14 px and more get the region verification's rim
     fit and its square-beyond-doubt verdict (`_check_rim`): the small model has no shape
     test, and took crosses on dark squares whose own region's rim read square only under
     that verdict's bound (the crossing-led search's rim of the same square, over it, came

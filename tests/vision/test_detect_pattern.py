@@ -718,39 +718,6 @@ def test_a_cross_past_a_dark_squares_sides_is_not_a_target(monkeypatch: pytest.M
     assert detect(img, "pattern").found
 
 
-@pytest.mark.parametrize("name", ["fp_crossed_square_13px.png", "fp_crossed_square_14px.png"])
-def test_a_crossed_square_under_14_px_is_a_square_beyond_doubt(
-        name: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Bench frames (held-out seeds 111 and 36, low noise with clutter, cut about their
-    false positives): crosses along 13-14 px dark squares' diagonals, to their corners,
-    under the 14 px floor of the squareness test, where their rims' 4th harmonic reads
-    8-16 of its own standard errors over the bound (a 12-14 px target's: under 2). Not
-    found; with the square beyond doubt from 14 px again, found (as on main at 476e9e9)."""
-    img = cv2.imread(str(FP_DATA / name), cv2.IMREAD_GRAYSCALE)
-    assert img is not None
-    assert not detect(img, "pattern").found
-    monkeypatch.setattr(dp, "_SQUARE_DOUBT_MIN_PX", pf.SQUARE_TEST_MIN_PX)
-    assert detect(img, "pattern").found
-
-
-def test_crosses_on_13_px_dark_squares_are_squares_beyond_doubt(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    """Rendered: target-width crosses along 13 px dark squares' diagonals to their corners
-    (the rim rays lose the corners under the lines and see the sides' middles), low noise,
-    12 frames: 11 were taken; with the square beyond doubt from 12 px at most 6 (the
-    rest read 2-2.3 standard errors over the bound)."""
-    spec, cfg = TargetSpec(), PatternConfig()
-    frames = [_cross_on_square(s, 13.0, 1.0, 0.0, to_corners=True, noise=LOW_NOISE)
-              for s in range(12)]
-
-    def taken() -> int:
-        return sum(bool(dp.detect_pattern(f, cfg, spec)) for f in frames)
-
-    assert taken() <= 6
-    monkeypatch.setattr(dp, "_SQUARE_DOUBT_MIN_PX", pf.SQUARE_TEST_MIN_PX)
-    assert taken() > 9
-
-
 @pytest.mark.parametrize("name, verdict", [("fp_small_cross_square_1.png", "region"),
                                            ("fp_small_cross_spacing_1.png", "spacing"),
                                            ("fp_small_cross_spacing_2.png", "spacing")])
