@@ -292,19 +292,25 @@ _SMALL_SOFT_BLUR_PX = 1.0  # the softer edge blur a small disc may have (config'
 
 def _sharper_or_softer(m: _SmallModel, best: _SmallBest, ctr: NDArray, spec: TargetSpec,
                        cfg: PatternConfig) -> _SmallBest:
-    """The best fit, or, when it reads "dark outside the rim", the best at a softer edge
-    (_SMALL_SOFT_BLUR_PX) if that one does not: the bench's high noise (0.8 px and JPEG
-    80's smoothing) spreads a 10-12 px disc's rim wider than the configured blur, and the
-    model's disc, too sharp, left the blur's tail dark outside it (corner -0.12 to -0.17 on
-    clear 80-100 m targets of held-out seed 11, -0.03 to -0.11 at 0.9-1.1 px); a dark
-    square's corners reach ~0.4 of the radius out, which no blur explains."""
-    if best.fit.corner >= -cfg.small_max_corner:
+    """The best fit, or, when it reads "dark outside the rim" or "disc not dark", the best
+    at a softer edge (_SMALL_SOFT_BLUR_PX) if that one reads neither: the bench's high
+    noise (0.8 px and JPEG 80's smoothing) spreads a 10-12 px disc's rim and its lines
+    wider than the configured blur. The model's disc, too sharp, left the blur's tail dark
+    outside it (corner -0.12 to -0.17 on clear 80-100 m targets of held-out seed 11, -0.03
+    to -0.11 at 0.9-1.1 px); its lines, too narrow, left their spill on the disc (disc
+    0.60-0.75 of the background on 9 of dev seeds 72/112/113's misses, all found at the
+    softer edge). A dark square's corners reach ~0.4 of the radius out, and a grey blob
+    stays grey, which no blur explains."""
+    def edge_fits(fit: _SmallFit) -> bool:
+        return fit.corner >= -cfg.small_max_corner and fit.disc_ratio <= cfg.small_max_disc_ratio
+
+    if edge_fits(best.fit):
         return best
     ramp = math.sqrt(1.0 + (pf.RAMP_PER_SIGMA * _SMALL_SOFT_BLUR_PX) ** 2)
     s, r, an = best.shape
     soft = m.best_of([(s * f, r, an) for f in (*_SMALL_FINE_SIZES, 1.0)], ctr, spec,
                      pf.Blur(ramp, ramp / pf.RAMP_PER_SIGMA), False)
-    return soft if soft is not None and soft.fit.corner >= -cfg.small_max_corner else best
+    return soft if soft is not None and edge_fits(soft.fit) else best
 
 
 def _check_small(best: _SmallBest, spec: TargetSpec, cfg: PatternConfig) -> str | None:

@@ -804,3 +804,32 @@ def test_a_crossing_no_darker_than_its_sides_needs_the_whole_model_and_ended_lin
         assert sp.verify_small(tile, np.array(centre), e_mat0, spec, cfg, trace,
                                undark=True) is None, k
         assert why in trace[-1], (k, trace[-1])
+
+
+# 96 x 96 tiles of bench-vision target frames in high noise (dev seeds 113, 72 and 112, 640 x
+# 480: 100 m and 80 m at 30 degrees, the last no darker than its sides): the truth's centre
+_SOFT_EDGE_TRUTH_PX = ((48.139, 47.96), (47.752, 47.75), (48.242, 47.939))
+
+
+def test_a_far_target_whose_lines_spill_over_its_disc_is_refitted_at_a_softer_edge(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """In the bench's high noise (0.8 px blur and JPEG 80) the lines of a 10-12 px disc
+    spill wider than the configured edge, and at that edge the fit puts their light on the
+    disc: "disc not dark" (0.60-0.65 of the background). Refitted at the softer edge, as
+    for "dark outside the rim", each is found within 0.5 px; without the refit, not."""
+    img = cv2.imread(str(FP_DATA / "soft_edge_far_targets.png"), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    cfg, spec = PatternConfig(), TargetSpec()
+    tiles = [np.ascontiguousarray(img[:, 96 * k:96 * (k + 1)]) for k in range(3)]
+    for k, (tile, truth) in enumerate(zip(tiles, _SOFT_EDGE_TRUTH_PX, strict=True)):
+        result = detect(tile, "pattern")
+        assert result.found, k
+        assert np.hypot(*(result.best.center_px - truth)) < 0.5, k
+    monkeypatch.setattr(sp, "_sharper_or_softer", lambda _m, best, *a: best)
+    for k, tile in enumerate(tiles):
+        assert not detect(tile, "pattern").found, k
+        centre, undark = sp.candidates(tile, cfg, _SMALL_D_PX, cfg.min_diameter_px, 2)[0]
+        trace: list = []
+        sp.verify_small(tile, centre, np.eye(2) * 0.5 * _SMALL_D_PX, spec, cfg, trace,
+                        undark=undark)
+        assert "disc not dark" in trace[-1], (k, trace[-1])
