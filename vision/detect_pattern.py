@@ -63,7 +63,7 @@ from vision import detect_fit as pf
 from vision import detect_kernels as kn
 from vision import detect_regions as rg
 from vision import detect_small as sp
-from vision.detect_candidates import cross_candidates
+from vision.detect_candidates import CrossCandidate, cross_candidates
 from vision.detect_types import Detection, PatternConfig
 from vision.target import TargetSpec
 
@@ -694,11 +694,12 @@ def _check_cross(win: pf.Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _
 
 def _verify(gray: NDArray[np.uint8], region: rg.Region, spec: TargetSpec,
             cfg: PatternConfig, trace: list | None = None, looked: bool = False,
-            end_test_min_semi_px: float = _EXTENSION_MIN_SEMI_PX) -> Detection | None:
+            end_test_min_semi_px: float = _EXTENSION_MIN_SEMI_PX,
+            rims: list[RimFit] | None = None) -> Detection | None:
     """A region as a Detection, or None if a stage rejects it (`trace` collects why):
     first look (unless `looked`: passed already) -> rim fit -> rim checks -> cross fit ->
     rim and cross checks -> score. `end_test_min_semi_px`: the line-end test from this
-    minor semi-axis."""
+    minor semi-axis. `rims` collects the rim fitted, if one was."""
     frame = pf.ellipse_frame(region.cov)
     if frame is None:
         return pf.note(trace, "degenerate region")
@@ -714,6 +715,8 @@ def _verify(gray: NDArray[np.uint8], region: rg.Region, spec: TargetSpec,
     if isinstance(fitted, str):
         return pf.note(trace, fitted)
     rim, lv = fitted
+    if rims is not None:
+        rims.append(rim)
     why = _check_rim(rim, lv, cfg, trace)
     if why is not None:
         return pf.note(trace, why)
@@ -915,9 +918,21 @@ def _distinct(found: list[Detection]) -> list[Detection]:
 # The small-disc path's candidates: where the lines cross (vision.detect_candidates), first.
 _CROSS_SIZES = (0.75, 1.0, 1.33)  # disc sizes tried about a crossing's nominal one (the
 # pyramid level's octave)
+# axis ratios (minor / major, minor axis horizontal) of the discs the first look tries
+# about each crossing: the detector's scope, from min_axis_ratio's ~75 degrees to straight
+# on, in steps of ~1.5x (0.3 ~72, 0.45 ~63, 0.65 ~49 degrees). The crossings are found
+# through two shapes only (detect_candidates.CROSS_AXIS_RATIOS) but a 50 m target at 60
+# degrees seen off the view's centre is 0.3-0.67 across (its bearing adds to the turn), and
+# the verification started from the wrong shape lost it: on development seeds 41, 42, 51
+# and 61, 41 of 101 such misses pass the verification started from their true shape
+_CROSS_LOOK_RATIOS = (1.0, 0.65, 0.45, 0.3)
 _CROSS_PER_LEVEL = 4        # larger discs' crossings per pyramid level and shape
-_CROSS_MAX_VERIFIED = 2     # ... verified, the best first looks (the target, when found
-# this way, is nearly always the first)
+_CROSS_MAX_VERIFIED = 2     # ... verified at their best size, the best first looks (the
+# target, when found this way, is nearly always the first)
+# verifications in all: after those, the next best first looks over every crossing, size
+# and shape (twice the first verifications: 1.05x the time of a target-free frame, where
+# the search runs every time; 1.00x on target frames)
+_CROSS_MAX_LOOKS_VERIFIED = 4
 
 
 _RULED_OUT_SIZES = (0.67, 1.5)  # a crossing's disc this many times the radius of a region
@@ -925,54 +940,131 @@ _RULED_OUT_SIZES = (0.67, 1.5)  # a crossing's disc this many times the radius o
 # merged with dark grass, or a larger one about it, is)
 
 
+def _ruled_out_at(center_px: NDArray, semi_major_px: float,
+                  ruled_out: list[tuple[NDArray, float]] | None) -> bool:
+    """Whether a disc of `semi_major_px` about `center_px` is the shape of a region ruled
+    out about it ((centre, radius px) of each: within its radius, of _RULED_OUT_SIZES of
+    it)."""
+    return any(np.hypot(*(center_px - p)) < r_px
+               and _RULED_OUT_SIZES[0] * r_px <= semi_major_px <= _RULED_OUT_SIZES[1] * r_px
+               for p, r_px in ruled_out or ())
+
+
+def _settled_on_ruled_out(det: Detection, ruled_out: list[tuple[NDArray, float]] | None
+                          ) -> bool:
+    """Whether a detection is a ruled-out region's shape again: a start is skipped by its
+    own size, but the verification may settle on another (a narrow start 1.6 times a
+    ruled-out square's radius high settled on the square, seed 35's target-free frames)."""
+    return _ruled_out_at(det.center_px, 0.5 * det.diameter_px, ruled_out)
+
+
+_OFF_SPACING = "off their spacing"  # (the lines-spacing verdicts' text)
+
+
+def _is_geometry_verdict(why: str) -> bool:
+    """Whether a verification's verdict is on the pattern's geometry (not a target's shape,
+    or its lines off their spacing), not on how well the fit from its start scores (rim
+    off its ellipse, rim or cross ncc): a property of the disc, whatever the start."""
+    return why.startswith(_NOT_A_TARGET) or _OFF_SPACING in why
+
+
+def _settled_on_refused(det: Detection, refused: list[RimFit]) -> bool:
+    """Whether a detection is a disc an earlier start's verification fitted and refused on
+    its geometry (the same disc as `_distinct` reads it: centres within a quarter of its
+    minor axis, and of _RULED_OUT_SIZES of its size): such a verdict is not overturned by
+    another start on it (a cross on a 16 px dark square, its lines off their spacing
+    through the rim fitted from the crossing's best look, passed from a start a third
+    larger). A fit that scored too low from one start may pass from another: of the 31
+    targets the extra starts found on development and held-out seeds without this test, 25
+    had a fit refused by an earlier start, 5 of them on its geometry, and this test loses
+    3 (two with lines off their spacing, one a square beyond doubt, from the first start)."""
+    return any(np.hypot(*(det.ellipse_center_px - r.center_px)) <= 0.25 * det.axes_px[1]
+               and _RULED_OUT_SIZES[0] * r.major_px <= det.diameter_px
+               <= _RULED_OUT_SIZES[1] * r.major_px for r in refused)
+
+
+def _cross_shapes(c: CrossCandidate) -> list[tuple[float, float]]:
+    """The (size, axis ratio) pairs the first look tries about crossing `c`: its own shape
+    at each of _CROSS_SIZES first, then the other ratios of _CROSS_LOOK_RATIOS (the one
+    nearest its own left out), so that every crossing has as many."""
+    near = min(_CROSS_LOOK_RATIOS, key=lambda r: abs(r - c.axis_ratio))
+    ratios = (c.axis_ratio,) + tuple(r for r in _CROSS_LOOK_RATIOS if r != near)
+    return [(k, r) for r in ratios for k in _CROSS_SIZES]
+
+
 def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_min: float,
                d_max: float, trace: list | None = None,
                ruled_out: list[tuple[NDArray, float]] | None = None) -> list[Detection]:
     """When nothing else is found: candidates from the lines' crossing (vision.
-    detect_candidates) for discs of d_min..d_max px, as regions (round or narrow, the size
-    that scores best in a first look) through the region verification, best first; the
-    first that passes, if any. (A disc about as dark as its background, on a dark or
-    textured photograph or in dark grass, has no dark-mask region.) `ruled_out`: (centre,
-    radius px) of regions the region verification found no target of any size (a rim not
-    elliptical, a square beyond doubt, wide lines): a crossing inside one, of about its
-    size, is that shape again, and is not verified (crosses on dark squares the region's
-    verdict ruled out got through here: 5 of 16 rendered 18 px squares with a cross along
-    their axes, low noise)."""
+    detect_candidates) for discs of d_min..d_max px, as regions through the region
+    verification: first the _CROSS_MAX_VERIFIED crossings of the best first looks, each at
+    the size that scores best in its own shape (round or narrow), then the best of the
+    other first looks (any crossing, size and axis ratio of _CROSS_LOOK_RATIOS), up to
+    _CROSS_MAX_LOOKS_VERIFIED verifications in all; the first that passes, if any. (A disc
+    about as dark as its background, on a dark or textured photograph or in dark grass,
+    has no dark-mask region.) `ruled_out`: (centre, radius px) of regions the region
+    verification found no target of any size (a rim not elliptical, a square beyond doubt,
+    wide lines): a crossing inside one, of about its size, is that shape again, and is not
+    verified (crosses on dark squares the region's verdict ruled out got through here: 5
+    of 16 rendered 18 px squares with a cross along their axes, low noise)."""
     large = cross_candidates(gray, d_min, d_max, spec.line_count, _CROSS_PER_LEVEL)
     if not large:
         return []
     regions, e_mats = [], []
     for c in large:
-        for k in _CROSS_SIZES:
+        for k, ratio in _cross_shapes(c):
             # semi-axes A (vertical) and B (horizontal): E = [[0, B], [A, 0]], p = c + E q;
             # a filled ellipse's second moments A^2/4, B^2/4
-            a, b = c.radius_px * k, c.radius_px * k * c.axis_ratio
+            a, b = c.radius_px * k, c.radius_px * k * ratio
             e_mats.append(np.array([[0.0, b], [a, 0.0]]))
             cov = np.diag([0.25 * b * b, 0.25 * a * a])
             regions.append(rg.Region(c.center_px, cov, (0, 0, 0, 0), 0.0))
     ncc = _first_looks(gray, np.array([r.center for r in regions]), np.array(e_mats), spec,
                        pf.blur(cfg))
-    ncc = ncc.reshape(len(large), len(_CROSS_SIZES))
-    best = np.argmax(ncc, axis=1)
-    order = np.argsort(-ncc[np.arange(len(large)), best])
-    verified = 0
-    for i in order:
-        if ncc[i, best[i]] < cfg.ncc_cross_min - _FIRST_LOOK_NCC_SLACK \
-                or verified >= _CROSS_MAX_VERIFIED:
+    n_shapes = len(regions) // len(large)
+    ncc = ncc.reshape(len(large), n_shapes)
+    own = len(_CROSS_SIZES)  # (each crossing's own shape: its first columns)
+    best = np.argmax(ncc[:, :own], axis=1)
+    min_ncc = cfg.ncc_cross_min - _FIRST_LOOK_NCC_SLACK
+
+    def ruled_out_here(j: int) -> bool:
+        if not ruled_out:  # (the disc's semi-major axis only where something was ruled out)
+            return False
+        return _ruled_out_at(large[j // n_shapes].center_px,
+                             float(np.max(np.linalg.svd(e_mats[j], compute_uv=False))),
+                             ruled_out)
+
+    first: list[int] = []
+    for i in np.argsort(-ncc[np.arange(len(large)), best]):
+        j = int(i * n_shapes + best[i])
+        if ncc.flat[j] < min_ncc or len(first) >= _CROSS_MAX_VERIFIED:
             break
-        if ruled_out:  # (the disc's semi-major axis only where something was ruled out)
-            a_px = float(np.max(np.linalg.svd(e_mats[i * len(_CROSS_SIZES) + best[i]],
-                                              compute_uv=False)))
-            if any(np.hypot(*(large[i].center_px - p)) < r_px
-                   and _RULED_OUT_SIZES[0] * r_px <= a_px <= _RULED_OUT_SIZES[1] * r_px
-                   for p, r_px in ruled_out):
-                continue
-        verified += 1
+        if not ruled_out_here(j):
+            first.append(j)
+    rest = [int(j) for j in np.argsort(-ncc, axis=None, kind="stable")
+            if ncc.flat[j] >= min_ncc and int(j) not in first]
+    tried = 0
+    refused: list[RimFit] = []  # (the rims of the verifications that refused their disc)
+    for j in first + rest:
+        if tried >= _CROSS_MAX_LOOKS_VERIFIED:
+            break
+        if j not in first and ruled_out_here(j):
+            continue
+        tried += 1
         # (a crossing without a dark region: the line-end test at every size, which
         # tells a chessboard's or a grid's crossings from the target's)
-        det = _verify(gray, regions[i * len(_CROSS_SIZES) + best[i]], spec, cfg, trace,
-                      looked=True, end_test_min_semi_px=0.0)
-        if det is not None and d_min <= det.diameter_px <= d_max * 1.1:
+        rims: list[RimFit] = []
+        why: list[str] = []
+        det = _verify(gray, regions[j], spec, cfg, why, looked=True, end_test_min_semi_px=0.0,
+                      rims=rims)
+        if trace is not None:
+            trace += why
+        if det is None:
+            if why and _is_geometry_verdict(why[-1]):
+                refused += rims
+        elif d_min <= det.diameter_px <= d_max * 1.1 \
+                and not _settled_on_ruled_out(det, ruled_out) \
+                and not _settled_on_refused(det, refused):
             return [det]
     return []
 

@@ -613,6 +613,67 @@ def test_a_narrow_discs_crossing_is_a_cross_led_candidate() -> None:
         assert min(err, default=np.inf) < 1.5, (seed, err)
 
 
+def _off_centre_narrow_scene(seed: int):
+    """50 m at 60 degrees in high noise, anywhere across the view as bench vision places
+    it (up to 0.35 of the width off its centre): the bearing adds to the turn, and the
+    disc is 0.3-0.67 as wide as high."""
+    rng = np.random.default_rng(seed)
+    half_fov = 0.35 * CAM.width / CAM.fx
+    options = SceneOptions(noise_sigma_dn=4.0, shot_noise=0.2, blur_sigma_px=0.8,
+                           jpeg_quality=80, exposure=float(rng.uniform(0.7, 1.3)))
+    pose, placement = facing_target(50.0, 60.0 if seed % 2 else -60.0, camera_height_m=1.5,
+                                    lateral_m=float(rng.uniform(-half_fov, half_fov)) * 50.0,
+                                    roll_deg=float(rng.uniform(0, 90)),
+                                    center_up_m=float(rng.uniform(0.5, 1.0)))
+    return render_scene(CAM, pose, placement, options, rng)
+
+
+def test_a_crossing_is_verified_at_its_next_best_shapes(monkeypatch: pytest.MonkeyPatch
+                                                        ) -> None:
+    """Narrow targets that only the crossing-led search can find, missed when it verified
+    each crossing at the best size of its own shape only (the first look over a grid of
+    sizes and axis ratios ranks the disc's true shape below that one, and the verification
+    started there fails): found within 0.5 px with the next best first looks verified, and
+    not without them."""
+    cfg, spec = PatternConfig(), TargetSpec()
+    for seed in (62, 187):
+        frame = _off_centre_narrow_scene(seed)
+        found = dp.detect_pattern(frame.image, cfg, spec, full_width_px=640)
+        assert found, seed
+        assert np.hypot(*(found[0].center_px - frame.truth.center_px)) < 0.5, seed
+        with monkeypatch.context() as m:
+            m.setattr(dp, "_CROSS_MAX_LOOKS_VERIFIED", dp._CROSS_MAX_VERIFIED)
+            found = dp.detect_pattern(frame.image, cfg, spec, full_width_px=640)
+            assert not found or np.hypot(*(found[0].center_px - frame.truth.center_px)) \
+                > 0.25 * frame.truth.diameter_px, seed
+
+
+FP_NARROW_START = Path(__file__).resolve().parents[1] / "data" / \
+    "fp_cross_on_square_narrow_start.png"
+# (a 96 x 96 crop of a target-free bench vision frame, 640 x 480, high noise with clutter,
+# seed 35: a cross on a dark square, its centre near (55.5, 44.4))
+
+
+def test_a_cross_led_start_that_settles_on_a_ruled_out_square_is_refused(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The region verification rules the square out (a square beyond doubt); a narrow
+    start at its crossing, too high to be skipped as that region's shape, settles on the
+    square (19.9 px), and the crossing-led search refuses the result as the ruled-out
+    shape again (and as the disc its own first start refused on its outline, either test
+    alone); it took it without both."""
+    crop = cv2.imread(str(FP_NARROW_START), cv2.IMREAD_GRAYSCALE)
+    cfg, spec = PatternConfig(), TargetSpec()
+    assert not dp.detect_pattern(crop, cfg, spec, full_width_px=640)
+    for name in ("_settled_on_ruled_out", "_settled_on_refused"):
+        with monkeypatch.context() as m:
+            m.setattr(dp, name, lambda det, other: False)
+            assert not dp.detect_pattern(crop, cfg, spec, full_width_px=640), name
+    monkeypatch.setattr(dp, "_settled_on_ruled_out", lambda det, ruled_out: False)
+    monkeypatch.setattr(dp, "_settled_on_refused", lambda det, refused: False)
+    found = dp.detect_pattern(crop, cfg, spec, full_width_px=640)
+    assert len(found) == 1 and np.hypot(*(found[0].center_px - (55.5, 44.4))) < 1.0
+
+
 def _square_radius(phi: np.ndarray, turn_rad: float) -> np.ndarray:
     """A square's outline radius (half side 1) at angles phi, its sides turned turn_rad."""
     a = np.mod(phi - turn_rad + np.pi / 4, np.pi / 2) - np.pi / 4
