@@ -562,9 +562,7 @@ _NOT_A_TARGET = (_NOT_ELLIPTICAL, _WIDE_LINES, _SQUARE_OUTLINE)
 _RULES_OUT_ANY_SIZE = (_SQUARE_OUTLINE,)  # the verdicts whose region, of any size, the
 # small-disc path does not look into
 _SMALL_SHAPE_VERDICTS = (_SQUARE_OUTLINE,)  # the rim's verdicts that reject a small-path
-# detection (`_square_beyond_doubt`) ...
-_SMALL_SPACING_MIN_PX = 14.0  # ... and its lines' spacing through the rim from this mean
-# diameter (the squareness test's: under it the rim's shape is as noisy as the lines')
+# detection (`_square_beyond_doubt`, which also reads its lines' spacing through the rim)
 _SMALL_ACCEPT = 1.1  # the small path takes discs up to this times small_max_diameter_px
 
 
@@ -617,8 +615,8 @@ _MIN_SECTOR_PX = 6
 _MIN_SECTOR_DARKNESS = 0.5  # the lightest sector at least this share of the disc's contrast
 
 
-def _lightest_sector_darkness(win: pf.Window, rq: NDArray, rim: RimFit, lv: _Levels,
-                              cross: _CrossFit) -> float:
+def _lightest_sector_darkness(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit,
+                              lv: _Levels, cross: _CrossFit) -> float:
     """The lightest of the disc's sectors between the lines' arms, in the ellipse's frame
     (where the target's arms are equally spaced: 4 quadrants for 2 lines): the mean grey
     level of its pixels off the lines, as a share of the disc's contrast below the
@@ -626,7 +624,6 @@ def _lightest_sector_darkness(win: pf.Window, rq: NDArray, rim: RimFit, lv: _Lev
     every sector; a cross laid over a dark bar or rectangle, the bar along two opposite
     sectors, leaves the other two the background's (an X over a dark rectangle, its rim
     fitted about the rectangle: 0.06). 1.0 when a sector has too few pixels to say."""
-    q, _ = pf.q_coords(win.pix, rim.center_px, rim.e_mat)
     e_inv = np.linalg.inv(rim.e_mat)
     arms = []
     for th in cross.thetas:
@@ -647,8 +644,9 @@ def _lightest_sector_darkness(win: pf.Window, rq: NDArray, rim: RimFit, lv: _Lev
     return lightest
 
 
-def _check_cross(win: pf.Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _CrossFit,
-                 spec: TargetSpec, cfg: PatternConfig, trace: list[str] | None,
+def _check_cross(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,
+                 cross: _CrossFit, spec: TargetSpec, cfg: PatternConfig,
+                 trace: list[str] | None,
                  end_test_min_semi_px: float = _EXTENSION_MIN_SEMI_PX
                  ) -> tuple[float, str | None]:
     """Stage 4b: the fitted lines' correlation (eq. 4.7), their spacing seen through the
@@ -671,7 +669,7 @@ def _check_cross(win: pf.Window, rq: NDArray, rim: RimFit, lv: _Levels, cross: _
     pf.note(trace, f"weakest arm {share:.2f}")
     if spec.line_count > 1 and share < _MIN_ARM_SHARE:
         return ncc_cross, f"an arm missing (the weakest {share:.2f} of the arms' brightness)"
-    dark = _lightest_sector_darkness(win, rq, rim, lv, cross)
+    dark = _lightest_sector_darkness(win, q, rq, rim, lv, cross)
     pf.note(trace, f"lightest sector {dark:.2f}")
     if spec.line_count > 1 and dark < _MIN_SECTOR_DARKNESS:
         return ncc_cross, (f"a sector between the arms not dark ({dark:.2f} of the "
@@ -734,7 +732,7 @@ def _verify(gray: NDArray[np.uint8], region: rg.Region, spec: TargetSpec,
         return pf.note(trace, f"rim ncc {ncc_rim:.2f} (cross {cross.ncc_template:.2f})")
     score = ncc_rim
     if spec.has_lines:
-        ncc_cross, why = _check_cross(win, rq, rim, lv, cross, spec, cfg, trace,
+        ncc_cross, why = _check_cross(win, q, rq, rim, lv, cross, spec, cfg, trace,
                                       end_test_min_semi_px)
         if why is not None:
             return pf.note(trace, f"{why} (rim {ncc_rim:.2f})")
@@ -762,10 +760,10 @@ def _square_beyond_doubt(gray: NDArray[np.uint8], det: Detection, spec: TargetSp
     fit and its square-beyond-doubt verdict (`_check_rim`): the small model has no shape
     test, and took crosses on dark squares whose own region's rim read square only under
     that verdict's bound (the crossing-led search's rim of the same square, over it, came
-    too late: the small path runs first). From 14 px also the lines' spacing seen through
-    that rim (when it passes, or is over only the plain squareness bound): the small model
-    fits its ellipse's shape to the lines, and through an ellipse of the right shape any
-    two crossing lines are equally spaced, so crosses at 65-70 degrees over 16 px dark
+    too late: the small path runs first). Also the lines' spacing seen through that rim
+    (when it passes, or is over only the plain squareness bound): the small model fits its
+    ellipse's shape to the lines, and through an ellipse of the right shape any two
+    crossing lines are equally spaced, so crosses at 65-70 degrees over 16 px dark
     squares got through it (held-out seeds 35, 111 and 113, high noise: the rim fitted
     about the square read the lines 19-23 degrees off their spacing). Not the plain
     squareness bound itself: a rim fitted again about a small-path target can take in
@@ -786,9 +784,15 @@ def _square_beyond_doubt(gray: NDArray[np.uint8], det: Detection, spec: TargetSp
     why = _check_rim(rim, lv, cfg, None)
     if why is not None and why.startswith(_SMALL_SHAPE_VERDICTS):
         return why
-    if (why is not None and not why.startswith(_SQUARE_RIM)) \
-            or mean_px < _SMALL_SPACING_MIN_PX or spec.line_count < 2:
+    if (why is not None and not why.startswith(_SQUARE_RIM)) or spec.line_count < 2:
         return None
+    return _spacing_through_rim(win, rim, spec, cfg)
+
+
+def _spacing_through_rim(win: pf.Window, rim: RimFit, spec: TargetSpec, cfg: PatternConfig
+                         ) -> str | None:
+    """The lines fitted inside `rim` and their spacing seen through it (`_square_beyond_
+    doubt`'s second test): the verdict's text when they are off it, or None."""
     q, rq = pf.q_coords(win.pix, rim.center_px, rim.e_mat)
     cross = _fit_cross(win, q, rq, rim, spec, cfg, pf.blur(cfg))
     if isinstance(cross, str):

@@ -143,6 +143,17 @@ def _small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray
 _NO_SUPPORT = np.zeros(0, dtype=bool)  # (the kernel's `support` when there is none)
 
 
+def _blurred_disc(q: NDArray, rq: NDArray, e_mat: NDArray, sigma_px: float) -> NDArray:
+    """The disc's share of each pixel (1 inside, 0 outside) with its rim blurred by a
+    Gaussian of `sigma_px` across the rim (q, rq: the pixels' ellipse coordinates). Not a
+    linear ramp of the same slope: that ends ~1 px out, where the blur still leaves 5-20 %
+    of the disc's darkness ("dark outside the rim" on a clear target in the bench's high
+    noise)."""
+    grad = q @ np.linalg.inv(e_mat) / np.maximum(rq, 1e-9)[:, None]
+    px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
+    return 0.5 * (1.0 + erf((1.0 - rq) * px_per_q / (math.sqrt(2.0) * sigma_px)))
+
+
 def _small_fit_numpy(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: NDArray,
                      e_mat: NDArray, spec: TargetSpec, blur: pf.Blur, fast: bool = False,
                      support: NDArray | None = None) -> _SmallFit | None:
@@ -153,12 +164,7 @@ def _small_fit_numpy(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, ctr: N
     if own.sum() < _SMALL_MIN_FIT_PX or use.sum() < _SMALL_MIN_FIT_PX:
         return None
     thetas, hws, lines = pf.line_template(pix, ctr, e_mat, q, rq, g, spec, blur.sigma_px, fast)
-    grad = q @ np.linalg.inv(e_mat) / np.maximum(rq, 1e-9)[:, None]
-    px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
-    # the rim blurred by a Gaussian (a linear ramp of the same slope ends ~1 px out, where
-    # the blur still leaves 5-20 % of the disc's darkness: "dark outside the rim" on a
-    # clear target in the bench's high noise)
-    disc = 0.5 * (1.0 + erf((1.0 - rq) * px_per_q / (math.sqrt(2.0) * blur.sigma_px)))
+    disc = _blurred_disc(q, rq, e_mat, blur.sigma_px)
     # lin ~ (1 - disc) bg + disc (a + b lines): a and b by least squares
     y = (lin - (1.0 - disc) * bg)[use]
     a1, a2 = disc[use], (disc * lines)[use]
@@ -355,16 +361,14 @@ def _lines_end_gain(m: _SmallModel, best: _SmallBest, ctr: NDArray, spec: Target
     lines running on past the rim (lines crossing over a dark blob: clutter lines, a
     window's bars, a letter's strokes): the ratio of their residual sums of squares in
     linear light. Each is the background (`_SmallModel.bg`) plus, by least squares, an
-    offset (the background's own error), the disc's darkening (its blurred rim, as in
+    offset (the background's own error), the disc's darkening (`_blurred_disc`, as in
     `_small_fit`) and the lines' light: the same pixels and parameter count, so n/2 times
     the ratio's log is their likelihood ratio for Gaussian residuals. The target's lines
     end at the rim."""
     use = m.support
     pix, lin, bg = m.pix[use], m.lin[use], m.bg[use]
     q, rq = pf.q_coords(pix, ctr, best.e_mat)
-    grad = q @ np.linalg.inv(best.e_mat) / np.maximum(rq, 1e-9)[:, None]
-    px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
-    disc = 0.5 * (1.0 + erf((1.0 - rq) * px_per_q / (math.sqrt(2.0) * blur.sigma_px)))
+    disc = _blurred_disc(q, rq, best.e_mat, blur.sigma_px)
     th, hw = best.fit.thetas, best.fit.half_widths
     rss = []
     for lines in (disc * pf.lines_within(pix, rq, spec.line_reach, ctr, th, hw,

@@ -797,7 +797,7 @@ def test_the_small_path_takes_no_cross_on_a_square_its_rim_rules_out(
     if verdict == "region":
         monkeypatch.setattr(dp, "_RULES_OUT_ANY_SIZE", ())
     else:
-        monkeypatch.setattr(dp, "_SMALL_SPACING_MIN_PX", np.inf)
+        monkeypatch.setattr(dp, "_spacing_through_rim", lambda *args: None)
     assert detect(img, "pattern").found
 
 
