@@ -340,7 +340,8 @@ _MIN_SIDE_PX = 2  # pixels on each side of an arm past the rim to compare the si
 
 
 def line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq: NDArray,
-                    thetas: NDArray, half_widths: NDArray) -> float | None:
+                    thetas: NDArray, half_widths: NDArray,
+                    min_semi_axis_px: float | None = None) -> float | None:
     """Median over the lines' arms of (mean grey on the arm's continuation just past the
     rim) - (mean grey beside it at the same distance), DN; None if too few pixels. An arm
     darker than beside it counts only as far as it is darker than each side on its own (a
@@ -348,8 +349,14 @@ def line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq: 
     the sky on one side only, and the mean of both sides read it dark (-0.68 of the disc's
     contrast on a target 2 px under the horizon). (An arm brighter than beside it keeps
     the mean of both: a line that goes on to a dark square's corner has the square on one
-    side, and the nearer side alone read it 0.24 instead of 0.29 of the line contrast.)"""
+    side, and the nearer side alone read it 0.24 instead of 0.29 of the line contrast.)
+    `min_semi_axis_px`: the ellipse's minor semi-axis (rq's), if known: only the pixels
+    that can lie in the band are looked at then (the same band)."""
     outside = rq > 1.0  # (the band lies past the rim: the rest need not be looked at)
+    if min_semi_axis_px is not None and min_semi_axis_px > 0:
+        # a pixel of the band is (rq - 1) r <= max(4, 0.35 r) px past the rim, r >= the
+        # minor semi-axis its ray's px per unit of q: none lies beyond this rq (1 % spare)
+        outside &= rq <= 1.0 + max(4.0 / (0.99 * min_semi_axis_px), 0.35) * 1.01
     px, py, g, rq = pix[outside, 0], pix[outside, 1], g[outside], rq[outside]
     r_all = np.hypot(px - ctr[0], py - ctr[1]) / rq
     out_px = (rq - 1.0) * r_all

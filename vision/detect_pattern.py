@@ -497,7 +497,9 @@ def _fit_cross(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, spec: Targe
         return f"cross ncc {ncc_t:.2f} (before the fit)"
     # fit on the pixels near the lines (the rest only set the disc's level)
     pad = pf.LINE_BAND_SIGMAS * blur.sigma_px + pf.LINE_BAND_PAD_PX
-    near = core & (pf.lines_band(win.pix, ctr, thetas, half_widths + pad) > 0)
+    # (the bands read on the core's pixels only: the same values there)
+    near = core.copy()
+    near[core] = pf.lines_band(win.pix[core], ctr, thetas, half_widths + pad) > 0
     if near.sum() < pf.MIN_LINE_FIT_PX:
         near = core
     c_fit, th_fit, beta = pf.fit_lines(win.pix[near], win.g[near], ctr, thetas, half_widths,
@@ -593,18 +595,21 @@ def _weakest_arm_share(win: pf.Window, rq: NDArray, cross: _CrossFit, lv: _Level
     352 hits of seed 5), a junction where a bar ends at another (an L or a T: a window
     frame, a tripod's leg on the cameraman photograph) has an arm missing (-0.11 there).
     1.0 when an arm has too few pixels to say (a small disc)."""
-    d = win.pix - cross.center_px
     ring = (rq > _ARM_Q[0]) & (rq < _ARM_Q[1])
+    # (the ring's pixels only, the same values in the same order: no arm pixel lies off
+    # it, and the ring is ~a fifth of the window)
+    d = win.pix[ring] - cross.center_px
+    g = win.g[ring]
     arms = []
     for th, hw in zip(cross.thetas, cross.half_widths, strict=True):
         along = math.cos(th) * d[:, 0] + math.sin(th) * d[:, 1]
         across = np.abs(-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1])
-        on = ring & (across <= max(_ARM_HALF_WIDTH[0], _ARM_HALF_WIDTH[1] * hw))
+        on = across <= max(_ARM_HALF_WIDTH[0], _ARM_HALF_WIDTH[1] * hw)
         for side in (along > 0, along < 0):
             arm = on & side
             if np.count_nonzero(arm) < _MIN_ARM_PX:
                 return 1.0
-            arms.append(float(win.g[arm].mean()) - lv.disc_dn)
+            arms.append(float(g[arm].mean()) - lv.disc_dn)
     mean = float(np.mean(arms))
     return min(arms) / mean if mean > 0 else 1.0
 
@@ -631,13 +636,16 @@ def _lightest_sector_darkness(win: pf.Window, q: NDArray, rq: NDArray, rim: RimF
         b = math.atan2(u[1], u[0])
         arms += [b % (2.0 * math.pi), (b + math.pi) % (2.0 * math.pi)]
     arms_sorted = np.sort(np.asarray(arms))
-    phi = np.arctan2(q[:, 1], q[:, 0]) % (2.0 * math.pi)
-    sector = np.searchsorted(arms_sorted, phi) % len(arms_sorted)
     sel = (rq > _SECTOR_Q[0]) & (rq < _SECTOR_Q[1]) & (cross.lines < _OFF_LINES)
+    # (the angles of the selected pixels only, the same values in the same order: the
+    # annulus off the lines is ~a fifth of the window)
+    q_sel, g_sel = q[sel], win.g[sel]
+    phi = np.arctan2(q_sel[:, 1], q_sel[:, 0]) % (2.0 * math.pi)
+    sector = np.searchsorted(arms_sorted, phi) % len(arms_sorted)
     contrast = max(lv.contrast_dn, 1.0)
     lightest = 1.0
     for k in range(len(arms_sorted)):
-        vals = win.g[sel & (sector == k)]
+        vals = g_sel[sector == k]
         if len(vals) < _MIN_SECTOR_PX:
             return 1.0
         lightest = min(lightest, (lv.background_dn - float(vals.mean())) / contrast)
@@ -680,7 +688,7 @@ def _check_cross(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Leve
         return ncc_cross, f"{_WIDE_LINES} ({wide:+.2f} ncc at twice the width)"
     if 0.5 * rim.minor_px >= end_test_min_semi_px:
         ext = pf.line_extension(win.pix, win.g, rim.center_px, cross.center_px, rq,
-                              cross.thetas, cross.half_widths)
+                              cross.thetas, cross.half_widths, 0.5 * rim.minor_px)
         if ext is not None:
             scale = lv.lines_dn - lv.background_dn if ext > 0 else lv.contrast_dn
             ext = ext / scale if scale > _EXTENSION_MIN_SCALE_DN else 0.0

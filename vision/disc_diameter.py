@@ -574,7 +574,6 @@ def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,
     if not win.ok:
         return None
     e0_inv = _inv2(e0)
-    q_all = (win.pix - c) @ e0_inv.T
     lines = (np.asarray(lines_center_px, dtype=float), thetas, line_half_width)
 
     def problem(sel: NDArray, cc: NDArray, s: NDArray, bar_ends: bool = True) -> _Problem:
@@ -586,7 +585,7 @@ def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,
     if small:
         # the scan: each size with the background filled in behind it, over the same
         # pixels (all out to the largest size's band)
-        dist0 = _rim_distance(q_all, e0_inv, np.ones(2))[3]
+        dist0 = _rim_distance((win.pix - c) @ e0_inv.T, e0_inv, np.ones(2))[3]
         common = _subsample(np.nonzero(dist0 >= -band_px - (max(SCAN_SCALES) - 1.0)
                                        * sv[0])[0])
         costs = []
@@ -598,8 +597,7 @@ def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,
         theta[2:4] = SCAN_SCALES[int(np.argmin(costs))]
     fitted, prob = None, None
     for _ in range(FIT_ROUNDS):
-        q_all = (win.pix - theta[:2]) @ e0_inv.T
-        dist = _rim_distance(q_all, e0_inv, theta[2:4])[3]
+        dist = _rim_distance((win.pix - theta[:2]) @ e0_inv.T, e0_inv, theta[2:4])[3]
         band = _subsample(np.nonzero(np.abs(dist) <= band_px)[0])
         if len(band) < MIN_BAND_PX:
             return None

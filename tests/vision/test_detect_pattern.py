@@ -338,6 +338,33 @@ def test_the_line_end_test_is_not_fooled_by_a_horizon_beside_the_arms() -> None:
         assert pf.line_extension(pix, g, c, c, rq, thetas, hws) > 0.25 * (200.0 - 110.0)
 
 
+@settings(max_examples=60, deadline=None)
+@given(semi_major=st.floats(3.0, 40.0), ratio=st.floats(0.25, 1.0),
+       angle=st.floats(0.0, math.pi), shift=st.floats(-2.0, 2.0),
+       seed=st.integers(0, 2 ** 31 - 1))
+def test_the_line_end_test_reads_the_same_band_given_the_minor_semi_axis(
+        semi_major: float, ratio: float, angle: float, shift: float, seed: int) -> None:
+    """`line_extension` with the ellipse's minor semi-axis looks only at the pixels that
+    can lie in its band past the rim: the same value as without (bit for bit), on any
+    ellipse, lines and grey levels."""
+    rng = np.random.default_rng(seed)
+    semi_minor = semi_major * ratio
+    u = np.array([math.cos(angle), math.sin(angle)])
+    e_mat = np.column_stack((u * semi_major, np.array([-u[1], u[0]]) * semi_minor))
+    reach = int(1.65 * semi_major + 3)
+    c = np.array([reach + 0.3, reach - 0.2])
+    ys, xs = np.mgrid[0:2 * reach + 1, 0:2 * reach + 1]
+    pix = np.column_stack((xs.ravel(), ys.ravel())).astype(np.float64)
+    _, rq = pf.q_coords(pix, c, e_mat)
+    thetas = np.array([angle + 0.3, angle + 0.3 + math.pi / 2])
+    hws = np.array([0.1, 0.1]) * semi_minor
+    g = rng.normal(110.0, 20.0, len(pix))
+    lit = pf.lines_band(pix, c + shift, thetas, hws) > 0
+    g[lit & (rng.random(len(pix)) < 0.7)] += 60.0
+    full = pf.line_extension(pix, g, c, c + shift, rq, thetas, hws)
+    assert pf.line_extension(pix, g, c, c + shift, rq, thetas, hws, semi_minor) == full
+
+
 def _det(cx: float, cy: float, axes: tuple[float, float], angle_deg: float, score: float):
     c = np.array([cx, cy])
     return Detection(center_px=c, diameter_px=axes[0], axes_px=axes, angle_deg=angle_deg,
