@@ -317,7 +317,17 @@ def bbox_inside(ctr: NDArray, e_mat: NDArray, shape: tuple[int, int]
 
 
 def q_coords(pix: NDArray, center: NDArray, e_mat: NDArray) -> tuple[NDArray, NDArray]:
-    """The pixels in the ellipse's frame (q) and their radius |q|."""
+    """The pixels in the ellipse's frame (q) and their radius |q| (compiled:
+    vision.detect_kernels.q_coords, `q_coords_numpy` in one pass)."""
+    (a, b), (c, d) = e_mat
+    if not a * d - b * c != 0.0:  # (a singular ellipse: numpy's infinities, not an error)
+        return q_coords_numpy(pix, center, e_mat)
+    return kn.q_coords(np.ascontiguousarray(pix, dtype=np.float64), float(center[0]),
+                       float(center[1]), float(a), float(b), float(c), float(d))
+
+
+def q_coords_numpy(pix: NDArray, center: NDArray, e_mat: NDArray) -> tuple[NDArray, NDArray]:
+    """`q_coords` in numpy."""
     (a, b), (c, d) = e_mat
     det = a * d - b * c
     dx, dy = pix[:, 0] - center[0], pix[:, 1] - center[1]

@@ -31,7 +31,7 @@ from vision.least_squares import (
 __all__ = ["dedupe_kept", "disc_fit_lm", "disc_model", "filled_region_moments",
            "first_look_ncc",
            "line_fill", "lines_brightness", "lines_fit_lm", "local_peaks", "mask_regions",
-           "rim_points", "rim_residuals", "ring_harmonic", "ring_maps", "small_fit",
+           "q_coords", "rim_points", "rim_residuals", "ring_harmonic", "ring_maps", "small_fit",
            "track_line_fit", "track_pre_centre", "track_read_rim"]
 
 _SQRT1_2 = math.sqrt(0.5)
@@ -1478,6 +1478,28 @@ def dedupe_kept(ctr: NDArray, covs: NDArray) -> NDArray:
                 break
         kept[i] = not same
     return kept
+
+
+@njit(cache=True)
+def q_coords(pix: NDArray, cx: float, cy: float, a: float, b: float, c: float, d: float
+             ) -> tuple[NDArray, NDArray]:
+    """The pixels (N, 2) in the frame of the ellipse p = (cx, cy) + E q, E = [[a, b], [c,
+    d]]: q (N, 2) and |q| (N,), in one pass (vision.detect_fit.q_coords_numpy's
+    operations, in its order: the same values to the bit), where numpy's seven calls over
+    a verification window cost ~10x the arithmetic."""
+    n = pix.shape[0]
+    q = np.empty((n, 2))
+    rq = np.empty(n)
+    det = a * d - b * c
+    for i in range(n):
+        dx = pix[i, 0] - cx
+        dy = pix[i, 1] - cy
+        q0 = (d * dx - b * dy) / det
+        q1 = (a * dy - c * dx) / det
+        q[i, 0] = q0
+        q[i, 1] = q1
+        rq[i] = math.sqrt(q0 * q0 + q1 * q1)
+    return q, rq
 
 
 @njit(cache=True)

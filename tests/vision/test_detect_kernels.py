@@ -474,3 +474,22 @@ def test_the_ring_harmonic_kernels_are_its_numpy_form(seed, n_pts, radius_px, ra
     for g, wnt in zip(got, want, strict=True):
         assert g.dtype == wnt.dtype == np.float32
         np.testing.assert_array_equal(g, wnt)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), n=st.integers(0, 400), semi_px=st.floats(0.5, 60.0),
+       ratio=st.floats(0.05, 1.0), angle=st.floats(-math.pi, math.pi),
+       shear=st.floats(-0.5, 0.5))
+def test_the_q_coords_kernel_is_its_numpy_form(seed, n, semi_px, ratio, angle, shear) -> None:
+    """The pixels in an ellipse's frame and their radius, compiled, are numpy's to the
+    bit (any ellipse matrix, not only orthogonal columns)."""
+    rng = np.random.default_rng(seed)
+    pix = rng.uniform(-100.0, 700.0, (n, 2))
+    u = np.array([math.cos(angle), math.sin(angle)])
+    v = np.array([-u[1], u[0]]) + shear * u
+    e_mat = np.column_stack((u * semi_px, v * semi_px * ratio))
+    center = rng.uniform(0.0, 600.0, 2)
+    q, rq = pf.q_coords(pix, center, e_mat)
+    q_ref, rq_ref = pf.q_coords_numpy(pix, center, e_mat)
+    assert np.array_equal(q, q_ref) and np.array_equal(rq, rq_ref)
+    assert q.shape == (n, 2) and rq.shape == (n,)
