@@ -187,7 +187,8 @@ def line_template(pix: NDArray, ctr: NDArray, e_mat: NDArray, q: NDArray, rq: ND
     n_lines = spec.line_count
     harm = 2 * n_lines
     sel = (rq < 0.85) & (rq > 0.2)
-    zw = g[sel] - g[sel].mean()
+    g_sel = g[sel]
+    zw = g_sel - g_sel.sum() / len(g_sel)  # (np.mean's value, without its call)
     ang = harm * np.arctan2(q[sel, 1], q[sel, 0])
     beta0 = math.atan2(float(zw @ np.sin(ang)), float(zw @ np.cos(ang))) / harm
     hw_q = 0.5 * spec.line_width_m / spec.radius_m
@@ -385,14 +386,21 @@ def line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq: 
             on_arm, side_arm = on & arm, side & arm
             if np.count_nonzero(on_arm) < 2 or np.count_nonzero(side_arm) < 4:
                 continue
-            on_mean = float(gb[on_arm].mean())
-            diff = on_mean - float(gb[side_arm].mean())
+            # (np.mean's values, the sums over the counts, without its calls' overhead)
+            on_mean = float(gb[on_arm].sum()) / np.count_nonzero(on_arm)
+            diff = on_mean - float(gb[side_arm].sum()) / np.count_nonzero(side_arm)
             halves = (side_arm & (signed > 0), side_arm & (signed < 0))
             if diff < 0 and min(np.count_nonzero(h) for h in halves) >= _MIN_SIDE_PX:
                 # darker than the nearer side, or not at all if brighter than one of them
-                diff = min(0.0, max(on_mean - float(gb[h].mean()) for h in halves))
+                diff = min(0.0, max(on_mean - float(gb[h].sum()) / np.count_nonzero(h)
+                                    for h in halves))
             diffs.append(diff)
-    return float(np.median(diffs)) if len(diffs) >= 2 else None
+    if len(diffs) < 2:
+        return None
+    # (np.median's value, the middle one or the mean of the middle two, of a few floats)
+    diffs.sort()
+    n = len(diffs)
+    return diffs[n // 2] if n % 2 else (diffs[n // 2 - 1] + diffs[n // 2]) / 2.0
 
 
 # The rim-ray ellipse's diameter error model (1 sigma), now only for a detection whose

@@ -122,7 +122,7 @@ def _sector_medians(ring_values: NDArray, ring_sector: NDArray, default: float,
         n = int(counts[k])
         if n >= min_count:
             lo, hi = ordered[starts[k] + (n - 1) // 2], ordered[starts[k] + n // 2]
-            levels[k] = lo if n % 2 else float(np.mean([lo, hi]))
+            levels[k] = lo if n % 2 else float((lo + hi) / 2.0)  # (np.mean's value)
     return levels
 
 
@@ -201,7 +201,7 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
         return None
     keep = np.ones(len(p), dtype=bool)
     for _ in range(3):
-        if keep.sum() < 6:
+        if np.count_nonzero(keep) < 6:
             return None
         (ecx, ecy), (w_ax, h_ax), ang = cv2.fitEllipse(p[keep].astype(np.float32))
         if not (w_ax > 0 and h_ax > 0):
@@ -211,7 +211,7 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
         q, resid = kn.rim_residuals(p, ecx, ecy, w_ax, h_ax, math.radians(ang))
         tol = max(0.06, 1.0 / (0.5 * min(w_ax, h_ax)))  # ~1 px
         new_keep = np.abs(resid) < tol
-        if new_keep.sum() == keep.sum() and np.all(new_keep == keep):
+        if np.array_equal(new_keep, keep):
             break
         keep = new_keep
     # a square's outline swells on its diagonals (corners ~41 % further than the sides):
@@ -219,16 +219,20 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
     # but gross outliers (a disc's is noise; the inlier count alone misses a blurred small
     # square, whose corners are under a pixel off a circle)
     near = np.abs(resid) < 0.35
-    if near.sum() >= 8:
+    n_near = np.count_nonzero(near)
+    if n_near >= 8:
+        # (np.mean's values as the sums over the count, without its calls' overhead)
         phi = np.arctan2(q[near, 1], q[near, 0])
-        r_n = resid[near] - resid[near].mean()
-        squareness = 2.0 * math.hypot(float(np.mean(r_n * np.cos(4.0 * phi))),
-                                      float(np.mean(r_n * np.sin(4.0 * phi))))
-        rim_phi, rim_resid = phi, resid[near]
+        rim_resid = resid[near]
+        r_n = rim_resid - rim_resid.sum() / n_near
+        squareness = 2.0 * math.hypot(float((r_n * np.cos(4.0 * phi)).sum() / n_near),
+                                      float((r_n * np.sin(4.0 * phi)).sum() / n_near))
+        rim_phi = phi
     else:
         squareness, rim_phi, rim_resid = 0.0, np.zeros(0), np.zeros(0)
     c, e_new, major, minor, angle = _ellipse_frame_axes(c, w_ax, h_ax, ang)
-    return RimFit(c, e_new, major, minor, angle, float(keep.mean()), float(squareness),
+    return RimFit(c, e_new, major, minor, angle, np.count_nonzero(keep) / len(keep),
+                  float(squareness),
                   rim_phi, rim_resid)
 
 
@@ -361,7 +365,7 @@ def _levels(win: pf.Window, rq: NDArray, ctr: NDArray, e_mat: NDArray, spec: Tar
     g = win.g
     ring = (rq > _LEVEL_RING_Q[0]) & (rq < _LEVEL_RING_Q[1])
     core = rq < pf.CORE_Q
-    if ring.sum() < _MIN_LEVEL_PX or core.sum() < _MIN_LEVEL_PX:
+    if np.count_nonzero(ring) < _MIN_LEVEL_PX or np.count_nonzero(core) < _MIN_LEVEL_PX:
         return "too few pixels"
     disc_dn, lines_dn = pf.quantiles(g[core], (_DISC_QUANTILE, _LINE_QUANTILE))
     bg_dn, q1, q3 = pf.quantiles(g[ring], (_BG_QUANTILE, 0.25, 0.75))
@@ -500,7 +504,7 @@ def _fit_cross(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, spec: Targe
     # (the bands read on the core's pixels only: the same values there)
     near = core.copy()
     near[core] = pf.lines_band(win.pix[core], ctr, thetas, half_widths + pad) > 0
-    if near.sum() < pf.MIN_LINE_FIT_PX:
+    if np.count_nonzero(near) < pf.MIN_LINE_FIT_PX:
         near = core
     c_fit, th_fit, beta = pf.fit_lines(win.pix[near], win.g[near], ctr, thetas, half_widths,
                                      blur.sigma_px, cfg.refine_iterations)
@@ -609,7 +613,7 @@ def _weakest_arm_share(win: pf.Window, rq: NDArray, cross: _CrossFit, lv: _Level
             arm = on & side
             if np.count_nonzero(arm) < _MIN_ARM_PX:
                 return 1.0
-            arms.append(float(g[arm].mean()) - lv.disc_dn)
+            arms.append(float(g[arm].sum()) / np.count_nonzero(arm) - lv.disc_dn)
     mean = float(np.mean(arms))
     return min(arms) / mean if mean > 0 else 1.0
 
