@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vision import detect_kernels as kn
+from vision.detect_regions import Pyramid
 
 # Disc diameters (px at a level) each pyramid level's filter is tuned to: one octave.
 CROSS_LEVEL_D_LO_PX = 8.0
@@ -199,12 +200,16 @@ def _refined(img: NDArray[np.uint8], pts: NDArray, radius_px: float, ratio: floa
 def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
                      line_count: int, max_count: int,
                      ratios: tuple[float, ...] = CROSS_AXIS_RATIOS,
-                     min_share: float = CROSS_MIN_SHARE) -> list[CrossCandidate]:
+                     min_share: float = CROSS_MIN_SHARE,
+                     pyramid: Pyramid | None = None) -> list[CrossCandidate]:
     """The strongest places where `line_count` lines may cross on a disc of `d_min_px`..
     `d_max_px` px, best first, at most `max_count` per pyramid level and shape; the
-    harmonic's share of the rings' variance at least `min_share`."""
+    harmonic's share of the rings' variance at least `min_share`. `pyramid`: `gray`'s,
+    if made already (vision.detect_regions.find_regions': the same levels)."""
     harmonic = 2 * max(1, line_count)
     out: list[CrossCandidate] = []
+    pyramid = pyramid or Pyramid(gray)
+    level = 0
     img = gray
     scale = 1
     while min(img.shape) >= 16:
@@ -240,8 +245,8 @@ def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
                                               float(share[i]), float(score[i])))
         if 2.0 * d_lo >= d_max_px:
             break  # (the next level's octave is past the sizes asked for: no resize)
-        img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2),
-                         interpolation=cv2.INTER_AREA)
+        level += 1
+        img = pyramid.level(level)
         scale *= 2
     out.sort(key=lambda c: -c.score)
     return out

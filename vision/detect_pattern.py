@@ -858,7 +858,9 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
         if d_max <= d_min:
             return []
     f_line = spec.line_width_fraction if spec.has_lines else 0.0
-    regions = rg.dedupe(rg.find_regions(gray, cfg, f_line, d_min, d_max, full_width_px))
+    pyramid = rg.Pyramid(gray)  # (its levels made once: the crossing-led search reads them)
+    regions = rg.dedupe(rg.find_regions(gray, cfg, f_line, d_min, d_max, full_width_px,
+                                        pyramid))
     regions = _looked(gray, regions[: cfg.max_candidates], spec, cfg)
     found: list[Detection] = []
     not_target: list[tuple[NDArray, float]] = []  # (centre, radius px) ruled out
@@ -905,7 +907,7 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
     d_hi_cross = min(d_max, cfg.cross_max_diameter_px)
     if spec.has_lines and not found and d_hi_cross > max(d_min, cfg.small_max_diameter_px):
         found += _cross_led(gray, cfg, spec, max(d_min, cfg.small_max_diameter_px), d_hi_cross,
-                            ruled_out=ruled_out)
+                            ruled_out=ruled_out, pyramid=pyramid)
     found.sort(key=lambda d: -d.score)
     return _distinct(found)
 
@@ -1010,7 +1012,8 @@ def _cross_shapes(c: CrossCandidate) -> list[tuple[float, float]]:
 
 def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_min: float,
                d_max: float, trace: list | None = None,
-               ruled_out: list[tuple[NDArray, float]] | None = None) -> list[Detection]:
+               ruled_out: list[tuple[NDArray, float]] | None = None,
+               pyramid: rg.Pyramid | None = None) -> list[Detection]:
     """When nothing else is found: candidates from the lines' crossing (vision.
     detect_candidates) for discs of d_min..d_max px, as regions through the region
     verification: first the _CROSS_MAX_VERIFIED crossings of the best first looks, each at
@@ -1022,8 +1025,10 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
     verification found no target of any size (a rim not elliptical, a square beyond doubt,
     wide lines): a crossing inside one, of about its size, is that shape again, and is not
     verified (crosses on dark squares the region's verdict ruled out got through here: 5
-    of 16 rendered 18 px squares with a cross along their axes, low noise)."""
-    large = cross_candidates(gray, d_min, d_max, spec.line_count, _CROSS_PER_LEVEL)
+    of 16 rendered 18 px squares with a cross along their axes, low noise). `pyramid`:
+    `gray`'s levels, made already by the particle analysis."""
+    large = cross_candidates(gray, d_min, d_max, spec.line_count, _CROSS_PER_LEVEL,
+                             pyramid=pyramid)
     if not large:
         return []
     regions, e_mats = [], []

@@ -101,6 +101,25 @@ def _resized(img: NDArray[np.uint8], shape: tuple[int, int]) -> NDArray[np.uint8
                                                        interpolation=cv2.INTER_LINEAR)
 
 
+class Pyramid:
+    """An image and its halvings (cv2.INTER_AREA, each from the one before), each made when
+    first asked for and kept: the particle analysis (`find_regions`) and the crossing-led
+    candidates (vision.detect_candidates) read the same levels of a frame, made once."""
+
+    __slots__ = ("_levels",)
+
+    def __init__(self, gray: NDArray[np.uint8]) -> None:
+        self._levels = [gray]
+
+    def level(self, k: int) -> NDArray[np.uint8]:
+        """Level k: the image halved k times."""
+        while len(self._levels) <= k:
+            img = self._levels[-1]
+            self._levels.append(cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2),
+                                           interpolation=cv2.INTER_AREA))
+        return self._levels[k]
+
+
 class Region:
     """A candidate region: centre, second-moment covariance and bbox in image pixels."""
 
@@ -344,9 +363,12 @@ def _mask_regions(mask: NDArray[np.uint8], scale: int, cfg: PatternConfig, f_lin
 
 
 def find_regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_min: float,
-             d_max: float, full_width_px: int | None = None) -> list[Region]:
+             d_max: float, full_width_px: int | None = None,
+             pyramid: Pyramid | None = None) -> list[Region]:
     """Candidate regions over an image pyramid: level L (2**L px per px) looks for discs
-    of _LEVEL_D_LO.._LEVEL_D_HI px there, so every level costs the same per pixel."""
+    of _LEVEL_D_LO.._LEVEL_D_HI px there, so every level costs the same per pixel.
+    `pyramid`: `gray`'s, if made already (its levels are kept for the next reader)."""
+    pyramid = pyramid or Pyramid(gray)
     local = cfg.threshold == "local"
     h, w = gray.shape
     s_bg = max(1, int(round((full_width_px or w) / 160.0)))
@@ -354,9 +376,10 @@ def find_regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_m
                        interpolation=cv2.INTER_AREA) if local else None
     bg_cache: dict[int, NDArray[np.uint8]] = {}
     out: list[Region] = []
-    img = gray
+    level = 0
     scale = 1
     while True:
+        img = pyramid.level(level)
         lo = (d_min if scale == 1 else _LEVEL_D_LO * scale) / scale
         hi = _LEVEL_D_HI
         if lo * scale > d_max or min(img.shape) < 8:
@@ -379,7 +402,7 @@ def find_regions(gray: NDArray[np.uint8], cfg: PatternConfig, f_line: float, d_m
                 for erase in (("erode", "open") if scale == 1 and f_line > 0 else ("open",)):
                     out += _level_regions(img, thr, scale, cfg, f_line, lo_l, hi_l, erase,
                                           min(_LEVEL_ACCEPT_HI, d_max / scale), eroded)
-        img = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        level += 1
         scale *= 2
     return out
 
