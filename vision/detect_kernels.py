@@ -31,8 +31,8 @@ from vision.least_squares import (
 __all__ = ["dedupe_kept", "disc_fit_lm", "disc_model", "filled_region_moments",
            "first_look_ncc",
            "line_fill", "lines_brightness", "lines_fit_lm", "local_peaks", "mask_regions",
-           "q_coords", "rim_points", "rim_residuals", "ring_harmonic", "ring_maps", "small_fit",
-           "track_line_fit", "track_pre_centre", "track_read_rim"]
+           "q_coords", "ray_maps", "rim_points", "rim_residuals", "ring_harmonic", "ring_maps",
+           "small_fit", "track_line_fit", "track_pre_centre", "track_read_rim"]
 
 _SQRT1_2 = math.sqrt(0.5)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
@@ -1552,6 +1552,22 @@ def _pairwise_sum_f32(v: NDArray, lo: int, n: int) -> np.float32:
         res = np.float32(res + v[lo + i])
         i += 1
     return res
+
+
+@njit(cache=True)
+def ray_maps(cx: float, cy: float, dirs: NDArray, steps: NDArray, x0: float, y0: float
+             ) -> tuple[NDArray, NDArray]:
+    """cv2.remap's maps (float32, rays x steps) of rays from (cx, cy) along `dirs` (R, 2,
+    px per step unit) at `steps`, less the patch's origin (x0, y0): cx + dx s - x0, in
+    float64 then rounded, as numpy's broadcast and astype do (`_rim_ellipse`'s maps)."""
+    n, m = dirs.shape[0], steps.shape[0]
+    mx = np.empty((n, m), np.float32)
+    my = np.empty((n, m), np.float32)
+    for i in range(n):
+        for j in range(m):
+            mx[i, j] = cx + dirs[i, 0] * steps[j] - x0
+            my[i, j] = cy + dirs[i, 1] * steps[j] - y0
+    return mx, my
 
 
 @njit(cache=True)

@@ -185,18 +185,16 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
     current ellipse `e_mat`) first cross `level` going out of the dark disc; rays that
     start bright (on a line) or never cross are dropped, and points far from the fitted
     ellipse are rejected twice (grass or clutter touching the disc)."""
-    dirs = (e_mat @ _RIM_RAY_UNIT).T  # px per unit of q along each ray
+    dirs = np.ascontiguousarray((e_mat @ _RIM_RAY_UNIT).T)  # px per unit of q along each ray
     s = _RIM_RAY_STEPS
-    px = ctr[0] + dirs[:, 0:1] * s[None, :] - x0
-    py = ctr[1] + dirs[:, 1:2] * s[None, :] - y0
-    prof = cv2.remap(patch, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE)
+    # (the maps compiled: kn.ray_maps, numpy's ctr + dirs s - x0 and astype to the bit)
+    px, py = kn.ray_maps(float(ctr[0]), float(ctr[1]), dirs, s, float(x0), float(y0))
+    prof = cv2.remap(patch, px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     # the rays that start dark (not on a line nor off the disc) and do cross the level,
     # where they cross it (compiled: vision.detect_kernels.rim_points; a Python float
     # level compared as numpy compares it with the float32 profile, in float32)
     cmp_level = float(np.float32(level)) if type(level) is float else float(level)
-    p = kn.rim_points(prof, cmp_level, float(level), s, float(ctr[0]), float(ctr[1]),
-                      np.ascontiguousarray(dirs))
+    p = kn.rim_points(prof, cmp_level, float(level), s, float(ctr[0]), float(ctr[1]), dirs)
     if len(p) < 8:
         return None
     keep = np.ones(len(p), dtype=bool)

@@ -267,12 +267,15 @@ class _Window:
         self.ok = self.x1 - self.x0 >= 5 and self.y1 - self.y0 >= 5
         lin_lut, sw_lut = _luts(gamma)
         patch = gray[self.y0:self.y1, self.x0:self.x1]
-        self.lin_img = lin_lut[patch]
-        self.lin, self.sw = self.lin_img.ravel(), sw_lut[patch].ravel()
-        n_x, n_y = self.x1 - self.x0, self.y1 - self.y0
-        self.pix = np.empty((n_x * n_y, 2))
-        self.pix[:, 0] = np.tile(np.arange(self.x0, self.x1, dtype=np.float64), n_y)
-        self.pix[:, 1] = np.repeat(np.arange(self.y0, self.y1, dtype=np.float64), n_x)
+        # (the look-ups by take, the pixels' coordinates by broadcasting: the same arrays
+        # as fancy indexing and np.tile / np.repeat, at half their calls' cost)
+        self.lin_img = lin_lut.take(patch)
+        self.lin, self.sw = self.lin_img.ravel(), sw_lut.take(patch).ravel()
+        n_x, n_y = max(0, self.x1 - self.x0), max(0, self.y1 - self.y0)  # (0: not ok)
+        pix = np.empty((n_y, n_x, 2))
+        pix[:, :, 0] = np.arange(self.x0, self.x1)
+        pix[:, :, 1] = np.arange(self.y0, self.y1)[:, None]
+        self.pix = pix.reshape(-1, 2)
 
     def _line_fill(self, sel_a: NDArray, sel_b: NDArray, c: NDArray, quad: NDArray,
                    axis: int) -> tuple[NDArray, NDArray, NDArray]:

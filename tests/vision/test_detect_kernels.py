@@ -493,3 +493,19 @@ def test_the_q_coords_kernel_is_its_numpy_form(seed, n, semi_px, ratio, angle, s
     q_ref, rq_ref = pf.q_coords_numpy(pix, center, e_mat)
     assert np.array_equal(q, q_ref) and np.array_equal(rq, rq_ref)
     assert q.shape == (n, 2) and rq.shape == (n,)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), cx=st.floats(-5.0, 700.0), cy=st.floats(-5.0, 500.0),
+       scale_px=st.floats(0.5, 80.0), x0=st.integers(0, 600), y0=st.integers(0, 400))
+def test_the_ray_maps_kernel_is_numpys_broadcast(seed, cx, cy, scale_px, x0, y0) -> None:
+    """The rim rays' remap maps, compiled, are numpy's broadcast and float32 cast to the
+    bit (`_rim_ellipse`'s form)."""
+    rng = np.random.default_rng(seed)
+    dirs = rng.normal(0.0, scale_px, (72, 2))
+    steps = np.arange(0.55, 1.6, 0.03)
+    mx, my = kn.ray_maps(cx, cy, dirs, steps, float(x0), float(y0))
+    ctr = np.array([cx, cy])
+    ref_x = (ctr[0] + dirs[:, 0:1] * steps[None, :] - x0).astype(np.float32)
+    ref_y = (ctr[1] + dirs[:, 1:2] * steps[None, :] - y0).astype(np.float32)
+    assert np.array_equal(mx, ref_x) and np.array_equal(my, ref_y)
