@@ -32,7 +32,8 @@ __all__ = ["dedupe_kept", "disc_fit_lm", "disc_model", "filled_region_moments",
            "first_look_ncc",
            "line_fill", "lines_brightness", "lines_fit_lm", "local_peaks", "mask_regions",
            "q_coords", "ray_maps", "rim_points", "rim_residuals", "ring_harmonic", "ring_maps",
-           "small_fit", "track_line_fit", "track_pre_centre", "track_read_rim"]
+           "sector_medians", "small_fit", "track_line_fit", "track_pre_centre",
+           "track_read_rim"]
 
 _SQRT1_2 = math.sqrt(0.5)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
@@ -1552,6 +1553,35 @@ def _pairwise_sum_f32(v: NDArray, lo: int, n: int) -> np.float32:
         res = np.float32(res + v[lo + i])
         i += 1
     return res
+
+
+@njit(cache=True)
+def sector_medians(values: NDArray, sector: NDArray, default: float, min_count: int,
+                   n_sectors: int) -> NDArray:
+    """Each sector's median of `values` (its sector index 0..n_sectors-1 in `sector`):
+    the middle value, or the mean of the middle two, as np.median gives them (order
+    statistics: the same numbers whatever the sort); `default` where a sector has fewer
+    than `min_count`. One counting pass and a sort a sector, where numpy's lexsort,
+    bincount and a loop cost ~10 calls."""
+    counts = np.zeros(n_sectors, np.int64)
+    for i in range(sector.shape[0]):
+        counts[sector[i]] += 1
+    starts = np.zeros(n_sectors + 1, np.int64)
+    for k in range(n_sectors):
+        starts[k + 1] = starts[k] + counts[k]
+    fill = starts[:n_sectors].copy()
+    grouped = np.empty(values.shape[0])
+    for i in range(sector.shape[0]):
+        grouped[fill[sector[i]]] = values[i]
+        fill[sector[i]] += 1
+    levels = np.full(n_sectors, default)
+    for k in range(n_sectors):
+        n = counts[k]
+        if n >= min_count and n > 0:
+            part = np.sort(grouped[starts[k]:starts[k + 1]])
+            lo, hi = part[(n - 1) // 2], part[n // 2]
+            levels[k] = lo if n % 2 else (lo + hi) / 2.0
+    return levels
 
 
 @njit(cache=True)

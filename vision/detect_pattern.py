@@ -112,8 +112,17 @@ def _sector_levels(values: NDArray, sector: NDArray, ring: NDArray, default: flo
 def _sector_medians(ring_values: NDArray, ring_sector: NDArray, default: float,
                     min_count: int) -> NDArray:
     """`_sector_levels` with np.median as the statistic, given the ring's values and their
-    sectors, from one sort by sector and value (the same medians: the middle value, or
-    the mean of the two)."""
+    sectors (compiled: vision.detect_kernels.sector_medians, `_sector_medians_numpy`'s
+    values)."""
+    return kn.sector_medians(np.ascontiguousarray(ring_values, dtype=np.float64),
+                             np.ascontiguousarray(ring_sector, dtype=np.int64),
+                             float(default), int(min_count), _N_SECTORS)
+
+
+def _sector_medians_numpy(ring_values: NDArray, ring_sector: NDArray, default: float,
+                          min_count: int) -> NDArray:
+    """`_sector_medians` from one numpy sort by sector and value (the same medians: the
+    middle value, or the mean of the two)."""
     levels = np.full(_N_SECTORS, default)
     ordered = ring_values[np.lexsort((ring_values, ring_sector))]
     counts = np.bincount(ring_sector, minlength=_N_SECTORS)
@@ -261,12 +270,13 @@ def _ellipse_frame_axes(c: NDArray, w_ax: float, h_ax: float, ang_deg: float
                         ) -> tuple[NDArray, NDArray, float, float, float]:
     """(centre, E, major, minor, major-axis angle) from cv2.fitEllipse's output."""
     th = math.radians(ang_deg)
-    u = np.array([math.cos(th), math.sin(th)])
-    v = np.array([-math.sin(th), math.cos(th)])
+    co, si = math.cos(th), math.sin(th)
+    # (columns u w / 2 and v h / 2, u = (cos, sin), v = (-sin, cos), built at once: the
+    # same products as numpy's, without five calls)
     if w_ax >= h_ax:
-        e = np.column_stack((u * w_ax / 2.0, v * h_ax / 2.0))
+        e = np.array([[co * w_ax / 2.0, -si * h_ax / 2.0], [si * w_ax / 2.0, co * h_ax / 2.0]])
         return c, e, float(w_ax), float(h_ax), ang_deg % 180.0
-    e = np.column_stack((v * h_ax / 2.0, u * w_ax / 2.0))
+    e = np.array([[-si * h_ax / 2.0, co * w_ax / 2.0], [co * h_ax / 2.0, si * w_ax / 2.0]])
     return c, e, float(h_ax), float(w_ax), (ang_deg + 90.0) % 180.0
 
 

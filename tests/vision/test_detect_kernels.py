@@ -509,3 +509,20 @@ def test_the_ray_maps_kernel_is_numpys_broadcast(seed, cx, cy, scale_px, x0, y0)
     ref_x = (ctr[0] + dirs[:, 0:1] * steps[None, :] - x0).astype(np.float32)
     ref_y = (ctr[1] + dirs[:, 1:2] * steps[None, :] - y0).astype(np.float32)
     assert np.array_equal(mx, ref_x) and np.array_equal(my, ref_y)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), n=st.integers(0, 300), min_count=st.integers(1, 6),
+       levels=st.integers(2, 256))
+def test_the_sector_medians_kernel_is_np_median_by_sector(seed, n, min_count, levels) -> None:
+    """Each sector's median, compiled, is np.median's to the bit (ties and repeated grey
+    levels included), and the default where a sector has too few values."""
+    from vision import detect_pattern as dp
+    rng = np.random.default_rng(seed)
+    values = rng.integers(0, levels, n).astype(np.float64)
+    sector = rng.integers(0, dp._N_SECTORS, n)
+    got = dp._sector_medians(values, sector, 77.5, min_count)
+    ref = dp._sector_levels(values, sector, np.ones(n, dtype=bool), 77.5, min_count,
+                            np.median)
+    assert np.array_equal(got, ref)
+    assert np.array_equal(got, dp._sector_medians_numpy(values, sector, 77.5, min_count))
