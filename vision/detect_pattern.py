@@ -1027,7 +1027,8 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
     verification: first the _CROSS_MAX_VERIFIED crossings of the best first looks, each at
     the size that scores best in its own shape (round or narrow), then the best of the
     other first looks (any crossing, size and axis ratio of _CROSS_LOOK_RATIOS), up to
-    _CROSS_MAX_LOOKS_VERIFIED verifications in all; the first that passes, if any. (A disc
+    _CROSS_MAX_LOOKS_VERIFIED verifications in all; the first that passes, if any, else the
+    first crossing's lines-end look (`_lines_end_led`), if that passes. (A disc
     about as dark as its background, on a dark or textured photograph or in dark grass,
     has no dark-mask region.) `ruled_out`: (centre, radius px) of regions the region
     verification found no target of any size (a rim not elliptical, a square beyond doubt,
@@ -1095,7 +1096,129 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
                 and not _settled_on_ruled_out(det, ruled_out) \
                 and not _settled_on_refused(det, refused):
             return [det]
+    # (where one of the first crossing's narrow first looks, computed above, passes)
+    narrow = [j for j, (_, r) in enumerate(_cross_shapes(large[0]))
+              if r <= _LINES_END_RATIOS[0]]
+    det = _lines_end_led(gray, large[0], spec, cfg, trace) \
+        if narrow and float(np.max(ncc[0, narrow])) >= min_ncc else None
+    if det is not None and d_min <= det.diameter_px <= d_max * 1.1 \
+            and not _settled_on_ruled_out(det, ruled_out) \
+            and not _settled_on_refused(det, refused) \
+            and _square_beyond_doubt(gray, det, spec, cfg) is None:
+        return [det]
     return []
+
+
+# The crossing-led search's last look, at its first crossing: the whole target model in
+# linear light (the small path's, vision.detect_small) over narrow shapes. A 50 m target at
+# 60 degrees (19 x 6-9 px) in dark grass has blotches about it as dark as its disc: its
+# rim cannot be traced (the region verification reads "contrast" or "no rim found", or a
+# blotch-bent "rim square"), but its lines still cross at its centre and end at its rim,
+# and the model with the lines ending there explains the pixels far better than the same
+# model with them running on (`detect_small._lines_end_gain`, a likelihood ratio). Its
+# tests are the small path's for a crossing on a disc no darker than its sides: the small
+# checks, the line-end test, ncc_support and the lines-end gain. Shapes: the sizes about
+# the crossing's nominal radius, the axis ratios of _CROSS_LOOK_RATIOS, the major axis
+# vertical (a standing target turned about the vertical, as the crossings' own shapes);
+# then about the fitted crossing, the size and the ratio again.
+_LINES_END_SIZES = (0.7, 0.85, 1.0, 1.15)
+# narrow discs only (minor / major, and at most the first of these after the fine fit):
+# with round shapes too, 11 first crossings of target-free frames (seeds 34 and 35, 3600)
+# passed all of the model's tests, 7 of them round and none under 0.76 (crosses on dark
+# squares, seen straight on, and on grass), while the 50 m targets at 60 degrees it is for
+# read 0.26-0.77 (development seeds 41/42/51/61)
+_LINES_END_RATIOS = (0.65, 0.45, 0.3)
+_LINES_END_FITTED = 4  # the best first looks fitted
+_LINES_END_FINE = (0.93, 1.0, 1.07)     # sizes about the best, after the crossing's fit
+_LINES_END_FINE_RATIO = (0.85, 1.0, 1.0 / 0.85)  # ... and axis ratios
+
+
+# A disc plainly darker than its surround (its core's contrast, as `_levels` reads it, over
+# this many times min_contrast_dn) is the region path's to find and verify, not this look's:
+# an X on a dark rectangle the region path refused (53 DN, target-free seed 111) passed the
+# model's tests; the 39 targets this look found on development seeds 41/42/51/61 read -15 to
+# +27 DN
+_LINES_END_MAX_CONTRAST = 3.0
+
+
+def _plain_contrast_dn(gray: NDArray[np.uint8], ctr: NDArray, e_mat: NDArray) -> float:
+    """The background's level (`_levels`' ring and quantile) less the core's low quantile
+    (DN) about the ellipse p = ctr + E q; -inf where it cannot be read."""
+    reach = 0.5 * _REACH_Q * 2.0 * float(np.linalg.svd(e_mat, compute_uv=False)[0])
+    win = pf.window(gray, ctr, reach + _REACH_PAD_PX, 3)
+    if win is None:
+        return -math.inf
+    _, rq = pf.q_coords(win.pix, ctr, e_mat)
+    ring = (rq > _LEVEL_RING_Q[0]) & (rq < _LEVEL_RING_Q[1])
+    core = rq < pf.CORE_Q
+    if ring.sum() < _MIN_LEVEL_PX or core.sum() < _MIN_LEVEL_PX:
+        return -math.inf
+    return pf.quantile(win.g[ring], _BG_QUANTILE) - pf.quantile(win.g[core], _DISC_QUANTILE)
+
+
+def _lines_end_led(gray: NDArray[np.uint8], c: CrossCandidate, spec: TargetSpec,
+                   cfg: PatternConfig, trace: list | None = None) -> Detection | None:
+    """Crossing `c` verified by the whole target model alone (its disc's darkness not
+    asked of its surround): a Detection, or None (`trace` collects why)."""
+    blur = pf.blur(cfg)
+    m = sp._small_model(gray, np.asarray(c.center_px, dtype=float), c.radius_px, cfg)
+    if isinstance(m, str):
+        return pf.note(trace, f"lines end: {m}")
+    ctr = np.asarray(c.center_px, dtype=float)
+    up = 0.5 * math.pi  # (the major axis vertical)
+    # the lines' template over every shape first (stage 0's first look, all at once: the
+    # model's fits cost ~0.3 ms each), then the model fitted at the best few
+    shapes = [(k, r, up) for k in _LINES_END_SIZES for r in _LINES_END_RATIOS]
+    looks = _first_looks(gray, np.repeat(ctr[None, :], len(shapes), axis=0),
+                         np.array([m.ellipse(shape) for shape in shapes]), spec, blur)
+    best = m.best_of([shapes[j] for j in np.argsort(-looks)[:_LINES_END_FITTED]], ctr, spec,
+                     blur, False)
+    why = "no fit" if best is None else sp._sized_rejects(best, cfg)
+    if why is not None:
+        return pf.note(trace, f"lines end: {why}")
+    s, r, _ = best.shape
+    # the centre: the lines' crossing fitted to the grey levels (as the small path's)
+    q, rq = pf.q_coords(m.pix, ctr, best.e_mat)
+    pad = pf.LINE_BAND_SIGMAS * blur.sigma_px + pf.LINE_BAND_PAD_PX
+    near = (rq < pf.CORE_Q) & (pf.lines_band(m.pix, ctr, best.fit.thetas,
+                                             best.fit.half_widths + pad) > 0)
+    if near.sum() >= pf.MIN_LINE_FIT_PX:
+        c_fit, _, beta = pf.fit_lines(m.pix[near], m.g[near], ctr, best.fit.thetas,
+                                      best.fit.half_widths, blur.sigma_px,
+                                      cfg.refine_iterations)
+        if beta > 0 and np.hypot(*(c_fit - ctr)) < pf.MAX_CENTRE_SHIFT * m.a0 * s * r:
+            ctr = c_fit
+    best = m.best_of([(s * k, min(_LINES_END_RATIOS[0], r * f), up) for k in _LINES_END_FINE
+                      for f in _LINES_END_FINE_RATIO], ctr, spec, blur, False)
+    if best is None:
+        return pf.note(trace, "lines end: no fit")
+    best = sp._sharper_or_softer(m, best, ctr, spec, cfg)
+    why = sp._check_small(best, spec, cfg)
+    if why is None:
+        ext = sp._small_line_end(m, best, ctr)
+        if ext is not None and ext > cfg.max_line_extension:
+            why = f"lines do not end at the rim ({ext:.2f})"
+    if why is None:
+        why = sp._undark_rejects(m, best, ctr, spec, cfg)
+    if why is not None:
+        return pf.note(trace, f"lines end: {why}")
+    e_mat = best.e_mat
+    bbox = pf.bbox_inside(ctr, e_mat, gray.shape)
+    if bbox is None:
+        return pf.note(trace, "lines end: not wholly inside the image")
+    contrast_dn = _plain_contrast_dn(gray, ctr, e_mat)
+    if contrast_dn > _LINES_END_MAX_CONTRAST * cfg.min_contrast_dn:
+        return pf.note(trace, f"lines end: a plainly dark disc ({contrast_dn:.0f} DN)")
+    u = np.linalg.svd(e_mat)[0][:, 0]
+    angle = math.degrees(math.atan2(u[1], u[0])) % 180.0
+    fit = best.fit
+    size = pf.disc_size(gray, ctr, e_mat, angle, ctr, fit.thetas, spec, cfg, blur,
+                        rough=True)
+    pf.note(trace, f"ok lines end ncc {fit.ncc:.2f} support {fit.ncc_support:.2f}")
+    return Detection(center_px=ctr.copy(), diameter_px=size.major_px,
+                     axes_px=(size.major_px, size.minor_px), angle_deg=angle,
+                     score=float(fit.ncc), bbox=bbox, ellipse_center_px=ctr.copy(),
+                     center_method="lines", diameter_sigma_px=size.sigma_px)
 
 
 # Tracking's re-centring: a prediction a third of the radius off (a camera swaying a few

@@ -661,7 +661,7 @@ def test_a_crossing_is_verified_at_its_next_best_shapes(monkeypatch: pytest.Monk
     each crossing at the best size of its own shape only (the first look over a grid of
     sizes and axis ratios ranks the disc's true shape below that one, and the verification
     started there fails): found within 0.5 px with the next best first looks verified, and
-    not without them."""
+    not without them (nor the lines-end look, which finds seed 62 too)."""
     cfg, spec = PatternConfig(), TargetSpec()
     for seed in (62, 187):
         frame = _off_centre_narrow_scene(seed)
@@ -670,9 +670,72 @@ def test_a_crossing_is_verified_at_its_next_best_shapes(monkeypatch: pytest.Monk
         assert np.hypot(*(found[0].center_px - frame.truth.center_px)) < 0.5, seed
         with monkeypatch.context() as m:
             m.setattr(dp, "_CROSS_MAX_LOOKS_VERIFIED", dp._CROSS_MAX_VERIFIED)
+            m.setattr(dp, "_lines_end_led", lambda *args: None)
             found = dp.detect_pattern(frame.image, cfg, spec, full_width_px=640)
             assert not found or np.hypot(*(found[0].center_px - frame.truth.center_px)) \
                 > 0.25 * frame.truth.diameter_px, seed
+
+
+def test_a_narrow_target_as_dark_as_its_surround_is_found_by_its_lines_ending_at_the_rim(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """50 m at 60 degrees in high noise, the disc no darker than the grass about it (these
+    seeds' backgrounds): the region verification cannot trace its rim, but the whole
+    model fitted at its crossing explains it, its lines ending at the rim. Found within
+    0.5 px; not without the crossing-led search's lines-end look, nor with the lines-end
+    gain it asks for out of reach."""
+    cfg, spec = PatternConfig(), TargetSpec()
+    out_of_reach = PatternConfig(small_undark_min_lines_end_gain=1e9)
+    for seed in (3, 11, 28):
+        frame = _narrow_scene(seed)
+        truth = frame.truth.center_px
+        found = dp.detect_pattern(frame.image, cfg, spec, full_width_px=640)
+        assert found and np.hypot(*(found[0].center_px - truth)) < 0.5, seed
+        assert not dp.detect_pattern(frame.image, out_of_reach, spec, full_width_px=640), seed
+        with monkeypatch.context() as m:
+            m.setattr(dp, "_lines_end_led", lambda *args: None)
+            assert not dp.detect_pattern(frame.image, cfg, spec, full_width_px=640), seed
+
+
+def test_the_lines_end_look_leaves_a_plainly_dark_disc_to_the_region_path(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same look at the crossing of a narrow target plainly darker than its surround
+    (43-63 DN on these seeds): refused, the region path's to verify (an X on a dark
+    rectangle the region path had refused got through it); with no bound on the contrast
+    it passes within 0.1 px."""
+    from vision.detect_candidates import cross_candidates
+    cfg, spec = PatternConfig(), TargetSpec()
+    for seed in (4, 5, 6, 7):
+        frame = _narrow_scene(seed)
+        truth = frame.truth.center_px
+        cands = cross_candidates(frame.image, 16.0, 64.0, 2, 4)
+        c = min(cands, key=lambda k: float(np.hypot(*(k.center_px - truth))))
+        trace: list = []
+        assert dp._lines_end_led(frame.image, c, spec, cfg, trace) is None, seed
+        assert "plainly dark" in trace[-1], (seed, trace[-1])
+        with monkeypatch.context() as m:
+            m.setattr(dp, "_LINES_END_MAX_CONTRAST", math.inf)
+            det = dp._lines_end_led(frame.image, c, spec, cfg)
+            assert det is not None and np.hypot(*(det.center_px - truth)) < 0.1, seed
+
+
+def test_the_lines_end_look_takes_no_round_crossing(monkeypatch: pytest.MonkeyPatch
+                                                     ) -> None:
+    """Two 128 x 128 crops of target-free bench frames (seed 34, 640 x 480, clutter): a
+    cross on grass under the horizon and a cross on a dark square (the frame's bottom rows
+    replicated), each the first crossing. The lines-end look tries narrow shapes only and
+    takes neither; with round shapes too, it takes both (as 22 and 29 px discs: in
+    target-free frames of seeds 34 and 35, 7 of the 11 first crossings that passed the
+    model's tests were round, and none narrower than 0.76)."""
+    img = cv2.imread(str(FP_DATA / "round_crossings.png"), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    cfg, spec = PatternConfig(), TargetSpec()
+    tiles = [np.ascontiguousarray(img[:, 128 * k:128 * (k + 1)]) for k in range(2)]
+    for k, tile in enumerate(tiles):
+        assert not dp.detect_pattern(tile, cfg, spec, full_width_px=640), k
+    monkeypatch.setattr(dp, "_LINES_END_RATIOS", (1.0, *dp._LINES_END_RATIOS))
+    for k, tile in enumerate(tiles):
+        found = dp.detect_pattern(tile, cfg, spec, full_width_px=640)
+        assert found and np.hypot(*(found[0].center_px - 64.0)) < 1.0, k
 
 
 FP_NARROW_START = Path(__file__).resolve().parents[1] / "data" / \
