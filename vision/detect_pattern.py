@@ -626,6 +626,53 @@ def _weakest_arm_share(win: pf.Window, rq: NDArray, cross: _CrossFit, lv: _Level
     return min(arms) / mean if mean > 0 else 1.0
 
 
+_OUTER_ARM_Q = 0.45  # an arm's outer part: past this radius (ellipse's units) to the rim
+_OUTER_ARM_MAX_COND = 1e10  # the fit's normal equations worse conditioned: not fitted
+_MIN_OUTER_ARM_SHARE = _MIN_ARM_SHARE  # the weakest at least this share of the crossing's
+# light (the arms test's share; a target's read 0.31 and more on dev seeds 125 and 126)
+
+
+def _weakest_outer_arm(win: pf.Window, rq: NDArray, cross: _CrossFit, blur_sigma_px: float
+                       ) -> float:
+    """The light of the weakest of the lines' arms past _OUTER_ARM_Q out to the rim, as a
+    share of the lines' light nearer the crossing, by least squares over the disc's pixels
+    (grey = the disc's level + the crossing's light x the lines' model within _OUTER_ARM_Q
+    + each arm's light x its own model beyond it, the model blurred as the fit's): the
+    target's lines cross the whole disc and end at the rim, as bright there as at the
+    crossing (a share of 1; blur and noise take 100 m targets at 30 degrees in high noise
+    down to 0.31 on dev seed 125). A circuit board's via (board.jpg: a dark ring about a
+    lighter hole, 7-11 px) or a streak on a grass blotch is bright at the centre only:
+    its "arms" stop short of the rim (-0.6 to 0.2 on seeds 121-124). Unlike
+    `_weakest_arm_share` and the sectors' test it needs no count of pixels on an arm, so
+    it speaks at 7-12 px too. 1.0 when it cannot be fitted."""
+    sel = rq < 1.0
+    pix, g, r = win.pix[sel], win.g[sel], rq[sel]
+    n_arms = 2 * len(cross.thetas)
+    if len(g) < 2 * n_arms + 2:
+        return 1.0
+    d = pix - cross.center_px
+    outer = r >= _OUTER_ARM_Q
+    a = np.zeros((len(pix), 2 + n_arms))
+    a[:, 0] = 1.0
+    cx, cy = float(cross.center_px[0]), float(cross.center_px[1])
+    for k, (th, hw) in enumerate(zip(cross.thetas, cross.half_widths, strict=True)):
+        one = kn.lines_brightness(pix, cx, cy, np.array([th]), np.array([hw]), blur_sigma_px)
+        a[:, 1] = np.maximum(a[:, 1], one)
+        ahead = (math.cos(th) * d[:, 0] + math.sin(th) * d[:, 1]) > 0
+        a[:, 2 + 2 * k] = np.where(outer & ahead, one, 0.0)
+        a[:, 3 + 2 * k] = np.where(outer & ~ahead, one, 0.0)
+    a[outer, 1] = 0.0
+    # (normal equations: a few columns over many pixels; a column with no light in it, an
+    # arm off the window, makes them singular)
+    ata = a.T @ a
+    if np.linalg.cond(ata) > _OUTER_ARM_MAX_COND:
+        return 1.0
+    coef = np.linalg.solve(ata, a.T @ g)
+    if coef[1] <= 0:
+        return 1.0
+    return float(np.min(coef[2:]) / coef[1])
+
+
 _SECTOR_Q = (0.3, 0.9)  # a sector's pixels between the arms: this far out (radii), clear of
 # the crossing's blur and of the rim's
 _MIN_SECTOR_PX = 6
@@ -689,6 +736,11 @@ def _check_cross(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Leve
     pf.note(trace, f"weakest arm {share:.2f}")
     if spec.line_count > 1 and share < _MIN_ARM_SHARE:
         return ncc_cross, f"an arm missing (the weakest {share:.2f} of the arms' brightness)"
+    outer = _weakest_outer_arm(win, rq, cross, pf.blur(cfg).sigma_px)
+    pf.note(trace, f"weakest outer arm {outer:.2f}")
+    if spec.line_count > 1 and outer < _MIN_OUTER_ARM_SHARE:
+        return ncc_cross, (f"an arm short of the rim (the weakest {outer:.2f} of the "
+                           "lines' light at the crossing)")
     dark = _lightest_sector_darkness(win, q, rq, rim, lv, cross)
     pf.note(trace, f"lightest sector {dark:.2f}")
     if spec.line_count > 1 and dark < _MIN_SECTOR_DARKNESS:

@@ -826,12 +826,57 @@ def test_a_junction_or_a_letter_with_an_arm_missing_is_not_a_target(
     11 and 8 px, its light strokes curved, and the cameraman's tripod (skimage camera, seed
     36), a bar ending at another, 20 px: the lines fitted through them have an arm that is
     not bright (their weakest arm 0.24 and -0.11 of the arms' mean, a target's 0.45 and
-    more). Not found; with the arms test off, found (as on main at d1e5948)."""
+    more), nor, past 0.45 radii, as bright as at the crossing (the outer arms' test, which
+    came later). Not found, with either test on its own; with both off, found (as on main
+    at d1e5948)."""
     img = cv2.imread(str(FP_DATA / name), cv2.IMREAD_GRAYSCALE)
     assert img is not None
     assert not detect(img, "pattern").found
+    for test in ("_MIN_ARM_SHARE", "_MIN_OUTER_ARM_SHARE"):
+        with monkeypatch.context() as m:
+            m.setattr(dp, test, -np.inf)
+            assert not detect(img, "pattern").found, test
     monkeypatch.setattr(dp, "_MIN_ARM_SHARE", -np.inf)
+    monkeypatch.setattr(dp, "_MIN_OUTER_ARM_SHARE", -np.inf)
     assert detect(img, "pattern").found
+
+
+def _tiles(name: str, side_px: int) -> list[np.ndarray]:
+    """The square tiles of a fixture strip, left to right."""
+    img = cv2.imread(str(FP_DATA / name), cv2.IMREAD_GRAYSCALE)
+    assert img is not None and img.shape[1] % side_px == 0
+    return [np.ascontiguousarray(img[:, k:k + side_px])
+            for k in range(0, img.shape[1], side_px)]
+
+
+def test_a_via_or_a_streak_on_a_blotch_is_not_a_target(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Target-free bench frames (dev seeds 121-124, cut 128 px about their false positives):
+    five of board.jpg's vias, 7-11 px, a dark ring about a lighter hole in a bright pad (the
+    photo x1-2, low noise, real backgrounds), and a grass blotch with a light streak read
+    as a 19 x 8 px disc (low noise, clutter). The lines fitted through them are bright at
+    the crossing only: their weakest arm past 0.45 radii reads -0.6 to 0.2 of the lines'
+    light at the crossing, a target's 1 less blur and noise (0.31 and more on 512 far
+    targets of dev seed 125, 0.57 and more on 216 at 20-50 m of seed 126). Under ~12 px
+    the other arm and sector tests have too few pixels to speak. None found; with the
+    outer arms' test off, each (as on main at 022b941)."""
+    tiles = _tiles("fp_board_vias.png", 128) + _tiles("fp_grass_streak.png", 96)
+    cfg, spec = PatternConfig(), TargetSpec()
+    found = [bool(dp.detect_pattern(t, cfg, spec, full_width_px=640)) for t in tiles]
+    assert not any(found)
+    monkeypatch.setattr(dp, "_MIN_OUTER_ARM_SHARE", -np.inf)
+    found = [bool(dp.detect_pattern(t, cfg, spec, full_width_px=640)) for t in tiles]
+    assert all(found)
+
+
+def test_far_targets_whose_arms_read_weakest_are_still_found() -> None:
+    """The four 100 m targets at 30 degrees in high noise (9.6 px) whose weakest outer arm
+    read lowest on dev seed 125 (0.31-0.46 of the light at the crossing; cut 96 px about
+    them): each found, within a pixel of its truth (the tile's centre, to the pixel)."""
+    cfg, spec = PatternConfig(), TargetSpec()
+    for tile in _tiles("far_targets_weak_arms.png", 96):
+        found = dp.detect_pattern(tile, cfg, spec, full_width_px=640)
+        assert found and np.hypot(*(found[0].center_px - 48.0)) < 1.0
 
 
 def test_a_cross_over_a_dark_square_at_a_narrow_angle_is_not_a_target(
