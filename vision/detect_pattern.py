@@ -399,17 +399,21 @@ def _off_lines_contrast_dn(win: pf.Window, rq: NDArray, ctr: NDArray, e_mat: NDA
     quantile: a disc is dark through its core, a cross laid over a dark blob only in part
     of it (a low quantile took one, seed 35's negatives). -inf with too few such pixels,
     or none dark enough. Only where the whole core's contrast fails (the template costs a
-    pass over the window)."""
+    pass over the core)."""
     core = rq < pf.CORE_Q
-    if background_dn - float(np.min(win.g[core])) < cfg.min_contrast_dn:
+    g_core = win.g[core]
+    if background_dn - float(np.min(g_core)) < cfg.min_contrast_dn:
         return -math.inf  # (no quantile of the core's pixels can pass: no template)
-    q, _ = pf.q_coords(win.pix, ctr, e_mat)
-    lines = pf.line_template(win.pix, ctr, e_mat, q, rq, win.g, spec, pf.blur(cfg).sigma_px,
-                             fast=True)[2]
-    free = core & (lines < _OFF_LINES)
-    if free.sum() < _MIN_LEVEL_PX:
+    # (the template on the core's pixels only, a fifth of the window: its turn is read
+    # inside the core anyway, and its lines there are the same values in the same order)
+    pix_core = win.pix[core]
+    q_core, _ = pf.q_coords(pix_core, ctr, e_mat)
+    lines = pf.line_template(pix_core, ctr, e_mat, q_core, rq[core], g_core, spec,
+                             pf.blur(cfg).sigma_px, fast=True)[2]
+    free = lines < _OFF_LINES
+    if np.count_nonzero(free) < _MIN_LEVEL_PX:
         return -math.inf
-    return background_dn - pf.quantile(win.g[free], _OFF_LINES_DISC_QUANTILE)
+    return background_dn - pf.quantile(g_core[free], _OFF_LINES_DISC_QUANTILE)
 
 
 def _fit_rim(gray: NDArray[np.uint8], win: pf.Window, c0: NDArray, e_mat: NDArray,
