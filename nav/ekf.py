@@ -37,7 +37,8 @@ Measurements, and where each conversion happens:
   noise model is evaluated at the expected travel under the prior (not at the noisy
   measured one, which would weigh long-looking steps less and bias the speed low). Not
   gated (it drives the motion; stops and starts would look like outliers), but its
-  Mahalanobis distance is still reported.
+  Mahalanobis distance is still reported. Its turn is tested on its own, though, with the
+  noise model at the travel the wheels measured: see the rate reset below.
 - GPS (local x, y: LocalEnuFrame.to_local in update_gps_fix) -> x + b_e, y + b_n with the
   fix's own 1-sigma (gps_sigma_m: GST, else HDOP x UERE by fix quality, else default).
 
@@ -51,7 +52,13 @@ fast as possible in replay). Every call returns a GateDecision; nothing is logge
 A run of GPS rejections cannot lock the filter out: after `gps_reset_after_s` of nothing
 but rejections, or two consecutive fixes farther than `gps_reset_radius_m` from the
 estimate, the position is reset to the fix with an inflated covariance (likewise the
-heading after `compass_reset_after_s` of rejected compass readings). Samples that are not
+heading after `compass_reset_after_s` of rejected compass readings, and its rates with it,
+from the encoders). A run of rejections ends only after `reset_clear_accepts` accepts in a
+row: a wrong state with a small variance is still accepted now and then by chance. A turn
+rate far outside its covariance cannot lock the filter out either: when the encoders'
+turns over the last `rate_reset_window_steps` steps are beyond the chi-square quantile at
+`rate_reset_probability`, the heading and its rates are re-seeded from the encoders (the
+heading before the window plus their turns; the rate of the last step). Samples that are not
 finite, duplicated, or older than the filter by more than `max_sample_lag_s` are rejected
 and counted; slightly late ones are applied at the filter's time and counted as late. GPS
 dropouts are coasted on odometry and compass, the covariance growing with the odometry
@@ -77,7 +84,7 @@ correlation with each clone's position error) into later clones' positions.
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from statistics import NormalDist
@@ -98,6 +105,7 @@ _POSE = [X, Y, TH]
 # Quantisation floor of an encoder step's (d_center, d_theta) covariance (+-1 count).
 _ODOMETRY_FLOOR = np.diag([1e-10, 1e-10])
 _ODOMETRY_FLOOR.setflags(write=False)
+_FLOOR_TURN = float(_ODOMETRY_FLOOR[1, 1])
 # A sample is "the same one again" if its time matches the previous one of its sensor.
 _DUPLICATE_TOL_S = 1e-9
 _ALIGN_TOL_S = 1e-3
@@ -157,7 +165,8 @@ def gate_distance(probability: float, dof: int) -> float:
     """The Mahalanobis distance within which a chi-square(dof) variable lies with
     `probability`: sqrt of the quantile, in closed form for the filter's 1 and 2 dof.
 
-    1 dof: the quantile of |N(0, 1)|; 2 dof: the chi-square(2) CDF is 1 - exp(-q / 2).
+    1 dof: the quantile of |N(0, 1)|; 2 dof: the chi-square(2) CDF is 1 - exp(-q / 2);
+    more (the encoders' turn window): the closed-form survival function solved by bisection.
     """
     if not 0.0 < probability < 1.0:
         raise InputError(f"gate probability must be in (0, 1) (got {probability})")
@@ -165,7 +174,42 @@ def gate_distance(probability: float, dof: int) -> float:
         return NormalDist().inv_cdf(0.5 + 0.5 * probability)
     if dof == 2:
         return math.sqrt(-2.0 * math.log1p(-probability))
-    raise ValueError(f"gate_distance has closed forms for 1 and 2 dof only (got {dof})")
+    if not (isinstance(dof, int) and dof >= 1):
+        raise ValueError(f"gate_distance needs an integer dof >= 1 (got {dof})")
+    tail = 1.0 - probability
+    lo, hi = 0.0, float(dof)
+    while chi2_survival(hi, dof) > tail:
+        hi *= 2.0
+    for _ in range(200):  # the survival is monotone: bisection to the last bit
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        if chi2_survival(mid, dof) > tail:
+            lo = mid
+        else:
+            hi = mid
+    return math.sqrt(0.5 * (lo + hi))
+
+
+def chi2_survival(q: float, dof: int) -> float:
+    """P(chi-square(dof) > q) in closed form: the regularized upper incomplete gamma
+    Q(dof / 2, q / 2) for integer dof, e^-y sum_{i<m} y^i / i! for dof = 2m, and
+    erfc(sqrt y) + e^-y sum_{i<m} y^(i+1/2) / Gamma(i + 3/2) for dof = 2m + 1 (y = q / 2)."""
+    if q <= 0.0:
+        return 1.0
+    y = 0.5 * q
+    if dof % 2 == 0:
+        term, total = 1.0, 1.0
+        for i in range(1, dof // 2):
+            term *= y / i
+            total += term
+        return math.exp(-y) * total
+    total = math.erfc(math.sqrt(y))
+    term = math.sqrt(y) / math.gamma(1.5)
+    for i in range(dof // 2):
+        total += math.exp(-y) * term
+        term *= y / (i + 1.5)
+    return total
 
 
 def _ca_block(q: float, dt: float) -> tuple[tuple[float, float, float], ...]:
@@ -388,10 +432,26 @@ class NavFilter:
         self._var_compass = math.radians(config.sigma_compass_deg) ** 2
         prob = config.gate.probability
         self._gate_d = {m: gate_distance(prob, m) for m in (1, 2)}
+        # The encoders' turn window (update_odometry): per step (theta - dtheta, its
+        # variance, measured turn, its variance, aligned), and the squared turn distances.
+        window_steps = config.gate.rate_reset_window_steps
+        self._turn_window: deque[tuple[float, float, float, float, bool]] = deque(
+            maxlen=window_steps)
+        self._turn_window_d2: deque[float] = deque(maxlen=window_steps)
+        self._gate_enabled = config.gate.enabled
+        self._rate_reset_d2 = (gate_distance(config.gate.rate_reset_probability,
+                                             window_steps) ** 2 if window_steps > 0
+                               else math.inf)  # 0 steps: no rate reset (a 0-long deque)
         self._last_t: dict[str, float] = {}
         self._counts: dict[str, Counter[str]] = {
             s: Counter() for s in ("predict", "compass", "odometry", "gps")}
         self._reject_since: dict[str, float | None] = {"gps": None, "compass": None}
+        # Accepts in a row since the last rejection, per gated sensor: a run of rejections
+        # ends only after gate.reset_clear_accepts of them (GateConfig).
+        self._accepts_in_row: dict[str, int] = {"gps": 0, "compass": 0}
+        # The encoders' latest turn rate (mid-step t_s, rad/s, variance), for a compass
+        # reset's re-seeding of the rates.
+        self._encoder_rate: tuple[float, float, float] | None = None
         self._gps_far_count = 0
         self._last_compass_yaw: tuple[float, float] | None = None  # (t_s, yaw) for the blend
         self.last_decision: GateDecision | None = None
@@ -655,7 +715,15 @@ class NavFilter:
         if self._t is not None and t_s < self._t and reason == "accepted":
             counts["late"] += 1
         if sensor in self._reject_since:
-            self._reject_since[sensor] = None
+            if reason in ("reset", "init"):
+                self._reject_since[sensor] = None
+                self._accepts_in_row[sensor] = 0
+            elif self._reject_since[sensor] is not None:
+                # One accept inside a run of rejections does not end it (GateConfig).
+                self._accepts_in_row[sensor] += 1
+                if self._accepts_in_row[sensor] >= self.config.gate.reset_clear_accepts:
+                    self._reject_since[sensor] = None
+                    self._accepts_in_row[sensor] = 0
         decision = GateDecision(True, distance, reason, sensor, t_s, threshold)
         self.last_decision = decision
         return decision
@@ -667,6 +735,7 @@ class NavFilter:
         counts["gate"] += 1
         if self._reject_since.get(sensor) is None:
             self._reject_since[sensor] = t_s
+        self._accepts_in_row[sensor] = 0
         decision = GateDecision(False, distance, "gate", sensor, t_s, threshold)
         self.last_decision = decision
         return decision
@@ -708,6 +777,9 @@ class NavFilter:
             if since is not None and t - since >= gate.compass_reset_after_s:
                 inflated = self._var_compass * gate.reset_inflation ** 2
                 self._reset_states([TH], [yaw], [inflated])
+                # A heading held wrong this long may have been driven wrong by its rates:
+                # they start again from the encoders too, or the heading runs off again.
+                self._reseed_turn_rates(t)
                 self._counts["compass"]["resets"] += 1
                 return self._accept("compass", t, distance, threshold, "reset")
             return self._gate_reject("compass", t, distance, threshold)
@@ -719,7 +791,8 @@ class NavFilter:
         """An encoder step: du and dtheta (or mean speed and turn rate); not gated."""
         t = step.t_s
         cov = np.asarray(step.covariance, dtype=float)
-        values = (step.dt_s, step.d_center_m, step.d_theta_rad, *cov.ravel().tolist())
+        cov_values = cov.ravel().tolist()
+        values = (step.dt_s, step.d_center_m, step.d_theta_rad, *cov_values)
         refusal = self._admit("odometry", t, values)
         if refusal is None and not step.dt_s > 0.0:
             refusal = "non_finite"
@@ -742,7 +815,38 @@ class NavFilter:
         # Floor: a stationary step still has +-1 count of quantisation.
         r = (cov + _ODOMETRY_FLOOR) * (scale * scale)
         y, distance, pht, s = self._innovation(z, hx, h, r, np.subtract)
+        # The turn's own test, with the noise model at the travel the wheels measured (the
+        # step's own covariance): at the travel the prior predicts, the noise of a turn rate
+        # far outside its covariance grows with it and excuses it (a predicted 35 rad step
+        # read as 0 is 2 sigma there), and the rate never comes back. The squared distances
+        # of the last rate_reset_window_steps steps are summed (chi-square with that many
+        # dof for a consistent filter, whose innovations are white): one step far beyond
+        # its covariance or a bias that persists over the window both exceed it.
+        var_turn = cov_values[3] + _FLOOR_TURN
+        turn_d2 = y.item(1) ** 2 / (s.item(1, 1) - r.item(1, 1) + var_turn * scale * scale)
+        p = self._p
+        # What a reset replays: theta - dtheta (the heading at the last encoder step: the
+        # two integrate the same turn, with the same process noise) and its variance.
+        self._turn_window.append((self._x.item(TH) - self._x.item(DTH),
+                                  p.item(TH, TH) + p.item(DTH, DTH) - 2.0 * p.item(TH, DTH),
+                                  step.d_theta_rad, var_turn, aligned))
+        window_d2 = self._turn_window_d2
+        window_d2.append(turn_d2)
+        if self._gate_enabled and sum(window_d2) > self._rate_reset_d2:
+            distance = math.sqrt(sum(window_d2))
+            # The path part of the step is an ordinary update; the turns re-seed the
+            # heading states (_reset_turn_from_encoders).
+            self._kalman_update(y[:1], h[:1], r[:1, :1], pht[:, :1], s[:1, :1])
+            self._reset_turn_from_encoders(t, dt)
+            self._restart_du(t)
+            self._counts["odometry"]["resets"] += 1
+            return self._accept("odometry", t, distance, math.sqrt(self._rate_reset_d2),
+                                "reset")
         self._kalman_update(y, h, r, pht, s)
+        gain_t = 1.0 + self._x.item(KT)
+        # The mean rate over the step: the rate at mid-step.
+        self._encoder_rate = (t - 0.5 * dt, step.d_theta_rad / (dt * gain_t),
+                              var_turn / (dt * gain_t) ** 2)
         self._restart_du(t)
         return self._accept("odometry", t, distance, self._gate_d[2], "not_gated")
 
@@ -807,6 +911,67 @@ class NavFilter:
         if self._cross is not None:
             self._cross[DU] = self._cross[DTH] = 0.0
         self._du_origin_t = max(t_s, self._t if self._t is not None else t_s)
+
+    def _reset_turn_from_encoders(self, t_s: float, dt_s: float) -> None:
+        """Re-seed the heading chain from the encoders when the window of their turns is far
+        beyond its covariance (update_odometry), as the GPS and compass resets re-seed theirs.
+
+        theta' := the mean turn rate of the last step (ending at t_s, dt_s long), with
+        reset_inflation^2 times its variance (the turn's, the scale k_theta's, and theta''
+        over half the step: the mean rate is the mid-step one); theta'' := 0 with its
+        initial variance. theta: the heading before the window plus the encoders' turns over
+        it, with the variance of that start plus the inflated turn variances, and the
+        covariance with theta' that the last turn gives both; the compass and GPS
+        information of the window, taken in at the wrong rate, is given up. A misaligned
+        step in the window leaves a gap the encoders did not measure, integrated at the
+        wrong rate: theta then keeps its value with the initial (unknown) variance. The
+        window starts again.
+        """
+        x, p, cfg = self._x, self._p, self.config
+        inflation = cfg.gate.reset_inflation ** 2
+        gain_t = 1.0 + x.item(KT)
+        var_k = p.item(KT, KT)
+        window = self._turn_window
+        heading, var_heading, _, _, _ = window[0]
+        var_turn_last = 0.0
+        for _, _, turn, var_turn, _ in window:
+            turn /= gain_t
+            var_turn_last = (var_turn + turn * turn * var_k) / (gain_t * gain_t)
+            heading += turn
+            var_heading += inflation * var_turn_last
+        aligned = all(w[4] for w in window)
+        if not aligned:
+            heading = x.item(TH)
+            var_heading = math.radians(cfg.initial_sigma_heading_deg) ** 2
+        rate = window[-1][2] / (gain_t * dt_s)
+        var_rate_measured = var_turn_last / (dt_s * dt_s)
+        var_accel = math.radians(cfg.initial_sigma_turn_accel_deg_s2) ** 2
+        var_rate = inflation * var_rate_measured + var_accel * (0.5 * dt_s) ** 2
+        self._reset_states([TH, THD, THDD], [heading, rate, 0.0],
+                           [var_heading, var_rate, var_accel])
+        if aligned:
+            # theta carries the last step's turn noise that theta' is made of.
+            p[TH, THD] = p[THD, TH] = inflation * var_turn_last / dt_s
+        self._encoder_rate = (t_s - 0.5 * dt_s, rate, var_rate_measured)
+        window.clear()
+        self._turn_window_d2.clear()
+
+    def _reseed_turn_rates(self, t_s: float) -> None:
+        """theta', theta'' after a compass reset: the encoders' latest turn rate with
+        reset_inflation^2 times its variance plus what theta'' (initial variance) can have
+        changed it since; no encoder rate: 0 with the initial turn-rate variance, inflated.
+        theta'' := 0 with its initial variance."""
+        cfg = self.config
+        inflation = cfg.gate.reset_inflation ** 2
+        var_accel = math.radians(cfg.initial_sigma_turn_accel_deg_s2) ** 2
+        if self._encoder_rate is not None:
+            t_rate, rate, var = self._encoder_rate
+            age_s = max(t_s - t_rate, 0.0)
+            var_rate = inflation * var + var_accel * age_s * age_s
+        else:
+            rate = 0.0
+            var_rate = inflation * math.radians(cfg.initial_sigma_turn_rate_deg_s) ** 2
+        self._reset_states([THD, THDD], [rate, 0.0], [var_rate, var_accel])
 
     # ----------------------------------------------------------------------- GPS
     def update_gps_fix(self, fix: GpsFix,

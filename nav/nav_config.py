@@ -106,6 +106,29 @@ class GateConfig:
     compass_reset_after_s: float = pydantic.Field(default=3.0, gt=0)
     reset_inflation: float = pydantic.Field(default=4.0, ge=1.0,
                                             description="sigma multiplier after a reset")
+    # A run of rejections (the reset timers above) ends only after this many accepted
+    # samples in a row: a heading or position that is wrong with a small variance is still
+    # accepted now and then by chance (its variance grows between the rejections, or it
+    # spins past the truth), and one such accept must not restart the timer; a filter that
+    # agrees with the sensor again is accepted every time with `probability`.
+    reset_clear_accepts: int = pydantic.Field(
+        default=3, ge=1, description="accepts in a row that end a run of rejections")
+    # The encoders are not gated, but when their heading changes over the last
+    # rate_reset_window_steps steps are beyond this chi-square probability of their
+    # covariance (the noise model at the travel the wheels measured), the heading and its
+    # rates are re-seeded from the encoders (NavFilter.update_odometry): a turn rate far
+    # outside its covariance otherwise excuses itself (the noise model at the travel it
+    # predicts grows with it) and never comes back. The probability is far beyond the
+    # gates' because a reset costs the heading's precision: tested at every 50 Hz step,
+    # 1e-9 is one false reset in ~5000 h of driving for a consistent filter. The window is
+    # about a motor time constant (8 steps at 50 Hz, 0.16 s; ProcessNoiseConfig): a turn that
+    # stays off its prediction that long is no start or stop the process noise allows.
+    rate_reset_probability: float = pydantic.Field(
+        default=1.0 - 1e-9, gt=0.5, lt=1.0,
+        description="encoder turns beyond this chi-square probability -> rate reset")
+    rate_reset_window_steps: int = pydantic.Field(
+        default=8, ge=0, le=1000,
+        description="encoder steps in the rate reset's test; 0 = no rate reset")
 
 
 @dataclass(config=STRICT_CONFIG, frozen=True)

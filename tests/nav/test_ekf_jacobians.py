@@ -129,8 +129,10 @@ def test_the_filter_predicts_with_these_models() -> None:
     np.testing.assert_array_equal(f.state, motion_model(x0, dt, phi))
 
 
-@pytest.mark.parametrize("probability", [0.6, 0.9, 0.99, 0.999, 0.99999])
-@pytest.mark.parametrize("dof", [1, 2])
+@pytest.mark.parametrize("probability", [0.6, 0.9, 0.99, 0.999, 0.99999, 1.0 - 1e-9])
+@pytest.mark.parametrize("dof", [1, 2, 3, 8, 9, 40])
 def test_gate_distance_is_the_chi_square_quantile(probability: float, dof: int) -> None:
-    expected = math.sqrt(chi2.ppf(probability, dof))
-    assert gate_distance(probability, dof) == pytest.approx(expected, rel=1e-10)
+    expected = math.sqrt(chi2.isf(1.0 - probability, dof))
+    # 1 dof: NormalDist's inverse is good to ~3e-9 this far out in the tail
+    rel = 1e-8 if dof == 1 and probability > 0.99999 else 1e-10
+    assert gate_distance(probability, dof) == pytest.approx(expected, rel=rel)

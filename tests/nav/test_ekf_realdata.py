@@ -126,6 +126,9 @@ def test_ekf_on_real_odometry_with_simulated_fixes(drive, seed: int) -> None:
     assert np.mean(r[settled, 4]) < 4.0
     stats = f.stats["gps"]
     assert stats["resets"] == 0 and stats["rejected"] <= 3
+    # Real odometry never trips the encoders' turn-rate reset (a reset on good data would
+    # cost the heading's precision).
+    assert f.stats["odometry"]["resets"] == 0
 
 
 def test_real_odometry_scale_error_needs_the_scale_states(drive) -> None:

@@ -5,6 +5,9 @@ The scene is the one that put a rig run 8.55 m off (outside its 3.08 m ellipse):
 stands still, the daemon's loop stalls for half a second, then the compass readings of the
 stall arrive at once, stamped alike, a spike first; the EKF takes the spike (its predicted
 heading variance grew over the gap), overshoots, and gates out every good reading after it.
+Since the EKF's turn-rate reset (nav.ekf, gate.rate_reset_*) the filter itself recovers
+from that scene within one encoder step; the settled pose's defence is tested with the
+reset switched off, as the filter was then.
 """
 
 from __future__ import annotations
@@ -64,7 +67,7 @@ def standing(settings):
     return robot
 
 
-def test_a_spike_after_a_stall_throws_the_ekf_off_but_not_the_settled_pose(settings) -> None:
+def _stall_and_spike(settings) -> StandingRobot:
     robot = StandingRobot(settings)
     robot.run(0.0, 5.0)
     # the loop stalls 0.5 s; the stall's compass readings come stamped alike, a spike first
@@ -73,6 +76,23 @@ def test_a_spike_after_a_stall_throws_the_ekf_off_but_not_the_settled_pose(setti
         robot.core.add_sample(CompassReading(5.5, mag + offset))
     robot.core.add_sample(EncoderReading(5.5, 0, 0))
     robot.run(5.51, 6.0)
+    return robot
+
+
+def test_the_ekf_is_no_longer_thrown_off_by_a_spike_after_a_stall(settings) -> None:
+    # The spike's overshoot is a turn rate far outside its covariance; the encoders (the
+    # robot stands still) reset it and the heading (nav.ekf, gate.rate_reset_*).
+    robot = _stall_and_spike(settings)
+    nav = robot.core.tick(6.0)
+    assert abs(float(heading_difference_deg(nav.heading_deg, 0.0))) < 1.0
+    assert robot.core.settled_pose(6.0).consistent
+
+
+def test_a_spike_after_a_stall_throws_the_ekf_off_but_not_the_settled_pose() -> None:
+    # Without the EKF's rate reset the filter takes the spike and is thrown off: the
+    # settled pose must still hold (its defence does not rest on the filter's).
+    settings = load_settings(overrides=["nav.ekf.gate.rate_reset_window_steps=0"])
+    robot = _stall_and_spike(settings)
     nav = robot.core.tick(6.0)
     # the premise: the filter's own heading is far off and it claims a few degrees
     nav_error = abs(float(heading_difference_deg(nav.heading_deg, 0.0)))

@@ -1,0 +1,262 @@
+"""The heading-rate reset from the encoders, and the compass reset's timer and rates.
+
+A turn rate set far outside its covariance (a glitch, a timing fault under load) excused
+itself: the odometry noise model, evaluated at the travel the prior predicts, grows with
+the wrong rate, so the encoders could not pull it back, the compass was gated out and a
+stray accept restarted the compass reset's timer. These tests render that fault into a
+synthetic drive (nav_scenario.drive), check that good drives never trigger the new reset,
+and check the covariance it sets against Monte Carlo.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from config.errors import InputError
+from nav.ekf import TH, THD, THDD, NavFilter
+from nav.frames import yaw_rad_to_heading_deg
+from nav.nav_config import EkfConfig, nav_config_from
+from nav.samples import CompassReading, PoseEstimate
+from tests.nav.nav_scenario import drive
+from tests.nav.test_ekf import (
+    MATCHED,
+    _band,
+    _honest_start,
+    _model_matched_drive,
+    _nees_config,
+    _run,
+)
+
+DEFAULT = nav_config_from({}).ekf
+FAULT_T_S = 10.0
+
+
+def _start() -> PoseEstimate:
+    return PoseEstimate(0.0, 0.0, 0.0, 0.3, np.diag([0.3 ** 2, 0.3 ** 2, math.radians(2.0) ** 2]))
+
+
+def _inject_rate(f: NavFilter, rate_rad_s: float) -> None:
+    """The fault: theta' set to a wrong value with a tiny variance, as a glitch would."""
+    f._x[THD] = rate_rad_s
+    f._p[THD, :] = 0.0
+    f._p[:, THD] = 0.0
+    f._p[THD, THD] = 1e-8
+
+
+def _runaway(config: EkfConfig, seed: int, rate_deg_s: float, duration_s: float = 14.0):
+    """The lead's runaway drive (/tmp/lead8/runaway.py): heading errors (deg) by time, and
+    the filter at the end; no fault when rate_deg_s is NaN."""
+    scenario = drive(seed=seed, duration_s=duration_s, compass_every=5)
+    f = NavFilter(config, _start())
+    errors: dict[float, float] = {}
+    for s in scenario.samples:
+        if abs(s.t_s - FAULT_T_S) < 1e-9 and not math.isnan(rate_deg_s):
+            _inject_rate(f, math.radians(rate_deg_s))
+        f.update_odometry(s.step)
+        if s.compass is not None:
+            f.update_compass(s.compass)
+        if s.gps is not None:
+            f.update_gps(s.gps[0], s.gps[1], s.t_s, s.gps[2], s.gps[3])
+        errors[s.t_s] = math.degrees(abs(math.remainder(f.state[TH] - s.truth[2],
+                                                        2 * math.pi)))
+    return errors, f
+
+
+@functools.cache
+def _clean(seed: int) -> dict[float, float]:
+    return _runaway(DEFAULT, seed, math.nan)[0]
+
+
+# Before the reset: at 1e5 deg/s the rate never came back (still ~1e5 deg/s at 20 s,
+# 137-146 of 300 compass readings gated out); at 300 deg/s the heading was 30-55 deg off
+# for 1-4 s. Now, 0.2 s after the fault, the heading is that of the same drive without it.
+@pytest.mark.parametrize("rate_deg_s", [300.0, 1e5])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_a_turn_rate_runaway_is_reset_from_the_encoders(seed: int, rate_deg_s: float) -> None:
+    errors, f = _runaway(DEFAULT, seed, rate_deg_s)
+    clean = _clean(seed)
+    excess = [errors[t] - clean[t] for t in errors if t >= FAULT_T_S + 0.2]
+    assert max(excess) < 0.5, max(excess)
+    assert f.stats["odometry"]["resets"] >= 1
+    assert f.stats["compass"]["rejected"] <= 3
+    assert abs(math.degrees(f.state[THD])) < 60.0  # the drive turns at most ~9 deg/s
+
+
+def _reset_count(config: EkfConfig, seeds: range, duration_s: float, **drive_kw) -> int:
+    resets = 0
+    for seed in seeds:
+        f = NavFilter(config, _start())
+        _run(f, drive(seed=seed, duration_s=duration_s, **drive_kw))
+        resets += f.stats["odometry"]["resets"]
+    return resets
+
+
+# Good drives: the shipped (abrupt-robot) process noise over gentle, fast-turning,
+# jerky and scale-biased drives, and the test config matched to the gentle drive.
+GOOD_DRIVES = [
+    (DEFAULT, {}),
+    (DEFAULT, {"compass_every": 5}),
+    (DEFAULT, {"turn_rad_s": 1.0, "heading_jerk_rad_s3": 2.0, "path_jerk_m_s3": 1.0}),
+    (DEFAULT, {"odometry_scale": (0.03, -0.04), "gps_bias_fraction": 0.6}),
+    (MATCHED, {}),
+]
+
+
+@pytest.mark.parametrize(("seeds", "duration_s"),
+                         [(range(200, 202), 15.0),
+                          pytest.param(range(300, 325), 30.0, marks=pytest.mark.slow)])
+def test_good_drives_never_trigger_the_rate_reset(seeds: range, duration_s: float) -> None:
+    for config, kw in GOOD_DRIVES:
+        assert _reset_count(config, seeds, duration_s, **kw) == 0, kw
+
+
+def _reset_errors(n_runs: int, inflation: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per run, the (theta, theta') error right after a reset and the filter's 2x2
+    covariance of it, on drives drawn from the filter's own model (test_ekf's NEES drives)."""
+    base = _nees_config(0.0)
+    config = base.__class__(**{**base.__dict__, "gate": base.gate.__class__(
+        **{**base.gate.__dict__, "reset_inflation": inflation})})
+    errors, covs = [], []
+    for run in range(n_runs):
+        scenario = _model_matched_drive(np.random.default_rng(700 + run), 7000 + run, 4.0, 0.0)
+        f = NavFilter(config, _honest_start())
+        previous = scenario.samples[0]
+        for s in scenario.samples:
+            fault = abs(s.t_s - 3.0) < 1e-9
+            if fault:
+                _inject_rate(f, math.radians(1e4))
+            f.update_odometry(s.step)
+            if fault:
+                assert f.last_decision is not None and f.last_decision.reason == "reset"
+                # The true rate: the truth's mean over the step (its change over half a step
+                # is ~1e-4 of the reset's sigma).
+                rate = math.remainder(s.truth[2] - previous.truth[2], 2 * math.pi) / s.step.dt_s
+                errors.append([math.remainder(f.state[TH] - s.truth[2], 2 * math.pi),
+                               f.state[THD] - rate])
+                covs.append(f.covariance[np.ix_([TH, THD], [TH, THD])])
+                break
+            if s.compass is not None:
+                f.update_compass(s.compass)
+            if s.gps is not None:
+                f.update_gps(s.gps[0], s.gps[1], s.t_s, s.gps[2], s.gps[3])
+            previous = s
+    return np.array(errors), np.array(covs)
+
+
+@pytest.mark.parametrize(("n_runs", "confidence"),
+                         [(40, 0.999), pytest.param(300, 0.99, marks=pytest.mark.slow)])
+def test_the_reset_covariance_against_monte_carlo(n_runs: int, confidence: float) -> None:
+    # Without its deliberate inflation the reset's covariance is the exact one (the heading
+    # before the window, plus the encoders' turns; the rate from the last turn, correlated
+    # with the heading through it), so the mean NEES of independent runs must be in the
+    # chi-square band; with reset_inflation the measured part is that many times wider.
+    errors, covs = _reset_errors(n_runs, 1.0)
+    nees = [e @ np.linalg.solve(c, e) for e, c in zip(errors, covs, strict=True)]
+    low, high = _band(n_runs, 2, confidence)
+    assert low <= np.mean(nees) <= high, (np.mean(nees), low, high)
+    inflated_errors, inflated = _reset_errors(n_runs, 4.0)
+    np.testing.assert_array_equal(errors, inflated_errors)  # the same estimate either way
+    ratio = inflated[:, 1, 1] / covs[:, 1, 1]
+    assert np.all((ratio > 15.9) & (ratio <= 16.0))
+    assert np.all(inflated[:, 0, 0] > covs[:, 0, 0])
+
+
+# A heading that only the compass moves: rates known to be nil, hardly any heading jerk.
+QUIET = {"initial_sigma_turn_rate_deg_s": 0.01, "initial_sigma_turn_accel_deg_s2": 0.01,
+         "process": {"sigma_heading_jerk_rad_s3": 1e-4}}
+
+
+def _quiet(odometry: bool) -> EkfConfig:
+    return nav_config_from({"ekf": {**QUIET, "odometry_in_update": odometry}}).ekf
+
+
+def _compass_at(f: NavFilter, t_s: float, yaw_rad: float) -> str:
+    reading = CompassReading(t_s, float(yaw_rad_to_heading_deg(yaw_rad)), is_true=True)
+    return f.update_compass(reading).reason
+
+
+def test_an_isolated_accept_does_not_restart_the_compass_reset_timer() -> None:
+    # A heading 40 deg off the compass with a 0.5 deg sigma: every reading is gated out,
+    # except one a second that agrees with the filter (a stray accept, as a heading
+    # spinning past the truth gives). The reset must still come compass_reset_after_s after
+    # the first rejection; before, each stray accept restarted the timer and it never came.
+    config = _quiet(odometry=False)
+    f = NavFilter(config, PoseEstimate(0.0, 0.0, 0.0, 0.0, np.diag([1.0, 1.0, 1e-4])))
+    truth = math.radians(40.0)
+    reasons = {}
+    for k in range(1, 60):
+        t = 0.1 * k
+        stray = k % 10 == 5
+        reasons[round(t, 1)] = _compass_at(f, t, f.state[TH] if stray else truth)
+        if reasons[round(t, 1)] == "reset":
+            break
+    assert [r for t, r in reasons.items() if t % 1.0 == 0.5] == ["accepted"] * 3
+    assert reasons[round(0.1 + config.gate.compass_reset_after_s, 1)] == "reset"
+    assert abs(math.remainder(f.state[TH] - truth, 2 * math.pi)) < math.radians(1.0)
+
+
+def test_accepts_in_a_row_end_a_run_of_rejections() -> None:
+    # Two rejections, then the filter agrees with the compass again: reset_clear_accepts
+    # accepts in a row end the run, so a later rejection starts a new timer.
+    config = _quiet(odometry=False)
+    clear = config.gate.reset_clear_accepts
+    f = NavFilter(config, PoseEstimate(0.0, 0.0, 0.0, 0.0, np.diag([1.0, 1.0, 1e-4])))
+    t = 0.0
+    for _ in range(2):
+        t += 0.1
+        assert _compass_at(f, t, math.radians(30.0)) == "gate"
+    for k in range(clear):
+        t += 0.1
+        assert _compass_at(f, t, f.state[TH]) == "accepted"
+        assert (f._reject_since["compass"] is None) == (k == clear - 1)
+    t += config.gate.compass_reset_after_s - 0.05
+    assert _compass_at(f, t, math.radians(30.0)) == "gate"  # a new run, not a reset
+
+
+@pytest.mark.parametrize("encoders", [True, False])
+def test_a_compass_reset_re_seeds_the_turn_rates(encoders: bool) -> None:
+    # A heading 40 deg off with a 1 deg sigma: the compass reset restores it, and the rates
+    # start again with it: from the encoders' turn when they are used (the drive turns at
+    # most 0.15 rad/s), else from zero with the inflated initial variance; theta'' from
+    # zero with its initial variance. Before, a reset left the rates as they were.
+    config = _quiet(odometry=encoders)
+    scenario = drive(seed=15, duration_s=10.0)
+    f = NavFilter(config, PoseEstimate(0.0, 0.0, 0.0, 0.3 + math.radians(40.0),
+                                       np.diag([0.09, 0.09, math.radians(1.0) ** 2])))
+    rate_after = None
+    for s in scenario.samples:
+        f.update_odometry(s.step)
+        if s.compass is not None and f.update_compass(s.compass).reason == "reset":
+            rate_after = (f.state[THD], f.covariance[THD, THD], f.covariance[THDD, THDD])
+            break
+    assert rate_after is not None
+    rate, var_rate, var_accel = rate_after
+    assert var_accel == pytest.approx(math.radians(config.initial_sigma_turn_accel_deg_s2) ** 2)
+    inflation = config.gate.reset_inflation
+    if encoders:
+        assert abs(rate) < 0.15 + 4.0 * math.sqrt(var_rate)
+        assert var_rate > inflation ** 2 * 1e-4  # the encoders' one-step rate, inflated
+    else:
+        assert rate == 0.0
+        assert var_rate == pytest.approx(
+            (inflation * math.radians(config.initial_sigma_turn_rate_deg_s)) ** 2)
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("rate_reset_probability", 1.0), ("rate_reset_probability", 0.5),
+    ("rate_reset_window_steps", -1), ("rate_reset_window_steps", 2.5),
+    ("reset_clear_accepts", 0)])
+def test_bad_reset_settings_are_refused(field: str, value: float) -> None:
+    with pytest.raises(InputError, match=field):
+        nav_config_from({"ekf": {"gate": {field: value}}})
+
+
+def test_a_window_of_no_steps_switches_the_rate_reset_off() -> None:
+    config = nav_config_from({"ekf": {"gate": {"rate_reset_window_steps": 0}}}).ekf
+    errors, f = _runaway(config, 0, 1e5)
+    assert f.stats["odometry"]["resets"] == 0
+    assert max(errors[t] for t in errors if t >= FAULT_T_S + 0.2) > 30.0  # the old runaway
