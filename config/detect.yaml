@@ -57,7 +57,9 @@ detect:
     small_min_line_ratio: 1.1    # lines' light / background light (white lines)
     small_max_corner: 0.12       # darkness just outside the rim (a dark square's corners)
     # when nothing is found: candidates from the lines' crossing (their angular harmonic),
-    # not from a dark region, for discs over small_max_diameter_px up to this (0 = off).
+    # not from a dark region, for discs over small_max_diameter_px up to this at 640 px of
+    # the image's full width, in proportion at other widths (0 = off; 128 px at 1280 x 960,
+    # whose 20 m disc is 96 px: a fixed 64 px left 3 of dev seed 111's 13 misses there).
     # On dark grass a 20-50 m disc merges with the ground and forms no region: on held-out
     # seed 21 this found 52 of 160 in-scope misses (0 of 240 hits lost), at +1 cross on a
     # dark square per 400 cluttered target-free frames and 1.26x on target-free frames

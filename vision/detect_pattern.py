@@ -968,7 +968,12 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
                     or _square_beyond_doubt(gray, det, spec, cfg) is not None:
                 continue
             found.append(det)
-    d_hi_cross = min(d_max, cfg.cross_max_diameter_px)
+    # (in proportion to the image's width, as the disc's size at a given range is: a fixed
+    # 64 px never reached a 20 m disc's 96 px at 1280 x 960, whose verification, started
+    # from a disc a third the size, read its "background" inside the disc: 3 of dev seed
+    # 111's 13 misses there)
+    d_hi_cross = min(d_max, cfg.cross_max_diameter_px * (full_width_px or w)
+                     / _CROSS_REFERENCE_WIDTH_PX)
     if spec.has_lines and not found and d_hi_cross > max(d_min, cfg.small_max_diameter_px):
         found += _cross_led(gray, cfg, spec, max(d_min, cfg.small_max_diameter_px), d_hi_cross,
                             ruled_out=ruled_out, pyramid=pyramid)
@@ -996,6 +1001,8 @@ def _distinct(found: list[Detection]) -> list[Detection]:
             kept.append(d)
     return kept
 
+
+_CROSS_REFERENCE_WIDTH_PX = 640.0  # the image width cross_max_diameter_px is given at
 
 # The small-disc path's candidates: where the lines cross (vision.detect_candidates), first.
 _CROSS_SIZES = (0.75, 1.0, 1.33)  # disc sizes tried about a crossing's nominal one (the

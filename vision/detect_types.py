@@ -127,11 +127,12 @@ class PatternConfig:
     small_max_corner: float = pydantic.Field(default=0.12, gt=0,
                                              description="darkness just outside a small "
                                              "disc's rim, fraction of its contrast")
-    cross_max_diameter_px: float = pydantic.Field(default=64.0, ge=0,
-                                                  description="when nothing else is found, "
-                                                  "candidates from the lines' crossing for "
-                                                  "discs over small_max_diameter_px up to "
-                                                  "this size, px (0 = off)")
+    cross_max_diameter_px: float = pydantic.Field(
+        default=64.0, ge=0,
+        description="when nothing else is found, candidates from the lines' crossing for "
+        "discs over small_max_diameter_px up to this size at 640 px of the image's full "
+        "width, in proportion at other widths (128 px at 1280: a fixed 64 px never reached "
+        "20 m's 96 px disc there; 0 = off)")
 
     @pydantic.model_validator(mode="after")
     def _ordered(self) -> PatternConfig:
