@@ -266,7 +266,7 @@ def _small_search(m: _SmallModel, center: NDArray, spec: TargetSpec, cfg: Patter
     crossing, with cheap tests between (they reject most candidates before the costly
     shape search and centre fit): (best fit, centre) or the reason to reject."""
     ctr = np.asarray(center, dtype=float)
-    best = _cheap_stages(m, ctr, (1.0, 0.0), spec, cfg, blur, trace)
+    best = _cheap_stages(m, ctr, (1.0, 0.0), spec, cfg, blur, trace, softer_levels=True)
     if isinstance(best, str):
         return best
     s = best.shape[0]
@@ -296,6 +296,13 @@ def _small_search(m: _SmallModel, center: NDArray, spec: TargetSpec, cfg: Patter
 _SMALL_SOFT_BLUR_PX = 1.0  # the softer edge blur a small disc may have (config's: 0.7)
 
 
+def _soft_blur() -> pf.Blur:
+    """The model's blur at the softer edge, _SMALL_SOFT_BLUR_PX (as `pf.blur` builds the
+    configured one)."""
+    ramp = math.sqrt(1.0 + (pf.RAMP_PER_SIGMA * _SMALL_SOFT_BLUR_PX) ** 2)
+    return pf.Blur(ramp, ramp / pf.RAMP_PER_SIGMA)
+
+
 def _sharper_or_softer(m: _SmallModel, best: _SmallBest, ctr: NDArray, spec: TargetSpec,
                        cfg: PatternConfig) -> _SmallBest:
     """The best fit, or, when it reads "dark outside the rim" or "disc not dark", the best
@@ -312,10 +319,9 @@ def _sharper_or_softer(m: _SmallModel, best: _SmallBest, ctr: NDArray, spec: Tar
 
     if edge_fits(best.fit):
         return best
-    ramp = math.sqrt(1.0 + (pf.RAMP_PER_SIGMA * _SMALL_SOFT_BLUR_PX) ** 2)
     s, r, an = best.shape
     soft = m.best_of([(s * f, r, an) for f in (*_SMALL_FINE_SIZES, 1.0)], ctr, spec,
-                     pf.Blur(ramp, ramp / pf.RAMP_PER_SIGMA), False)
+                     _soft_blur(), False)
     return soft if soft is not None and edge_fits(soft.fit) else best
 
 
@@ -436,22 +442,38 @@ def _small_model(gray: NDArray[np.uint8], ctr: NDArray, a0: float, cfg: PatternC
 
 
 def _cheap_stages(m: _SmallModel, ctr: NDArray, shape: tuple[float, float], spec: TargetSpec,
-                  cfg: PatternConfig, blur: pf.Blur, trace: list[str] | None
-                  ) -> _SmallBest | str:
+                  cfg: PatternConfig, blur: pf.Blur, trace: list[str] | None,
+                  softer_levels: bool = False) -> _SmallBest | str:
     """The small model's first two stages at one shape (axis ratio, major-axis angle rad):
     the first look over its sizes (linear ramps), then the sized fit, each with its test
-    and slack: the sized fit, or the reason to reject."""
+    and slack: the sized fit, or the reason to reject. `softer_levels`: the sized fit's
+    levels read at the softer edge too (the small path's own search, whose final checks
+    refit there; not where these stages are the whole check, `small_model_rejects`: a
+    cross on a 14 px dark square in high noise, which the region verification passed, got
+    through its levels at the softer edge, seed 34's target-free frames)."""
     best = m.best_of([(s, *shape) for s in _SMALL_FIRST_SIZES], ctr, spec, blur, True)
     if best is None:
         return "no fit"
     pf.note(trace, f"first look {best.fit.ncc:.3f}")
     if best.fit.ncc < cfg.small_ncc_min - _SMALL_FIRST_NCC_SLACK:
         return f"small ncc {best.fit.ncc:.2f} (first look)"
-    best = m.best_of([(s, *shape) for s in _SMALL_SIZES], ctr, spec, blur, False)
+    sized = [(s, *shape) for s in _SMALL_SIZES]
+    best = m.best_of(sized, ctr, spec, blur, False)
     if best is None:
         return "no fit"
     why = _sized_rejects(best, cfg)
+    if softer_levels and why is not None and why.startswith(_SIZED_LEVELS):
+        # (the levels' test at the softer edge too, which the final checks refit a disc
+        # too light at (`_sharper_or_softer`): the lines' spill, too narrow in the model,
+        # put on the disc read 0.72 of the background here on a clear 100 m target in
+        # high noise, dev seed 112, which passes every check at the softer edge)
+        soft = m.best_of(sized, ctr, spec, _soft_blur(), False)
+        if soft is not None and _sized_rejects(soft, cfg) is None:
+            return best
     return best if why is None else why
+
+
+_SIZED_LEVELS = "disc "  # (the sized fit's levels verdict's text)
 
 
 def _sized_rejects(best: _SmallBest, cfg: PatternConfig) -> str | None:
@@ -461,7 +483,7 @@ def _sized_rejects(best: _SmallBest, cfg: PatternConfig) -> str | None:
         return f"small ncc {best.fit.ncc:.2f} (sized)"
     if best.fit.disc_ratio > cfg.small_max_disc_ratio + _SMALL_SIZED_SLACK \
             or best.fit.line_ratio < cfg.small_min_line_ratio - _SMALL_SIZED_SLACK:
-        return (f"disc {best.fit.disc_ratio:.2f} lines {best.fit.line_ratio:.2f} of the "
+        return (f"{_SIZED_LEVELS}{best.fit.disc_ratio:.2f} lines {best.fit.line_ratio:.2f} of the "
                 "background (sized)")
     return None
 

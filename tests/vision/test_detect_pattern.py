@@ -1051,3 +1051,30 @@ def test_a_far_target_whose_lines_spill_over_its_disc_is_refitted_at_a_softer_ed
         sp.verify_small(tile, centre, np.eye(2) * 0.5 * _SMALL_D_PX, spec, cfg, trace,
                         undark=undark)
         assert "disc not dark" in trace[-1], (k, trace[-1])
+
+
+# a 96 x 96 tile of a bench-vision target frame in high noise (dev seed 112, 640 x 480: 100 m
+# at 30 degrees, no clutter): the truth's centre
+_SIZED_SOFT_EDGE_TRUTH_PX = (47.502, 47.774)
+
+
+def test_a_far_target_too_light_at_the_sized_stage_is_read_at_the_softer_edge_too(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The small path's sized fit, a cheap test before the shape search, refused this 100 m
+    target in high noise on its levels (disc 0.72 of the background, the lines' spill put on
+    it) before the final checks could refit it at the softer edge. Read at the softer edge
+    too, the sized stage passes it, and it is found within 0.5 px; with no softer edge it
+    is refused at the sized stage."""
+    tile = cv2.imread(str(FP_DATA / "sized_soft_edge_far_target.png"), cv2.IMREAD_GRAYSCALE)
+    assert tile is not None
+    result = detect(tile, "pattern")
+    assert result.found
+    assert np.hypot(*(result.best.center_px - _SIZED_SOFT_EDGE_TRUTH_PX)) < 0.5
+    cfg, spec = PatternConfig(), TargetSpec()
+    monkeypatch.setattr(sp, "_soft_blur", lambda: pf.blur(cfg))
+    assert not detect(tile, "pattern").found
+    centre, undark = sp.candidates(tile, cfg, _SMALL_D_PX, cfg.min_diameter_px, 2)[0]
+    trace: list = []
+    sp.verify_small(tile, centre, np.eye(2) * 0.5 * _SMALL_D_PX, spec, cfg, trace,
+                    undark=undark)
+    assert "(sized)" in trace[-1], trace[-1]
