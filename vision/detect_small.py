@@ -220,6 +220,60 @@ def row_background(pix: NDArray, lin: NDArray, ring: NDArray, center: NDArray) -
     return v_l[row] + (v_r[row] - v_l[row]) * t
 
 
+_NOISE_TRIM = 0.9  # the neighbours' differences' lowest share that gives the noise
+# (a half-normal's mean below its 0.9 quantile, 1.645 scales: 0.6575 of its scale)
+_TRIMMED_MEAN_PER_SCALE = 0.6575
+_MIN_NOISE_PX = 30
+
+
+def _pixel_noise_dn(win: pf.Window, center: NDArray, r_lo_px: float, r_hi_px: float
+                    ) -> float:
+    """The pixel noise's standard deviation (DN) about a small disc, from the differences
+    of horizontal and of vertical neighbours between `r_lo_px` and `r_hi_px` of `center`
+    (clear of the disc): a smooth background's differences are its noise, sqrt(2) of it;
+    the mean of their magnitude's lowest _NOISE_TRIM (a line or an edge among them is
+    not noise), the smaller of the two directions (a texture's streaks run one way).
+    0 when too few pixels. Correlated noise (blur, JPEG) reads low: the bound it sets
+    is the stricter."""
+    g = win.g.reshape(win.y1 - win.y0, win.x1 - win.x0)
+    xy = win.pix.reshape(g.shape + (2,))
+    r_px = np.hypot(xy[..., 0] - center[0], xy[..., 1] - center[1])
+    use = (r_px > r_lo_px) & (r_px < r_hi_px)
+    sigmas = []
+    for d, ok in ((np.diff(g, axis=1), use[:, 1:] & use[:, :-1]),
+                  (np.diff(g, axis=0), use[1:] & use[:-1])):
+        a = np.sort(np.abs(d[ok]))
+        if len(a) < _MIN_NOISE_PX:
+            return 0.0
+        a = a[: int(_NOISE_TRIM * len(a))]
+        sigmas.append(float(a.mean()) / (_TRIMMED_MEAN_PER_SCALE * math.sqrt(2.0)))
+    return min(sigmas)
+
+
+def _noise_free_ncc(m: _SmallModel, best: _SmallBest, ctr: NDArray, cfg: PatternConfig
+                    ) -> float:
+    """The small fit's correlation (eq. 4.7, within _SMALL_FIT_Q) corrected for the pixel
+    noise's attenuation (Spearman's): over its reliability, the share of the pixels'
+    variance that is not noise. Noise of variance s^2 alone takes a perfect model's
+    correlation down to sqrt(1 - s^2 / var): at 80-100 m in the bench's high noise (~5 DN
+    on a 10 px disc) clear targets read 0.77-0.80 against small_ncc_min 0.8, their
+    reliability ~0.9. The noise in linear light: each pixel's (DN) through the camera's
+    response at its level."""
+    _, rq = pf.q_coords(m.pix, ctr, best.e_mat)
+    own = rq < _SMALL_FIT_Q
+    var = float(np.var(m.lin[own]))
+    noise_dn = m.noise_dn()
+    if noise_dn <= 0 or var <= 0:
+        return best.fit.ncc
+    gam = cfg.camera_gamma
+    dlin_dn = gam / 255.0 * np.maximum(m.g[own] / 255.0, 1e-3) ** (gam - 1.0)
+    noise_var = float(np.mean((noise_dn * dlin_dn) ** 2))
+    return best.fit.ncc / math.sqrt(max(1.0 - noise_var / var, _MIN_RELIABILITY))
+
+
+_MIN_RELIABILITY = 0.5  # (the noise at most half the variance: beyond it no correction)
+
+
 class _SmallModel:
     """A small candidate's pixels (a circle about it), in grey and linear light, with each
     pixel's background light from the ring outside the disc, row by row."""
@@ -235,11 +289,21 @@ class _SmallModel:
         self.ring = (r_px > _SMALL_RING_Q * a0) & (r_px < _SMALL_RING_Q * a0 + _SMALL_RING_PX)
         # every shape is fitted on the same pixels, so that their correlations compare
         self.support = r_px < _SMALL_SUPPORT_Q * a0
+        self._win, self._center, self._reach = win, center, reach
+        self._noise_dn: float | None = None
         if self.ring.sum() >= _SMALL_MIN_RING_PX:
             # (from a ring clear of the largest disc tried and of a dark square's corners)
             row_ring = (r_px > _SMALL_ROW_RING_Q * a0) \
                 & (r_px < _SMALL_ROW_RING_Q * a0 + _SMALL_RING_PX)
             self.bg = row_background(self.pix, self.lin, row_ring, center)
+
+    def noise_dn(self) -> float:
+        """The pixel noise about the disc (`_pixel_noise_dn`, clear of the largest disc
+        tried), DN; computed once, when first asked (by the final checks only)."""
+        if self._noise_dn is None:
+            self._noise_dn = _pixel_noise_dn(self._win, self._center,
+                                             _SMALL_ROW_RING_Q * self.a0, self._reach)
+        return self._noise_dn
 
     def ellipse(self, shape: tuple[float, float, float]) -> NDArray:
         """E of a (size, axis ratio, major-axis angle rad) shape, sizes in radii."""
@@ -325,12 +389,16 @@ def _sharper_or_softer(m: _SmallModel, best: _SmallBest, ctr: NDArray, spec: Tar
     return soft if soft is not None and edge_fits(soft.fit) else best
 
 
-def _check_small(best: _SmallBest, spec: TargetSpec, cfg: PatternConfig) -> str | None:
-    """The small fit's tests: its correlation, a dark disc, bright lines, nothing dark
-    just outside the rim, equally spaced lines, the size."""
+def _check_small(best: _SmallBest, spec: TargetSpec, cfg: PatternConfig,
+                 ncc: float | None = None) -> str | None:
+    """The small fit's tests: its correlation (`ncc`, default the fit's), a dark disc,
+    bright lines, nothing dark just outside the rim, equally spaced lines, the size."""
     fit = best.fit
-    if fit.ncc < cfg.small_ncc_min:
-        return f"small ncc {fit.ncc:.2f}"
+    if ncc is None:
+        if fit.ncc < cfg.small_ncc_min:
+            return f"small ncc {fit.ncc:.2f}"
+    elif ncc < cfg.small_ncc_min:
+        return f"small ncc {ncc:.2f} ({fit.ncc:.2f} with the noise)"
     if fit.disc_ratio > cfg.small_max_disc_ratio:
         return f"disc not dark ({fit.disc_ratio:.2f} of the background)"
     if fit.line_ratio < max(cfg.small_min_line_ratio,
@@ -502,7 +570,7 @@ def verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
     if isinstance(found, str):
         return pf.note(trace, found)
     best, ctr = found
-    why = _check_small(best, spec, cfg)
+    why = _check_small(best, spec, cfg, _noise_free_ncc(m, best, ctr, cfg))
     if why is not None:
         return pf.note(trace, why)
     ext = _small_line_end(m, best, ctr)

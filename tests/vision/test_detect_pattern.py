@@ -1078,3 +1078,81 @@ def test_a_far_target_too_light_at_the_sized_stage_is_read_at_the_softer_edge_to
     sp.verify_small(tile, centre, np.eye(2) * 0.5 * _SMALL_D_PX, spec, cfg, trace,
                     undark=undark)
     assert "(sized)" in trace[-1], trace[-1]
+
+
+# a 96 x 96 tile of a bench-vision target frame in high noise (dev seed 114, 640 x 480: 100 m
+# at 30 degrees, no clutter): the truth's centre
+_NOISY_FAR_TRUTH_PX = (47.531, 47.764)
+
+
+def test_a_far_target_in_high_noise_is_judged_by_its_noise_free_correlation(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The bench's high noise (~5 DN on a 10 px disc) takes even a perfect model's eq. 4.7
+    down to sqrt(1 - noise / variance): this clear 100 m target's small fit reads 0.77,
+    under small_ncc_min 0.8. Corrected for the noise's attenuation it passes, and it is
+    found within 0.5 px; judged by the plain correlation, not."""
+    tile = cv2.imread(str(FP_DATA / "noisy_far_target.png"), cv2.IMREAD_GRAYSCALE)
+    assert tile is not None
+    result = detect(tile, "pattern")
+    assert result.found
+    assert np.hypot(*(result.best.center_px - _NOISY_FAR_TRUTH_PX)) < 0.5
+    monkeypatch.setattr(sp, "_noise_free_ncc", lambda _m, best, *a: best.fit.ncc)
+    assert not detect(tile, "pattern").found
+    cfg, spec = PatternConfig(), TargetSpec()
+    centre, undark = sp.candidates(tile, cfg, _SMALL_D_PX, cfg.min_diameter_px, 2)[0]
+    trace: list = []
+    sp.verify_small(tile, centre, np.eye(2) * 0.5 * _SMALL_D_PX, spec, cfg, trace,
+                    undark=undark)
+    assert "small ncc 0.7" in trace[-1], trace[-1]
+
+
+@pytest.mark.parametrize("sigma_dn", [2.0, 4.0, 8.0])
+def test_the_small_models_pixel_noise_reads_the_noise_added(sigma_dn: float) -> None:
+    """The small model's pixel noise (neighbours' differences about the disc) on a smooth
+    ramp with white Gaussian noise of sigma_dn: within 10 % of it, whatever the ramp (a
+    smooth background's differences are its noise); and on a lone bright line across it
+    (the trimmed differences leave it out) within 15 %."""
+    rng = np.random.default_rng(int(sigma_dn))
+    yy, xx = np.mgrid[0:96, 0:96]
+    ramp = 90.0 + 0.4 * xx + 0.2 * yy
+    centre = np.array([48.0, 48.0])
+    for k in range(5):
+        img = np.clip(np.round(ramp + rng.normal(0.0, sigma_dn, ramp.shape)), 0, 255
+                      ).astype(np.uint8)
+        win = pf.window(img, centre, 20.0, 5)
+        assert abs(sp._pixel_noise_dn(win, centre, 10.0, 20.0) / sigma_dn - 1.0) < 0.1, k
+        lined = img.copy()
+        lined[:, 30:32] = 200
+        win = pf.window(lined, centre, 20.0, 5)
+        assert abs(sp._pixel_noise_dn(win, centre, 10.0, 20.0) / sigma_dn - 1.0) < 0.15, k
+
+
+def test_the_noise_free_correlation_undoes_the_noise_added_monte_carlo() -> None:
+    """Monte Carlo over 8 draws of 6 DN white noise added to a clean rendered 100 m target
+    (three scenes): the small fit's correlation corrected for the noise (`_noise_free_ncc`)
+    averages within 0.01 of the clean image's, while the plain correlation drops over
+    0.015 under it; the noise read is within 10 % of what was added (and the clean grass's
+    own, 1-1.6 DN, in quadrature)."""
+    cfg, spec = PatternConfig(), TargetSpec()
+
+    def fit(img: np.ndarray, centre: np.ndarray) -> tuple[float, float, float]:
+        m = sp._small_model(img, centre, 0.5 * _SMALL_D_PX, cfg)
+        found = sp._small_search(m, centre, spec, cfg, pf.blur(cfg), None)
+        assert not isinstance(found, str), found
+        best, ctr = found
+        return best.fit.ncc, sp._noise_free_ncc(m, best, ctr, cfg), m.noise_dn()
+
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        pose, placement = facing_target(100.0, 0.0, camera_height_m=1.5, center_up_m=0.75,
+                                        roll_deg=float(rng.uniform(0, 90)))
+        frame = render_scene(CAM, pose, placement,
+                             SceneOptions(noise_sigma_dn=0.0, blur_sigma_px=0.8), rng)
+        centre = np.asarray(frame.truth.center_px)
+        ncc0, ncc0_free, noise0_dn = fit(frame.image, centre)
+        draws = np.array([fit(np.clip(np.round(frame.image + rng.normal(0.0, 6.0,
+                                                                       frame.image.shape)),
+                                      0, 255).astype(np.uint8), centre) for _ in range(8)])
+        assert abs(draws[:, 1].mean() - ncc0_free) < 0.01, seed
+        assert draws[:, 0].mean() < ncc0 - 0.015, seed
+        assert abs(draws[:, 2].mean() / math.hypot(6.0, noise0_dn) - 1.0) < 0.1, seed
