@@ -31,9 +31,9 @@ from vision.least_squares import (
 __all__ = ["dedupe_kept", "disc_fit_lm", "disc_model", "filled_region_moments",
            "first_look_ncc",
            "line_fill", "lines_brightness", "lines_fit_lm", "local_peaks", "mask_regions",
-           "q_coords", "ray_maps", "rim_points", "rim_residuals", "ring_harmonic", "ring_maps",
-           "sector_medians", "small_fit", "track_line_fit", "track_pre_centre",
-           "track_read_rim"]
+           "q_coords", "ray_maps", "rim_points", "rim_residuals", "ring_core_quantiles",
+           "ring_harmonic", "ring_maps", "sector_medians", "small_fit", "track_line_fit",
+           "track_pre_centre", "track_read_rim"]
 
 _SQRT1_2 = math.sqrt(0.5)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
@@ -1553,6 +1553,46 @@ def _pairwise_sum_f32(v: NDArray, lo: int, n: int) -> np.float32:
         res = np.float32(res + v[lo + i])
         i += 1
     return res
+
+
+@njit(cache=True)
+def ring_core_quantiles(g: NDArray, rq: NDArray, ring_lo: float, ring_hi: float,
+                        core_hi: float, ps_core: NDArray, ps_ring: NDArray
+                        ) -> tuple[int, int, NDArray, NDArray]:
+    """The pixels' grey levels `g` in the core (rq < core_hi) and on the ring (ring_lo <
+    rq < ring_hi): their counts and nearest-rank quantiles at ps_core and ps_ring
+    (vision.detect_fit.quantiles': rank round(p (n - 1)), rounded half to even as Python
+    rounds; order statistics, so the same values whatever the selection), in one pass
+    and a partition each, where numpy's masks, gathers and partitions cost ~10 calls.
+    NaN quantiles where a set is empty."""
+    n = g.shape[0]
+    core = np.empty(n)
+    ring = np.empty(n)
+    n_core = 0
+    n_ring = 0
+    for i in range(n):
+        r = rq[i]
+        if r > ring_lo and r < ring_hi:
+            ring[n_ring] = g[i]
+            n_ring += 1
+        if r < core_hi:
+            core[n_core] = g[i]
+            n_core += 1
+    q_core = np.full(ps_core.shape[0], np.nan)
+    q_ring = np.full(ps_ring.shape[0], np.nan)
+    if n_core > 0:
+        vals = core[:n_core]
+        last = n_core - 1
+        for j in range(ps_core.shape[0]):
+            k = min(last, max(0, int(round(ps_core[j] * last))))
+            q_core[j] = np.partition(vals, k)[k]
+    if n_ring > 0:
+        vals = ring[:n_ring]
+        last = n_ring - 1
+        for j in range(ps_ring.shape[0]):
+            k = min(last, max(0, int(round(ps_ring[j] * last))))
+            q_ring[j] = np.partition(vals, k)[k]
+    return n_core, n_ring, q_core, q_ring
 
 
 @njit(cache=True)

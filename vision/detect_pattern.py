@@ -79,6 +79,8 @@ _OFF_LINES_DISC_QUANTILE = 0.5  # ... and off its lines: their middle (the lines
 # quantile gets under, are out)
 _LINE_QUANTILE = 0.97   # the lines' level
 _MIN_LEVEL_PX = 8       # pixels needed in the ring and in the core to take their levels
+_LEVEL_CORE_PS = np.array([_DISC_QUANTILE, _LINE_QUANTILE])  # (_levels' quantiles, as
+_LEVEL_RING_PS = np.array([_BG_QUANTILE, 0.25, 0.75])        # arrays for their kernel)
 _FIRST_LOOK_NCC_SLACK = 0.4  # the first look may score this far below ncc_cross_min
 _PRE_FIT_NCC_SLACK = 0.25    # ... and the template before the line fit this far
 _OFF_LINES = 0.05       # a pixel is off the lines below this much of the lines' model
@@ -370,13 +372,15 @@ def _levels(win: pf.Window, rq: NDArray, ctr: NDArray, e_mat: NDArray, spec: Tar
             cfg: PatternConfig) -> _Levels | str:
     """The background, disc and line levels about the current ellipse (p = ctr + E q,
     rq its radius of each window pixel), or why not."""
-    g = win.g
-    ring = (rq > _LEVEL_RING_Q[0]) & (rq < _LEVEL_RING_Q[1])
-    core = rq < pf.CORE_Q
-    if np.count_nonzero(ring) < _MIN_LEVEL_PX or np.count_nonzero(core) < _MIN_LEVEL_PX:
+    # (the ring's and the core's counts and quantiles compiled: kn.ring_core_quantiles,
+    # pf.quantiles' values of the masked pixels)
+    n_core, n_ring, q_core, q_ring = kn.ring_core_quantiles(
+        win.g, np.ascontiguousarray(rq, dtype=np.float64), _LEVEL_RING_Q[0],
+        _LEVEL_RING_Q[1], pf.CORE_Q, _LEVEL_CORE_PS, _LEVEL_RING_PS)
+    if n_ring < _MIN_LEVEL_PX or n_core < _MIN_LEVEL_PX:
         return "too few pixels"
-    disc_dn, lines_dn = pf.quantiles(g[core], (_DISC_QUANTILE, _LINE_QUANTILE))
-    bg_dn, q1, q3 = pf.quantiles(g[ring], (_BG_QUANTILE, 0.25, 0.75))
+    disc_dn, lines_dn = float(q_core[0]), float(q_core[1])
+    bg_dn, q1, q3 = float(q_ring[0]), float(q_ring[1]), float(q_ring[2])
     lv = _Levels(bg_dn, disc_dn, lines_dn, (q3 - q1) / _IQR_PER_SIGMA)
     contrast_dn = lv.contrast_dn
     if contrast_dn < cfg.min_contrast_dn and spec.has_lines:

@@ -526,3 +526,23 @@ def test_the_sector_medians_kernel_is_np_median_by_sector(seed, n, min_count, le
                             np.median)
     assert np.array_equal(got, ref)
     assert np.array_equal(got, dp._sector_medians_numpy(values, sector, 77.5, min_count))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), n=st.integers(0, 600), levels=st.integers(2, 256))
+def test_the_ring_core_quantiles_kernel_is_quantiles_of_the_masks(seed, n, levels) -> None:
+    """The core's and the ring's counts and nearest-rank quantiles, compiled, are
+    pf.quantiles' of the masked pixels to the bit (ties, repeated grey levels and ranks
+    that round half to even included)."""
+    rng = np.random.default_rng(seed)
+    g = rng.integers(0, levels, n).astype(np.float64)
+    rq = rng.uniform(0.0, 2.0, n)
+    ps_core, ps_ring = np.array([0.25, 0.97, 0.5]), np.array([0.3, 0.25, 0.75])
+    n_core, n_ring, q_core, q_ring = kn.ring_core_quantiles(g, rq, 1.25, 1.6, 0.85,
+                                                            ps_core, ps_ring)
+    core, ring = rq < 0.85, (rq > 1.25) & (rq < 1.6)
+    assert (n_core, n_ring) == (np.count_nonzero(core), np.count_nonzero(ring))
+    if n_core:
+        assert list(q_core) == list(pf.quantiles(g[core], tuple(ps_core)))
+    if n_ring:
+        assert list(q_ring) == list(pf.quantiles(g[ring], tuple(ps_ring)))
