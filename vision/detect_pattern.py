@@ -1163,11 +1163,12 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
                 and not _settled_on_ruled_out(det, ruled_out) \
                 and not _settled_on_refused(det, refused):
             return [det]
-    # (where one of the first crossing's narrow first looks, computed above, passes)
+    # (where one of the first crossing's narrow first looks, computed above, reaches the
+    # template's bound before the line fit: the look costs 2-5 ms, 640-1280 px wide)
     narrow = [j for j, (_, r) in enumerate(_cross_shapes(large[0]))
               if r <= _LINES_END_RATIOS[0]]
-    det = _lines_end_led(gray, large[0], spec, cfg, trace) \
-        if narrow and float(np.max(ncc[0, narrow])) >= min_ncc else None
+    det = _lines_end_led(gray, large[0], spec, cfg, trace) if narrow and float(
+        np.max(ncc[0, narrow])) >= cfg.ncc_cross_min - _PRE_FIT_NCC_SLACK else None
     if det is not None and d_min <= det.diameter_px <= d_max * 1.1 \
             and not _settled_on_ruled_out(det, ruled_out) \
             and not _settled_on_refused(det, refused) \
@@ -1195,7 +1196,7 @@ _LINES_END_SIZES = (0.7, 0.85, 1.0, 1.15)
 # squares, seen straight on, and on grass), while the 50 m targets at 60 degrees it is for
 # read 0.26-0.77 (development seeds 41/42/51/61)
 _LINES_END_RATIOS = (0.65, 0.45, 0.3)
-_LINES_END_FITTED = 4  # the best first looks fitted
+_LINES_END_FITTED = 2  # the best first looks fitted
 _LINES_END_FINE = (0.93, 1.0, 1.07)     # sizes about the best, after the crossing's fit
 _LINES_END_FINE_RATIO = (0.85, 1.0, 1.0 / 0.85)  # ... and axis ratios
 
