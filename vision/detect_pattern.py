@@ -681,21 +681,24 @@ def _weakest_outer_arm(win: pf.Window, rq: NDArray, cross: _CrossFit, blur_sigma
     return float(np.min(coef[2:]) / coef[1])
 
 
-_SECTOR_Q = (0.3, 0.9)  # a sector's pixels between the arms: this far out (radii), clear of
-# the crossing's blur and of the rim's
-_MIN_SECTOR_PX = 6
 _MIN_SECTOR_DARKNESS = 0.5  # the lightest sector at least this share of the disc's contrast
+_SECTOR_MAX_COND = 1e10  # the sectors' normal equations worse conditioned: not fitted
 
 
 def _lightest_sector_darkness(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit,
                               lv: _Levels, cross: _CrossFit) -> float:
     """The lightest of the disc's sectors between the lines' arms, in the ellipse's frame
-    (where the target's arms are equally spaced: 4 quadrants for 2 lines): the mean grey
-    level of its pixels off the lines, as a share of the disc's contrast below the
-    background (1: as dark as the disc, 0: the background). The target's disc is dark in
-    every sector; a cross laid over a dark bar or rectangle, the bar along two opposite
-    sectors, leaves the other two the background's (an X over a dark rectangle, its rim
-    fitted about the rectangle: 0.06). 1.0 when a sector has too few pixels to say."""
+    (where the target's arms are equally spaced: 4 quadrants for 2 lines), as a share of
+    the disc's contrast below the background (1: as dark as the disc, 0: the background).
+    Each sector's level by least squares over the disc's core: grey = that sector's level
+    x (1 - the lines' model) + the lines' light x the model, so the lines' blur is
+    accounted for and every pixel counts, at any size (the mean of the pixels off the
+    lines, as before, had too few pixels to say under ~20 px). The target's disc is dark
+    in every sector (0.83 and more on 728 targets of dev seeds 125-126); a cross laid over
+    a dark bar or rectangle, the bar along two opposite sectors, leaves the other two the
+    background's (an X over a dark rectangle, its rim fitted about the rectangle: 0.06),
+    and grass blades crossing over a dark gap between them leave a sector of grass (0.25,
+    skimage grass, fresh seed 134). 1.0 when it cannot be fitted."""
     e_inv = np.linalg.inv(rim.e_mat)
     arms = []
     for th in cross.thetas:
@@ -703,20 +706,19 @@ def _lightest_sector_darkness(win: pf.Window, q: NDArray, rq: NDArray, rim: RimF
         b = math.atan2(u[1], u[0])
         arms += [b % (2.0 * math.pi), (b + math.pi) % (2.0 * math.pi)]
     arms_sorted = np.sort(np.asarray(arms))
-    sel = (rq > _SECTOR_Q[0]) & (rq < _SECTOR_Q[1]) & (cross.lines < _OFF_LINES)
-    # (the angles of the selected pixels only, the same values in the same order: the
-    # annulus off the lines is ~a fifth of the window)
-    q_sel, g_sel = q[sel], win.g[sel]
+    sel = rq < pf.CORE_Q
+    q_sel, lines = q[sel], cross.lines[sel]
     phi = np.arctan2(q_sel[:, 1], q_sel[:, 0]) % (2.0 * math.pi)
     sector = np.searchsorted(arms_sorted, phi) % len(arms_sorted)
-    contrast = max(lv.contrast_dn, 1.0)
-    lightest = 1.0
-    for k in range(len(arms_sorted)):
-        vals = g_sel[sector == k]
-        if len(vals) < _MIN_SECTOR_PX:
-            return 1.0
-        lightest = min(lightest, (lv.background_dn - float(vals.mean())) / contrast)
-    return lightest
+    n = len(arms_sorted)
+    a = np.zeros((len(lines), n + 1))
+    a[np.arange(len(lines)), sector] = 1.0 - lines
+    a[:, n] = lines
+    ata = a.T @ a
+    if np.linalg.cond(ata) > _SECTOR_MAX_COND:
+        return 1.0
+    levels = np.linalg.solve(ata, a.T @ win.g[sel])[:n]
+    return float(np.min(lv.background_dn - levels)) / max(lv.contrast_dn, 1.0)
 
 
 def _check_cross(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,

@@ -908,8 +908,10 @@ def test_a_cross_over_a_dark_square_at_a_narrow_angle_is_not_a_target(
     are equally spaced, and such an X got through (held-out seed 37, low noise with
     clutter, 50 px, from the crossing-led search); but the two sectors between the arms
     along the lines' narrow bisector lie mostly off the square, in the background (0.06
-    of the disc's contrast there), where a target's disc is dark in all four (0.69 and
-    more over 896 hits of seeds 5 and 11). None taken; without the sectors' test, some."""
+    of the disc's contrast there; 0.03-0.16 by the least-squares form), where a target's
+    disc is dark in all four (0.69 and more over 896 hits of seeds 5 and 11; 0.83 and
+    more by the least-squares form, dev seeds 125-126). None taken; without the sectors'
+    test, some."""
     spec, cfg = TargetSpec(), PatternConfig()
     frames = [_cross_on_square(s, 44.0, 1.0, 90.0 - 45.0 - 23.0, noise=LOW_NOISE,
                                crossing_deg=46.0) for s in range(12)]
@@ -922,13 +924,31 @@ def test_a_cross_over_a_dark_square_at_a_narrow_angle_is_not_a_target(
     assert taken() > 0
 
 
+def test_grass_blades_crossing_over_a_gap_are_not_a_target(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A target-free bench frame (fresh seed 134, skimage grass at 1-2x, low noise): two
+    grass blades crossing over a dark gap between others, read as a 21.6 x 16.9 px disc
+    that passed every test; one of the sectors between the blades is grass, not disc. Its
+    sectors' levels by least squares over the core (the lines' blur in the model) read it
+    0.25 of the disc's contrast, where a target's read 0.83 and more (728 targets of dev
+    seeds 125-126); the mean of the pixels off the lines, the test's earlier form, had
+    read 0.66. Not found; with the sectors' test off, found (as on main at 7809c46)."""
+    img = cv2.imread(str(FP_DATA / "fp_grass_blades_crossing.png"), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    cfg, spec = PatternConfig(), TargetSpec()
+    assert not dp.detect_pattern(img, cfg, spec, full_width_px=640)
+    monkeypatch.setattr(dp, "_MIN_SECTOR_DARKNESS", -np.inf)
+    assert dp.detect_pattern(img, cfg, spec, full_width_px=640)
+
+
 def test_a_cross_past_a_dark_squares_sides_is_not_a_target(monkeypatch: pytest.MonkeyPatch
                                                            ) -> None:
     """A bench frame (held-out seed 37, high noise with clutter, cut about its false
     positive): thick lines past a small dark square's sides, the rim fitted about their
     ends (21 px), two of the sectors between the arms the background's (0.20 and 0.28 of
-    the disc's contrast; a target's lightest read 0.69 and more over 896 hits of seeds 5
-    and 11). Not found; with the sectors' test off, found (as on main at 476e9e9)."""
+    the disc's contrast; -0.04 by the least-squares form; a target's lightest read 0.69
+    and more over 896 hits of seeds 5 and 11). Not found; with the sectors' test off,
+    found (as on main at 476e9e9)."""
     img = cv2.imread(str(FP_DATA / "fp_cross_past_a_square.png"), cv2.IMREAD_GRAYSCALE)
     assert img is not None
     assert not detect(img, "pattern").found
