@@ -4,6 +4,7 @@ narrow oblique disc the pyramid used to lose."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from pathlib import Path
 
@@ -838,9 +839,67 @@ def test_the_rim_harmonic_standard_error_matches_monte_carlo() -> None:
 
 FP_DATA = Path(__file__).resolve().parents[1] / "data"
 
+# Bench vision's target-free frames cut from real photographs are third-party pixels (the
+# photo under ../shared/realdata or bundled with scikit-image): never copied into the repo,
+# each is rebuilt here by the bench's own code from where its seeded stream stood before
+# the frame. The stream: rng [seed, 0] (640 x 480) after its 6 procedural backgrounds, 400
+# frames a condition, then the real frames before this one (400 a condition + 200 real, as
+# the false-positive harvests that found them ran it); its position as 64-bit draws from
+# the seeded state, and the 32-bit half it held (numpy buffers one for small integers).
+# The photo was drawn from the bench's list then, this many long: the draw of its index
+# takes the same bits whichever photo sits there.
+_BENCH_REAL_IMAGES = 44
 
-@pytest.mark.parametrize("name", ["fp_board_letter_1.png", "fp_board_letter_2.png",
-                                  "fp_camera_junction.png"])
+
+@functools.cache
+def _bench_photos() -> dict[str, np.ndarray]:
+    from tools import bench_vision as bv
+    return dict(bv.real_images()[0])
+
+
+def _bench_real_frame(seed: int, draws: int, half_u32: int | None, photo: str
+                      ) -> np.ndarray:
+    """The target-free bench vision frame cut from `photo` (a name of the bench's
+    real_images()) where the stream [seed, 0] stood `draws` 64-bit draws in, holding the
+    32-bit `half_u32`; skipped when the photo is absent."""
+    from tools import bench_vision as bv
+    image = _bench_photos().get(photo)
+    if image is None:
+        where = "../shared/realdata/images" if photo.startswith("realdata:") else "skimage.data"
+        pytest.skip(f"the frame's photograph {photo} is absent ({where})")
+    rng = np.random.default_rng([seed, 0])
+    rng.bit_generator.advance(draws)
+    if half_u32 is not None:
+        rng.bit_generator.state = {**rng.bit_generator.state, "has_uint32": 1,
+                                   "uinteger": half_u32}
+    res = "640x480"
+    plan = dataclasses.replace(bv.make_plan(False, None, None, (res,)), conditions=())
+    pose0, _ = bv.facing_target(50.0, camera_height_m=bv.CAMERA_HEIGHT_M)
+    frames = bv._negative_frames(plan, res, bv.camera_for(res), pose0, [],
+                                 [(photo, image)] * _BENCH_REAL_IMAGES, rng)
+    return next(iter(frames))[0]
+
+
+def _tile(frame: np.ndarray, centre_px: tuple[int, int], side_px: int) -> np.ndarray:
+    """A side_px square of frame about centre_px (x, y), its edges replicated past the
+    frame's."""
+    half = side_px // 2
+    padded = np.pad(frame, half, mode="edge")
+    x, y = centre_px
+    return np.ascontiguousarray(padded[y:y + side_px, x:x + side_px])
+
+
+# board.jpg x1.52 (seed 35, frame 1622) and x1.14 mirrored (frame 1759), 128 px crops at
+# (x0, y0); skimage camera (seed 36, frame 1674), a 320 px crop
+_BOARD = "realdata:circles_real/board.jpg"
+_JUNCTION_OR_LETTER = {
+    "board_letter_1": (35, (510_307_723, 1_445_810_058), _BOARD, (146, 19), 128),
+    "board_letter_2": (35, (553_321_735, None), _BOARD, (399, 0), 128),
+    "camera_junction": (36, (526_648_806, 295_919_923), "skimage:camera", (320, 50), 320),
+}
+
+
+@pytest.mark.parametrize("name", list(_JUNCTION_OR_LETTER))
 def test_a_junction_or_a_letter_with_an_arm_missing_is_not_a_target(
         name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """Target-free frames of bench vision (real photographs, low noise; cut about its false
@@ -851,8 +910,9 @@ def test_a_junction_or_a_letter_with_an_arm_missing_is_not_a_target(
     more), nor, past 0.45 radii, as bright as at the crossing (the outer arms' test, which
     came later). Not found, with either test on its own; with both off, found (as on main
     at d1e5948)."""
-    img = cv2.imread(str(FP_DATA / name), cv2.IMREAD_GRAYSCALE)
-    assert img is not None
+    seed, (draws, half_u32), photo, (x0, y0), side_px = _JUNCTION_OR_LETTER[name]
+    frame = _bench_real_frame(seed, draws, half_u32, photo)
+    img = np.ascontiguousarray(frame[y0:y0 + side_px, x0:x0 + side_px])
     assert not detect(img, "pattern").found
     for test in ("_MIN_ARM_SHARE", "_MIN_OUTER_ARM_SHARE"):
         with monkeypatch.context() as m:
@@ -871,18 +931,32 @@ def _tiles(name: str, side_px: int) -> list[np.ndarray]:
             for k in range(0, img.shape[1], side_px)]
 
 
+# seed, frame, where its stream stood, the false positive's centre (rounded), px
+_BOARD_VIAS = ((121, 1773, (557_727_105, None), (190, 50)),
+               (122, 1634, (514_095_847, None), (480, 77)),
+               (123, 1721, (541_405_049, None), (184, 69)),
+               (124, 1730, (544_233_295, None), (162, 53)),
+               (123, 1792, (563_697_648, 1_400_811_648), (586, 444)))
+
+
+@pytest.mark.parametrize("source", ["board_vias", "grass_streak"])
 def test_a_via_or_a_streak_on_a_blotch_is_not_a_target(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        source: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """Target-free bench frames (dev seeds 121-124, cut 128 px about their false positives):
     five of board.jpg's vias, 7-11 px, a dark ring about a lighter hole in a bright pad (the
-    photo x1-2, low noise, real backgrounds), and a grass blotch with a light streak read
-    as a 19 x 8 px disc (low noise, clutter). The lines fitted through them are bright at
+    photo x1-2, low noise, real backgrounds; rebuilt from ../shared), and a grass blotch
+    with a light streak read as a 19 x 8 px disc (low noise, clutter; seed 121, frame 684,
+    a 96 px tile). The lines fitted through them are bright at
     the crossing only: their weakest arm past 0.45 radii reads -0.6 to 0.2 of the lines'
     light at the crossing, a target's 1 less blur and noise (0.31 and more on 512 far
     targets of dev seed 125, 0.57 and more on 216 at 20-50 m of seed 126). Under ~12 px
     the other arm and sector tests have too few pixels to speak. None found; with the
     outer arms' test off, each (as on main at 022b941)."""
-    tiles = _tiles("fp_board_vias.png", 128) + _tiles("fp_grass_streak.png", 96)
+    if source == "board_vias":
+        tiles = [_tile(_bench_real_frame(seed, draws, half_u32, _BOARD), centre, 128)
+                 for seed, _frame, (draws, half_u32), centre in _BOARD_VIAS]
+    else:
+        tiles = _tiles("fp_grass_streak.png", 96)
     cfg, spec = PatternConfig(), TargetSpec()
     found = [bool(dp.detect_pattern(t, cfg, spec, full_width_px=640)) for t in tiles]
     assert not any(found)
@@ -924,6 +998,9 @@ def test_a_cross_over_a_dark_square_at_a_narrow_angle_is_not_a_target(
     assert taken() > 0
 
 
+_GRASS = (522_254_173, 91_105_551)  # where seed 134's stream stood before its frame 1660
+
+
 def test_grass_blades_crossing_over_a_gap_are_not_a_target(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """A target-free bench frame (fresh seed 134, skimage grass at 1-2x, low noise): two
@@ -932,9 +1009,9 @@ def test_grass_blades_crossing_over_a_gap_are_not_a_target(
     sectors' levels by least squares over the core (the lines' blur in the model) read it
     0.25 of the disc's contrast, where a target's read 0.83 and more (728 targets of dev
     seeds 125-126); the mean of the pixels off the lines, the test's earlier form, had
-    read 0.66. Not found; with the sectors' test off, found (as on main at 7809c46)."""
-    img = cv2.imread(str(FP_DATA / "fp_grass_blades_crossing.png"), cv2.IMREAD_GRAYSCALE)
-    assert img is not None
+    read 0.66. Not found; with the sectors' test off, found (as on main at 7809c46). (The
+    whole frame, 1660 of the stream: cut smaller it is not found even with the test off.)"""
+    img = _bench_real_frame(134, *_GRASS, "skimage:grass")
     cfg, spec = PatternConfig(), TargetSpec()
     assert not dp.detect_pattern(img, cfg, spec, full_width_px=640)
     monkeypatch.setattr(dp, "_MIN_SECTOR_DARKNESS", -np.inf)
