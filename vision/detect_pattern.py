@@ -1248,16 +1248,9 @@ def _lines_end_led(gray: NDArray[np.uint8], c: CrossCandidate, spec: TargetSpec,
         return pf.note(trace, f"lines end: {why}")
     s, r, _ = best.shape
     # the centre: the lines' crossing fitted to the grey levels (as the small path's)
-    q, rq = pf.q_coords(m.pix, ctr, best.e_mat)
-    pad = pf.LINE_BAND_SIGMAS * blur.sigma_px + pf.LINE_BAND_PAD_PX
-    near = (rq < pf.CORE_Q) & (pf.lines_band(m.pix, ctr, best.fit.thetas,
-                                             best.fit.half_widths + pad) > 0)
-    if near.sum() >= pf.MIN_LINE_FIT_PX:
-        c_fit, _, beta = pf.fit_lines(m.pix[near], m.g[near], ctr, best.fit.thetas,
-                                      best.fit.half_widths, blur.sigma_px,
-                                      cfg.refine_iterations)
-        if beta > 0 and np.hypot(*(c_fit - ctr)) < pf.MAX_CENTRE_SHIFT * m.a0 * s * r:
-            ctr = c_fit
+    c_fit = sp._lines_crossing(m, ctr, best, blur, cfg, pf.MAX_CENTRE_SHIFT * m.a0 * s * r)
+    if c_fit is not None:
+        ctr = c_fit
     best = m.best_of([(s * k, min(_LINES_END_RATIOS[0], r * f), up) for k in _LINES_END_FINE
                       for f in _LINES_END_FINE_RATIO], ctr, spec, blur, False)
     if best is None:

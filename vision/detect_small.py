@@ -324,6 +324,22 @@ class _SmallModel:
         return best
 
 
+def _lines_crossing(m: _SmallModel, ctr: NDArray, best: _SmallBest, blur: pf.Blur,
+                    cfg: PatternConfig, max_shift_px: float) -> NDArray | None:
+    """The lines' crossing fitted to the grey levels on the lines' bands inside the core of
+    `best`'s ellipse about `ctr`; None where too few pixels lie there, the lines read no
+    lighter than the disc, or the crossing moved `max_shift_px` or more."""
+    _, rq = pf.q_coords(m.pix, ctr, best.e_mat)
+    pad = pf.LINE_BAND_SIGMAS * blur.sigma_px + pf.LINE_BAND_PAD_PX
+    near = (rq < pf.CORE_Q) & (pf.lines_band(m.pix, ctr, best.fit.thetas,
+                                             best.fit.half_widths + pad) > 0)
+    if near.sum() < pf.MIN_LINE_FIT_PX:
+        return None
+    c_fit, _, beta = pf.fit_lines(m.pix[near], m.g[near], ctr, best.fit.thetas,
+                                  best.fit.half_widths, blur.sigma_px, cfg.refine_iterations)
+    return c_fit if beta > 0 and np.hypot(*(c_fit - ctr)) < max_shift_px else None
+
+
 def _small_search(m: _SmallModel, center: NDArray, spec: TargetSpec, cfg: PatternConfig,
                   blur: pf.Blur, trace: list[str] | None) -> tuple[_SmallBest, NDArray] | str:
     """The small model's size, then shape (obliquity), then size again about the fitted
@@ -339,20 +355,13 @@ def _small_search(m: _SmallModel, center: NDArray, spec: TargetSpec, cfg: Patter
     s, r, an = best.shape
     shapes = [(s * f, r, an) for f in _SMALL_FINE_SIZES]
     # the centre: the lines' crossing fitted to the grey levels
-    q, rq = pf.q_coords(m.pix, ctr, best.e_mat)
-    pad = pf.LINE_BAND_SIGMAS * blur.sigma_px + pf.LINE_BAND_PAD_PX
-    near = (rq < pf.CORE_Q) & (pf.lines_band(m.pix, ctr, best.fit.thetas,
-                                         best.fit.half_widths + pad) > 0)
-    if near.sum() >= pf.MIN_LINE_FIT_PX:
-        c_fit, _, beta = pf.fit_lines(m.pix[near], m.g[near], ctr, best.fit.thetas,
-                                    best.fit.half_widths, blur.sigma_px,
-                                    cfg.refine_iterations)
-        if beta > 0 and np.hypot(*(c_fit - ctr)) < pf.MAX_CENTRE_SHIFT * m.a0 * r:
-            ctr = c_fit
-            shapes.append((s, r, an))
-            best = m.best_of(shapes, ctr, spec, blur, False)
-            return (_sharper_or_softer(m, best, ctr, spec, cfg), ctr) \
-                if best is not None else "no fit"
+    c_fit = _lines_crossing(m, ctr, best, blur, cfg, pf.MAX_CENTRE_SHIFT * m.a0 * r)
+    if c_fit is not None:
+        ctr = c_fit
+        shapes.append((s, r, an))
+        best = m.best_of(shapes, ctr, spec, blur, False)
+        return (_sharper_or_softer(m, best, ctr, spec, cfg), ctr) \
+            if best is not None else "no fit"
     return _sharper_or_softer(m, m.best_of(shapes, ctr, spec, blur, False, best), ctr,
                               spec, cfg), ctr
 
