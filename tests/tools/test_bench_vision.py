@@ -83,8 +83,10 @@ def test_thesis_table_lines_up_with_table_4_1() -> None:
 
 def test_small_disc_path_finds_the_benchmarks_distant_targets() -> None:
     # the benchmark's own 100 m high-noise scenes (another seed than the benchmark's):
-    # the disc is ~9.6 px and its blurred lines cover most of it; the small-disc path
-    # (model fitted in linear light) must find clearly more than particle analysis alone
+    # the disc is ~9.6 px and its blurred lines cover most of it; the small-disc model
+    # (fitted in linear light) must find clearly more than particle analysis alone. The
+    # crossing-led search fits the same model in its lines-end look (14d35b1), so particle
+    # analysis alone is both off: with only the small path off it found all 24 here too.
     import dataclasses
 
     import numpy as np
@@ -96,7 +98,8 @@ def test_small_disc_path_finds_the_benchmarks_distant_targets() -> None:
     from vision.target import TargetSpec
 
     cfg = load_detect_config()
-    off = DetectConfig(pattern=dataclasses.replace(cfg.pattern, small_max_diameter_px=0.0))
+    off = DetectConfig(pattern=dataclasses.replace(cfg.pattern, small_max_diameter_px=0.0,
+                                                   cross_max_diameter_px=0.0))
     cam = bv.camera_for("640x480")
     rng = np.random.default_rng(12345)
     pose0, _ = facing_target(50.0, camera_height_m=bv.CAMERA_HEIGHT_M)
@@ -112,8 +115,8 @@ def test_small_disc_path_finds_the_benchmarks_distant_targets() -> None:
                 and float(np.hypot(*(best.center_px - frame.truth.center_px))) < 0.5
             hits += ok and on
             hits_off += ok and not on
-    assert hits >= 16, f"{hits}/24 found at 100 m (without the small-disc path {hits_off})"
-    assert hits >= hits_off + 3, f"{hits} vs {hits_off} without the small-disc path"
+    assert hits >= 16, f"{hits}/24 found at 100 m (by particle analysis alone {hits_off})"
+    assert hits >= hits_off + 3, f"{hits} vs {hits_off} by particle analysis alone"
 
 
 def test_resolution_split_gives_the_same_rows(tmp_path) -> None:
