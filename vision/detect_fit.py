@@ -350,6 +350,14 @@ def lines_band(pix: NDArray, c: NDArray, thetas: NDArray, half_widths: NDArray) 
 _MIN_SIDE_PX = 2  # pixels on each side of an arm past the rim to compare the sides
 
 
+# line_extension's band past the rim: from EXT_BAND_FROM_PX to the larger of EXT_BAND_TO_PX
+# and EXT_BAND_TO_RADII of the rim's radius along the ray (far enough out to be clear of the
+# rim's blur, near enough to be the arm's own continuation)
+EXT_BAND_FROM_PX = 2.0
+EXT_BAND_TO_PX = 4.0
+EXT_BAND_TO_RADII = 0.35
+
+
 def line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq: NDArray,
                     thetas: NDArray, half_widths: NDArray,
                     min_semi_axis_px: float | None = None) -> float | None:
@@ -365,13 +373,16 @@ def line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq: 
     that can lie in the band are looked at then (the same band)."""
     outside = rq > 1.0  # (the band lies past the rim: the rest need not be looked at)
     if min_semi_axis_px is not None and min_semi_axis_px > 0:
-        # a pixel of the band is (rq - 1) r <= max(4, 0.35 r) px past the rim, r >= the
+        # a pixel of the band is (rq - 1) r <= max(EXT_BAND_TO_PX, EXT_BAND_TO_RADII r) px
+        # past the rim, r >= the
         # minor semi-axis its ray's px per unit of q: none lies beyond this rq (1 % spare)
-        outside &= rq <= 1.0 + max(4.0 / (0.99 * min_semi_axis_px), 0.35) * 1.01
+        outside &= rq <= 1.0 + max(EXT_BAND_TO_PX / (0.99 * min_semi_axis_px),
+                                   EXT_BAND_TO_RADII) * 1.01
     px, py, g, rq = pix[outside, 0], pix[outside, 1], g[outside], rq[outside]
     r_all = np.hypot(px - ctr[0], py - ctr[1]) / rq
     out_px = (rq - 1.0) * r_all
-    band = (out_px >= 2.0) & (out_px <= np.maximum(4.0, 0.35 * r_all))
+    band = (out_px >= EXT_BAND_FROM_PX) & (out_px <= np.maximum(EXT_BAND_TO_PX,
+                                                                EXT_BAND_TO_RADII * r_all))
     dx, dy = px[band] - center[0], py[band] - center[1]
     gb = g[band]
     diffs = []

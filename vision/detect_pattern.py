@@ -83,6 +83,8 @@ _LEVEL_CORE_PS = np.array([_DISC_QUANTILE, _LINE_QUANTILE])  # (_levels' quantil
 _LEVEL_RING_PS = np.array([_BG_QUANTILE, 0.25, 0.75])        # arrays for their kernel)
 _FIRST_LOOK_NCC_SLACK = 0.4  # the first look may score this far below ncc_cross_min
 _PRE_FIT_NCC_SLACK = 0.25    # ... and the template before the line fit this far
+_SIZE_SLACK = 1.1  # a verified disc is taken up to this times the largest size the search
+# asked for (slack on the verified diameter, not on the search's sizes)
 _OFF_LINES = 0.05       # a pixel is off the lines below this much of the lines' model
 _SMALL_RIM_SEMI_PX = 12.0  # semi-axes under this: the rim model over three sizes (the
 # moments are a pixel or so off) and ncc_rim_min, else ncc_rim_min_large
@@ -954,7 +956,7 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
                         or why[-1].startswith(_RULES_OUT_ANY_SIZE):
                     not_target.append((r.center, 0.5 * frame[1]))
             continue
-        if expected_diameter_px is not None and not d_min <= det.diameter_px <= d_max * 1.1:
+        if expected_diameter_px is not None and not d_min <= det.diameter_px <= d_max * _SIZE_SLACK:
             continue
         found.append(det)
     d_hi_small = min(d_max, cfg.small_max_diameter_px)
@@ -1161,7 +1163,7 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
         if det is None:
             if why and _is_geometry_verdict(why[-1]):
                 refused += rims
-        elif d_min <= det.diameter_px <= d_max * 1.1 \
+        elif d_min <= det.diameter_px <= d_max * _SIZE_SLACK \
                 and not _settled_on_ruled_out(det, ruled_out) \
                 and not _settled_on_refused(det, refused):
             return [det]
@@ -1171,7 +1173,7 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
               if r <= _LINES_END_RATIOS[0]]
     det = _lines_end_led(gray, large[0], spec, cfg, trace) if narrow and float(
         np.max(ncc[0, narrow])) >= cfg.ncc_cross_min - _PRE_FIT_NCC_SLACK else None
-    if det is not None and d_min <= det.diameter_px <= d_max * 1.1 \
+    if det is not None and d_min <= det.diameter_px <= d_max * _SIZE_SLACK \
             and not _settled_on_ruled_out(det, ruled_out) \
             and not _settled_on_refused(det, refused) \
             and _square_beyond_doubt(gray, det, spec, cfg) is None:
