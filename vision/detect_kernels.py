@@ -1578,21 +1578,21 @@ def ring_core_quantiles(g: NDArray, rq: NDArray, ring_lo: float, ring_hi: float,
         if r < core_hi:
             core[n_core] = g[i]
             n_core += 1
-    q_core = np.full(ps_core.shape[0], np.nan)
-    q_ring = np.full(ps_ring.shape[0], np.nan)
-    if n_core > 0:
-        vals = core[:n_core]
-        last = n_core - 1
-        for j in range(ps_core.shape[0]):
-            k = min(last, max(0, int(round(ps_core[j] * last))))
-            q_core[j] = np.partition(vals, k)[k]
-    if n_ring > 0:
-        vals = ring[:n_ring]
-        last = n_ring - 1
-        for j in range(ps_ring.shape[0]):
-            k = min(last, max(0, int(round(ps_ring[j] * last))))
-            q_ring[j] = np.partition(vals, k)[k]
-    return n_core, n_ring, q_core, q_ring
+    return (n_core, n_ring, _nearest_rank_quantiles(core[:n_core], ps_core),
+            _nearest_rank_quantiles(ring[:n_ring], ps_ring))
+
+
+@njit(cache=True)
+def _nearest_rank_quantiles(vals: NDArray, ps: NDArray) -> NDArray:
+    """`vals`' nearest-rank quantiles at `ps` (rank round(p (n - 1)), half to even); NaN
+    where `vals` is empty."""
+    q = np.full(ps.shape[0], np.nan)
+    last = vals.shape[0] - 1
+    if last >= 0:
+        for j in range(ps.shape[0]):
+            k = min(last, max(0, int(round(ps[j] * last))))
+            q[j] = np.partition(vals, k)[k]
+    return q
 
 
 @njit(cache=True)
