@@ -91,6 +91,7 @@ from statistics import NormalDist
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import gammainccinv
 
 from config.errors import InputError
 from nav.frames import heading_deg_to_yaw_rad, wrap_angle_rad
@@ -166,7 +167,7 @@ def gate_distance(probability: float, dof: int) -> float:
     `probability`: sqrt of the quantile, in closed form for the filter's 1 and 2 dof.
 
     1 dof: the quantile of |N(0, 1)|; 2 dof: the chi-square(2) CDF is 1 - exp(-q / 2);
-    more (the encoders' turn window): the closed-form survival function solved by bisection.
+    more (the encoders' turn window): scipy's inverse incomplete gamma.
     """
     if not 0.0 < probability < 1.0:
         raise InputError(f"gate probability must be in (0, 1) (got {probability})")
@@ -176,40 +177,8 @@ def gate_distance(probability: float, dof: int) -> float:
         return math.sqrt(-2.0 * math.log1p(-probability))
     if not (isinstance(dof, int) and dof >= 1):
         raise ValueError(f"gate_distance needs an integer dof >= 1 (got {dof})")
-    tail = 1.0 - probability
-    lo, hi = 0.0, float(dof)
-    while chi2_survival(hi, dof) > tail:
-        hi *= 2.0
-    for _ in range(200):  # the survival is monotone: bisection to the last bit
-        mid = 0.5 * (lo + hi)
-        if mid in (lo, hi):
-            break
-        if chi2_survival(mid, dof) > tail:
-            lo = mid
-        else:
-            hi = mid
-    return math.sqrt(0.5 * (lo + hi))
-
-
-def chi2_survival(q: float, dof: int) -> float:
-    """P(chi-square(dof) > q) in closed form: the regularized upper incomplete gamma
-    Q(dof / 2, q / 2) for integer dof, e^-y sum_{i<m} y^i / i! for dof = 2m, and
-    erfc(sqrt y) + e^-y sum_{i<m} y^(i+1/2) / Gamma(i + 3/2) for dof = 2m + 1 (y = q / 2)."""
-    if q <= 0.0:
-        return 1.0
-    y = 0.5 * q
-    if dof % 2 == 0:
-        term, total = 1.0, 1.0
-        for i in range(1, dof // 2):
-            term *= y / i
-            total += term
-        return math.exp(-y) * total
-    total = math.erfc(math.sqrt(y))
-    term = math.sqrt(y) / math.gamma(1.5)
-    for i in range(dof // 2):
-        total += math.exp(-y) * term
-        term *= y / (i + 1.5)
-    return total
+    # (scipy's inverse of the regularized upper incomplete gamma: Q(dof / 2, q / 2) = tail)
+    return math.sqrt(2.0 * float(gammainccinv(0.5 * dof, 1.0 - probability)))
 
 
 def _ca_block(q: float, dt: float) -> tuple[tuple[float, float, float], ...]:
