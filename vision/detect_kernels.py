@@ -28,8 +28,8 @@ from vision.least_squares import (
 # The kernels the detector calls from Python (the rest are called only from these):
 # vision.detect.warm_up compiles each, and tests/vision/test_detect_warm_up.py checks
 # that every kernel a detector module imports is listed here.
-__all__ = ["dedupe_kept", "disc_fit_lm", "disc_model", "filled_region_moments",
-           "first_look_ncc",
+__all__ = ["cross_checks", "dedupe_kept", "disc_fit_lm", "disc_model",
+           "filled_region_moments", "first_look_ncc",
            "line_fill", "lines_brightness", "lines_fit_lm", "local_peaks", "mask_regions",
            "q_coords", "ray_maps", "rim_points", "rim_residuals", "ring_core_quantiles",
            "ring_harmonic", "ring_maps", "sector_medians", "small_fit", "track_line_fit",
@@ -1690,3 +1690,146 @@ def ring_harmonic(ring: NDArray, cos_k: NDArray, sin_k: NDArray, n_angles: int
         share[i] = np.float32(np.float32(np.float32(2.0) * f2)
                               / np.float32(np.float32(n) * power))
     return amp, share
+
+
+@njit(cache=True)
+def _bar(dist: float, hw: float, k: float) -> float:
+    """One blurred bar's brightness at `dist` from its axis (k = 1 / (sqrt 2 sigma)), as
+    `lines_brightness` takes it: 1 - (1 - bar)."""
+    return 1.0 - (1.0 - 0.5 * (math.erf((hw - dist) * k) + math.erf((hw + dist) * k)))
+
+
+@njit(cache=True)
+def cross_checks(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, lines: NDArray,
+                 cx: float, cy: float, thetas: NDArray, half_widths: NDArray, sigma: float,
+                 disc_dn: float, arm_q_lo: float, arm_q_hi: float, arm_hw_px: float,
+                 arm_hw_frac: float, min_arm_px: int, outer_q: float, core_q: float,
+                 sector_bounds: NDArray, reach_q: float, wide_factor: float
+                 ) -> tuple[float, int, NDArray, NDArray, NDArray, NDArray, float]:
+    """vision.detect_pattern's four per-pixel tests of the fitted lines in one pass over
+    the verification window (their numpy forms: `_weakest_arm_share`,
+    `_weakest_outer_arm`, `_lightest_sector_darkness`, `_wide_lines_gain`), where numpy
+    takes ~120 calls for them: (the weakest arm's share; the outer arms' least squares:
+    pixel count, normal matrix and right side; the sectors' normal matrix and right side;
+    eq. 4.7 of the core against the lines at `wide_factor` times their width). Sums in
+    loop order, not numpy's pairwise order (the last bits of the fits may differ; the
+    arms' sums are of whole grey levels, exact either way)."""
+    n = g.shape[0]
+    n_lines = thetas.shape[0]
+    k = 1.0 / (math.sqrt(2.0) * sigma)
+    sins, coss = np.sin(thetas), np.cos(thetas)
+    # the arms' sums (line l, side 0: ahead of the crossing, 1: behind)
+    arm_sum = np.zeros((n_lines, 2))
+    arm_cnt = np.zeros((n_lines, 2), np.int64)
+    on_px = np.empty(n_lines)
+    for b in range(n_lines):
+        on_px[b] = max(arm_hw_px, arm_hw_frac * half_widths[b])
+    # the outer arms' model: [1, the crossing's light within outer_q, each arm beyond]
+    n_out = 2 + 2 * n_lines
+    ata_o = np.zeros((n_out, n_out))
+    atg_o = np.zeros(n_out)
+    row = np.empty(n_out)
+    n_disc = 0
+    # the sectors' model: [each sector's level x (1 - lines), the lines' light x lines]
+    n_sec = sector_bounds.shape[0]
+    ata_s = np.zeros((n_sec + 1, n_sec + 1))
+    atg_s = np.zeros(n_sec + 1)
+    # the wide lines on the core's pixels (eq. 4.7 after the pass)
+    wide = np.empty(n)
+    g_core = np.empty(n)
+    n_core = 0
+    two_pi = 2.0 * math.pi
+    for i in range(n):
+        r = rq[i]
+        if r >= 1.0:
+            continue
+        dx, dy = pix[i, 0] - cx, pix[i, 1] - cy
+        gi = g[i]
+        in_ring = r > arm_q_lo and r < arm_q_hi
+        outer = r >= outer_q
+        row[0] = 1.0
+        row[1] = 0.0
+        for b in range(n_lines):
+            along = coss[b] * dx + sins[b] * dy
+            signed = -sins[b] * dx + coss[b] * dy
+            if in_ring and abs(signed) <= on_px[b]:
+                if along > 0:
+                    arm_sum[b, 0] += gi
+                    arm_cnt[b, 0] += 1
+                elif along < 0:
+                    arm_sum[b, 1] += gi
+                    arm_cnt[b, 1] += 1
+            one = _bar(signed, half_widths[b], k)
+            row[1] = max(row[1], one)
+            ahead = along > 0
+            row[2 + 2 * b] = one if outer and ahead else 0.0
+            row[3 + 2 * b] = one if outer and not ahead else 0.0
+        if outer:
+            row[1] = 0.0
+        for a in range(n_out):
+            atg_o[a] += row[a] * gi
+            for c in range(n_out):
+                ata_o[a, c] += row[a] * row[c]
+        n_disc += 1
+        if r < core_q:
+            li = lines[i]
+            phi = math.atan2(q[i, 1], q[i, 0]) % two_pi
+            s = 0  # (np.searchsorted's left side: the first bound >= phi, wrapped)
+            while s < n_sec and sector_bounds[s] < phi:
+                s += 1
+            s = s % n_sec
+            off = 1.0 - li
+            ata_s[s, s] += off * off
+            ata_s[s, n_sec] += off * li
+            ata_s[n_sec, n_sec] += li * li
+            atg_s[s] += off * gi
+            atg_s[n_sec] += li * gi
+            w = 0.0
+            if r <= reach_q:
+                miss = 1.0
+                for b in range(n_lines):
+                    dist = -sins[b] * dx + coss[b] * dy
+                    hw = wide_factor * half_widths[b]
+                    miss *= 1.0 - 0.5 * (math.erf((hw - dist) * k) + math.erf((hw + dist) * k))
+                w = 1.0 - miss
+            wide[n_core] = w
+            g_core[n_core] = gi
+            n_core += 1
+    for s in range(n_sec):
+        ata_s[n_sec, s] = ata_s[s, n_sec]
+    share = 1.0
+    few = False
+    total = 0.0
+    weakest = math.inf
+    for b in range(n_lines):
+        for side in range(2):
+            if arm_cnt[b, side] < min_arm_px:
+                few = True
+            else:
+                v = arm_sum[b, side] / arm_cnt[b, side] - disc_dn
+                total += v
+                weakest = min(weakest, v)
+    if not few and n_lines > 0:
+        mean = total / (2 * n_lines)
+        share = weakest / mean if mean > 0 else 1.0
+    ncc_wide = 0.0
+    if n_core >= 4:
+        mx = 0.0
+        my = 0.0
+        for j in range(n_core):
+            mx += g_core[j]
+            my += wide[j]
+        mx /= n_core
+        my /= n_core
+        sxy = 0.0
+        sxx = 0.0
+        syy = 0.0
+        for j in range(n_core):
+            xd, yd = g_core[j] - mx, wide[j] - my
+            sxy += xd * yd
+            sxx += xd * xd
+            syy += yd * yd
+        den = math.sqrt(sxx * syy)
+        ncc_wide = sxy / den if den > 0 else 0.0
+    return share, n_disc, ata_o, atg_o, ata_s, atg_s, ncc_wide
+

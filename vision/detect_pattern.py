@@ -672,12 +672,18 @@ def _weakest_outer_arm(win: pf.Window, rq: NDArray, cross: _CrossFit, blur_sigma
         a[:, 2 + 2 * k] = np.where(outer & ahead, one, 0.0)
         a[:, 3 + 2 * k] = np.where(outer & ~ahead, one, 0.0)
     a[outer, 1] = 0.0
+    return _outer_arm_share(a.T @ a, a.T @ g)
+
+
+def _outer_arm_share(ata: NDArray, atg: NDArray) -> float:
+    """`_weakest_outer_arm`'s share from its least squares' normal equations (columns:
+    the disc's level, the crossing's light, each arm's light); 1.0 when they cannot be
+    solved."""
     # (normal equations: a few columns over many pixels; a column with no light in it, an
     # arm off the window, makes them singular)
-    ata = a.T @ a
     if np.linalg.cond(ata) > _OUTER_ARM_MAX_COND:
         return 1.0
-    coef = np.linalg.solve(ata, a.T @ g)
+    coef = np.linalg.solve(ata, atg)
     if coef[1] <= 0:
         return 1.0
     return float(np.min(coef[2:]) / coef[1])
@@ -701,13 +707,7 @@ def _lightest_sector_darkness(win: pf.Window, q: NDArray, rq: NDArray, rim: RimF
     background's (an X over a dark rectangle, its rim fitted about the rectangle: 0.06),
     and grass blades crossing over a dark gap between them leave a sector of grass (0.25,
     skimage grass, fresh seed 134). 1.0 when it cannot be fitted."""
-    e_inv = np.linalg.inv(rim.e_mat)
-    arms = []
-    for th in cross.thetas:
-        u = e_inv @ np.array([math.cos(th), math.sin(th)])
-        b = math.atan2(u[1], u[0])
-        arms += [b % (2.0 * math.pi), (b + math.pi) % (2.0 * math.pi)]
-    arms_sorted = np.sort(np.asarray(arms))
+    arms_sorted = _sector_bounds(rim, cross)
     sel = rq < pf.CORE_Q
     q_sel, lines = q[sel], cross.lines[sel]
     phi = np.arctan2(q_sel[:, 1], q_sel[:, 0]) % (2.0 * math.pi)
@@ -716,11 +716,49 @@ def _lightest_sector_darkness(win: pf.Window, q: NDArray, rq: NDArray, rim: RimF
     a = np.zeros((len(lines), n + 1))
     a[np.arange(len(lines)), sector] = 1.0 - lines
     a[:, n] = lines
-    ata = a.T @ a
+    return _sector_darkness(a.T @ a, a.T @ win.g[sel], lv)
+
+
+def _sector_bounds(rim: RimFit, cross: _CrossFit) -> NDArray:
+    """The lines' arms' angles in the ellipse's frame, sorted (rad, 0..2 pi): the
+    bounds of `_lightest_sector_darkness`'s sectors."""
+    e_inv = np.linalg.inv(rim.e_mat)
+    arms = []
+    for th in cross.thetas:
+        u = e_inv @ np.array([math.cos(th), math.sin(th)])
+        b = math.atan2(u[1], u[0])
+        arms += [b % (2.0 * math.pi), (b + math.pi) % (2.0 * math.pi)]
+    return np.sort(np.asarray(arms))
+
+
+def _sector_darkness(ata: NDArray, atg: NDArray, lv: _Levels) -> float:
+    """`_lightest_sector_darkness`'s value from its least squares' normal equations
+    (columns: each sector's level, the lines' light); 1.0 when they cannot be solved."""
     if np.linalg.cond(ata) > _SECTOR_MAX_COND:
         return 1.0
-    levels = np.linalg.solve(ata, a.T @ win.g[sel])[:n]
+    levels = np.linalg.solve(ata, atg)[:-1]
     return float(np.min(lv.background_dn - levels)) / max(lv.contrast_dn, 1.0)
+
+
+def _cross_check_values(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,
+                        cross: _CrossFit, spec: TargetSpec, cfg: PatternConfig
+                        ) -> tuple[float, float, float, float]:
+    """`_check_cross`'s four per-pixel tests' values at once: (`_weakest_arm_share`,
+    `_weakest_outer_arm`, `_lightest_sector_darkness`, `_wide_lines_gain`'s correlation
+    at the wide width), from one compiled pass (vision.detect_kernels.cross_checks; the
+    numpy forms' values, their fits' to the last bits)."""
+    thetas = np.ascontiguousarray(cross.thetas, dtype=np.float64)
+    hws = np.ascontiguousarray(cross.half_widths, dtype=np.float64)
+    share, n_disc, ata_o, atg_o, ata_s, atg_s, ncc_wide = kn.cross_checks(
+        win.pix, win.g, np.ascontiguousarray(q, dtype=np.float64),
+        np.ascontiguousarray(rq, dtype=np.float64),
+        np.ascontiguousarray(cross.lines, dtype=np.float64), float(cross.center_px[0]),
+        float(cross.center_px[1]), thetas, hws, pf.blur(cfg).sigma_px, lv.disc_dn,
+        _ARM_Q[0], _ARM_Q[1], _ARM_HALF_WIDTH[0], _ARM_HALF_WIDTH[1], _MIN_ARM_PX,
+        _OUTER_ARM_Q, pf.CORE_Q, _sector_bounds(rim, cross), spec.line_reach,
+        _WIDE_LINES_FACTOR)
+    outer = 1.0 if n_disc < 4 * len(thetas) + 2 else _outer_arm_share(ata_o, atg_o)
+    return share, outer, _sector_darkness(ata_s, atg_s, lv), ncc_wide
 
 
 def _check_cross(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,
@@ -744,21 +782,20 @@ def _check_cross(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Leve
         pf.note(trace, f"spacing worst {worst:.1f}")
         if worst > cfg.max_line_angle_error_deg:
             return ncc_cross, f"lines {worst:.0f} deg off their spacing"
-    share = _weakest_arm_share(win, rq, cross, lv)
+    # (the four tests' values from one compiled pass: `_cross_check_values`)
+    share, outer, dark, ncc_wide = _cross_check_values(win, q, rq, rim, lv, cross, spec, cfg)
     pf.note(trace, f"weakest arm {share:.2f}")
     if spec.line_count > 1 and share < _MIN_ARM_SHARE:
         return ncc_cross, f"an arm missing (the weakest {share:.2f} of the arms' brightness)"
-    outer = _weakest_outer_arm(win, rq, cross, pf.blur(cfg).sigma_px)
     pf.note(trace, f"weakest outer arm {outer:.2f}")
     if spec.line_count > 1 and outer < _MIN_OUTER_ARM_SHARE:
         return ncc_cross, (f"an arm short of the rim (the weakest {outer:.2f} of the "
                            "lines' light at the crossing)")
-    dark = _lightest_sector_darkness(win, q, rq, rim, lv, cross)
     pf.note(trace, f"lightest sector {dark:.2f}")
     if spec.line_count > 1 and dark < _MIN_SECTOR_DARKNESS:
         return ncc_cross, (f"a sector between the arms not dark ({dark:.2f} of the "
                            "disc's contrast)")
-    wide = _wide_lines_gain(win, rq, cross, spec, cfg, ncc_cross)
+    wide = ncc_wide - ncc_cross
     pf.note(trace, f"wide lines gain {wide:+.2f}")
     if wide > cfg.max_wide_lines_gain:
         return ncc_cross, f"{_WIDE_LINES} ({wide:+.2f} ncc at twice the width)"

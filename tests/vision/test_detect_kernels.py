@@ -546,3 +546,43 @@ def test_the_ring_core_quantiles_kernel_is_quantiles_of_the_masks(seed, n, level
         assert list(q_core) == list(pf.quantiles(g[core], tuple(ps_core)))
     if n_ring:
         assert list(q_ring) == list(pf.quantiles(g[ring], tuple(ps_ring)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), semi_px=st.floats(3.0, 30.0), ratio=st.floats(0.3, 1.0),
+       angle=st.floats(0.0, math.pi), n_lines=st.integers(1, 3), noise=st.floats(0.0, 40.0),
+       offset_px=st.floats(0.0, 3.0))
+def test_the_cross_checks_kernel_is_the_four_tests_numpy_forms(seed, semi_px, ratio, angle,
+                                                               n_lines, noise,
+                                                               offset_px) -> None:
+    """The four per-pixel tests of the fitted lines, compiled in one pass, read the
+    numpy forms' values: the arms' share to the bit (sums of whole grey levels), the
+    outer arms' and sectors' least squares and the wide lines' correlation to 1e-9 (sums
+    in another order), on a dark disc with bright lines, noise, and lines off its centre
+    (arms with too few pixels and singular fits included)."""
+    from vision import detect_pattern as dp
+    rng = np.random.default_rng(seed)
+    spec = TargetSpec(line_count=n_lines)
+    cfg = PatternConfig()
+    ctr = np.array([40.0, 35.0]) + rng.uniform(-0.5, 0.5, 2)
+    e_mat = pf.ellipse_matrix((2.0 * semi_px, 2.0 * semi_px * ratio), math.degrees(angle))
+    win = pf.window(np.zeros((80, 90), np.uint8), ctr, 1.4 * semi_px + 3.0, 3)
+    q, rq = pf.q_coords(win.pix, ctr, e_mat)
+    c_lines = ctr + rng.uniform(-offset_px, offset_px, 2)
+    thetas = angle + np.arange(n_lines) * math.pi / n_lines + rng.normal(0.0, 0.05, n_lines)
+    hws = np.full(n_lines, max(0.5, 0.15 * semi_px * ratio))
+    lines = pf.lines_within(win.pix, rq, spec.line_reach, c_lines, thetas, hws, 0.8)
+    g = np.where(rq < 1.0, 40.0 + 150.0 * lines, 160.0) + rng.normal(0.0, noise, len(rq))
+    win = pf.Window(win.x0, win.y0, win.x1, win.y1, win.pix, np.clip(np.round(g), 0, 255))
+    rim = dp.RimFit(ctr, e_mat, 2.0 * semi_px, 2.0 * semi_px * ratio, math.degrees(angle),
+                    1.0, 0.0)
+    lv = dp._Levels(160.0, 40.0, 190.0, 5.0)
+    cross = dp._CrossFit(c_lines, "lines", thetas, hws, lines, 0.9)
+    share, outer, dark, ncc_wide = dp._cross_check_values(win, q, rq, rim, lv, cross, spec, cfg)
+    assert share == dp._weakest_arm_share(win, rq, cross, lv)
+    assert outer == pytest.approx(dp._weakest_outer_arm(win, rq, cross, pf.blur(cfg).sigma_px),
+                                  abs=1e-9)
+    assert dark == pytest.approx(dp._lightest_sector_darkness(win, q, rq, rim, lv, cross),
+                                 abs=1e-9)
+    assert ncc_wide == pytest.approx(dp._wide_lines_gain(win, rq, cross, spec, cfg, 0.0),
+                                     abs=1e-9)
