@@ -297,11 +297,17 @@ def window(gray: NDArray[np.uint8], center: NDArray, reach_px: float, min_side_p
 def line_spacing_error_deg(e_mat: NDArray, thetas: NDArray, line_count: int) -> float:
     """How far (deg, worst gap) the lines' angles, seen through the ellipse (undoing the
     foreshortening), are from equally spaced as on the target."""
-    e_inv = np.linalg.inv(e_mat)
-    ang = np.sort([math.atan2(*(e_inv @ [math.cos(t), math.sin(t)])[::-1]) % math.pi
-                   for t in thetas])
-    gaps = np.diff(np.concatenate((ang, [ang[0] + math.pi])))
-    return math.degrees(float(np.max(np.abs(gaps - math.pi / line_count))))
+    # (E^-1 in closed form, as adj(E) / det: the determinant's sign turns an angle by pi,
+    # which the angles modulo pi do not see, so its division is left out; plain floats,
+    # where numpy's inverse and a matrix product per line cost ~20 calls)
+    (a, b), (c, d) = e_mat
+    ang = sorted(math.atan2(a * math.sin(t) - c * math.cos(t),
+                            d * math.cos(t) - b * math.sin(t)) % math.pi for t in thetas)
+    if not ang:
+        return 0.0
+    ang.append(ang[0] + math.pi)
+    return math.degrees(max(abs(ang[i + 1] - ang[i] - math.pi / line_count)
+                            for i in range(len(ang) - 1)))
 
 
 def bbox_inside(ctr: NDArray, e_mat: NDArray, shape: tuple[int, int]
@@ -359,8 +365,41 @@ EXT_BAND_TO_RADII = 0.35
 
 
 def line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq: NDArray,
-                    thetas: NDArray, half_widths: NDArray,
-                    min_semi_axis_px: float | None = None) -> float | None:
+                   thetas: NDArray, half_widths: NDArray,
+                   min_semi_axis_px: float | None = None) -> float | None:
+    """`line_extension_numpy`'s value, its arms' differences from one compiled pass
+    (vision.detect_kernels.line_extension_diffs: the same values)."""
+    rq_max = math.inf
+    if min_semi_axis_px is not None and min_semi_axis_px > 0:
+        rq_max = _ext_rq_max(min_semi_axis_px)
+    diffs = kn.line_extension_diffs(
+        np.ascontiguousarray(pix, dtype=np.float64), np.ascontiguousarray(g, dtype=np.float64),
+        float(ctr[0]), float(ctr[1]), float(center[0]), float(center[1]),
+        np.ascontiguousarray(rq, dtype=np.float64), rq_max,
+        np.ascontiguousarray(thetas, dtype=np.float64),
+        np.ascontiguousarray(half_widths, dtype=np.float64), EXT_BAND_FROM_PX, EXT_BAND_TO_PX,
+        EXT_BAND_TO_RADII, _MIN_SIDE_PX)
+    return _median_of_few(diffs.tolist()) if len(diffs) >= 2 else None
+
+
+def _ext_rq_max(min_semi_axis_px: float) -> float:
+    """The largest rq a pixel of `line_extension`'s band can have, for an ellipse of this
+    minor semi-axis (px): a pixel of the band is (rq - 1) r <= max(EXT_BAND_TO_PX,
+    EXT_BAND_TO_RADII r) px past the rim, r >= the minor semi-axis its ray's px per unit of
+    q: none lies beyond this rq (1 % spare)."""
+    return 1.0 + max(EXT_BAND_TO_PX / (0.99 * min_semi_axis_px), EXT_BAND_TO_RADII) * 1.01
+
+
+def _median_of_few(diffs: list[float]) -> float:
+    """np.median's value of a few floats: the middle one or the mean of the middle two."""
+    diffs.sort()
+    n = len(diffs)
+    return diffs[n // 2] if n % 2 else (diffs[n // 2 - 1] + diffs[n // 2]) / 2.0
+
+
+def line_extension_numpy(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray,
+                         rq: NDArray, thetas: NDArray, half_widths: NDArray,
+                         min_semi_axis_px: float | None = None) -> float | None:
     """Median over the lines' arms of (mean grey on the arm's continuation just past the
     rim) - (mean grey beside it at the same distance), DN; None if too few pixels. An arm
     darker than beside it counts only as far as it is darker than each side on its own (a
@@ -373,11 +412,7 @@ def line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq: 
     that can lie in the band are looked at then (the same band)."""
     outside = rq > 1.0  # (the band lies past the rim: the rest need not be looked at)
     if min_semi_axis_px is not None and min_semi_axis_px > 0:
-        # a pixel of the band is (rq - 1) r <= max(EXT_BAND_TO_PX, EXT_BAND_TO_RADII r) px
-        # past the rim, r >= the
-        # minor semi-axis its ray's px per unit of q: none lies beyond this rq (1 % spare)
-        outside &= rq <= 1.0 + max(EXT_BAND_TO_PX / (0.99 * min_semi_axis_px),
-                                   EXT_BAND_TO_RADII) * 1.01
+        outside &= rq <= _ext_rq_max(min_semi_axis_px)
     px, py, g, rq = pix[outside, 0], pix[outside, 1], g[outside], rq[outside]
     r_all = np.hypot(px - ctr[0], py - ctr[1]) / rq
     out_px = (rq - 1.0) * r_all
@@ -408,10 +443,7 @@ def line_extension(pix: NDArray, g: NDArray, ctr: NDArray, center: NDArray, rq: 
             diffs.append(diff)
     if len(diffs) < 2:
         return None
-    # (np.median's value, the middle one or the mean of the middle two, of a few floats)
-    diffs.sort()
-    n = len(diffs)
-    return diffs[n // 2] if n % 2 else (diffs[n // 2 - 1] + diffs[n // 2]) / 2.0
+    return _median_of_few(diffs)
 
 
 # The rim-ray ellipse's diameter error model (1 sigma), now only for a detection whose

@@ -30,7 +30,8 @@ from vision.least_squares import (
 # that every kernel a detector module imports is listed here.
 __all__ = ["cross_checks", "dedupe_kept", "disc_fit_lm", "disc_model",
            "filled_region_moments", "first_look_ncc",
-           "line_fill", "lines_brightness", "lines_fit_lm", "local_peaks", "mask_regions",
+           "line_extension_diffs", "line_fill", "lines_brightness", "lines_fit_lm",
+           "local_peaks", "mask_regions",
            "q_coords", "ray_maps", "rim_points", "rim_residuals", "ring_core_quantiles",
            "ring_harmonic", "ring_maps", "sector_medians", "small_fit", "track_line_fit",
            "track_pre_centre", "track_read_rim"]
@@ -1833,3 +1834,72 @@ def cross_checks(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, lines: NDArr
         ncc_wide = sxy / den if den > 0 else 0.0
     return share, n_disc, ata_o, atg_o, ata_s, atg_s, ncc_wide
 
+
+@njit(cache=True)
+def line_extension_diffs(pix: NDArray, g: NDArray, cx: float, cy: float, lx: float, ly: float,
+                         rq: NDArray, rq_max: float, thetas: NDArray, half_widths: NDArray,
+                         band_from_px: float, band_to_px: float, band_to_radii: float,
+                         min_side_px: int) -> NDArray:
+    """vision.detect_fit.line_extension_numpy's arms' differences (DN, in its order: each
+    line, ahead then behind the crossing (lx, ly); arms with too few pixels left out) in
+    one pass over the pixels past the rim (1 < rq <= rq_max) about the ellipse's centre
+    (cx, cy), where numpy takes ~60 calls: the same values (sums of the arms' and sides'
+    grey levels, each divided by its count once)."""
+    n_lines = thetas.shape[0]
+    sins, coss = np.sin(thetas), np.cos(thetas)
+    # per line and side (0: ahead, 1: behind): on the arm, beside it, beside it on the
+    # positive and the negative side of the line
+    sums = np.zeros((n_lines, 2, 4))
+    cnts = np.zeros((n_lines, 2, 4), np.int64)
+    on_px = np.empty(n_lines)
+    side_lo = np.empty(n_lines)
+    side_hi = np.empty(n_lines)
+    for b in range(n_lines):
+        on_px[b] = max(1.0, half_widths[b])
+        side_lo[b] = on_px[b] + 1.5
+        side_hi[b] = on_px[b] + 1.5 + max(3.0, 2 * half_widths[b])
+    for i in range(g.shape[0]):
+        r = rq[i]
+        if not (r > 1.0 and r <= rq_max):
+            continue
+        px, py = pix[i, 0], pix[i, 1]
+        r_all = math.hypot(px - cx, py - cy) / r
+        out_px = (r - 1.0) * r_all
+        if not (out_px >= band_from_px and out_px <= max(band_to_px, band_to_radii * r_all)):
+            continue
+        dx, dy = px - lx, py - ly
+        gi = g[i]
+        for b in range(n_lines):
+            along = coss[b] * dx + sins[b] * dy
+            signed = -sins[b] * dx + coss[b] * dy
+            across = abs(signed)
+            if along > 0:
+                side = 0
+            elif along < 0:
+                side = 1
+            else:
+                continue
+            if across <= on_px[b]:
+                sums[b, side, 0] += gi
+                cnts[b, side, 0] += 1
+            elif across > side_lo[b] and across <= side_hi[b]:
+                sums[b, side, 1] += gi
+                cnts[b, side, 1] += 1
+                h = 2 if signed > 0 else (3 if signed < 0 else -1)
+                if h > 0:
+                    sums[b, side, h] += gi
+                    cnts[b, side, h] += 1
+    diffs = np.empty(2 * n_lines)
+    n = 0
+    for b in range(n_lines):
+        for side in range(2):
+            if cnts[b, side, 0] < 2 or cnts[b, side, 1] < 4:
+                continue
+            on_mean = sums[b, side, 0] / cnts[b, side, 0]
+            diff = on_mean - sums[b, side, 1] / cnts[b, side, 1]
+            if diff < 0 and min(cnts[b, side, 2], cnts[b, side, 3]) >= min_side_px:
+                diff = min(0.0, max(on_mean - sums[b, side, 2] / cnts[b, side, 2],
+                                    on_mean - sums[b, side, 3] / cnts[b, side, 3]))
+            diffs[n] = diff
+            n += 1
+    return diffs[:n]

@@ -586,3 +586,58 @@ def test_the_cross_checks_kernel_is_the_four_tests_numpy_forms(seed, semi_px, ra
                                  abs=1e-9)
     assert ncc_wide == pytest.approx(dp._wide_lines_gain(win, rq, cross, spec, cfg, 0.0),
                                      abs=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), semi_px=st.floats(3.0, 30.0), ratio=st.floats(0.3, 1.0),
+       angle=st.floats(0.0, math.pi), n_lines=st.integers(1, 3), noise=st.floats(0.0, 40.0),
+       offset_px=st.floats(0.0, 3.0), semi_known=st.booleans(), whole=st.booleans())
+def test_the_line_extension_kernel_is_its_numpy_form(seed, semi_px, ratio, angle, n_lines,
+                                                     noise, offset_px, semi_known,
+                                                     whole) -> None:
+    """line_extension, its arms' differences compiled in one pass, is line_extension_numpy's
+    to the bit on whole grey levels (sums of integers) and to 1e-9 on linear light, with
+    lines that run on past the rim or stop at it, and with the band's rq bound or
+    without."""
+    rng = np.random.default_rng(seed)
+    ctr = np.array([40.0, 35.0]) + rng.uniform(-0.5, 0.5, 2)
+    e_mat = pf.ellipse_matrix((2.0 * semi_px, 2.0 * semi_px * ratio), math.degrees(angle))
+    win = pf.window(np.zeros((80, 90), np.uint8), ctr, 1.6 * semi_px + 6.0, 3)
+    _, rq = pf.q_coords(win.pix, ctr, e_mat)
+    c_lines = ctr + rng.uniform(-offset_px, offset_px, 2)
+    thetas = angle + np.arange(n_lines) * math.pi / n_lines + rng.normal(0.0, 0.05, n_lines)
+    hws = np.full(n_lines, max(0.5, 0.15 * semi_px * ratio))
+    reach = 1.6 if rng.random() < 0.5 else 1.0
+    lines = pf.lines_within(win.pix, rq, reach, c_lines, thetas, hws, 0.8)
+    g = np.where(rq < 1.0, 40.0, 160.0) + 60.0 * lines + rng.normal(0.0, noise, len(rq))
+    g = np.clip(np.round(g), 0, 255) if whole else g / 255.0
+    semi = 0.5 * 2.0 * semi_px * ratio if semi_known else None
+    got = pf.line_extension(win.pix, g, ctr, c_lines, rq, thetas, hws, semi)
+    ref = pf.line_extension_numpy(win.pix, g, ctr, c_lines, rq, thetas, hws, semi)
+    if ref is None or got is None:
+        assert got is ref
+    elif whole:
+        assert got == ref
+    else:
+        assert got == pytest.approx(ref, abs=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 100_000), n_lines=st.integers(1, 4), flip=st.booleans())
+def test_the_line_spacing_error_is_the_inverse_ellipses(seed, n_lines, flip) -> None:
+    """line_spacing_error_deg in closed form reads the lines' angles through numpy's
+    inverse of the ellipse to 1e-9 deg (an ellipse of either handedness)."""
+    rng = np.random.default_rng(seed)
+    e_mat = rng.normal(0.0, 10.0, (2, 2))
+    if flip:
+        e_mat = e_mat[:, ::-1].copy()
+    if abs(np.linalg.det(e_mat)) < 1e-3:
+        return
+    thetas = rng.uniform(-math.pi, math.pi, n_lines)
+    e_inv = np.linalg.inv(e_mat)
+    ang = np.sort([math.atan2(*(e_inv @ [math.cos(t), math.sin(t)])[::-1]) % math.pi
+                   for t in thetas])
+    gaps = np.diff(np.concatenate((ang, [ang[0] + math.pi])))
+    ref = math.degrees(float(np.max(np.abs(gaps - math.pi / n_lines))))
+    got = pf.line_spacing_error_deg(e_mat, thetas, n_lines)
+    assert got == pytest.approx(ref, abs=1e-9)
