@@ -32,7 +32,8 @@ __all__ = ["cross_checks", "dedupe_kept", "disc_fit_lm", "disc_model",
            "filled_region_moments", "first_look_ncc",
            "line_extension_diffs", "line_fill", "lines_brightness", "lines_fit_lm",
            "local_peaks", "mask_regions",
-           "q_coords", "ray_maps", "rim_points", "rim_residuals", "ring_core_quantiles",
+           "q_coords", "ray_maps", "rim_ncc", "rim_points", "rim_residuals",
+           "ring_core_quantiles",
            "ring_harmonic", "ring_maps", "sector_medians", "small_fit", "track_line_fit",
            "track_pre_centre", "track_read_rim"]
 
@@ -1903,3 +1904,77 @@ def line_extension_diffs(pix: NDArray, g: NDArray, cx: float, cy: float, lx: flo
             diffs[n] = diff
             n += 1
     return diffs[:n]
+
+
+@njit(cache=True)
+def rim_ncc(g: NDArray, q: NDArray, rq: NDArray, lines: NDArray, i00: float, i01: float,
+            i10: float, i11: float, disc_dn: float, background_dn: float, ramp_px: float,
+            sizes: NDArray, band_lo: float, band_hi: float, ring_lo: float, ring_hi: float,
+            off_lines: float, n_sectors: int, min_count: int) -> float:
+    """vision.detect_pattern._rim_ncc_numpy in two passes over the verification window
+    (E^-1 = [[i00, i01], [i10, i11]]): the ring's sector medians (`sector_medians`), then
+    eq. 4.7 of the band's pixels against the disc's antialiased outline at each of
+    `sizes`, the best; numpy's ~40 calls in one. Sums in loop order (the last bits of the
+    correlation may differ from numpy's pairwise sums and BLAS products)."""
+    n = g.shape[0]
+    ring_vals = np.empty(n)
+    ring_sec = np.empty(n, np.int64)
+    band = np.empty(n, np.int64)
+    n_ring = 0
+    n_band = 0
+    two_pi = 2.0 * math.pi
+    for i in range(n):
+        r = rq[i]
+        if lines[i] >= off_lines:
+            continue
+        if r > ring_lo and r < ring_hi:
+            s = int((math.atan2(q[i, 1], q[i, 0]) + math.pi) / two_pi * n_sectors)
+            ring_vals[n_ring] = g[i]
+            ring_sec[n_ring] = min(s, n_sectors - 1)
+            n_ring += 1
+        if r > band_lo and r < band_hi:
+            band[n_band] = i
+            n_band += 1
+    sec_bg = sector_medians(ring_vals[:n_ring], ring_sec[:n_ring], background_dn, min_count,
+                            n_sectors)
+    if n_band < 4:
+        return 0.0
+    gb = np.empty(n_band)
+    bgb = np.empty(n_band)
+    scale = np.empty(n_band)  # px per unit of q across the rim
+    rb = np.empty(n_band)
+    mean_g = 0.0
+    for j in range(n_band):
+        i = band[j]
+        q0, q1 = q[i, 0], q[i, 1]
+        r = max(rq[i], 1e-9)
+        gx = (q0 * i00 + q1 * i10) / r
+        gy = (q0 * i01 + q1 * i11) / r
+        s = int((math.atan2(q1, q0) + math.pi) / two_pi * n_sectors)
+        bgb[j] = sec_bg[min(s, n_sectors - 1)]
+        scale[j] = 1.0 / max(math.hypot(gx, gy), 1e-9)
+        rb[j] = rq[i]
+        gb[j] = g[i]
+        mean_g += g[i]
+    mean_g /= n_band
+    sxx = 0.0
+    for j in range(n_band):
+        sxx += (gb[j] - mean_g) * (gb[j] - mean_g)
+    model = np.empty(n_band)
+    best = -1.0
+    for size in sizes:
+        mean_m = 0.0
+        for j in range(n_band):
+            cov = min(max((size - rb[j]) * scale[j] / ramp_px + 0.5, 0.0), 1.0)
+            model[j] = disc_dn + (bgb[j] - disc_dn) * (1.0 - cov)
+            mean_m += model[j]
+        mean_m /= n_band
+        sxy = 0.0
+        syy = 0.0
+        for j in range(n_band):
+            md = model[j] - mean_m
+            sxy += (gb[j] - mean_g) * md
+            syy += md * md
+        den = math.sqrt(sxx * syy)
+        best = max(best, sxy / den if den > 0 else 0.0)
+    return best

@@ -538,7 +538,29 @@ def _rim_ncc(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,
     """Stage 4a: eq. 4.7 of the image against the disc's antialiased outline, away from
     the lines, the distance to the outline to first order (1 - rq) / |grad rq|, each of
     _N_SECTORS sectors with its own background level from the ring outside; the best of
-    three sizes for small discs, whose moments are a pixel or so off."""
+    three sizes for small discs, whose moments are a pixel or so off. Compiled
+    (vision.detect_kernels.rim_ncc: `_rim_ncc_numpy`'s value but for its last bits)."""
+    (i00, i01), (i10, i11) = np.linalg.inv(rim.e_mat)
+    small = 0.5 * rim.major_px < _SMALL_RIM_SEMI_PX
+    return kn.rim_ncc(win.g, np.ascontiguousarray(q, dtype=np.float64),
+                      np.ascontiguousarray(rq, dtype=np.float64),
+                      np.ascontiguousarray(lines, dtype=np.float64), float(i00), float(i01),
+                      float(i10), float(i11), lv.disc_dn, lv.background_dn, blur.ramp_px,
+                      _RIM_SIZES_SMALL if small else _RIM_SIZES_LARGE, _RIM_BAND_Q[0],
+                      _RIM_BAND_Q[1], _SECTOR_RING_Q[0], _SECTOR_RING_Q[1], _OFF_LINES,
+                      _N_SECTORS, _RIM_SECTOR_MIN_PX)
+
+
+_RIM_SIZES_SMALL = np.array(_RIM_MODEL_SIZES)  # (`_rim_ncc`'s sizes as arrays for its
+_RIM_SIZES_LARGE = np.array([1.0])             # kernel)
+_RIM_SECTOR_MIN_PX = 3  # a sector's background from this many ring pixels, else the ring's
+for _a in (_RIM_SIZES_SMALL, _RIM_SIZES_LARGE):
+    _a.setflags(write=False)
+
+
+def _rim_ncc_numpy(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,
+                   lines: NDArray, blur: pf.Blur) -> float:
+    """`_rim_ncc` in numpy."""
     g = win.g
     band = (rq > _RIM_BAND_Q[0]) & (rq < _RIM_BAND_Q[1]) & (lines < _OFF_LINES)
     q_band = q[band]
@@ -546,7 +568,8 @@ def _rim_ncc(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv: _Levels,
     px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
     ring = (rq > _SECTOR_RING_Q[0]) & (rq < _SECTOR_RING_Q[1]) & (lines < _OFF_LINES)
     # (the sectors of the band's and the ring's pixels only)
-    sec_bg = _sector_medians(g[ring], _sector_of(q[ring]), lv.background_dn, 3)
+    sec_bg = _sector_medians(g[ring], _sector_of(q[ring]), lv.background_dn,
+                             _RIM_SECTOR_MIN_PX)
     bg_band = sec_bg[_sector_of(q_band)]
     small = 0.5 * rim.major_px < _SMALL_RIM_SEMI_PX
     best = -1.0

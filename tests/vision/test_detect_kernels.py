@@ -641,3 +641,30 @@ def test_the_line_spacing_error_is_the_inverse_ellipses(seed, n_lines, flip) -> 
     ref = math.degrees(float(np.max(np.abs(gaps - math.pi / n_lines))))
     got = pf.line_spacing_error_deg(e_mat, thetas, n_lines)
     assert got == pytest.approx(ref, abs=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), semi_px=st.floats(3.0, 30.0), ratio=st.floats(0.3, 1.0),
+       angle=st.floats(0.0, math.pi), noise=st.floats(0.0, 40.0), sky=st.floats(0.0, 80.0))
+def test_the_rim_ncc_kernel_is_its_numpy_form(seed, semi_px, ratio, angle, noise, sky) -> None:
+    """_rim_ncc, compiled, reads _rim_ncc_numpy's correlation to 1e-9 (sums in another
+    order): small discs (three sizes) and large, a background brighter above (the sectors'
+    own levels), lines through the band left out."""
+    from vision import detect_pattern as dp
+    rng = np.random.default_rng(seed)
+    ctr = np.array([40.0, 35.0]) + rng.uniform(-0.5, 0.5, 2)
+    e_mat = pf.ellipse_matrix((2.0 * semi_px, 2.0 * semi_px * ratio), math.degrees(angle))
+    win = pf.window(np.zeros((80, 90), np.uint8), ctr, 1.7 * semi_px + 3.0, 3)
+    q, rq = pf.q_coords(win.pix, ctr, e_mat)
+    thetas = angle + np.array([0.0, 0.5 * math.pi])
+    hws = np.full(2, max(0.5, 0.15 * semi_px * ratio))
+    lines = pf.lines_within(win.pix, rq, 1.0, ctr, thetas, hws, 0.8)
+    bg = 150.0 + sky * (win.pix[:, 1] < ctr[1])
+    g = np.where(rq < 1.0, 40.0 + 150.0 * lines, bg) + rng.normal(0.0, noise, len(rq))
+    win = pf.Window(win.x0, win.y0, win.x1, win.y1, win.pix, np.clip(np.round(g), 0, 255))
+    rim = dp.RimFit(ctr, e_mat, 2.0 * semi_px, 2.0 * semi_px * ratio, math.degrees(angle),
+                    1.0, 0.0)
+    lv = dp._Levels(150.0, 40.0, 190.0, 5.0)
+    blur = pf.blur(PatternConfig())
+    got = dp._rim_ncc(win, q, rq, rim, lv, lines, blur)
+    assert got == pytest.approx(dp._rim_ncc_numpy(win, q, rq, rim, lv, lines, blur), abs=1e-9)
