@@ -32,7 +32,7 @@ __all__ = ["cross_checks", "dedupe_kept", "disc_fit_lm", "disc_model",
            "filled_region_moments", "first_look_ncc",
            "line_extension_diffs", "line_fill", "lines_brightness", "lines_fit_lm",
            "local_peaks", "mask_regions",
-           "q_coords", "ray_maps", "rim_ncc", "rim_points", "rim_residuals",
+           "q_coords", "ray_maps", "rim_band", "rim_ncc", "rim_points", "rim_residuals",
            "ring_core_quantiles",
            "ring_harmonic", "ring_maps", "sector_medians", "small_fit", "track_line_fit",
            "track_pre_centre", "track_read_rim"]
@@ -1978,3 +1978,33 @@ def rim_ncc(g: NDArray, q: NDArray, rq: NDArray, lines: NDArray, i00: float, i01
         den = math.sqrt(sxx * syy)
         best = max(best, sxy / den if den > 0 else 0.0)
     return best
+
+
+@njit(cache=True)
+def rim_band(pix: NDArray, cx: float, cy: float, i00: float, i01: float, i10: float,
+             i11: float, s0: float, s1: float, lo_px: float, hi_px: float, max_px: int
+             ) -> NDArray:
+    """vision.disc_diameter._band_numpy in one pass: the pixels (indices into `pix`, N x 2)
+    whose signed distance inside the rim of the ellipse (cx, cy) + E0 diag(s) q (E0^-1 =
+    [[i00, i01], [i10, i11]]; to first order, `_rim_distance`'s (1 - |q|) / |grad |q||)
+    lies in [lo_px, hi_px], every k-th of them where more than max_px (`_subsample`).
+    Plain products where numpy's are BLAS's: a distance can differ in its last bits, so
+    only a pixel within them of a bound could be taken or left otherwise."""
+    n = pix.shape[0]
+    idx = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        dx, dy = pix[i, 0] - cx, pix[i, 1] - cy
+        q0 = (dx * i00 + dy * i01) / s0
+        q1 = (dx * i10 + dy * i11) / s1
+        rq = max(math.hypot(q0, q1), 1e-9)
+        a, b = q0 / s0, q1 / s1
+        gx = (a * i00 + b * i10) / rq
+        gy = (a * i01 + b * i11) / rq
+        dist = (1.0 - rq) / max(math.hypot(gx, gy), 1e-12)
+        if dist >= lo_px and dist <= hi_px:
+            idx[m] = i
+            m += 1
+    if m > max_px:
+        return idx[:m:int(math.ceil(m / max_px))].copy()
+    return idx[:m].copy()

@@ -504,6 +504,24 @@ def _subsample(idx: NDArray) -> NDArray:
     return idx[:: int(math.ceil(len(idx) / MAX_BAND_PX))] if len(idx) > MAX_BAND_PX else idx
 
 
+def _band(pix: NDArray, c: NDArray, e0_inv: NDArray, s: NDArray, lo_px: float, hi_px: float
+          ) -> NDArray:
+    """The pixels (indices, `_subsample`d) whose distance inside the rim of the ellipse
+    c + E0 diag(s) q (`_rim_distance`'s, px) lies in [lo_px, hi_px]: compiled
+    (vision.detect_kernels.rim_band, `_band_numpy` in one pass over the window, where
+    numpy's ~15 calls cost ~10x its arithmetic)."""
+    return kn.rim_band(pix, float(c[0]), float(c[1]), float(e0_inv[0, 0]),
+                       float(e0_inv[0, 1]), float(e0_inv[1, 0]), float(e0_inv[1, 1]),
+                       float(s[0]), float(s[1]), float(lo_px), float(hi_px), MAX_BAND_PX)
+
+
+def _band_numpy(pix: NDArray, c: NDArray, e0_inv: NDArray, s: NDArray, lo_px: float,
+                hi_px: float) -> NDArray:
+    """`_band` in numpy."""
+    dist = _rim_distance((pix - c) @ e0_inv.T, e0_inv, s)[3]
+    return _subsample(np.nonzero((dist >= lo_px) & (dist <= hi_px))[0])
+
+
 def _levenberg_marquardt(prob: _Problem, theta: NDArray
                          ) -> tuple[NDArray, NDArray, NDArray, NDArray, float] | None:
     """Minimise the problem's weighted squares from theta (cx, cy, s1, s2, sigma): (theta,
@@ -588,9 +606,8 @@ def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,
     if small:
         # the scan: each size with the background filled in behind it, over the same
         # pixels (all out to the largest size's band)
-        dist0 = _rim_distance((win.pix - c) @ e0_inv.T, e0_inv, np.ones(2))[3]
-        common = _subsample(np.nonzero(dist0 >= -band_px - (max(SCAN_SCALES) - 1.0)
-                                       * sv[0])[0])
+        common = _band(win.pix, c, e0_inv, np.ones(2),
+                       -band_px - (max(SCAN_SCALES) - 1.0) * sv[0], math.inf)
         costs = []
         for scale in SCAN_SCALES:
             s = np.array([scale, scale])
@@ -600,8 +617,7 @@ def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,
         theta[2:4] = SCAN_SCALES[int(np.argmin(costs))]
     fitted, prob = None, None
     for _ in range(FIT_ROUNDS):
-        dist = _rim_distance((win.pix - theta[:2]) @ e0_inv.T, e0_inv, theta[2:4])[3]
-        band = _subsample(np.nonzero(np.abs(dist) <= band_px)[0])
+        band = _band(win.pix, theta[:2], e0_inv, theta[2:4], -band_px, band_px)
         if len(band) < MIN_BAND_PX:
             return None
         start = theta.copy()

@@ -668,3 +668,28 @@ def test_the_rim_ncc_kernel_is_its_numpy_form(seed, semi_px, ratio, angle, noise
     blur = pf.blur(PatternConfig())
     got = dp._rim_ncc(win, q, rq, rim, lv, lines, blur)
     assert got == pytest.approx(dp._rim_ncc_numpy(win, q, rq, rim, lv, lines, blur), abs=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), semi_px=st.floats(2.0, 60.0), ratio=st.floats(0.3, 1.0),
+       angle=st.floats(0.0, math.pi), scale=st.floats(0.5, 1.5), band_px=st.floats(1.0, 8.0),
+       open_end=st.booleans())
+def test_the_rim_band_kernel_is_its_numpy_form(seed, semi_px, ratio, angle, scale, band_px,
+                                               open_end) -> None:
+    """The fit's band of pixels about the rim, compiled, is _band_numpy's (its distances
+    in other products: a pixel taken by one and not the other lies within 1e-9 px of a
+    bound), subsampled alike past MAX_BAND_PX; a band open outward (the size scan's)."""
+    rng = np.random.default_rng(seed)
+    c = np.array([50.0, 40.0]) + rng.uniform(-0.5, 0.5, 2)
+    e0 = pf.ellipse_matrix((2.0 * semi_px, 2.0 * semi_px * ratio), math.degrees(angle))
+    win = pf.window(np.zeros((100, 110), np.uint8), c, 1.5 * semi_px + 4.0, 3)
+    e0_inv = np.linalg.inv(e0)
+    s = np.array([scale, scale * rng.uniform(0.9, 1.1)])
+    lo, hi = (-band_px, math.inf) if open_end else (-band_px, band_px)
+    got = dd._band(win.pix, c, e0_inv, s, lo, hi)
+    ref = dd._band_numpy(win.pix, c, e0_inv, s, lo, hi)
+    if not np.array_equal(got, ref):
+        dist = dd._rim_distance((win.pix - c) @ e0_inv.T, e0_inv, s)[3]
+        odd = np.setxor1d(got, ref)
+        assert np.all(np.minimum(np.abs(dist[odd] - lo), np.abs(dist[odd] - hi)) < 1e-9)
+        assert abs(len(got) - len(ref)) <= len(odd)
