@@ -64,6 +64,7 @@ from vision import detect_kernels as kn
 from vision import detect_regions as rg
 from vision import detect_small as sp
 from vision.detect_candidates import CrossCandidate, cross_candidates
+from vision.detect_square import square_log_ratio
 from vision.detect_types import Detection, PatternConfig
 from vision.target import TargetSpec
 
@@ -947,6 +948,51 @@ def _spacing_through_rim(win: pf.Window, rim: RimFit, spec: TargetSpec, cfg: Pat
     return None
 
 
+# A detection's outline, disc or square (vision.detect_square: the log ratio of the best
+# disc's residual sum of squares to the best square's, off the lines, in linear light),
+# from a mean diameter of _OUTLINE_MIN_PX to _OUTLINE_MAX_PX, over the sides of the
+# background that contrast with the disc, at least _OUTLINE_MIN_SIDES of 8: where a side
+# is about as dark as the disc, its outline is not in the pixels there, and with few
+# sides left a dark background's own edges read as a square's sides (targets on dark
+# grass or a dark photograph: two 1280 x 960 targets of seed 11's real cells read 0.26
+# and 0.58 over all sides, 0.12 over their 7 seen and -0.8 over 3; two 640 x 480 targets
+# of seeds 5 and 11 read 0.21 and 0.24 over 5).
+# Crosses on dark squares of 13-30 px passed every other test (bench clutter; fresh seed
+# 136: 5 of 400 low-noise cluttered target-free frames, 14-20 px, four on the horizon).
+# Targets read at most 0.14 (13-16 px; 0.02 at 16-22 px, under -0.09 from 22 px: 211
+# detections of 13 px and more on development seeds 125/126), so a square over
+# _OUTLINE_MAX_LOG_RATIO (the disc's residuals 1.22 times the square's) is no disc: 86
+# of 229 crosses on squares that passed (development seeds 9002-9005, 12-36 px squares)
+# read over it, those of 13 px and more whose corners lie off the lines. Lines along the
+# square's diagonals hide its corners, and the straight sides left between them are
+# within the blur of a disc's arc at these sizes: those stay. Under 13 px the pixel grid
+# and the lines leave too few pixels to tell: a 12.3 px target at 80 m on held-out seed
+# 141 read 0.29 (and 30 more crosses on squares of 12-13 px would be caught at 12); over
+# _OUTLINE_MAX_PX the rim's own square tests see the corners.
+_OUTLINE_MIN_PX = 13.0
+_OUTLINE_MAX_PX = 40.0
+_OUTLINE_MAX_LOG_RATIO = 0.2
+_OUTLINE_MIN_SIDES = 6
+_SQUARE_OUTLINE_FIT = "outline a square"
+
+
+def _square_outline(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec,
+                    cfg: PatternConfig) -> str | None:
+    """A detection about to be returned whose outline a square explains better than a
+    disc (`square_log_ratio` over _OUTLINE_MAX_LOG_RATIO, _OUTLINE_MIN_SIDES seen): the
+    verdict's text, else None (also outside _OUTLINE_MIN_PX.._OUTLINE_MAX_PX, or where it
+    cannot be said)."""
+    mean_px = math.sqrt(det.axes_px[0] * det.axes_px[1])
+    if not _OUTLINE_MIN_PX <= mean_px < _OUTLINE_MAX_PX:
+        return None
+    fit = square_log_ratio(gray, det, spec, cfg)
+    if fit is None or fit.log_ratio <= _OUTLINE_MAX_LOG_RATIO \
+            or fit.sides_seen < _OUTLINE_MIN_SIDES:
+        return None
+    ratio = fit.log_ratio
+    return f"{_SQUARE_OUTLINE_FIT} ({ratio:.2f} log residual ratio, disc to square)"
+
+
 def _inside(p: NDArray, det: Detection, frac: float) -> bool:
     """Whether point p lies within `frac` of the detection's ellipse."""
     d = p - det.ellipse_center_px
@@ -1018,6 +1064,11 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
             continue
         if expected_diameter_px is not None and not d_min <= det.diameter_px <= d_max * _SIZE_SLACK:
             continue
+        if _square_outline(gray, det, spec, cfg) is not None:
+            # (a square's own outline: no path takes the place, of any size)
+            ruled_out.append((det.ellipse_center_px, 0.5 * det.axes_px[0]))
+            not_target.append((det.ellipse_center_px, 0.5 * det.axes_px[0]))
+            continue
         found.append(det)
     d_hi_small = min(d_max, cfg.small_max_diameter_px)
     # the small-disc path only when the particle analysis found nothing: it is the
@@ -1033,7 +1084,8 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
             # (its own sizes, as the other paths: a cross on a dark square the main path
             # found square got through here at 18.7 px, at 1280 x 960)
             if det is None or not d_min <= det.diameter_px <= d_hi_small * _SMALL_ACCEPT \
-                    or _square_beyond_doubt(gray, det, spec, cfg) is not None:
+                    or _square_beyond_doubt(gray, det, spec, cfg) is not None \
+                    or _square_outline(gray, det, spec, cfg) is not None:
                 continue
             found.append(det)
     # (in proportion to the image's width, as the disc's size at a given range is: a fixed
@@ -1225,7 +1277,8 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
                 refused += rims
         elif d_min <= det.diameter_px <= d_max * _SIZE_SLACK \
                 and not _settled_on_ruled_out(det, ruled_out) \
-                and not _settled_on_refused(det, refused):
+                and not _settled_on_refused(det, refused) \
+                and _square_outline(gray, det, spec, cfg) is None:
             return [det]
     # (where one of the first crossing's narrow first looks, computed above, reaches the
     # template's bound before the line fit: the look costs 2-5 ms, 640-1280 px wide)
@@ -1236,7 +1289,8 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
     if det is not None and d_min <= det.diameter_px <= d_max * _SIZE_SLACK \
             and not _settled_on_ruled_out(det, ruled_out) \
             and not _settled_on_refused(det, refused) \
-            and _square_beyond_doubt(gray, det, spec, cfg) is None:
+            and _square_beyond_doubt(gray, det, spec, cfg) is None \
+            and _square_outline(gray, det, spec, cfg) is None:
         return [det]
     return []
 
@@ -1406,7 +1460,8 @@ def verify_at(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tuple[float,
             det = sp.verify_small(gray, c, np.eye(2) * 0.25 * (major + minor), spec, cfg,
                                 trace)
             if det is not None:
-                why = _square_beyond_doubt(gray, det, spec, cfg)
+                why = _square_beyond_doubt(gray, det, spec, cfg) \
+                    or _square_outline(gray, det, spec, cfg)
                 return det if why is None else pf.note(trace, why)
         elif not looked:
             # off the cross: re-centred (not small discs: re-centred, their size search
@@ -1415,4 +1470,6 @@ def verify_at(gray: NDArray[np.uint8], center_px: NDArray, axes_px: tuple[float,
             c = _recentre(gray, c, frame[0], spec, cfg)
     half = 0.5 * major
     region = rg.Region(c, cov, (c[0] - half, c[1] - half, c[0] + half, c[1] + half), 0.0)
-    return _verify(gray, region, spec, cfg, trace, looked=looked)
+    det = _verify(gray, region, spec, cfg, trace, looked=looked)
+    why = None if det is None else _square_outline(gray, det, spec, cfg)
+    return det if why is None else pf.note(trace, why)

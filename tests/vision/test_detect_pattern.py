@@ -245,13 +245,15 @@ def test_a_wide_cross_on_a_dark_square_is_not_a_target(monkeypatch: pytest.Monke
     square disc: its rim's squareness is at the noise's, the lines end at the corners) got
     through the main path (seed 11's bench, high clutter): with the wide-lines test off
     (and the rim's square-beyond-doubt verdict, which now reads these corners through the
-    lines' gaps too) some frames still do; with either, none."""
+    lines' gaps too, and the outline's disc-or-square verdict) some frames still do; with
+    either, none."""
     spec = TargetSpec()
     frames = [_cross_on_square(s, 20.0, 2.0, 0.0, to_corners=True) for s in range(8)]
     assert not any(dp.detect_pattern(f, PatternConfig(), spec) for f in frames)
     monkeypatch.setattr(dp, "_SQUARE_SIGMAS", np.inf)
     assert not any(dp.detect_pattern(f, PatternConfig(), spec) for f in frames)
     off = dataclasses.replace(PatternConfig(), max_wide_lines_gain=2.0)
+    monkeypatch.setattr(dp, "_square_outline", lambda *a: None)  # (it takes these too)
     assert any(dp.detect_pattern(f, off, spec) for f in frames)
 
 
@@ -266,7 +268,8 @@ def test_a_cross_on_a_dark_square_is_ruled_out_by_its_rim(monkeypatch: pytest.Mo
     miss the corners), 12 frames each: the bench's commonest false positives (held-out
     seeds 34-36, 400 target-free frames a condition). Main at d1e5948 took 22 of the 24;
     the square beyond doubt (the rim's least-squares 4th harmonic) and the crossing-led
-    search's respect for it leave at most 6; without the two, over 15."""
+    search's respect for it leave at most 6; without the two (and the outline's
+    disc-or-square verdict, which takes some of them too), over 15."""
     spec, cfg = TargetSpec(), PatternConfig()
     frames = [_cross_on_square(s, 15.0, 1.0, turn, to_corners=turn == 0.0, noise=LOW_NOISE)
               for turn in (45.0, 0.0) for s in range(12)]
@@ -277,6 +280,7 @@ def test_a_cross_on_a_dark_square_is_ruled_out_by_its_rim(monkeypatch: pytest.Mo
     assert taken() <= 6
     monkeypatch.setattr(dp, "_SQUARE_SIGMAS", np.inf)
     monkeypatch.setattr(dp, "_RULED_OUT_SIZES", (np.inf, 0.0))
+    monkeypatch.setattr(dp, "_square_outline", lambda *a: None)  # (it takes these too)
     assert taken() > 15
 
 
@@ -297,7 +301,8 @@ def test_the_small_path_does_not_take_what_the_main_path_ruled_out(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """A target-width cross past the sides of a 15 px dark square: where the main path
     found the rim not elliptical, the small-disc path (no such test) took it (seed 12's
-    bench, high clutter) until it stopped looking where the main path ruled a target out."""
+    bench, high clutter) until it stopped looking where the main path ruled a target out
+    (the outline's disc-or-square verdict, which takes them too, off for the latter)."""
     spec, cfg = TargetSpec(), PatternConfig()
     frames = [_cross_on_square(s, 15.0, 1.0, 25.0) for s in range(12)]
     ruled = [(f, _ruled_out(f, cfg, spec)) for f in frames]
@@ -310,6 +315,7 @@ def test_the_small_path_does_not_take_what_the_main_path_ruled_out(
 
     assert not any(taken(f, c) for f, c in ruled)
     monkeypatch.setattr(dp, "_NOT_A_TARGET", ())
+    monkeypatch.setattr(dp, "_square_outline", lambda *a: None)  # (it takes these too)
     assert any(taken(f, c) for f, c in ruled)
 
 
@@ -746,7 +752,8 @@ def test_the_lines_end_look_takes_no_round_crossing(monkeypatch: pytest.MonkeyPa
     """Two 128 x 128 crops of target-free bench frames (seed 34, 640 x 480, clutter): a
     cross on grass under the horizon and a cross on a dark square (the frame's bottom rows
     replicated), each the first crossing. The lines-end look tries narrow shapes only and
-    takes neither; with round shapes too, it takes both (as 22 and 29 px discs: in
+    takes neither; with round shapes too (and the outline's disc-or-square verdict off,
+    which takes the square), it takes both (as 22 and 29 px discs: in
     target-free frames of seeds 34 and 35, 7 of the 11 first crossings that passed the
     model's tests were round, and none narrower than 0.76)."""
     img = cv2.imread(str(FP_DATA / "round_crossings.png"), cv2.IMREAD_GRAYSCALE)
@@ -756,6 +763,7 @@ def test_the_lines_end_look_takes_no_round_crossing(monkeypatch: pytest.MonkeyPa
     for k, tile in enumerate(tiles):
         assert not dp.detect_pattern(tile, cfg, spec, full_width_px=640), k
     monkeypatch.setattr(dp, "_LINES_END_RATIOS", (1.0, *dp._LINES_END_RATIOS))
+    monkeypatch.setattr(dp, "_square_outline", lambda *a: None)  # (it takes these too)
     for k, tile in enumerate(tiles):
         found = dp.detect_pattern(tile, cfg, spec, full_width_px=640)
         assert found and np.hypot(*(found[0].center_px - 64.0)) < 1.0, k
@@ -773,7 +781,8 @@ def test_a_cross_led_start_that_settles_on_a_ruled_out_square_is_refused(
     start at its crossing, too high to be skipped as that region's shape, settles on the
     square (19.9 px), and the crossing-led search refuses the result as the ruled-out
     shape again (and as the disc its own first start refused on its outline, either test
-    alone); it took it without both."""
+    alone); it took it without both (and without the outline's disc-or-square verdict,
+    which takes it too)."""
     crop = cv2.imread(str(FP_NARROW_START), cv2.IMREAD_GRAYSCALE)
     cfg, spec = PatternConfig(), TargetSpec()
     assert not dp.detect_pattern(crop, cfg, spec, full_width_px=640)
@@ -783,6 +792,7 @@ def test_a_cross_led_start_that_settles_on_a_ruled_out_square_is_refused(
             assert not dp.detect_pattern(crop, cfg, spec, full_width_px=640), name
     monkeypatch.setattr(dp, "_settled_on_ruled_out", lambda det, ruled_out: False)
     monkeypatch.setattr(dp, "_settled_on_refused", lambda det, refused: False)
+    monkeypatch.setattr(dp, "_square_outline", lambda *a: None)  # (it takes these too)
     found = dp.detect_pattern(crop, cfg, spec, full_width_px=640)
     assert len(found) == 1 and np.hypot(*(found[0].center_px - (55.5, 44.4))) < 1.0
 
@@ -1024,12 +1034,14 @@ def test_a_cross_past_a_dark_squares_sides_is_not_a_target(monkeypatch: pytest.M
     positive): thick lines past a small dark square's sides, the rim fitted about their
     ends (21 px), two of the sectors between the arms the background's (0.20 and 0.28 of
     the disc's contrast; -0.04 by the least-squares form; a target's lightest read 0.69
-    and more over 896 hits of seeds 5 and 11). Not found; with the sectors' test off,
-    found (as on main at 476e9e9)."""
+    and more over 896 hits of seeds 5 and 11). Not found; with the sectors' test off (and
+    the outline's disc-or-square verdict, which takes it too), found (as on main at
+    476e9e9)."""
     img = cv2.imread(str(FP_DATA / "fp_cross_past_a_square.png"), cv2.IMREAD_GRAYSCALE)
     assert img is not None
     assert not detect(img, "pattern").found
     monkeypatch.setattr(dp, "_MIN_SECTOR_DARKNESS", -np.inf)
+    monkeypatch.setattr(dp, "_square_outline", lambda *a: None)  # (it takes these too)
     assert detect(img, "pattern").found
 
 
@@ -1044,7 +1056,8 @@ def test_the_small_path_takes_no_cross_on_a_square_its_rim_rules_out(
     rim a square beyond doubt, but the region (17.9 px) larger than the small path's discs,
     so its place was not ruled out for it; or the lines 19-23 degrees off their spacing
     through the rim, which the small path's detection, its rim fitted again, now reads too.
-    Not found; without the verdict that rejects it, found (as on main at 476e9e9)."""
+    Not found; without the verdict that rejects it (and the outline's disc-or-square
+    verdict, which takes two of them too), found (as on main at 476e9e9)."""
     img = cv2.imread(str(FP_DATA / name), cv2.IMREAD_GRAYSCALE)
     assert img is not None
     assert not detect(img, "pattern").found
@@ -1052,6 +1065,7 @@ def test_the_small_path_takes_no_cross_on_a_square_its_rim_rules_out(
         monkeypatch.setattr(dp, "_RULES_OUT_ANY_SIZE", ())
     else:
         monkeypatch.setattr(dp, "_spacing_through_rim", lambda *args: None)
+    monkeypatch.setattr(dp, "_square_outline", lambda *a: None)  # (it takes these too)
     assert detect(img, "pattern").found
 
 

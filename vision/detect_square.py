@@ -1,0 +1,188 @@
+"""A cross on a dark square told from the target: the outline's likelihood ratio.
+
+The bench's clutter (vision.render, `crossing_lines`) draws two bright lines across a dark
+square of the target's darkness. At 12-30 px such a square passes every test of a disc
+with lines: its rim's 4th harmonic (vision.detect_pattern's square test) is at the rim
+noise's under ~14 px and read 0.01-0.11 on crossed squares where targets' own rims read up
+to 0.12-0.13 (the lines blur the rim where they end), the sectors are dark and the lines
+cross at the centre. What a square does that a disc's rim cannot is the outline between
+the lines: straight sides and corners. A disc's outline, at any pose, is an ellipse (the
+affine image of a circle); a square's is a parallelogram (the affine image of a square, to
+first order in perspective). So both outlines are fitted to the pixels about the detection
+and compared:
+
+    light(p) = k B(p) (1 - S(p)) + a S(p)
+
+in linear light (the camera's gamma undone: blur acts there), S the shape's blurred
+coverage, B the background behind it filled in along rows and columns
+(vision.disc_diameter's fill: it carries a horizon across), k and a by least squares, the
+residuals weighed to grey levels (the sensor noise is about even there). The disc: the
+detection's ellipse p = c + E q, |q| <= s, over a few scales s. The square: the square of
+the unit disc's second moments in the same frame (half-side sqrt(3)/2), max(|u|, |v|) <=
+s sqrt(3)/2 with (u, v) q turned by psi, over the same scales and turns every 7.5 deg (so
+any square seen at any pose, to the grid's step). The pixels on the lines (their template
+through the ellipse, the crossing fitted as the verification's) are left out: the lines'
+light is the same in both and their width and reach differ between a target and the
+clutter. The statistic is the log of the ratio of the best disc's residual sum of squares
+to the best square's (a Gaussian likelihood ratio per pixel, n / 2 times it the whole): a
+square's outline leaves the disc model its corners and sides' middles to miss.
+Pure: no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vision import detect_fit as pf
+from vision import detect_kernels as kn
+from vision import disc_diameter as dd
+from vision.detect_types import Detection, PatternConfig
+from vision.target import TargetSpec
+
+SQUARE_HALF_SIDE_Q = math.sqrt(3.0) / 2.0  # the square of the unit disc's second moments
+# (a square of half-side h has h^2 / 3 along each axis, the unit disc 1 / 4)
+SCALES = np.arange(0.8, 1.151, 0.05)      # the outlines' sizes, times the detection's
+TURNS_RAD = np.radians(np.arange(0.0, 90.0, 7.5))  # the square's turns in the ellipse's frame
+INNER_Q = 0.45         # pixels from this radius (the core is lines and disc in both models)
+LINE_PAD_SIGMAS = 2.0  # the lines' pixels: their half-width + this many blur sigmas ...
+LINE_PAD_PX = 0.5      # ... + this many px are left out
+BAND_SIGMAS, BAND_PAD_PX = 3.0, 2.0  # out to the largest square's corners + this much
+MAX_PX = 300           # pixels fitted at most (a regular subsample)
+MIN_PX = 40            # fewer: no verdict
+SIDE_RING_Q = (1.45, 1.8)  # the background's ring for its sides' levels: clear of the
+# largest square's corners (big_q ~1.41)
+N_SIDES = 8            # ... its sectors (in the ellipse's frame, as the outline's pixels)
+MIN_SIDE_PX = 3        # ... with at least this many pixels (else left out)
+MIN_SIDE_CONTRAST = 0.5  # a side's background at least this share of the ring's contrast
+# to the disc: only there is the outline in the pixels (a side about as dark as the disc,
+# dark grass under a horizon or a dark part of a photograph, has none, and its own edges
+# would read as a square's side)
+DISC_QUANTILE = 0.25   # the disc's level: its core's darker quartile (the lines lift the rest)
+
+
+@dataclass(frozen=True)
+class OutlineFit:
+    """The outline's verdict numbers: log(RSS of the best disc / RSS of the best square)
+    over the sides seen (over 0: the square explains the outline better), and how many of
+    the N_SIDES sides were seen: a side's background (the median of a ring clear of the
+    shapes, in that sector) less the disc's level (its core's darker quartile) at least
+    MIN_SIDE_CONTRAST of the whole ring's median less it (DN)."""
+
+    log_ratio: float
+    sides_seen: int
+
+
+def _residual_sums(cover: NDArray, bg_w: NDArray, w: NDArray, y_w: NDArray) -> NDArray:
+    """For each row of coverages `cover` (shapes x pixels): the weighted residual sum of
+    squares of light = k B (1 - S) + a S with (k, a) by least squares (the 2 x 2 normal
+    equations in closed form; NaN where singular). `bg_w`: B times the weights."""
+    a1 = bg_w * (1.0 - cover)
+    a2 = w * cover
+    s11 = np.einsum("mn,mn->m", a1, a1)
+    s12 = np.einsum("mn,mn->m", a1, a2)
+    s22 = np.einsum("mn,mn->m", a2, a2)
+    b1, b2 = a1 @ y_w, a2 @ y_w
+    det = s11 * s22 - s12 * s12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        det = np.where(det > 1e-12 * s11 * s22, det, np.nan)
+        k = (s22 * b1 - s12 * b2) / det
+        a = (s11 * b2 - s12 * b1) / det
+    return float(y_w @ y_w) - (k * b1 + a * b2)
+
+
+def square_log_ratio(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec,
+                     cfg: PatternConfig) -> OutlineFit | None:
+    """The disc and the square fitted about `det` (`OutlineFit`), or None where it cannot
+    be said (a window cut by the image, too few pixels off the lines or in the ring)."""
+    c = np.asarray(det.ellipse_center_px, dtype=float)
+    e_mat = pf.ellipse_matrix(det.axes_px, det.angle_deg)
+    blur = pf.blur(cfg)
+    sig = blur.sigma_px
+    big_q = SQUARE_HALF_SIDE_Q * math.sqrt(2.0) * float(SCALES[-1])  # the corners' reach
+    fill_px = dd.FILL_SIGMAS * sig + dd.FILL_PAD_PX
+    reach = big_q * 0.5 * det.axes_px[0] + fill_px + dd.EDGE_PX + 2.0
+    win = dd._Window(gray, c, reach, cfg.camera_gamma)
+    if not win.ok:
+        return None
+    q, rq = pf.q_coords(win.pix, c, e_mat)
+    patch = gray[win.y0:win.y1, win.x0:win.x1].ravel()
+    in_ring = (rq > SIDE_RING_Q[0]) & (rq < SIDE_RING_Q[1])
+    ring = patch[in_ring].astype(np.float64)
+    core_g = patch[rq < pf.CORE_Q].astype(np.float64)
+    if len(ring) < MIN_PX or len(core_g) < MIN_PX // 4:
+        return None
+    side = (np.arctan2(q[in_ring, 1], q[in_ring, 0]) + math.pi) / (2.0 * math.pi) * N_SIDES
+    sides = kn.sector_medians(ring, np.minimum(side.astype(np.int64), N_SIDES - 1), -np.inf,
+                              MIN_SIDE_PX, N_SIDES)  # (a side of too few pixels: not seen)
+    disc_dn = pf.quantile(core_g, DISC_QUANTILE)
+    seen = (sides - disc_dn) >= MIN_SIDE_CONTRAST * max(float(np.median(ring)) - disc_dn, 1.0)
+    e_inv = np.linalg.inv(e_mat)
+    # the band: from INNER_Q out to the largest square's corners and their blur (the
+    # distance past the rim to first order, (|q| - big_q) / |grad |q||)
+    band = np.flatnonzero((rq > INNER_Q) & (rq < big_q + (BAND_SIGMAS * sig + BAND_PAD_PX)
+                                             / float(np.linalg.svd(e_mat, compute_uv=False)[1])))
+    grad = (q[band] / rq[band, None]) @ e_inv  # grad_p |q|
+    px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
+    keep = (big_q - rq[band]) * px_per_q >= -(BAND_SIGMAS * sig + BAND_PAD_PX)
+    # (the outline's pixels on the sides seen only)
+    side = (np.arctan2(q[band, 1], q[band, 0]) + math.pi) / (2.0 * math.pi) * N_SIDES
+    keep &= seen[np.minimum(side.astype(np.int64), N_SIDES - 1)]
+    if spec.has_lines:
+        # the lines: the template through the ellipse, the crossing and angles fitted to the
+        # grey levels near them (as the verification's cross fit), over the core's pixels
+        core = np.flatnonzero(rq < pf.CORE_Q)
+        g = patch[core].astype(np.float64)
+        pix_c = win.pix[core]
+        # (`fast`: the template image, unused here, by a ramp; the same angles and widths)
+        thetas, half_widths, _ = pf.line_template(pix_c, c, e_mat, q[core], rq[core], g, spec,
+                                                  sig, fast=True)
+        lc = np.asarray(det.center_px, dtype=float)
+        near = pf.lines_band(pix_c, lc, thetas, half_widths + pf.LINE_BAND_SIGMAS * sig
+                             + pf.LINE_BAND_PAD_PX) > 0
+        if np.count_nonzero(near) >= pf.MIN_LINE_FIT_PX:
+            c_fit, th_fit, beta = pf.fit_lines(pix_c[near], g[near], lc, thetas, half_widths,
+                                               sig, cfg.refine_iterations)
+            if beta > 0 and np.hypot(*(c_fit - lc)) < pf.MAX_CENTRE_SHIFT * 0.5 * det.axes_px[1]:
+                lc, thetas = c_fit, th_fit
+        d = win.pix[band] - lc
+        for th, hw in zip(thetas, half_widths, strict=True):
+            across = np.abs(-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1])
+            keep &= across > hw + LINE_PAD_SIGMAS * sig + LINE_PAD_PX
+    idx = np.flatnonzero(keep)
+    if len(idx) < MIN_PX:
+        return None
+    if len(idx) > MAX_PX:
+        idx = idx[:: int(math.ceil(len(idx) / MAX_PX))]
+    sel = band[idx]
+    u_mat, sv, _ = np.linalg.svd(e_mat)
+    bg = win.background(sel, c, u_mat * (sv * big_q + fill_px))
+    w = win.sw[sel]
+    y_w, bg_w = win.lin[sel] * w, bg * w
+    qs, r = q[sel], rq[sel]
+    # the blurred edges as the verification's outline model: a ramp of blur.ramp_px across
+    # the edge, the distance to it to first order (the rim's: (s - |q|) / |grad |q||; a
+    # strip's: (h - |u|) / |grad u|)
+    disc = np.clip((SCALES[:, None] - r[None, :]) * (px_per_q[idx] / blur.ramp_px)[None, :]
+                   + 0.5, 0.0, 1.0)
+    cos_t, sin_t = np.cos(TURNS_RAD)[:, None], np.sin(TURNS_RAD)[:, None]
+    u = np.abs(cos_t * qs[:, 0] + sin_t * qs[:, 1])   # (turns, pixels)
+    v = np.abs(-sin_t * qs[:, 0] + cos_t * qs[:, 1])
+    grad_u = cos_t * e_inv[0] + sin_t * e_inv[1]       # (turns, 2): grad_p u
+    grad_v = -sin_t * e_inv[0] + cos_t * e_inv[1]
+    ramp_u = blur.ramp_px * np.hypot(grad_u[:, 0], grad_u[:, 1])[:, None]
+    ramp_v = blur.ramp_px * np.hypot(grad_v[:, 0], grad_v[:, 1])[:, None]
+    half = SQUARE_HALF_SIDE_Q * SCALES[:, None, None]  # (scales, 1, 1)
+    square = (np.clip((half - u) / ramp_u + 0.5, 0.0, 1.0)
+              * np.clip((half - v) / ramp_v + 0.5, 0.0, 1.0)).reshape(-1, len(sel))
+    rss_disc = _residual_sums(disc, bg_w, w, y_w)
+    rss_square = _residual_sums(square, bg_w, w, y_w)
+    if np.all(np.isnan(rss_disc)) or np.all(np.isnan(rss_square)):
+        return None
+    best_disc, best_square = float(np.nanmin(rss_disc)), float(np.nanmin(rss_square))
+    if not (best_disc > 0.0 and best_square > 0.0):
+        return None
+    return OutlineFit(math.log(best_disc / best_square), int(np.count_nonzero(seen)))
