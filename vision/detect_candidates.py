@@ -81,14 +81,16 @@ def _points(img: NDArray[np.uint8], radius_px: float, ratios: tuple[float, ...]
     vision.detect_kernels.local_peaks), not a dilation and two more passes over the whole
     image (`_points_numpy`, the same points in the same order)."""
     sigma = max(0.6, CROSS_SMOOTH_PER_RADIUS * radius_px)
-    sm = cv2.GaussianBlur(img, (0, 0), sigma)
     # (each filter into the same two images: a fresh 1.2 MB image a step costs its page
     # faults, ~0.17 of this function's time at 1280 x 960)
+    sm = np.empty_like(img)
     lift = np.empty_like(img)
     out = []
     for ratio in ratios:
         if ratio < 1.0:  # (why: `_points_numpy`)
             cv2.GaussianBlur(img, (0, 0), sigmaX=sigma, sigmaY=sigma / ratio, dst=sm)
+        else:
+            cv2.GaussianBlur(img, (0, 0), sigma, dst=sm)
         k_y = max(3, int(round(2.0 * CROSS_BOX_HALF_PER_RADIUS * radius_px)) | 1)
         k_x = max(3, int(round(ratio * k_y)) | 1)
         cv2.blur(img, (k_x, k_y), dst=lift)
@@ -197,6 +199,28 @@ def _refined(img: NDArray[np.uint8], pts: NDArray, radius_px: float, ratio: floa
     return pts + np.column_stack((dx, dy))
 
 
+def _strongest(img: NDArray[np.uint8], pts: NDArray, radius_px: float, ratio: float,
+               harmonic: int, min_share: float, max_count: int
+               ) -> list[tuple[NDArray, float, float, float]]:
+    """Of the points (px of `img`) where lines may cross on a disc of `radius_px` and
+    `ratio`, the `max_count` of the strongest harmonic (amplitude x share) with an amplitude
+    of CROSS_MIN_AMPLITUDE_DN and a share of `min_share` at least, best first, each as
+    (refined point, amplitude DN, share, their product)."""
+    if not len(pts):
+        return []
+    # the middle ring first (cheap; most points fail it), then all of them
+    amp, share = _ring_harmonic(img, pts, radius_px, ratio, harmonic, CROSS_RING_RADII[1:2])
+    pts = pts[(amp >= CROSS_MIN_AMPLITUDE_DN) & (share >= CROSS_PRE_SHARE_FRACTION * min_share)]
+    if not len(pts):
+        return []
+    amp, share = _ring_harmonic(img, pts, radius_px, ratio, harmonic, CROSS_RING_RADII)
+    score = amp * share
+    ok = np.nonzero((amp >= CROSS_MIN_AMPLITUDE_DN) & (share >= min_share))[0]
+    top = ok[np.argsort(-score[ok])][:max_count]
+    return [(p, float(amp[i]), float(share[i]), float(score[i])) for i, p in
+            zip(top, _refined(img, pts[top], radius_px, ratio, harmonic), strict=True)]
+
+
 def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
                      line_count: int, max_count: int,
                      ratios: tuple[float, ...] = CROSS_AXIS_RATIOS,
@@ -224,29 +248,49 @@ def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
             # scope, and their lines under a pixel wide)
             shapes = ratios if scale > 1 else ratios[:1]
             for ratio, pts in zip(shapes, _points(img, r_level, shapes), strict=True):
-                if not len(pts):
-                    continue
-                # the middle ring first (cheap; most points fail it), then all of them
-                amp, share = _ring_harmonic(img, pts, r_level, ratio, harmonic,
-                                            CROSS_RING_RADII[1:2])
-                pts = pts[(amp >= CROSS_MIN_AMPLITUDE_DN)
-                          & (share >= CROSS_PRE_SHARE_FRACTION * min_share)]
-                if not len(pts):
-                    continue
-                amp, share = _ring_harmonic(img, pts, r_level, ratio, harmonic,
-                                            CROSS_RING_RADII)
-                score = amp * share
-                ok = np.nonzero((amp >= CROSS_MIN_AMPLITUDE_DN) & (share >= min_share))[0]
-                top = ok[np.argsort(-score[ok])][:max_count]
-                for i, p in zip(top, _refined(img, pts[top], r_level, ratio, harmonic),
-                                strict=True):
+                for p, amp, share, score in _strongest(img, pts, r_level, ratio, harmonic,
+                                                       min_share, max_count):
                     c = (p + 0.5) * scale - 0.5
-                    out.append(CrossCandidate(c, 0.5 * d_nom, ratio, float(amp[i]),
-                                              float(share[i]), float(score[i])))
+                    out.append(CrossCandidate(c, 0.5 * d_nom, ratio, amp, share, score))
         if 2.0 * d_lo >= d_max_px:
             break  # (the next level's octave is past the sizes asked for: no resize)
         level += 1
         img = pyramid.level(level)
         scale *= 2
     out.sort(key=lambda c: -c.score)
+    return out
+
+
+# Narrow discs of 16-24 px (a 50 m target at 55-70 degrees, 19 x 6-9 px at 640 x 480): at
+# the pyramid level of their octave they are ~3 px across, and their lines, within a pixel
+# of the vertical axis of each other on the rings, are averaged away (at the truth, on the
+# misses of development seeds 41/42/51/61: 4th harmonic 8-15 DN with a share of 0.15-0.3,
+# under the candidates' bounds; through the same rings at full resolution 17-40 DN, 0.3-0.8).
+# Their lines run near the vertical, so the rows (not the columns) can be halved: the disc
+# is then ~10 x 6 px, and the crossing filter runs on it as on a pyramid level.
+CROSS_NARROW_D_PX = (16.0, 24.0)  # the disc sizes (diameter, px) looked for this way
+CROSS_NARROW_RATIO = 0.65  # the filter's axis ratio on the halved rows (0.33 in the image)
+
+
+def narrow_cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
+                            line_count: int, max_count: int,
+                            min_share: float = CROSS_MIN_SHARE) -> list[CrossCandidate]:
+    """`cross_candidates` for narrow discs of CROSS_NARROW_D_PX (within `d_min_px`..
+    `d_max_px`), the image's rows halved (each pair's mean) and its columns kept: at most
+    `max_count`, best first."""
+    d_lo, d_hi = max(d_min_px, CROSS_NARROW_D_PX[0]), min(d_max_px, CROSS_NARROW_D_PX[1])
+    h = gray.shape[0] // 2 * 2
+    if d_hi <= d_lo or h < 32:
+        return []
+    d_nom = math.sqrt(d_lo * d_hi)
+    r_rows = 0.25 * d_nom  # (the radius in the halved rows: the major axis is vertical)
+    rows = cv2.addWeighted(gray[0:h:2], 0.5, gray[1:h:2], 0.5, 0.0)
+    pts = _points(rows, r_rows, (CROSS_NARROW_RATIO,))[0]
+    harmonic = 2 * max(1, line_count)
+    out = []
+    for p, amp, share, score in _strongest(rows, pts, r_rows, CROSS_NARROW_RATIO, harmonic,
+                                           min_share, max_count):
+        c = np.array([p[0], 2.0 * p[1] + 0.5])  # (row k's centre is at 2k + 0.5)
+        out.append(CrossCandidate(c, 0.5 * d_nom, 0.5 * CROSS_NARROW_RATIO, amp, share,
+                                  score))
     return out

@@ -63,7 +63,7 @@ from vision import detect_fit as pf
 from vision import detect_kernels as kn
 from vision import detect_regions as rg
 from vision import detect_small as sp
-from vision.detect_candidates import CrossCandidate, cross_candidates
+from vision.detect_candidates import CrossCandidate, cross_candidates, narrow_cross_candidates
 from vision.detect_square import square_log_ratio
 from vision.detect_types import Detection, PatternConfig
 from vision.target import TargetSpec
@@ -1142,6 +1142,9 @@ _CROSS_MAX_VERIFIED = 2     # ... verified at their best size, the best first lo
 # and shape (twice the first verifications: 1.05x the time of a target-free frame, where
 # the search runs every time; 1.00x on target frames)
 _CROSS_MAX_LOOKS_VERIFIED = 4
+_NARROW_MAX_VERIFIED = _CROSS_MAX_VERIFIED  # the narrow discs' crossings' (after the others
+# found nothing: a quarter of target-free frames have such crossings, where every
+# verification adds to the frame's time)
 
 
 _RULED_OUT_SIZES = (0.67, 1.5)  # a crossing's disc this many times the radius of a region
@@ -1218,11 +1221,37 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
     wide lines): a crossing inside one, of about its size, is that shape again, and is not
     verified (crosses on dark squares the region's verdict ruled out got through here: 5
     of 16 rendered 18 px squares with a cross along their axes, low noise). `pyramid`:
-    `gray`'s levels, made already by the particle analysis."""
-    large = cross_candidates(gray, d_min, d_max, spec.line_count, _CROSS_PER_LEVEL,
-                             pyramid=pyramid)
+    `gray`'s levels, made already by the particle analysis. Where those find nothing, the
+    same over the crossings of narrow discs too thin at their octave's pyramid level for
+    their lines to show (vision.detect_candidates.narrow_cross_candidates: of the 73
+    misses of development seeds 41/42/51/61 at 50 m and 60 degrees, most with no crossing
+    near them, 54 are found from these), after the others so that it finds all they do
+    (sharing their verifications, 4 targets those found were lost), with at most
+    _NARROW_MAX_VERIFIED verifications."""
+    refused: list[RimFit] = []  # (the rims of the verifications that refused their disc)
+    for crossings, max_verified in (
+            (lambda: cross_candidates(gray, d_min, d_max, spec.line_count, _CROSS_PER_LEVEL,
+                                      pyramid=pyramid), _CROSS_MAX_LOOKS_VERIFIED),
+            (lambda: narrow_cross_candidates(gray, d_min, d_max, spec.line_count,
+                                             _CROSS_PER_LEVEL), _NARROW_MAX_VERIFIED)):
+        det = _crossings_verified(gray, cfg, spec, crossings(), d_min, d_max, max_verified,
+                                  trace, ruled_out, refused)
+        if det is not None:
+            return [det]
+    return []
+
+
+def _crossings_verified(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec,
+                        large: list[CrossCandidate], d_min: float, d_max: float,
+                        max_verified: int, trace: list | None,
+                        ruled_out: list[tuple[NDArray, float]] | None,
+                        refused: list[RimFit]) -> Detection | None:
+    """`_cross_led`'s verification of crossings `large` (best first), at most
+    `max_verified` region verifications, then the lines-end look: the first detection that
+    passes, or None. `refused`: the rims verifications refused on their geometry
+    (`_settled_on_refused`), added to."""
     if not large:
-        return []
+        return None
     regions, e_mats = [], []
     for c in large:
         for k, ratio in _cross_shapes(c):
@@ -1257,9 +1286,8 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
     rest = [int(j) for j in np.argsort(-ncc, axis=None, kind="stable")
             if ncc.flat[j] >= min_ncc and int(j) not in first]
     tried = 0
-    refused: list[RimFit] = []  # (the rims of the verifications that refused their disc)
     for j in first + rest:
-        if tried >= _CROSS_MAX_LOOKS_VERIFIED:
+        if tried >= max_verified:
             break
         if j not in first and ruled_out_here(j):
             continue
@@ -1279,7 +1307,7 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
                 and not _settled_on_ruled_out(det, ruled_out) \
                 and not _settled_on_refused(det, refused) \
                 and _square_outline(gray, det, spec, cfg) is None:
-            return [det]
+            return det
     # (where one of the first crossing's narrow first looks, computed above, reaches the
     # template's bound before the line fit: the look costs 2-5 ms, 640-1280 px wide)
     narrow = [j for j, (_, r) in enumerate(_cross_shapes(large[0]))
@@ -1291,8 +1319,8 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
             and not _settled_on_refused(det, refused) \
             and _square_beyond_doubt(gray, det, spec, cfg) is None \
             and _square_outline(gray, det, spec, cfg) is None:
-        return [det]
-    return []
+        return det
+    return None
 
 
 # The crossing-led search's last look, at its first crossing: the whole target model in
@@ -1342,6 +1370,19 @@ def _plain_contrast_dn(gray: NDArray[np.uint8], ctr: NDArray, e_mat: NDArray) ->
     return pf.quantile(win.g[ring], _BG_QUANTILE) - pf.quantile(win.g[core], _DISC_QUANTILE)
 
 
+def _lines_end_outer_arm(gray: NDArray[np.uint8], ctr: NDArray, e_mat: NDArray,
+                         fit: sp._SmallFit, blur: pf.Blur) -> float:
+    """`_weakest_outer_arm` of the lines the small model fitted through the ellipse p =
+    ctr + E q (1.0 where there is no window)."""
+    reach = float(np.linalg.svd(e_mat, compute_uv=False)[0]) + _REACH_PAD_PX
+    win = pf.window(gray, ctr, reach, 3)
+    if win is None:
+        return 1.0
+    _, rq = pf.q_coords(win.pix, ctr, e_mat)
+    cross = _CrossFit(ctr, "lines", fit.thetas, fit.half_widths, _EMPTY, fit.ncc)
+    return _weakest_outer_arm(win, rq, cross, blur.sigma_px)
+
+
 def _lines_end_led(gray: NDArray[np.uint8], c: CrossCandidate, spec: TargetSpec,
                    cfg: PatternConfig, trace: list | None = None) -> Detection | None:
     """Crossing `c` verified by the whole target model alone (its disc's darkness not
@@ -1388,6 +1429,13 @@ def _lines_end_led(gray: NDArray[np.uint8], c: CrossCandidate, spec: TargetSpec,
     contrast_dn = _plain_contrast_dn(gray, ctr, e_mat)
     if contrast_dn > _LINES_END_MAX_CONTRAST * cfg.min_contrast_dn:
         return pf.note(trace, f"lines end: a plainly dark disc ({contrast_dn:.0f} DN)")
+    # (the lines cross the whole disc: through a narrow ellipse the two lines run near each
+    # other, and a bright blob with nothing about it fits them near the crossing - a star
+    # of skimage's Hubble deep field, target-free seed 35, read 0.24 here, while the 77
+    # targets the look reached on development seeds 41/42/51/61 read 0.60 and more)
+    arm = _lines_end_outer_arm(gray, ctr, e_mat, best.fit, blur)
+    if arm < _MIN_OUTER_ARM_SHARE:
+        return pf.note(trace, f"lines end: an arm short of the rim ({arm:.2f})")
     u = np.linalg.svd(e_mat)[0][:, 0]
     angle = math.degrees(math.atan2(u[1], u[0])) % 180.0
     fit = best.fit

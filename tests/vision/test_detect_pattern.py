@@ -684,6 +684,52 @@ def _off_centre_narrow_scene(seed: int):
     return render_scene(CAM, pose, placement, options, rng)
 
 
+# `_off_centre_narrow_scene`'s seeds whose disc (19 x 6-8 px) has no crossing among the
+# candidates of its octave's pyramid level, where it is ~3 px across
+_THIN_NARROW_SEEDS = (3, 8, 25, 31)
+
+
+def _nearest_px(cands: list, truth_px: np.ndarray) -> float:
+    return min((float(np.hypot(*(c.center_px - truth_px))) for c in cands), default=np.inf)
+
+
+def test_a_thin_narrow_discs_crossing_is_a_narrow_candidate() -> None:
+    """50 m at 60 degrees off the view's centre, high noise: no crossing within 1.5 px of
+    the disc's centre among the octave's candidates (its lines, within a pixel of each
+    other at its pyramid level, are averaged away), but one within 1 px among the narrow
+    discs' (the rows halved, the columns kept)."""
+    from vision.detect_candidates import cross_candidates, narrow_cross_candidates
+    for seed in _THIN_NARROW_SEEDS:
+        frame = _off_centre_narrow_scene(seed)
+        truth = frame.truth.center_px
+        assert _nearest_px(cross_candidates(frame.image, 16.0, 64.0, 2, 4), truth) > 1.5, seed
+        assert _nearest_px(narrow_cross_candidates(frame.image, 16.0, 64.0, 2, 4),
+                           truth) < 1.0, seed
+
+
+def test_thin_narrow_discs_are_found_from_their_narrow_crossings(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same scenes: found within 1 px (seeds 3 and 8 by the lines-end look at the
+    narrow crossing), and not without the narrow discs' crossings; nor, for 3 and 8,
+    with the lines-end look's outer-arm test failing."""
+    cfg, spec = PatternConfig(), TargetSpec()
+
+    def error_px(frame) -> float:
+        found = dp.detect_pattern(frame.image, cfg, spec, full_width_px=640)
+        return _nearest_px(found[:1], frame.truth.center_px)
+
+    for seed in _THIN_NARROW_SEEDS:
+        frame = _off_centre_narrow_scene(seed)
+        assert error_px(frame) < 1.0, seed
+        with monkeypatch.context() as m:
+            m.setattr(dp, "narrow_cross_candidates", lambda *a, **k: [])
+            assert error_px(frame) > 2.0, seed
+        if seed in (3, 8):
+            with monkeypatch.context() as m:
+                m.setattr(dp, "_lines_end_outer_arm", lambda *a: 0.0)
+                assert error_px(frame) > 2.0, seed
+
+
 def test_a_crossing_is_verified_at_its_next_best_shapes(monkeypatch: pytest.MonkeyPatch
                                                         ) -> None:
     """Narrow targets that only the crossing-led search can find, missed when it verified
@@ -711,9 +757,11 @@ def test_a_narrow_target_as_dark_as_its_surround_is_found_by_its_lines_ending_at
     seeds' backgrounds): the region verification cannot trace its rim, but the whole
     model fitted at its crossing explains it, its lines ending at the rim. Found within
     0.5 px; not without the crossing-led search's lines-end look, nor with the lines-end
-    gain it asks for out of reach."""
+    gain it asks for out of reach (the narrow discs' crossings off: from seed 3's, found
+    since, the region verification passes)."""
     cfg, spec = PatternConfig(), TargetSpec()
     out_of_reach = PatternConfig(small_undark_min_lines_end_gain=1e9)
+    monkeypatch.setattr(dp, "narrow_cross_candidates", lambda *a, **k: [])
     for seed in (3, 11, 28):
         frame = _narrow_scene(seed)
         truth = frame.truth.center_px
