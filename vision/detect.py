@@ -233,3 +233,12 @@ def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None
         off = np.asarray(best.center_px, dtype=float) + 0.25 * best.diameter_px
         track(frames[2], best, config, target, center_px=off)
         track(frames[2], None, config, target, center_px=off, diameter_px=best.diameter_px)
+    # two kernels these frames do not reach from Python, compiled by one call with the real
+    # calls' argument types: the disc's contrast off its lines (only where a core's
+    # contrast fails, which a target's here never does) and the sector medians (the
+    # region verification calls them inside vision.detect_kernels.rim_ncc, whose cached
+    # code does not compile them)
+    detect_kernels.off_lines_contrast(np.zeros((4, 2)), np.zeros(4), np.ones(4), 0.0, 0.0,
+                                      1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.85, 0.2, 0.85,
+                                      target.line_count, 0.1, 1.0, 1.0, 0.05, 8, 0.5)
+    detect_kernels.sector_medians(np.zeros(0), np.zeros(0, np.int64), 0.0, 3, 8)

@@ -177,6 +177,10 @@ def fit_lines_numpy(pts: NDArray, g: NDArray, c0: NDArray, thetas0: NDArray,
     return fit.x[:2], fit.x[2:], fit.extra
 
 
+TEMPLATE_TURN_Q = (0.2, 0.85)  # the lines' turn read between these radii (clear of the
+# crossing and of the rim's blur)
+
+
 def line_template(pix: NDArray, ctr: NDArray, e_mat: NDArray, q: NDArray, rq: NDArray,
                    g: NDArray, spec: TargetSpec, sigma: float, fast: bool = False
                    ) -> tuple[NDArray, NDArray, NDArray]:
@@ -186,7 +190,7 @@ def line_template(pix: NDArray, ctr: NDArray, e_mat: NDArray, q: NDArray, rq: ND
     linear ramp for the blurred edge instead of erf (for a first look)."""
     n_lines = spec.line_count
     harm = 2 * n_lines
-    sel = (rq < 0.85) & (rq > 0.2)
+    sel = (rq < TEMPLATE_TURN_Q[1]) & (rq > TEMPLATE_TURN_Q[0])
     g_sel = g[sel]
     zw = g_sel - g_sel.sum() / len(g_sel)  # (np.mean's value, without its call)
     ang = harm * np.arctan2(q[sel, 1], q[sel, 0])

@@ -31,7 +31,7 @@ from vision.least_squares import (
 __all__ = ["cross_checks", "dedupe_kept", "disc_fit_lm", "disc_model",
            "filled_region_moments", "first_look_ncc",
            "line_extension_diffs", "line_fill", "lines_brightness", "lines_fit_lm",
-           "local_peaks", "mask_regions",
+           "local_peaks", "mask_regions", "off_lines_contrast",
            "q_coords", "ray_maps", "rim_band", "rim_ncc", "rim_points", "rim_residuals",
            "ring_core_quantiles",
            "ring_harmonic", "ring_maps", "sector_medians", "small_fit", "track_line_fit",
@@ -2008,3 +2008,78 @@ def rim_band(pix: NDArray, cx: float, cy: float, i00: float, i01: float, i10: fl
     if m > max_px:
         return idx[:m:int(math.ceil(m / max_px))].copy()
     return idx[:m].copy()
+
+
+@njit(cache=True)
+def off_lines_contrast(pix: NDArray, g: NDArray, rq: NDArray, cx: float, cy: float, a: float,
+                       b: float, c: float, d: float, background_dn: float,
+                       min_contrast_dn: float, core_q: float, turn_q_lo: float,
+                       turn_q_hi: float, n_lines: int, half_width_q: float, reach_q: float,
+                       ramp_px: float, off_lines: float, min_px: int, p: float) -> float:
+    """vision.detect_pattern._off_lines_contrast_numpy in one pass over the core (rq <
+    core_q) of the ellipse p = (cx, cy) + E q, E = [[a, b], [c, d]], and one over its
+    pixels: the lines' turn from the 2n-th angular harmonic of the grey levels (turn_q_lo
+    < rq < turn_q_hi; vision.detect_fit.line_template's), their linear-ramp template
+    (ramp_px wide; `lines_within`'s fast form), then the background less the p-quantile
+    (nearest rank) of the core's grey levels off the lines (template < off_lines), -inf
+    with fewer than min_px of them or no core pixel dark enough; numpy's ~45 calls in
+    one. Sums in loop order (the turn's last bits may differ: a gate's value)."""
+    n = g.shape[0]
+    idx = np.empty(n, np.int64)
+    n_core = 0
+    g_min = math.inf
+    for i in range(n):
+        if rq[i] < core_q:
+            idx[n_core] = i
+            n_core += 1
+            g_min = min(g_min, g[i])
+    if n_core == 0 or background_dn - g_min < min_contrast_dn:
+        return -math.inf
+    det = a * d - b * c
+    harm = 2 * n_lines
+    n_sel = 0
+    g_sum = 0.0
+    for j in range(n_core):
+        r = rq[idx[j]]
+        if r < turn_q_hi and r > turn_q_lo:
+            g_sum += g[idx[j]]
+            n_sel += 1
+    g_mean = g_sum / n_sel if n_sel > 0 else 0.0
+    s_sin = 0.0
+    s_cos = 0.0
+    for j in range(n_core):
+        i = idx[j]
+        r = rq[i]
+        if r < turn_q_hi and r > turn_q_lo:
+            dx, dy = pix[i, 0] - cx, pix[i, 1] - cy
+            ang = harm * math.atan2((a * dy - c * dx) / det, (d * dx - b * dy) / det)
+            zw = g[i] - g_mean
+            s_sin += zw * math.sin(ang)
+            s_cos += zw * math.cos(ang)
+    beta0 = math.atan2(s_sin, s_cos) / harm
+    sins = np.empty(n_lines)
+    coss = np.empty(n_lines)
+    hws = np.empty(n_lines)
+    for k in range(n_lines):
+        bk = beta0 + k * math.pi / n_lines
+        cb, sb = math.cos(bk), math.sin(bk)
+        th = math.atan2(c * cb + d * sb, a * cb + b * sb)
+        sins[k], coss[k] = math.sin(th), math.cos(th)
+        # (E^-T (-sin, cos): the line's normal in q seen in the image)
+        hws[k] = half_width_q / math.hypot((-d * sb - c * cb) / det, (b * sb + a * cb) / det)
+    free = np.empty(n_core)
+    n_free = 0
+    for j in range(n_core):
+        i = idx[j]
+        part = 0.0
+        if rq[i] <= reach_q:
+            dx, dy = pix[i, 0] - cx, pix[i, 1] - cy
+            for k in range(n_lines):
+                dist = abs(-sins[k] * dx + coss[k] * dy)
+                part = max(part, min(max((hws[k] - dist) / ramp_px + 0.5, 0.0), 1.0))
+        if part < off_lines:
+            free[n_free] = g[i]
+            n_free += 1
+    if n_free < min_px:
+        return -math.inf
+    return background_dn - _nearest_rank_quantiles(free[:n_free], np.array([p]))[0]

@@ -406,7 +406,24 @@ def _off_lines_contrast_dn(win: pf.Window, rq: NDArray, ctr: NDArray, e_mat: NDA
     quantile: a disc is dark through its core, a cross laid over a dark blob only in part
     of it (a low quantile took one, seed 35's negatives). -inf with too few such pixels,
     or none dark enough. Only where the whole core's contrast fails (the template costs a
-    pass over the core)."""
+    pass over the core). Compiled (vision.detect_kernels.off_lines_contrast:
+    `_off_lines_contrast_numpy`'s value, the lines' turn but for its last bits)."""
+    (a, b), (c, d) = e_mat
+    if not a * d - b * c != 0.0:  # (a singular ellipse: numpy's form, as pf.q_coords)
+        return _off_lines_contrast_numpy(win, rq, ctr, e_mat, spec, cfg, background_dn)
+    return kn.off_lines_contrast(
+        win.pix, win.g, np.ascontiguousarray(rq, dtype=np.float64), float(ctr[0]),
+        float(ctr[1]), float(a), float(b), float(c), float(d), float(background_dn),
+        float(cfg.min_contrast_dn), pf.CORE_Q, pf.TEMPLATE_TURN_Q[0], pf.TEMPLATE_TURN_Q[1],
+        spec.line_count, 0.5 * spec.line_width_m / spec.radius_m, spec.line_reach,
+        pf.RAMP_PER_SIGMA * pf.blur(cfg).sigma_px, _OFF_LINES, _MIN_LEVEL_PX,
+        _OFF_LINES_DISC_QUANTILE)
+
+
+def _off_lines_contrast_numpy(win: pf.Window, rq: NDArray, ctr: NDArray, e_mat: NDArray,
+                              spec: TargetSpec, cfg: PatternConfig, background_dn: float
+                              ) -> float:
+    """`_off_lines_contrast_dn` in numpy."""
     core = rq < pf.CORE_Q
     g_core = win.g[core]
     if background_dn - float(np.min(g_core)) < cfg.min_contrast_dn:

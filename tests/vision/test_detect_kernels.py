@@ -693,3 +693,30 @@ def test_the_rim_band_kernel_is_its_numpy_form(seed, semi_px, ratio, angle, scal
         odd = np.setxor1d(got, ref)
         assert np.all(np.minimum(np.abs(dist[odd] - lo), np.abs(dist[odd] - hi)) < 1e-9)
         assert abs(len(got) - len(ref)) <= len(odd)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), semi_px=st.floats(2.5, 30.0), ratio=st.floats(0.3, 1.0),
+       angle=st.floats(0.0, math.pi), n_lines=st.integers(1, 3), noise=st.floats(0.0, 40.0),
+       disc_dn=st.floats(60.0, 160.0))
+def test_the_off_lines_contrast_kernel_is_its_numpy_form(seed, semi_px, ratio, angle,
+                                                         n_lines, noise, disc_dn) -> None:
+    """The disc's contrast off its lines, compiled, is _off_lines_contrast_numpy's (an
+    order statistic of whole grey levels: the same, the lines' turn read in another
+    order), -inf alike where no core pixel is dark enough or too few lie off the lines."""
+    from vision import detect_pattern as dp
+    rng = np.random.default_rng(seed)
+    spec = TargetSpec(line_count=n_lines)
+    cfg = PatternConfig()
+    ctr = np.array([40.0, 35.0]) + rng.uniform(-0.5, 0.5, 2)
+    e_mat = pf.ellipse_matrix((2.0 * semi_px, 2.0 * semi_px * ratio), math.degrees(angle))
+    win = pf.window(np.zeros((80, 90), np.uint8), ctr, 1.7 * semi_px + 3.0, 3)
+    _, rq = pf.q_coords(win.pix, ctr, e_mat)
+    thetas = angle + np.arange(n_lines) * math.pi / n_lines
+    hws = np.full(n_lines, max(0.5, 0.15 * semi_px * ratio))
+    lines = pf.lines_within(win.pix, rq, 1.0, ctr, thetas, hws, 0.8)
+    g = np.where(rq < 1.0, disc_dn + 90.0 * lines, 150.0) + rng.normal(0.0, noise, len(rq))
+    win = pf.Window(win.x0, win.y0, win.x1, win.y1, win.pix, np.clip(np.round(g), 0, 255))
+    got = dp._off_lines_contrast_dn(win, rq, ctr, e_mat, spec, cfg, 150.0)
+    ref = dp._off_lines_contrast_numpy(win, rq, ctr, e_mat, spec, cfg, 150.0)
+    assert got == ref or got == pytest.approx(ref, abs=1e-9)
