@@ -37,8 +37,8 @@ Measurements, and where each conversion happens:
   noise model is evaluated at the expected travel under the prior (not at the noisy
   measured one, which would weigh long-looking steps less and bias the speed low). Not
   gated (it drives the motion; stops and starts would look like outliers), but its
-  Mahalanobis distance is still reported. Its turn is tested on its own, though, with the
-  noise model at the travel the wheels measured: see the rate reset below.
+  Mahalanobis distance is still reported. Its turn and its path are tested on their own,
+  though, with the noise model at the travel the wheels measured: see the resets below.
 - GPS (local x, y: LocalEnuFrame.to_local in update_gps_fix) -> x + b_e, y + b_n with the
   fix's own 1-sigma (gps_sigma_m: GST, else HDOP x UERE by fix quality, else default).
 
@@ -58,7 +58,10 @@ row: a wrong state with a small variance is still accepted now and then by chanc
 rate far outside its covariance cannot lock the filter out either: when the encoders'
 turns over the last `rate_reset_window_steps` steps are beyond the chi-square quantile at
 `rate_reset_probability`, the heading and its rates are re-seeded from the encoders (the
-heading before the window plus their turns; the rate of the last step). Samples that are not
+heading before the window plus their turns; the rate of the last step). Likewise the path
+speed: beyond the quantile over `path_reset_window_steps` steps, the path speed is re-seeded
+from the encoders' last step and the position replayed from the window's start along their
+paths (_reset_path_from_encoders). Samples that are not
 finite, duplicated, or older than the filter by more than `max_sample_lag_s` are rejected
 and counted; slightly late ones are applied at the filter's time and counted as late. GPS
 dropouts are coasted on odometry and compass, the covariance growing with the odometry
@@ -106,6 +109,7 @@ _POSE = [X, Y, TH]
 # Quantisation floor of an encoder step's (d_center, d_theta) covariance (+-1 count).
 _ODOMETRY_FLOOR = np.diag([1e-10, 1e-10])
 _ODOMETRY_FLOOR.setflags(write=False)
+_FLOOR_PATH = float(_ODOMETRY_FLOOR[0, 0])
 _FLOOR_TURN = float(_ODOMETRY_FLOOR[1, 1])
 # A sample is "the same one again" if its time matches the previous one of its sensor.
 _DUPLICATE_TOL_S = 1e-9
@@ -113,6 +117,9 @@ _ALIGN_TOL_S = 1e-3
 _MAX_SUBSTEPS = 200
 # Encoder steps of at most this many counts on both wheels: the robot stands still.
 _STANDSTILL_COUNTS = 1.0
+# Steps over which the path's reset test averages the wheels' travel (_test_path_noise):
+# 0.16 s at 50 Hz, the turn window's, about a motor time constant (GateConfig).
+_TEST_TRAVEL_STEPS = 8
 
 
 @dataclass(frozen=True)
@@ -179,6 +186,61 @@ def gate_distance(probability: float, dof: int) -> float:
         raise ValueError(f"gate_distance needs an integer dof >= 1 (got {dof})")
     # (scipy's inverse of the regularized upper incomplete gamma: Q(dof / 2, q / 2) = tail)
     return math.sqrt(2.0 * float(gammainccinv(0.5 * dof, 1.0 - probability)))
+
+
+@dataclass(frozen=True, slots=True)
+class _WindowStep:
+    """One encoder step of the reset window (update_odometry): what a reset replays."""
+    heading_rad: float  # theta - dtheta: the heading at the step's start
+    var_heading: float
+    turn_rad: float  # the encoders' turn and path, with the noise at the measured travel
+    var_turn: float
+    path_m: float
+    var_path: float
+    # The position at the step's start (the last encoder step's end): x, y and the
+    # variances and covariances of (x, y, theta) there: xx, xy, yy, x-theta, y-theta.
+    start: tuple[float, float, float, float, float, float, float]
+    aligned: bool
+    dt_s: float
+    # The step's squared distances in the turn's and the path's tests (update_odometry).
+    turn_d2: float
+    path_d2: float
+
+
+class _EncoderResetWindow:
+    """The last encoder steps and, per channel (turn, path), the sum of the squared distances
+    of its last `n` steps (each at the noise of the travel the wheels measured):
+    chi-square(n) for a consistent filter, whose innovations are white. One step far beyond
+    its covariance or a bias that persists over the channel's steps both exceed its limit,
+    the quantile at the reset probability (GateConfig.rate_reset_*, path_reset_window_steps).
+    n = 0: no reset on that channel (an infinite limit)."""
+
+    def __init__(self, turn_steps: int, path_steps: int, probability: float) -> None:
+        self.steps: deque[_WindowStep] = deque(maxlen=max(turn_steps, path_steps))
+        self.n_steps = (turn_steps, path_steps)
+        self.limit_d2 = tuple(gate_distance(probability, n) ** 2 if n > 0 else math.inf
+                              for n in self.n_steps)
+
+    def push(self, step: _WindowStep) -> tuple[float, float]:
+        """Add a step; the (turn, path) sums of squared distances over their windows."""
+        self.steps.append(step)
+        return (sum(w.turn_d2 for w in self.last(0)), sum(w.path_d2 for w in self.last(1)))
+
+    def last(self, channel: int) -> list[_WindowStep]:
+        """The steps of a channel's window (0 turn, 1 path), oldest first."""
+        n = self.n_steps[channel]
+        return list(self.steps)[-n:] if n > 0 else []
+
+    def clear(self) -> None:
+        self.steps.clear()
+
+
+def _as_true(reading: float, var_reading: float, gain: float, var_k: float
+             ) -> tuple[float, float]:
+    """An encoder reading of (1 + k) times the true travel, as the true travel: the reading
+    over the gain, with the variance of the reading's noise and of the scale k."""
+    true = reading / gain
+    return true, (var_reading + true * true * var_k) / (gain * gain)
 
 
 def _ca_block(q: float, dt: float) -> tuple[tuple[float, float, float], ...]:
@@ -401,16 +463,18 @@ class NavFilter:
         self._var_compass = math.radians(config.sigma_compass_deg) ** 2
         prob = config.gate.probability
         self._gate_d = {m: gate_distance(prob, m) for m in (1, 2)}
-        # The encoders' turn window (update_odometry): per step (theta - dtheta, its
-        # variance, measured turn, its variance, aligned), and the squared turn distances.
-        window_steps = config.gate.rate_reset_window_steps
-        self._turn_window: deque[tuple[float, float, float, float, bool]] = deque(
-            maxlen=window_steps)
-        self._turn_window_d2: deque[float] = deque(maxlen=window_steps)
+        # The encoders' reset window (update_odometry): their turns and paths over the
+        # last rate_reset_window_steps steps, each tested against chi-square.
+        self._window = _EncoderResetWindow(config.gate.rate_reset_window_steps,
+                                           config.gate.path_reset_window_steps,
+                                           config.gate.rate_reset_probability)
         self._gate_enabled = config.gate.enabled
-        self._rate_reset_d2 = (gate_distance(config.gate.rate_reset_probability,
-                                             window_steps) ** 2 if window_steps > 0
-                               else math.inf)  # 0 steps: no rate reset (a 0-long deque)
+        # The wheels' measured |speeds| (left, right, turn) of the last steps, for the path
+        # reset test's noise (_test_path_noise); measurements, so a reset leaves them.
+        self._wheel_speeds: deque[tuple[float, ...]] = deque(maxlen=_TEST_TRAVEL_STEPS)
+        # The position at the last encoder step's end (_WindowStep.start): where a path
+        # reset replays the encoders' travel from.
+        self._step_start = self._position_now()
         self._last_t: dict[str, float] = {}
         self._counts: dict[str, Counter[str]] = {
             s: Counter() for s in ("predict", "compass", "odometry", "gps")}
@@ -784,40 +848,97 @@ class NavFilter:
         # Floor: a stationary step still has +-1 count of quantisation.
         r = (cov + _ODOMETRY_FLOOR) * (scale * scale)
         y, distance, pht, s = self._innovation(z, hx, h, r, np.subtract)
-        # The turn's own test, with the noise model at the travel the wheels measured (the
-        # step's own covariance): at the travel the prior predicts, the noise of a turn rate
-        # far outside its covariance grows with it and excuses it (a predicted 35 rad step
-        # read as 0 is 2 sigma there), and the rate never comes back. The squared distances
-        # of the last rate_reset_window_steps steps are summed (chi-square with that many
-        # dof for a consistent filter, whose innovations are white): one step far beyond
-        # its covariance or a bias that persists over the window both exceed it.
+        # The turn's and the path's own tests, with the noise model at the travel the wheels
+        # measured: at the travel the prior predicts, the noise of a rate far
+        # outside its covariance grows with it and excuses it (a predicted 35 rad step read
+        # as 0 is 2 sigma there; likewise a 200 m step), and the rate never comes back. The
+        # squared distances of each channel's last steps are summed (_EncoderResetWindow).
+        # The turn's: the step's own covariance (d5fea26); the path's: _test_path_noise.
+        var_path = cov_values[0] + _FLOOR_PATH
         var_turn = cov_values[3] + _FLOOR_TURN
+        path_d2 = (y.item(0) ** 2
+                   / (s.item(0, 0) - r.item(0, 0) + self._test_path_noise(step) * scale * scale))
         turn_d2 = y.item(1) ** 2 / (s.item(1, 1) - r.item(1, 1) + var_turn * scale * scale)
         p = self._p
         # What a reset replays: theta - dtheta (the heading at the last encoder step: the
-        # two integrate the same turn, with the same process noise) and its variance.
-        self._turn_window.append((self._x.item(TH) - self._x.item(DTH),
-                                  p.item(TH, TH) + p.item(DTH, DTH) - 2.0 * p.item(TH, DTH),
-                                  step.d_theta_rad, var_turn, aligned))
-        window_d2 = self._turn_window_d2
-        window_d2.append(turn_d2)
-        if self._gate_enabled and sum(window_d2) > self._rate_reset_d2:
-            distance = math.sqrt(sum(window_d2))
-            # The path part of the step is an ordinary update; the turns re-seed the
-            # heading states (_reset_turn_from_encoders).
-            self._kalman_update(y[:1], h[:1], r[:1, :1], pht[:, :1], s[:1, :1])
-            self._reset_turn_from_encoders(t, dt)
+        # two integrate the same turn, with the same process noise) and its variance; the
+        # position at the last encoder step; the encoders' turn and path with the step's own
+        # covariance.
+        window = self._window
+        turn_sum, path_sum = window.push(_WindowStep(
+            self._x.item(TH) - self._x.item(DTH),
+            p.item(TH, TH) + p.item(DTH, DTH) - 2.0 * p.item(TH, DTH),
+            step.d_theta_rad, var_turn, step.d_center_m, var_path, self._step_start, aligned,
+            dt, turn_d2, path_d2))
+        turn_reset = self._gate_enabled and turn_sum > window.limit_d2[0]
+        path_reset = self._gate_enabled and path_sum > window.limit_d2[1]
+        if turn_reset or path_reset:
+            fired = 0 if turn_reset else 1
+            distance = math.sqrt(turn_sum if turn_reset else path_sum)
+            threshold = math.sqrt(window.limit_d2[fired])
+            # The channel that is not reset is an ordinary 1-dof update; the other re-seeds
+            # its states from the encoders (_reset_path/turn_from_encoders).
+            if not (turn_reset and path_reset):
+                k = 1 if path_reset else 0
+                self._kalman_update(y[k:k + 1], h[k:k + 1], r[k:k + 1, k:k + 1],
+                                    pht[:, k:k + 1], s[k:k + 1, k:k + 1])
+            if path_reset:
+                self._reset_path_from_encoders(dt)
+            if turn_reset:
+                self._reset_turn_from_encoders(t, dt)
+            else:
+                self._note_encoder_rate(t, dt, step.d_theta_rad, var_turn)
+            window.clear()
             self._restart_du(t)
+            self._step_start = self._position_now()
             self._counts["odometry"]["resets"] += 1
-            return self._accept("odometry", t, distance, math.sqrt(self._rate_reset_d2),
-                                "reset")
+            return self._accept("odometry", t, distance, threshold, "reset")
         self._kalman_update(y, h, r, pht, s)
-        gain_t = 1.0 + self._x.item(KT)
-        # The mean rate over the step: the rate at mid-step.
-        self._encoder_rate = (t - 0.5 * dt, step.d_theta_rad / (dt * gain_t),
-                              var_turn / (dt * gain_t) ** 2)
+        self._note_encoder_rate(t, dt, step.d_theta_rad, var_turn)
         self._restart_du(t)
+        self._step_start = self._position_now()
         return self._accept("odometry", t, distance, self._gate_d[2], "not_gated")
+
+    def _test_path_noise(self, step: OdometryStep) -> float:
+        """The path's noise variance in its reset test (update_odometry): the noise model at
+        the travel the wheels measured, each wheel's the larger of this step's and its mean
+        over the last _TEST_TRAVEL_STEPS steps.
+
+        Not at the travel the prior predicts: that excuses a runaway (a predicted 200 m step
+        read as 0.01 m is ~2.6 sigma there). Not at this step's reading alone either: under
+        the model a 50 Hz step reads its travel only to ~40 % (slip's white equivalent,
+        nav/odometry.py), so a reading that came out short claims a noise far below the true
+        one: on good drives whose step covariances come from the measured wheels (as
+        EncoderOdometry's do) single steps read d2 up to 103 against the 1-step limit 37.3
+        (/tmp/ekf10/normalizers.py). The mean over ~0.16 s reads the travel to ~15 %, and
+        neither it nor the reading depends on the filter's state, so a runaway cannot excuse
+        itself. A step without a noise model: its own covariance."""
+        if step.params is None:
+            return float(np.asarray(step.covariance, dtype=float)[0, 0]) + _FLOOR_PATH
+        half_track = 0.5 * step.params.track_width_m
+        turn = step.d_theta_rad
+        travel = (abs(step.d_center_m - half_track * turn),
+                  abs(step.d_center_m + half_track * turn), abs(turn))
+        dt = step.dt_s
+        speeds = self._wheel_speeds
+        speeds.append((travel[0] / dt, travel[1] / dt, travel[2] / dt))
+        n = len(speeds)
+        at = [max(travel[i], sum(v[i] for v in speeds) * dt / n) for i in range(3)]
+        return step.covariance_at(*at).item(0, 0) + _FLOOR_PATH
+
+    def _note_encoder_rate(self, t_s: float, dt_s: float, turn_rad: float,
+                           var_turn: float) -> None:
+        """The encoders' latest turn rate, for a compass reset (_reseed_turn_rates): the
+        mean rate over the step is the rate at mid-step."""
+        gain_t = 1.0 + self._x.item(KT)
+        self._encoder_rate = (t_s - 0.5 * dt_s, turn_rad / (dt_s * gain_t),
+                              var_turn / (dt_s * gain_t) ** 2)
+
+    def _position_now(self) -> tuple[float, float, float, float, float, float, float]:
+        """x, y and the (x, y, theta) variances and covariances (_WindowStep.start)."""
+        x, item = self._x, self._p.item
+        return (x.item(X), x.item(Y), item(X, X), item(X, Y), item(Y, Y), item(X, TH),
+                item(Y, TH))
 
     def _odometry_noise(self, step: OdometryStep, aligned: bool) -> NDArray[np.float64]:
         """The step's noise model evaluated at the expected |travel| under the prior.
@@ -900,30 +1021,102 @@ class NavFilter:
         inflation = cfg.gate.reset_inflation ** 2
         gain_t = 1.0 + x.item(KT)
         var_k = p.item(KT, KT)
-        window = self._turn_window
-        heading, var_heading, _, _, _ = window[0]
+        window = self._window.last(0)
+        heading, var_heading = window[0].heading_rad, window[0].var_heading
         var_turn_last = 0.0
-        for _, _, turn, var_turn, _ in window:
-            turn /= gain_t
-            var_turn_last = (var_turn + turn * turn * var_k) / (gain_t * gain_t)
+        for w in window:
+            turn, var_turn_last = _as_true(w.turn_rad, w.var_turn, gain_t, var_k)
             heading += turn
             var_heading += inflation * var_turn_last
-        aligned = all(w[4] for w in window)
+        aligned = all(w.aligned for w in window)
         if not aligned:
             heading = x.item(TH)
             var_heading = math.radians(cfg.initial_sigma_heading_deg) ** 2
-        rate = window[-1][2] / (gain_t * dt_s)
-        var_rate_measured = var_turn_last / (dt_s * dt_s)
         var_accel = math.radians(cfg.initial_sigma_turn_accel_deg_s2) ** 2
-        var_rate = inflation * var_rate_measured + var_accel * (0.5 * dt_s) ** 2
+        rate, var_rate_measured, var_rate = self._rate_from_last_step(
+            window[-1].turn_rad, gain_t, var_turn_last, dt_s, var_accel)
         self._reset_states([TH, THD, THDD], [heading, rate, 0.0],
                            [var_heading, var_rate, var_accel])
         if aligned:
             # theta carries the last step's turn noise that theta' is made of.
             p[TH, THD] = p[THD, TH] = inflation * var_turn_last / dt_s
         self._encoder_rate = (t_s - 0.5 * dt_s, rate, var_rate_measured)
-        window.clear()
-        self._turn_window_d2.clear()
+
+    def _rate_from_last_step(self, reading: float, gain: float, var_true: float, dt_s: float,
+                             var_accel: float) -> tuple[float, float, float]:
+        """A rate re-seeded from the encoders' last step (turn or path, _reset_*_from_
+        encoders): the step's mean rate, the variance of that measurement, and the reset's
+        variance: reset_inflation^2 times it plus what the acceleration (its initial
+        variance) changes over half the step, since the mean rate is the mid-step one."""
+        rate = reading / (gain * dt_s)
+        var_measured = var_true / (dt_s * dt_s)
+        var_rate = (self.config.gate.reset_inflation ** 2 * var_measured
+                    + var_accel * (0.5 * dt_s) ** 2)
+        return rate, var_measured, var_rate
+
+    def _reset_path_from_encoders(self, dt_s: float) -> None:
+        """Re-seed the path chain from the encoders when the window of their paths is far
+        beyond its covariance (update_odometry), as _reset_turn_from_encoders does the
+        heading chain's.
+
+        du' := the mean path speed of the last step, du'' := 0 (_rate_from_last_step). x, y:
+        the position at the window's start plus the encoders' paths along the chord at each
+        step's mid-step heading (the motion model's; the heading from the window's start plus
+        the encoders' turns). Its covariance: the start's, plus reset_inflation^2 times each
+        path's variance along its chord, plus the start heading's error swung through the
+        whole replayed travel (with the start's position-heading covariance) and the side
+        slip's diffusion across each chord (ProcessNoiseConfig); the covariance
+        of the position with du' that the last path gives both. The GPS information of the
+        window, taken in at the wrong speed, is given up. A misaligned step in the window
+        leaves a gap the encoders did not measure, integrated at the wrong speed: x, y then
+        keep their values with the initial (unknown) variance.
+        """
+        x, p, cfg = self._x, self._p, self.config
+        inflation = cfg.gate.reset_inflation ** 2
+        gain_u, gain_t = 1.0 + x.item(KS), 1.0 + x.item(KT)
+        var_ku = p.item(KS, KS)
+        window = self._window.last(1)
+        first = window[0]
+        pos_x, pos_y, var_xx, var_xy, var_yy, cov_xt, cov_yt = first.start
+        heading = first.heading_rad
+        swing_x = swing_y = 0.0  # d(x, y) / d(start heading)
+        cos_last = sin_last = var_path_last = 0.0
+        for w in window:
+            turn = w.turn_rad / gain_t
+            path, var_path_last = _as_true(w.path_m, w.var_path, gain_u, var_ku)
+            mid = heading + 0.5 * turn
+            cos_last, sin_last = math.cos(mid), math.sin(mid)
+            pos_x += path * cos_last
+            pos_y += path * sin_last
+            swing_x -= path * sin_last
+            swing_y += path * cos_last
+            # Along the chord the path's noise; across it the motion model's side slip.
+            var = inflation * var_path_last
+            var_side = self._q_lateral * w.dt_s
+            var_xx += var * cos_last * cos_last + var_side * sin_last * sin_last
+            var_xy += (var - var_side) * cos_last * sin_last
+            var_yy += var * sin_last * sin_last + var_side * cos_last * cos_last
+            heading += turn
+        var_h = first.var_heading
+        var_xx += swing_x * (2.0 * cov_xt + swing_x * var_h)
+        var_yy += swing_y * (2.0 * cov_yt + swing_y * var_h)
+        var_xy += swing_x * cov_yt + swing_y * cov_xt + swing_x * swing_y * var_h
+        aligned = all(w.aligned for w in window)
+        if not aligned:
+            pos_x, pos_y = x.item(X), x.item(Y)
+            var_xx = var_yy = cfg.initial_sigma_position_m ** 2
+            var_xy = 0.0
+        var_accel = cfg.initial_sigma_accel_m_s2 ** 2
+        speed, _, var_speed = self._rate_from_last_step(
+            window[-1].path_m, gain_u, var_path_last, dt_s, var_accel)
+        self._reset_states([X, Y, DUD, DUDD], [pos_x, pos_y, speed, 0.0],
+                           [var_xx, var_yy, var_speed, var_accel])
+        p[X, Y] = p[Y, X] = var_xy
+        if aligned:
+            # The position carries the last step's path noise that du' is made of.
+            cov_speed = inflation * var_path_last / dt_s
+            p[X, DUD] = p[DUD, X] = cov_speed * cos_last
+            p[Y, DUD] = p[DUD, Y] = cov_speed * sin_last
 
     def _reseed_turn_rates(self, t_s: float) -> None:
         """theta', theta'' after a compass reset: the encoders' latest turn rate with

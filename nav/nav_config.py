@@ -129,6 +129,20 @@ class GateConfig:
     rate_reset_window_steps: int = pydantic.Field(
         default=8, ge=0, le=1000,
         description="encoder steps in the rate reset's test; 0 = no rate reset")
+    # The encoders' path is tested the same way (the noise model at the travel the wheels
+    # measured, NavFilter._test_path_noise; the same probability) and, beyond it, the path
+    # speed and acceleration are re-seeded from the encoders and the position replayed from
+    # the window's start along their paths. Its window is one step: a glitch in the speed is
+    # one step far beyond its covariance (1e4 m/s: the first step), and a speed bias that
+    # persists shows in the position, which GPS and its reset look after. Over 8 steps the
+    # shipped filter's own path channel is not chi-square(8) on gentle drives: its process
+    # noise (an abrupt robot's) lets the speed follow two short 40 %-noisy readings down,
+    # its noise at the prior's shorter travel then over-trusts the next long one, and a few
+    # steps run at 3-4 sigma (8-step sums to 83 against 58.3 in 5 of 125 good 30 s drives,
+    # test_ekf_rate_reset's seeds 300-324); single steps stay under 31 against 37.3.
+    path_reset_window_steps: int = pydantic.Field(
+        default=1, ge=0, le=1000,
+        description="encoder steps in the speed reset's test; 0 = no speed reset")
 
 
 @dataclass(config=STRICT_CONFIG, frozen=True)

@@ -46,7 +46,11 @@ def drive(seed: int, duration_s: float = 40.0, rate_hz: float = 50.0, gps_hz: fl
           heading_jerk_rad_s3: float = 0.0, path_jerk_m_s3: float = 0.0,
           initial_turn: tuple[float, float] = (0.0, 0.0), gps_bias_fraction: float = 0.0,
           gps_bias_tau_s: float = 60.0,
-          odometry_scale: tuple[float, float] = (0.0, 0.0)) -> Scenario:
+          odometry_scale: tuple[float, float] = (0.0, 0.0),
+          measured_covariance: bool = False) -> Scenario:
+    """The drive (module docstring). Each step's covariance is the noise model at the true
+    wheel travels; `measured_covariance`: at the wheels as measured, as the robot's
+    EncoderOdometry computes it (step_from_wheels on the counts)."""
     rng = np.random.default_rng(seed)
     phase_v, phase_w = rng.uniform(0, 2 * math.pi, 2)
     # Random parts (rate, acceleration) of the turn rate and the speed, driven by white jerk.
@@ -98,6 +102,10 @@ def drive(seed: int, duration_s: float = 40.0, rate_hz: float = 50.0, gps_hz: fl
         # The encoders read (1 + k) times the true travel and turn (slip, track error).
         step = replace(nominal, d_center_m=(1.0 + odometry_scale[0]) * du + l00 * n0,
                        d_theta_rad=(1.0 + odometry_scale[1]) * dth + l10 * n0 + l11 * n1)
+        if measured_covariance:
+            half_track = 0.5 * params.track_width_m
+            step = step_from_wheels(params, step.d_center_m - half_track * step.d_theta_rad,
+                                    step.d_center_m + half_track * step.d_theta_rad, t, dt)
         sample = Sample(t, (x, y, yaw), step)
         if k % compass_every == 0:
             heading = yaw_rad_to_heading_deg(yaw + rng.normal(0.0, sigma_c))

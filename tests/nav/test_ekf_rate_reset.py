@@ -96,13 +96,19 @@ def _reset_count(config: EkfConfig, seeds: range, duration_s: float, **drive_kw)
 
 
 # Good drives: the shipped (abrupt-robot) process noise over gentle, fast-turning,
-# jerky and scale-biased drives, and the test config matched to the gentle drive.
+# jerky and scale-biased drives, and the test config matched to the gentle drive; the
+# gentle drive with both configs again with the step covariances EncoderOdometry computes
+# (from the measured wheels: a short reading claims a small noise, test_ekf_speed_reset).
+# Not the fast-turning drive that way: its turns read 40-100 % noisy, and the turn's test
+# at the step's own covariance resets there (439 times in 25 drives, /tmp/ekf10/good.py).
 GOOD_DRIVES = [
     (DEFAULT, {}),
     (DEFAULT, {"compass_every": 5}),
     (DEFAULT, {"turn_rad_s": 1.0, "heading_jerk_rad_s3": 2.0, "path_jerk_m_s3": 1.0}),
     (DEFAULT, {"odometry_scale": (0.03, -0.04), "gps_bias_fraction": 0.6}),
     (MATCHED, {}),
+    (DEFAULT, {"measured_covariance": True}),
+    (MATCHED, {"measured_covariance": True}),
 ]
 
 

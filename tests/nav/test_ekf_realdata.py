@@ -78,10 +78,19 @@ def test_dead_reckoning_of_the_real_drive_drifts(drive) -> None:
     assert 0.01 * path_m < errors[-1] < 0.15 * path_m  # the end: percent-level drift
 
 
+# The car's speed at the filter's start is as unknown as its heading: the first step already
+# reads 6 m/s (odom3 rows 0-1, 0.3 s), and the shipped 0.5 m/s (a robot standing at its
+# start) puts that 12 sigma off the prior, which the encoders' speed reset rightly calls a
+# state far outside its covariance (squared distance 124 against 37.3 at t = 0.3 s). Urban
+# traffic's 50 km/h is 14 m/s.
+INITIAL_SIGMA_SPEED_M_S = 15.0
+
+
 def _run_ekf(odo: np.ndarray, xy: np.ndarray, seed: int, scale_sigma: float = 0.03):
     rng = np.random.default_rng(seed)
     config = nav_config_from({"ekf": {"gps": {"bias_variance_fraction": 0.0},
-                                      "sigma_odometry_scale": scale_sigma}}).ekf
+                                      "sigma_odometry_scale": scale_sigma,
+                                      "initial_sigma_speed_m_s": INITIAL_SIGMA_SPEED_M_S}}).ekf
     f = NavFilter(config)  # no initial pose: position from the first fix, heading unknown
     rows = []
     for k, step in _steps(odo, ODOMETRY_VARIANCE_INFLATION):
@@ -126,8 +135,8 @@ def test_ekf_on_real_odometry_with_simulated_fixes(drive, seed: int) -> None:
     assert np.mean(r[settled, 4]) < 4.0
     stats = f.stats["gps"]
     assert stats["resets"] == 0 and stats["rejected"] <= 3
-    # Real odometry never trips the encoders' turn-rate reset (a reset on good data would
-    # cost the heading's precision).
+    # Real odometry never trips the encoders' turn-rate or path-speed reset (a reset on good
+    # data would cost the heading's and the position's precision).
     assert f.stats["odometry"]["resets"] == 0
 
 

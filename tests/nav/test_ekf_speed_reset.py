@@ -1,0 +1,179 @@
+"""The path-speed reset from the encoders (the twin of test_ekf_rate_reset's turn-rate reset).
+
+A path speed set far outside its covariance (a glitch, a timing fault) excused itself as the
+turn rate did: the odometry noise model, evaluated at the travel the prior predicts, grows
+with the wrong speed, so the encoders could not pull it back and the position ran off until
+GPS resets brought it back (/tmp/ekf_speedrun.py 1e4: 9885 m/s at t = 20 s, ~4900 m off, 10
+GPS resets). These tests render that fault into a synthetic drive, check that good drives
+never trigger the reset, and check the covariance it sets against Monte Carlo.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from config.errors import InputError
+from nav.ekf import DUD, NavFilter, X, Y, gate_distance, odometry_model
+from nav.nav_config import EkfConfig, nav_config_from
+from nav.odometry import step_from_wheels
+from tests.nav.nav_scenario import Scenario, drive
+from tests.nav.test_ekf import (
+    MATCHED,
+    _band,
+    _honest_start,
+    _model_matched_drive,
+    _nees_config,
+    _run,
+)
+from tests.nav.test_ekf_rate_reset import DEFAULT, FAULT_T_S, _start
+
+
+def _inject_speed(f: NavFilter, speed_m_s: float) -> None:
+    """The fault: du' set to a wrong value with a tiny variance, as a glitch would."""
+    f._x[DUD] = speed_m_s
+    f._p[DUD, :] = 0.0
+    f._p[:, DUD] = 0.0
+    f._p[DUD, DUD] = 1e-8
+
+
+def _runaway(config: EkfConfig, seed: int, speed_m_s: float, duration_s: float = 14.0):
+    """Position errors (m) by time and the filter at the end; no fault when NaN."""
+    scenario = drive(seed=seed, duration_s=duration_s, compass_every=5)
+    f = NavFilter(config, _start())
+    errors: dict[float, float] = {}
+    for s in scenario.samples:
+        if abs(s.t_s - FAULT_T_S) < 1e-9 and not math.isnan(speed_m_s):
+            _inject_speed(f, speed_m_s)
+        f.update_odometry(s.step)
+        if s.compass is not None:
+            f.update_compass(s.compass)
+        if s.gps is not None:
+            f.update_gps(s.gps[0], s.gps[1], s.t_s, s.gps[2], s.gps[3])
+        errors[s.t_s] = math.hypot(f.state[X] - s.truth[0], f.state[Y] - s.truth[1])
+    return errors, f
+
+
+@functools.cache
+def _clean(seed: int) -> dict[float, float]:
+    return _runaway(DEFAULT, seed, math.nan)[0]
+
+
+# Before the reset: at 1e4 m/s the speed was still 9885 m/s at t = 20 s and the position
+# ~4900 m off; at 100 m/s it came back, but the position was 12-52 m off for seconds. Now,
+# right after the fault, the position is that of the same drive without it.
+@pytest.mark.parametrize("speed_m_s", [100.0, 1e4])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_path_speed_runaway_is_reset_from_the_encoders(seed: int, speed_m_s: float) -> None:
+    errors, f = _runaway(DEFAULT, seed, speed_m_s)
+    clean = _clean(seed)
+    excess = [errors[t] - clean[t] for t in errors if t >= FAULT_T_S]
+    assert max(excess) < 0.2, max(excess)
+    assert f.stats["odometry"]["resets"] >= 1
+    assert f.stats["gps"].get("resets", 0) == 0
+    assert abs(f.state[DUD]) < 2.0  # the drive runs at about 0.5 m/s
+
+
+def _reset_errors(n_runs: int, inflation: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per run, the (x, y, du') error right after a reset and the filter's 3x3 covariance of
+    it, on drives drawn from the filter's own model (test_ekf's NEES drives)."""
+    base = _nees_config(0.0)
+    config = base.__class__(**{**base.__dict__, "gate": base.gate.__class__(
+        **{**base.gate.__dict__, "reset_inflation": inflation})})
+    errors, covs = [], []
+    index = [X, Y, DUD]
+    for run in range(n_runs):
+        scenario = _model_matched_drive(np.random.default_rng(700 + run), 7000 + run, 4.0, 0.0)
+        f = NavFilter(config, _honest_start())
+        previous = scenario.samples[0]
+        for s in scenario.samples:
+            fault = abs(s.t_s - 3.0) < 1e-9
+            if fault:
+                _inject_speed(f, 1e3)
+            f.update_odometry(s.step)
+            if fault:
+                assert f.last_decision is not None and f.last_decision.reason == "reset"
+                # The true speed: the truth's mean over the step, signed (a drive drawn
+                # from the model may roll backwards): its chord along the mid-step heading.
+                mid = previous.truth[2] + 0.5 * math.remainder(s.truth[2] - previous.truth[2],
+                                                               2 * math.pi)
+                speed = ((s.truth[0] - previous.truth[0]) * math.cos(mid)
+                         + (s.truth[1] - previous.truth[1]) * math.sin(mid)) / s.step.dt_s
+                errors.append([f.state[X] - s.truth[0], f.state[Y] - s.truth[1],
+                               f.state[DUD] - speed])
+                covs.append(f.covariance[np.ix_(index, index)])
+                break
+            if s.compass is not None:
+                f.update_compass(s.compass)
+            if s.gps is not None:
+                f.update_gps(s.gps[0], s.gps[1], s.t_s, s.gps[2], s.gps[3])
+            previous = s
+    return np.array(errors), np.array(covs)
+
+
+@pytest.mark.parametrize(("n_runs", "confidence"),
+                         [(40, 0.999), pytest.param(300, 0.99, marks=pytest.mark.slow)])
+def test_the_speed_reset_covariance_against_monte_carlo(n_runs: int, confidence: float) -> None:
+    # Without its inflation the reset's covariance is the exact one under the model (the
+    # position at the window's start, plus the encoders' paths along their chords, the start
+    # heading's error swung through them; the speed from the last path, correlated with the
+    # position through it), so the mean NEES must be in the chi-square band.
+    errors, covs = _reset_errors(n_runs, 1.0)
+    nees = [e @ np.linalg.solve(c, e) for e, c in zip(errors, covs, strict=True)]
+    low, high = _band(n_runs, 3, confidence)
+    assert low <= np.mean(nees) <= high, (np.mean(nees), low, high)
+    inflated_errors, inflated = _reset_errors(n_runs, 4.0)
+    np.testing.assert_array_equal(errors, inflated_errors)  # the same estimate either way
+    # reset_inflation^2 on the measured part only (not on du'' over half a step, which
+    # dominates when the robot hardly moves).
+    ratio = inflated[:, 2, 2] / covs[:, 2, 2]
+    assert np.all((ratio > 1.0) & (ratio <= 16.0))
+    assert np.median(ratio) > 15.0
+    assert np.all(np.linalg.det(inflated[:, :2, :2]) >= np.linalg.det(covs[:, :2, :2]))
+
+
+# The good drives of test_ekf_rate_reset (test_good_drives_never_trigger_the_rate_reset)
+# count every odometry reset, the speed's included: none fires there either.
+
+
+def test_a_window_of_no_steps_switches_the_speed_reset_off() -> None:
+    # The fault before this reset: the speed excuses itself and the position runs off
+    # (GPS resets bring it back now and then).
+    config = nav_config_from({"ekf": {"gate": {"path_reset_window_steps": 0}}}).ekf
+    errors, f = _runaway(config, 0, 1e4)
+    assert f.stats["odometry"]["resets"] == 0
+    assert max(errors[t] for t in errors if t >= FAULT_T_S + 0.5) > 100.0
+    assert abs(f.state[DUD]) > 1e3
+
+
+@pytest.mark.parametrize("value", [-1, 2.5])
+def test_bad_speed_reset_settings_are_refused(value: float) -> None:
+    with pytest.raises(InputError, match="path_reset_window_steps"):
+        nav_config_from({"ekf": {"gate": {"path_reset_window_steps": value}}})
+
+
+def test_a_short_reading_does_not_claim_a_small_noise() -> None:
+    # Under the noise model a 50 Hz step reads its travel only to ~40 %, so a step that
+    # came out short is no evidence of a small noise: tested with the noise at its own
+    # reading (the covariance EncoderOdometry computes from the measured wheels), a good
+    # drive's short step was far beyond the 1-step limit; at the wheels' mean over the last
+    # steps it is not.
+    config = MATCHED
+    scenario = drive(seed=5, duration_s=6.0, measured_covariance=True)
+    f = NavFilter(config, _start())
+    _run(f, Scenario(scenario.samples[:-1]))
+    last = scenario.samples[-1].step
+    short = step_from_wheels(last.params, 0.05 * last.d_left_m, 0.05 * last.d_right_m,
+                             last.t_s, last.dt_s)
+    f.predict_to(short.t_s)  # the prior of the step, as update_odometry predicts it
+    hx, h = odometry_model(f.state, short.dt_s, aligned=True)
+    prior_var = float(h[0] @ f.covariance @ h[0])
+    own_noise_d2 = (short.d_center_m - hx[0]) ** 2 / (prior_var + short.covariance[0, 0])
+    limit_d2 = gate_distance(config.gate.rate_reset_probability, 1) ** 2
+    assert own_noise_d2 > limit_d2
+    f.update_odometry(short)
+    assert f.stats["odometry"]["resets"] == 0
+    assert f._window.steps[-1].path_d2 < 0.25 * limit_d2
