@@ -129,6 +129,95 @@ def _points_numpy(img: NDArray[np.uint8], radius_px: float, ratios: tuple[float,
     return out
 
 
+# The small path's coarse-to-fine search (full-resolution level, round shape only): the whole
+# image is looked at on the 2x-reduced level, a quarter of the pixels, and the full-resolution
+# tests of `_points` run only in small windows about the coarse places that pass. (At
+# 1280 x 960 the full-resolution pass was ~4.8 of the 5.2 ms by which target-free frames were
+# slower than frames with a target.) The coarse tests are the same two as the fine ones
+# (lift over the box mean, then the crossing's angular harmonic), each with thresholds well
+# under what the full-resolution search's candidates read there: the largest coarse lift
+# within a coarse pixel of a candidate read 10 and more (a 100 m disc in high noise, dev seed
+# 115 at 640 x 480; 14 and more on dev seed 34's target-free frames at 1280 x 960), the outer
+# ring's harmonic 5.2 DN and share 0.093 and more (dev seed 115's 269 candidates). Not
+# provably weaker (a mean over 2 x 2 pixels can hide a one-pixel peak): what it keeps is
+# measured, not assumed.
+COARSE_MIN_LIFT_DN = 6.0       # the coarse smoothed point above its box mean, over (DN)
+COARSE_RING_RADII = (0.75,)    # at the coarse level only the outer ring resolves the lines
+COARSE_MIN_AMPLITUDE_DN = 3.5  # its harmonic's amplitude, at least (DN)
+COARSE_MIN_SHARE = 0.06        # and its share of the ring's variance, at least
+# the full-resolution pixels each coarse pass stands for: its own 2 x 2 and one either side
+# (the full-resolution maximum need not fall in the coarse pixel that passes)
+_FINE_BLOCK_PX = 4
+_FINE_GRID = 64  # windows a row of the mosaic they are filtered in (one OpenCV call each)
+_REMAP_MAX_ROWS = 32000
+
+
+def _points_coarse_first(img: NDArray[np.uint8], coarse: NDArray[np.uint8],
+                         radius_px: float, harmonic: int) -> NDArray[np.float64]:
+    """`_points(img, radius_px, (1.0,))`'s points near where the 2x-reduced level `coarse`
+    passes the coarse tests (`COARSE_*`): the (N, 2) points in raster order, each as
+    `_points` finds it (the fine tests are `_points`' own, on windows cut from the image
+    with OpenCV's border, so a point inside a window is found to the bit)."""
+    sigma = max(0.6, CROSS_SMOOTH_PER_RADIUS * radius_px)
+    k = max(3, int(round(2.0 * CROSS_BOX_HALF_PER_RADIUS * radius_px)) | 1)
+    sm1 = cv2.GaussianBlur(coarse, (0, 0), max(0.6, 0.5 * sigma))
+    lift1 = cv2.subtract(sm1, cv2.blur(coarse, (max(3, (k // 2) | 1),) * 2))
+    nz = cv2.findNonZero(cv2.compare(lift1, COARSE_MIN_LIFT_DN, cv2.CMP_GT, dst=lift1))
+    if nz is None:
+        return np.zeros((0, 2))
+    q = nz.reshape(-1, 2).astype(np.float64)
+    keep = np.empty(len(q), bool)
+    for lo in range(0, len(q), _REMAP_MAX_ROWS):  # (cv2.remap's maps: under 32767 rows)
+        amp, share = _ring_harmonic(coarse, q[lo:lo + _REMAP_MAX_ROWS], 0.5 * radius_px,
+                                    1.0, harmonic, COARSE_RING_RADII)
+        keep[lo:lo + _REMAP_MAX_ROWS] = (amp >= COARSE_MIN_AMPLITUDE_DN) \
+            & (share >= COARSE_MIN_SHARE)
+    q = q[keep].astype(np.int64)
+    if not len(q):
+        return np.zeros((0, 2))
+    # each window: the block of pixels tested and a margin for the filters (the box's half
+    # side; the Gaussian's 3 sigma rounded plus the maximum test's half square is no more)
+    margin = max(k // 2, int(math.ceil(3.0 * sigma)) + CROSS_PEAK_PX // 2)
+    w = _FINE_BLOCK_PX + 2 * margin
+    pad = margin + 1
+    # (OpenCV's default border, reflected without the edge pixel: a window over the edge
+    # is filtered as the whole image is, and the maximum test's reflected neighbours are
+    # pixels it looks at anyway)
+    padded = cv2.copyMakeBorder(img, pad, pad + 1, pad, pad + 1, cv2.BORDER_REFLECT_101)
+    x0, y0 = 2 * q[:, 0] - 1, 2 * q[:, 1] - 1  # the blocks' first pixels
+    n = len(q)
+    cols = min(n, _FINE_GRID)
+    rows = -(-n // cols)
+    wins = np.zeros((rows * cols, w, w), np.uint8)
+    wins[:n] = np.lib.stride_tricks.sliding_window_view(padded, (w, w))[
+        y0 - margin + pad, x0 - margin + pad]
+    mosaic = np.ascontiguousarray(wins.reshape(rows, cols, w, w).transpose(0, 2, 1, 3)
+                                  ).reshape(rows * w, cols * w)
+    sm = cv2.GaussianBlur(mosaic, (0, 0), sigma)
+    lift = cv2.subtract(sm, cv2.blur(mosaic, (k, k)))
+    b = np.arange(_FINE_BLOCK_PX)
+    ix = x0[:, None, None] + b[None, None, :]  # [window, row, col] image coordinates
+    iy = y0[:, None, None] + b[None, :, None]
+    my = (np.arange(n) // cols)[:, None, None] * w + margin + b[None, :, None]
+    mx = (np.arange(n) % cols)[:, None, None] * w + margin + b[None, None, :]
+    ix, iy = np.broadcast_to(ix, (n,) + (_FINE_BLOCK_PX,) * 2), \
+        np.broadcast_to(iy, (n,) + (_FINE_BLOCK_PX,) * 2)
+    mx, my = np.broadcast_to(mx, ix.shape), np.broadcast_to(my, ix.shape)
+    h_img, w_img = img.shape
+    ok = (ix >= 0) & (ix < w_img) & (iy >= 0) & (iy < h_img) & (lift[my, mx] > CROSS_MIN_LIFT_DN)
+    if not ok.any():
+        return np.zeros((0, 2))
+    pk = kn.local_peaks(sm, np.column_stack((mx[ok], my[ok])), CROSS_PEAK_PX // 2)
+    if not len(pk):
+        return np.zeros((0, 2))
+    pm = pk.astype(np.int64)
+    i = (pm[:, 1] // w) * cols + pm[:, 0] // w
+    px = pm[:, 0] - (i % cols) * w - margin + x0[i]
+    py = pm[:, 1] - (i // cols) * w - margin + y0[i]
+    lin = np.unique(py * w_img + px)  # (blocks overlap: each point once, in raster order)
+    return np.column_stack((lin % w_img, lin // w_img)).astype(np.float64)
+
+
 @functools.lru_cache(maxsize=32)
 def _ring_tables(radii: tuple[float, ...], harmonic: int
                  ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -225,11 +314,14 @@ def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
                      line_count: int, max_count: int,
                      ratios: tuple[float, ...] = CROSS_AXIS_RATIOS,
                      min_share: float = CROSS_MIN_SHARE,
-                     pyramid: Pyramid | None = None) -> list[CrossCandidate]:
+                     pyramid: Pyramid | None = None,
+                     coarse_first: bool = False) -> list[CrossCandidate]:
     """The strongest places where `line_count` lines may cross on a disc of `d_min_px`..
     `d_max_px` px, best first, at most `max_count` per pyramid level and shape; the
     harmonic's share of the rings' variance at least `min_share`. `pyramid`: `gray`'s,
-    if made already (vision.detect_regions.find_regions': the same levels)."""
+    if made already (vision.detect_regions.find_regions': the same levels).
+    `coarse_first`: the full-resolution level's points by `_points_coarse_first` (the
+    small path's search: not to the bit `_points`' points, the measured few it misses)."""
     harmonic = 2 * max(1, line_count)
     out: list[CrossCandidate] = []
     pyramid = pyramid or Pyramid(gray)
@@ -247,7 +339,11 @@ def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
             # (at full resolution, discs of 8-16 px: narrow ones are beyond the detector's
             # scope, and their lines under a pixel wide)
             shapes = ratios if scale > 1 else ratios[:1]
-            for ratio, pts in zip(shapes, _points(img, r_level, shapes), strict=True):
+            if coarse_first and scale == 1 and shapes == (1.0,):
+                found = [_points_coarse_first(img, pyramid.level(1), r_level, harmonic)]
+            else:
+                found = _points(img, r_level, shapes)
+            for ratio, pts in zip(shapes, found, strict=True):
                 for p, amp, share, score in _strongest(img, pts, r_level, ratio, harmonic,
                                                        min_share, max_count):
                     c = (p + 0.5) * scale - 0.5

@@ -57,8 +57,11 @@ def candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
     test and passed the small checks); `verify_small` then asks more of it. (They replace the
     local-contrast peaks: on the bench's cells they found every target those did, and those
     cost ~3 ms a target-free frame.)"""
+    # (its full-resolution level coarse to fine: the whole-image search there was most of
+    # what a target-free frame cost more than one with a target at 1280 x 960)
     cands = cross_candidates(gray, d_min, cfg.small_max_diameter_px, n_lines,
-                             cfg.small_candidates, min_share=cfg.small_min_share)
+                             cfg.small_candidates, min_share=cfg.small_min_share,
+                             coarse_first=True)
     out: list[tuple[NDArray, bool]] = []
     for k, c in enumerate(cands):
         # (the same place as a dark one taken already; not as the undark first crossing,

@@ -50,3 +50,40 @@ def test_the_lines_turn_does_not_matter() -> None:
         assert cands and np.hypot(*(cands[0].center_px - (31.5, 31.5))) < 0.6, turn
         amps.append(cands[0].amplitude_dn)
     assert max(amps) < 1.25 * min(amps), amps
+
+
+def test_coarse_first_points_are_the_full_searchs_to_the_bit() -> None:
+    """The coarse-to-fine search's points (the small path's) are points of the whole-image
+    search, in its raster order, to the bit, those by the image's border included (its
+    windows are filtered with OpenCV's border); on clutter it keeps a small part of them."""
+    from vision.detect_candidates import _points, _points_coarse_first
+    from vision.detect_regions import Pyramid
+
+    rng = np.random.default_rng(5)
+    # clutter of bright and dark blobs and lines over noise: many lift-test points
+    img = cv2.GaussianBlur(rng.integers(0, 256, (120, 160)).astype(np.uint8), (0, 0), 1.2)
+    img = cv2.resize(img, (320, 240), interpolation=cv2.INTER_LINEAR)
+    img = np.clip(img.astype(np.float64) + 6.0 * rng.standard_normal(img.shape), 0, 255
+                  ).astype(np.uint8)
+    r = 0.5 * np.sqrt(8.0 * 16.0)
+    old = _points(img, r, (1.0,))[0]
+    new = _points_coarse_first(img, Pyramid(img).level(1), r, 4)
+    assert len(new) > 0 and len(new) < len(old)
+    assert set(map(tuple, new)) <= set(map(tuple, old))
+    key = new[:, 1] * img.shape[1] + new[:, 0]
+    assert np.all(np.diff(key) > 0)
+    h, w = img.shape
+    edge_old = {tuple(p) for p in old if min(p[0], p[1], w - 1 - p[0], h - 1 - p[1]) < 3}
+    edge_new = {tuple(p) for p in new if min(p[0], p[1], w - 1 - p[0], h - 1 - p[1]) < 3}
+    assert edge_new and edge_new <= edge_old
+
+
+def test_coarse_first_keeps_far_targets_candidates() -> None:
+    """The small path's coarse-to-fine search gives the whole-image search's candidates on
+    far targets in high noise (100 m / 30 deg: 10 px discs), the target's first."""
+    for seed in (3, 8, 14, 16):
+        frame = _far_scene(seed)
+        full = cross_candidates(frame.image, 7.0, 16.0, 2, 6)
+        coarse = cross_candidates(frame.image, 7.0, 16.0, 2, 6, coarse_first=True)
+        assert [tuple(c.center_px) for c in coarse] == [tuple(c.center_px) for c in full], seed
+        assert np.hypot(*(coarse[0].center_px - frame.truth.center_px)) < 0.6, seed
