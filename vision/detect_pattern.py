@@ -1059,10 +1059,15 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
     regions = _looked(gray, regions[: cfg.max_candidates], spec, cfg)
     found: list[Detection] = []
     not_target: list[tuple[NDArray, float]] = []  # (centre, radius px) ruled out
+    squares: list[Detection] = []  # detections whose outline read a square (`_square_outline`)
     ruled_out: list[tuple[NDArray, float]] = []  # ... at any size (the crossing-led search)
     for r in regions:
-        if any(_inside(r.center, d, 0.5) for d in found):
-            continue  # the same disc, already verified from another level or filter
+        if any(_inside(r.center, d, 0.5) for d in found) \
+                or any(_inside(r.center, d, 0.5) for d in squares):
+            # the same disc, already verified from another level or filter (or its outline
+            # a square: another region of the same square read 0.15 against the first's 0.26,
+            # held-out seed 183)
+            continue
         why: list[str] = []
         det = _verify(gray, r, spec, cfg, why, looked=spec.has_lines)
         if det is None:
@@ -1083,6 +1088,7 @@ def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec
             continue
         if _square_outline(gray, det, spec, cfg) is not None:
             # (a square's own outline: no path takes the place, of any size)
+            squares.append(det)
             ruled_out.append((det.ellipse_center_px, 0.5 * det.axes_px[0]))
             not_target.append((det.ellipse_center_px, 0.5 * det.axes_px[0]))
             continue
