@@ -193,12 +193,34 @@ for _a in (_RIM_RAY_UNIT, _RIM_RAY_STEPS):
     _a.setflags(write=False)
 
 
+# The rays' background by sector: the rays in their order are the sectors' in turn (ray r
+# at 2 pi r / _RIM_RAYS from the x axis, _RIM_RAYS_PER_SECTOR a sector, as `_sector_of`
+# counts them from -pi: sectors 4..7, 0..3), each sector's level the median of its rays'
+# samples from the sector ring's inner radius out (_SECTOR_RING_Q)
+_RIM_RAYS_PER_SECTOR = _RIM_RAYS // _N_SECTORS
+_RIM_SECTOR_FROM = int(np.argmax(_RIM_RAY_STEPS >= _SECTOR_RING_Q[0]))
+_RIM_SECTOR_MEDIAN_K = (_RIM_RAYS_PER_SECTOR * (len(_RIM_RAY_STEPS) - _RIM_SECTOR_FROM)) // 2
+
+
+def _half_way_dn(disc_dn: float, background_dn: float | NDArray, gamma: float
+                 ) -> float | NDArray:
+    """The grey level half-way between the disc's and the background's in light (a
+    camera's gamma undone: in grey levels the crossing of a blurred edge is pulled
+    towards the dark side by ~0.3 sigma of the blur)."""
+    return 255.0 * (0.5 * ((disc_dn / 255.0) ** gamma
+                           + (background_dn / 255.0) ** gamma)) ** (1.0 / gamma)
+
+
 def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_mat: NDArray,
-                 level: float) -> RimFit | None:
+                 level: float, disc_dn: float | None = None, gamma: float = 1.0
+                 ) -> RimFit | None:
     """The rim as an ellipse through the points where rays from `ctr` (spread through the
     current ellipse `e_mat`) first cross `level` going out of the dark disc; rays that
     start bright (on a line) or never cross are dropped, and points far from the fitted
-    ellipse are rejected twice (grass or clutter touching the disc)."""
+    ellipse are rejected twice (grass or clutter touching the disc). `disc_dn` given: each
+    ray's level is the lower of `level` and the level half-way (in light, `gamma`) from the
+    disc's to its sector's background, the median of the sector's rays' samples from
+    _SECTOR_RING_Q[0] radii out."""
     dirs = np.ascontiguousarray((e_mat @ _RIM_RAY_UNIT).T)  # px per unit of q along each ray
     s = _RIM_RAY_STEPS
     # (the maps compiled: kn.ray_maps, numpy's ctr + dirs s - x0 and astype to the bit)
@@ -207,8 +229,27 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
     # the rays that start dark (not on a line nor off the disc) and do cross the level,
     # where they cross it (compiled: vision.detect_kernels.rim_points; a Python float
     # level compared as numpy compares it with the float32 profile, in float32)
-    cmp_level = float(np.float32(level)) if type(level) is float else float(level)
-    p = kn.rim_points(prof, cmp_level, float(level), s, float(ctr[0]), float(ctr[1]), dirs)
+    if disc_dn is None:
+        cmp_level = float(np.float32(level)) if type(level) is float else float(level)
+        p = kn.rim_points(prof, cmp_level, float(level), s, float(ctr[0]), float(ctr[1]),
+                          dirs)
+    else:
+        # under the horizon the sky above a disc and the ground below it are tens of DN
+        # apart, and one level for all rays (the ring's darker side) put the ground's rim
+        # points out in its dark blotches (30 m targets just under the horizon at 1280 x
+        # 960). Not a level over `level`: the sector's samples are a fifth of a radius
+        # out, and a horizon between them and the rim left the rays there on the ground,
+        # under the sky's level, out to the horizon (20 m targets)
+        # (the median by np.partition: ~5x cheaper than np.median's here)
+        k = _RIM_SECTOR_MEDIAN_K
+        sector_bg = np.partition(prof[:, _RIM_SECTOR_FROM:].reshape(_N_SECTORS, -1), k,
+                                 axis=1)[:, k]
+        ray_level = np.repeat(np.minimum(_half_way_dn(disc_dn, sector_bg, gamma), level),
+                              _RIM_RAYS_PER_SECTOR).astype(np.float32)
+        # (each ray's profile less its level crosses 0 where the ray crosses its level,
+        # between the same two samples)
+        p = kn.rim_points(prof - ray_level[:, None], 0.0, 0.0, s, float(ctr[0]),
+                          float(ctr[1]), dirs)
     if len(p) < 8:
         return None
     keep = np.ones(len(p), dtype=bool)
@@ -445,7 +486,33 @@ def _fit_rim(gray: NDArray[np.uint8], win: pf.Window, c0: NDArray, e_mat: NDArra
     """Stage 1: the disc's own outline, twice (levels and outline from the region, then
     from the outline): where rays cross the level half-way between disc and background in
     light, not in grey levels (a camera's gamma would otherwise pull the crossing of a
-    blurred edge towards the dark side by ~0.3 sigma of the blur); the levels last used."""
+    blurred edge towards the dark side by ~0.3 sigma of the blur); the levels last used.
+    Where that outline is off its ellipse (under min_rim_inliers of its points on it) or
+    none is found: again with each ray's level by its background sector (`_rim_ellipse`'s
+    `disc_dn`), taken if more of its points are on its ellipse. Under the horizon the sky
+    over part of the ring lifts the ring's one level above the ground's blotches by the
+    disc's lower rim (30 m targets at 1280 x 960). Only then: a rim that fits is the
+    diameter fit's start, whose sigma model was fitted with one level."""
+    fitted = _fit_rim_levels(win, c0, e_mat, spec, cfg, False)
+    if isinstance(fitted, str) and fitted != _NO_RIM:
+        return fitted
+    if not isinstance(fitted, str) and fitted[0].inlier_fraction >= cfg.min_rim_inliers:
+        return fitted
+    by_sector = _fit_rim_levels(win, c0, e_mat, spec, cfg, True)
+    if isinstance(by_sector, str):
+        return fitted
+    if isinstance(fitted, str) or by_sector[0].inlier_fraction > fitted[0].inlier_fraction:
+        return by_sector
+    return fitted
+
+
+_NO_RIM = "no rim found"
+
+
+def _fit_rim_levels(win: pf.Window, c0: NDArray, e_mat: NDArray, spec: TargetSpec,
+                    cfg: PatternConfig, by_sector: bool) -> tuple[RimFit, _Levels] | str:
+    """`_fit_rim`'s two passes, each ray at the ring's level or (`by_sector`) at its
+    sector's."""
     patch = win.g.reshape(win.y1 - win.y0, win.x1 - win.x0).astype(np.float32)
     _, rq = pf.q_coords(win.pix, c0, e_mat)
     ctr, rim = c0, None
@@ -454,11 +521,11 @@ def _fit_rim(gray: NDArray[np.uint8], win: pf.Window, c0: NDArray, e_mat: NDArra
         if isinstance(lv, str):
             return lv
         gam = cfg.camera_gamma
-        mid = 255.0 * (0.5 * ((lv.disc_dn / 255.0) ** gam
-                              + (lv.background_dn / 255.0) ** gam)) ** (1.0 / gam)
-        rim = _rim_ellipse(patch, win.x0, win.y0, ctr, e_mat, mid)
+        mid = _half_way_dn(lv.disc_dn, lv.background_dn, gam)
+        rim = _rim_ellipse(patch, win.x0, win.y0, ctr, e_mat, mid,
+                           lv.disc_dn if by_sector else None, gam)
         if rim is None:
-            return "no rim found"
+            return _NO_RIM
         ctr, e_mat = rim.center_px, rim.e_mat
         if i == 0:  # (the second pass's rim is re-read by the next stage)
             _, rq = pf.q_coords(win.pix, ctr, e_mat)

@@ -267,6 +267,51 @@ def _drawn(shape: str, size_px: float, angle_deg: float, cross_deg: float = 90.0
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
+def _under_the_horizon(seed: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """A 48 px target just under the horizon (the sky across its top) on blotchy ground
+    (smooth noise, 14 DN sigma about 92 DN), drawn at 8x and reduced, blurred, with pixel
+    noise: the image, the disc's centre and its radius (px)."""
+    ss, n, r = 8, 120, 24.0
+    cy = 60.0
+    horizon = cy - 0.85 * r
+    rng = np.random.default_rng(100 + seed)
+    tex = cv2.GaussianBlur(rng.normal(0.0, 1.0, (n, n)), (0, 0), 2.5)
+    tex = cv2.resize(tex / tex.std(), (n * ss, n * ss), interpolation=cv2.INTER_LINEAR)
+    y = (np.arange(n * ss) + 0.5) / ss
+    big = np.where(y[:, None] < horizon, 215.0, 92.0 + 14.0 * tex).astype(np.float32)
+    c = np.array([n * ss / 2.0, cy * ss])
+    cv2.circle(big, (int(c[0]), int(c[1])), int(r * ss), 55.0, -1)
+    for a in (0.0, 90.0):
+        d = np.array([math.cos(math.radians(a)), math.sin(math.radians(a))]) * r * ss
+        cv2.line(big, tuple((c - d).astype(int)), tuple((c + d).astype(int)), 235.0,
+                 int(0.2 * r * ss))
+    img = cv2.resize(big, (n, n), interpolation=cv2.INTER_AREA).astype(float)
+    img = cv2.GaussianBlur(img, (0, 0), 0.7) + rng.normal(0.0, 2.0, (n, n))
+    return np.clip(img, 0, 255).astype(np.uint8), np.array([n / 2.0 - 0.5, cy - 0.5]), r
+
+
+def test_the_rim_of_a_disc_under_the_horizon_is_traced_at_each_sectors_level() -> None:
+    # the sky over a third of the ring lifts its level above the ground's blotches by the
+    # disc's lower rim: one level for all rays (the ring's darker side) traced 54 of these
+    # 60 rims on their ellipse; each ray at its sector's own level (not over the ring's)
+    # traces 57, the fitted size within a pixel
+    from vision import detect_fit as pf
+    from vision.detect_pattern import _REACH_PAD_PX, _REACH_Q, _check_rim, _fit_rim
+
+    cfg = load_detect_config(None).pattern
+    passed, errors_px = 0, []
+    for seed in range(60):
+        img, centre, r = _under_the_horizon(seed)
+        start = np.eye(2) * 0.9 * r  # (a start a tenth small and off centre)
+        win = pf.window(img, centre, 0.5 * _REACH_Q * 1.8 * r + _REACH_PAD_PX, 3)
+        fitted = _fit_rim(img, win, centre + np.array([1.0, -1.5]), start, TargetSpec(), cfg)
+        if not isinstance(fitted, str) and _check_rim(*fitted, cfg, None) is None:
+            passed += 1
+            errors_px.append(abs(fitted[0].major_px - 2.0 * r))
+    assert passed >= 55
+    assert float(np.median(errors_px)) < 1.0
+
+
 @pytest.mark.parametrize("size_px", [16.0, 19.0, 23.0])
 def test_crossing_lines_on_a_dark_square_are_not_a_disc(size_px) -> None:
     # the rim's 4th angular harmonic: a square's corners stand out from the fitted

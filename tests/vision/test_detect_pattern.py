@@ -185,12 +185,13 @@ def test_a_target_on_a_dark_real_photo_is_found_from_its_crossing() -> None:
 _CROSS_LED_20M_TRUTH_PX = (128.061, 127.767)
 
 
-def test_a_20_m_target_at_1280_is_reached_by_the_crossing_led_search() -> None:
+def test_a_20_m_target_at_1280_is_reached_by_the_crossing_led_search(monkeypatch) -> None:
     """At 1280 x 960 a 20 m disc is 96 px. This one forms no whole dark-mask region (the
     sky above it takes the local background's level), and the crossing-led search, its
     sizes in proportion to the image's width (cross_max_diameter_px 64 at 640: 128 px),
     finds it within 0.5 px; at a fixed 64 px it started from a disc a third the size, read
-    its "background" inside the disc, and found nothing."""
+    its "background" inside the disc, and found nothing (with the rim fit's one level for
+    all rays: its fallback by background sector, `_fit_rim`, finds it from there too)."""
     tile = cv2.imread(str(FP_DATA / "cross_led_20m_1280.png"), cv2.IMREAD_GRAYSCALE)
     assert tile is not None
     spec = TargetSpec()
@@ -199,6 +200,8 @@ def test_a_20_m_target_at_1280_is_reached_by_the_crossing_led_search() -> None:
     assert np.hypot(*(found[0].center_px - _CROSS_LED_20M_TRUTH_PX)) < 0.5
     assert abs(found[0].diameter_px / 96.47 - 1.0) < 0.05
     fixed = PatternConfig(cross_max_diameter_px=32.0)  # (64 px at 1280)
+    monkeypatch.setattr(dp, "_fit_rim", lambda gray, win, c0, e_mat, spec, cfg:
+                        dp._fit_rim_levels(win, c0, e_mat, spec, cfg, False))
     assert not dp.detect_pattern(tile, fixed, spec, full_width_px=1280)
 
 
