@@ -21,6 +21,8 @@ from vision.detect_types import Detection, PatternConfig
 from vision.target import TargetSpec
 
 _CROSS_SAME_PX = 2.0        # two crossings this near are the same place
+_UNDARK_RANKS = 2  # the strongest crossings kept when their disc is no darker than its sides
+# (the target's crossing is the second now and then: 4 of dev far 640's 10 misses)
 
 
 def _dark_against_sides(gray: NDArray[np.uint8], center: NDArray, d_px: float) -> float:
@@ -51,7 +53,7 @@ def candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
     lines cross (vision.detect_candidates, at full resolution, share of the rings' variance
     over small_min_share) on a disc darker than its four sides by over small_min_contrast_dn
     (without it a circuit board's crossing traces got through), each place once; at most
-    `small_candidates`. The strongest crossing stays (undark True) when its disc, measured,
+    `small_candidates`. The two strongest crossings stay (undark True) when its disc, measured,
     is not that dark: on dark grass at 80-100 m the grass's blotches are as dark as the disc
     (168 of 8704 far targets of dev seeds 71/72/81/82/91/92/101/102/111-114 failed the dark
     test and passed the small checks); `verify_small` then asks more of it. (They replace the
@@ -71,7 +73,7 @@ def candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
         dark = _dark_against_sides(gray, c.center_px, d_px)
         if dark > cfg.small_min_contrast_dn:
             out.append((c.center_px, False))
-        elif k == 0 and math.isfinite(dark):
+        elif k < _UNDARK_RANKS and math.isfinite(dark):
             # (not where the darkness cannot be measured, within ~3 radii of the border:
             # the dark test is the candidates' guard, and a crossing there has no sides)
             out.append((c.center_px, True))
