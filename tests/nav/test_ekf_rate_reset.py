@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -21,7 +22,7 @@ from nav.ekf import TH, THD, THDD, NavFilter
 from nav.frames import yaw_rad_to_heading_deg
 from nav.nav_config import EkfConfig, nav_config_from
 from nav.samples import CompassReading, PoseEstimate
-from tests.nav.nav_scenario import drive
+from tests.nav.nav_scenario import Sample, drive
 from tests.nav.test_ekf import (
     MATCHED,
     _band,
@@ -120,9 +121,13 @@ def test_good_drives_never_trigger_the_rate_reset(seeds: range, duration_s: floa
         assert _reset_count(config, seeds, duration_s, **kw) == 0, kw
 
 
-def _reset_errors(n_runs: int, inflation: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per run, the (theta, theta') error right after a reset and the filter's 2x2
-    covariance of it, on drives drawn from the filter's own model (test_ekf's NEES drives)."""
+def fault_reset_errors(n_runs: int, inflation: float, inject: Callable[[NavFilter], None],
+                       read: Callable[[NavFilter, Sample, Sample], tuple[list[float], np.ndarray]]
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Per run, the error right after a reset and the filter's covariance of it, on drives
+    drawn from the filter's own model (test_ekf's NEES drives): `inject` sets the fault at
+    3 s, before that step's odometry; `read(f, sample, previous)` gives the error against
+    the truth and its covariance block. With `reset_inflation` = `inflation`."""
     base = _nees_config(0.0)
     config = base.__class__(**{**base.__dict__, "gate": base.gate.__class__(
         **{**base.gate.__dict__, "reset_inflation": inflation})})
@@ -134,16 +139,13 @@ def _reset_errors(n_runs: int, inflation: float) -> tuple[np.ndarray, np.ndarray
         for s in scenario.samples:
             fault = abs(s.t_s - 3.0) < 1e-9
             if fault:
-                _inject_rate(f, math.radians(1e4))
+                inject(f)
             f.update_odometry(s.step)
             if fault:
                 assert f.last_decision is not None and f.last_decision.reason == "reset"
-                # The true rate: the truth's mean over the step (its change over half a step
-                # is ~1e-4 of the reset's sigma).
-                rate = math.remainder(s.truth[2] - previous.truth[2], 2 * math.pi) / s.step.dt_s
-                errors.append([math.remainder(f.state[TH] - s.truth[2], 2 * math.pi),
-                               f.state[THD] - rate])
-                covs.append(f.covariance[np.ix_([TH, THD], [TH, THD])])
+                error, cov = read(f, s, previous)
+                errors.append(error)
+                covs.append(cov)
                 break
             if s.compass is not None:
                 f.update_compass(s.compass)
@@ -151,6 +153,19 @@ def _reset_errors(n_runs: int, inflation: float) -> tuple[np.ndarray, np.ndarray
                 f.update_gps(s.gps[0], s.gps[1], s.t_s, s.gps[2], s.gps[3])
             previous = s
     return np.array(errors), np.array(covs)
+
+
+def _rate_error(f: NavFilter, s: Sample, previous: Sample) -> tuple[list[float], np.ndarray]:
+    """(theta, theta') error and its 2x2 covariance. The true rate: the truth's mean over
+    the step (its change over half a step is ~1e-4 of the reset's sigma)."""
+    rate = math.remainder(s.truth[2] - previous.truth[2], 2 * math.pi) / s.step.dt_s
+    return ([math.remainder(f.state[TH] - s.truth[2], 2 * math.pi), f.state[THD] - rate],
+            f.covariance[np.ix_([TH, THD], [TH, THD])])
+
+
+def _reset_errors(n_runs: int, inflation: float) -> tuple[np.ndarray, np.ndarray]:
+    return fault_reset_errors(n_runs, inflation, lambda f: _inject_rate(f, math.radians(1e4)),
+                              _rate_error)
 
 
 @pytest.mark.parametrize(("n_runs", "confidence"),

@@ -20,16 +20,13 @@ from config.errors import InputError
 from nav.ekf import DUD, NavFilter, X, Y, gate_distance, odometry_model
 from nav.nav_config import EkfConfig, nav_config_from
 from nav.odometry import step_from_wheels
-from tests.nav.nav_scenario import Scenario, drive
+from tests.nav.nav_scenario import Sample, Scenario, drive
 from tests.nav.test_ekf import (
     MATCHED,
     _band,
-    _honest_start,
-    _model_matched_drive,
-    _nees_config,
     _run,
 )
-from tests.nav.test_ekf_rate_reset import DEFAULT, FAULT_T_S, _start
+from tests.nav.test_ekf_rate_reset import DEFAULT, FAULT_T_S, _start, fault_reset_errors
 
 
 def _inject_speed(f: NavFilter, speed_m_s: float) -> None:
@@ -77,41 +74,20 @@ def test_a_path_speed_runaway_is_reset_from_the_encoders(seed: int, speed_m_s: f
     assert abs(f.state[DUD]) < 2.0  # the drive runs at about 0.5 m/s
 
 
-def _reset_errors(n_runs: int, inflation: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per run, the (x, y, du') error right after a reset and the filter's 3x3 covariance of
-    it, on drives drawn from the filter's own model (test_ekf's NEES drives)."""
-    base = _nees_config(0.0)
-    config = base.__class__(**{**base.__dict__, "gate": base.gate.__class__(
-        **{**base.gate.__dict__, "reset_inflation": inflation})})
-    errors, covs = [], []
+def _speed_error(f: NavFilter, s: Sample, previous: Sample) -> tuple[list[float], np.ndarray]:
+    """(x, y, du') error and its 3x3 covariance. The true speed: the truth's mean over the
+    step, signed (a drive drawn from the model may roll backwards): its chord along the
+    mid-step heading."""
+    mid = previous.truth[2] + 0.5 * math.remainder(s.truth[2] - previous.truth[2], 2 * math.pi)
+    speed = ((s.truth[0] - previous.truth[0]) * math.cos(mid)
+             + (s.truth[1] - previous.truth[1]) * math.sin(mid)) / s.step.dt_s
     index = [X, Y, DUD]
-    for run in range(n_runs):
-        scenario = _model_matched_drive(np.random.default_rng(700 + run), 7000 + run, 4.0, 0.0)
-        f = NavFilter(config, _honest_start())
-        previous = scenario.samples[0]
-        for s in scenario.samples:
-            fault = abs(s.t_s - 3.0) < 1e-9
-            if fault:
-                _inject_speed(f, 1e3)
-            f.update_odometry(s.step)
-            if fault:
-                assert f.last_decision is not None and f.last_decision.reason == "reset"
-                # The true speed: the truth's mean over the step, signed (a drive drawn
-                # from the model may roll backwards): its chord along the mid-step heading.
-                mid = previous.truth[2] + 0.5 * math.remainder(s.truth[2] - previous.truth[2],
-                                                               2 * math.pi)
-                speed = ((s.truth[0] - previous.truth[0]) * math.cos(mid)
-                         + (s.truth[1] - previous.truth[1]) * math.sin(mid)) / s.step.dt_s
-                errors.append([f.state[X] - s.truth[0], f.state[Y] - s.truth[1],
-                               f.state[DUD] - speed])
-                covs.append(f.covariance[np.ix_(index, index)])
-                break
-            if s.compass is not None:
-                f.update_compass(s.compass)
-            if s.gps is not None:
-                f.update_gps(s.gps[0], s.gps[1], s.t_s, s.gps[2], s.gps[3])
-            previous = s
-    return np.array(errors), np.array(covs)
+    return ([f.state[X] - s.truth[0], f.state[Y] - s.truth[1], f.state[DUD] - speed],
+            f.covariance[np.ix_(index, index)])
+
+
+def _reset_errors(n_runs: int, inflation: float) -> tuple[np.ndarray, np.ndarray]:
+    return fault_reset_errors(n_runs, inflation, lambda f: _inject_speed(f, 1e3), _speed_error)
 
 
 @pytest.mark.parametrize(("n_runs", "confidence"),
