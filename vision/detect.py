@@ -259,6 +259,12 @@ def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None
                                        np.ones(1), 3, 1.25, 1.6, 0.85, np.zeros(2),
                                        np.zeros(3), 8, 12.0, True, 0.3, 0.2, 0.85,
                                        target.line_count, 0.1, 1.0, 1.0, 0.05, 0.5)
+    # the small model's pixels (the small path's and the lines-end look's: only where the
+    # particle analysis finds nothing, which these frames' targets do not leave)
+    lin_of_dn = np.zeros(256)
+    lin_of_dn.setflags(write=False)  # (as the real calls' table: read-only, its own type)
+    detect_kernels.small_model_pixels(np.zeros((4, 2)), np.zeros(4), lin_of_dn, 0.0, 0.0,
+                                      1.0, 0.5, 0.6, 0.7, 0.8, 0.9, 1)
     # and the diameter fit's kernels that the compiled rounds (detect_kernels.
     # disc_fit_round) reach only inside their own code: the small disc's rough size scan
     # (disc_problem, disc_model), the numpy form's fall-back fit (disc_model, disc_fit_lm,

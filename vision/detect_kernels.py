@@ -3105,3 +3105,100 @@ def rim_harmonic(phi: NDArray, r: NDArray, k: int, min_points: int, min_det: flo
     u1, u2 = beta[1] / amp, beta[2] / amp
     var = (u1 * (inv[1, 1] * u1 + inv[1, 2] * u2) + u2 * (inv[2, 1] * u1 + inv[2, 2] * u2)) * s2
     return amp, math.sqrt(max(var, 0.0))
+
+
+# --------------------------------- the small model's pixels (detect_small._SmallModel)
+
+__all__ += ["small_model_pixels"]  # (this section's kernels)
+
+
+@njit(cache=True)
+def small_model_pixels(win_pix: NDArray, win_g: NDArray, lin_of_dn: NDArray, cx: float,
+                       cy: float, reach_px: float, ring_lo_px: float, ring_hi_px: float,
+                       support_px: float, row_lo_px: float, row_hi_px: float,
+                       min_ring_px: int) -> tuple[int, NDArray, NDArray, NDArray, NDArray,
+                                                  NDArray, NDArray]:
+    """vision.detect_small._SmallModel's pixels in one pass, where its numpy form costs
+    ~30 calls (~0.3 ms a model, the lines-end look's and each small candidate's): the
+    window's pixels within `reach_px` of (cx, cy) in its order, their grey levels and
+    linear light (`lin_of_dn`, the light of each grey level 0-255), the background ring
+    (ring_lo_px < r < ring_hi_px), the support (r < support_px) and each pixel's
+    background light (detect_small.row_background over the row ring, row_lo_px < r <
+    row_hi_px: the same sums in the same order). Status: 1 with a background, 0 without
+    (a ring of fewer than min_ring_px pixels: none is asked for), 2 the row ring empty
+    (none read here: the numpy form's, which refuses it)."""
+    n = win_pix.shape[0]
+    idx = np.empty(n, np.int64)
+    r_all = np.empty(n)
+    m = 0
+    for i in range(n):
+        r = math.hypot(win_pix[i, 0] - cx, win_pix[i, 1] - cy)
+        if r < reach_px:
+            idx[m] = i
+            r_all[m] = r
+            m += 1
+    pix = np.empty((m, 2))
+    g = np.empty(m)
+    lin = np.empty(m)
+    ring = np.empty(m, np.bool_)
+    support = np.empty(m, np.bool_)
+    n_ring = 0
+    y_min = np.inf
+    for k in range(m):
+        i = idx[k]
+        pix[k, 0], pix[k, 1] = win_pix[i, 0], win_pix[i, 1]
+        g[k] = win_g[i]
+        lin[k] = lin_of_dn[int(win_g[i])]
+        ring[k] = r_all[k] > ring_lo_px and r_all[k] < ring_hi_px
+        n_ring += ring[k]
+        support[k] = r_all[k] < support_px
+        y_min = min(y_min, pix[k, 1])
+    bg = np.empty(0)
+    if n_ring < min_ring_px:
+        return 0, pix, g, lin, ring, support, bg
+    # the row background: each side's count and sums by row (np.bincount's, in order)
+    row = np.empty(m, np.int64)
+    n_rows = 0
+    for k in range(m):
+        row[k] = int(pix[k, 1] - y_min)
+        n_rows = max(n_rows, row[k] + 1)
+    n_side = np.zeros((2, n_rows), np.int64)
+    v_side = np.zeros((2, n_rows))
+    x_side = np.zeros((2, n_rows))
+    for k in range(m):
+        if r_all[k] > row_lo_px and r_all[k] < row_hi_px:
+            s = 0 if pix[k, 0] < cx else 1
+            n_side[s, row[k]] += 1
+            v_side[s, row[k]] += lin[k]
+            x_side[s, row[k]] += pix[k, 0]
+    v_l, v_r = np.empty(n_rows), np.empty(n_rows)
+    x_l, x_r = np.empty(n_rows), np.empty(n_rows)
+    n_have = 0
+    for j in range(n_rows):
+        n_l, n_r = n_side[0, j], n_side[1, j]
+        v_l[j], x_l[j] = v_side[0, j] / max(n_l, 1), x_side[0, j] / max(n_l, 1)
+        v_r[j], x_r[j] = v_side[1, j] / max(n_r, 1), x_side[1, j] / max(n_r, 1)
+        if n_l > 0 and n_r == 0:  # (one side only: its mean on both, a px apart)
+            v_r[j], x_r[j] = v_l[j], x_l[j] + 1.0
+        elif n_r > 0 and n_l == 0:
+            v_l[j], x_l[j] = v_r[j], x_r[j] - 1.0
+        n_have += n_l > 0 or n_r > 0
+    if n_have == 0:
+        return 2, pix, g, lin, ring, support, bg
+    # rows with neither side: the nearest row that has one (the upper on a tie)
+    near = np.empty(n_rows, np.int64)
+    for j in range(n_rows):
+        best, best_d = -1, 0
+        for h in range(n_rows):
+            if n_side[0, h] > 0 or n_side[1, h] > 0:
+                dist = abs(j - h)
+                if best < 0 or dist < best_d:
+                    best, best_d = h, dist
+        near[j] = best
+    bg = np.empty(m)
+    for k in range(m):
+        j = near[row[k]]
+        t = (pix[k, 0] - x_l[j]) / max(x_r[j] - x_l[j], 1e-6)
+        t = min(max(t, 0.0), 1.0)
+        bg[k] = v_l[j] + (v_r[j] - v_l[j]) * t
+    return 1, pix, g, lin, ring, support, bg

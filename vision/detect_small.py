@@ -6,6 +6,7 @@ shapes.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -282,28 +283,63 @@ def _noise_free_ncc(m: _SmallModel, best: _SmallBest, ctr: NDArray, cfg: Pattern
 _MIN_RELIABILITY = 0.5  # (the noise at most half the variance: beyond it no correction)
 
 
+def _model_radii_px(a0: float) -> tuple[float, float, float, float, float]:
+    """The small model's radii (px) about its centre for a disc of semi-axis a0: the
+    background ring's bounds, the support's, the row ring's bounds."""
+    return (_SMALL_RING_Q * a0, _SMALL_RING_Q * a0 + _SMALL_RING_PX, _SMALL_SUPPORT_Q * a0,
+            _SMALL_ROW_RING_Q * a0, _SMALL_ROW_RING_Q * a0 + _SMALL_RING_PX)
+
+
+@functools.lru_cache(maxsize=4)
+def _lin_of_dn(gamma: float) -> NDArray:
+    """The linear light of each grey level 0-255, (g / 255) ** gamma (read-only)."""
+    out = (np.arange(256, dtype=np.float64) / 255.0) ** gamma
+    out.setflags(write=False)
+    return out
+
+
+def _model_pixels_numpy(win: pf.Window, center: NDArray, a0: float, reach: float,
+                        cfg: PatternConfig) -> tuple[NDArray, NDArray, NDArray, NDArray,
+                                                     NDArray, NDArray | None]:
+    """`_SmallModel`'s pixels in numpy (the reference of its kernel's test): pix, g, lin,
+    the ring, the support and the background (None under _SMALL_MIN_RING_PX ring
+    pixels)."""
+    inside = np.hypot(win.pix[:, 0] - center[0], win.pix[:, 1] - center[1]) < reach
+    pix, g = win.pix[inside], win.g[inside]  # (the corners are never used)
+    lin = (g / 255.0) ** cfg.camera_gamma
+    d = pix - center
+    r_px = np.hypot(d[:, 0], d[:, 1])
+    ring = (r_px > _SMALL_RING_Q * a0) & (r_px < _SMALL_RING_Q * a0 + _SMALL_RING_PX)
+    # every shape is fitted on the same pixels, so that their correlations compare
+    support = r_px < _SMALL_SUPPORT_Q * a0
+    bg = None
+    if ring.sum() >= _SMALL_MIN_RING_PX:
+        # (from a ring clear of the largest disc tried and of a dark square's corners)
+        row_ring = (r_px > _SMALL_ROW_RING_Q * a0) \
+            & (r_px < _SMALL_ROW_RING_Q * a0 + _SMALL_RING_PX)
+        bg = row_background(pix, lin, row_ring, center)
+    return pix, g, lin, ring, support, bg
+
+
 class _SmallModel:
     """A small candidate's pixels (a circle about it), in grey and linear light, with each
     pixel's background light from the ring outside the disc, row by row."""
 
     def __init__(self, win: pf.Window, center: NDArray, a0: float, reach: float,
                  cfg: PatternConfig) -> None:
-        inside = np.hypot(win.pix[:, 0] - center[0], win.pix[:, 1] - center[1]) < reach
-        self.pix, self.g = win.pix[inside], win.g[inside]  # (the corners are never used)
-        self.lin = (self.g / 255.0) ** cfg.camera_gamma
+        # (compiled: vision.detect_kernels.small_model_pixels, `_model_pixels_numpy`'s
+        # values in one pass)
+        status, self.pix, self.g, self.lin, self.ring, self.support, bg = \
+            kn.small_model_pixels(win.pix, win.g, _lin_of_dn(cfg.camera_gamma),
+                                  float(center[0]), float(center[1]), reach,
+                                  *_model_radii_px(a0), _SMALL_MIN_RING_PX)
         self.a0 = a0
-        d = self.pix - center
-        r_px = np.hypot(d[:, 0], d[:, 1])
-        self.ring = (r_px > _SMALL_RING_Q * a0) & (r_px < _SMALL_RING_Q * a0 + _SMALL_RING_PX)
-        # every shape is fitted on the same pixels, so that their correlations compare
-        self.support = r_px < _SMALL_SUPPORT_Q * a0
         self._win, self._center, self._reach = win, center, reach
         self._noise_dn: float | None = None
-        if self.ring.sum() >= _SMALL_MIN_RING_PX:
-            # (from a ring clear of the largest disc tried and of a dark square's corners)
-            row_ring = (r_px > _SMALL_ROW_RING_Q * a0) \
-                & (r_px < _SMALL_ROW_RING_Q * a0 + _SMALL_RING_PX)
-            self.bg = row_background(self.pix, self.lin, row_ring, center)
+        if status == 1:
+            self.bg = bg
+        elif status == 2:  # (no row ring: the numpy form's verdict on it, whatever it is)
+            self.bg = _model_pixels_numpy(win, center, a0, reach, cfg)[5]
 
     def noise_dn(self) -> float:
         """The pixel noise about the disc (`_pixel_noise_dn`, clear of the largest disc

@@ -1023,3 +1023,41 @@ def test_the_diameter_fits_tail_is_its_numpy_form(seed, n, s0, s1, sigma, turn, 
         for name in ("center_px", "e_mat", "major_px", "minor_px", "blur_sigma_px",
                      "axes_cov_px2", "residual_dn", "contrast_dn", "pixels"):
             assert np.array_equal(getattr(got, name), getattr(want, name)), name
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 100_000), a0=st.floats(2.0, 20.0), h=st.integers(6, 70),
+       w=st.integers(6, 70), fx=st.floats(-0.2, 1.2), fy=st.floats(-0.2, 1.2),
+       gamma=st.sampled_from([1.0, 1.7, 2.2]), horizon=st.booleans())
+def test_the_small_models_pixels_kernel_is_its_numpy_form(seed, a0, h, w, fx, fy, gamma,
+                                                          horizon) -> None:
+    """The small model's pixels, grey levels, linear light, rings and row background,
+    compiled (detect_kernels.small_model_pixels), are `_model_pixels_numpy`'s to the bit,
+    on noise with and without a horizon, in images smaller than the model's window and
+    about centres off the image (windows cut by its edges, rings too small, row rings
+    empty: the numpy form's verdict, an error, the same)."""
+    from vision import detect_small as sp
+
+    rng = np.random.default_rng(seed)
+    img = rng.integers(0, 256, (h, w)).astype(np.uint8)
+    if horizon:
+        img[: h // 3] = np.clip(img[: h // 3].astype(int) // 4 + 180, 0, 255)
+    ctr = np.array([fx * w, fy * h]) + rng.uniform(-0.5, 0.5, 2)
+    cfg = PatternConfig(camera_gamma=gamma)
+    reach = sp._SMALL_REACH_Q * a0 + sp._SMALL_REACH_PAD_PX
+    win = pf.window(img, ctr, reach, 5)
+    if win is None:
+        return
+    try:
+        want = sp._model_pixels_numpy(win, ctr, a0, reach, cfg)
+    except ValueError:
+        with pytest.raises(ValueError):
+            sp._SmallModel(win, ctr, a0, reach, cfg)
+        return
+    m = sp._SmallModel(win, ctr, a0, reach, cfg)
+    for name, ref in zip(("pix", "g", "lin", "ring", "support"), want[:5], strict=True):
+        assert np.array_equal(getattr(m, name), ref), name
+        assert getattr(m, name).dtype == ref.dtype, name
+    assert hasattr(m, "bg") == (want[5] is not None)
+    if want[5] is not None:
+        assert np.array_equal(m.bg, want[5])
