@@ -1940,10 +1940,35 @@ def ring_core_quantiles(g: NDArray, rq: NDArray, ring_lo: float, ring_hi: float,
     """The pixels' grey levels `g` in the core (rq < core_hi) and on the ring (ring_lo <
     rq < ring_hi): their counts and nearest-rank quantiles at ps_core and ps_ring
     (vision.detect_fit.quantiles': rank round(p (n - 1)), rounded half to even as Python
-    rounds; order statistics, so the same values whatever the selection), in one pass
-    and a partition each, where numpy's masks, gathers and partitions cost ~10 calls.
-    NaN quantiles where a set is empty."""
+    rounds; order statistics, so the same values whatever the selection), in one pass,
+    where numpy's masks, gathers and partitions cost ~10 calls. The grey levels of an
+    8-bit image counted by level in that pass (`_counted_quantiles`: no copies, no
+    partitions); any other value met, the sets gathered and partitioned. NaN quantiles
+    where a set is empty."""
     n = g.shape[0]
+    core_counts = np.zeros(GREY_LEVELS, np.int64)
+    ring_counts = np.zeros(GREY_LEVELS, np.int64)
+    n_core = 0
+    n_ring = 0
+    whole = True
+    for i in range(n):
+        r = rq[i]
+        in_ring = r > ring_lo and r < ring_hi
+        in_core = r < core_hi
+        if in_ring or in_core:
+            v = g[i]
+            if not _is_grey_level(v):
+                whole = False
+                break
+            if in_ring:
+                ring_counts[int(v)] += 1
+                n_ring += 1
+            if in_core:
+                core_counts[int(v)] += 1
+                n_core += 1
+    if whole:
+        return (n_core, n_ring, _counted_quantiles(core_counts, n_core, ps_core),
+                _counted_quantiles(ring_counts, n_ring, ps_ring))
     core = np.empty(n)
     ring = np.empty(n)
     n_core = 0
@@ -1956,14 +1981,24 @@ def ring_core_quantiles(g: NDArray, rq: NDArray, ring_lo: float, ring_hi: float,
         if r < core_hi:
             core[n_core] = g[i]
             n_core += 1
-    return (n_core, n_ring, _nearest_rank_quantiles(core[:n_core], ps_core),
-            _nearest_rank_quantiles(ring[:n_ring], ps_ring))
+    return (n_core, n_ring, _partitioned_quantiles(core[:n_core], ps_core),
+            _partitioned_quantiles(ring[:n_ring], ps_ring))
 
 
 @njit(cache=True)
 def _nearest_rank_quantiles(vals: NDArray, ps: NDArray) -> NDArray:
     """`vals`' nearest-rank quantiles at `ps` (rank round(p (n - 1)), half to even); NaN
-    where `vals` is empty."""
+    where `vals` is empty. Counted by level where `vals` are all grey levels of an 8-bit
+    image (`_grey_counts`), else by partitions."""
+    counts, whole = _grey_counts(vals)
+    if whole:
+        return _counted_quantiles(counts, vals.shape[0], ps)
+    return _partitioned_quantiles(vals, ps)
+
+
+@njit(cache=True)
+def _partitioned_quantiles(vals: NDArray, ps: NDArray) -> NDArray:
+    """`_nearest_rank_quantiles` by a partition a quantile (any values)."""
     q = np.full(ps.shape[0], np.nan)
     last = vals.shape[0] - 1
     if last >= 0:
@@ -3202,3 +3237,54 @@ def small_model_pixels(win_pix: NDArray, win_g: NDArray, lin_of_dn: NDArray, cx:
         t = min(max(t, 0.0), 1.0)
         bg[k] = v_l[j] + (v_r[j] - v_l[j]) * t
     return 1, pix, g, lin, ring, support, bg
+
+
+# ------------------------------------------- order statistics of grey levels, by counting
+# An 8-bit image's grey levels (whole numbers 0..255 as float64) are counted by level: a
+# rank's value is then the level where the counts' running sum passes it, one pass over
+# the values and at most GREY_LEVELS steps a rank, where a partition copies the values
+# and selects among them (the values the same: order statistics; +0.0 only, as -0.0 would
+# come back as the level's +0.0).
+
+GREY_LEVELS = 256  # the levels counted (0..255)
+
+
+@njit(cache=True)
+def _is_grey_level(v: float) -> bool:
+    """Whether `v` is a whole number 0..GREY_LEVELS - 1 (not -0.0, not NaN)."""
+    if not (v >= 0.0 and v <= GREY_LEVELS - 1 and v == math.floor(v)):
+        return False
+    return v != 0.0 or math.copysign(1.0, v) > 0.0
+
+
+@njit(cache=True)
+def _grey_counts(vals: NDArray) -> tuple[NDArray, bool]:
+    """How many of `vals` are at each grey level, and True; False (counts moot) at the
+    first value that is not a grey level (`_is_grey_level`)."""
+    counts = np.zeros(GREY_LEVELS, np.int64)
+    for i in range(vals.shape[0]):
+        v = vals[i]
+        if not _is_grey_level(v):
+            return counts, False
+        counts[int(v)] += 1
+    return counts, True
+
+
+@njit(cache=True)
+def _counted_quantiles(counts: NDArray, n: int, ps: NDArray) -> NDArray:
+    """The nearest-rank quantiles at `ps` (rank round(p (n - 1)), half to even, as
+    `_partitioned_quantiles`) of the n values counted by grey level in `counts`; NaN
+    where n is 0."""
+    q = np.full(ps.shape[0], np.nan)
+    last = n - 1
+    if last < 0:
+        return q
+    for j in range(ps.shape[0]):
+        k = min(last, max(0, int(round(ps[j] * last))))
+        below = 0
+        for level in range(GREY_LEVELS):
+            below += counts[level]
+            if below > k:
+                q[j] = level
+                break
+    return q

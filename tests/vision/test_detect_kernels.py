@@ -702,23 +702,56 @@ def test_the_sector_medians_kernel_is_np_median_by_sector(seed, n, min_count, le
 
 
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 100_000), n=st.integers(0, 600), levels=st.integers(2, 256))
-def test_the_ring_core_quantiles_kernel_is_quantiles_of_the_masks(seed, n, levels) -> None:
+@given(seed=st.integers(0, 100_000), n=st.integers(0, 600), levels=st.integers(2, 256),
+       off=st.sampled_from(["none", "fraction", "negative zero", "over 255", "nan"]))
+def test_the_ring_core_quantiles_kernel_is_quantiles_of_the_masks(seed, n, levels, off
+                                                                 ) -> None:
     """The core's and the ring's counts and nearest-rank quantiles, compiled, are
     pf.quantiles' of the masked pixels to the bit (ties, repeated grey levels and ranks
-    that round half to even included)."""
+    that round half to even included), by counting grey levels and, where one value is
+    not a grey level 0..255 (`off`: a fraction, -0.0, 256, NaN), by partitions."""
     rng = np.random.default_rng(seed)
     g = rng.integers(0, levels, n).astype(np.float64)
     rq = rng.uniform(0.0, 2.0, n)
+    if n and off != "none":
+        g[rng.integers(n)] = {"fraction": 17.5, "negative zero": -0.0, "over 255": 256.0,
+                              "nan": math.nan}[off]
     ps_core, ps_ring = np.array([0.25, 0.97, 0.5]), np.array([0.3, 0.25, 0.75])
     n_core, n_ring, q_core, q_ring = kn.ring_core_quantiles(g, rq, 1.25, 1.6, 0.85,
                                                             ps_core, ps_ring)
     core, ring = rq < 0.85, (rq > 1.25) & (rq < 1.6)
     assert (n_core, n_ring) == (np.count_nonzero(core), np.count_nonzero(ring))
+    # (np.array_equal with equal_nan: pf.quantiles' NaN where numpy's partition puts one;
+    # the bit patterns compared, so -0.0 is not +0.0)
     if n_core:
-        assert list(q_core) == list(pf.quantiles(g[core], tuple(ps_core)))
+        ref = np.array(pf.quantiles(g[core], tuple(ps_core)))
+        assert np.array_equal(q_core.view(np.int64), ref.view(np.int64)) \
+            or np.array_equal(q_core, ref, equal_nan=True)
     if n_ring:
-        assert list(q_ring) == list(pf.quantiles(g[ring], tuple(ps_ring)))
+        ref = np.array(pf.quantiles(g[ring], tuple(ps_ring)))
+        assert np.array_equal(q_ring.view(np.int64), ref.view(np.int64)) \
+            or np.array_equal(q_ring, ref, equal_nan=True)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), n=st.integers(0, 400), levels=st.integers(1, 256),
+       whole=st.booleans(), p=st.floats(0.0, 1.0))
+def test_the_nearest_rank_quantiles_are_quantiles_counted_or_partitioned(seed, n, levels,
+                                                                         whole, p) -> None:
+    """The kernels' nearest-rank quantiles (kn._nearest_rank_quantiles: counted by grey
+    level where all values are levels 0..255, else partitioned) are pf.quantiles' to the
+    bit, and NaN of no values."""
+    rng = np.random.default_rng(seed)
+    vals = rng.integers(0, levels, n).astype(np.float64)
+    if not whole:
+        vals = vals + rng.uniform(-0.5, 0.5, n)
+    ps = np.array([p, 0.5, 0.0, 1.0])
+    got = kn._nearest_rank_quantiles(vals, ps)
+    if n == 0:
+        assert np.all(np.isnan(got))
+        return
+    ref = np.array(pf.quantiles(vals, tuple(ps)))
+    assert np.array_equal(got.view(np.int64), ref.view(np.int64))
 
 
 def _disc_window(rng: np.random.Generator, semi_px: float, ratio: float, angle: float,
