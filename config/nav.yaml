@@ -48,7 +48,7 @@ nav:
       reset_clear_accepts: 3      # accepts in a row that end a run of rejections
       rate_reset_probability: 0.999999999  # encoder turns beyond this -> heading rates reset
       rate_reset_window_steps: 8  # encoder steps in that test (0.16 s at 50 Hz); 0 = off
-      path_reset_window_steps: 1  # encoder steps in the speed reset's test; 0 = off
+      path_reset_window_steps: 2  # encoder steps in the speed reset's test; 0 = off
     blend:
       psi_pos: 0.3                # the thesis gives no values for its weights
       psi_head: 0.3

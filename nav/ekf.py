@@ -57,8 +57,9 @@ heading after `compass_reset_after_s` of rejected compass readings, and its rate
 from the encoders). A run of rejections ends only after `reset_clear_accepts` accepts in a
 row: a wrong state with a small variance is still accepted now and then by chance. A turn
 rate far outside its covariance cannot lock the filter out either: when the encoders'
-turns over the last `rate_reset_window_steps` steps are beyond the chi-square quantile at
-`rate_reset_probability`, the heading and its rates are re-seeded from the encoders (the
+turns over the last `rate_reset_window_steps` steps are beyond `rate_reset_probability`
+(their squared distances' chi-square sum, or the signed sums of their last 1, 2, 4, ..
+steps: _EncoderResetWindow), the heading and its rates are re-seeded from the encoders (the
 heading before the window plus their turns; the rate of the last step). Likewise the path
 speed: beyond the quantile over `path_reset_window_steps` steps, the path speed is re-seeded
 from the encoders' last step and the position replayed from the window's start along their
@@ -204,29 +205,76 @@ class _WindowStep:
     start: tuple[float, float, float, float, float, float, float]
     aligned: bool
     dt_s: float
-    # The step's squared distances in the turn's and the path's tests (update_odometry).
-    turn_d2: float
-    path_d2: float
+    # The step's signed normalised innovations in the turn's and the path's tests: the
+    # innovation over its standard deviation at the noise of the measured travel
+    # (update_odometry), N(0, 1) and white for a consistent filter.
+    turn_z: float
+    path_z: float
+
+
+def _reset_tests(n_steps: int, probability: float) -> tuple[float, tuple[int, ...], float]:
+    """A channel's tests over its last `n_steps` steps, sharing the tail 1 - `probability`
+    equally (Bonferroni): the chi-square sum of the n squared distances (n > 1; for one
+    step it is the one-step signed test) and the signed sums of the last m steps for m =
+    1, 2, 4, .. and n. Returns (the chi-square limit on the sum, the spans m, the limit on
+    |sum z| / sqrt(m)); n = 0: no test (infinite limits)."""
+    if n_steps == 0:
+        return math.inf, (), math.inf
+    spans = tuple(sorted({1 << k for k in range(n_steps.bit_length()) if 1 << k <= n_steps}
+                         | {n_steps}))
+    n_tests = len(spans) + (1 if n_steps > 1 else 0)
+    accept = 1.0 - (1.0 - probability) / n_tests
+    limit_d2 = gate_distance(accept, n_steps) ** 2 if n_steps > 1 else math.inf
+    return limit_d2, spans, gate_distance(accept, 1)
 
 
 class _EncoderResetWindow:
-    """The last encoder steps and, per channel (turn, path), the sum of the squared distances
-    of its last `n` steps (each at the noise of the travel the wheels measured):
-    chi-square(n) for a consistent filter, whose innovations are white. One step far beyond
-    its covariance or a bias that persists over the channel's steps both exceed its limit,
-    the quantile at the reset probability (GateConfig.rate_reset_*, path_reset_window_steps).
-    n = 0: no reset on that channel (an infinite limit)."""
+    """The last encoder steps and, per channel (turn, path), the tests of its last `n`
+    steps' normalised innovations z (each at the noise of the travel the wheels measured):
+    N(0, 1) and white for a consistent filter. Two forms (_reset_tests): the sum of the n
+    squared distances against its chi-square quantile, which any excess passes, and the
+    signed sums of the last 1, 2, 4, .., n steps against the normal quantile, the matched
+    test of a bias: a wrong rate or speed makes every step's innovation of one sign, and
+    its signed sum over m steps grows as m while the noise grows as sqrt(m), where the
+    squared distances also sum m steps of noise (over the turn's 8 steps at 1e-9 the
+    signed sum fires at a bias of 2.25 sigma a step, the chi-square sum at 2.59; over the
+    path's 2 steps, 4.44 sigma a step where one step needs 6.11). The tests share the
+    reset probability's tail (GateConfig.rate_reset_*, path_reset_window_steps). n = 0: no
+    reset on that channel (infinite limits)."""
 
     def __init__(self, turn_steps: int, path_steps: int, probability: float) -> None:
         self.steps: deque[_WindowStep] = deque(maxlen=max(turn_steps, path_steps))
         self.n_steps = (turn_steps, path_steps)
-        self.limit_d2 = tuple(gate_distance(probability, n) ** 2 if n > 0 else math.inf
-                              for n in self.n_steps)
+        self._tests = tuple(_reset_tests(n, probability) for n in self.n_steps)
+        # Each channel's z over its window (the steps' turn_z, path_z), newest last.
+        self._z: tuple[deque[float], deque[float]] = (deque(maxlen=turn_steps),
+                                                      deque(maxlen=path_steps))
 
-    def push(self, step: _WindowStep) -> tuple[float, float]:
-        """Add a step; the (turn, path) sums of squared distances over their windows."""
+    def push(self, step: _WindowStep) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Add a step; per channel (turn, path), the (distance, limit) of its test nearest
+        its limit (farthest beyond it): sqrt of the squared distances' sum, or |sum z| /
+        sqrt(m), both in sigmas."""
         self.steps.append(step)
-        return (sum(w.turn_d2 for w in self.last(0)), sum(w.path_d2 for w in self.last(1)))
+        self._z[0].append(step.turn_z)
+        self._z[1].append(step.path_z)
+        return self._test(0), self._test(1)
+
+    def _test(self, channel: int) -> tuple[float, float]:
+        """A channel's (distance, limit) (push), its z summed from the newest step back."""
+        limit_d2, spans, limit_z = self._tests[channel]
+        if not spans:
+            return 0.0, math.inf
+        sum_z = sum_d2 = distance = 0.0
+        count = 0
+        for z in reversed(self._z[channel]):
+            count += 1
+            sum_z += z
+            sum_d2 += z * z
+            if count in spans:
+                distance = max(distance, abs(sum_z) / math.sqrt(count))
+        if sum_d2 > limit_d2 * (distance / limit_z) ** 2:
+            return math.sqrt(sum_d2), math.sqrt(limit_d2)
+        return distance, limit_z
 
     def last(self, channel: int) -> list[_WindowStep]:
         """The steps of a channel's window (0 turn, 1 path), oldest first."""
@@ -235,6 +283,8 @@ class _EncoderResetWindow:
 
     def clear(self) -> None:
         self.steps.clear()
+        for z in self._z:
+            z.clear()
 
 
 def _as_true(reading: float, var_reading: float, gain: float, var_k: float
@@ -466,7 +516,7 @@ class NavFilter:
         prob = config.gate.probability
         self._gate_d = {m: gate_distance(prob, m) for m in (1, 2)}
         # The encoders' reset window (update_odometry): their turns and paths over the
-        # last rate_reset_window_steps steps, each tested against chi-square.
+        # last rate_reset_window_steps steps, tested as _EncoderResetWindow says.
         self._window = _EncoderResetWindow(config.gate.rate_reset_window_steps,
                                            config.gate.path_reset_window_steps,
                                            config.gate.rate_reset_probability)
@@ -859,25 +909,24 @@ class NavFilter:
         # as 0 is 2 sigma there; likewise a 200 m step), and the rate never comes back. The
         # squared distances of each channel's last steps are summed (_EncoderResetWindow).
         test_path, test_turn, var_path, var_turn = self._encoder_noise(step)
-        path_d2 = y.item(0) ** 2 / (s.item(0, 0) - r.item(0, 0) + test_path * scale * scale)
-        turn_d2 = y.item(1) ** 2 / (s.item(1, 1) - r.item(1, 1) + test_turn * scale * scale)
+        path_z = y.item(0) / math.sqrt(s.item(0, 0) - r.item(0, 0) + test_path * scale * scale)
+        turn_z = y.item(1) / math.sqrt(s.item(1, 1) - r.item(1, 1) + test_turn * scale * scale)
         p = self._p
         # What a reset replays: theta - dtheta (the heading at the last encoder step: the
         # two integrate the same turn, with the same process noise) and its variance; the
         # position at the last encoder step; the encoders' turn and path with the noise at
         # the wheels' mean travel (_encoder_noise).
         window = self._window
-        turn_sum, path_sum = window.push(_WindowStep(
+        (turn_distance, turn_limit), (path_distance, path_limit) = window.push(_WindowStep(
             self._x.item(TH) - self._x.item(DTH),
             p.item(TH, TH) + p.item(DTH, DTH) - 2.0 * p.item(TH, DTH),
             step.d_theta_rad, var_turn, step.d_center_m, var_path, self._step_start, aligned,
-            dt, turn_d2, path_d2))
-        turn_reset = self._gate_enabled and turn_sum > window.limit_d2[0]
-        path_reset = self._gate_enabled and path_sum > window.limit_d2[1]
+            dt, turn_z, path_z))
+        turn_reset = self._gate_enabled and turn_distance > turn_limit
+        path_reset = self._gate_enabled and path_distance > path_limit
         if turn_reset or path_reset:
-            fired = 0 if turn_reset else 1
-            distance = math.sqrt(turn_sum if turn_reset else path_sum)
-            threshold = math.sqrt(window.limit_d2[fired])
+            distance, threshold = ((turn_distance, turn_limit) if turn_reset
+                                   else (path_distance, path_limit))
             # The channel that is not reset is an ordinary 1-dof update; the other re-seeds
             # its states from the encoders (_reset_path/turn_from_encoders).
             if not (turn_reset and path_reset):
@@ -933,9 +982,9 @@ class NavFilter:
         (seeds 300-324 and 400-424, five drive kinds, /tmp/ekf12/norms.py). The largest of
         the three: a larger noise only lowers a step's d2, so no step reads more than it
         did. The price is a test less sensitive at its margin (good drives' mean d2
-        0.47-0.58 where a chi-square reads 1): a 200 deg/s turn fault resets in 6 of 8
-        runaway drives instead of 8, 100 deg/s in 2 instead of 4 (/tmp/ekf12/sens_err.py);
-        300 deg/s and beyond always.
+        0.47-0.58 where a chi-square reads 1): with the squared distances' sums alone a 200
+        deg/s turn fault reset 6 of 8 runaway drives, where the true travel's noise resets
+        8; the window's signed sums win that back (_EncoderResetWindow, README).
         In a reset's covariance the mean
         alone, nearly unbiased: the turn reset's Monte Carlo NEES reads 1.83 either way
         (/tmp/ekf11/mc_mean.py 300), where the step's own covariance read 2.05 with the

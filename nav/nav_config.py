@@ -114,9 +114,11 @@ class GateConfig:
     reset_clear_accepts: int = pydantic.Field(
         default=3, ge=1, description="accepts in a row that end a run of rejections")
     # The encoders are not gated, but when their heading changes over the last
-    # rate_reset_window_steps steps are beyond this chi-square probability of their
-    # covariance (the noise model at the travel the wheels measured, not the step's own
-    # covariance: NavFilter._encoder_noise), the heading and its
+    # rate_reset_window_steps steps are beyond this probability of their covariance (the
+    # noise model at the travel the wheels measured, not the step's own covariance:
+    # NavFilter._encoder_noise; the chi-square sum of their squared distances and the
+    # signed sums of the last 1, 2, 4, .. steps share its tail, nav.ekf's
+    # _EncoderResetWindow), the heading and its
     # rates are re-seeded from the encoders (NavFilter.update_odometry): a turn rate far
     # outside its covariance otherwise excuses itself (the noise model at the travel it
     # predicts grows with it) and never comes back. The probability is far beyond the
@@ -133,16 +135,21 @@ class GateConfig:
     # The encoders' path is tested the same way (the noise model at the travel the wheels
     # measured, NavFilter._encoder_noise; the same probability) and, beyond it, the path
     # speed and acceleration are re-seeded from the encoders and the position replayed from
-    # the window's start along their paths. Its window is one step: a glitch in the speed is
-    # one step far beyond its covariance (1e4 m/s: the first step), and a speed bias that
+    # the window's start along their paths. Its window is two steps: a glitch in the speed is
+    # one step far beyond its covariance (1e4 m/s: the first step), a moderate one a few
+    # steps of one sign (2 m/s where the robot drives 0.6: 2-8 sigma a step; on 4 of the 8
+    # runaway drives of test_ekf_speed_reset never one step beyond the one-step limit,
+    # 6.11, but two beyond the 2-step signed sum's 4.44 a step), and a speed bias that
     # persists shows in the position, which GPS and its reset look after. Over 8 steps the
     # shipped filter's own path channel is not chi-square(8) on gentle drives: its process
     # noise (an abrupt robot's) lets the speed follow two short 40 %-noisy readings down,
     # its noise at the prior's shorter travel then over-trusts the next long one, and a few
     # steps run at 3-4 sigma (8-step sums to 83 against 58.3 in 5 of 125 good 30 s drives,
-    # test_ekf_rate_reset's seeds 300-324); single steps stay under 31 against 37.3.
+    # test_ekf_rate_reset's seeds 300-324, and signed 8-step sums to 6.4-6.8 sigma on seeds
+    # 700-724); single steps stay under 31 against 37.3, 2-step signed sums under 5.0
+    # sigma against 6.28.
     path_reset_window_steps: int = pydantic.Field(
-        default=1, ge=0, le=1000,
+        default=2, ge=0, le=1000,
         description="encoder steps in the speed reset's test; 0 = no speed reset")
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from config.errors import InputError
-from nav.ekf import TH, THD, THDD, NavFilter
+from nav.ekf import TH, THD, THDD, NavFilter, _EncoderResetWindow, _WindowStep
 from nav.frames import yaw_rad_to_heading_deg
 from nav.nav_config import EkfConfig, nav_config_from
 from nav.odometry import step_from_wheels
@@ -94,6 +94,54 @@ def test_a_turn_rate_runaway_is_reset_from_the_encoders(seed: int, rate_deg_s: f
     assert abs(math.degrees(f.state[THD])) < 60.0  # the drive turns at most ~9 deg/s
 
 
+# A 200 deg/s fault: under the chi-square sums alone (main 8a53f37) 6 of these 8 drives
+# reset, the other two (seed 0) reached 29 deg off; its innovations are of one sign, 2-4 sigma a
+# step, and the signed sums of the window (_EncoderResetWindow) reset all 8.
+@pytest.mark.parametrize("measured", [False, True])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_a_moderate_turn_rate_runaway_is_reset(seed: int, measured: bool) -> None:
+    _, f = _runaway(DEFAULT, seed, 200.0, measured=measured)
+    assert f.stats["odometry"]["resets"] >= 1
+    assert abs(math.degrees(f.state[THD])) < 60.0
+
+
+def _window_step(turn_z: float, path_z: float = 0.0) -> _WindowStep:
+    """A reset window's step with only its tests' normalised innovations set."""
+    return _WindowStep(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, (0.0,) * 7, True, 0.02, turn_z, path_z)
+
+
+def test_a_bias_within_the_chi_square_limit_is_caught_by_its_signed_sum() -> None:
+    # 2.4 sigma a step for 8 steps: the squared distances sum to 46 against 61.9 (the
+    # chi-square(8) quantile at a fifth of the tail), but the signed sum of the 8 reads
+    # 6.8 sigma against 6.36; the same sizes with alternating signs sum to nothing.
+    window = _EncoderResetWindow(8, 2, DEFAULT.gate.rate_reset_probability)
+    for k in range(8):
+        (distance, limit), _ = window.push(_window_step(2.4))
+        assert (distance > limit) == (k == 7), (k, distance, limit)
+    window.clear()
+    for k in range(16):
+        (distance, limit), _ = window.push(_window_step(2.4 if k % 2 else -2.4))
+        assert distance < limit
+    (distance, limit), _ = window.push(_window_step(6.5))  # one step beyond 6.36 sigma
+    assert distance > limit
+
+
+def test_the_window_tests_share_the_reset_probability() -> None:
+    # White N(0, 1) innovations at a loose probability: the turn's five tests (chi-square
+    # over 8 steps, signed sums over 1, 2, 4, 8) and the path's three (chi-square over 2,
+    # signed over 1, 2), each at its share of the tail, fire together on at most the tail's
+    # share of the steps, and not far fewer (seeds 5, 6: 0.70-0.76 %).
+    probability = 0.99
+    window = _EncoderResetWindow(8, 2, probability)
+    n_steps = 40_000
+    fired = np.zeros(2)
+    for turn_z, path_z in np.random.default_rng(5).standard_normal((n_steps, 2)).tolist():
+        (turn, turn_limit), (path, path_limit) = window.push(_window_step(turn_z, path_z))
+        fired += (turn > turn_limit, path > path_limit)
+    rate = fired / n_steps
+    assert np.all((rate > 0.5 * (1.0 - probability)) & (rate <= 1.0 - probability)), rate
+
+
 def _reset_count(config: EkfConfig, seeds: Iterable[int], duration_s: float,
                  first_s: float = math.inf, **drive_kw) -> int:
     """Odometry resets over the drives of `seeds`, each run for its first `first_s`."""
@@ -128,7 +176,8 @@ GOOD_DRIVES = [(config, {**kw, "measured_covariance": measured})
 @pytest.mark.parametrize(("seeds", "duration_s"),
                          [(range(200, 202), 15.0),
                           pytest.param(range(300, 325), 30.0, marks=pytest.mark.slow),
-                          pytest.param(range(400, 425), 30.0, marks=pytest.mark.slow)])
+                          pytest.param(range(400, 425), 30.0, marks=pytest.mark.slow),
+                          pytest.param(range(700, 725), 30.0, marks=pytest.mark.slow)])
 def test_good_drives_never_trigger_the_rate_reset(seeds: range, duration_s: float) -> None:
     for config, kw in GOOD_DRIVES:
         assert _reset_count(config, seeds, duration_s, **kw) == 0, kw

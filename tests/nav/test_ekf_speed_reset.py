@@ -82,6 +82,17 @@ def test_a_path_speed_runaway_is_reset_from_the_encoders(seed: int, speed_m_s: f
     assert abs(f.state[DUD]) < 2.0  # the drive runs at about 0.5 m/s
 
 
+# A 2 m/s fault (the drive runs at ~0.6 m/s): 2-8 sigma a step, never one beyond the
+# one-step limit (6.11) on 4 of these 8 drives (seeds 0, 1), which the one-step test (main
+# 8a53f37) let through; over the 2-step window its signed sum resets all 8.
+@pytest.mark.parametrize("measured", [False, True])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_a_moderate_path_speed_runaway_is_reset(seed: int, measured: bool) -> None:
+    errors, f = _runaway(DEFAULT, seed, 2.0, measured=measured)
+    assert f.stats["odometry"]["resets"] >= 1
+    assert abs(f.state[DUD]) < 1.5
+
+
 def _speed_error(f: NavFilter, s: Sample, previous: Sample) -> tuple[list[float], np.ndarray]:
     """(x, y, du') error and its 3x3 covariance. The true speed: the truth's mean over the
     step, signed (a drive drawn from the model may roll backwards): its chord along the
@@ -179,4 +190,4 @@ def test_a_short_reading_does_not_claim_a_small_noise() -> None:
     assert own_noise_d2 > limit_d2
     f.update_odometry(short)
     assert f.stats["odometry"]["resets"] == 0
-    assert f._window.steps[-1].path_d2 < 0.25 * limit_d2
+    assert f._window.steps[-1].path_z ** 2 < 0.25 * limit_d2
