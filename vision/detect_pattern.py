@@ -1712,7 +1712,7 @@ def _lines_end_led(gray: NDArray[np.uint8], c: CrossCandidate, spec: TargetSpec,
         if ext is not None and ext > cfg.max_line_extension:
             why = f"lines do not end at the rim ({ext:.2f})"
     if why is None:
-        why = sp._undark_rejects(m, best, ctr, spec, cfg)
+        why = sp._undark_rejects(m, best, ctr, spec, cfg, texture_free=True)
     if why is not None:
         return pf.note(trace, f"lines end: {why}")
     e_mat = best.e_mat

@@ -492,24 +492,70 @@ def _lines_end_gain(m: _SmallModel, best: _SmallBest, ctr: NDArray, spec: Target
     `_small_fit`) and the lines' light: the same pixels and parameter count, so n/2 times
     the ratio's log is their likelihood ratio for Gaussian residuals. The target's lines
     end at the rim."""
+    ended, running_on, _ = _support_residuals(m, best, ctr, spec, blur)
+    return float(running_on @ running_on) / max(float(ended @ ended), 1e-12)
+
+
+def _support_residuals(m: _SmallModel, best: _SmallBest, ctr: NDArray, spec: TargetSpec,
+                       blur: pf.Blur) -> tuple[NDArray, NDArray, NDArray]:
+    """`_lines_end_gain`'s two models' residuals in linear light over the model's support
+    (the fitted target, its lines ending at the rim; the same with them running on), and
+    the support's pixels' ellipse radius rq."""
     use = m.support
     pix, lin, bg = m.pix[use], m.lin[use], m.bg[use]
     q, rq = pf.q_coords(pix, ctr, best.e_mat)
     disc = _blurred_disc(q, rq, best.e_mat, blur.sigma_px)
     th, hw = best.fit.thetas, best.fit.half_widths
-    rss = []
+    out = []
     for lines in (disc * pf.lines_within(pix, rq, spec.line_reach, ctr, th, hw,
                                          blur.sigma_px),
                   pf.lines_within(pix, rq, math.inf, ctr, th, hw, blur.sigma_px)):
         a = np.column_stack((np.ones(len(pix)), disc, lines))
         coef, *_ = np.linalg.lstsq(a, lin - bg, rcond=None)
-        r = lin - bg - a @ coef
-        rss.append(float(r @ r))
-    return rss[1] / max(rss[0], 1e-12)
+        out.append(lin - bg - a @ coef)
+    return out[0], out[1], rq
+
+
+# The support's pixels this far out (ellipse radii) are background only to the fitted
+# target: clear of its rim's blur (the model's own "just outside the rim" ring ends here)
+_TEXTURE_Q = _SMALL_OUTSIDE_Q[1]
+_MIN_TEXTURE_PX = 30
+# The texture explains a fit's shortfall only where the fit explains the disc as well as
+# the ground: the residual's mean square within _TEXTURE_Q (about the ground's residual
+# mean) at most this many times the ground's residual variance. 50 m targets at 60 degrees
+# on blotchy grass read 0.7-1.9 (dev seeds 1301-1309); an X on a dark rectangle 3.8
+# (target-free seed 1357, its plain ncc_support 0.90), other target-free crossings the
+# lines-end look fitted 3.4-22, one 1.4 (its lines running on, lines-end gain 1.2)
+_MAX_DISC_RESIDUAL_PER_TEXTURE = 2.5
+
+
+def _texture_free_ncc_support(m: _SmallModel, best: _SmallBest, residual: NDArray,
+                              rq: NDArray) -> float:
+    """The fit's ncc_support corrected for what its background cannot explain (Spearman's
+    correction, as `_noise_free_ncc`, with the error's variance the fitted target's
+    residual over the support's background pixels, rq over _TEXTURE_Q: the pixel noise and
+    the ground's texture, which the row background (`row_background`) does not model). A
+    narrow disc's support (a circle of 1.92 of its semi-major axis) is ~85 % background:
+    on blotchy dark grass with no sky in it, that texture alone held clear 50 m targets
+    at 60 degrees to an ncc_support of 0.65-0.90; with the sky's step in the support (which
+    the rows do model) they read 0.93-0.99. Not corrected where the disc's residual is over
+    _MAX_DISC_RESIDUAL_PER_TEXTURE times the ground's (the model does not explain the disc:
+    a dark rectangle's corners). `residual`, `rq`: `_support_residuals`' first and last."""
+    lin = m.lin[m.support]
+    var = float(np.var(lin))
+    bg = rq > _TEXTURE_Q
+    if var <= 0 or int(bg.sum()) < _MIN_TEXTURE_PX or bg.all():
+        return best.fit.ncc_support
+    ground = residual[bg]
+    texture_var = float(np.var(ground))
+    disc_ms = float(np.mean((residual[~bg] - ground.mean()) ** 2))
+    if texture_var <= 0 or disc_ms > _MAX_DISC_RESIDUAL_PER_TEXTURE * texture_var:
+        return best.fit.ncc_support
+    return best.fit.ncc_support / math.sqrt(max(1.0 - texture_var / var, _MIN_RELIABILITY))
 
 
 def _undark_rejects(m: _SmallModel, best: _SmallBest, ctr: NDArray, spec: TargetSpec,
-                    cfg: PatternConfig) -> str | None:
+                    cfg: PatternConfig, texture_free: bool = False) -> str | None:
     """Why a crossing whose disc is no darker than its sides is not taken, or None. Its
     darkness says nothing then, so the whole model must explain the pixels (eq. 4.7 over the
     model's support at least small_undark_min_ncc_support) and its lines must end at the
@@ -518,10 +564,20 @@ def _undark_rejects(m: _SmallModel, best: _SmallBest, ctr: NDArray, spec: Target
     size and as the bench's 640 crops) that passed the small checks, one read 0.95 (a
     clutter line, gain 1.01) and one a gain of 1.66 (an X on a dark blob, 0.90); none passed
     both. 167 of the dev seeds' 168 dark-grass targets did (gain 1.66 and over, ncc_support
-    0.94 and over but one)."""
-    if best.fit.ncc_support < cfg.small_undark_min_ncc_support:
-        return f"disc no darker than its sides, ncc_support {best.fit.ncc_support:.2f}"
-    gain = _lines_end_gain(m, best, ctr, spec, pf.blur(cfg))
+    0.94 and over but one). `texture_free`: ncc_support corrected for the ground's texture
+    (`_texture_free_ncc_support`; the lines-end look's narrow discs)."""
+    blur = pf.blur(cfg)
+    if texture_free:
+        ended, running_on, rq = _support_residuals(m, best, ctr, spec, blur)
+        ncc_support = _texture_free_ncc_support(m, best, ended, rq)
+        if ncc_support < cfg.small_undark_min_ncc_support:
+            return (f"disc no darker than its sides, ncc_support {ncc_support:.2f} "
+                    f"({best.fit.ncc_support:.2f} with the texture)")
+        gain = float(running_on @ running_on) / max(float(ended @ ended), 1e-12)
+    else:
+        if best.fit.ncc_support < cfg.small_undark_min_ncc_support:
+            return f"disc no darker than its sides, ncc_support {best.fit.ncc_support:.2f}"
+        gain = _lines_end_gain(m, best, ctr, spec, blur)
     if gain < cfg.small_undark_min_lines_end_gain:
         return f"disc no darker than its sides, lines end gain {gain:.2f}"
     return None

@@ -831,6 +831,37 @@ def test_a_narrow_target_as_dark_as_its_surround_is_found_by_its_lines_ending_at
             assert not dp.detect_pattern(frame.image, cfg, spec, full_width_px=640), seed
 
 
+# 96 x 96 tiles of bench-vision target frames (dev seeds 1307 and 1301, 640 x 480, 50 m at
+# 60 degrees in high noise, on blotchy dark grass with no sky in the small model's support):
+# the truth's centre, px
+_TEXTURED_GRASS_TRUTH_PX = ((48.301, 48.366), (47.848, 48.067), (48.247, 48.253),
+                            (47.976, 48.399))
+
+
+def test_the_lines_end_look_reads_its_fit_clear_of_the_grass_texture(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Narrow targets on blotchy dark grass: the row background does not model the grass's
+    texture, which fills ~85 % of a narrow disc's support, and the fit's plain ncc_support
+    reads 0.83-0.87 at the narrow discs' crossing; corrected for the background's own
+    residual the lines-end look finds each within 0.1 px, and without the correction
+    refuses each on its ncc_support."""
+    from vision.detect_candidates import narrow_cross_candidates
+    img = cv2.imread(str(FP_DATA / "textured_grass_narrow_targets.png"), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    cfg, spec = PatternConfig(), TargetSpec()
+    for k, truth in enumerate(_TEXTURED_GRASS_TRUTH_PX):
+        tile = np.ascontiguousarray(img[:, 96 * k:96 * (k + 1)])
+        cands = narrow_cross_candidates(tile, 16.0, 64.0, 2, 4)
+        c = min(cands, key=lambda q: float(np.hypot(*(q.center_px - truth))))
+        det = dp._lines_end_led(tile, c, spec, cfg)
+        assert det is not None and np.hypot(*(det.center_px - truth)) < 0.1, k
+        with monkeypatch.context() as m:
+            m.setattr(sp, "_texture_free_ncc_support", lambda m_, best, *a: best.fit.ncc_support)
+            trace: list = []
+            assert dp._lines_end_led(tile, c, spec, cfg, trace) is None, k
+            assert "ncc_support" in trace[-1], (k, trace[-1])
+
+
 def test_the_lines_end_look_leaves_a_plainly_dark_disc_to_the_region_path(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """The same look at the crossing of a narrow target plainly darker than its surround
