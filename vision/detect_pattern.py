@@ -91,8 +91,11 @@ _OFF_LINES = 0.05       # a pixel is off the lines below this much of the lines'
 _SMALL_RIM_SEMI_PX = 12.0  # semi-axes under this: the rim model over three sizes (the
 # moments are a pixel or so off) and ncc_rim_min, else ncc_rim_min_large
 _RIM_MODEL_SIZES = (0.92, 1.0, 1.08)
-_EXTENSION_MIN_SEMI_PX = 6.0  # the line-end test from this minor semi-axis (too few pixels
-# past a smaller disc's rim)
+_EXTENSION_MIN_SEMI_PX = 0.0  # the line-end test from this minor semi-axis: at every size,
+# as the crossing-led search's (pf.line_extension gives no value with too few pixels past the
+# rim). From 6 px until session 13: an 11 x 9 px patch of grass blotches under the horizon of
+# one of dev seed 1409's backgrounds, a lighter cross between four dark blotches, passed every
+# other test (semi-minor 4.2 px) in 6 of 1500 low-noise frames; 3 of them now go
 _EXTENSION_MIN_SCALE_DN = 5.0  # a contrast under this makes the line-end test void
 
 

@@ -1108,8 +1108,28 @@ def test_a_via_or_a_streak_on_a_blotch_is_not_a_target(
     found = [bool(dp.detect_pattern(t, cfg, spec, full_width_px=640)) for t in tiles]
     assert not any(found)
     monkeypatch.setattr(dp, "_MIN_OUTER_ARM_SHARE", -np.inf)
+    if source == "grass_streak":
+        # (its 4 px semi-minor axis is under the line-end test's floor no more since session
+        # 13, and that test refuses it too: void, so that the outer arms' test is tested)
+        monkeypatch.setattr(dp.pf, "line_extension", lambda *a, **k: None)
     found = [bool(dp.detect_pattern(t, cfg, spec, full_width_px=640)) for t in tiles]
     assert all(found)
+
+
+def test_grass_blotches_under_the_horizon_are_not_a_small_target() -> None:
+    """An 11 x 9 px patch of grass blotches just under the horizon (one of dev seed 1409's
+    procedural backgrounds at 640 x 480, three low-noise frames, one mirrored; cut 96 px
+    about it): a lighter cross between four dark blotches passed every other test of the
+    region verification (semi-minor axis 4.2 px, under the line-end test's old 6 px floor).
+    Not found; with the line-end test void it is, about the blotches' crossing."""
+    cfg, spec = PatternConfig(), TargetSpec()
+    tiles = _tiles("fp_grass_blotches_horizon.png", 96)
+    assert not any(dp.detect_pattern(t, cfg, spec, full_width_px=640) for t in tiles)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(dp.pf, "line_extension", lambda *a, **k: None)
+        found = [dp.detect_pattern(t, cfg, spec, full_width_px=640) for t in tiles]
+    assert all(found)
+    assert all(9.0 < f[0].diameter_px < 12.0 for f in found)
 
 
 def test_far_targets_whose_arms_read_weakest_are_still_found() -> None:
