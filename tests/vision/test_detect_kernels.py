@@ -772,6 +772,29 @@ def _painted(win: pf.Window, g: np.ndarray) -> pf.Window:
     return pf.Window(win.x0, win.y0, win.x1, win.y1, win.pix, np.clip(np.round(g), 0, 255))
 
 
+def _cross_checks_scene(seed: int, semi_px: float, ratio: float, angle: float, n_lines: int,
+                        noise: float, offset_px: float, background: float) -> tuple:
+    """The cross checks' inputs (win, q, rq, rim, levels, cross, spec, cfg) on the kernels'
+    scene: a dark disc (40 DN) with `n_lines` bright lines (190 DN) crossing up to
+    `offset_px` off its centre, on a `background` (DN), with `noise` (DN, 1 sigma)."""
+    from vision import detect_pattern as dp
+    rng = np.random.default_rng(seed)
+    spec = TargetSpec(line_count=n_lines)
+    cfg = PatternConfig()
+    ctr, e_mat, win, q, rq = _disc_window(rng, semi_px, ratio, angle, 1.4 * semi_px + 3.0)
+    c_lines = ctr + rng.uniform(-offset_px, offset_px, 2)
+    thetas = angle + np.arange(n_lines) * math.pi / n_lines + rng.normal(0.0, 0.05, n_lines)
+    hws = np.full(n_lines, max(0.5, 0.15 * semi_px * ratio))
+    lines = pf.lines_within(win.pix, rq, spec.line_reach, c_lines, thetas, hws, 0.8)
+    g = np.where(rq < 1.0, 40.0 + 150.0 * lines, background) + rng.normal(0.0, noise, len(rq))
+    win = _painted(win, g)
+    rim = dp.RimFit(ctr, e_mat, 2.0 * semi_px, 2.0 * semi_px * ratio, math.degrees(angle),
+                    1.0, 0.0)
+    lv = dp._Levels(background, 40.0, 190.0, 5.0)
+    cross = dp._CrossFit(c_lines, "lines", thetas, hws, lines, 0.9)
+    return win, q, rq, rim, lv, cross, spec, cfg
+
+
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 100_000), semi_px=st.floats(3.0, 30.0), ratio=st.floats(0.3, 1.0),
        angle=st.floats(0.0, math.pi), n_lines=st.integers(1, 3), noise=st.floats(0.0, 40.0),
@@ -785,20 +808,8 @@ def test_the_cross_checks_kernel_is_the_four_tests_numpy_forms(seed, semi_px, ra
     in another order), on a dark disc with bright lines, noise, and lines off its centre
     (arms with too few pixels and singular fits included)."""
     from vision import detect_pattern as dp
-    rng = np.random.default_rng(seed)
-    spec = TargetSpec(line_count=n_lines)
-    cfg = PatternConfig()
-    ctr, e_mat, win, q, rq = _disc_window(rng, semi_px, ratio, angle, 1.4 * semi_px + 3.0)
-    c_lines = ctr + rng.uniform(-offset_px, offset_px, 2)
-    thetas = angle + np.arange(n_lines) * math.pi / n_lines + rng.normal(0.0, 0.05, n_lines)
-    hws = np.full(n_lines, max(0.5, 0.15 * semi_px * ratio))
-    lines = pf.lines_within(win.pix, rq, spec.line_reach, c_lines, thetas, hws, 0.8)
-    g = np.where(rq < 1.0, 40.0 + 150.0 * lines, 160.0) + rng.normal(0.0, noise, len(rq))
-    win = _painted(win, g)
-    rim = dp.RimFit(ctr, e_mat, 2.0 * semi_px, 2.0 * semi_px * ratio, math.degrees(angle),
-                    1.0, 0.0)
-    lv = dp._Levels(160.0, 40.0, 190.0, 5.0)
-    cross = dp._CrossFit(c_lines, "lines", thetas, hws, lines, 0.9)
+    win, q, rq, rim, lv, cross, spec, cfg = _cross_checks_scene(
+        seed, semi_px, ratio, angle, n_lines, noise, offset_px, 160.0)
     share, outer, dark, ncc_wide = dp._cross_check_values(win, q, rq, rim, lv, cross, spec, cfg)
     assert share == dp._weakest_arm_share(win, rq, cross, lv)
     assert outer == pytest.approx(dp._weakest_outer_arm(win, rq, cross, pf.blur(cfg).sigma_px),
@@ -988,20 +999,8 @@ def test_the_cross_check_shares_kernel_is_its_numpy_form(seed, semi_px, ratio, a
     dark disc with bright lines, noise, lines off its centre, and a
     background as dark as the disc (the fits' ill-conditioned and singular cases)."""
     from vision import detect_pattern as dp
-    rng = np.random.default_rng(seed)
-    spec = TargetSpec(line_count=n_lines)
-    cfg = PatternConfig()
-    ctr, e_mat, win, q, rq = _disc_window(rng, semi_px, ratio, angle, 1.4 * semi_px + 3.0)
-    c_lines = ctr + rng.uniform(-offset_px, offset_px, 2)
-    thetas = angle + np.arange(n_lines) * math.pi / n_lines + rng.normal(0.0, 0.05, n_lines)
-    hws = np.full(n_lines, max(0.5, 0.15 * semi_px * ratio))
-    lines = pf.lines_within(win.pix, rq, spec.line_reach, c_lines, thetas, hws, 0.8)
-    g = np.where(rq < 1.0, 40.0 + 150.0 * lines, background) + rng.normal(0.0, noise, len(rq))
-    win = _painted(win, g)
-    rim = dp.RimFit(ctr, e_mat, 2.0 * semi_px, 2.0 * semi_px * ratio, math.degrees(angle),
-                    1.0, 0.0)
-    lv = dp._Levels(background, 40.0, 190.0, 5.0)
-    cross = dp._CrossFit(c_lines, "lines", thetas, hws, lines, 0.9)
+    win, q, rq, rim, lv, cross, spec, cfg = _cross_checks_scene(
+        seed, semi_px, ratio, angle, n_lines, noise, offset_px, background)
     got = dp._cross_check_values(win, q, rq, rim, lv, cross, spec, cfg)
     want = dp._cross_check_values_numpy(win, q, rq, rim, lv, cross, spec, cfg)
     assert got[0] == want[0]
