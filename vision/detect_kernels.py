@@ -2832,12 +2832,18 @@ def _sum_squares(t: int) -> int:
 
 
 @njit(cache=True)
-def _row_span_sums(a: int, b: int, yy: int) -> tuple[int, int, int, int, int, int]:
-    """The raw moment sums (m00, m10, m01, m20, m11, m02) of the pixels a .. b - 1 of row
-    yy: a run of the region or a hole between its runs (whole numbers, exact)."""
+def _add_row_span_sums(sums: NDArray, a: int, b: int, yy: int) -> None:
+    """Add to `sums` (int64: m00, m10, m01, m20, m11, m02) the raw moment sums of the pixels
+    a .. b - 1 of row yy: a run of the region or a hole between its runs (whole numbers,
+    exact)."""
     n = b - a
     sx = (a + b - 1) * n // 2
-    return n, sx, yy * n, _sum_squares(b - 1) - _sum_squares(a - 1), yy * sx, yy * yy * n
+    sums[0] += n
+    sums[1] += sx
+    sums[2] += yy * n
+    sums[3] += _sum_squares(b - 1) - _sum_squares(a - 1)
+    sums[4] += yy * sx
+    sums[5] += yy * yy * n
 
 
 @njit(cache=True)
@@ -2864,7 +2870,7 @@ def _filled_run_moments(r_x0: NDArray, r_x1: NDArray, r_y: NDArray, first: int,
     parent = np.empty(cap + 1, np.int64)
     outside = cap  # (the box's border: the node every gap that touches it joins)
     parent[outside] = outside
-    s00 = s10 = s01 = s20 = s11 = s02 = 0
+    sums = np.zeros(6, np.int64)
     ng = 0
     prev_lo = prev_hi = 0
     j = first
@@ -2875,13 +2881,7 @@ def _filled_run_moments(r_x0: NDArray, r_x1: NDArray, r_y: NDArray, first: int,
         while True:
             if j != -1 and r_y[j] - y0 == yy:
                 a, b = r_x0[j] - x0, r_x1[j] - x0
-                d00, d10, d01, d20, d11, d02 = _row_span_sums(a, b, yy)
-                s00 += d00
-                s10 += d10
-                s01 += d01
-                s20 += d20
-                s11 += d11
-                s02 += d02
+                _add_row_span_sums(sums, a, b, yy)
                 j = nxt[j]
             else:
                 a = b = w  # (the row's last gap, to the box's right edge)
@@ -2913,22 +2913,16 @@ def _filled_run_moments(r_x0: NDArray, r_x1: NDArray, r_y: NDArray, first: int,
     for g in range(ng):  # the holes: gaps the border does not reach
         if _root(parent, g) == out_root:
             continue
-        d00, d10, d01, d20, d11, d02 = _row_span_sums(g_x0[g], g_x1[g], g_y[g])
-        s00 += d00
-        s10 += d10
-        s01 += d01
-        s20 += d20
-        s11 += d11
-        s02 += d02
-    m00, m10, m01 = float(s00), float(s10), float(s01)
+        _add_row_span_sums(sums, g_x0[g], g_x1[g], g_y[g])
+    m00, m10, m01 = float(sums[0]), float(sums[1]), float(sums[2])
     # (cv2.moments' central moments: mu20 = m20 - m10 x_mean, ...)
     inv_m00 = 1.0 / m00
     cx, cy = m10 * inv_m00, m01 * inv_m00
     res = np.empty(6)
     res[0], res[1], res[2] = m00, m10, m01
-    res[3] = float(s20) - m10 * cx
-    res[4] = float(s11) - m10 * cy
-    res[5] = float(s02) - m01 * cy
+    res[3] = float(sums[3]) - m10 * cx
+    res[4] = float(sums[4]) - m10 * cy
+    res[5] = float(sums[5]) - m01 * cy
     return res
 
 
