@@ -247,6 +247,10 @@ def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None
                                         np.ones(1, np.int64), 1, 3, 1)
     detect_kernels.mosaic_peaks(tile, tile, np.ones(1, np.int64), np.ones(1, np.int64), 1, 3,
                                 1, 1, 4, 4, 10.0, 1)
+    # the rim fit's numpy form's steps (only where kn.rim_fit leaves a near-singular fit to
+    # cv2.fitEllipse)
+    detect_kernels.rim_inliers(np.zeros((8, 2)), 0.0, 0.0, 1.0, 1.0, 0.0, np.ones(8, bool))
+    detect_kernels.rim_squareness(np.zeros((8, 2)), np.zeros(8), 0.35, 8)
     # the background's reduced image (these frames are too small to be reduced: ~160 px)
     detect_kernels.area_mean(np.zeros((4, 4), np.uint8), 4)
     # the flood form of a region's filled moments (mask_regions computes them from the

@@ -33,7 +33,7 @@ __all__ = ["area_mean", "cross_check_shares", "cross_fit", "dedupe_kept",
            "filled_region_moments", "first_look_ncc", "line_extension_diffs", "line_fill",
            "lines_brightness", "lines_fit_lm", "local_peaks", "mask_regions",
            "mosaic_peaks", "off_lines_contrast", "outline_band", "outline_rss",
-           "outline_sides", "q_coords", "ray_maps", "rim_band", "rim_harmonic",
+           "outline_sides", "q_coords", "ray_maps", "rim_band", "rim_fit", "rim_harmonic",
            "rim_inliers", "rim_ncc", "rim_points", "rim_squareness", "ring_core_quantiles",
            "ring_harmonic", "ring_maps", "sector_medians", "small_fit", "track_line_fit",
            "track_pre_centre", "track_read_rim", "window_mosaic"]
@@ -3282,3 +3282,163 @@ def _counted_quantiles(counts: NDArray, n: int, ps: NDArray) -> NDArray:
                 q[j] = level
                 break
     return q
+
+
+# ------------------------------------------------- the rim's ellipse: cv2.fitEllipse's fit
+# cv2.fitEllipse (OpenCV 4-5's fitEllipseNoDirect, Weiss's method) on a rim's few dozen
+# points costs ~13 us, most of it two SVDs of (n, 5) and (n, 3) systems and the call; the
+# same least squares by their normal equations (Cholesky) cost ~1.5 us. The fit's
+# results are float32, as OpenCV rounds them: the normal equations' few ulps of double
+# vanish in that rounding (0 of 5000 rim fits of the bench's frames differed), so the
+# same ellipse comes out. Where the normal matrix is near singular (collinear points)
+# the caller falls back to cv2.fitEllipse, whose SVD stands it.
+
+FIT_ELLIPSE_MIN_PIVOT = 1e-9  # the normal matrices' smallest Cholesky pivot over their
+# largest, under which the fit is left to cv2.fitEllipse (a rim's: ~1e-3)
+_FLT_EPSILON = 1.1920928955078125e-07  # float32's machine epsilon (OpenCV's FLT_EPSILON)
+
+
+@njit(cache=True)
+def _cholesky_solve(nm: NDArray, rhs: NDArray) -> tuple[NDArray, float]:
+    """x solving nm x = rhs (nm symmetric positive definite) by Cholesky, and the smallest
+    pivot over the largest (0 if one is not positive: not solved)."""
+    k = nm.shape[0]
+    low = np.zeros((k, k))
+    p_min, p_max = np.inf, 0.0
+    for j in range(k):
+        s = nm[j, j]
+        for m in range(j):
+            s -= low[j, m] * low[j, m]
+        if not s > 0.0:
+            return np.zeros(k), 0.0
+        p_min, p_max = min(p_min, s), max(p_max, s)
+        d = math.sqrt(s)
+        low[j, j] = d
+        for i in range(j + 1, k):
+            t = nm[i, j]
+            for m in range(j):
+                t -= low[i, m] * low[j, m]
+            low[i, j] = t / d
+    y = np.empty(k)
+    for i in range(k):
+        t = rhs[i]
+        for m in range(i):
+            t -= low[i, m] * y[m]
+        y[i] = t / low[i, i]
+    x = np.empty(k)
+    for i in range(k - 1, -1, -1):
+        t = y[i]
+        for m in range(i + 1, k):
+            t -= low[m, i] * x[m]
+        x[i] = t / low[i, i]
+    return x, p_min / p_max
+
+
+@njit(cache=True)
+def fit_ellipse(pts: NDArray) -> tuple[bool, float, float, float, float, float]:
+    """cv2.fitEllipse of float32 points (n >= 6): (solved, centre x, y, full axes w, h,
+    angle deg), OpenCV's steps in its order and roundings: the points less their float32
+    mean, scaled to a sum of |dx| + |dy| of 100; the conic -A x^2 - C y^2 - B x y + D x +
+    E y = 10^4 by least squares; its centre; A, C, B again about that centre = 1; the
+    axes and angle from them (the angle 0 where the first axis comes out the shorter:
+    OpenCV leaves it unset there). Not solved (False) where a normal matrix is near
+    singular (FIT_ELLIPSE_MIN_PIVOT) or the centre's matrix is singular: cv2.fitEllipse's
+    SVD then."""
+    n = pts.shape[0]
+    cx, cy = np.float32(0.0), np.float32(0.0)
+    for i in range(n):
+        cx, cy = np.float32(cx + pts[i, 0]), np.float32(cy + pts[i, 1])
+    cx, cy = np.float32(cx / np.float32(n)), np.float32(cy / np.float32(n))
+    dx, dy = np.empty(n), np.empty(n)
+    s = 0.0
+    for i in range(n):
+        dx[i], dy[i] = np.float32(pts[i, 0] - cx), np.float32(pts[i, 1] - cy)
+        s += abs(dx[i]) + abs(dy[i])
+    scale = 100.0 / (s if s > _FLT_EPSILON else _FLT_EPSILON)
+    nm, rhs, row = np.zeros((5, 5)), np.zeros(5), np.empty(5)
+    for i in range(n):
+        px, py = dx[i] * scale, dy[i] * scale
+        row[0], row[1], row[2], row[3], row[4] = -px * px, -py * py, -px * py, px, py
+        for j in range(5):
+            rhs[j] += row[j] * 10000.0
+            for m in range(j + 1):
+                nm[j, m] += row[j] * row[m]
+    for j in range(5):
+        for m in range(j + 1, 5):
+            nm[j, m] = nm[m, j]
+    gfp, pivots = _cholesky_solve(nm, rhs)
+    m00, m01, m11 = 2.0 * gfp[0], gfp[2], 2.0 * gfp[1]
+    det = m00 * m11 - m01 * m01
+    if pivots < FIT_ELLIPSE_MIN_PIVOT or det == 0.0 or not math.isfinite(det):
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    r0 = (m11 * gfp[3] - m01 * gfp[4]) / det
+    r1 = (m00 * gfp[4] - m01 * gfp[3]) / det
+    nm3, rhs3, row3 = np.zeros((3, 3)), np.zeros(3), np.empty(3)
+    for i in range(n):
+        ux, uy = dx[i] * scale - r0, dy[i] * scale - r1
+        row3[0], row3[1], row3[2] = ux * ux, uy * uy, ux * uy
+        for j in range(3):
+            rhs3[j] += row3[j]
+            for m in range(j + 1):
+                nm3[j, m] += row3[j] * row3[m]
+    for j in range(3):
+        for m in range(j + 1, 3):
+            nm3[j, m] = nm3[m, j]
+    g, pivots = _cholesky_solve(nm3, rhs3)
+    if pivots < FIT_ELLIPSE_MIN_PIVOT:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    rot = -0.5 * math.atan2(g[2], g[1] - g[0])
+    t = g[2] / math.sin(-2.0 * rot) if abs(g[2]) > 1e-8 else g[1] - g[0]
+    ra, rb = abs(g[0] + g[1] - t), abs(g[0] + g[1] + t)
+    if ra > 1e-8:
+        ra = math.sqrt(2.0 / ra)
+    if rb > 1e-8:
+        rb = math.sqrt(2.0 / rb)
+    ecx, ecy = np.float32(np.float32(r0 / scale) + cx), np.float32(np.float32(r1 / scale) + cy)
+    w, h = np.float32(ra * 2.0 / scale), np.float32(rb * 2.0 / scale)
+    ang = np.float32(0.0)
+    if w > h:
+        w, h = h, w
+        ang = np.float32(90.0 + rot * 180.0 / math.pi)
+    if ang < -180.0:
+        ang = np.float32(ang + 360.0)
+    if ang > 360.0:
+        ang = np.float32(ang - 360.0)
+    return True, float(ecx), float(ecy), float(w), float(h), float(ang)
+
+
+@njit(cache=True)
+def rim_fit(p: NDArray, near_max: float, near_min: int
+            ) -> tuple[int, float, float, float, float, float, int, NDArray, NDArray, float]:
+    """vision.detect_pattern._rim_ellipse's fit of its rim points `p` (K >= 8, px) in one
+    call (`_rim_fit_numpy`'s steps: cv2.fitEllipse by `fit_ellipse`, then `rim_inliers`,
+    three times at most, then `rim_squareness` with `near_max`, `near_min`): (status,
+    centre x, y, full axes w, h, angle deg as cv2.fitEllipse gives them, the points kept,
+    the near points' angles and residuals, the squareness). Status 0: fitted; 1: none (an
+    axis not positive, or under 6 points kept); 2: a fit `fit_ellipse` leaves to
+    cv2.fitEllipse (the numpy form then)."""
+    n = p.shape[0]
+    keep = np.ones(n, np.bool_)
+    n_kept = n
+    pts = np.empty((n, 2), np.float32)
+    for i in range(n):
+        pts[i, 0], pts[i, 1] = np.float32(p[i, 0]), np.float32(p[i, 1])
+    ecx = ecy = w_ax = h_ax = ang = 0.0
+    q, resid = np.zeros((0, 2)), np.zeros(0)
+    for it in range(3):
+        if pts.shape[0] < 6:
+            return 2, 0.0, 0.0, 0.0, 0.0, 0.0, 0, np.zeros(0), np.zeros(0), 0.0
+        ok, ecx, ecy, w_ax, h_ax, ang = fit_ellipse(pts)
+        if not ok:
+            return 2, 0.0, 0.0, 0.0, 0.0, 0.0, 0, np.zeros(0), np.zeros(0), 0.0
+        if not (w_ax > 0.0 and h_ax > 0.0):
+            return 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0, np.zeros(0), np.zeros(0), 0.0
+        q, resid, new_keep, n_new, same, pts = rim_inliers(
+            p, ecx, ecy, w_ax, h_ax, ang * (math.pi / 180.0), keep)
+        if same:
+            break
+        keep, n_kept = new_keep, n_new
+        if it < 2 and n_kept < 6:
+            return 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0, np.zeros(0), np.zeros(0), 0.0
+    phi, rr, squareness = rim_squareness(q, resid, near_max, near_min)
+    return 0, ecx, ecy, w_ax, h_ax, ang, n_kept, phi, rr, squareness

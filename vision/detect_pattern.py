@@ -256,6 +256,35 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
                           float(ctr[1]), dirs)
     if len(p) < 8:
         return None
+    # the ellipse through them, the points far off it rejected twice, and the rim's
+    # squareness: a square's outline swells on its diagonals (corners ~41 % further than
+    # the sides): the 4th angular harmonic of the rim's radius about the fitted ellipse,
+    # all rim points but gross outliers (a disc's is noise; the inlier count alone misses
+    # a blurred small square, whose corners are under a pixel off a circle). Compiled:
+    # kn.rim_fit, `_rim_fit_numpy`'s steps and values (cv2.fitEllipse's least squares by
+    # their normal equations, its float32 results the same), that form where kn.rim_fit
+    # leaves a near-singular fit to cv2.fitEllipse
+    status, ecx, ecy, w_ax, h_ax, ang, n_kept, rim_phi, rim_resid, squareness = kn.rim_fit(
+        p, _RIM_NEAR, _RIM_NEAR_MIN)
+    if status == 2:
+        fitted = _rim_fit_numpy(p)
+        if fitted is None:
+            return None
+        ecx, ecy, w_ax, h_ax, ang, n_kept, rim_phi, rim_resid, squareness = fitted
+    elif status != 0:
+        return None
+    c, e_new, major, minor, angle = _ellipse_frame_axes(np.array([ecx, ecy]), w_ax, h_ax,
+                                                        ang)
+    return RimFit(c, e_new, major, minor, angle, n_kept / len(p), float(squareness),
+                  rim_phi, rim_resid)
+
+
+def _rim_fit_numpy(p: NDArray) -> tuple[float, float, float, float, float, int, NDArray,
+                                        NDArray, float] | None:
+    """`_rim_ellipse`'s fit of its rim points `p` (K >= 8, px) by cv2.fitEllipse and the
+    rejection steps (kn.rim_fit's numpy form): the ellipse as cv2.fitEllipse gives it
+    (centre x, y, full axes, angle deg), the points kept, the near points' angles and
+    residuals and the squareness; None for no ellipse."""
     keep = np.ones(len(p), dtype=bool)
     n_kept, pts = len(p), p.astype(np.float32)
     for i in range(3):
@@ -271,16 +300,9 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
         keep, n_kept = new_keep, n_new
         if i < 2 and n_kept < 6:
             return None
-    # a square's outline swells on its diagonals (corners ~41 % further than the sides):
-    # the 4th angular harmonic of the rim's radius about the fitted ellipse, all rim points
-    # but gross outliers (a disc's is noise; the inlier count alone misses a blurred small
-    # square, whose corners are under a pixel off a circle). Compiled: kn.rim_squareness,
-    # `_rim_squareness_numpy`'s value but for its last bits
+    # (compiled: kn.rim_squareness, `_rim_squareness_numpy`'s value but for its last bits)
     rim_phi, rim_resid, squareness = kn.rim_squareness(q, resid, _RIM_NEAR, _RIM_NEAR_MIN)
-    c, e_new, major, minor, angle = _ellipse_frame_axes(np.array([ecx, ecy]), w_ax, h_ax,
-                                                        ang)
-    return RimFit(c, e_new, major, minor, angle, n_kept / len(p), float(squareness),
-                  rim_phi, rim_resid)
+    return ecx, ecy, w_ax, h_ax, ang, n_kept, rim_phi, rim_resid, float(squareness)
 
 
 _RIM_NEAR = 0.35     # the squareness from the rim points within this many radii ...

@@ -451,6 +451,54 @@ def test_the_rim_inliers_kernel_is_the_rejection_steps_numpy_form(seed, n, outli
     np.testing.assert_array_equal(pts, p[want].astype(np.float32))
 
 
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 100_000), n=st.integers(6, 72), outliers=st.floats(0.0, 0.5),
+       offset_px=st.floats(0.0, 1200.0))
+def test_the_fit_ellipse_kernel_is_cv2s_fit_ellipse(seed, n, outliers, offset_px) -> None:
+    """Rim-like float32 points (noisy ellipses of 2-20 px semi-axes, some points off them,
+    anywhere in a 1280 x 960 frame): the compiled fit's centre, axes and angle are
+    cv2.fitEllipse's, every float32 bit of them, wherever it solves the fit."""
+    rng = np.random.default_rng(seed)
+    p, _ = _rim_points_about(rng, n, outliers)
+    pts = (p + offset_px * np.array([1.0, 0.75])).astype(np.float32)
+    solved, ecx, ecy, w_ax, h_ax, ang = kn.fit_ellipse(pts)
+    (cx0, cy0), (w0, h0), ang0 = cv2.fitEllipse(pts)
+    assert solved
+    assert (ecx, ecy, w_ax, h_ax, ang) == (cx0, cy0, w0, h0, ang0)
+
+
+def test_the_fit_ellipse_kernel_leaves_collinear_points_to_cv2() -> None:
+    pts = np.column_stack((np.arange(8.0), 2.0 * np.arange(8.0))).astype(np.float32)
+    assert not kn.fit_ellipse(pts)[0]
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 100_000), n=st.integers(8, 72), outliers=st.floats(0.0, 0.8),
+       square=st.floats(0.0, 0.1))
+def test_the_rim_fit_kernel_is_its_numpy_form(seed, n, outliers, square) -> None:
+    """The rim's ellipse, the points kept, the near points and the squareness (of rims,
+    some with a 4th harmonic, many points off them), compiled, are _rim_fit_numpy's
+    (cv2.fitEllipse and the rejection steps) exactly, no ellipse alike; a fit left to
+    cv2.fitEllipse is reported as such."""
+    from vision import detect_pattern as dp
+    rng = np.random.default_rng(seed)
+    p, (ecx, ecy, w_ax, h_ax, th) = _rim_points_about(rng, n, outliers)
+    t = np.arctan2(p[:, 1] - ecy, p[:, 0] - ecx)
+    p = p + square * 0.5 * min(w_ax, h_ax) * np.cos(4.0 * t)[:, None] * np.column_stack(
+        (np.cos(t), np.sin(t)))
+    status, *fitted = kn.rim_fit(p, dp._RIM_NEAR, dp._RIM_NEAR_MIN)
+    want = dp._rim_fit_numpy(p)
+    assert status != 2
+    if want is None:
+        assert status == 1
+        return
+    assert status == 0
+    assert tuple(fitted[:6]) == tuple(want[:6])
+    np.testing.assert_array_equal(fitted[6], want[6])
+    np.testing.assert_array_equal(fitted[7], want[7])
+    assert fitted[8] == want[8]
+
+
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 100_000), n=st.integers(1, 72), outliers=st.floats(0.0, 0.8),
        square=st.floats(0.0, 0.1))
