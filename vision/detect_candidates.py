@@ -80,19 +80,17 @@ def _points(img: NDArray[np.uint8], radius_px: float, ratios: tuple[float, ...]
     the image; the maximum test only on the ~1 % of pixels that pass it (compiled:
     vision.detect_kernels.local_peaks), not a dilation and two more passes over the whole
     image (`_points_numpy`, the same points in the same order)."""
-    sigma = max(0.6, CROSS_SMOOTH_PER_RADIUS * radius_px)
     # (each filter into the same two images: a fresh 1.2 MB image a step costs its page
     # faults, ~0.17 of this function's time at 1280 x 960)
     sm = np.empty_like(img)
     lift = np.empty_like(img)
     out = []
     for ratio in ratios:
+        sigma, k_x, k_y = _smoothing(radius_px, ratio)
         if ratio < 1.0:  # (why: `_points_numpy`)
             cv2.GaussianBlur(img, (0, 0), sigmaX=sigma, sigmaY=sigma / ratio, dst=sm)
         else:
             cv2.GaussianBlur(img, (0, 0), sigma, dst=sm)
-        k_y = max(3, int(round(2.0 * CROSS_BOX_HALF_PER_RADIUS * radius_px)) | 1)
-        k_x = max(3, int(round(ratio * k_y)) | 1)
         cv2.blur(img, (k_x, k_y), dst=lift)
         cv2.subtract(sm, lift, dst=lift)
         nz = cv2.findNonZero(cv2.compare(lift, CROSS_MIN_LIFT_DN, cv2.CMP_GT, dst=lift))
@@ -148,71 +146,101 @@ COARSE_MIN_SHARE = 0.06        # and its share of the ring's variance, at least
 # the full-resolution pixels each coarse pass stands for: its own 2 x 2 and one either side
 # (the full-resolution maximum need not fall in the coarse pixel that passes)
 _FINE_BLOCK_PX = 4
+# above the full-resolution level, the round shape coarse to fine on levels of this many
+# pixels at least (and the narrow pass, `NARROW_COARSE_*`): at 1280 x 960 the level of
+# 16-32 px discs is 640 x 480, the size of the small path's full-resolution level at 640 x
+# 480, and the crossing-led search's whole-level filters (that level's, the narrow pass's
+# on 1280 x 480) were ~4 ms of a target-free frame; the level's disc is the small path's
+# (8-16 px), so are the coarse tests. (At 640 x 480 no level but the small path's is this
+# large: nothing changes there.)
+COARSE_FIRST_MIN_LEVEL_PX = 640 * 480
 _FINE_GRID = 64  # windows a row of the mosaic they are filtered in (one OpenCV call each)
 _REMAP_MAX_ROWS = 32000
 
 
 def _points_coarse_first(img: NDArray[np.uint8], coarse: NDArray[np.uint8],
-                         radius_px: float, harmonic: int) -> NDArray[np.float64]:
-    """`_points(img, radius_px, (1.0,))`'s points near where the 2x-reduced level `coarse`
-    passes the coarse tests (`COARSE_*`): the (N, 2) points in raster order, each as
-    `_points` finds it (the fine tests are `_points`' own, on windows cut from the image
-    with OpenCV's border, so a point inside a window is found to the bit)."""
-    sigma = max(0.6, CROSS_SMOOTH_PER_RADIUS * radius_px)
-    k = max(3, int(round(2.0 * CROSS_BOX_HALF_PER_RADIUS * radius_px)) | 1)
-    sm1 = cv2.GaussianBlur(coarse, (0, 0), max(0.6, 0.5 * sigma))
-    lift1 = cv2.subtract(sm1, cv2.blur(coarse, (max(3, (k // 2) | 1),) * 2))
-    nz = cv2.findNonZero(cv2.compare(lift1, COARSE_MIN_LIFT_DN, cv2.CMP_GT, dst=lift1))
+                         radius_px: float, harmonic: int, ratio: float = 1.0,
+                         min_lift_dn: float = COARSE_MIN_LIFT_DN,
+                         min_share: float = COARSE_MIN_SHARE) -> NDArray[np.float64]:
+    """`_points(img, radius_px, (ratio,))`'s points near where the 2x-reduced level `coarse`
+    passes the coarse tests (`COARSE_*`, through the same ellipse; the lift over
+    `min_lift_dn`, the share `min_share` at least): the (N, 2) points in
+    raster order, each as `_points` finds it (the fine tests are `_points`' own, on windows
+    cut from the image with OpenCV's border, so a point inside a window is found to the
+    bit)."""
+    sigma, k_x, k_y = _smoothing(radius_px, ratio)
+    sigma1 = max(0.6, 0.5 * sigma)
+    sm1 = cv2.GaussianBlur(coarse, (0, 0), sigmaX=sigma1, sigmaY=sigma1 / ratio) \
+        if ratio < 1.0 else cv2.GaussianBlur(coarse, (0, 0), sigma1)
+    lift1 = cv2.subtract(sm1, cv2.blur(coarse, (max(3, (k_x // 2) | 1),
+                                                max(3, (k_y // 2) | 1))))
+    nz = cv2.findNonZero(cv2.compare(lift1, min_lift_dn, cv2.CMP_GT, dst=lift1))
     if nz is None:
         return np.zeros((0, 2))
     q = nz.reshape(-1, 2).astype(np.float64)
     keep = np.empty(len(q), bool)
     for lo in range(0, len(q), _REMAP_MAX_ROWS):  # (cv2.remap's maps: under 32767 rows)
         amp, share = _ring_harmonic(coarse, q[lo:lo + _REMAP_MAX_ROWS], 0.5 * radius_px,
-                                    1.0, harmonic, COARSE_RING_RADII)
+                                    ratio, harmonic, COARSE_RING_RADII)
         keep[lo:lo + _REMAP_MAX_ROWS] = (amp >= COARSE_MIN_AMPLITUDE_DN) \
-            & (share >= COARSE_MIN_SHARE)
+            & (share >= min_share)
     q = q[keep].astype(np.int64)
     if not len(q):
         return np.zeros((0, 2))
-    return _fine_points(img, q, radius_px)
+    return _fine_points(img, q, radius_px, ratio)
 
 
-def _fine_geometry(radius_px: float) -> tuple[float, int, int, int]:
-    """The fine tests' smoothing sigma and box (px), and the windows' margin and side (px)
-    about each coarse pass's block: the box's half side; the Gaussian's 3 sigma rounded
-    plus the maximum test's half square is no more."""
+def _smoothing(radius_px: float, ratio: float) -> tuple[float, int, int]:
+    """`_points`' smoothing sigma (px, across; sigma / ratio along the major axis) and its
+    box's sides (x, y px) for a disc of `radius_px` and axis `ratio`."""
     sigma = max(0.6, CROSS_SMOOTH_PER_RADIUS * radius_px)
-    k = max(3, int(round(2.0 * CROSS_BOX_HALF_PER_RADIUS * radius_px)) | 1)
-    margin = max(k // 2, int(math.ceil(3.0 * sigma)) + CROSS_PEAK_PX // 2)
-    return sigma, k, margin, _FINE_BLOCK_PX + 2 * margin
+    k_y = max(3, int(round(2.0 * CROSS_BOX_HALF_PER_RADIUS * radius_px)) | 1)
+    return sigma, max(3, int(round(ratio * k_y)) | 1), k_y
 
 
-def _fine_points(img: NDArray[np.uint8], q: NDArray[np.int64], radius_px: float
-                 ) -> NDArray[np.float64]:
-    """`_points`' tests (a disc of `radius_px`, round) on the full-resolution blocks of the
-    coarse pixels `q` (N, 2: x, y at the 2x-reduced level) that passed: the (M, 2) points in
-    raster order. The windows are cut (OpenCV's border where they cross the image's edge)
-    and tiled into one mosaic, filtered by one OpenCV call each, and the blocks' lift and
-    maximum tests read off it, compiled (vision.detect_kernels.window_mosaic,
+def _fine_geometry(radius_px: float, ratio: float = 1.0
+                   ) -> tuple[float, int, int, int, int]:
+    """The fine tests' smoothing sigma and box (x, y px), and the windows' margin and side
+    (px) about each coarse pass's block: the box's half side; the Gaussian's 3 sigma (along
+    the major axis) rounded plus the maximum test's half square is no more."""
+    sigma, k_x, k_y = _smoothing(radius_px, ratio)
+    margin = max(k_y // 2, int(math.ceil(3.0 * sigma / min(1.0, ratio))) + CROSS_PEAK_PX // 2)
+    return sigma, k_x, k_y, margin, _FINE_BLOCK_PX + 2 * margin
+
+
+def _fine_smoothed(mosaic: NDArray[np.uint8], sigma: float, ratio: float, k_x: int,
+                   k_y: int) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
+    """`_points`' two filters of `mosaic`: the smoothed image and its lift over the box
+    mean."""
+    sm = cv2.GaussianBlur(mosaic, (0, 0), sigmaX=sigma, sigmaY=sigma / ratio) \
+        if ratio < 1.0 else cv2.GaussianBlur(mosaic, (0, 0), sigma)
+    return sm, cv2.subtract(sm, cv2.blur(mosaic, (k_x, k_y)))
+
+
+def _fine_points(img: NDArray[np.uint8], q: NDArray[np.int64], radius_px: float,
+                 ratio: float = 1.0) -> NDArray[np.float64]:
+    """`_points`' tests (a disc of `radius_px` and axis `ratio`) on the full-resolution
+    blocks of the coarse pixels `q` (N, 2: x, y at the 2x-reduced level) that passed: the
+    (M, 2) points in raster order. The windows are cut (OpenCV's border where they cross
+    the image's edge) and tiled into one mosaic, filtered by one OpenCV call each, and the
+    blocks' lift and maximum tests read off it, compiled (vision.detect_kernels.window_mosaic,
     mosaic_peaks): `_fine_points_numpy`'s points, without its bordered copy of the whole
     frame (~0.2 ms at 1280 x 960) and its index arrays."""
-    sigma, k, margin, w = _fine_geometry(radius_px)
+    sigma, k_x, k_y, margin, w = _fine_geometry(radius_px, ratio)
     x0 = np.ascontiguousarray(2 * q[:, 0] - 1)  # the blocks' first pixels
     y0 = np.ascontiguousarray(2 * q[:, 1] - 1)
     cols = min(len(q), _FINE_GRID)
     mosaic = kn.window_mosaic(np.ascontiguousarray(img), x0, y0, margin, w, cols)
-    sm = cv2.GaussianBlur(mosaic, (0, 0), sigma)
-    lift = cv2.subtract(sm, cv2.blur(mosaic, (k, k)))
+    sm, lift = _fine_smoothed(mosaic, sigma, ratio, k_x, k_y)
     h_img, w_img = img.shape
     return kn.mosaic_peaks(lift, sm, x0, y0, margin, w, cols, _FINE_BLOCK_PX, h_img, w_img,
                            CROSS_MIN_LIFT_DN, CROSS_PEAK_PX // 2)
 
 
-def _fine_points_numpy(img: NDArray[np.uint8], q: NDArray[np.int64], radius_px: float
-                       ) -> NDArray[np.float64]:
+def _fine_points_numpy(img: NDArray[np.uint8], q: NDArray[np.int64], radius_px: float,
+                       ratio: float = 1.0) -> NDArray[np.float64]:
     """`_fine_points` with numpy's gathers over a bordered copy of the frame."""
-    sigma, k, margin, w = _fine_geometry(radius_px)
+    sigma, k_x, k_y, margin, w = _fine_geometry(radius_px, ratio)
     pad = margin + 1
     # (OpenCV's default border, reflected without the edge pixel: a window over the edge
     # is filtered as the whole image is, and the maximum test's reflected neighbours are
@@ -227,8 +255,7 @@ def _fine_points_numpy(img: NDArray[np.uint8], q: NDArray[np.int64], radius_px: 
         y0 - margin + pad, x0 - margin + pad]
     mosaic = np.ascontiguousarray(wins.reshape(rows, cols, w, w).transpose(0, 2, 1, 3)
                                   ).reshape(rows * w, cols * w)
-    sm = cv2.GaussianBlur(mosaic, (0, 0), sigma)
-    lift = cv2.subtract(sm, cv2.blur(mosaic, (k, k)))
+    sm, lift = _fine_smoothed(mosaic, sigma, ratio, k_x, k_y)
     b = np.arange(_FINE_BLOCK_PX)
     ix = x0[:, None, None] + b[None, None, :]  # [window, row, col] image coordinates
     iy = y0[:, None, None] + b[None, :, None]
@@ -354,8 +381,9 @@ def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
     `d_max_px` px, best first, at most `max_count` per pyramid level and shape; the
     harmonic's share of the rings' variance at least `min_share`. `pyramid`: `gray`'s,
     if made already (vision.detect_regions.find_regions': the same levels).
-    `coarse_first`: the full-resolution level's points by `_points_coarse_first` (the
-    small path's search: not to the bit `_points`' points, the measured few it misses)."""
+    `coarse_first`: the round shape's points by `_points_coarse_first` on the
+    full-resolution level and on levels of COARSE_FIRST_MIN_LEVEL_PX or more (not to the
+    bit `_points`' points: the measured few it misses)."""
     harmonic = 2 * max(1, line_count)
     out: list[CrossCandidate] = []
     pyramid = pyramid or Pyramid(gray)
@@ -373,8 +401,10 @@ def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
             # (at full resolution, discs of 8-16 px: narrow ones are beyond the detector's
             # scope, and their lines under a pixel wide)
             shapes = ratios if scale > 1 else ratios[:1]
-            if coarse_first and scale == 1 and shapes == (1.0,):
-                found = [_points_coarse_first(img, pyramid.level(1), r_level, harmonic)]
+            if coarse_first and shapes[0] == 1.0 \
+                    and (scale == 1 or img.size >= COARSE_FIRST_MIN_LEVEL_PX):
+                found = [_points_coarse_first(img, pyramid.level(level + 1), r_level,
+                                              harmonic)] + _points(img, r_level, shapes[1:])
             else:
                 found = _points(img, r_level, shapes)
             for ratio, pts in zip(shapes, found, strict=True):
@@ -400,6 +430,15 @@ def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
 # is then ~10 x 6 px, and the crossing filter runs on it as on a pyramid level.
 CROSS_NARROW_D_PX = (16.0, 24.0)  # the disc sizes (diameter, px) looked for this way
 CROSS_NARROW_RATIO = 0.65  # the filter's axis ratio on the halved rows (0.33 in the image)
+# On halved rows of COARSE_FIRST_MIN_LEVEL_PX or more (1280 x 960), coarse to fine as the
+# round shape, on the halved rows' 2x reduction, where the disc is 4-6 x 3-4 px: the coarse
+# tests' lift and share lower than the round shape's: the whole-level search's top-4
+# candidates at 1280 x 960 (dev seed 1206's 288 targets at 50-100 m / 60 degrees, seed
+# 1202's 180 frames, 120 of them target-free: 557 candidates, 258 at a target) read on the
+# coarse pixels about them; with these bounds 7 fail, none at a target (with the round
+# shape's 6 DN / 0.06, 35 and 4)
+NARROW_COARSE_MIN_LIFT_DN = 4.0
+NARROW_COARSE_MIN_SHARE = 0.04
 
 
 def narrow_cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
@@ -415,7 +454,14 @@ def narrow_cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: 
     d_nom = math.sqrt(d_lo * d_hi)
     r_rows = 0.25 * d_nom  # (the radius in the halved rows: the major axis is vertical)
     rows = cv2.addWeighted(gray[0:h:2], 0.5, gray[1:h:2], 0.5, 0.0)
-    pts = _points(rows, r_rows, (CROSS_NARROW_RATIO,))[0]
+    if rows.size >= COARSE_FIRST_MIN_LEVEL_PX:
+        coarse = cv2.resize(rows, (rows.shape[1] // 2, rows.shape[0] // 2),
+                            interpolation=cv2.INTER_AREA)
+        pts = _points_coarse_first(rows, coarse, r_rows, 2 * max(1, line_count),
+                                   CROSS_NARROW_RATIO, NARROW_COARSE_MIN_LIFT_DN,
+                                   NARROW_COARSE_MIN_SHARE)
+    else:
+        pts = _points(rows, r_rows, (CROSS_NARROW_RATIO,))[0]
     harmonic = 2 * max(1, line_count)
     out = []
     for p, amp, share, score in _strongest(rows, pts, r_rows, CROSS_NARROW_RATIO, harmonic,

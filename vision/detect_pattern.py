@@ -1467,7 +1467,8 @@ def _cross_led(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec, d_
     off_spacing: list[RimFit] = []  # (... of those, the rims refused on their lines' spacing)
     for crossings, max_verified in (
             (lambda: cross_candidates(gray, d_min, d_max, spec.line_count, _CROSS_PER_LEVEL,
-                                      pyramid=pyramid), _CROSS_MAX_LOOKS_VERIFIED),
+                                      pyramid=pyramid, coarse_first=True),
+             _CROSS_MAX_LOOKS_VERIFIED),
             (lambda: narrow_cross_candidates(gray, d_min, d_max, spec.line_count,
                                              _CROSS_PER_LEVEL), _NARROW_MAX_VERIFIED)):
         det = _crossings_verified(gray, cfg, spec, crossings(), d_min, d_max, max_verified,

@@ -633,15 +633,15 @@ def test_the_cross_points_of_a_frame_are_the_dilations() -> None:
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 100_000), h=st.integers(2, 70), w=st.integers(2, 90),
        n_blocks=st.integers(1, 150), radius_px=st.floats(2.0, 9.0), levels=st.integers(2, 40),
-       smooth=st.booleans())
+       smooth=st.booleans(), ratio=st.sampled_from([1.0, 0.65, 0.45]))
 def test_the_fine_windows_kernels_are_their_numpy_form(seed, h, w, n_blocks, radius_px,
-                                                      levels, smooth) -> None:
+                                                      levels, smooth, ratio) -> None:
     """The coarse-to-fine search's fine tests (vision.detect_candidates._fine_points: the
     windows cut and tiled by a kernel, the blocks' lift and maximum tests read by another)
     give `_fine_points_numpy`'s points (a bordered copy of the image, numpy's gathers), in
     the same order, to the bit: images smaller than a window (OpenCV's border reflected
     more than once), plateaus (ties at the maximum), blocks on and past every edge and
-    repeated (the windows overlap)."""
+    repeated (the windows overlap), round and narrow shapes."""
     from vision import detect_candidates as dc
 
     rng = np.random.default_rng(seed)
@@ -651,7 +651,8 @@ def test_the_fine_windows_kernels_are_their_numpy_form(seed, h, w, n_blocks, rad
     # (pixels of the 2x-reduced level, as its coarse tests give them)
     q = np.column_stack((rng.integers(0, max(1, w // 2), n_blocks),
                          rng.integers(0, max(1, h // 2), n_blocks))).astype(np.int64)
-    got, want = dc._fine_points(img, q, radius_px), dc._fine_points_numpy(img, q, radius_px)
+    got = dc._fine_points(img, q, radius_px, ratio)
+    want = dc._fine_points_numpy(img, q, radius_px, ratio)
     assert got.dtype == want.dtype == np.float64
     np.testing.assert_array_equal(got, want)
 
