@@ -69,17 +69,26 @@ def candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
                              cfg.small_candidates, min_share=cfg.small_min_share,
                              pyramid=pyramid, coarse_first=True)
     out: list[tuple[NDArray, bool]] = []
-    for k, c in enumerate(cands):
-        # (the same place as a dark one taken already; not as the undark first crossing,
-        # whose neighbour may be darker)
+    places: list[NDArray] = []  # (the distinct places, in the crossings' order)
+    for c in cands:
+        same = [i for i, p in enumerate(places) if np.hypot(*(c.center_px - p)) <= _CROSS_SAME_PX]
+        if not same:
+            places.append(c.center_px)
+        rank = same[0] if same else len(places) - 1
+        # (the same place as a dark one taken already; not as an undark one, whose
+        # neighbour may be darker)
         if any(np.hypot(*(c.center_px - p)) <= _CROSS_SAME_PX for p, u in out if not u):
             continue
         dark = _dark_against_sides(gray, c.center_px, d_px)
         if dark > cfg.small_min_contrast_dn:
             out.append((c.center_px, False))
-        elif k < _UNDARK_RANKS and math.isfinite(dark):
+        elif rank < _UNDARK_RANKS and math.isfinite(dark) and not any(
+                u and np.hypot(*(c.center_px - p)) <= _CROSS_SAME_PX for p, u in out):
             # (not where the darkness cannot be measured, within ~3 radii of the border:
-            # the dark test is the candidates' guard, and a crossing there has no sides)
+            # the dark test is the candidates' guard, and a crossing there has no sides;
+            # ranked by place, each once: a place's crossing found twice, 0.4 px apart,
+            # took both undark ranks and the target's, the next place, was not looked at,
+            # dev seed 1306 at 100 m)
             out.append((c.center_px, True))
     return out[: cfg.small_candidates]
 

@@ -1284,6 +1284,31 @@ def test_a_far_target_whose_crossing_is_the_second_undark_one_is_found(
         assert not detect(row, "pattern").found, k
 
 
+# 96 x 192 px of a bench-vision target frame (dev seed 1306 #109, 640 x 480, 100 m at 30
+# degrees, high noise, clutter): on the left, a cross on a dark square no darker than its
+# sides, whose crossing is found twice, 0.4 px apart; on the right, the target, also no
+# darker than its sides; the truth's centre, px
+_CROSSING_TWICE_TRUTH_PX = (144.4, 48.248)
+
+
+def test_the_undark_ranks_are_of_distinct_places(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A crossing found twice (0.4 px apart) is one place: it takes one of the undark
+    ranks, the target's crossing the other, and the target is found within 0.5 px; with
+    every crossing its own place (as before: the one place took both ranks), not found."""
+    img = cv2.imread(str(FP_DATA / "far_crossing_twice.png"), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    cfg = PatternConfig()
+    (first, first_undark), (second, second_undark) = sp.candidates(
+        img, cfg, _SMALL_D_PX, cfg.min_diameter_px, 2)[:2]
+    assert first_undark and np.hypot(*(first - _CROSSING_TWICE_TRUTH_PX)) > 30.0
+    assert second_undark and np.hypot(*(second - _CROSSING_TWICE_TRUTH_PX)) < 1.5
+    result = detect(img, "pattern")
+    assert result.found
+    assert np.hypot(*(result.best.center_px - _CROSSING_TWICE_TRUTH_PX)) < 0.5
+    monkeypatch.setattr(sp, "_CROSS_SAME_PX", 0.0)
+    assert not detect(img, "pattern").found
+
+
 def test_no_crossing_is_undark_where_its_darkness_cannot_be_measured() -> None:
     """A crossing within the dark test's reach of the border has no sides to be darker
     than: not a candidate at all, undark or not (a 9 px crossing of stripes at a photo's
