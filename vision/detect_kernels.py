@@ -29,7 +29,8 @@ from vision.least_squares import (
 # vision.detect.warm_up compiles each, and tests/vision/test_detect_warm_up.py checks
 # that every kernel a detector module imports is listed here.
 __all__ = ["area_mean", "cross_check_shares", "cross_fit", "dedupe_kept",
-           "disc_fit_lm", "disc_fit_round", "disc_model", "disc_problem",
+           "disc_fit", "disc_fit_lm", "disc_fit_result", "disc_fit_round", "disc_model",
+           "disc_problem",
            "filled_region_moments", "first_look_ncc", "line_extension_diffs", "line_fill",
            "lines_brightness", "lines_fit_lm", "local_peaks", "mask_regions",
            "mosaic_peaks", "off_lines_contrast", "outline_band", "outline_rss",
@@ -2452,6 +2453,9 @@ def rim_ncc(g: NDArray, q: NDArray, rq: NDArray, lines: NDArray, i00: float, i01
     return best
 
 
+_RIM_BAND_MARGIN = 1e-4  # rim_band's pre-test's relative margin (rounding is ~1e-16)
+
+
 @njit(cache=True)
 def rim_band(pix: NDArray, cx: float, cy: float, i00: float, i01: float, i10: float,
              i11: float, s0: float, s1: float, lo_px: float, hi_px: float, max_px: int
@@ -2465,10 +2469,25 @@ def rim_band(pix: NDArray, cx: float, cy: float, i00: float, i01: float, i10: fl
     n = pix.shape[0]
     idx = np.empty(n, np.int64)
     m = 0
+    # (a pre-test on |q|^2 that takes no pixel the test leaves: |grad |q|| is at most the
+    # largest singular value of M = diag(1 / s) E0^-1 (grad = M^T q / |q|), so a pixel in
+    # the band has |1 - |q|| <= max(|lo|, |hi|) sigma_max(M); with a wide margin for
+    # rounding. It spares most of the window's pixels the two hypot and divisions.)
+    m00, m01, m10, m11 = i00 / s0, i01 / s0, i10 / s1, i11 / s1
+    frob2 = m00 * m00 + m01 * m01 + m10 * m10 + m11 * m11
+    det_m = m00 * m11 - m01 * m10
+    sig2 = 0.5 * (frob2 + math.sqrt(max(frob2 * frob2 - 4.0 * det_m * det_m, 0.0)))
+    reach = max(abs(lo_px), abs(hi_px)) * max(math.sqrt(sig2), 1e-12) \
+        * (1.0 + _RIM_BAND_MARGIN) + _RIM_BAND_MARGIN
+    rq2_hi = (1.0 + reach) ** 2 * (1.0 + _RIM_BAND_MARGIN)
+    rq2_lo = (1.0 - reach) ** 2 * (1.0 - _RIM_BAND_MARGIN) if reach < 1.0 else -1.0
     for i in range(n):
         dx, dy = pix[i, 0] - cx, pix[i, 1] - cy
         q0 = (dx * i00 + dy * i01) / s0
         q1 = (dx * i10 + dy * i11) / s1
+        rq2 = q0 * q0 + q1 * q1
+        if rq2 > rq2_hi or rq2 < rq2_lo:
+            continue
         rq = max(math.hypot(q0, q1), 1e-9)
         a, b = q0 / s0, q1 / s1
         gx = (a * i00 + b * i10) / rq
@@ -3442,3 +3461,163 @@ def rim_fit(p: NDArray, near_max: float, near_min: int
             return 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0, np.zeros(0), np.zeros(0), 0.0
     phi, rr, squareness = rim_squareness(q, resid, near_max, near_min)
     return 0, ecx, ecy, w_ax, h_ax, ang, n_kept, phi, rr, squareness
+
+
+# ------------------------------------------------ the diameter fit's rounds in one call
+@njit(cache=True)
+def disc_fit(gray: NDArray, cx: float, cy: float, u_mat: NDArray, sv: NDArray,
+             reach_px: float, lin_lut: NDArray, sw_lut: NDArray, lx: float, ly: float,
+             thetas: NDArray, line_half_width: float, sigma0: float, band_px: float,
+             fill_px: float, max_band_px: int, min_band_px: int, edge_px: int,
+             agree_floor: float, rounds: int, refit_px: float, iterations: int,
+             lambda_min: float, blur_lo_px: float, blur_hi_px: float, converged_px: float,
+             converged_scale: float, converged_blur_px: float
+             ) -> tuple[int, NDArray, NDArray, NDArray, NDArray, float, NDArray]:
+    """vision.disc_diameter.fit_diameter's fit without the size scan, in one call: the
+    window of `reach_px` about (cx, cy) (`_Window`: the grey levels' light and weights by
+    `lin_lut`, `sw_lut`, the pixels' coordinates), the frame E0 = u_mat diag(sv), then
+    up to `rounds` rounds of `disc_fit_round` from (cx, cy, 1, 1, sigma0), each with the
+    lines' half-widths through its start (`_half_widths`), until one moves the axes by
+    less than `refit_px`: (status, theta, residuals, projected Jacobian, light levels,
+    cost, the band's background) of the last round; status 0 fitted, 1 none (a window
+    under 5 px, a round with no fit), 2 a matrix the compiled forms cannot invert (the
+    caller takes the numpy form). Plain floats in fit_diameter's order: its values."""
+    none = np.zeros(0)
+    theta = np.array([cx, cy, 1.0, 1.0, sigma0])
+    h, w = gray.shape
+    x0, x1 = max(0, int(cx - reach_px)), min(w, int(cx + reach_px) + 2)
+    y0, y1 = max(0, int(cy - reach_px)), min(h, int(cy + reach_px) + 2)
+    if x1 - x0 < 5 or y1 - y0 < 5:
+        return 1, theta, none, np.zeros((0, 5)), none, 0.0, none
+    n_x, n_y = x1 - x0, y1 - y0
+    lin_img = np.empty((n_y, n_x))
+    lin = np.empty(n_x * n_y)
+    sw = np.empty(n_x * n_y)
+    pix = np.empty((n_x * n_y, 2))
+    k = 0
+    for r in range(n_y):
+        for c in range(n_x):
+            v = gray[y0 + r, x0 + c]
+            lin_img[r, c] = lin_lut[v]
+            lin[k], sw[k] = lin_lut[v], sw_lut[v]
+            pix[k, 0], pix[k, 1] = x0 + c, y0 + r
+            k += 1
+    e0 = np.empty((2, 2))
+    for a in range(2):
+        for b in range(2):
+            e0[a, b] = u_mat[a, b] * sv[b]
+    e0_inv, ok = _inv2(e0)
+    if not ok:
+        return 2, theta, none, np.zeros((0, 5)), none, 0.0, none
+    p_sv = np.array([math.hypot(e0[0, 0], e0[1, 0]), math.hypot(e0[0, 1], e0[1, 1])])
+    p_u = np.empty((2, 2))
+    for a in range(2):
+        for b in range(2):
+            p_u[a, b] = e0[a, b] / p_sv[b]
+    n_lines = thetas.shape[0]
+    neg_sin, cos_t = np.empty(n_lines), np.empty(n_lines)
+    for b in range(n_lines):
+        neg_sin[b], cos_t[b] = -math.sin(thetas[b]), math.cos(thetas[b])
+    r_fit, jac, x, cost, bg = none, np.zeros((0, 5)), none, 0.0, none
+    for _ in range(rounds):
+        start = theta.copy()
+        half_widths = _line_half_widths(e0, theta[2], theta[3], thetas, line_half_width)
+        status, theta, r_fit, jac, x, cost, bg = disc_fit_round(
+            pix, lin, sw, lin_img, x0, y0, theta, e0_inv, band_px, max_band_px,
+            min_band_px, u_mat, sv, fill_px, p_u, p_sv, sigma0, lx, ly, neg_sin, cos_t,
+            half_widths, edge_px, agree_floor, iterations, lambda_min, blur_lo_px,
+            blur_hi_px, converged_px, converged_scale, converged_blur_px)
+        if status == 2:
+            return 2, theta, r_fit, jac, x, cost, bg
+        if status != 0:
+            return 1, theta, r_fit, jac, x, cost, bg
+        if max(abs(theta[2] - start[2]) * sv[0], abs(theta[3] - start[3]) * sv[1]) < refit_px:
+            break
+    return 0, theta, r_fit, jac, x, cost, bg
+
+
+@njit(cache=True)
+def disc_fit_result(theta: NDArray, r: NDArray, jac: NDArray, x: NDArray, cost: float,
+                    bg: NDArray, u_mat: NDArray, sv: NDArray, gamma: float,
+                    scale_lo: float, scale_hi: float, blur_lo_px: float, blur_hi_px: float,
+                    formal_scale: float, formal_ref_px: float, formal_power: float
+                    ) -> tuple[bool, NDArray, float, float, float, float, float, float]:
+    """vision.disc_diameter._diameter_fit and _axes_fit on a fit's last round (theta,
+    residuals, projected Jacobian, light levels, cost, the band's background; the frame
+    E0 = u_mat diag(sv)): (fitted, E of the fitted rim, major and minor axes px, the major
+    axis's variance and its covariance with the minor px^2, the residual's RMS and the
+    contrast DN); not fitted off scale_lo..scale_hi or blur_lo_px..blur_hi_px or where
+    J^T J is singular. The covariance's entries from J^T J by loops and elimination where
+    numpy's are BLAS's and LAPACK's (~1e-15 relative), the rest in _diameter_fit's
+    order."""
+    e_fit = np.zeros((2, 2))
+    s0, s1 = theta[2], theta[3]
+    if not (scale_lo <= s0 <= scale_hi and scale_lo <= s1 <= scale_hi):
+        return False, e_fit, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if not blur_lo_px < theta[4] < blur_hi_px:
+        return False, e_fit, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    n_r, n_p = jac.shape
+    res_var = cost / max(n_r - n_p - x.shape[0], 1)
+    sv0, sv1 = sv[0], sv[1]
+    scale = formal_scale * (max(2.0 * max(sv0 * s0, sv1 * s1), 1.0) / formal_ref_px) \
+        ** formal_power
+    jtj = np.zeros((n_p, n_p))
+    for i in range(n_r):
+        for a in range(n_p):
+            for b in range(a, n_p):
+                jtj[a, b] += jac[i, a] * jac[i, b]
+    for a in range(n_p):
+        for b in range(a):
+            jtj[a, b] = jtj[b, a]
+    cols = np.empty((2, n_p))  # the inverse's columns 2 and 3 (the axis scales')
+    for j in range(2):
+        a_m = jtj.copy()
+        rhs = np.zeros(n_p)
+        rhs[2 + j] = 1.0
+        if not _solve_in_place(a_m, rhs, _ZERO_PIVOT):
+            return False, e_fit, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        cols[j] = rhs
+    k = scale ** 2 * res_var
+    c22, c23, c33 = k * cols[0, 2], k * cols[1, 2], k * cols[1, 3]
+    d0, d1 = 2.0 * sv0, 2.0 * sv1
+    ax0, ax1 = d0 * s0, d1 * s1
+    ca00, ca11, ca01 = d0 * c22 * d0, d1 * c33 * d1, d0 * c23 * d1
+    var_half = 0.25 * (ca00 + ca11 - 2.0 * ca01)
+    var_mean = 0.25 * (ca00 + ca11 + 2.0 * ca01)
+    mean = 0.5 * (ax0 + ax1)
+    half = math.sqrt(max(0.25 * (ax0 - ax1) ** 2 - var_half, 0.0))
+    major, minor = mean + half, mean - half
+    first = 1 if ax1 > ax0 else 0
+    axes = (major, minor)
+    for j in range(2):
+        col = first if j == 0 else 1 - first
+        e0_a, e0_b = u_mat[0, col] * sv[col] * theta[2 + col], u_mat[1, col] * sv[col] \
+            * theta[2 + col]
+        norm2 = 2.0 * math.hypot(e0_a, e0_b)
+        e_fit[0, j], e_fit[1, j] = e0_a * axes[j] / norm2, e0_b * axes[j] / norm2
+    bg_level = x[0] * _median(bg)
+    contrast_dn = 255.0 * (max(bg_level, 0.0) ** (1.0 / gamma)
+                           - max(x[1], 0.0) ** (1.0 / gamma))
+    return True, e_fit, major, minor, var_mean + var_half, var_mean - var_half, \
+        math.sqrt(res_var), contrast_dn
+
+
+@njit(cache=True)
+def _line_half_widths(e0: NDArray, s0: float, s1: float, thetas: NDArray,
+                      half_width_q: float) -> NDArray:
+    """vision.disc_diameter._half_widths through E0 diag(s0, s1): each line's half-width
+    (px), `half_width_q` radii over |E^-T n|, n its unit normal in the disc's frame."""
+    e = np.empty((2, 2))
+    e[0, 0], e[0, 1], e[1, 0], e[1, 1] = e0[0, 0] * s0, e0[0, 1] * s1, e0[1, 0] * s0, \
+        e0[1, 1] * s1
+    inv, _ = _inv2(e)
+    i00, i01, i10, i11 = inv[0, 0], inv[0, 1], inv[1, 0], inv[1, 1]
+    out = np.empty(thetas.shape[0])
+    for b in range(thetas.shape[0]):
+        ct, st = math.cos(thetas[b]), math.sin(thetas[b])
+        u0, u1 = i00 * ct + i01 * st, i10 * ct + i11 * st
+        un = max(math.hypot(u0, u1), 1e-12)
+        n0, n1 = -u1 / un, u0 / un
+        out[b] = half_width_q / max(math.hypot(i00 * n0 + i10 * n1, i01 * n0 + i11 * n1),
+                                    1e-12)
+    return out

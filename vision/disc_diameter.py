@@ -608,6 +608,41 @@ def fit_diameter(gray: NDArray[np.uint8], center_px: NDArray, e_mat: NDArray,
     compiled kernels (vision.detect_kernels.disc_problem, disc_fit_round: a round's band,
     background, problem and fit in one call instead of ~60 numpy calls; its set-up cost
     more than its fit), the numpy form where one meets a matrix it cannot invert."""
+    u_mat, sv, _ = np.linalg.svd(np.asarray(e_mat, dtype=float))
+    if not sv[1] > 0:
+        return None
+    band_px = BAND_SIGMAS * blur_sigma_px + BAND_PAD_PX
+    if not (rough and 2.0 * sv[0] <= SCAN_MAX_PX):
+        # (no size scan: the window and the rounds in one compiled call, _fit_setup's
+        # window and the rounds below, the same values)
+        c = np.asarray(center_px, dtype=float)
+        lines_c = np.asarray(lines_center_px, dtype=float)
+        lin_lut, sw_lut = _luts(gamma)
+        status, theta, r, jac, x, cost, bg = kn.disc_fit(
+            gray, float(c[0]), float(c[1]), u_mat, sv, sv[0] * 1.0 + band_px + EDGE_PX + 2.0,
+            lin_lut, sw_lut, float(lines_c[0]), float(lines_c[1]),
+            np.asarray(list(thetas), dtype=float), line_half_width, blur_sigma_px, band_px,
+            FILL_SIGMAS * blur_sigma_px + FILL_PAD_PX, MAX_BAND_PX, MIN_BAND_PX, EDGE_PX,
+            FILL_AGREE_FLOOR, FIT_ROUNDS, REFIT_PX, ITERATIONS, _LAMBDA_MIN,
+            BLUR_LIMITS_PX[0], BLUR_LIMITS_PX[1], CONVERGED_CENTRE_PX, CONVERGED_SCALE,
+            CONVERGED_BLUR_PX)
+        if status == 2:
+            return _fit_diameter_numpy(gray, center_px, e_mat, lines_center_px, thetas,
+                                       line_half_width, gamma, blur_sigma_px, rough)
+        if status != 0:
+            return None
+        # (compiled: kn.disc_fit_result, `_diameter_fit`'s values, its covariance's from
+        # J^T J by elimination where numpy's are BLAS's and LAPACK's: ~1e-15 relative)
+        ok, e_fit, major, minor, var_major, cov_mm, residual_dn, contrast_dn = \
+            kn.disc_fit_result(theta, r, jac, x, cost, bg, u_mat, sv, gamma,
+                               SCALE_LIMITS[0], SCALE_LIMITS[1], BLUR_LIMITS_PX[0],
+                               BLUR_LIMITS_PX[1], FORMAL_SCALE, FORMAL_SCALE_REF_PX,
+                               FORMAL_SCALE_POWER)
+        if not ok:
+            return None
+        return DiameterFit(theta[:2].copy(), e_fit, major, minor, float(theta[4]),
+                           np.array([[var_major, cov_mm], [cov_mm, var_major]]),
+                           residual_dn, contrast_dn, len(r))
     setup = _fit_setup(gray, center_px, e_mat, gamma, blur_sigma_px, rough)
     if setup is None:
         return None
