@@ -2628,10 +2628,10 @@ def outline_sides(g: NDArray, q: NDArray, rq: NDArray, ring_lo: float, ring_hi: 
 @njit(cache=True)
 def outline_band(pix: NDArray, q: NDArray, rq: NDArray, seen: NDArray, ia: float, ib: float,
                  ic: float, id_: float, inner_q: float, band_q: float, pad_px: float,
-                 big_q: float, lcx: float, lcy: float, thetas: NDArray, clear_px: NDArray,
-                 max_px: int) -> tuple[NDArray, NDArray]:
+                 big_q: float, lcx: float, lcy: float, thetas: NDArray, clear_px: NDArray
+                 ) -> tuple[NDArray, NDArray]:
     """vision.detect_square._outline_band_numpy in one pass: the outline's pixels (their
-    indices, a regular subsample of at most max_px) and their px per unit of |q| (1 / |grad
+    indices) and their px per unit of |q| (1 / |grad
     |q||, E^-1 = [[ia, ib], [ic, id_]]): inner_q < rq < band_q, within pad_px past
     big_q's ellipse (to first order), on a side seen, and clear_px and more across every
     line (image angles thetas) through (lcx, lcy)."""
@@ -2659,24 +2659,18 @@ def outline_band(pix: NDArray, q: NDArray, rq: NDArray, seen: NDArray, ia: float
             idx[m] = i
             ppq[m] = per_q
             m += 1
-    step = int(math.ceil(m / max_px)) if m > max_px else 1
-    return idx[:m:step].copy(), ppq[:m:step].copy()
+    return idx[:m].copy(), ppq[:m].copy()
 
 
 @njit(cache=True)
-def _rss_best(s: NDArray, yy: float) -> float:
-    """The least residual sum of squares over the shapes (vision.detect_square.
-    _residual_sums' closed form), NaN where every shape's equations are singular."""
-    best = math.nan
-    for j in range(s.shape[0]):
-        s11, s12, s22, b1, b2 = s[j, 0], s[j, 1], s[j, 2], s[j, 3], s[j, 4]
-        det = s11 * s22 - s12 * s12
-        if not det > 1e-12 * s11 * s22:
-            continue
-        rss = yy - ((s22 * b1 - s12 * b2) / det * b1 + (s11 * b2 - s12 * b1) / det * b2)
-        if not math.isnan(rss) and (math.isnan(best) or rss < best):  # (np.nanmin's)
-            best = rss
-    return best
+def _shape_rss(s: NDArray, j: int, yy: float) -> float:
+    """Shape j's least residual sum of squares (vision.detect_square._residual_sums'
+    closed form from its terms s[j]), NaN where its equations are singular."""
+    s11, s12, s22, b1, b2 = s[j, 0], s[j, 1], s[j, 2], s[j, 3], s[j, 4]
+    det = s11 * s22 - s12 * s12
+    if not det > 1e-12 * s11 * s22:
+        return math.nan
+    return yy - ((s22 * b1 - s12 * b2) / det * b1 + (s11 * b2 - s12 * b1) / det * b2)
 
 
 @njit(cache=True)
@@ -2697,38 +2691,99 @@ def _shape_sums(cover: NDArray, bg_w: NDArray, w: NDArray, y_w: NDArray, s: NDAr
 
 
 @njit(cache=True)
+def _disc_rss(rq: NDArray, per_ramp: NDArray, scale: float, bg_w: NDArray, w: NDArray,
+              y_w: NDArray, yy: float, cover: NDArray, s: NDArray) -> float:
+    """The disc |q| <= scale's least residual sum of squares (its coverages into `cover`,
+    its terms into s[0])."""
+    for i in range(rq.shape[0]):
+        cover[i] = min(max((scale - rq[i]) * per_ramp[i] + 0.5, 0.0), 1.0)
+    _shape_sums(cover, bg_w, w, y_w, s, 0)
+    return _shape_rss(s, 0, yy)
+
+
+@njit(cache=True)
+def _square_rss(q: NDArray, e_inv: NDArray, ramp_px: float, half_q: float, turn: float,
+                bg_w: NDArray, w: NDArray, y_w: NDArray, yy: float, cover: NDArray,
+                s: NDArray) -> float:
+    """The square max(|u|, |v|) <= half_q, (u, v) q turned by `turn`, its edges ramps of
+    ramp_px across (ramp_px |grad u| in q), least residual sum of squares (coverages
+    into `cover`, terms into s[0])."""
+    ct, st = math.cos(turn), math.sin(turn)
+    inv_u = 1.0 / (ramp_px * math.hypot(ct * e_inv[0, 0] + st * e_inv[1, 0],
+                                        ct * e_inv[0, 1] + st * e_inv[1, 1]))
+    inv_v = 1.0 / (ramp_px * math.hypot(-st * e_inv[0, 0] + ct * e_inv[1, 0],
+                                        -st * e_inv[0, 1] + ct * e_inv[1, 1]))
+    for i in range(q.shape[0]):
+        u = abs(ct * q[i, 0] + st * q[i, 1])
+        v = abs(-st * q[i, 0] + ct * q[i, 1])
+        cover[i] = min(max((half_q - u) * inv_u + 0.5, 0.0), 1.0) \
+            * min(max((half_q - v) * inv_v + 0.5, 0.0), 1.0)
+    _shape_sums(cover, bg_w, w, y_w, s, 0)
+    return _shape_rss(s, 0, yy)
+
+
+@njit(cache=True)
 def outline_rss(q: NDArray, rq: NDArray, per_ramp: NDArray, bg_w: NDArray, w: NDArray,
-                y_w: NDArray, scales: NDArray, turns: NDArray, half_q: NDArray,
-                ramp_u: NDArray, ramp_v: NDArray) -> tuple[float, float]:
-    """vision.detect_square's shape grid over its pixels: the least weighted residual sum
-    of squares of light = k B (1 - S) + a S, (k, a) by least squares, over the discs |q|
-    <= s (S: a ramp of 1 / per_ramp across the rim) and over the squares max(|u|, |v|) <=
-    half_q[s] at each turn (ramps ramp_u, ramp_v a turn); (disc's, square's), NaN where
-    none can be fitted. Sums in loop order (the last bits differ from numpy's)."""
-    n, n_s, n_t = rq.shape[0], scales.shape[0], turns.shape[0]
-    sd = np.zeros((n_s, 5))
-    sq = np.zeros((n_s * n_t, 5))
+                y_w: NDArray, disc_scales: NDArray, square_scales: NDArray,
+                square_turns: NDArray, half_side_q: float, e_inv: NDArray, ramp_px: float,
+                scale_lo: float, scale_hi: float, disc_halvings: int, square_halvings: int
+                ) -> tuple[float, float]:
+    """vision.detect_square's disc and square searches over its pixels: the least weighted
+    residual sum of squares of light = k B (1 - S) + a S, (k, a) by least squares, over
+    the discs |q| <= s (S: a ramp of 1 / per_ramp across the rim) and over the squares
+    max(|u|, |v|) <= half_side_q s, (u, v) q turned by psi (ramps of ramp_px across, E^-1
+    = e_inv); (disc's, square's), NaN where none can be fitted. Each from its grid
+    (disc_scales; square_scales x square_turns, evenly spaced), then its steps halved
+    `*_halvings` times, the best's neighbours at each (the disc's two, the square's
+    eight) tried, scales within scale_lo..scale_hi (`_outline_rss_numpy`'s search; sums
+    in loop order and the ramps' division a product: the last bits differ)."""
+    n = rq.shape[0]
+    s = np.zeros((1, 5))
     cover = np.empty(n)
-    u = np.empty(n)
-    v = np.empty(n)
     yy = 0.0
     for i in range(n):
         yy += y_w[i] * y_w[i]
-    for j in range(n_s):
-        for i in range(n):
-            cover[i] = min(max((scales[j] - rq[i]) * per_ramp[i] + 0.5, 0.0), 1.0)
-        _shape_sums(cover, bg_w, w, y_w, sd, j)
-    for t in range(n_t):
-        ct, st = math.cos(turns[t]), math.sin(turns[t])
-        for i in range(n):
-            u[i] = abs(ct * q[i, 0] + st * q[i, 1])
-            v[i] = abs(-st * q[i, 0] + ct * q[i, 1])
-        for j in range(n_s):
-            for i in range(n):
-                cover[i] = min(max((half_q[j] - u[i]) / ramp_u[t] + 0.5, 0.0), 1.0) \
-                    * min(max((half_q[j] - v[i]) / ramp_v[t] + 0.5, 0.0), 1.0)
-            _shape_sums(cover, bg_w, w, y_w, sq, j * n_t + t)
-    return _rss_best(sd, yy), _rss_best(sq, yy)
+    best_disc, best_s = math.nan, math.nan
+    for j in range(disc_scales.shape[0]):
+        rss = _disc_rss(rq, per_ramp, disc_scales[j], bg_w, w, y_w, yy, cover, s)
+        if not math.isnan(rss) and (math.isnan(best_disc) or rss < best_disc):
+            best_disc, best_s = rss, disc_scales[j]
+    step = disc_scales[1] - disc_scales[0] if disc_scales.shape[0] > 1 else 0.0
+    for _ in range(disc_halvings if not math.isnan(best_disc) else 0):
+        step *= 0.5
+        centre = best_s
+        for sign in (-1.0, 1.0):
+            sc = centre + sign * step
+            if sc < scale_lo or sc > scale_hi:
+                continue
+            rss = _disc_rss(rq, per_ramp, sc, bg_w, w, y_w, yy, cover, s)
+            if not math.isnan(rss) and rss < best_disc:
+                best_disc, best_s = rss, sc
+    best_square, best_sc, best_t = math.nan, math.nan, math.nan
+    for j in range(square_scales.shape[0]):
+        for t in range(square_turns.shape[0]):
+            rss = _square_rss(q, e_inv, ramp_px, half_side_q * square_scales[j],
+                              square_turns[t], bg_w, w, y_w, yy, cover, s)
+            if not math.isnan(rss) and (math.isnan(best_square) or rss < best_square):
+                best_square, best_sc, best_t = rss, square_scales[j], square_turns[t]
+    step_s = square_scales[1] - square_scales[0] if square_scales.shape[0] > 1 else 0.0
+    step_t = square_turns[1] - square_turns[0] if square_turns.shape[0] > 1 else 0.0
+    for _ in range(square_halvings if not math.isnan(best_square) else 0):
+        step_s *= 0.5
+        step_t *= 0.5
+        c_s, c_t = best_sc, best_t
+        for ds in (-1.0, 0.0, 1.0):
+            sc = c_s + ds * step_s
+            if sc < scale_lo or sc > scale_hi:
+                continue
+            for dt in (-1.0, 0.0, 1.0):
+                if ds == 0.0 and dt == 0.0:
+                    continue
+                rss = _square_rss(q, e_inv, ramp_px, half_side_q * sc, c_t + dt * step_t,
+                                  bg_w, w, y_w, yy, cover, s)
+                if not math.isnan(rss) and rss < best_square:
+                    best_square, best_sc, best_t = rss, sc, c_t + dt * step_t
+    return best_disc, best_square
 
 
 @njit(cache=True)

@@ -1138,7 +1138,12 @@ def _spacing_through_rim(win: pf.Window, rim: RimFit, spec: TargetSpec, cfg: Pat
 # within the blur of a disc's arc at these sizes: those stay. Under 13 px the pixel grid
 # and the lines leave too few pixels to tell: a 12.3 px target at 80 m on held-out seed
 # 141 read 0.29 (and 30 more crosses on squares of 12-13 px would be caught at 12); over
-# _OUTLINE_MAX_PX the rim's own square tests see the corners.
+# _OUTLINE_MAX_PX the rim's own square tests see the corners. (Those figures were of a
+# subsample of the outline's pixels and a coarser shape search; over all of them and the
+# finer search, 2009 dev targets of 13-40 px (seeds 1101-1103, 1106, 1107; 640 and 1280),
+# real backgrounds included, read over the bound once, 0.26, a 13.6 px target on a page of
+# text (0.24 before); 2 before, the other 0.26 at 32 px, a subsample's draw, now 0.06. Of
+# 64 crosses on squares that pass every other test, 34 read over it, 29 before.)
 _OUTLINE_MIN_PX = 13.0
 _OUTLINE_MAX_PX = 40.0
 _OUTLINE_MAX_LOG_RATIO = 0.2

@@ -17,15 +17,19 @@ in linear light (the camera's gamma undone: blur acts there), S the shape's blur
 coverage, B the background behind it filled in along rows and columns
 (vision.disc_diameter's fill: it carries a horizon across), k and a by least squares, the
 residuals weighed to grey levels (the sensor noise is about even there). The disc: the
-detection's ellipse p = c + E q, |q| <= s, over a few scales s. The square: the square of
-the unit disc's second moments in the same frame (half-side sqrt(3)/2), max(|u|, |v|) <=
-s sqrt(3)/2 with (u, v) q turned by psi, over the same scales and turns every 7.5 deg (so
-any square seen at any pose, to the grid's step). The pixels on the lines (their template
-through the ellipse, the crossing fitted as the verification's) are left out: the lines'
-light is the same in both and their width and reach differ between a target and the
-clutter. The statistic is the log of the ratio of the best disc's residual sum of squares
-to the best square's (a Gaussian likelihood ratio per pixel, n / 2 times it the whole): a
-square's outline leaves the disc model its corners and sides' middles to miss.
+detection's ellipse p = c + E q, |q| <= s, over scales s. The square: the square of the
+unit disc's second moments in the same frame (half-side sqrt(3)/2), max(|u|, |v|) <=
+s sqrt(3)/2 with (u, v) q turned by psi, over the same scales and every turn (so any
+square seen at any pose). Each shape is searched from a coarse grid, its steps then halved
+about the best (to 0.0125 of the size and 1.9 deg: a square's fit falls off fast off its
+turn). Every pixel of the band about the outline is fitted (a subsample makes the statistic
+jump with the ellipse: another sample of the rim for a sub-pixel change). The pixels on
+the lines (their template through the ellipse, the crossing fitted as the
+verification's) are left out: the lines' light is the same in both and their width and
+reach differ between a target and the clutter. The statistic is the log of the ratio of
+the best disc's residual sum of squares to the best square's (a Gaussian likelihood ratio
+per pixel, n / 2 times it the whole): a square's outline leaves the disc model its
+corners and sides' middles to miss.
 Pure: no I/O.
 """
 
@@ -46,7 +50,12 @@ from vision.target import TargetSpec
 SQUARE_HALF_SIDE_Q = math.sqrt(3.0) / 2.0  # the square of the unit disc's second moments
 # (a square of half-side h has h^2 / 3 along each axis, the unit disc 1 / 4)
 SCALES = np.arange(0.8, 1.151, 0.05)      # the outlines' sizes, times the detection's
-TURNS_RAD = np.radians(np.arange(0.0, 90.0, 7.5))  # the square's turns in the ellipse's frame
+# (the disc's first grid and both shapes' range)
+SQUARE_SCALES = SCALES[::2]               # the square's first grid: these sizes ...
+SQUARE_TURNS_RAD = np.radians(np.arange(0.0, 90.0, 15.0))  # ... at these turns (in the
+# ellipse's frame)
+DISC_HALVINGS, SQUARE_HALVINGS = 2, 3     # then the best's neighbours at half the steps,
+# this many times: the disc to 0.0125 of its size, the square to 0.0125 and 1.9 deg
 INNER_Q = 0.45         # pixels from this radius (the core is lines and disc in both models)
 LINE_PAD_SIGMAS = 0.5  # the lines' pixels: their half-width + this many blur sigmas ...
 LINE_PAD_PX = 0.5      # ... + this many px are left out. A cross along a square's diagonals
@@ -56,7 +65,14 @@ LINE_PAD_PX = 0.5      # ... + this many px are left out. A cross along a square
 # squares (dev frames of rendered squares crossed along their diagonals: 60 -> 45 taken of
 # 1600; the lines' light still left there is the same in both outlines' models)
 BAND_SIGMAS, BAND_PAD_PX = 3.0, 2.0  # out to the largest square's corners + this much
-MAX_PX = 300           # pixels fitted at most (a regular subsample)
+# Every pixel of the band is fitted (500-2400 of them from 13 to 40 px). A regular
+# subsample of at most 300 (before) made the statistic another sample of the rim's pixels
+# for a sub-pixel change of the ellipse (the band's pixel count moves its stride and
+# phase): on one detection it read 0.003 or 0.204 for a 0.07 px change of the seed region.
+# Over 221 targets of 13-35 px (dev seed 1101, 640 x 480, the in-scope cells at 30-80 m),
+# each moved by 12 random shifts of up to 0.15 px and scalings of up to 0.5 %, its
+# standard deviation a target was 0.076 (0.013 now) and its largest value 0.26 (0.11): a
+# target's own rim over vision.detect_pattern's bound. (A finer grid alone changed neither.)
 MIN_PX = 40            # fewer: no verdict
 SIDE_RING_Q = (1.45, 1.8)  # the background's ring for its sides' levels: clear of the
 # largest square's corners (big_q ~1.41)
@@ -122,8 +138,8 @@ def _outline_sides_numpy(g: NDArray, q: NDArray, rq: NDArray) -> tuple[int, int,
 def _outline_band_numpy(pix: NDArray, q: NDArray, rq: NDArray, seen: NDArray, e_inv: NDArray,
                         band_q: float, pad_px: float, big_q: float, lc: NDArray,
                         thetas: NDArray, clear_px: NDArray) -> tuple[NDArray, NDArray]:
-    """The outline's pixels (window indices, at most MAX_PX by a regular subsample) and
-    their px per unit of |q| (compiled: vision.detect_kernels.outline_band)."""
+    """The outline's pixels (window indices) and their px per unit of |q| (compiled:
+    vision.detect_kernels.outline_band)."""
     band = np.flatnonzero((rq > INNER_Q) & (rq < band_q))
     grad = (q[band] / rq[band, None]) @ e_inv  # grad_p |q|
     px_per_q = 1.0 / np.maximum(np.hypot(grad[:, 0], grad[:, 1]), 1e-9)
@@ -132,30 +148,75 @@ def _outline_band_numpy(pix: NDArray, q: NDArray, rq: NDArray, seen: NDArray, e_
     d = pix[band] - lc
     for th, clear in zip(thetas, clear_px, strict=True):
         keep &= np.abs(-math.sin(th) * d[:, 0] + math.cos(th) * d[:, 1]) > clear
-    idx = np.flatnonzero(keep)
-    if len(idx) > MAX_PX:
-        idx = idx[:: int(math.ceil(len(idx) / MAX_PX))]
-    return band[idx], px_per_q[idx]
+    return band[keep], px_per_q[keep]
+
+
+def _disc_cover(r: NDArray, per_ramp: NDArray, scale: float) -> NDArray:
+    """The disc |q| <= scale's blurred coverage of the pixels (a ramp across its rim)."""
+    return np.clip((scale - r) * per_ramp + 0.5, 0.0, 1.0)
+
+
+def _square_cover(qs: NDArray, e_inv: NDArray, ramp_px: float, scale: float, turn: float
+                  ) -> NDArray:
+    """The square max(|u|, |v|) <= SQUARE_HALF_SIDE_Q scale, (u, v) q turned by `turn`:
+    its blurred coverage (ramps of ramp_px across its sides, ramp_px |grad u| in q)."""
+    ct, st = math.cos(turn), math.sin(turn)
+    ramp_u = ramp_px * math.hypot(*(ct * e_inv[0] + st * e_inv[1]))
+    ramp_v = ramp_px * math.hypot(*(-st * e_inv[0] + ct * e_inv[1]))
+    half = SQUARE_HALF_SIDE_Q * scale
+    u = np.abs(ct * qs[:, 0] + st * qs[:, 1])
+    v = np.abs(-st * qs[:, 0] + ct * qs[:, 1])
+    return np.clip((half - u) / ramp_u + 0.5, 0.0, 1.0) * np.clip((half - v) / ramp_v + 0.5,
+                                                                   0.0, 1.0)
 
 
 def _outline_rss_numpy(qs: NDArray, r: NDArray, per_ramp: NDArray, bg_w: NDArray,
-                       w: NDArray, y_w: NDArray, ramp_u: NDArray, ramp_v: NDArray
+                       w: NDArray, y_w: NDArray, e_inv: NDArray, ramp_px: float
                        ) -> tuple[float, float]:
-    """The best disc's and the best square's residual sums of squares over the grid
-    (NaN where none can be fitted; compiled: vision.detect_kernels.outline_rss)."""
-    disc = np.clip((SCALES[:, None] - r[None, :]) * per_ramp[None, :] + 0.5, 0.0, 1.0)
-    cos_t, sin_t = np.cos(TURNS_RAD)[:, None], np.sin(TURNS_RAD)[:, None]
-    u = np.abs(cos_t * qs[:, 0] + sin_t * qs[:, 1])   # (turns, pixels)
-    v = np.abs(-sin_t * qs[:, 0] + cos_t * qs[:, 1])
-    half = SQUARE_HALF_SIDE_Q * SCALES[:, None, None]  # (scales, 1, 1)
-    square = (np.clip((half - u) / ramp_u[:, None] + 0.5, 0.0, 1.0)
-              * np.clip((half - v) / ramp_v[:, None] + 0.5, 0.0, 1.0)).reshape(
-        len(SCALES) * len(TURNS_RAD), len(r))
-    rss_disc = _residual_sums(disc, bg_w, w, y_w)
-    rss_square = _residual_sums(square, bg_w, w, y_w)
-    with np.errstate(all="ignore"):
-        return (float(np.nanmin(rss_disc)) if not np.all(np.isnan(rss_disc)) else math.nan,
-                float(np.nanmin(rss_square)) if not np.all(np.isnan(rss_square)) else math.nan)
+    """The best disc's and the best square's residual sums of squares (NaN where none can
+    be fitted): each from its grid (SCALES; SQUARE_SCALES x SQUARE_TURNS_RAD), then its
+    steps halved DISC_HALVINGS / SQUARE_HALVINGS times, the best's neighbours tried at
+    each (the disc's two sizes, the square's eight of size and turn), sizes within SCALES'
+    range (compiled: vision.detect_kernels.outline_rss)."""
+    def rss(cover: NDArray) -> float:
+        return float(_residual_sums(cover[None, :], bg_w, w, y_w)[0])
+
+    lo, hi = float(SCALES[0]), float(SCALES[-1])
+    best_disc, best_s = math.nan, math.nan
+    for sc in SCALES:
+        val = rss(_disc_cover(r, per_ramp, float(sc)))
+        if not math.isnan(val) and (math.isnan(best_disc) or val < best_disc):
+            best_disc, best_s = val, float(sc)
+    step = float(SCALES[1] - SCALES[0])
+    for _ in range(DISC_HALVINGS if not math.isnan(best_disc) else 0):
+        step *= 0.5
+        centre = best_s
+        for sc in (centre - step, centre + step):
+            val = rss(_disc_cover(r, per_ramp, sc)) if lo <= sc <= hi else math.nan
+            if not math.isnan(val) and val < best_disc:
+                best_disc, best_s = val, sc
+    best_square, best_sc, best_t = math.nan, math.nan, math.nan
+    for sc in SQUARE_SCALES:
+        for turn in SQUARE_TURNS_RAD:
+            val = rss(_square_cover(qs, e_inv, ramp_px, float(sc), float(turn)))
+            if not math.isnan(val) and (math.isnan(best_square) or val < best_square):
+                best_square, best_sc, best_t = val, float(sc), float(turn)
+    step_s = float(SQUARE_SCALES[1] - SQUARE_SCALES[0])
+    step_t = float(SQUARE_TURNS_RAD[1] - SQUARE_TURNS_RAD[0])
+    for _ in range(SQUARE_HALVINGS if not math.isnan(best_square) else 0):
+        step_s, step_t = 0.5 * step_s, 0.5 * step_t
+        c_s, c_t = best_sc, best_t
+        for d_s in (-1.0, 0.0, 1.0):
+            sc = c_s + d_s * step_s
+            if not lo <= sc <= hi:
+                continue
+            for d_t in (-1.0, 0.0, 1.0):
+                if d_s == 0.0 and d_t == 0.0:
+                    continue
+                val = rss(_square_cover(qs, e_inv, ramp_px, sc, c_t + d_t * step_t))
+                if not math.isnan(val) and val < best_square:
+                    best_square, best_sc, best_t = val, sc, c_t + d_t * step_t
+    return best_disc, best_square
 
 
 def square_log_ratio(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec,
@@ -183,8 +244,11 @@ def square_log_ratio(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec,
                                             DISC_QUANTILE, MIN_SIDE_CONTRAST)
     if n_ring < MIN_PX or n_core < MIN_PX // 4 or np.count_nonzero(seen) < min_sides:
         return None
-    e_inv = np.linalg.inv(e_mat)
-    u_mat, sv, _ = np.linalg.svd(e_mat)
+    e_inv = dd._inv2(e_mat)
+    # E's singular values and left vectors are the semi-axes and their directions (its
+    # columns; an SVD call costs ~10x that)
+    semi_px = 0.5 * np.asarray(det.axes_px, dtype=float)
+    u_mat = e_mat / semi_px
     # the band: from INNER_Q out to the largest square's corners and their blur (the
     # distance past the rim to first order, (|q| - big_q) / |grad |q||), on the sides seen
     pad_px = BAND_SIGMAS * sig + BAND_PAD_PX
@@ -208,25 +272,23 @@ def square_log_ratio(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec,
     # (the outline's pixels clear of the lines only)
     clear_px = np.asarray(half_widths, dtype=np.float64) + (LINE_PAD_SIGMAS * sig + LINE_PAD_PX)
     (ia, ib), (ic, id_) = e_inv
+    band_q = big_q + pad_px / float(semi_px.min())
     sel, px_per_q = kn.outline_band(win.pix, q, rq, seen, float(ia), float(ib), float(ic),
-                                    float(id_), INNER_Q, big_q + pad_px / float(sv[1]), pad_px,
-                                    big_q, float(lc[0]), float(lc[1]),
-                                    np.ascontiguousarray(thetas, dtype=np.float64), clear_px,
-                                    MAX_PX)
+                                    float(id_), INNER_Q, band_q, pad_px, big_q, float(lc[0]),
+                                    float(lc[1]),
+                                    np.ascontiguousarray(thetas, dtype=np.float64), clear_px)
     if len(sel) < MIN_PX:
         return None
-    bg = win.background(sel, c, u_mat * (sv * big_q + fill_px))
+    bg = win.background(sel, c, u_mat * (semi_px * big_q + fill_px))
     w = win.sw[sel]
     y_w, bg_w = win.lin[sel] * w, bg * w
     # the blurred edges as the verification's outline model: a ramp of blur.ramp_px across
     # the edge, the distance to it to first order (the rim's: (s - |q|) / |grad |q||; a
     # strip's: (h - |u|) / |grad u|)
-    grad_u = np.cos(TURNS_RAD)[:, None] * e_inv[0] + np.sin(TURNS_RAD)[:, None] * e_inv[1]
-    grad_v = -np.sin(TURNS_RAD)[:, None] * e_inv[0] + np.cos(TURNS_RAD)[:, None] * e_inv[1]
     best_disc, best_square = kn.outline_rss(
-        q[sel], rq[sel], px_per_q / blur.ramp_px, bg_w, w, y_w, SCALES, TURNS_RAD,
-        SQUARE_HALF_SIDE_Q * SCALES, blur.ramp_px * np.hypot(grad_u[:, 0], grad_u[:, 1]),
-        blur.ramp_px * np.hypot(grad_v[:, 0], grad_v[:, 1]))
+        q[sel], rq[sel], px_per_q / blur.ramp_px, bg_w, w, y_w, SCALES, SQUARE_SCALES,
+        SQUARE_TURNS_RAD, SQUARE_HALF_SIDE_Q, np.ascontiguousarray(e_inv), blur.ramp_px,
+        float(SCALES[0]), float(SCALES[-1]), DISC_HALVINGS, SQUARE_HALVINGS)
     if not (best_disc > 0.0 and best_square > 0.0):  # (NaN: none could be fitted)
         return None
     return OutlineFit(math.log(best_disc / best_square), int(np.count_nonzero(seen)))

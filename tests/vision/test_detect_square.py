@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -72,6 +73,33 @@ def test_targets_of_14_to_28_px_read_disc(noise: dict) -> None:
     assert max(ratios) < dp._OUTLINE_MAX_LOG_RATIO - 0.05
 
 
+def test_the_log_ratio_is_steady_under_sub_pixel_changes_of_the_ellipse() -> None:
+    """The targets of `test_targets_of_14_to_28_px_read_disc` in high noise, their found
+    ellipse's centre moved 0.1 px eight ways: the log ratio moves by under 0.1 on each (a
+    regular subsample of the outline's pixels, before, moved 0.06-0.34: another sample of
+    the rim for each move, 0.2 on 3 of 12)."""
+    spec, cfg = TargetSpec(), PatternConfig()
+    spreads = []
+    for i, (dist, obl) in enumerate((d, o) for d in (35.0, 45.0, 55.0, 65.0)
+                                    for o in (0.0, 30.0, -30.0)):
+        rng = np.random.default_rng(100 + i)
+        pose, placement = facing_target(dist, obl, camera_height_m=1.5,
+                                        center_up_m=float(rng.uniform(0.5, 1.0)),
+                                        roll_deg=float(rng.uniform(0.0, 90.0)), spec=spec)
+        frame = render_scene(CAM, pose, placement,
+                             SceneOptions(background="outdoor", **HIGH_NOISE), rng)
+        det = dp.detect_pattern(frame.image, cfg, spec)[0]
+        ratios = []
+        for a in np.arange(8) * math.pi / 4.0:
+            moved = dataclasses.replace(det, ellipse_center_px=det.ellipse_center_px
+                                        + 0.1 * np.array([math.cos(a), math.sin(a)]))
+            fit = square_log_ratio(frame.image, moved, spec, cfg)
+            assert fit is not None
+            ratios.append(fit.log_ratio)
+        spreads.append(max(ratios) - min(ratios))
+    assert max(spreads) < 0.1, np.round(spreads, 3)
+
+
 def _outline_frame(seed: int, semi_px: float, ratio: float, angle_deg: float
                    ) -> tuple[np.random.Generator, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                               np.ndarray]:
@@ -111,7 +139,7 @@ def test_the_outline_sides_kernel_is_its_numpy_form(seed, semi_px, ratio, angle_
 @given(**_OUTLINE, n_lines=st.integers(0, 3), hw_px=st.floats(0.3, 3.0))
 def test_the_outline_band_kernel_is_its_numpy_form(seed, semi_px, ratio, angle_deg, n_lines,
                                                     hw_px) -> None:
-    """The outline's pixels (their subsample too) and their px per |q|, compiled, are the
+    """The outline's pixels and their px per |q|, compiled, are the
     numpy form's."""
     rng, pix, c, e_mat, q, rq = _outline_frame(seed, semi_px, ratio, angle_deg)
     seen = rng.uniform(size=ds.N_SIDES) < 0.8
@@ -122,30 +150,38 @@ def test_the_outline_band_kernel_is_its_numpy_form(seed, semi_px, ratio, angle_d
     big_q = 1.4
     args = (seen, e_inv, big_q + 2.0 / semi_px, 3.5, big_q, lc, thetas, clear)
     idx, ppq = kn.outline_band(pix, q, rq, seen, *e_inv.ravel(), ds.INNER_Q, args[2], args[3],
-                               big_q, lc[0], lc[1], thetas, clear, ds.MAX_PX)
+                               big_q, lc[0], lc[1], thetas, clear)
     ref_idx, ref_ppq = ds._outline_band_numpy(pix, q, rq, *args)
     assert np.array_equal(idx, ref_idx)
     assert np.allclose(ppq, ref_ppq, rtol=1e-12, atol=0.0)
 
 
 @settings(max_examples=30, deadline=None)
-@given(**_OUTLINE, n_px=st.integers(0, 300), contrast=st.floats(0.0, 1.0))
-def test_the_outline_shape_grid_kernel_is_its_numpy_form(seed, semi_px, ratio, angle_deg, n_px,
-                                                         contrast) -> None:
+@given(**_OUTLINE, n_px=st.integers(0, 2500), contrast=st.floats(0.0, 1.0),
+       square=st.booleans(), ramp_px=st.floats(0.8, 3.0))
+def test_the_outline_shape_search_kernel_is_its_numpy_form(seed, semi_px, ratio, angle_deg,
+                                                           n_px, contrast, square, ramp_px
+                                                           ) -> None:
     """The best disc's and the best square's residual sums, compiled, are the numpy form's
-    to rounding (NaN alike where nothing can be fitted: no pixels, or no contrast)."""
+    to rounding (NaN alike where nothing can be fitted: no pixels, or no contrast), on a
+    dark disc or a dark square turned some way (the searches led elsewhere)."""
     rng, _, _, e_mat, q, rq = _outline_frame(seed, semi_px, ratio, angle_deg)
     sel = rng.choice(len(rq), size=min(n_px, len(rq)), replace=False)
     qs, r = q[sel], rq[sel]
+    e_inv = np.linalg.inv(e_mat)
     per_ramp = rng.uniform(0.5, 10.0, len(sel))
     w = rng.uniform(0.5, 2.0, len(sel))
     bg = rng.uniform(0.2, 0.8, len(sel))
-    light = np.where(r < 1.0, bg * (1.0 - contrast), bg) + rng.normal(0.0, 0.01, len(sel))
-    ramp_u, ramp_v = rng.uniform(0.05, 0.5, len(ds.TURNS_RAD)), rng.uniform(0.05, 0.5,
-                                                                          len(ds.TURNS_RAD))
-    got = kn.outline_rss(qs, r, per_ramp, bg * w, w, light * w, ds.SCALES, ds.TURNS_RAD,
-                         ds.SQUARE_HALF_SIDE_Q * ds.SCALES, ramp_u, ramp_v)
-    ref = ds._outline_rss_numpy(qs, r, per_ramp, bg * w, w, light * w, ramp_u, ramp_v)
+    turn = rng.uniform(0.0, 0.5 * math.pi)
+    inside = (np.maximum(np.abs(math.cos(turn) * qs[:, 0] + math.sin(turn) * qs[:, 1]),
+                         np.abs(-math.sin(turn) * qs[:, 0] + math.cos(turn) * qs[:, 1]))
+              < rng.uniform(0.7, 1.0)) if square else r < rng.uniform(0.8, 1.15)
+    light = np.where(inside, bg * (1.0 - contrast), bg) + rng.normal(0.0, 0.01, len(sel))
+    got = kn.outline_rss(qs, r, per_ramp, bg * w, w, light * w, ds.SCALES, ds.SQUARE_SCALES,
+                         ds.SQUARE_TURNS_RAD, ds.SQUARE_HALF_SIDE_Q, e_inv, ramp_px,
+                         float(ds.SCALES[0]), float(ds.SCALES[-1]), ds.DISC_HALVINGS,
+                         ds.SQUARE_HALVINGS)
+    ref = ds._outline_rss_numpy(qs, r, per_ramp, bg * w, w, light * w, e_inv, ramp_px)
     for a, b in zip(got, ref, strict=True):
         assert (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=1e-7,
                                                                  abs_tol=1e-12)
@@ -156,13 +192,14 @@ def test_crosses_along_a_dark_squares_diagonals_read_square(
     """64 x 64 tiles (tests/data/fp_cross_on_square_diagonals.png, 2 rows of 5) about 12-21
     px dark squares crossed along their diagonals (render's crossing_lines with the angles
     fixed there; 640 x 480, low and high noise, dev seed 302): the lines hide the corners.
-    With the outline's pixels 2 blur sigmas + 0.5 px clear of the lines (before) each is
-    taken; with them 0.5 sigma + 0.5 px clear, the corners' wedges beside the lines' ends
-    seen, none is."""
+    With the outline's pixels 2 blur sigmas + 0.5 px clear of the lines (before) each was
+    taken (8 of 10 since the square's finer search: the other two read 0.21 and 0.24);
+    with them 0.5 sigma + 0.5 px clear, the corners' wedges beside the lines' ends seen,
+    none is."""
     spec, cfg = TargetSpec(), PatternConfig()
     img = cv2.imread(str(DATA / "fp_cross_on_square_diagonals.png"), cv2.IMREAD_GRAYSCALE)
     tiles = [np.ascontiguousarray(img[r:r + 64, c:c + 64]) for r in (0, 64)
              for c in range(0, 320, 64)]
     assert not any(dp.detect_pattern(t, cfg, spec) for t in tiles)
     monkeypatch.setattr(ds, "LINE_PAD_SIGMAS", 2.0)
-    assert all(dp.detect_pattern(t, cfg, spec) for t in tiles)
+    assert sum(bool(dp.detect_pattern(t, cfg, spec)) for t in tiles) >= 8
