@@ -1373,32 +1373,6 @@ _RULED_OUT_SIZES = (0.67, 1.5)  # a crossing's disc this many times the radius o
 # merged with dark grass, or a larger one about it, is)
 
 
-# The crossing-led search verifies one start of each shape at a place: a start of the same
-# axis ratio as one tried before it, its centre within this many of that one's semi-minor
-# axes and its semi-major axis within _RULED_OUT_SIZES of that one's, is skipped (not
-# counted against the verifications), the next start tried instead; it reads the same
-# disc, whose first levels or verification refused it already (each crossing is found in
-# two shapes and at up to three pyramid levels, and its shapes' sizes step by 1.33x: on
-# dark grass at 1280 x 960 the 4 verifications of a 20 m target at 60 degrees went to one
-# clutter crossing's near-copies or the target's own at too small a size, all refused by
-# their levels: 117 -> 120 of 128 found on development seed 1401's darkest backgrounds)
-_SAME_START_PLACE_Q = 0.25
-_Start = tuple[NDArray, float, float, float]  # a start: (centre px, semi-major px, semi-minor
-# px, axis ratio)
-
-
-def _same_start(start: _Start, tried: _Start) -> bool:
-    """Whether `start` is the start `tried` again: the same axis ratio, its centre within
-    _SAME_START_PLACE_Q of `tried`'s semi-minor axis, its semi-major axis within
-    _RULED_OUT_SIZES of `tried`'s."""
-    center, semi_major, _, ratio = start
-    t_center, t_semi_major, t_semi_minor, t_ratio = tried
-    return ratio == t_ratio \
-        and float(np.hypot(*(center - t_center))) <= _SAME_START_PLACE_Q * t_semi_minor \
-        and _RULED_OUT_SIZES[0] * t_semi_major <= semi_major \
-        <= _RULED_OUT_SIZES[1] * t_semi_major
-
-
 def _ruled_out_at(center_px: NDArray, semi_major_px: float,
                   ruled_out: list[tuple[NDArray, float]] | None) -> bool:
     """Whether a disc of `semi_major_px` about `center_px` is the shape of a region ruled
@@ -1560,17 +1534,11 @@ def _crossings_verified(gray: NDArray[np.uint8], cfg: PatternConfig, spec: Targe
             first.append(j)
     order = np.argsort(-ncc, axis=None, kind="stable")
     rest = [j for j in order[ncc.flat[order] >= min_ncc].tolist() if j not in first]
-
-    def start(j: int) -> _Start:
-        return (large[j // n_shapes].center_px, float(semi_a[j]), float(semi_b[j]),
-                float(shapes.flat[2 * j + 1]))
-
     tries: list[int] = []  # (the starts verified, in order, unless one passes first)
     for j in first + rest:
         if len(tries) >= max_verified:
             break
-        if (j in first or not ruled_out_here(j)) \
-                and not any(_same_start(start(j), start(k)) for k in tries):
+        if j in first or not ruled_out_here(j):
             tries.append(j)
     # (most starts of a target-free frame fail the verification's first levels - a
     # crossing of bright lines on grass has no dark disc: 318 of 344 on dev seed 34's

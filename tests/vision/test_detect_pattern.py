@@ -21,7 +21,6 @@ from vision import detect_regions as rg
 from vision import detect_small as sp
 from vision.camera import CameraModel
 from vision.detect import DetectConfig, Detection, PatternConfig, detect
-from vision.detect_candidates import CrossCandidate
 from vision.render import SceneOptions, facing_target, make_background, render_scene
 from vision.target import TargetSpec
 
@@ -770,8 +769,7 @@ def test_a_crossing_is_verified_at_its_next_best_shapes(monkeypatch: pytest.Monk
     each crossing at the best size of its own shape only (the first look over a grid of
     sizes and axis ratios ranks the disc's true shape below that one, and the verification
     started there fails): found within 0.5 px with the next best first looks verified, and
-    not without them (nor the lines-end look, which finds seed 62 too; nor the skipping of a
-    start tried already, which takes a next best look in its place)."""
+    not without them (nor the lines-end look, which finds seed 62 too)."""
     cfg, spec = PatternConfig(), TargetSpec()
     for seed in (62, 187):
         frame = _off_centre_narrow_scene(seed)
@@ -781,7 +779,6 @@ def test_a_crossing_is_verified_at_its_next_best_shapes(monkeypatch: pytest.Monk
         with monkeypatch.context() as m:
             m.setattr(dp, "_CROSS_MAX_LOOKS_VERIFIED", dp._CROSS_MAX_VERIFIED)
             m.setattr(dp, "_lines_end_led", lambda *args: None)
-            m.setattr(dp, "_SAME_START_PLACE_Q", -1.0)
             found = dp.detect_pattern(frame.image, cfg, spec, full_width_px=640)
             assert not found or np.hypot(*(found[0].center_px - frame.truth.center_px)) \
                 > 0.25 * frame.truth.diameter_px, seed
@@ -1551,49 +1548,3 @@ def _small_best(ncc: float = 0.95, disc_ratio: float = 0.4) -> sp._SmallBest:
     fit = sp._SmallFit(ncc, thetas, np.array([0.5, 0.5]), disc_ratio, 4.0, 0.0, ncc, 100.0)
     return sp._SmallBest(fit, np.eye(2) * 5.0, (1.0, 1.0, 0.0))
 
-
-
-def test_the_crossing_led_search_verifies_a_start_once_at_its_place(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    """Five copies of one crossing on plain grass (a crossing is found in two shapes and at
-    up to three pyramid levels), their first looks the best: the first copy's start is
-    refused by its levels and the others are that start again, not counted against the 4
-    verifications, so the target's crossing, whose first looks score lower, is verified
-    and found within 0.5 px; with each copy counted, the 4 go to the copies and nothing is
-    found."""
-    cfg, spec = PatternConfig(), TargetSpec()
-    frame = _high_noise_scene(5, 30.0, 0.0)
-    truth = np.asarray(frame.truth.center_px, dtype=float)
-    r_px = 0.5 * frame.truth.diameter_px
-    grass = np.array([truth[0] + (150.0 if truth[0] < 320 else -150.0), truth[1]])
-    target = CrossCandidate(truth, r_px, 1.0, 1.0, 1.0, 1.0)
-    copies = [CrossCandidate(grass + 0.1 * k, r_px, 1.0, 1.0, 1.0, 1.0) for k in range(5)]
-
-    def first_looks(gray, centers, e_mats, spec, blur):
-        # (each copy's own shape 0.9 and its others below the search's bound; the target's
-        # own shape 0.6, its others 0.5)
-        own = np.isclose(e_mats[:, 0, 1], r_px) & np.isclose(e_mats[:, 1, 0], r_px)
-        at_target = np.hypot(*(centers - truth).T) < 1e-9
-        return np.where(at_target, np.where(own, 0.6, 0.5), np.where(own, 0.9, 0.0))
-
-    monkeypatch.setattr(dp, "_first_looks", first_looks)
-    monkeypatch.setattr(dp, "_lines_end_led", lambda *args: None)
-    args = (frame.image, cfg, spec, copies + [target], 16.0, 96.0, dp._CROSS_MAX_LOOKS_VERIFIED,
-            None, None, [], [])
-    det = dp._crossings_verified(*args)
-    assert det is not None and np.hypot(*(det.center_px - truth)) < 0.5
-    monkeypatch.setattr(dp, "_SAME_START_PLACE_Q", -1.0)
-    assert dp._crossings_verified(*args) is None
-
-
-def test_a_start_is_the_same_start_at_its_place_shape_and_size_only() -> None:
-    """`_same_start`: the same axis ratio, the centre within a quarter of the tried start's
-    semi-minor axis, the semi-major axis within _RULED_OUT_SIZES of its; any of these off,
-    another start."""
-    tried = (np.array([100.0, 100.0]), 20.0, 9.0, 0.45)
-    assert dp._same_start((np.array([101.5, 101.0]), 26.0, 11.7, 0.45), tried)
-    assert dp._same_start((np.array([100.0, 100.0]), 14.0, 6.3, 0.45), tried)
-    assert not dp._same_start((np.array([100.0, 100.0]), 20.0, 13.0, 0.65), tried)
-    assert not dp._same_start((np.array([102.0, 101.5]), 20.0, 9.0, 0.45), tried)
-    assert not dp._same_start((np.array([100.0, 100.0]), 31.0, 14.0, 0.45), tried)
-    assert not dp._same_start((np.array([100.0, 100.0]), 13.0, 5.9, 0.45), tried)
