@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -19,7 +20,7 @@ from vision import detect_pattern as dp
 from vision import detect_square as ds
 from vision.detect import PatternConfig
 from vision.detect_square import square_log_ratio
-from vision.render import SceneOptions, facing_target, render_scene
+from vision.render import RenderedFrame, SceneOptions, facing_target, render_scene
 from vision.target import TargetSpec
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -48,6 +49,21 @@ def test_crosses_on_dark_squares_that_pass_every_other_test_read_square(
         assert fit.sides_seen >= dp._OUTLINE_MIN_SIDES
 
 
+def _targets_of_14_to_28_px(noise: dict, spec: TargetSpec
+                            ) -> Iterator[tuple[tuple[float, float], RenderedFrame]]:
+    """The target at 35-65 m, straight on and at +-30 degrees, turned about its normal, on an
+    outdoor background: ((distance m, obliquity deg), rendered frame), 12 of them, the same
+    draws for each caller."""
+    for i, (dist, obl) in enumerate((d, o) for d in (35.0, 45.0, 55.0, 65.0)
+                                    for o in (0.0, 30.0, -30.0)):
+        rng = np.random.default_rng(100 + i)
+        pose, placement = facing_target(dist, obl, camera_height_m=1.5,
+                                        center_up_m=float(rng.uniform(0.5, 1.0)),
+                                        roll_deg=float(rng.uniform(0.0, 90.0)), spec=spec)
+        yield (dist, obl), render_scene(CAM, pose, placement,
+                                        SceneOptions(background="outdoor", **noise), rng)
+
+
 @pytest.mark.parametrize("noise", [LOW_NOISE, HIGH_NOISE], ids=["low", "high"])
 def test_targets_of_14_to_28_px_read_disc(noise: dict) -> None:
     """The target at 35-65 m (28-15 px at 640 x 480; 14 px at 65 m and 30 degrees),
@@ -55,14 +71,7 @@ def test_targets_of_14_to_28_px_read_disc(noise: dict) -> None:
     its outline reads a disc, under the bound by a margin."""
     spec, cfg = TargetSpec(), PatternConfig()
     ratios = []
-    for i, (dist, obl) in enumerate((d, o) for d in (35.0, 45.0, 55.0, 65.0)
-                                    for o in (0.0, 30.0, -30.0)):
-        rng = np.random.default_rng(100 + i)
-        pose, placement = facing_target(dist, obl, camera_height_m=1.5,
-                                        center_up_m=float(rng.uniform(0.5, 1.0)),
-                                        roll_deg=float(rng.uniform(0.0, 90.0)), spec=spec)
-        frame = render_scene(CAM, pose, placement, SceneOptions(background="outdoor", **noise),
-                             rng)
+    for (dist, obl), frame in _targets_of_14_to_28_px(noise, spec):
         dets = dp.detect_pattern(frame.image, cfg, spec)
         assert dets, (dist, obl)
         assert np.hypot(*(dets[0].center_px - frame.truth.center_px)) < 2.0
@@ -80,14 +89,7 @@ def test_the_log_ratio_is_steady_under_sub_pixel_changes_of_the_ellipse() -> Non
     the rim for each move, 0.2 on 3 of 12)."""
     spec, cfg = TargetSpec(), PatternConfig()
     spreads = []
-    for i, (dist, obl) in enumerate((d, o) for d in (35.0, 45.0, 55.0, 65.0)
-                                    for o in (0.0, 30.0, -30.0)):
-        rng = np.random.default_rng(100 + i)
-        pose, placement = facing_target(dist, obl, camera_height_m=1.5,
-                                        center_up_m=float(rng.uniform(0.5, 1.0)),
-                                        roll_deg=float(rng.uniform(0.0, 90.0)), spec=spec)
-        frame = render_scene(CAM, pose, placement,
-                             SceneOptions(background="outdoor", **HIGH_NOISE), rng)
+    for _, frame in _targets_of_14_to_28_px(HIGH_NOISE, spec):
         det = dp.detect_pattern(frame.image, cfg, spec)[0]
         ratios = []
         for a in np.arange(8) * math.pi / 4.0:
