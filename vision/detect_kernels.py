@@ -3409,6 +3409,24 @@ def _cholesky_solve(nm: NDArray, rhs: NDArray) -> tuple[NDArray, float]:
 
 
 @njit(cache=True)
+def _add_normal_row(nm: NDArray, rhs: NDArray, row: NDArray, rhs_weight: float) -> None:
+    """One least-squares row into the normal equations' lower triangle, in place:
+    nm += row row^T (j >= m only), rhs += rhs_weight row."""
+    for j in range(len(row)):
+        rhs[j] += row[j] * rhs_weight
+        for m in range(j + 1):
+            nm[j, m] += row[j] * row[m]
+
+
+@njit(cache=True)
+def _mirror_lower(nm: NDArray) -> None:
+    """The lower triangle copied onto the upper, in place (a symmetric matrix whole)."""
+    for j in range(nm.shape[0]):
+        for m in range(j + 1, nm.shape[0]):
+            nm[j, m] = nm[m, j]
+
+
+@njit(cache=True)
 def fit_ellipse(pts: NDArray) -> tuple[bool, float, float, float, float, float]:
     """cv2.fitEllipse of float32 points (n >= 6): (solved, centre x, y, full axes w, h,
     angle deg), OpenCV's steps in its order and roundings: the points less their float32
@@ -3433,13 +3451,8 @@ def fit_ellipse(pts: NDArray) -> tuple[bool, float, float, float, float, float]:
     for i in range(n):
         px, py = dx[i] * scale, dy[i] * scale
         row[0], row[1], row[2], row[3], row[4] = -px * px, -py * py, -px * py, px, py
-        for j in range(5):
-            rhs[j] += row[j] * 10000.0
-            for m in range(j + 1):
-                nm[j, m] += row[j] * row[m]
-    for j in range(5):
-        for m in range(j + 1, 5):
-            nm[j, m] = nm[m, j]
+        _add_normal_row(nm, rhs, row, 10000.0)
+    _mirror_lower(nm)
     gfp, pivots = _cholesky_solve(nm, rhs)
     m00, m01, m11 = 2.0 * gfp[0], gfp[2], 2.0 * gfp[1]
     det = m00 * m11 - m01 * m01
@@ -3451,13 +3464,8 @@ def fit_ellipse(pts: NDArray) -> tuple[bool, float, float, float, float, float]:
     for i in range(n):
         ux, uy = dx[i] * scale - r0, dy[i] * scale - r1
         row3[0], row3[1], row3[2] = ux * ux, uy * uy, ux * uy
-        for j in range(3):
-            rhs3[j] += row3[j]
-            for m in range(j + 1):
-                nm3[j, m] += row3[j] * row3[m]
-    for j in range(3):
-        for m in range(j + 1, 3):
-            nm3[j, m] = nm3[m, j]
+        _add_normal_row(nm3, rhs3, row3, 1.0)
+    _mirror_lower(nm3)
     g, pivots = _cholesky_solve(nm3, rhs3)
     if pivots < FIT_ELLIPSE_MIN_PIVOT:
         return False, 0.0, 0.0, 0.0, 0.0, 0.0
