@@ -1498,7 +1498,7 @@ def disc_problem(pix: NDArray, lin: NDArray, sw: NDArray, lin_img: NDArray, x0: 
     near the lines (indices into the band), their offsets to the bars' edges (2 x bars, M),
     the bars' ends' inward shift and half the curvature there (zeros unless `bar_ends`),
     and False where the fill's ellipse is singular (the caller then takes the numpy form).
-    The fill's ellipse is fill_u diag(fill_axes) (`e_fill`), the model's E0 = u_mat
+    The fill's ellipse is fill_u diag(fill_axes) (`_columns_scaled`), the model's E0 = u_mat
     diag(sv), its scales (s0, s1); the lines cross at (lx, ly) at angles whose -sin and cos
     are given, `half_widths` their half-widths (px). Plain products where numpy's are
     BLAS's (the fill's quadratic form, the curvature's frame), and libm's erf and exp for
@@ -1518,11 +1518,7 @@ def disc_problem(pix: NDArray, lin: NDArray, sw: NDArray, lin_img: NDArray, x0: 
     empty_m = np.zeros(0, np.int64)
     # the background (`_Window.background`): rows' and columns' fills weighed by how well
     # each line's two ends agree
-    e_fill = np.empty((2, 2))
-    for a in range(2):
-        for b in range(2):
-            e_fill[a, b] = fill_u[a, b] * fill_axes[b]
-    qf, ok = _inv2(e_fill)
+    _, qf, ok = _columns_scaled(fill_u, fill_axes[0], fill_axes[1])
     if not ok:
         return (pix_s, lin_s, sw_s, lin_s.copy(), empty_m, np.zeros((2 * n_bars, 0)),
                 np.zeros(0), np.zeros(0), False)
@@ -3565,11 +3561,7 @@ def disc_fit(gray: NDArray, cx: float, cy: float, u_mat: NDArray, sv: NDArray,
             lin[k], sw[k] = lin_lut[v], sw_lut[v]
             pix[k, 0], pix[k, 1] = x0 + c, y0 + r
             k += 1
-    e0 = np.empty((2, 2))
-    for a in range(2):
-        for b in range(2):
-            e0[a, b] = u_mat[a, b] * sv[b]
-    e0_inv, ok = _inv2(e0)
+    e0, e0_inv, ok = _columns_scaled(u_mat, sv[0], sv[1])
     if not ok:
         return 2, theta, none, np.zeros((0, 5)), none, 0.0, none
     p_sv = np.array([math.hypot(e0[0, 0], e0[1, 0]), math.hypot(e0[0, 1], e0[1, 1])])
@@ -3670,10 +3662,7 @@ def _line_half_widths(e0: NDArray, s0: float, s1: float, thetas: NDArray,
                       half_width_q: float) -> NDArray:
     """vision.disc_diameter._half_widths through E0 diag(s0, s1): each line's half-width
     (px), `half_width_q` radii over |E^-T n|, n its unit normal in the disc's frame."""
-    e = np.empty((2, 2))
-    e[0, 0], e[0, 1], e[1, 0], e[1, 1] = e0[0, 0] * s0, e0[0, 1] * s1, e0[1, 0] * s0, \
-        e0[1, 1] * s1
-    inv, _ = _inv2(e)
+    _, inv, _ = _columns_scaled(e0, s0, s1)
     i00, i01, i10, i11 = inv[0, 0], inv[0, 1], inv[1, 0], inv[1, 1]
     out = np.empty(thetas.shape[0])
     for b in range(thetas.shape[0]):
@@ -3684,3 +3673,15 @@ def _line_half_widths(e0: NDArray, s0: float, s1: float, thetas: NDArray,
         out[b] = half_width_q / max(math.hypot(i00 * n0 + i10 * n1, i01 * n0 + i11 * n1),
                                     1e-12)
     return out
+
+
+@njit(cache=True)
+def _columns_scaled(m: NDArray, s0: float, s1: float) -> tuple[NDArray, NDArray, bool]:
+    """m diag(s0, s1) (a 2 x 2 frame's columns scaled: E = U diag(sv), the fill's ellipse,
+    E0 diag(s)), its inverse by `_inv2` and False if that is singular (the inverse then
+    unset). Each entry one product, as the loops it replaces formed them."""
+    e = np.empty((2, 2))
+    e[0, 0], e[0, 1] = m[0, 0] * s0, m[0, 1] * s1
+    e[1, 0], e[1, 1] = m[1, 0] * s0, m[1, 1] * s1
+    inv, ok = _inv2(e)
+    return e, inv, ok

@@ -41,6 +41,24 @@ def test_a_singular_normal_matrix_is_reported_not_inverted() -> None:
     assert ok and np.allclose(inv @ m, np.eye(3), atol=1e-14)
 
 
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 100_000), singular=st.booleans())
+def test_a_frames_scaled_columns_are_its_product_with_the_scales(seed, singular) -> None:
+    # m diag(s) entry for entry as numpy forms it (the same products, so the same bits),
+    # its inverse against numpy's, and a singular frame reported
+    rng = np.random.default_rng(seed)
+    m = rng.normal(size=(2, 2)) * 10.0 ** rng.uniform(-2.0, 2.0)
+    if singular:
+        m[:, 1] = m[:, 0] * rng.uniform(-3.0, 3.0)
+    s0, s1 = rng.uniform(0.05, 20.0, size=2)
+    e, inv, ok = kn._columns_scaled(m, s0, s1)
+    assert np.array_equal(e, m * np.array([s0, s1]))
+    det = e[0, 0] * e[1, 1] - e[0, 1] * e[1, 0]
+    assert ok == (det != 0.0)
+    if not singular:
+        assert ok and np.allclose(inv, np.linalg.inv(e), rtol=1e-9, atol=0.0)
+
+
 def _disc_case(dist_m: float, obliq_deg: float, roll_deg: float, seed: int, lines: bool
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[float]]:
     """A noisy textured render of a disc and fit_diameter's inputs about it: the image, a
