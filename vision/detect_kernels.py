@@ -1860,20 +1860,25 @@ def dedupe_kept(ctr: NDArray, covs: NDArray) -> NDArray:
 def q_coords(pix: NDArray, cx: float, cy: float, a: float, b: float, c: float, d: float
              ) -> tuple[NDArray, NDArray]:
     """The pixels (N, 2) in the frame of the ellipse p = (cx, cy) + E q, E = [[a, b], [c,
-    d]]: q (N, 2) and |q| (N,), in one pass (vision.detect_fit.q_coords_numpy's
-    operations, in its order: the same values to the bit), where numpy's seven calls over
-    a verification window cost ~10x the arithmetic."""
+    d]]: q (N, 2) and |q| (N,) (vision.detect_fit.q_coords_numpy's operations, in its
+    order: the same values to the bit), where numpy's seven calls over a verification
+    window cost ~10x the arithmetic."""
     n = pix.shape[0]
     q = np.empty((n, 2))
     rq = np.empty(n)
     det = a * d - b * c
+    # (over flat views of the (N, 2) arrays, q and then |q| in a loop each: the compiler
+    # vectorises these, not the one loop over 2-d indices, ~3x the time; the same
+    # operations, so the same values)
+    p_flat = np.ascontiguousarray(pix).reshape(-1)
+    q_flat = q.reshape(-1)
     for i in range(n):
-        dx = pix[i, 0] - cx
-        dy = pix[i, 1] - cy
-        q0 = (d * dx - b * dy) / det
-        q1 = (a * dy - c * dx) / det
-        q[i, 0] = q0
-        q[i, 1] = q1
+        dx = p_flat[2 * i] - cx
+        dy = p_flat[2 * i + 1] - cy
+        q_flat[2 * i] = (d * dx - b * dy) / det
+        q_flat[2 * i + 1] = (a * dy - c * dx) / det
+    for i in range(n):
+        q0, q1 = q_flat[2 * i], q_flat[2 * i + 1]
         rq[i] = math.sqrt(q0 * q0 + q1 * q1)
     return q, rq
 
