@@ -342,6 +342,20 @@ def _harmonic(phi: NDArray, r: NDArray, k: int) -> tuple[float, float]:
 
 _HARMONIC_MIN_POINTS = 8   # `_harmonic` from this many rim points ...
 _HARMONIC_MIN_DET = 1e-9   # ... and its normal matrix's |determinant| at least this
+_QUARTER_RAD = 0.5 * math.pi  # a quarter of the rim (one period of its 4th harmonic) ...
+_QUARTER_STEPS = 8            # ... left out from this many evenly spaced angles in turn
+
+
+def _least_quarter_out_harmonic(phi: NDArray, r: NDArray, k: int) -> float:
+    """The least k-th harmonic amplitude of r(phi) (`_harmonic`'s) with a quarter of the
+    rim left out, over _QUARTER_STEPS quarters in turn: a square's four corners keep it
+    whichever quarter is gone, a run of rim points read off the rim in one place (a
+    target's rim beside a line's end) does not."""
+    amp_min = math.inf
+    for i in range(_QUARTER_STEPS):
+        keep = np.mod(phi - i * (2.0 * math.pi / _QUARTER_STEPS), 2.0 * math.pi) >= _QUARTER_RAD
+        amp_min = min(amp_min, _harmonic(phi[keep], r[keep], k)[0])
+    return amp_min
 
 
 def _harmonic_numpy(phi: NDArray, r: NDArray, k: int) -> tuple[float, float]:
@@ -611,12 +625,24 @@ def _check_rim(rim: RimFit, lv: _Levels, cfg: PatternConfig, trace: list[str] | 
     # 14 px: below it the least-squares error is too small for the rim's noise. 9.6-12 px
     # targets in high noise, their rims fitted at 12.1-13.8 px, read 4-6 errors over the
     # bound (fresh seeds 141-142, 80-100 m), and under 12 px the pixel grid biases a
-    # target's harmonic too (up to 3.5 errors over at 8-10 px).
+    # target's harmonic too (up to 3.5 errors over at 8-10 px). And the harmonic is a
+    # square's only if it stays over the bound whichever quarter of the rim is left out
+    # (by _SQUARE_QUARTER_OUT_KEPT of its excess): a 50 m target at 60 degrees in high
+    # noise (19 x 10 px) has its rim points beside one line's end read 0.2-0.3 radii inward,
+    # 4-8 rays in a run, and 6 of its 685 rim fits on dev seeds 1301-1309 read 3.2-5.6
+    # errors over the bound so (the run's residuals are correlated: the error is too
+    # small); left out, the harmonic fell to -0.5-0.67 of its excess (5 under 0.3), that
+    # of the 51 crosses on squares over 3 errors on 600 of dev seed 1302's cluttered
+    # target-free frames to 0.22-0.98 (1 under 0.3).
     if mean_px >= _SQUARE_DOUBT_MIN_PX:
         amp, se = rim.square_harmonic()
         pf.note(trace, f"square harmonic {amp:.3f} +- {se:.3f}")
-        if amp - cfg.max_rim_squareness > _SQUARE_SIGMAS * se:
-            return f"{_SQUARE_OUTLINE} ({amp:.3f} +- {se:.3f} 4th harmonic of its radius)"
+        excess = amp - cfg.max_rim_squareness
+        if excess > _SQUARE_SIGMAS * se:
+            amp_quarter_out = _least_quarter_out_harmonic(rim.rim_phi, rim.rim_resid, 4)
+            pf.note(trace, f"square harmonic with a quarter out {amp_quarter_out:.3f}")
+            if amp_quarter_out - cfg.max_rim_squareness >= _SQUARE_QUARTER_OUT_KEPT * excess:
+                return f"{_SQUARE_OUTLINE} ({amp:.3f} +- {se:.3f} 4th harmonic of its radius)"
     if mean_px >= pf.SQUARE_TEST_MIN_PX and rim.squareness > cfg.max_rim_squareness:
         return f"{_SQUARE_RIM} ({rim.squareness:.3f} 4th harmonic of its radius)"
     if rim.minor_px / rim.major_px < cfg.min_axis_ratio:
@@ -764,6 +790,8 @@ _SQUARE_OUTLINE = "rim a square beyond doubt"
 _SQUARE_SIGMAS = 3.0  # standard errors of its 4th harmonic a square's rim is over the bound
 _SQUARE_DOUBT_MIN_PX = pf.SQUARE_TEST_MIN_PX  # ... tested from this mean diameter, as the
 # plain bound
+_SQUARE_QUARTER_OUT_KEPT = 0.3  # ... and with any quarter of its rim left out, its
+# harmonic still over the bound by this share of the whole rim's excess over it
 _WIDE_LINES = "lines wider than the target's"
 _NOT_A_TARGET = (_NOT_ELLIPTICAL, _WIDE_LINES, _SQUARE_OUTLINE)
 _RULES_OUT_ANY_SIZE = (_SQUARE_OUTLINE,)  # the verdicts whose region, of any size, the

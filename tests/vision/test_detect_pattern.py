@@ -461,6 +461,47 @@ def test_a_small_rim_off_its_ellipse_does_not_rule_the_place_out() -> None:
         assert why.startswith(dp._NOT_A_TARGET) == ruled_out
 
 
+# Two rims as _fit_rim fitted them (angles about the ellipse, deg; radial residuals, radii):
+# a 50 m target at 60 degrees in high noise (19.6 x 10.7 px; dev seed 1303, frames.py --per
+# 64 --dist 50 --obl 60 --cond high/none,high/clutter, frame 24), whose points beside one
+# line's end read up to 0.22 radii inward, and a cross on a dark square (23.4 x 21.6 px;
+# dev seed 1302's target-free frames, frame 541)
+_TARGET_RIM_DEG = [69.4, 64.4, 59.3, 54.3, 49.3, 44.3, 355.1, 350.1, 345.2, 340.3, 335.4, 330.4,
+                   325.4, 320.4, 259.4, 254.3, 249.2, 244.2, 239.1, 234.1, 229.1, 224.1, 179.8,
+                   175.0, 170.1, 165.2, 160.2, 155.3, 150.4, 145.4, 140.4, 135.4, 130.4]
+_TARGET_RIM_RESID = [-0.006, -0.000, 0.005, 0.014, 0.009, 0.008, -0.015, -0.018, -0.015, -0.007,
+                     0.027, 0.010, -0.028, -0.020, 0.018, 0.008, 0.006, 0.005, 0.001, 0.007,
+                     -0.007, -0.030, -0.216, -0.133, -0.099, -0.036, 0.120, 0.138, 0.032,
+                     -0.018, -0.024, -0.047, -0.112]
+_SQUARE_RIM_DEG = [72.9, 67.9, 62.8, 57.8, 52.8, 47.8, 42.8, 37.8, 32.9, 27.9, 338.6, 333.6, 328.6,
+                   323.7, 318.6, 313.6, 308.6, 252.8, 247.8, 242.8, 237.7, 232.7, 227.7, 222.8,
+                   217.8, 212.8, 163.6, 158.6, 153.7, 148.7, 143.7, 138.7, 133.7, 128.7]
+_SQUARE_RIM_RESID = [0.058, 0.039, 0.017, -0.019, -0.031, -0.044, -0.036, -0.034, 0.007, 0.026,
+                     0.063, 0.024, -0.006, -0.016, -0.024, -0.035, -0.042, 0.068, 0.029, 0.003,
+                     -0.016, -0.016, -0.032, -0.035, -0.023, 0.000, 0.118, 0.070, 0.034, 0.001,
+                     -0.017, -0.036, -0.043, -0.038]
+
+
+def test_a_rim_read_off_in_one_place_is_no_square_beyond_doubt() -> None:
+    """A square's rim keeps its 4th harmonic over the bound whichever quarter of it is
+    left out (its four corners); a target's rim whose points beside one line's end read
+    inward does not, and is not a square beyond doubt, though its harmonic over all its
+    points is 3 standard errors over the bound (the plain bound still rules its region
+    out: the lines-end look, which found it, may take it)."""
+    cfg = PatternConfig()
+    uniform = dp._Levels(120.0, 20.0, 200.0, 5.0)
+    for deg, resid, beyond_doubt in ((_TARGET_RIM_DEG, _TARGET_RIM_RESID, False),
+                                     (_SQUARE_RIM_DEG, _SQUARE_RIM_RESID, True)):
+        rim = dp.RimFit(np.zeros(2), np.eye(2) * 10.0, 20.0, 20.0, 0.0, 1.0, 0.06,
+                        np.radians(deg), np.asarray(resid))
+        amp, se = rim.square_harmonic()
+        assert amp - cfg.max_rim_squareness > dp._SQUARE_SIGMAS * se
+        why = dp._check_rim(rim, uniform, cfg, None)
+        assert why is not None
+        assert why.startswith(dp._SQUARE_OUTLINE) == beyond_doubt
+        assert why.startswith(dp._SQUARE_RIM) != beyond_doubt
+
+
 def test_a_rim_off_its_ellipse_on_a_varied_background_does_not_rule_the_place_out() -> None:
     """On a background whose spread is a good part of the disc's contrast (dark grass) a
     disc's rim is broken by the grass, and a rim off its ellipse does not rule the place
