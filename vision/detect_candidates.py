@@ -376,14 +376,16 @@ def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
                      ratios: tuple[float, ...] = CROSS_AXIS_RATIOS,
                      min_share: float = CROSS_MIN_SHARE,
                      pyramid: Pyramid | None = None,
-                     coarse_first: bool = False) -> list[CrossCandidate]:
+                     coarse_first: bool = False,
+                     coarse_min_lift_dn: float = COARSE_MIN_LIFT_DN) -> list[CrossCandidate]:
     """The strongest places where `line_count` lines may cross on a disc of `d_min_px`..
     `d_max_px` px, best first, at most `max_count` per pyramid level and shape; the
     harmonic's share of the rings' variance at least `min_share`. `pyramid`: `gray`'s,
     if made already (vision.detect_regions.find_regions': the same levels).
     `coarse_first`: the round shape's points by `_points_coarse_first` on the
     full-resolution level and on levels of COARSE_FIRST_MIN_LEVEL_PX or more (not to the
-    bit `_points`' points: the measured few it misses)."""
+    bit `_points`' points: the measured few it misses), its coarse lift over
+    `coarse_min_lift_dn`."""
     harmonic = 2 * max(1, line_count)
     out: list[CrossCandidate] = []
     pyramid = pyramid or Pyramid(gray)
@@ -404,7 +406,8 @@ def cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: float,
             if coarse_first and shapes[0] == 1.0 \
                     and (scale == 1 or img.size >= COARSE_FIRST_MIN_LEVEL_PX):
                 found = [_points_coarse_first(img, pyramid.level(level + 1), r_level,
-                                              harmonic)] + _points(img, r_level, shapes[1:])
+                                              harmonic, min_lift_dn=coarse_min_lift_dn)] \
+                    + _points(img, r_level, shapes[1:])
             else:
                 found = _points(img, r_level, shapes)
             for ratio, pts in zip(shapes, found, strict=True):

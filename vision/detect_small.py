@@ -25,6 +25,15 @@ from vision.target import TargetSpec
 _CROSS_SAME_PX = 2.0        # two crossings this near are the same place
 _UNDARK_RANKS = 2  # the strongest crossings kept when their disc is no darker than its sides
 # (the target's crossing is the second now and then: 4 of dev far 640's 10 misses)
+# The coarse pass's lift bound (DN, the 2x-reduced level's smoothed point over its box mean;
+# vision.detect_candidates' COARSE_MIN_LIFT_DN, 6, for the crossing-led search): the points
+# over it are most of what the whole-image pass costs (~6000 a cluttered 1280 x 960 frame,
+# each through the coarse ring harmonic and many through the full-resolution windows), and
+# the candidates' own coarse lift reads 10 DN and more (see detect_candidates). At 8 DN
+# the candidates are the same on every frame but 3 of 1224 of dev seed 1102 at 640 x 480 (a
+# second crossing 4-6 px from an 80-100 m target's, the target's kept first) and on all
+# 344 of dev seed 1101 at 1280 x 960.
+SMALL_COARSE_MIN_LIFT_DN = 8.0
 
 
 def _dark_against_sides(gray: NDArray[np.uint8], center: NDArray, d_px: float) -> float:
@@ -67,7 +76,8 @@ def candidates(gray: NDArray[np.uint8], cfg: PatternConfig, d_px: float,
     # what a target-free frame cost more than one with a target at 1280 x 960)
     cands = cross_candidates(gray, d_min, cfg.small_max_diameter_px, n_lines,
                              cfg.small_candidates, min_share=cfg.small_min_share,
-                             pyramid=pyramid, coarse_first=True)
+                             pyramid=pyramid, coarse_first=True,
+                             coarse_min_lift_dn=SMALL_COARSE_MIN_LIFT_DN)
     out: list[tuple[NDArray, bool]] = []
     places: list[NDArray] = []  # (the distinct places, in the crossings' order)
     for c in cands:

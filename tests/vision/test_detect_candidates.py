@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from tests.vision.test_detect_pattern import _far_scene  # 100 m / 30 deg, high noise
-from vision.detect_candidates import cross_candidates
+from vision.detect_candidates import COARSE_MIN_LIFT_DN, cross_candidates
+from vision.detect_small import SMALL_COARSE_MIN_LIFT_DN
 
 
 def test_a_far_targets_crossing_is_the_best_candidate_to_a_fraction_of_a_pixel() -> None:
@@ -84,13 +85,17 @@ def test_coarse_first_points_are_the_full_searchs_to_the_bit(ratio: float, seed:
 
 def test_coarse_first_keeps_far_targets_candidates() -> None:
     """The small path's coarse-to-fine search gives the whole-image search's candidates on
-    far targets in high noise (100 m / 30 deg: 10 px discs), the target's first."""
+    far targets in high noise (100 m / 30 deg: 10 px discs), the target's first: at the
+    coarse lift bound of the crossing-led search and at the small path's own."""
     for seed in (3, 8, 14, 16):
         frame = _far_scene(seed)
         full = cross_candidates(frame.image, 7.0, 16.0, 2, 6)
-        coarse = cross_candidates(frame.image, 7.0, 16.0, 2, 6, coarse_first=True)
-        assert [tuple(c.center_px) for c in coarse] == [tuple(c.center_px) for c in full], seed
-        assert np.hypot(*(coarse[0].center_px - frame.truth.center_px)) < 0.6, seed
+        for lift_dn in (COARSE_MIN_LIFT_DN, SMALL_COARSE_MIN_LIFT_DN):
+            coarse = cross_candidates(frame.image, 7.0, 16.0, 2, 6, coarse_first=True,
+                                      coarse_min_lift_dn=lift_dn)
+            assert [tuple(c.center_px) for c in coarse] == [tuple(c.center_px) for c in full], \
+                (seed, lift_dn)
+            assert np.hypot(*(coarse[0].center_px - frame.truth.center_px)) < 0.6, seed
 
 
 def test_at_1280_the_crossing_led_searchs_coarse_first_keeps_far_narrow_targets(
