@@ -263,6 +263,15 @@ def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None
                                        np.ones(1), 3, 1.25, 1.6, 0.85, np.zeros(2),
                                        np.zeros(3), 8, 12.0, True, 0.3, 0.2, 0.85,
                                        target.line_count, 0.1, 1.0, 1.0, 0.05, 0.5)
+    # the crossing candidates' sub-pixel refinement (only where a crossing passes) and the
+    # first look's maps (on every region; compiled here too, whatever these frames find)
+    detect_kernels.refined_points(np.zeros((1, 2)), np.zeros(9, np.float32),
+                                  np.zeros(9, np.float32))
+    detect_kernels.first_look_maps(np.zeros((1, 2)), np.eye(2)[None], np.zeros((4, 2)))
+    # and the narrow crossings' halved rows (only where nothing else is found), on a whole
+    # frame and on a tracking window's crop (not contiguous)
+    for img in (np.zeros((4, 4), np.uint8), np.zeros((4, 5), np.uint8)[:, :4]):
+        detect_kernels.halved_rows(img)
     # the small model's pixels (the small path's and the lines-end look's: only where the
     # particle analysis finds nothing, which these frames' targets do not leave)
     lin_of_dn = np.zeros(256)

@@ -335,8 +335,23 @@ def _refined(img: NDArray[np.uint8], pts: NDArray, radius_px: float, ratio: floa
     verification starts from the centre it is given, and a pixel off costs it the target."""
     if not len(pts):
         return pts
-    off = np.array([(dx, dy) for dy in (-1.0, 0.0, 1.0) for dx in (-1.0, 0.0, 1.0)])
-    grid = (pts[:, None, :] + off[None, :, :]).reshape(-1, 2)
+    grid = (pts[:, None, :] + _REFINE_OFFSETS[None, :, :]).reshape(-1, 2)
+    amp, share = _ring_harmonic(img, grid, radius_px, ratio, harmonic, CROSS_RING_RADII)
+    # (compiled: vision.detect_kernels.refined_points, `_refined_numpy`'s vertices, the
+    # same float32 steps, instead of ~15 numpy calls on a few points)
+    return kn.refined_points(np.ascontiguousarray(pts, dtype=np.float64), amp, share)
+
+
+_REFINE_OFFSETS = np.array([(dx, dy) for dy in (-1.0, 0.0, 1.0) for dx in (-1.0, 0.0, 1.0)])
+_REFINE_OFFSETS.setflags(write=False)  # (the 3 x 3 neighbours, rows of dy: made once)
+
+
+def _refined_numpy(img: NDArray[np.uint8], pts: NDArray, radius_px: float, ratio: float,
+                   harmonic: int) -> NDArray:
+    """`_refined` in numpy (the reference of its kernel's test)."""
+    if not len(pts):
+        return pts
+    grid = (pts[:, None, :] + _REFINE_OFFSETS[None, :, :]).reshape(-1, 2)
     amp, share = _ring_harmonic(img, grid, radius_px, ratio, harmonic, CROSS_RING_RADII)
     s = (amp * share).reshape(len(pts), 3, 3)  # [point, dy, dx]
 
@@ -456,7 +471,9 @@ def narrow_cross_candidates(gray: NDArray[np.uint8], d_min_px: float, d_max_px: 
         return []
     d_nom = math.sqrt(d_lo * d_hi)
     r_rows = 0.25 * d_nom  # (the radius in the halved rows: the major axis is vertical)
-    rows = cv2.addWeighted(gray[0:h:2], 0.5, gray[1:h:2], 0.5, 0.0)
+    # (each pair of rows' mean, cv2.addWeighted(even, 0.5, odd, 0.5, 0)'s, compiled:
+    # vision.detect_kernels.halved_rows)
+    rows = kn.halved_rows(gray)
     if rows.size >= COARSE_FIRST_MIN_LEVEL_PX:
         coarse = cv2.resize(rows, (rows.shape[1] // 2, rows.shape[0] // 2),
                             interpolation=cv2.INTER_AREA)

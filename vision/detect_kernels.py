@@ -3021,11 +3021,15 @@ def levels_verdicts(gray: NDArray, cx: NDArray, cy: NDArray, e_mats: NDArray,
     contrast (its value, DN, in the second array), 4 "no bright lines on the disc", -1 a
     singular ellipse (not read here) - with the same kernels on the same values
     (q_coords, ring_core_quantiles, off_lines_contrast): a start these refuse is refused by
-    the verification, before any rim is fitted, with this verdict."""
+    the verification, before any rim is fitted, with this verdict. Read over the ring's
+    bounding box only, the core's pixels alone kept (a target-free frame's ~5 starts a
+    call read ~4x the ring's pixels in their windows, and built the window's arrays)."""
     h, w = gray.shape
     n = cx.shape[0]
     code = np.zeros(n, np.int64)
     value = np.zeros(n)
+    core_counts = np.zeros(GREY_LEVELS, np.int64)
+    ring_counts = np.zeros(GREY_LEVELS, np.int64)
     for i in range(n):
         a, b = e_mats[i, 0, 0], e_mats[i, 0, 1]
         c, d = e_mats[i, 1, 0], e_mats[i, 1, 1]
@@ -3037,30 +3041,57 @@ def levels_verdicts(gray: NDArray, cx: NDArray, cy: NDArray, e_mats: NDArray,
         if x1 - x0 < min_side_px or y1 - y0 < min_side_px:
             code[i] = 1
             continue
-        m = (y1 - y0) * (x1 - x0)
+        # only the pixels of the ring's bounding box (a pixel beyond it, a px of margin
+        # for the rounding, is past the ring: in neither set), each read as q_coords reads
+        # it, and of them only the core's kept, in the window's raster order: the sets,
+        # their counts and the core's order as the whole window's (the ring and core
+        # counted by grey level as ring_core_quantiles counts them)
+        r_max = max(ring_hi, core_q)
+        reach_x = r_max * math.sqrt(a * a + b * b) + 1.0  # (|E q|'s x and y for |q| <= r_max)
+        reach_y = r_max * math.sqrt(c * c + d * d) + 1.0
+        bx0, bx1 = max(x0, int(cx[i] - reach_x)), min(x1, int(cx[i] + reach_x) + 2)
+        by0, by1 = max(y0, int(cy[i] - reach_y)), min(y1, int(cy[i] + reach_y) + 2)
+        det = a * d - b * c
+        m = max(0, by1 - by0) * max(0, bx1 - bx0)
         pix = np.empty((m, 2))
         g = np.empty(m)
-        k = 0
-        for y in range(y0, y1):
-            for x in range(x0, x1):
-                pix[k, 0] = x
-                pix[k, 1] = y
-                g[k] = gray[y, x]
-                k += 1
-        _, rq = q_coords(pix, cx[i], cy[i], a, b, c, d)
-        n_core, n_ring, q_core, q_ring = ring_core_quantiles(g, rq, ring_lo, ring_hi, core_q,
-                                                             ps_core, ps_ring)
+        rq = np.empty(m)
+        core_counts[:] = 0
+        ring_counts[:] = 0
+        n_core = n_ring = 0
+        for y in range(by0, by1):
+            for x in range(bx0, bx1):
+                dx = x - cx[i]
+                dy = y - cy[i]
+                q0 = (d * dx - b * dy) / det
+                q1 = (a * dy - c * dx) / det
+                r = math.sqrt(q0 * q0 + q1 * q1)
+                in_ring = r > ring_lo and r < ring_hi
+                if in_ring or r < core_q:
+                    v = gray[y, x]
+                    if in_ring:
+                        ring_counts[v] += 1
+                        n_ring += 1
+                    if r < core_q:
+                        pix[n_core, 0] = x
+                        pix[n_core, 1] = y
+                        g[n_core] = v
+                        rq[n_core] = r
+                        core_counts[v] += 1
+                        n_core += 1
         if n_ring < min_level_px or n_core < min_level_px:
             code[i] = 2
             continue
+        q_core = _counted_quantiles(core_counts, n_core, ps_core)
+        q_ring = _counted_quantiles(ring_counts, n_ring, ps_ring)
         disc_dn, lines_dn, bg_dn = q_core[0], q_core[1], q_ring[0]
         plain = bg_dn - disc_dn
         contrast = plain
         if contrast < min_contrast_dn and has_lines:
-            off = off_lines_contrast(pix, g, rq, cx[i], cy[i], a, b, c, d, bg_dn,
-                                     min_contrast_dn, core_q, turn_q_lo, turn_q_hi, n_lines,
-                                     half_width_q, line_reach_q, ramp_px, off_lines,
-                                     min_level_px, off_lines_p)
+            off = off_lines_contrast(pix[:n_core], g[:n_core], rq[:n_core], cx[i], cy[i], a,
+                                     b, c, d, bg_dn, min_contrast_dn, core_q, turn_q_lo,
+                                     turn_q_hi, n_lines, half_width_q, line_reach_q, ramp_px,
+                                     off_lines, min_level_px, off_lines_p)
             if off > contrast:  # (Python's max(contrast, off): the first unless exceeded)
                 contrast = off
         if contrast < min_contrast_dn:
@@ -3690,3 +3721,89 @@ def _columns_scaled(m: NDArray, s0: float, s1: float) -> tuple[NDArray, NDArray,
     e[1, 0], e[1, 1] = m[1, 0] * s0, m[1, 1] * s1
     inv, ok = _inv2(e)
     return e, inv, ok
+
+
+# ------------------------------------------------- tfree: the first look's sample maps
+# (vision.detect_pattern._first_looks: its offsets and cv2.remap's maps in one pass)
+
+__all__ += ["first_look_maps", "halved_rows", "refined_points"]  # (these three sections')
+
+
+@njit(cache=True)
+def first_look_maps(centers: NDArray, e_mats: NDArray, q: NDArray
+                    ) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """The first look's samples p = c + E q of each candidate (centres (K, 2), ellipses
+    (K, 2, 2), sample points q (S, 2)): their image offsets dx, dy (K, S, float64: E q's
+    two products and their sum, numpy's operations in its order) and cv2.remap's maps
+    (c + offset, rounded to float32 as numpy's astype), in one pass instead of numpy's
+    eight over (K, S) arrays."""
+    n_k, n_s = e_mats.shape[0], q.shape[0]
+    dx = np.empty((n_k, n_s))
+    dy = np.empty((n_k, n_s))
+    mx = np.empty((n_k, n_s), np.float32)
+    my = np.empty((n_k, n_s), np.float32)
+    for c in range(n_k):
+        e00, e01, e10, e11 = e_mats[c, 0, 0], e_mats[c, 0, 1], e_mats[c, 1, 0], e_mats[c, 1, 1]
+        cx, cy = centers[c, 0], centers[c, 1]
+        for i in range(n_s):
+            a = e00 * q[i, 0]
+            b = e01 * q[i, 1]
+            x = a + b
+            a = e10 * q[i, 0]
+            b = e11 * q[i, 1]
+            y = a + b
+            dx[c, i] = x
+            dy[c, i] = y
+            mx[c, i] = np.float32(cx + x)
+            my[c, i] = np.float32(cy + y)
+    return dx, dy, mx, my
+
+
+# ------------------------------------- tfree: the crossing candidates' sub-pixel refinement
+# (vision.detect_candidates._refined: its parabola vertices, numpy's float32 steps)
+
+@njit(cache=True)
+def _vertex_f32(a: np.float32, b: np.float32, c: np.float32) -> np.float32:
+    """The parabola vertex through (-1, a), (0, b), (1, c) within half a step, 0 where the
+    three do not peak (vision.detect_candidates._refined's `vertex`, each step rounded to
+    float32 as numpy rounds a float32 array's operations with a Python float)."""
+    den = np.float32(np.float32(a - np.float32(np.float32(2.0) * b)) + c)
+    if not den < np.float32(0.0):
+        return np.float32(0.0)
+    v = np.float32(np.float32(np.float32(0.5) * np.float32(a - c)) / den)
+    return min(max(v, np.float32(-0.5)), np.float32(0.5))
+
+
+@njit(cache=True)
+def refined_points(pts: NDArray, amp: NDArray, share: NDArray) -> NDArray:
+    """vision.detect_candidates._refined's points from the harmonic's amplitude and share
+    (float32, 9 a point: its 3 x 3 neighbours, rows of dy, columns of dx): each moved by
+    the vertex of the parabola through its row's and its column's amplitude x share
+    (float32 products), in x and in y. (N, 2) float64."""
+    n = pts.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        s = np.empty(9, np.float32)
+        for j in range(9):
+            s[j] = np.float32(amp[9 * i + j] * share[9 * i + j])
+        out[i, 0] = pts[i, 0] + np.float64(_vertex_f32(s[3], s[4], s[5]))
+        out[i, 1] = pts[i, 1] + np.float64(_vertex_f32(s[1], s[4], s[7]))
+    return out
+
+
+# ------------------------------------------- tfree: the narrow crossings' halved rows
+# (vision.detect_candidates.narrow_cross_candidates: each pair of rows' mean)
+
+@njit(cache=True)
+def halved_rows(gray: NDArray) -> NDArray:
+    """Each pair of rows' mean (rows 2k and 2k + 1; an odd last row left out), rounded half
+    to even as cv2.addWeighted(even, 0.5, odd, 0.5, 0) rounds it (its float32 sum of two
+    halves is exact): the same uint8 image, without its two strided views' copies."""
+    h, w = gray.shape[0] // 2, gray.shape[1]
+    out = np.empty((h, w), np.uint8)
+    for k in range(h):
+        for x in range(w):
+            s = np.int32(gray[2 * k, x]) + np.int32(gray[2 * k + 1, x])
+            q = s >> 1
+            out[k, x] = q + (s & q & 1)
+    return out

@@ -419,17 +419,17 @@ def _first_looks(gray: NDArray[np.uint8], centers: NDArray, e_mats: NDArray,
     """Stage 0 (cheap, all candidates at once): eq. 4.7 of each candidate's disc (centres
     (K, 2), ellipses E (K, 2, 2), p = c + E q) against the lines' template turned by the
     2n-th angular harmonic, with a linear ramp for the lines' edges. (K,) correlations."""
-    q, t = _FIRST_LOOK_Q, _FIRST_LOOK_T
-    # image offsets of the samples, x and y (K, S) each (two products, not an einsum)
-    dx = e_mats[:, 0, 0:1] * q[None, :, 0] + e_mats[:, 0, 1:2] * q[None, :, 1]
-    dy = e_mats[:, 1, 0:1] * q[None, :, 0] + e_mats[:, 1, 1:2] * q[None, :, 1]
-    g = cv2.remap(gray, (centers[:, 0:1] + dx).astype(np.float32),
-                  (centers[:, 1:2] + dy).astype(np.float32),
-                  cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+    e_mats = np.ascontiguousarray(e_mats, dtype=np.float64)
+    # image offsets of the samples, x and y (K, S) each, and the remap's maps (compiled:
+    # vision.detect_kernels.first_look_maps, numpy's two products and sum, the same values)
+    dx, dy, mx, my = kn.first_look_maps(np.ascontiguousarray(centers, dtype=np.float64),
+                                        e_mats, _FIRST_LOOK_Q)
+    # (the samples as uint8: the kernel reads them as the float64 values they are)
+    g = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     # (compiled: vision.detect_kernels.first_look_ncc is `_first_looks_numpy`'s rest, a
     # candidate a loop, instead of ~30 numpy calls over all of them)
     reach = spec.line_reach if spec.line_reach < pf.CORE_Q else np.inf
-    return kn.first_look_ncc(g, dx, dy, np.ascontiguousarray(e_mats, dtype=np.float64), t,
+    return kn.first_look_ncc(g, dx, dy, e_mats, _FIRST_LOOK_T,
                              _FIRST_LOOK_HARM_SEL, _FIRST_LOOK_R, spec.line_count,
                              0.5 * spec.line_width_m / spec.radius_m,
                              pf.RAMP_PER_SIGMA * blur.sigma_px, reach)

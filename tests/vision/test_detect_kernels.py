@@ -1160,3 +1160,111 @@ def test_the_small_models_pixels_kernel_is_its_numpy_form(seed, a0, h, w, fx, fy
     assert hasattr(m, "bg") == (want[5] is not None)
     if want[5] is not None:
         assert np.array_equal(m.bg, want[5])
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), n_cand=st.integers(1, 60), diagonal=st.booleans())
+def test_the_first_look_maps_kernel_is_numpys_offsets_and_maps(seed, n_cand, diagonal) -> None:
+    """The first look's sample offsets and remap maps, compiled (detect_kernels.
+    first_look_maps), are numpy's two products, sum and float32 rounding, to the bit: any
+    ellipse, the crossing-led search's diagonal ones too, centres in and off the image."""
+    from vision import detect_pattern as dp
+
+    rng = np.random.default_rng(seed)
+    centers = rng.uniform(-50.0, 1300.0, (n_cand, 2))
+    e_mats = rng.normal(0.0, 25.0, (n_cand, 2, 2))
+    if diagonal:
+        e_mats[:, 0, 0] = e_mats[:, 1, 1] = 0.0
+    q = dp._FIRST_LOOK_Q
+    dx = e_mats[:, 0, 0:1] * q[None, :, 0] + e_mats[:, 0, 1:2] * q[None, :, 1]
+    dy = e_mats[:, 1, 0:1] * q[None, :, 0] + e_mats[:, 1, 1:2] * q[None, :, 1]
+    want = (dx, dy, (centers[:, 0:1] + dx).astype(np.float32),
+            (centers[:, 1:2] + dy).astype(np.float32))
+    for got, ref in zip(kn.first_look_maps(centers, e_mats, q), want, strict=True):
+        assert got.dtype == ref.dtype
+        np.testing.assert_array_equal(got, ref)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), n_pts=st.integers(1, 12), ratio=st.sampled_from([1.0,
+       0.45, 0.65]), radius_px=st.floats(2.0, 12.0), flat=st.booleans())
+def test_the_refined_points_kernel_is_its_numpy_form(seed, n_pts, ratio, radius_px,
+                                                     flat) -> None:
+    """The crossing candidates' sub-pixel refinement, compiled (vision.detect_candidates.
+    _refined: detect_kernels.refined_points), moves each point as `_refined_numpy` does,
+    to the bit: about bright crosses, on noise, and on flat patches (no peak: not moved)."""
+    from vision import detect_candidates as dc
+
+    rng = np.random.default_rng(seed)
+    h, w = int(rng.integers(24, 90)), int(rng.integers(24, 120))
+    img = np.full((h, w), 90, np.uint8) if flat else \
+        np.clip(rng.normal(120.0, 40.0, (h, w)), 0, 255).astype(np.uint8)
+    cv2.line(img, (0, 0), (w - 1, h - 1), 250, 2)
+    cv2.line(img, (0, h - 1), (w - 1, 0), 250, 2)
+    pts = rng.uniform(0.0, 1.0, (n_pts, 2)) * (w, h)
+    pts[0] = (0.5 * (w - 1), 0.5 * (h - 1))  # (the lines' crossing)
+    got = dc._refined(img, pts, radius_px, ratio, 4)
+    np.testing.assert_array_equal(got, dc._refined_numpy(img, pts, radius_px, ratio, 4))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), n=st.integers(1, 12), semi_px=st.floats(1.0, 40.0),
+       disc_dn=st.floats(40.0, 200.0), line_dn=st.floats(0.0, 255.0),
+       noise=st.floats(0.0, 40.0))
+def test_the_levels_verdicts_kernel_is_the_verifications_levels(seed, n, semi_px, disc_dn,
+                                                                line_dn, noise) -> None:
+    """The crossing-led search's levels pre-test (vision.detect_pattern._levels_verdicts,
+    compiled: the ring's bounding box only) gives each start the verdict the region
+    verification's first levels give it through its whole window (`_levels`: "outside the
+    image", "too few pixels", the contrast to its value, "no bright lines"), or None where
+    they pass: starts of any size, shape and place, the image's edges and beyond, on dark
+    discs with bright lines, dim ones or none, and on noise."""
+    from vision import detect_pattern as dp
+
+    rng = np.random.default_rng(seed)
+    cfg = PatternConfig()
+    h, w = int(rng.integers(40, 160)), int(rng.integers(40, 200))
+    img = np.clip(rng.normal(150.0, noise, (h, w)), 0, 255).astype(np.uint8)
+    cx, cy = rng.uniform(0.0, w), rng.uniform(0.0, h)
+    cv2.ellipse(img, (int(cx), int(cy)), (int(semi_px), int(semi_px * 0.6)), 0.0, 0.0, 360.0,
+                int(disc_dn), -1)
+    cv2.line(img, (int(cx - semi_px), int(cy)), (int(cx + semi_px), int(cy)), int(line_dn), 2)
+    regions = []
+    for _ in range(n):
+        a, b = semi_px * rng.uniform(0.5, 1.5), semi_px * rng.uniform(0.3, 1.5)
+        ang = rng.uniform(0.0, math.pi)
+        rot = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]])
+        cov = rot @ np.diag([0.25 * a * a, 0.25 * b * b]) @ rot.T
+        c = np.array([cx, cy]) + rng.normal(0.0, 0.3 * semi_px, 2) if rng.random() < 0.7 \
+            else rng.uniform(-0.2, 1.2, 2) * (w, h)
+        regions.append(rg.Region(c, cov, (0, 0, 0, 0), 0.0))
+    got = dp._levels_verdicts(img, regions, SPEC, cfg)
+    for r, verdict in zip(regions, got, strict=True):
+        e_mat, major_px = pf.ellipse_frame(r.cov)[:2]
+        win = pf.window(img, r.center, 0.5 * dp._REACH_Q * major_px + dp._REACH_PAD_PX, 3)
+        if win is None:
+            assert verdict == "outside the image"
+            continue
+        lv = dp._levels(win, pf.q_coords(win.pix, r.center, e_mat)[1], r.center, e_mat, SPEC,
+                        cfg)
+        assert verdict == (lv if isinstance(lv, str) else None)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), h=st.integers(2, 40), w=st.integers(1, 90),
+       crop=st.booleans())
+def test_the_halved_rows_kernel_is_cv2s_weighted_sum(seed, h, w, crop) -> None:
+    """Each pair of rows' mean, compiled (detect_kernels.halved_rows), is cv2.addWeighted's
+    (0.5 each, rounded half to even) to the bit, odd heights' last row left out, on whole
+    images and on crops (not contiguous), every pair of grey levels among them."""
+    rng = np.random.default_rng(seed)
+    img = rng.integers(0, 256, (h, w + 3 * crop)).astype(np.uint8)
+    img[: min(h, 2), : min(w, 2)] = 255  # (the brightest pair: its sum's carry)
+    img = img[:, :w]
+    n = h // 2 * 2
+    want = cv2.addWeighted(img[0:n:2], 0.5, img[1:n:2], 0.5, 0.0)
+    np.testing.assert_array_equal(kn.halved_rows(img), want)
+    levels = np.arange(256, dtype=np.uint8)
+    pairs = np.stack((np.repeat(levels, 256), np.tile(levels, 256)))  # every pair of levels
+    np.testing.assert_array_equal(kn.halved_rows(pairs),
+                                  cv2.addWeighted(pairs[0:1], 0.5, pairs[1:2], 0.5, 0.0))
