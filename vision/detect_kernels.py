@@ -3019,11 +3019,14 @@ def levels_verdicts(gray: NDArray, cx: NDArray, cy: NDArray, e_mats: NDArray,
     the start, inside vision.detect_fit.window's window, its pixels in its order) as a
     code - 0 they pass, 1 no window ("outside the image"), 2 "too few pixels", 3 the
     contrast (its value, DN, in the second array), 4 "no bright lines on the disc", -1 a
-    singular ellipse (not read here) - with the same kernels on the same values
-    (q_coords, ring_core_quantiles, off_lines_contrast): a start these refuse is refused by
-    the verification, before any rim is fitted, with this verdict. Read over the ring's
+    singular ellipse (not read here) - on the same values: a start these refuse is refused
+    by the verification, before any rim is fitted, with this verdict. Read over the ring's
     bounding box only, the core's pixels alone kept (a target-free frame's ~5 starts a
-    call read ~4x the ring's pixels in their windows, and built the window's arrays)."""
+    call read ~4x the ring's pixels in their windows, and built the window's arrays), so
+    q_coords' arithmetic and ring_core_quantiles' counting are written out in the loop
+    below (their twins: a change to either must be made here too;
+    tests/vision/test_detect_kernels.py checks every verdict against `_levels`), then
+    `_counted_quantiles` and off_lines_contrast as the verification calls them."""
     h, w = gray.shape
     n = cx.shape[0]
     code = np.zeros(n, np.int64)
