@@ -32,7 +32,7 @@ __all__ = ["area_mean", "cross_check_shares", "cross_fit", "dedupe_kept",
            "disc_fit", "disc_fit_lm", "disc_fit_result", "disc_fit_round", "disc_model",
            "disc_problem",
            "filled_region_moments", "first_look_ncc", "line_extension_diffs", "line_fill",
-           "lines_brightness", "lines_fit_lm", "local_peaks", "mask_regions",
+           "line_refit", "lines_brightness", "lines_fit_lm", "local_peaks", "mask_regions",
            "mosaic_peaks", "off_lines_contrast", "outline_band", "outline_rss",
            "outline_sides", "q_coords", "ray_maps", "rim_band", "rim_fit", "rim_harmonic",
            "rim_inliers", "rim_ncc", "rim_points", "rim_squareness", "ring_core_quantiles",
@@ -1729,35 +1729,8 @@ def cross_fit(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, cx: float, cy: 
     turn's sums and the 2 x 2 inverse as loops where numpy's are BLAS's and LAPACK's:
     the angles agree to their last bits.)"""
     n = pix.shape[0]
-    harm = 2 * n_lines
-    # the pattern's turn: the 2n-th angular harmonic of the brightness between the radii
-    n_sel = 0
-    g_sum = 0.0
-    for i in range(n):
-        if turn_lo_q < rq[i] < turn_hi_q:
-            n_sel += 1
-            g_sum += g[i]
-    g_mean = g_sum / n_sel if n_sel > 0 else 0.0
-    s_sum = 0.0
-    c_sum = 0.0
-    for i in range(n):
-        if turn_lo_q < rq[i] < turn_hi_q:
-            ang = harm * math.atan2(q[i, 1], q[i, 0])
-            zw = g[i] - g_mean
-            s_sum += zw * math.sin(ang)
-            c_sum += zw * math.cos(ang)
-    beta0 = math.atan2(s_sum, c_sum) / harm
-    e_inv, _ = _inv2(e_mat)
-    thetas = np.empty(n_lines)
-    half_widths = np.empty(n_lines)
-    for k in range(n_lines):
-        b = beta0 + k * math.pi / n_lines
-        cb, sb = math.cos(b), math.sin(b)
-        thetas[k] = math.atan2(e_mat[1, 0] * cb + e_mat[1, 1] * sb,
-                               e_mat[0, 0] * cb + e_mat[0, 1] * sb)
-        g0 = e_inv[0, 0] * -sb + e_inv[1, 0] * cb
-        g1 = e_inv[0, 1] * -sb + e_inv[1, 1] * cb
-        half_widths[k] = half_width_q / math.sqrt(g0 * g0 + g1 * g1)
+    thetas, half_widths = _template_lines(g, q, rq, e_mat, n_lines, half_width_q, turn_lo_q,
+                                          turn_hi_q)
     lines = _lines_at(pix, rq, reach_q, cx, cy, thetas, half_widths, sigma)
     # eq. 4.7 of the template on the core (vision.detect_fit.ncc)
     n_core = 0
@@ -1787,39 +1760,13 @@ def cross_fit(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, cx: float, cy: 
         return 0, ncc_t, thetas, half_widths, c_fit, thetas.copy(), lines
     # the fit on the core's pixels near the lines (their bands widened by pad_px), or on
     # the whole core where fewer than min_fit_px are
-    sins, coss = np.empty(n_lines), np.empty(n_lines)
-    for k in range(n_lines):
-        sins[k], coss[k] = math.sin(thetas[k]), math.cos(thetas[k])
-    near = np.zeros(n, np.bool_)
-    n_near = 0
-    for i in range(n):
-        if rq[i] < core_q:
-            dx, dy = pix[i, 0] - cx, pix[i, 1] - cy
-            for k in range(n_lines):
-                if abs(-sins[k] * dx + coss[k] * dy) <= max(1.0, half_widths[k] + pad_px):
-                    near[i] = True
-                    n_near += 1
-                    break
+    near, n_near = _near_lines(pix, rq, core_q, cx, cy, thetas, half_widths, pad_px)
     if n_near < min_fit_px:
         n_near = n_core
         for i in range(n):
             near[i] = rq[i] < core_q
-    pts = np.empty((n_near, 2))
-    g_c = np.empty(n_near)
-    m = 0
-    g_sum = 0.0
-    for i in range(n):
-        if near[i]:
-            pts[m, 0], pts[m, 1] = pix[i, 0], pix[i, 1]
-            g_c[m] = g[i]
-            g_sum += g[i]
-            m += 1
-    g_c -= g_sum / n_near
-    x0 = np.empty(2 + n_lines)
-    x0[0], x0[1] = cx, cy
-    x0[2:] = thetas
-    x, beta = lines_fit_lm(pts, g_c, x0, half_widths, sigma, iterations, lambda_min,
-                           converged_px, converged_rad)
+    x, beta = _lines_fit_on(pix, g, near, n_near, cx, cy, thetas, half_widths, sigma,
+                            iterations, lambda_min, converged_px, converged_rad)
     th_fit = x[2:].copy()
     if beta > 0 and math.hypot(x[0] - cx, x[1] - cy) < max_shift_px:
         c_fit[0], c_fit[1] = x[0], x[1]
@@ -3810,3 +3757,121 @@ def halved_rows(gray: NDArray) -> NDArray:
             q = s >> 1
             out[k, x] = q + (s & q & 1)
     return out
+
+
+# ------------------------------------------ verify: the outline's lines (detect_square)
+# (vision.detect_square._outline_lines: the template's angles through the detection's
+# ellipse and the crossing fitted near them, in one call; cross_fit's steps, shared)
+
+@njit(cache=True)
+def _template_lines(g: NDArray, q: NDArray, rq: NDArray, e_mat: NDArray, n_lines: int,
+                    half_width_q: float, turn_lo_q: float, turn_hi_q: float
+                    ) -> tuple[NDArray, NDArray]:
+    """vision.detect_fit.line_template's angles and half-widths (px): the pattern's turn
+    from the 2n-th angular harmonic of the grey levels g between the radii turn_lo_q and
+    turn_hi_q (pixels q in the ellipse's frame, rq = |q|), each line through E (the
+    harmonic's sums and E's inverse as loops: the angles to their last bits)."""
+    n = g.shape[0]
+    harm = 2 * n_lines
+    n_sel = 0
+    g_sum = 0.0
+    for i in range(n):
+        if turn_lo_q < rq[i] < turn_hi_q:
+            n_sel += 1
+            g_sum += g[i]
+    g_mean = g_sum / n_sel if n_sel > 0 else 0.0
+    s_sum = 0.0
+    c_sum = 0.0
+    for i in range(n):
+        if turn_lo_q < rq[i] < turn_hi_q:
+            ang = harm * math.atan2(q[i, 1], q[i, 0])
+            zw = g[i] - g_mean
+            s_sum += zw * math.sin(ang)
+            c_sum += zw * math.cos(ang)
+    beta0 = math.atan2(s_sum, c_sum) / harm
+    e_inv, _ = _inv2(e_mat)
+    thetas = np.empty(n_lines)
+    half_widths = np.empty(n_lines)
+    for k in range(n_lines):
+        b = beta0 + k * math.pi / n_lines
+        cb, sb = math.cos(b), math.sin(b)
+        thetas[k] = math.atan2(e_mat[1, 0] * cb + e_mat[1, 1] * sb,
+                               e_mat[0, 0] * cb + e_mat[0, 1] * sb)
+        g0 = e_inv[0, 0] * -sb + e_inv[1, 0] * cb
+        g1 = e_inv[0, 1] * -sb + e_inv[1, 1] * cb
+        half_widths[k] = half_width_q / math.sqrt(g0 * g0 + g1 * g1)
+    return thetas, half_widths
+
+
+@njit(cache=True)
+def _near_lines(pix: NDArray, rq: NDArray, core_q: float, cx: float, cy: float,
+                thetas: NDArray, half_widths: NDArray, pad_px: float
+                ) -> tuple[NDArray, int]:
+    """The core's pixels (rq < core_q) within max(1, half-width + pad_px) of a line
+    through (cx, cy) (vision.detect_fit.lines_band's test), and their count."""
+    n = pix.shape[0]
+    n_lines = thetas.shape[0]
+    sins, coss = np.empty(n_lines), np.empty(n_lines)
+    for k in range(n_lines):
+        sins[k], coss[k] = math.sin(thetas[k]), math.cos(thetas[k])
+    near = np.zeros(n, np.bool_)
+    n_near = 0
+    for i in range(n):
+        if rq[i] < core_q:
+            dx, dy = pix[i, 0] - cx, pix[i, 1] - cy
+            for k in range(n_lines):
+                if abs(-sins[k] * dx + coss[k] * dy) <= max(1.0, half_widths[k] + pad_px):
+                    near[i] = True
+                    n_near += 1
+                    break
+    return near, n_near
+
+
+@njit(cache=True)
+def _lines_fit_on(pix: NDArray, g: NDArray, near: NDArray, n_near: int, cx: float,
+                  cy: float, thetas: NDArray, half_widths: NDArray, sigma: float,
+                  iterations: int, lambda_min: float, converged_px: float,
+                  converged_rad: float) -> tuple[NDArray, float]:
+    """vision.detect_fit.fit_lines on the `near` pixels (n_near of them) from the crossing
+    (cx, cy) and `thetas`: (cx, cy, angles) fitted and the model's gain beta."""
+    pts = np.empty((n_near, 2))
+    g_c = np.empty(n_near)
+    m = 0
+    g_sum = 0.0
+    for i in range(pix.shape[0]):
+        if near[i]:
+            pts[m, 0], pts[m, 1] = pix[i, 0], pix[i, 1]
+            g_c[m] = g[i]
+            g_sum += g[i]
+            m += 1
+    g_c -= g_sum / n_near
+    x0 = np.empty(2 + thetas.shape[0])
+    x0[0], x0[1] = cx, cy
+    x0[2:] = thetas
+    return lines_fit_lm(pts, g_c, x0, half_widths, sigma, iterations, lambda_min,
+                        converged_px, converged_rad)
+
+
+@njit(cache=True)
+def line_refit(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, e_mat: NDArray,
+               lcx: float, lcy: float, n_lines: int, half_width_q: float, core_q: float,
+               turn_lo_q: float, turn_hi_q: float, pad_px: float, min_fit_px: int,
+               sigma: float, iterations: int, lambda_min: float, converged_px: float,
+               converged_rad: float, max_shift_px: float
+               ) -> tuple[float, float, NDArray, NDArray]:
+    """vision.detect_square._outline_lines_numpy in one call: the lines' template through
+    the ellipse E (pixels q in its frame, rq = |q|: its angles and half-widths), then
+    the crossing and the angles fitted from (lcx, lcy) to the core's pixels near the
+    lines, if min_fit_px or more are; (crossing x, y, angles, half-widths), the fit's
+    where it is taken (its gain beta > 0 and its crossing within max_shift_px of (lcx,
+    lcy)), else (lcx, lcy) and the template's angles."""
+    thetas, half_widths = _template_lines(g, q, rq, e_mat, n_lines, half_width_q, turn_lo_q,
+                                          turn_hi_q)
+    near, n_near = _near_lines(pix, rq, core_q, lcx, lcy, thetas, half_widths, pad_px)
+    if n_near < min_fit_px:
+        return lcx, lcy, thetas, half_widths
+    x, beta = _lines_fit_on(pix, g, near, n_near, lcx, lcy, thetas, half_widths, sigma,
+                            iterations, lambda_min, converged_px, converged_rad)
+    if beta > 0 and math.hypot(x[0] - lcx, x[1] - lcy) < max_shift_px:
+        return x[0], x[1], x[2:].copy(), half_widths
+    return lcx, lcy, thetas, half_widths

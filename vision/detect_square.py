@@ -219,14 +219,55 @@ def _outline_rss_numpy(qs: NDArray, r: NDArray, per_ramp: NDArray, bg_w: NDArray
     return best_disc, best_square
 
 
+def _outline_lines(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, e_mat: NDArray,
+                   lc: NDArray, minor_px: float, spec: TargetSpec, cfg: PatternConfig
+                   ) -> tuple[NDArray, NDArray, NDArray]:
+    """The lines the outline's pixels keep clear of (window pixels `pix`, grey levels g,
+    q and rq in the detection's ellipse E's frame): their template through the ellipse,
+    then the crossing and angles fitted from the detection's crossing `lc` to the grey
+    levels near them over the core's pixels (as the verification's cross fit), taken as
+    it takes them (minor_px: the ellipse's minor axis); (crossing, angles, half-widths).
+    Compiled: vision.detect_kernels.line_refit (`_outline_lines_numpy`'s values, the
+    template's harmonic summed in another order: to the last bits)."""
+    sig = pf.blur(cfg).sigma_px
+    x, y, thetas, half_widths = kn.line_refit(
+        pix, g, q, rq, np.ascontiguousarray(e_mat, dtype=np.float64), float(lc[0]),
+        float(lc[1]), spec.line_count, 0.5 * spec.line_width_m / spec.radius_m, pf.CORE_Q,
+        pf.TEMPLATE_TURN_Q[0], pf.TEMPLATE_TURN_Q[1],
+        pf.LINE_BAND_SIGMAS * sig + pf.LINE_BAND_PAD_PX, pf.MIN_LINE_FIT_PX, sig,
+        cfg.refine_iterations, pf.LINE_FIT_LAMBDA_MIN, pf.LINE_FIT_CONVERGED_PX,
+        pf.LINE_FIT_CONVERGED_RAD, pf.MAX_CENTRE_SHIFT * 0.5 * minor_px)
+    return np.array([x, y]), thetas, half_widths
+
+
+def _outline_lines_numpy(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, e_mat: NDArray,
+                         lc: NDArray, minor_px: float, spec: TargetSpec, cfg: PatternConfig
+                         ) -> tuple[NDArray, NDArray, NDArray]:
+    """`_outline_lines` in numpy."""
+    sig = pf.blur(cfg).sigma_px
+    core = np.flatnonzero(rq < pf.CORE_Q)
+    g_c, pix_c = g[core], pix[core]
+    # (its angles and widths only: the template's image is not used here)
+    thetas, half_widths, _ = pf.line_template(pix_c, lc, e_mat, q[core], rq[core], g_c, spec,
+                                              sig, image=False)
+    near = pf.lines_band(pix_c, lc, thetas, half_widths + pf.LINE_BAND_SIGMAS * sig
+                         + pf.LINE_BAND_PAD_PX) > 0
+    if np.count_nonzero(near) >= pf.MIN_LINE_FIT_PX:
+        c_fit, th_fit, beta = pf.fit_lines(pix_c[near], g_c[near], lc, thetas, half_widths,
+                                           sig, cfg.refine_iterations)
+        if beta > 0 and np.hypot(*(c_fit - lc)) < pf.MAX_CENTRE_SHIFT * 0.5 * minor_px:
+            return c_fit, th_fit, half_widths
+    return lc, thetas, half_widths
+
+
 def square_log_ratio(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec,
                      cfg: PatternConfig, min_sides: int = 0) -> OutlineFit | None:
     """The disc and the square fitted about `det` (`OutlineFit`), or None where it cannot
     be said (a window cut by the image, too few pixels off the lines or in the ring, fewer
     than `min_sides` sides seen). Compiled: the sides, the outline's pixels and the shape
-    grid each in one pass (vision.detect_kernels.outline_sides, outline_band, outline_rss;
-    `_outline_sides_numpy`, `_outline_band_numpy`, `_outline_rss_numpy` their numpy
-    forms)."""
+    grid each in one pass, the lines in one call (vision.detect_kernels.outline_sides,
+    outline_band, outline_rss, line_refit; `_outline_sides_numpy`, `_outline_band_numpy`,
+    `_outline_rss_numpy`, `_outline_lines_numpy` their numpy forms)."""
     c = np.asarray(det.ellipse_center_px, dtype=float)
     e_mat = pf.ellipse_matrix(det.axes_px, det.angle_deg)
     blur = pf.blur(cfg)
@@ -238,8 +279,8 @@ def square_log_ratio(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec,
     if not win.ok:
         return None
     q, rq = pf.q_coords(win.pix, c, e_mat)
-    patch = gray[win.y0:win.y1, win.x0:win.x1].ravel()
-    n_ring, n_core, seen = kn.outline_sides(patch.astype(np.float64), q, rq, SIDE_RING_Q[0],
+    g_win = gray[win.y0:win.y1, win.x0:win.x1].ravel().astype(np.float64)
+    n_ring, n_core, seen = kn.outline_sides(g_win, q, rq, SIDE_RING_Q[0],
                                             SIDE_RING_Q[1], pf.CORE_Q, N_SIDES, MIN_SIDE_PX,
                                             DISC_QUANTILE, MIN_SIDE_CONTRAST)
     if n_ring < MIN_PX or n_core < MIN_PX // 4 or np.count_nonzero(seen) < min_sides:
@@ -254,21 +295,8 @@ def square_log_ratio(gray: NDArray[np.uint8], det: Detection, spec: TargetSpec,
     pad_px = BAND_SIGMAS * sig + BAND_PAD_PX
     lc, thetas, half_widths = np.asarray(det.center_px, dtype=float), np.zeros(0), np.zeros(0)
     if spec.has_lines:
-        # the lines: the template through the ellipse, the crossing and angles fitted to the
-        # grey levels near them (as the verification's cross fit), over the core's pixels
-        core = np.flatnonzero(rq < pf.CORE_Q)
-        g = patch[core].astype(np.float64)
-        pix_c = win.pix[core]
-        # (its angles and widths only: the template's image is not used here)
-        thetas, half_widths, _ = pf.line_template(pix_c, c, e_mat, q[core], rq[core], g, spec,
-                                                  sig, image=False)
-        near = pf.lines_band(pix_c, lc, thetas, half_widths + pf.LINE_BAND_SIGMAS * sig
-                             + pf.LINE_BAND_PAD_PX) > 0
-        if np.count_nonzero(near) >= pf.MIN_LINE_FIT_PX:
-            c_fit, th_fit, beta = pf.fit_lines(pix_c[near], g[near], lc, thetas, half_widths,
-                                               sig, cfg.refine_iterations)
-            if beta > 0 and np.hypot(*(c_fit - lc)) < pf.MAX_CENTRE_SHIFT * 0.5 * det.axes_px[1]:
-                lc, thetas = c_fit, th_fit
+        lc, thetas, half_widths = _outline_lines(win.pix, g_win, q, rq, e_mat, lc,
+                                                 det.axes_px[1], spec, cfg)
     # (the outline's pixels clear of the lines only)
     clear_px = np.asarray(half_widths, dtype=np.float64) + (LINE_PAD_SIGMAS * sig + LINE_PAD_PX)
     (ia, ib), (ic, id_) = e_inv

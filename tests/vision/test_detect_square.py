@@ -189,6 +189,33 @@ def test_the_outline_shape_search_kernel_is_its_numpy_form(seed, semi_px, ratio,
                                                                  abs_tol=1e-12)
 
 
+@settings(max_examples=40, deadline=None)
+@given(**_OUTLINE, n_lines=st.integers(1, 3), noise=st.floats(0.0, 40.0),
+       line_dn=st.floats(0.0, 150.0), off_px=st.floats(-1.5, 1.5))
+def test_the_outline_lines_kernel_is_its_numpy_form(seed, semi_px, ratio, angle_deg, n_lines,
+                                                    noise, line_dn, off_px) -> None:
+    """The outline's lines, compiled (kn.line_refit), are `_outline_lines_numpy`'s: the
+    crossing, angles and half-widths to float noise, the fit taken or not alike (the
+    detection's crossing kept exactly when not), on discs with 1-3 lines, faint or none
+    (the fit refused), their crossing off the detection's (the fit's move, up to past
+    its bound)."""
+    rng, pix, c, e_mat, q, rq = _outline_frame(seed, semi_px, ratio, angle_deg)
+    spec, cfg = TargetSpec(line_count=n_lines), PatternConfig()
+    thetas = math.radians(angle_deg) + 0.3 + np.arange(n_lines) * math.pi / n_lines
+    hws = np.full(n_lines, max(0.5, 0.15 * semi_px * ratio))
+    lines = pf.lines_within(pix, rq, 1.0, c, thetas, hws, 0.8)
+    g = np.where(rq < 1.0, 40.0 + line_dn * lines, 150.0) + rng.normal(0.0, noise, len(rq))
+    g = np.clip(np.round(g), 0, 255)
+    lc = c + off_px * 0.2 * semi_px * ratio * np.array([1.0, -0.5])
+    minor_px = 2.0 * semi_px * ratio
+    got = ds._outline_lines(pix, g, q, rq, e_mat, lc, minor_px, spec, cfg)
+    want = ds._outline_lines_numpy(pix, g, q, rq, e_mat, lc, minor_px, spec, cfg)
+    assert np.array_equal(got[0], lc) == np.array_equal(want[0], lc)
+    np.testing.assert_allclose(got[0], want[0], rtol=0.0, atol=1e-7)
+    np.testing.assert_allclose(got[1], want[1], rtol=0.0, atol=1e-8)
+    np.testing.assert_allclose(got[2], want[2], rtol=1e-12)
+
+
 def test_crosses_along_a_dark_squares_diagonals_read_square(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """64 x 64 tiles (tests/data/fp_cross_on_square_diagonals.png, 2 rows of 5) about 12-21
