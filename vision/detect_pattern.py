@@ -1680,6 +1680,18 @@ _LINES_END_FINE_RATIO = (0.85, 1.0, 1.0 / 0.85)  # ... and axis ratios
 # model's tests; the 39 targets this look found on development seeds 41/42/51/61 read -15 to
 # +27 DN
 _LINES_END_MAX_CONTRAST = 3.0
+# The lines-end look's weakest outer arm (`_weakest_outer_arm` of its fitted lines) at least
+# this share of the crossing's light: its discs are 16-24 px long, their lines cross the
+# whole disc, and its targets' arms read 0.60 and more (77 on development seeds
+# 41/42/51/61; 0.62-0.81, 14 dark-grass 50 m / 60 degree targets of seed 1403). A star of a
+# deep-field photo (a bright blob on black, which the model fits as the short line across a
+# narrow disc whose light it reads below black: disc -0.8 to -4.0 of the background) has
+# nothing past the blob: 27 such stars on 300 crops of skimage's Hubble deep field (seed
+# 1405) read -0.08 to 0.28, one of them over the region path's bound 0.25
+# (`_MIN_OUTER_ARM_SHARE`, set for 7-12 px discs whose arms blur into the rim: 100 m targets
+# at 30 degrees in high noise read 0.31), as did one of bench vision's real rows (seed
+# 1075, frame 64: 0.28; seed 35's, 0.24)
+_LINES_END_MIN_OUTER_ARM = 0.45
 
 
 def _plain_contrast_dn(gray: NDArray[np.uint8], ctr: NDArray, e_mat: NDArray) -> float:
@@ -1782,11 +1794,10 @@ def _lines_end_led(gray: NDArray[np.uint8], c: CrossCandidate, spec: TargetSpec,
     if contrast_dn > _LINES_END_MAX_CONTRAST * cfg.min_contrast_dn:
         return pf.note(trace, f"lines end: a plainly dark disc ({contrast_dn:.0f} DN)")
     # (the lines cross the whole disc: through a narrow ellipse the two lines run near each
-    # other, and a bright blob with nothing about it fits them near the crossing - a star
-    # of skimage's Hubble deep field, target-free seed 35, read 0.24 here, while the 77
-    # targets the look reached on development seeds 41/42/51/61 read 0.60 and more)
+    # other, and a bright blob with nothing about it fits them near the crossing; see
+    # _LINES_END_MIN_OUTER_ARM)
     arm = _lines_end_outer_arm(gray, ctr, e_mat, best.fit, blur)
-    if arm < _MIN_OUTER_ARM_SHARE:
+    if arm < _LINES_END_MIN_OUTER_ARM:
         return pf.note(trace, f"lines end: an arm short of the rim ({arm:.2f})")
     u = np.linalg.svd(e_mat)[0][:, 0]
     angle = math.degrees(math.atan2(u[1], u[0])) % 180.0

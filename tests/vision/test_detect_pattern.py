@@ -947,6 +947,31 @@ def test_the_lines_end_look_takes_no_round_crossing(monkeypatch: pytest.MonkeyPa
         assert found and np.hypot(*(found[0].center_px - 64.0)) < 1.0, k
 
 
+def test_the_lines_end_look_takes_no_star_on_black(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A 96 x 96 crop of a target-free bench vision frame cut from skimage's Hubble deep
+    field (real-photo rows, 640 x 480, low noise, seed 1075, frame 64; its origin (116, 0)):
+    a star, a bright blob on black at (47.7, 34.3), which the lines-end look fits as the
+    short line across a narrow 18 x 5 px disc whose light it reads below black, nothing
+    past the blob. Refused, as an arm short of the rim (0.28 of the crossing's light);
+    with the region path's bound for that share instead of the look's own, found there
+    (within 1 px, an 18 px target: as on main at b632b7c)."""
+    img = cv2.imread(str(FP_DATA / "fp_star_deep_field.png"), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    cfg, spec = PatternConfig(), TargetSpec()
+    star = np.array([47.7, 34.3])
+    assert not dp.detect_pattern(img, cfg, spec, full_width_px=640)
+    from vision.detect_candidates import narrow_cross_candidates
+    c = min(narrow_cross_candidates(img, 16.0, 64.0, 2, 4),
+            key=lambda k: float(np.hypot(*(k.center_px - star))))
+    trace: list = []
+    assert dp._lines_end_led(img, c, spec, cfg, trace) is None
+    assert "an arm short of the rim" in trace[-1], trace[-1]
+    monkeypatch.setattr(dp, "_LINES_END_MIN_OUTER_ARM", dp._MIN_OUTER_ARM_SHARE)
+    found = dp.detect_pattern(img, cfg, spec, full_width_px=640)
+    assert found and np.hypot(*(found[0].center_px - star)) < 1.0
+    assert 16.0 < found[0].diameter_px < 20.0
+
+
 FP_NARROW_START = Path(__file__).resolve().parents[1] / "data" / \
     "fp_cross_on_square_narrow_start.png"
 # (a 96 x 96 crop of a target-free bench vision frame, 640 x 480, high noise with clutter,
