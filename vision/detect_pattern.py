@@ -1533,15 +1533,13 @@ def _crossings_verified(gray: NDArray[np.uint8], cfg: PatternConfig, spec: Targe
     semi_b = semi_a * shapes[:, :, 1].ravel()
     e_mats = np.zeros((len(semi_a), 2, 2))
     e_mats[:, 0, 1], e_mats[:, 1, 0] = semi_b, semi_a
-    ncc = _first_looks(gray, np.repeat(np.array([c.center_px for c in large]), n_shapes,
-                                       axis=0), e_mats, spec, pf.blur(cfg))
+    centers = np.repeat(np.array([c.center_px for c in large], dtype=np.float64), n_shapes,
+                        axis=0)
+    ncc = _first_looks(gray, centers, e_mats, spec, pf.blur(cfg))
     ncc = ncc.reshape(len(large), n_shapes)
 
     def region(j: int) -> rg.Region:
-        # (a filled ellipse's second moments: A^2/4, B^2/4)
-        a, b = float(semi_a[j]), float(semi_b[j])
-        return rg.Region(large[j // n_shapes].center_px, np.diag([0.25 * b * b, 0.25 * a * a]),
-                         (0, 0, 0, 0), 0.0)
+        return _start_region(large[j // n_shapes].center_px, float(semi_a[j]), float(semi_b[j]))
     own = len(_CROSS_SIZES)  # (each crossing's own shape: its first columns)
     best = np.argmax(ncc[:, :own], axis=1)
     min_ncc = cfg.ncc_cross_min - _FIRST_LOOK_NCC_SLACK
@@ -1571,7 +1569,10 @@ def _crossings_verified(gray: NDArray[np.uint8], cfg: PatternConfig, spec: Targe
     # (most starts of a target-free frame fail the verification's first levels - a
     # crossing of bright lines on grass has no dark disc: 318 of 344 on dev seed 34's
     # cluttered frames at 640 x 480 read "contrast" - read for all of them at once)
-    levels = _levels_verdicts(gray, [region(j) for j in tries], spec, cfg)
+    # (through the starts' ellipses as they are: `region(j)`'s ellipse frame is E and 2 A,
+    # to the bit, without its eigen-decomposition)
+    levels = _levels_verdicts_at(gray, centers[tries], e_mats[tries], 2.0 * semi_a[tries],
+                                 spec, cfg)
     for j, refused_by_levels in zip(tries, levels, strict=True):
         # (a crossing without a dark region: the line-end test at every size, which
         # tells a chessboard's or a grid's crossings from the target's)
@@ -1614,6 +1615,15 @@ def _crossings_verified(gray: NDArray[np.uint8], cfg: PatternConfig, spec: Targe
     return None
 
 
+def _start_region(center_px: NDArray, semi_a_px: float, semi_b_px: float) -> rg.Region:
+    """The region the crossing-led search verifies from: a filled ellipse about `center_px`
+    of vertical semi-axis `semi_a_px` and horizontal `semi_b_px` (at most A), its second
+    moments A^2/4, B^2/4. (Its `pf.ellipse_frame` is E = [[0, B], [A, 0]] and the full axes
+    2A, 2B, to the bit: `_levels_verdicts_at` reads them so.)"""
+    return rg.Region(center_px, np.diag([0.25 * semi_b_px * semi_b_px,
+                                         0.25 * semi_a_px * semi_a_px]), (0, 0, 0, 0), 0.0)
+
+
 _LEVELS_VERDICTS = {1: "outside the image", 2: "too few pixels",
                     4: "no bright lines on the disc"}  # (kn.levels_verdicts' codes: 3 below)
 
@@ -1624,30 +1634,43 @@ def _levels_verdicts(gray: NDArray[np.uint8], regions: list[rg.Region], spec: Ta
     region verification (`_verify`) gives it at its first levels (`_levels` at the start,
     before the rim fit: no window, too few pixels, the contrast, no bright lines), or None
     where they pass (or cannot be read here: a degenerate region, a singular ellipse) and
-    the verification runs. Compiled, all at once (vision.detect_kernels.levels_verdicts:
-    the same kernels on the same pixels), instead of a window, its coordinates and three
-    kernel calls each (~0.1 ms of Python a start)."""
+    the verification runs: `_levels_verdicts_at` of the regions' ellipses."""
     out: list[str | None] = [None] * len(regions)
     frames = [pf.ellipse_frame(r.cov) for r in regions]
     idx = [i for i, f in enumerate(frames) if f is not None]
     if not idx:
         return out
-    centers = np.array([regions[i].center for i in idx], dtype=np.float64)
+    got = _levels_verdicts_at(gray, np.array([regions[i].center for i in idx], dtype=np.float64),
+                              np.array([frames[i][0] for i in idx], dtype=np.float64),
+                              np.array([frames[i][1] for i in idx], dtype=np.float64), spec, cfg)
+    for i, v in zip(idx, got, strict=True):
+        out[i] = v
+    return out
+
+
+def _levels_verdicts_at(gray: NDArray[np.uint8], centers: NDArray, e_mats: NDArray,
+                        major_px: NDArray, spec: TargetSpec, cfg: PatternConfig
+                        ) -> list[str | None]:
+    """`_levels_verdicts` of the starts at `centers` (N, 2) of ellipses `e_mats` (N, 2, 2:
+    the regions' `pf.ellipse_frame` E) and full major axes `major_px` (N,): compiled, all at
+    once (vision.detect_kernels.levels_verdicts: the same kernels on the same pixels),
+    instead of a window, its coordinates and three kernel calls each (~0.1 ms of Python a
+    start)."""
+    if not len(centers):
+        return []
     blur = pf.blur(cfg)
     code, value = kn.levels_verdicts(
         gray, np.ascontiguousarray(centers[:, 0]), np.ascontiguousarray(centers[:, 1]),
-        np.array([frames[i][0] for i in idx], dtype=np.float64),
-        np.array([0.5 * _REACH_Q * frames[i][1] + _REACH_PAD_PX for i in idx]),
+        np.ascontiguousarray(e_mats, dtype=np.float64), 0.5 * _REACH_Q * major_px + _REACH_PAD_PX,
         3, _LEVEL_RING_Q[0], _LEVEL_RING_Q[1], pf.CORE_Q, _LEVEL_CORE_PS, _LEVEL_RING_PS,
         _MIN_LEVEL_PX, float(cfg.min_contrast_dn), bool(spec.has_lines),
         pf.MIN_LINE_CONTRAST, pf.TEMPLATE_TURN_Q[0], pf.TEMPLATE_TURN_Q[1],
         int(spec.line_count), 0.5 * spec.line_width_m / spec.radius_m,
         float(spec.line_reach), pf.RAMP_PER_SIGMA * blur.sigma_px, _OFF_LINES,
         _OFF_LINES_DISC_QUANTILE)
-    for i, k, v in zip(idx, code.tolist(), value.tolist(), strict=True):
-        # (the verdicts' text as `_verify` and `_levels` write it)
-        out[i] = f"contrast {v:.1f} DN" if k == 3 else _LEVELS_VERDICTS.get(k)
-    return out
+    # (the verdicts' text as `_verify` and `_levels` write it)
+    return [f"contrast {v:.1f} DN" if k == 3 else _LEVELS_VERDICTS.get(k)
+            for k, v in zip(code.tolist(), value.tolist(), strict=True)]
 
 
 # The crossing-led search's last look, at its first crossing: the whole target model in

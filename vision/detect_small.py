@@ -371,6 +371,15 @@ class _SmallModel:
     def ellipse(self, shape: tuple[float, float, float]) -> NDArray:
         """E of a (size, axis ratio, major-axis angle rad) shape, sizes in radii."""
         scale, ratio, ang = shape
+        # (the columns u a0 s and v a0 s r, u = (cos, sin), v = (-sin, cos), each product
+        # in that order in plain floats: the same values as numpy's, ~6 against ~30 us)
+        c, s, a0 = math.cos(ang), math.sin(ang), self.a0
+        return np.array([[c * a0 * scale, -s * a0 * scale * ratio],
+                         [s * a0 * scale, c * a0 * scale * ratio]])
+
+    def ellipse_numpy(self, shape: tuple[float, float, float]) -> NDArray:
+        """`ellipse` in numpy (the reference of its test)."""
+        scale, ratio, ang = shape
         u = np.array([math.cos(ang), math.sin(ang)])
         v = np.array([-u[1], u[0]])
         return np.column_stack((u * self.a0 * scale, v * self.a0 * scale * ratio))

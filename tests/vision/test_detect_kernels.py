@@ -1162,6 +1162,25 @@ def test_the_small_models_pixels_kernel_is_its_numpy_form(seed, a0, h, w, fx, fy
         assert np.array_equal(m.bg, want[5])
 
 
+@settings(max_examples=300, deadline=None)
+@given(a0=st.floats(0.5, 80.0), scale=st.floats(0.3, 2.0),
+       ratio=st.one_of(st.sampled_from([1.0, 0.85, 0.65, 0.45, 0.3]), st.floats(0.05, 1.5)),
+       angle=st.one_of(st.sampled_from([0.0, 0.25 * math.pi, 0.5 * math.pi, 0.75 * math.pi]),
+                       st.floats(-7.0, 7.0)))
+def test_the_small_models_shape_ellipse_is_its_numpy_form(a0, scale, ratio, angle) -> None:
+    """A small-model shape's ellipse E (detect_small._SmallModel.ellipse, in plain floats) is
+    its numpy form's to the bit, signed zeros too: the small path's and the lines-end look's
+    shapes (sizes, axis ratios, the four angles) and any other."""
+    from vision import detect_small as sp
+
+    m = object.__new__(sp._SmallModel)
+    m.a0 = a0
+    got, want = m.ellipse((scale, ratio, angle)), m.ellipse_numpy((scale, ratio, angle))
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+    assert got.dtype == want.dtype and got.shape == want.shape
+
+
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 100_000), n_cand=st.integers(1, 60), diagonal=st.booleans())
 def test_the_first_look_maps_kernel_is_numpys_offsets_and_maps(seed, n_cand, diagonal) -> None:
@@ -1248,6 +1267,25 @@ def test_the_levels_verdicts_kernel_is_the_verifications_levels(seed, n, semi_px
         lv = dp._levels(win, pf.q_coords(win.pix, r.center, e_mat)[1], r.center, e_mat, SPEC,
                         cfg)
         assert verdict == (lv if isinstance(lv, str) else None)
+
+
+@settings(max_examples=200, deadline=None)
+@given(semi_a=st.floats(0.25, 400.0), ratio=st.one_of(
+    st.sampled_from([1.0, 0.65, 0.45, 0.325, 0.3]), st.floats(0.05, 1.0)))
+def test_a_crossing_starts_region_frame_is_its_ellipse_to_the_bit(semi_a, ratio) -> None:
+    """The crossing-led search's levels pre-test reads its starts' ellipses as they are
+    (vision.detect_pattern._levels_verdicts_at): a start's region's ellipse frame (the
+    eigen-decomposition the region verification makes of it) is E = [[0, B], [A, 0]] and
+    the full axes 2A, 2B, to the bit, round (A = B) and narrow."""
+    from vision import detect_pattern as dp
+
+    semi_b = semi_a * ratio
+    e_mat, major_px, minor_px, angle_deg = pf.ellipse_frame(
+        dp._start_region(np.array([3.0, 4.0]), semi_a, semi_b).cov)
+    want = np.array([[0.0, semi_b], [semi_a, 0.0]])
+    np.testing.assert_array_equal(e_mat, want)
+    assert not np.signbit(e_mat).any()
+    assert (major_px, minor_px, angle_deg) == (2.0 * semi_a, 2.0 * semi_b, 90.0)
 
 
 @settings(max_examples=40, deadline=None)
