@@ -150,7 +150,7 @@ def disc_model(pix: NDArray, lin: NDArray, sw: NDArray, bg: NDArray, u_mat: NDAr
             for b in range(n_bars):
                 e1, e2 = edges[b, j], edges[n_bars + b, j]
                 z1, z2 = e1 * kk, e2 * kk
-                m_b[b] = 1.0 - 0.5 * (math.erf(z1) + math.erf(z2))
+                m_b[b] = 1.0 - 0.5 * (_erf(z1) + _erf(z2))
                 d_b[b] = (math.exp(-z1 * z1) * e1 + math.exp(-z2 * z2) * e2) * dscale
                 miss *= m_b[b]
             dmiss = 0.0
@@ -452,19 +452,24 @@ def line_fill(lin_img: NDArray, a0: int, b0: int, sel_a: NDArray, sel_b: NDArray
         hi_i = int(math.floor(c_a + (-qab * db + root) / qa)) - a0
         lo[line], hi[line] = lo_i, hi_i
         has[line] = disc > 0 and hi_i >= lo_i
-        sums = np.zeros(2)
-        counts = np.zeros(2, np.int64)
+        # (each end's sum and count as plain scalars: two arrays a line cost more than
+        # the line's arithmetic)
+        sum_l, sum_r, n_l, n_r = 0.0, 0.0, 0, 0
         if has[line]:
-            for side in range(2):
-                for k in range(1, edge_px + 1):
-                    idx = lo_i - k if side == 0 else hi_i + k
-                    if 0 <= idx < n_a:
-                        sums[side] += lin_img[line, idx] if axis == 0 else lin_img[idx, line]
-                        counts[side] += 1
-        m0 = sums[0] / max(counts[0], 1)
-        m1 = sums[1] / max(counts[1], 1)
-        v_l[line] = m0 if counts[0] > 0 else m1
-        v_r[line] = m1 if counts[1] > 0 else m0
+            for k in range(1, edge_px + 1):
+                idx = lo_i - k
+                if 0 <= idx < n_a:
+                    sum_l += lin_img[line, idx] if axis == 0 else lin_img[idx, line]
+                    n_l += 1
+            for k in range(1, edge_px + 1):
+                idx = hi_i + k
+                if 0 <= idx < n_a:
+                    sum_r += lin_img[line, idx] if axis == 0 else lin_img[idx, line]
+                    n_r += 1
+        m0 = sum_l / max(n_l, 1)
+        m1 = sum_r / max(n_r, 1)
+        v_l[line] = m0 if n_l > 0 else m1
+        v_r[line] = m1 if n_r > 0 else m0
     n = sel_a.shape[0]
     value = np.empty(n)
     diff = np.empty(n)
@@ -1085,10 +1090,22 @@ def _sorted_copy(v: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def _median(v: np.ndarray) -> float:
-    """np.median's value: the middle one, or the mean of the middle two."""
-    s = _sorted_copy(v)
-    n = s.shape[0]
-    return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
+    """np.median's value: the middle one, or the mean of the middle two (order statistics,
+    by `_kth_in_place` on a copy: the same numbers as a sort gives, where the insertion
+    sort of a band's few hundred values cost ~15 us a call); NaN for no values."""
+    n = v.shape[0]
+    if n == 0:
+        return np.nan
+    s = v.copy()
+    k = n // 2
+    upper = _kth_in_place(s, k)
+    if n % 2:
+        return upper
+    lower = s[0]  # (the largest of those left below the k-th)
+    for i in range(1, k):
+        if s[i] > lower:
+            lower = s[i]
+    return 0.5 * (lower + upper)
 
 
 @njit(cache=True)
@@ -1586,7 +1603,7 @@ def disc_problem(pix: NDArray, lin: NDArray, sw: NDArray, lin_img: NDArray, x0: 
                 e1, e2 = edges[b, j], edges[n_bars + b, j]
                 z1, z2 = e1 / kz, e2 / kz
                 num += e1 * math.exp(-z2 * z2) + e2 * math.exp(-z1 * z1)
-                z_sum += math.erf(z1) + math.erf(z2)
+                z_sum += _erf(z1) + _erf(z2)
             z_sum *= 0.5
             moment = sigma0 ** 2 - sigma0 * num / (_SQRT_2PI * max(z_sum, 1e-9))
             half_kappa[j] = hk
@@ -1613,8 +1630,11 @@ def disc_fit_round(pix: NDArray, lin: NDArray, sw: NDArray, lin_img: NDArray, x0
     the numpy form), 3 fewer than min_band_px pixels in the band (no fit)."""
     cx, cy, s0, s1 = theta0[0], theta0[1], theta0[2], theta0[3]
     none = np.zeros(0)
-    band = rim_band(pix, cx, cy, e0_inv[0, 0], e0_inv[0, 1], e0_inv[1, 0], e0_inv[1, 1],
-                    s0, s1, -band_px, band_px, max_band_px)
+    # (pix the window's grid, lin_img's pixels in raster order: rim_band's band by its rows'
+    # spans, `rim_band_grid`)
+    band = rim_band_grid(x0, y0, lin_img.shape[1], lin_img.shape[0], cx, cy, e0_inv[0, 0],
+                         e0_inv[0, 1], e0_inv[1, 0], e0_inv[1, 1], s0, s1, -band_px, band_px,
+                         max_band_px)
     if band.shape[0] < min_band_px:
         return 3, theta0, none, np.zeros((0, 5)), none, 0.0, none
     fill_axes = np.array([fill_sv[0] * s0 + fill_px, fill_sv[1] * s1 + fill_px])
@@ -3536,16 +3556,18 @@ def disc_fit(gray: NDArray, cx: float, cy: float, u_mat: NDArray, sv: NDArray,
         return 1, theta, none, np.zeros((0, 5)), none, 0.0, none
     n_x, n_y = x1 - x0, y1 - y0
     lin_img = np.empty((n_y, n_x))
-    lin = np.empty(n_x * n_y)
     sw = np.empty(n_x * n_y)
     pix = np.empty((n_x * n_y, 2))
+    # (the pixels' light in raster order is lin_img's own (a flat view), their
+    # coordinates written over a flat view of pix: the 2-d writes did not vectorise)
+    lin = lin_img.reshape(-1)
+    pix_flat = pix.reshape(-1)
     k = 0
     for r in range(n_y):
         for c in range(n_x):
             v = gray[y0 + r, x0 + c]
-            lin_img[r, c] = lin_lut[v]
             lin[k], sw[k] = lin_lut[v], sw_lut[v]
-            pix[k, 0], pix[k, 1] = x0 + c, y0 + r
+            pix_flat[2 * k], pix_flat[2 * k + 1] = x0 + c, y0 + r
             k += 1
     e0, e0_inv, ok = _columns_scaled(u_mat, sv[0], sv[1])
     if not ok:
@@ -3875,3 +3897,135 @@ def line_refit(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, e_mat: NDArray
     if beta > 0 and math.hypot(x[0] - lcx, x[1] - lcy) < max_shift_px:
         return x[0], x[1], x[2:].copy(), half_widths
     return lcx, lcy, thetas, half_widths
+
+
+# ------------------------------------------- fit: order statistics by selection
+# (_median's: a band's few hundred values selected, not sorted)
+
+@njit(cache=True)
+def _kth_in_place(a: NDArray, k: int) -> float:
+    """The k-th smallest of `a` (0-based, 0 <= k < len(a)), `a` reordered in place so that
+    a[:k] <= a[k] <= a[k + 1:] (Wirth's selection: Hoare's partition about a[k], narrowed
+    to the side that holds k). For finite values (a NaN's rank is moot)."""
+    lo, hi = 0, a.shape[0] - 1
+    while lo < hi:
+        x = a[k]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < x:
+                i += 1
+            while x < a[j]:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if j < k:
+            lo = i
+        if k < i:
+            hi = j
+    return a[k]
+
+
+# ------------------------------------------- fit: erf where it is +-1
+# libm's erf (glibc's, which numba's math.erf calls) is exactly +-1 from |z| = 6 on (its
+# own branch there returns 1 - tiny; checked from 5.92 on): a pixel near one of the
+# cross's lines is far from the other, whose two edges' erf are then +-1 without a call
+_ERF_ONE_Z = 6.0
+
+
+@njit(cache=True)
+def _erf(z: float) -> float:
+    """math.erf(z), its value to the bit: +-1 without the call from |z| = _ERF_ONE_Z on."""
+    if z >= _ERF_ONE_Z:
+        return 1.0
+    if z <= -_ERF_ONE_Z:
+        return -1.0
+    return math.erf(z)
+
+
+# ------------------------------------------- fit: the rim's band over a window's grid
+# (rim_band's pixels, each row's span about the band found first: ~half a disc fit's
+# window lies outside the band's outer ellipse, and a large disc's inside its inner one)
+_GRID_SPAN_SLACK = 1e-9  # the spans' bounds on |q|^2 widened by this (relative) ...
+_GRID_SPAN_PAD = 1       # ... and by this many pixels either end
+
+
+@njit(cache=True)
+def _grid_span(a_xx: float, b_xy: float, c_yy: float, bound: float, cx_rel: float,
+               n_x: int, wider: bool) -> tuple[int, int]:
+    """The columns (first, last; first > last: none) of a row where the quadratic form
+    a_xx dx^2 + 2 b_xy dx + c_yy (dx the pixel's x less the centre, cx_rel the centre's x
+    in columns) is at most `bound`, widened (`wider`) or narrowed by _GRID_SPAN_SLACK and
+    _GRID_SPAN_PAD so that rounding never moves a pixel across."""
+    t = bound * (1.0 + _GRID_SPAN_SLACK) if wider else bound * (1.0 - _GRID_SPAN_SLACK)
+    disc = b_xy * b_xy - a_xx * (c_yy - t)
+    if not disc > 0.0:
+        return (0, -1) if not wider or disc < -_GRID_SPAN_SLACK * b_xy * b_xy else (0, n_x - 1)
+    root = math.sqrt(disc)
+    lo = cx_rel + (-b_xy - root) / a_xx
+    hi = cx_rel + (-b_xy + root) / a_xx
+    if wider:
+        first = max(int(math.floor(lo)) - _GRID_SPAN_PAD, 0)
+        last = min(int(math.ceil(hi)) + _GRID_SPAN_PAD, n_x - 1)
+    else:
+        first = int(math.ceil(lo)) + _GRID_SPAN_PAD
+        last = int(math.floor(hi)) - _GRID_SPAN_PAD
+    return first, last
+
+
+@njit(cache=True)
+def rim_band_grid(x0: int, y0: int, n_x: int, n_y: int, cx: float, cy: float, i00: float,
+                  i01: float, i10: float, i11: float, s0: float, s1: float, lo_px: float,
+                  hi_px: float, max_px: int) -> NDArray:
+    """`rim_band` over the window's pixels in raster order (x0 + column, y0 + row; the
+    grid of n_x x n_y that `pix` holds): the same indices (row n_x + column), each row's
+    pixels tested only within the span where its |q|^2 can pass rim_band's pre-test
+    (`_grid_span` of the pre-test's bounds, widened), less the span where it cannot
+    (narrowed); the same arithmetic for every pixel tested."""
+    idx = np.empty(n_x * n_y, np.int64)
+    m = 0
+    m00, m01, m10, m11 = i00 / s0, i01 / s0, i10 / s1, i11 / s1
+    frob2 = m00 * m00 + m01 * m01 + m10 * m10 + m11 * m11
+    det_m = m00 * m11 - m01 * m10
+    sig2 = 0.5 * (frob2 + math.sqrt(max(frob2 * frob2 - 4.0 * det_m * det_m, 0.0)))
+    reach = max(abs(lo_px), abs(hi_px)) * max(math.sqrt(sig2), 1e-12) \
+        * (1.0 + _RIM_BAND_MARGIN) + _RIM_BAND_MARGIN
+    rq2_hi = (1.0 + reach) ** 2 * (1.0 + _RIM_BAND_MARGIN)
+    rq2_lo = (1.0 - reach) ** 2 * (1.0 - _RIM_BAND_MARGIN) if reach < 1.0 else -1.0
+    # |q|^2 along a row: a_xx dx^2 + 2 (b dy) dx + c dy^2 (q = M (p - c))
+    a_xx = m00 * m00 + m10 * m10
+    b_c = m00 * m01 + m10 * m11
+    c_c = m01 * m01 + m11 * m11
+    # (no spans for a band open outward or a degenerate frame: every pixel tested)
+    spans = a_xx > 0.0 and math.isfinite(a_xx) and math.isfinite(b_c) \
+        and math.isfinite(c_c) and math.isfinite(rq2_hi)
+    cx_rel = cx - x0
+    for r in range(n_y):
+        dy = (y0 + r) - cy
+        first, last, hole_lo, hole_hi = 0, n_x - 1, 0, -1
+        if spans:
+            first, last = _grid_span(a_xx, b_c * dy, c_c * dy * dy, rq2_hi, cx_rel, n_x, True)
+            if rq2_lo > 0.0:
+                hole_lo, hole_hi = _grid_span(a_xx, b_c * dy, c_c * dy * dy, rq2_lo, cx_rel,
+                                              n_x, False)
+        for c in range(first, last + 1):
+            if hole_lo <= c <= hole_hi:
+                continue
+            dx = (x0 + c) - cx
+            q0 = (dx * i00 + dy * i01) / s0
+            q1 = (dx * i10 + dy * i11) / s1
+            rq2 = q0 * q0 + q1 * q1
+            if rq2 > rq2_hi or rq2 < rq2_lo:
+                continue
+            rq = max(math.hypot(q0, q1), 1e-9)
+            a, b = q0 / s0, q1 / s1
+            gx = (a * i00 + b * i10) / rq
+            gy = (a * i01 + b * i11) / rq
+            dist = (1.0 - rq) / max(math.hypot(gx, gy), 1e-12)
+            if dist >= lo_px and dist <= hi_px:
+                idx[m] = r * n_x + c
+                m += 1
+    if m > max_px:
+        return idx[:m:int(math.ceil(m / max_px))].copy()
+    return idx[:m].copy()

@@ -1306,3 +1306,49 @@ def test_the_halved_rows_kernel_is_cv2s_weighted_sum(seed, h, w, crop) -> None:
     pairs = np.stack((np.repeat(levels, 256), np.tile(levels, 256)))  # every pair of levels
     np.testing.assert_array_equal(kn.halved_rows(pairs),
                                   cv2.addWeighted(pairs[0:1], 0.5, pairs[1:2], 0.5, 0.0))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 100_000), semi_px=st.floats(1.5, 60.0), ratio=st.floats(0.2, 1.0),
+       angle=st.floats(0.0, math.pi), scale=st.floats(0.5, 1.5), band_px=st.floats(0.5, 12.0),
+       open_end=st.booleans(), shift_px=st.floats(-30.0, 30.0), max_px=st.sampled_from([50, 300]))
+def test_the_rim_bands_grid_kernel_is_rim_band_over_the_grid(seed, semi_px, ratio, angle,
+                                                             scale, band_px, open_end,
+                                                             shift_px, max_px) -> None:
+    """rim_band_grid's indices over a window's grid are rim_band's over its pixels, exactly
+    (the rows' spans leave out only pixels its pre-test refuses): windows cut by the
+    image's edge, centres off the window, bands open outward and ones as wide as the disc."""
+    rng = np.random.default_rng(seed)
+    c = np.array([55.0 + shift_px, 45.0]) + rng.uniform(-0.5, 0.5, 2)
+    e0 = pf.ellipse_matrix((2.0 * semi_px, 2.0 * semi_px * ratio), math.degrees(angle))
+    win = pf.window(np.zeros((90, 110), np.uint8), np.array([55.0, 45.0]),
+                    1.5 * semi_px + 4.0, 3)
+    assert win is not None
+    e0_inv = np.linalg.inv(e0)
+    s = (scale, scale * rng.uniform(0.9, 1.1))
+    lo, hi = (-band_px, math.inf) if open_end else (-band_px, band_px)
+    args = (float(c[0]), float(c[1]), float(e0_inv[0, 0]), float(e0_inv[0, 1]),
+            float(e0_inv[1, 0]), float(e0_inv[1, 1]), s[0], s[1], lo, hi, max_px)
+    ref = kn.rim_band(win.pix, *args)
+    got = kn.rim_band_grid(win.x0, win.y0, win.x1 - win.x0, win.y1 - win.y0, *args)
+    assert np.array_equal(got, ref)
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 100_000), n=st.integers(1, 400), levels=st.integers(1, 300),
+       grey=st.booleans())
+def test_the_median_kernel_is_np_median(seed, n, levels, grey) -> None:
+    """_median by selection is np.median to the bit: odd and even counts, many ties (grey
+    levels) or none; its input left as it was."""
+    rng = np.random.default_rng(seed)
+    v = rng.integers(0, levels, n).astype(float) if grey else rng.normal(0.3, 1.0, n)
+    before = v.copy()
+    assert kn._median(v) == np.median(v)
+    assert np.array_equal(v, before)
+
+
+@given(st.floats(-40.0, 40.0, allow_nan=False))
+def test_the_erf_kernel_is_math_erf(z: float) -> None:
+    """_erf is math.erf to the bit, its +-1 from |z| = _ERF_ONE_Z on too."""
+    assert kn._erf(z) == math.erf(z)
+    assert kn._erf(z + kn._ERF_ONE_Z) == math.erf(z + kn._ERF_ONE_Z)
