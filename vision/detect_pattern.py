@@ -1124,6 +1124,12 @@ def _square_beyond_doubt(gray: NDArray[np.uint8], det: Detection, spec: TargetSp
     if isinstance(fitted, str):
         return None
     rim, lv = fitted
+    if not _same_disc(det, rim):
+        # (the rim fitted about the detection settled on another shape beside it: its
+        # verdicts are that shape's. A 50 m target at 60 degrees on dark grass, dev seed
+        # 1309, the lines-end look's 19.9 px detection: its rim fitted 4.5 px off, 14 x 5.7
+        # px, about a darker blotch under the disc, read the lines 24 deg off their spacing)
+        return None
     why = _check_rim(rim, lv, cfg, None)
     if why is not None and why.startswith(_SMALL_SHAPE_VERDICTS):
         return why
@@ -1439,9 +1445,15 @@ def _settled_on_refused(det: Detection, refused: list[RimFit]) -> bool:
     targets the extra starts found on development and held-out seeds without this test, 25
     had a fit refused by an earlier start, 5 of them on its geometry, and this test loses
     3 (two with lines off their spacing, one a square beyond doubt, from the first start)."""
-    return any(np.hypot(*(det.ellipse_center_px - r.center_px)) <= 0.25 * det.axes_px[1]
-               and _RULED_OUT_SIZES[0] * r.major_px <= det.diameter_px
-               <= _RULED_OUT_SIZES[1] * r.major_px for r in refused)
+    return any(_same_disc(det, r) for r in refused)
+
+
+def _same_disc(det: Detection, rim: RimFit) -> bool:
+    """Whether a rim fit is the detection's disc: their centres within a quarter of its
+    minor axis, and its diameter within _RULED_OUT_SIZES of the rim's major axis."""
+    return bool(np.hypot(*(det.ellipse_center_px - rim.center_px)) <= 0.25 * det.axes_px[1]
+                and _RULED_OUT_SIZES[0] * rim.major_px <= det.diameter_px
+                <= _RULED_OUT_SIZES[1] * rim.major_px)
 
 
 def _cross_shapes(c: CrossCandidate) -> list[tuple[float, float]]:

@@ -502,6 +502,28 @@ def test_a_rim_read_off_in_one_place_is_no_square_beyond_doubt() -> None:
         assert why.startswith(dp._SQUARE_RIM) != beyond_doubt
 
 
+def test_a_rim_fitted_beside_a_detection_gives_no_verdict_on_it(monkeypatch) -> None:
+    """`_square_beyond_doubt`'s verdicts are read through the rim fitted about the
+    detection only when that rim is the detection's disc (`_same_disc`): a rim a square
+    beyond doubt at the detection's place refuses it; the same rim settled 4.5 px off it
+    (a 50 m target at 60 degrees whose rim fitted a darker blotch beside it, dev seed
+    1309) says nothing of it."""
+    spec, cfg = TargetSpec(), PatternConfig()
+    gray = np.full((120, 120), 100, np.uint8)
+    det = _det(60.0, 60.0, (20.0, 10.0), 90.0, 0.9)
+    uniform = dp._Levels(120.0, 20.0, 200.0, 5.0)
+
+    def rim_at(cx: float, cy: float):
+        return dp.RimFit(np.array([cx, cy]), np.eye(2) * 10.0, 20.0, 20.0, 0.0, 1.0, 0.06,
+                         np.radians(_SQUARE_RIM_DEG), np.asarray(_SQUARE_RIM_RESID))
+    for rim, refused in ((rim_at(60.5, 60.0), True), (rim_at(62.0, 64.0), False)):
+        assert dp._same_disc(det, rim) == refused
+        monkeypatch.setattr(dp, "_fit_rim", lambda *a, rim=rim: (rim, uniform))
+        why = dp._square_beyond_doubt(gray, det, spec, cfg)
+        assert (why is not None and why.startswith(dp._SQUARE_OUTLINE)) == refused
+        assert refused or why is None
+
+
 def test_a_rim_off_its_ellipse_on_a_varied_background_does_not_rule_the_place_out() -> None:
     """On a background whose spread is a good part of the disc's contrast (dark grass) a
     disc's rim is broken by the grass, and a rim off its ellipse does not rule the place
