@@ -2670,20 +2670,21 @@ def _disc_rss(rq: NDArray, per_ramp: NDArray, scale: float, bg_w: NDArray, w: ND
 
 
 @njit(cache=True)
-def _square_rss(q: NDArray, e_inv: NDArray, ramp_px: float, half_q: float, turn: float,
-                bg_w: NDArray, w: NDArray, y_w: NDArray, yy: float, cover: NDArray,
-                s: NDArray) -> float:
-    """The square max(|u|, |v|) <= half_q, (u, v) q turned by `turn`, its edges ramps of
-    ramp_px across (ramp_px |grad u| in q), least residual sum of squares (coverages
-    into `cover`, terms into s[0])."""
+def _square_rss(q0: NDArray, q1: NDArray, e_inv: NDArray, ramp_px: float, half_q: float,
+                turn: float, bg_w: NDArray, w: NDArray, y_w: NDArray, yy: float,
+                cover: NDArray, s: NDArray) -> float:
+    """The square max(|u|, |v|) <= half_q, (u, v) q = (q0, q1) turned by `turn`, its edges
+    ramps of ramp_px across (ramp_px |grad u| in q), least residual sum of squares
+    (coverages into `cover`, terms into s[0]). (q's two columns as their own arrays: the
+    coverages' loop is then vectorised, ~2x faster than over q's (N, 2) rows.)"""
     ct, st = math.cos(turn), math.sin(turn)
     inv_u = 1.0 / (ramp_px * math.hypot(ct * e_inv[0, 0] + st * e_inv[1, 0],
                                         ct * e_inv[0, 1] + st * e_inv[1, 1]))
     inv_v = 1.0 / (ramp_px * math.hypot(-st * e_inv[0, 0] + ct * e_inv[1, 0],
                                         -st * e_inv[0, 1] + ct * e_inv[1, 1]))
-    for i in range(q.shape[0]):
-        u = abs(ct * q[i, 0] + st * q[i, 1])
-        v = abs(-st * q[i, 0] + ct * q[i, 1])
+    for i in range(q0.shape[0]):
+        u = abs(ct * q0[i] + st * q1[i])
+        v = abs(-st * q0[i] + ct * q1[i])
         cover[i] = min(max((half_q - u) * inv_u + 0.5, 0.0), 1.0) \
             * min(max((half_q - v) * inv_v + 0.5, 0.0), 1.0)
     _shape_sums(cover, bg_w, w, y_w, s, 0)
@@ -2708,6 +2709,7 @@ def outline_rss(q: NDArray, rq: NDArray, per_ramp: NDArray, bg_w: NDArray, w: ND
     n = rq.shape[0]
     s = np.zeros((1, 5))
     cover = np.empty(n)
+    q0, q1 = q[:, 0].copy(), q[:, 1].copy()
     yy = 0.0
     for i in range(n):
         yy += y_w[i] * y_w[i]
@@ -2730,7 +2732,7 @@ def outline_rss(q: NDArray, rq: NDArray, per_ramp: NDArray, bg_w: NDArray, w: ND
     best_square, best_sc, best_t = math.nan, math.nan, math.nan
     for j in range(square_scales.shape[0]):
         for t in range(square_turns.shape[0]):
-            rss = _square_rss(q, e_inv, ramp_px, half_side_q * square_scales[j],
+            rss = _square_rss(q0, q1, e_inv, ramp_px, half_side_q * square_scales[j],
                               square_turns[t], bg_w, w, y_w, yy, cover, s)
             if not math.isnan(rss) and (math.isnan(best_square) or rss < best_square):
                 best_square, best_sc, best_t = rss, square_scales[j], square_turns[t]
@@ -2747,7 +2749,7 @@ def outline_rss(q: NDArray, rq: NDArray, per_ramp: NDArray, bg_w: NDArray, w: ND
             for dt in (-1.0, 0.0, 1.0):
                 if ds == 0.0 and dt == 0.0:
                     continue
-                rss = _square_rss(q, e_inv, ramp_px, half_side_q * sc, c_t + dt * step_t,
+                rss = _square_rss(q0, q1, e_inv, ramp_px, half_side_q * sc, c_t + dt * step_t,
                                   bg_w, w, y_w, yy, cover, s)
                 if not math.isnan(rss) and rss < best_square:
                     best_square, best_sc, best_t = rss, sc, c_t + dt * step_t
