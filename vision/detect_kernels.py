@@ -4031,3 +4031,38 @@ def rim_band_grid(x0: int, y0: int, n_x: int, n_y: int, cx: float, cy: float, i0
     if m > max_px:
         return idx[:m:int(math.ceil(m / max_px))].copy()
     return idx[:m].copy()
+
+
+# ------------------------------------------------- verify: the regions' ellipse frames
+# (vision.detect_pattern._looked: every region's E for the first look at once)
+
+__all__ += ["region_frames"]  # (this section's kernel)
+
+@njit(cache=True)
+def region_frames(covs: NDArray) -> tuple[NDArray, NDArray]:
+    """Each region's ellipse frame from its second moments (covs (K, 2, 2), the lower
+    triangle read, as numpy's eigh): E = [v1 2 sqrt(l1), v0 2 sqrt(l0)] (l1 >= l0 the
+    eigenvalues, v1, v0 their unit vectors; `_region_frames_numpy`'s eigh in closed form:
+    the major axis at half the angle atan2(2 b, a - c), l0 as det / l1), and whether l0
+    > 0 (E left 0 where not). (K,) bool, (K, 2, 2). The axes' signs and, for a round
+    region, their directions are not numpy's: E's ellipse is (E E^T to rounding)."""
+    n = covs.shape[0]
+    ok = np.zeros(n, np.bool_)
+    e_mats = np.zeros((n, 2, 2))
+    for k in range(n):
+        a, b, c = covs[k, 0, 0], covs[k, 1, 0], covs[k, 1, 1]
+        half_diff = 0.5 * (a - c)
+        r = math.hypot(half_diff, b)
+        l1 = 0.5 * (a + c) + r
+        if not l1 > 0.0:
+            continue
+        l0 = (a * c - b * b) / l1
+        if not l0 > 0.0:
+            continue
+        ok[k] = True
+        phi = 0.5 * math.atan2(b, half_diff)
+        cp, sp = math.cos(phi), math.sin(phi)
+        s1, s0 = 2.0 * math.sqrt(l1), 2.0 * math.sqrt(l0)
+        e_mats[k, 0, 0], e_mats[k, 1, 0] = cp * s1, sp * s1
+        e_mats[k, 0, 1], e_mats[k, 1, 1] = -sp * s0, cp * s0
+    return ok, e_mats

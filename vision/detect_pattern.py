@@ -1218,18 +1218,27 @@ def _looked(gray: NDArray[np.uint8], regions: list[rg.Region], spec: TargetSpec,
     for a target without lines."""
     if not spec.has_lines or not regions:
         return regions
-    # the ellipse frames of all regions at once (a batched eigh: the same as one by one)
-    lam, vec = np.linalg.eigh(np.array([r.cov for r in regions]))
-    ok = lam[:, 0] > 0
+    # the ellipse frames of all regions at once (compiled: vision.detect_kernels.
+    # region_frames, `_region_frames_numpy`'s ellipses in closed form)
+    ok, e_mats = kn.region_frames(np.array([r.cov for r in regions], dtype=np.float64))
     if not ok.any():
         return []
-    lam, vec = lam[ok], vec[ok]
-    e_mats = np.stack((vec[:, :, 1] * (2.0 * np.sqrt(lam[:, 1:2])),
-                       vec[:, :, 0] * (2.0 * np.sqrt(lam[:, 0:1]))), axis=2)
+    e_mats = e_mats[ok]
     kept = [r for r, k in zip(regions, ok, strict=True) if k]
     ncc = _first_looks(gray, np.array([r.center for r in kept]), e_mats, spec, pf.blur(cfg))
     keep = ncc >= cfg.ncc_cross_min - _FIRST_LOOK_NCC_SLACK
     return [r for r, k in zip(kept, keep, strict=True) if k]
+
+
+def _region_frames_numpy(covs: NDArray) -> tuple[NDArray, NDArray]:
+    """`_looked`'s ellipse frames in numpy (a batched eigh: pf.ellipse_frame's E, region
+    by region): whether each is not degenerate, and E (0 where it is)."""
+    lam, vec = np.linalg.eigh(covs)
+    ok = lam[:, 0] > 0
+    e_mats = np.stack((vec[:, :, 1] * (2.0 * np.sqrt(np.maximum(lam[:, 1:2], 0.0))),
+                       vec[:, :, 0] * (2.0 * np.sqrt(np.maximum(lam[:, 0:1], 0.0)))), axis=2)
+    e_mats[~ok] = 0.0
+    return ok, e_mats
 
 
 def detect_pattern(gray: NDArray[np.uint8], cfg: PatternConfig, spec: TargetSpec,

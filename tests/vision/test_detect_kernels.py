@@ -1352,3 +1352,34 @@ def test_the_erf_kernel_is_math_erf(z: float) -> None:
     """_erf is math.erf to the bit, its +-1 from |z| = _ERF_ONE_Z on too."""
     assert kn._erf(z) == math.erf(z)
     assert kn._erf(z + kn._ERF_ONE_Z) == math.erf(z + kn._ERF_ONE_Z)
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 100_000), k=st.integers(1, 12), major=st.floats(0.5, 2000.0),
+       ratio=st.sampled_from([1.0, 0.999999, 0.9, 0.5, 0.1, 1e-3, 0.0, -0.2]),
+       angle=st.sampled_from([0.0, 0.5 * math.pi, None]))
+def test_the_region_frames_kernel_is_its_numpy_form(seed, k, major, ratio, angle) -> None:
+    """The regions' ellipse frames, compiled in closed form, are the batched eigh's
+    ellipses: degenerate alike (an eigenvalue <= 0: a line, a point or no region; where the
+    smaller one is within rounding of 0 either may say so), and E E^T the same to 1e-9 of
+    the larger eigenvalue, E's columns orthogonal, the major axis first; round regions,
+    axis-aligned ones and any turn."""
+    from vision import detect_pattern as dp
+    rng = np.random.default_rng(seed)
+    turns = rng.uniform(0.0, math.pi, k) if angle is None else np.full(k, angle)
+    covs = np.empty((k, 2, 2))
+    for i, t in enumerate(turns):
+        u = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+        covs[i] = u @ np.diag([major, major * ratio]) @ u.T
+        covs[i, 0, 1] = covs[i, 1, 0]  # (exactly symmetric, as a region's moments are)
+    ok, e_mats = kn.region_frames(covs)
+    ok_ref, e_ref = dp._region_frames_numpy(covs)
+    lam = np.linalg.eigvalsh(covs)
+    clear = np.abs(lam[:, 0]) > 1e-9 * np.abs(lam[:, 1])
+    np.testing.assert_array_equal(ok[clear], ok_ref[clear])
+    assert not np.any(e_mats[~ok])
+    for e, e_r, l1 in zip(e_mats[ok & ok_ref], e_ref[ok & ok_ref], lam[ok & ok_ref, 1],
+                          strict=True):
+        np.testing.assert_allclose(e @ e.T, e_r @ e_r.T, rtol=0.0, atol=1e-9 * 4.0 * l1)
+        assert abs(e[:, 0] @ e[:, 1]) <= 1e-9 * 4.0 * l1
+        assert np.hypot(*e[:, 0]) >= np.hypot(*e[:, 1])
