@@ -2425,6 +2425,45 @@ _RIM_BAND_MARGIN = 1e-4  # rim_band's pre-test's relative margin (rounding is ~1
 
 
 @njit(cache=True)
+def _rim_band_prebounds(i00: float, i01: float, i10: float, i11: float, s0: float, s1: float,
+                        lo_px: float, hi_px: float) -> tuple[float, float]:
+    """rim_band's pre-test on |q|^2, (low, high), that takes no pixel the test leaves:
+    |grad |q|| is at most the largest singular value of M = diag(1 / s) E0^-1 (grad = M^T
+    q / |q|), so a pixel in the band has |1 - |q|| <= max(|lo|, |hi|) sigma_max(M); with a
+    wide margin for rounding. It spares most of the window's pixels the two hypot and
+    divisions (low -1: no inner bound)."""
+    m00, m01, m10, m11 = i00 / s0, i01 / s0, i10 / s1, i11 / s1
+    frob2 = m00 * m00 + m01 * m01 + m10 * m10 + m11 * m11
+    det_m = m00 * m11 - m01 * m10
+    sig2 = 0.5 * (frob2 + math.sqrt(max(frob2 * frob2 - 4.0 * det_m * det_m, 0.0)))
+    reach = max(abs(lo_px), abs(hi_px)) * max(math.sqrt(sig2), 1e-12) \
+        * (1.0 + _RIM_BAND_MARGIN) + _RIM_BAND_MARGIN
+    rq2_hi = (1.0 + reach) ** 2 * (1.0 + _RIM_BAND_MARGIN)
+    rq2_lo = (1.0 - reach) ** 2 * (1.0 - _RIM_BAND_MARGIN) if reach < 1.0 else -1.0
+    return rq2_lo, rq2_hi
+
+
+@njit(cache=True)
+def _in_rim_band(dx: float, dy: float, i00: float, i01: float, i10: float, i11: float,
+                 s0: float, s1: float, rq2_lo: float, rq2_hi: float, lo_px: float,
+                 hi_px: float) -> bool:
+    """Whether the pixel at (dx, dy) from the centre lies in rim_band's band: its |q|^2
+    within the pre-test's bounds, then its signed distance inside the rim, (1 - |q|) /
+    |grad |q||, within [lo_px, hi_px]."""
+    q0 = (dx * i00 + dy * i01) / s0
+    q1 = (dx * i10 + dy * i11) / s1
+    rq2 = q0 * q0 + q1 * q1
+    if rq2 > rq2_hi or rq2 < rq2_lo:
+        return False
+    rq = max(math.hypot(q0, q1), 1e-9)
+    a, b = q0 / s0, q1 / s1
+    gx = (a * i00 + b * i10) / rq
+    gy = (a * i01 + b * i11) / rq
+    dist = (1.0 - rq) / max(math.hypot(gx, gy), 1e-12)
+    return dist >= lo_px and dist <= hi_px
+
+
+@njit(cache=True)
 def rim_band(pix: NDArray, cx: float, cy: float, i00: float, i01: float, i10: float,
              i11: float, s0: float, s1: float, lo_px: float, hi_px: float, max_px: int
              ) -> NDArray:
@@ -2437,31 +2476,10 @@ def rim_band(pix: NDArray, cx: float, cy: float, i00: float, i01: float, i10: fl
     n = pix.shape[0]
     idx = np.empty(n, np.int64)
     m = 0
-    # (a pre-test on |q|^2 that takes no pixel the test leaves: |grad |q|| is at most the
-    # largest singular value of M = diag(1 / s) E0^-1 (grad = M^T q / |q|), so a pixel in
-    # the band has |1 - |q|| <= max(|lo|, |hi|) sigma_max(M); with a wide margin for
-    # rounding. It spares most of the window's pixels the two hypot and divisions.)
-    m00, m01, m10, m11 = i00 / s0, i01 / s0, i10 / s1, i11 / s1
-    frob2 = m00 * m00 + m01 * m01 + m10 * m10 + m11 * m11
-    det_m = m00 * m11 - m01 * m10
-    sig2 = 0.5 * (frob2 + math.sqrt(max(frob2 * frob2 - 4.0 * det_m * det_m, 0.0)))
-    reach = max(abs(lo_px), abs(hi_px)) * max(math.sqrt(sig2), 1e-12) \
-        * (1.0 + _RIM_BAND_MARGIN) + _RIM_BAND_MARGIN
-    rq2_hi = (1.0 + reach) ** 2 * (1.0 + _RIM_BAND_MARGIN)
-    rq2_lo = (1.0 - reach) ** 2 * (1.0 - _RIM_BAND_MARGIN) if reach < 1.0 else -1.0
+    rq2_lo, rq2_hi = _rim_band_prebounds(i00, i01, i10, i11, s0, s1, lo_px, hi_px)
     for i in range(n):
         dx, dy = pix[i, 0] - cx, pix[i, 1] - cy
-        q0 = (dx * i00 + dy * i01) / s0
-        q1 = (dx * i10 + dy * i11) / s1
-        rq2 = q0 * q0 + q1 * q1
-        if rq2 > rq2_hi or rq2 < rq2_lo:
-            continue
-        rq = max(math.hypot(q0, q1), 1e-9)
-        a, b = q0 / s0, q1 / s1
-        gx = (a * i00 + b * i10) / rq
-        gy = (a * i01 + b * i11) / rq
-        dist = (1.0 - rq) / max(math.hypot(gx, gy), 1e-12)
-        if dist >= lo_px and dist <= hi_px:
+        if _in_rim_band(dx, dy, i00, i01, i10, i11, s0, s1, rq2_lo, rq2_hi, lo_px, hi_px):
             idx[m] = i
             m += 1
     if m > max_px:
@@ -3987,14 +4005,8 @@ def rim_band_grid(x0: int, y0: int, n_x: int, n_y: int, cx: float, cy: float, i0
     (narrowed); the same arithmetic for every pixel tested."""
     idx = np.empty(n_x * n_y, np.int64)
     m = 0
+    rq2_lo, rq2_hi = _rim_band_prebounds(i00, i01, i10, i11, s0, s1, lo_px, hi_px)
     m00, m01, m10, m11 = i00 / s0, i01 / s0, i10 / s1, i11 / s1
-    frob2 = m00 * m00 + m01 * m01 + m10 * m10 + m11 * m11
-    det_m = m00 * m11 - m01 * m10
-    sig2 = 0.5 * (frob2 + math.sqrt(max(frob2 * frob2 - 4.0 * det_m * det_m, 0.0)))
-    reach = max(abs(lo_px), abs(hi_px)) * max(math.sqrt(sig2), 1e-12) \
-        * (1.0 + _RIM_BAND_MARGIN) + _RIM_BAND_MARGIN
-    rq2_hi = (1.0 + reach) ** 2 * (1.0 + _RIM_BAND_MARGIN)
-    rq2_lo = (1.0 - reach) ** 2 * (1.0 - _RIM_BAND_MARGIN) if reach < 1.0 else -1.0
     # |q|^2 along a row: a_xx dx^2 + 2 (b dy) dx + c dy^2 (q = M (p - c))
     a_xx = m00 * m00 + m10 * m10
     b_c = m00 * m01 + m10 * m11
@@ -4015,17 +4027,7 @@ def rim_band_grid(x0: int, y0: int, n_x: int, n_y: int, cx: float, cy: float, i0
             if hole_lo <= c <= hole_hi:
                 continue
             dx = (x0 + c) - cx
-            q0 = (dx * i00 + dy * i01) / s0
-            q1 = (dx * i10 + dy * i11) / s1
-            rq2 = q0 * q0 + q1 * q1
-            if rq2 > rq2_hi or rq2 < rq2_lo:
-                continue
-            rq = max(math.hypot(q0, q1), 1e-9)
-            a, b = q0 / s0, q1 / s1
-            gx = (a * i00 + b * i10) / rq
-            gy = (a * i01 + b * i11) / rq
-            dist = (1.0 - rq) / max(math.hypot(gx, gy), 1e-12)
-            if dist >= lo_px and dist <= hi_px:
+            if _in_rim_band(dx, dy, i00, i01, i10, i11, s0, s1, rq2_lo, rq2_hi, lo_px, hi_px):
                 idx[m] = r * n_x + c
                 m += 1
     if m > max_px:
