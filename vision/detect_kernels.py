@@ -1074,25 +1074,11 @@ def track_line_fit(gray: np.ndarray, ecx: float, ecy: float, inv: np.ndarray,
 
 
 @njit(cache=True)
-def _sorted_copy(v: np.ndarray) -> np.ndarray:
-    """v sorted, by insertion (its few dozen values; np.sort's compiled code costs seconds
-    to compile for nothing gained here)."""
-    out = v.copy()
-    for i in range(1, out.shape[0]):
-        x = out[i]
-        j = i - 1
-        while j >= 0 and out[j] > x:
-            out[j + 1] = out[j]
-            j -= 1
-        out[j + 1] = x
-    return out
-
-
-@njit(cache=True)
 def _median(v: np.ndarray) -> float:
     """np.median's value: the middle one, or the mean of the middle two (order statistics,
     by `_kth_in_place` on a copy: the same numbers as a sort gives, where the insertion
-    sort of a band's few hundred values cost ~15 us a call); NaN for no values."""
+    sort of a band's few hundred values cost ~15 us a call); NaN for no values. (np.sort's
+    compiled code would cost seconds to compile for nothing gained here.)"""
     n = v.shape[0]
     if n == 0:
         return np.nan
@@ -1110,8 +1096,9 @@ def _median(v: np.ndarray) -> float:
 
 @njit(cache=True)
 def _upper_median(v: np.ndarray) -> float:
-    """The element of rank n // 2 (np.partition(v, n // 2)[n // 2])."""
-    return _sorted_copy(v)[v.shape[0] // 2]
+    """The element of rank n // 2 (np.partition(v, n // 2)[n // 2]), by `_kth_in_place` on
+    a copy, as `_median` (finite values)."""
+    return _kth_in_place(v.copy(), v.shape[0] // 2)
 
 
 @njit(cache=True)

@@ -1338,12 +1338,14 @@ def test_the_rim_bands_grid_kernel_is_rim_band_over_the_grid(seed, semi_px, rati
 @given(seed=st.integers(0, 100_000), n=st.integers(1, 400), levels=st.integers(1, 300),
        grey=st.booleans())
 def test_the_median_kernel_is_np_median(seed, n, levels, grey) -> None:
-    """_median by selection is np.median to the bit: odd and even counts, many ties (grey
-    levels) or none; its input left as it was."""
+    """_median by selection is np.median to the bit, _upper_median np.partition's element
+    of rank n // 2: odd and even counts, many ties (grey levels) or none; their input left
+    as it was."""
     rng = np.random.default_rng(seed)
     v = rng.integers(0, levels, n).astype(float) if grey else rng.normal(0.3, 1.0, n)
     before = v.copy()
     assert kn._median(v) == np.median(v)
+    assert kn._upper_median(v) == np.partition(v, n // 2)[n // 2]
     assert np.array_equal(v, before)
 
 
