@@ -16,6 +16,8 @@ from tests.fuzz.conftest import fuzz_settings
 from tests.fuzz.contract import run_main, violations
 from tests.fuzz.strategies import bytes_mutation
 
+# A hang guard per call on one hostile image (a call takes well under a second once the
+# detector is compiled).
 MAX_SECONDS = 60.0
 
 
@@ -51,6 +53,17 @@ def _check(argv: list[str], json_out: bool) -> None:
     out = run_main(argv)
     assert violations(out, json_out=json_out and out.code == 0) == [], out.stderr[-400:]
     assert out.seconds < MAX_SECONDS
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _detector_compiled() -> None:
+    """Compile the detector's kernels (or load them from numba's cache) before any timed
+    call, so the guard times the call on its input and not the one-off compile: a cold
+    compile is ~70 s of CPU on the CI machine (3 min wall under load), a cached load ~2 s,
+    and whichever example ran first in a worker used to pay it."""
+    from vision.detect import warm_up
+
+    warm_up()
 
 
 @pytest.fixture(scope="module")
