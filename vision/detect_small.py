@@ -17,7 +17,7 @@ from scipy.special import erf
 
 from vision import detect_fit as pf
 from vision import detect_kernels as kn
-from vision.detect_candidates import cross_candidates
+from vision.detect_candidates import CROSS_NARROW_D_PX, cross_candidates
 from vision.detect_regions import Pyramid
 from vision.detect_types import Detection, PatternConfig
 from vision.target import TargetSpec
@@ -693,6 +693,52 @@ def _sized_rejects(best: _SmallBest, cfg: PatternConfig) -> str | None:
     return None
 
 
+# A narrow disc larger than the small path's (a 50 m target at 60 degrees, 19 x 6-12 px at
+# 640 x 480) that the region verification missed can still pass every small check: the
+# small model's shapes reach a major axis of ~14.5 px (its sizes about a 5.66 px radius)
+# and an axis ratio of 0.65, and its support, 1.92 of that radius, ends inside the disc's
+# ends, so the fit settles on a smaller disc (8 of 576 dev targets at 50 m / 60 degrees,
+# seeds 3031-3039, found 13-50 % small; all 8 found, and sized within -14..+4 %, by the
+# crossing-led search's narrow look when the small path does not take them). The test:
+# the narrow look's own model pixels (its nominal radius, CROSS_NARROW_D_PX, whose row
+# ring is clear of a 24 px disc's ends) fitted with the small fit's ellipse and with
+# narrow discs over the small path's largest accepted size (17.6 px: small_max_diameter_px
+# 16 x vision.detect_pattern's _SMALL_ACCEPT 1.1), their major axis vertical (a standing
+# target turned about the vertical) and the small fit's minor axis.
+_LARGER_A0_PX = 0.25 * math.sqrt(CROSS_NARROW_D_PX[0] * CROSS_NARROW_D_PX[1])
+_LARGER_MAJORS_PX = (18.0, 20.0, 22.0)
+# The larger disc is the better explanation when the pixels' variance it leaves unexplained
+# (1 - ncc_support^2, the support's affine regression on the model) is under this share of
+# the small fit's: the 8 targets above read 0.56-0.84 (two more 50 m targets the region
+# path found first, 0.52 and 0.71); the 184 80-100 m targets the small path took on the
+# same seeds (0 and 30 degrees) 1.005 and over (1.005 and 1.03 where clutter held the
+# small fit to 0.72 and 0.87, the next 1.12)
+_LARGER_MAX_UNEXPLAINED = 0.9
+
+
+def _larger_disc_unexplained(gray: NDArray[np.uint8], best: _SmallBest, ctr: NDArray,
+                             spec: TargetSpec, cfg: PatternConfig) -> float:
+    """The least share of the pixels' variance (1 - ncc_support^2) that a narrow disc larger
+    than the small path's (_LARGER_MAJORS_PX, see there) leaves unexplained, over the small
+    fit's (`best`) on the same pixels: under 1 where the larger disc explains them better;
+    inf where it cannot be measured."""
+    m = _small_model(gray, ctr, _LARGER_A0_PX, cfg)
+    if isinstance(m, str):
+        return math.inf
+    blur = pf.blur(cfg)
+    own = _small_fit(m.lin, m.pix, m.g, m.bg, ctr, best.e_mat, spec, blur, False, m.support)
+    if own is None:
+        return math.inf
+    semi_minor = float(np.linalg.svd(best.e_mat, compute_uv=False)[1])
+    least = math.inf
+    for major_px in _LARGER_MAJORS_PX:
+        e_mat = np.array([[semi_minor, 0.0], [0.0, 0.5 * major_px]])  # (major axis vertical)
+        fit = _small_fit(m.lin, m.pix, m.g, m.bg, ctr, e_mat, spec, blur, False, m.support)
+        if fit is not None:
+            least = min(least, 1.0 - fit.ncc_support ** 2)
+    return least / max(1.0 - own.ncc_support ** 2, 1e-12)
+
+
 def verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
                   spec: TargetSpec, cfg: PatternConfig, trace: list | None = None,
                   undark: bool = False) -> Detection | None:
@@ -716,6 +762,9 @@ def verify_small(gray: NDArray[np.uint8], center: NDArray, e_mat0: NDArray,
     why = _undark_rejects(m, best, ctr, spec, cfg) if undark else None
     if why is not None:
         return pf.note(trace, why)
+    unexplained = _larger_disc_unexplained(gray, best, ctr, spec, cfg)
+    if unexplained < _LARGER_MAX_UNEXPLAINED:
+        return pf.note(trace, f"a disc larger than the small path's ({unexplained:.2f})")
     e_mat = best.e_mat
     u = np.linalg.svd(e_mat)[0][:, 0]
     angle = math.degrees(math.atan2(u[1], u[0])) % 180.0

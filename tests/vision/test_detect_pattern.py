@@ -1636,3 +1636,37 @@ def _small_best(ncc: float = 0.95, disc_ratio: float = 0.4) -> sp._SmallBest:
     fit = sp._SmallFit(ncc, thetas, np.array([0.5, 0.5]), disc_ratio, 4.0, 0.0, ncc, 100.0)
     return sp._SmallBest(fit, np.eye(2) * 5.0, (1.0, 1.0, 0.0))
 
+
+
+# 96 x 96 crops of bench vision frames (640 x 480, 50 m at 60 degrees: 19.3 px high, 7-8
+# px wide; low and high noise, one with clutter; development seeds 3032, 3033 and 3036)
+# that the small path took, sized 9.7-13.0 px, before it let larger discs go; the truth's
+# centres in each crop
+_NARROW_SMALL_PATH_TRUTH_PX = ((48.426, 47.75), (47.548, 47.592), (48.306, 47.612),
+                               (47.605, 48.372))
+_NARROW_SMALL_PATH_MAJOR_PX = 19.29
+
+
+def test_the_small_path_lets_a_narrow_disc_larger_than_its_own_go(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A 50 m disc at 60 degrees the region path missed passed every small check at a
+    smaller size (its model reaches ~14.5 px): a narrow disc over the small path's sizes
+    explains the pixels better (`detect_small._larger_disc_unexplained` under its bound),
+    so the small path refuses it and the crossing-led search's narrow look finds it, within
+    0.5 px and 10 % of its major axis (measured 0.02-0.18 px, -2.5..+2.6 %). Without the
+    test the small path takes each at under 0.8 of its size (measured 0.50-0.67)."""
+    img = cv2.imread(str(FP_DATA / "narrow_discs_small_path_50m_60deg.png"),
+                     cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    cfg, spec = PatternConfig(), TargetSpec()
+    tiles = [np.ascontiguousarray(img[:, 96 * k:96 * (k + 1)]) for k in range(4)]
+    for k, (tile, truth) in enumerate(zip(tiles, _NARROW_SMALL_PATH_TRUTH_PX, strict=True)):
+        found = dp.detect_pattern(tile, cfg, spec, full_width_px=640)
+        assert found, k
+        assert np.hypot(*(found[0].center_px - truth)) < 0.5, k
+        assert abs(found[0].diameter_px / _NARROW_SMALL_PATH_MAJOR_PX - 1.0) < 0.1, k
+    monkeypatch.setattr(sp, "_LARGER_MAX_UNEXPLAINED", 0.0)
+    for k, (tile, truth) in enumerate(zip(tiles, _NARROW_SMALL_PATH_TRUTH_PX, strict=True)):
+        found = dp.detect_pattern(tile, cfg, spec, full_width_px=640)
+        assert found and np.hypot(*(found[0].center_px - truth)) < 0.5, k
+        assert found[0].diameter_px < 0.8 * _NARROW_SMALL_PATH_MAJOR_PX, k
