@@ -1566,11 +1566,11 @@ def _crossings_verified(gray: NDArray[np.uint8], cfg: PatternConfig, spec: Targe
     min_ncc = cfg.ncc_cross_min - _FIRST_LOOK_NCC_SLACK
 
     def ruled_out_here(j: int) -> bool:
-        if not ruled_out:  # (the disc's semi-major axis only where something was ruled out)
-            return False
-        return _ruled_out_at(large[j // n_shapes].center_px,
-                             float(np.max(np.linalg.svd(e_mats[j], compute_uv=False))),
-                             ruled_out)
+        # (the start's semi-major axis: E = [[0, B], [A, 0]]'s largest singular value is
+        # max(A, B) exactly, where an SVD (~7 us a start) read it to within an ulp)
+        return bool(ruled_out) and _ruled_out_at(large[j // n_shapes].center_px,
+                                                 max(float(semi_a[j]), float(semi_b[j])),
+                                                 ruled_out)
 
     first: list[int] = []
     for i in np.argsort(-ncc[np.arange(len(large)), best]):
