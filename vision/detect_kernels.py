@@ -260,7 +260,7 @@ def _bars_light(dx: float, dy: float, sins: NDArray, coss: NDArray, half_widths:
     for b in range(sins.shape[0]):
         dist = -sins[b] * dx + coss[b] * dy
         hw = half_widths[b]
-        miss *= 1.0 - 0.5 * (math.erf((hw - dist) * k) + math.erf((hw + dist) * k))
+        miss *= 1.0 - 0.5 * (_erf((hw - dist) * k) + _erf((hw + dist) * k))
     return 1.0 - miss
 
 
@@ -306,7 +306,7 @@ def lines_fit_model(pts: NDArray, g_c: NDArray, p: NDArray, half_widths: NDArray
             s, co, hw = sins[b], coss[b], half_widths[b]
             dist = -s * dx + co * dy
             lo, hi = (hw - dist) * k, (hw + dist) * k
-            miss_k[b] = 1.0 - 0.5 * (math.erf(lo) + math.erf(hi))
+            miss_k[b] = 1.0 - 0.5 * (_erf(lo) + _erf(hi))
             slope[b] = c_slope * (math.exp(-hi * hi) - math.exp(-lo * lo))
             axial[b] = co * dx + s * dy  # -d dist / d theta
             miss *= miss_k[b]
@@ -643,7 +643,7 @@ def small_fit(lin: NDArray, pix: NDArray, g: NDArray, bg: NDArray, cx: float, cy
         gr0 = (q0[i] * i00 + q1[i] * i10) / r9
         gr1 = (q0[i] * i01 + q1[i] * i11) / r9
         px_per_q = 1.0 / max(math.hypot(gr0, gr1), 1e-9)
-        disc[i] = 0.5 * (1.0 + math.erf((1.0 - rq[i]) * px_per_q / (math.sqrt(2.0) * sigma)))
+        disc[i] = 0.5 * (1.0 + _erf((1.0 - rq[i]) * px_per_q / (math.sqrt(2.0) * sigma)))
     # lin ~ (1 - disc) bg + disc (a + b lines): a and b by least squares
     m00 = m01 = m11 = r0 = r1 = 0.0
     for i in range(n):
@@ -2130,7 +2130,7 @@ def _one_ring_harmonic(ring: NDArray, cos_k: NDArray, sin_k: NDArray
 def _bar(dist: float, hw: float, k: float) -> float:
     """One blurred bar's brightness at `dist` from its axis (k = 1 / (sqrt 2 sigma)), as
     `lines_brightness` takes it: 1 - (1 - bar)."""
-    return 1.0 - (1.0 - 0.5 * (math.erf((hw - dist) * k) + math.erf((hw + dist) * k)))
+    return 1.0 - (1.0 - 0.5 * (_erf((hw - dist) * k) + _erf((hw + dist) * k)))
 
 
 @njit(cache=True)
