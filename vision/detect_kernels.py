@@ -1726,19 +1726,22 @@ def cross_fit(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, cx: float, cy: 
               ncc_min: float, pad_px: float, min_fit_px: int, iterations: int,
               lambda_min: float, converged_px: float, converged_rad: float,
               max_shift_px: float
-              ) -> tuple[int, float, NDArray, NDArray, NDArray, NDArray, NDArray]:
+              ) -> tuple[int, float, NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:
     """vision.detect_pattern._fit_cross_numpy in one call (the lines' template through
     the ellipse (cx, cy) + E q, eq. 4.7 of it on the core, the crossing fitted to the
     pixels near its lines, the lines' model where the fit is taken): (status, the
     template's ncc, its angles, the half-widths, the fitted crossing, its angles, the
-    lines' model over the window); status 0 the template's ncc under ncc_min (no fit),
-    1 the fit not taken (the rim's centre and the template's lines), 2 taken. (The
-    turn's sums and the 2 x 2 inverse as loops where numpy's are BLAS's and LAPACK's:
-    the angles agree to their last bits.)"""
+    lines' model over the window, each line's bar in that model (`_lines_and_bars_at`)
+    where the fit is taken, else none (no rows)); status 0 the template's ncc under
+    ncc_min (no fit), 1 the fit not taken (the rim's centre and the template's lines), 2
+    taken. (The turn's sums and the 2 x 2
+    inverse as loops where numpy's are BLAS's and LAPACK's: the angles agree to their
+    last bits.)"""
     n = pix.shape[0]
     thetas, half_widths = _template_lines(g, q, rq, e_mat, n_lines, half_width_q, turn_lo_q,
                                           turn_hi_q)
     lines = _lines_at(pix, rq, reach_q, cx, cy, thetas, half_widths, sigma)
+    no_bars = np.zeros((0, n_lines))
     # eq. 4.7 of the template on the core (vision.detect_fit.ncc)
     n_core = 0
     sx = 0.0
@@ -1764,7 +1767,7 @@ def cross_fit(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, cx: float, cy: 
         ncc_t = sxy / den if den > 0 else 0.0
     c_fit = np.array([cx, cy])
     if ncc_t < ncc_min:
-        return 0, ncc_t, thetas, half_widths, c_fit, thetas.copy(), lines
+        return 0, ncc_t, thetas, half_widths, c_fit, thetas.copy(), lines, no_bars
     # the fit on the core's pixels near the lines (their bands widened by pad_px), or on
     # the whole core where fewer than min_fit_px are
     near, n_near = _near_lines(pix, rq, core_q, cx, cy, thetas, half_widths, pad_px)
@@ -1777,9 +1780,10 @@ def cross_fit(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, cx: float, cy: 
     th_fit = x[2:].copy()
     if beta > 0 and math.hypot(x[0] - cx, x[1] - cy) < max_shift_px:
         c_fit[0], c_fit[1] = x[0], x[1]
-        return 2, ncc_t, thetas, half_widths, c_fit, th_fit, _lines_at(
-            pix, rq, reach_q, x[0], x[1], th_fit, half_widths, sigma)
-    return 1, ncc_t, thetas, half_widths, c_fit, th_fit, lines
+        lines_fit, bars_fit = _lines_and_bars_at(pix, rq, reach_q, x[0], x[1], th_fit,
+                                                half_widths, sigma)
+        return 2, ncc_t, thetas, half_widths, c_fit, th_fit, lines_fit, bars_fit
+    return 1, ncc_t, thetas, half_widths, c_fit, th_fit, lines, no_bars
 
 
 @njit(cache=True)
@@ -2138,8 +2142,8 @@ def cross_checks(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, lines: NDArr
                  cx: float, cy: float, thetas: NDArray, half_widths: NDArray, sigma: float,
                  disc_dn: float, arm_q_lo: float, arm_q_hi: float, arm_hw_px: float,
                  arm_hw_frac: float, min_arm_px: int, outer_q: float, core_q: float,
-                 sector_bounds: NDArray, reach_q: float, wide_factor: float
-                 ) -> tuple[float, int, NDArray, NDArray, NDArray, NDArray, float]:
+                 sector_bounds: NDArray, reach_q: float, wide_factor: float,
+                 bars: NDArray) -> tuple[float, int, NDArray, NDArray, NDArray, NDArray, float]:
     """vision.detect_pattern's four per-pixel tests of the fitted lines in one pass over
     the verification window (their numpy forms: `_weakest_arm_share`,
     `_weakest_outer_arm`, `_lightest_sector_darkness`, `_wide_lines_gain`), where numpy
@@ -2147,8 +2151,12 @@ def cross_checks(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, lines: NDArr
     pixel count, normal matrix and right side; the sectors' normal matrix and right side;
     eq. 4.7 of the core against the lines at `wide_factor` times their width). Sums in
     loop order, not numpy's pairwise order (the last bits of the fits may differ; the
-    arms' sums are of whole grey levels, exact either way)."""
+    arms' sums are of whole grey levels, exact either way). `bars`: each line's bar
+    where rq <= reach_q (`_lines_and_bars_at`'s, (n, lines)), its values to the bit, if
+    the cross fit's; with no rows, each computed. The outer arms' normal sums add only
+    the row's nonzero entries (the rest add +0: the same sums)."""
     n = g.shape[0]
+    has_bars = bars.shape[0] == n
     n_lines = thetas.shape[0]
     k = 1.0 / (math.sqrt(2.0) * sigma)
     sins, coss = np.sin(thetas), np.cos(thetas)
@@ -2164,6 +2172,7 @@ def cross_checks(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, lines: NDArr
     ata_o = np.zeros((n_out, n_out))
     atg_o = np.zeros(n_out)
     row = np.empty(n_out)
+    nz = np.empty(n_out, np.int64)  # (the row's entries that can be nonzero)
     n_disc = 0
     # the sectors' model: [each sector's level x (1 - lines), the lines' light x lines]
     n_sec = sector_bounds.shape[0]
@@ -2194,16 +2203,26 @@ def cross_checks(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, lines: NDArr
                 elif along < 0:
                     arm_sum[b, 1] += gi
                     arm_cnt[b, 1] += 1
-            one = _bar(signed, half_widths[b], k)
+            one = bars[i, b] if has_bars and r <= reach_q else _bar(signed, half_widths[b], k)
             row[1] = max(row[1], one)
             ahead = along > 0
             row[2 + 2 * b] = one if outer and ahead else 0.0
             row[3 + 2 * b] = one if outer and not ahead else 0.0
+        nz[0] = 0
+        n_nz = 1
         if outer:
             row[1] = 0.0
-        for a in range(n_out):
+            for b in range(n_lines):
+                nz[n_nz] = 2 + 2 * b if row[2 + 2 * b] != 0.0 else 3 + 2 * b
+                n_nz += 1
+        else:
+            nz[1] = 1
+            n_nz = 2
+        for ja in range(n_nz):
+            a = nz[ja]
             atg_o[a] += row[a] * gi
-            for c in range(n_out):
+            for jc in range(n_nz):
+                c = nz[jc]
                 ata_o[a, c] += row[a] * row[c]
         n_disc += 1
         if r < core_q:
@@ -3150,19 +3169,19 @@ def cross_check_shares(pix: NDArray, g: NDArray, q: NDArray, rq: NDArray, lines:
                        outer_q: float, core_q: float, e00: float, e01: float, e10: float,
                        e11: float, reach_q: float, wide_factor: float,
                        outer_max_cond: float, sector_max_cond: float,
-                       background_dn: float, contrast_dn: float
+                       background_dn: float, contrast_dn: float, bars: NDArray
                        ) -> tuple[float, float, float, float]:
     """vision.detect_pattern._cross_check_values in one call: `cross_checks`' pass with
     the sectors' bounds from the rim's ellipse E (`_arm_bounds`), then the outer arms'
     and the sectors' fits from their normal equations (`_outer_share`, `_sector_dark`):
     (the weakest arm's share, the weakest outer arm's, the lightest sector's darkness,
     eq. 4.7 at the wide width). Verdicts' numbers: their fits' last bits may differ from
-    numpy's."""
+    numpy's. `bars`: the cross fit's (`cross_checks`)."""
     bounds = _arm_bounds(e00, e01, e10, e11, thetas)
     share, n_disc, ata_o, atg_o, ata_s, atg_s, ncc_wide = cross_checks(
         pix, g, q, rq, lines, cx, cy, thetas, half_widths, sigma, disc_dn, arm_q_lo,
         arm_q_hi, arm_hw_px, arm_hw_frac, min_arm_px, outer_q, core_q, bounds, reach_q,
-        wide_factor)
+        wide_factor, bars)
     outer = 1.0
     if n_disc >= 4 * thetas.shape[0] + 2:
         outer = _outer_share(ata_o, atg_o, outer_max_cond)
@@ -4055,3 +4074,33 @@ def region_frames(covs: NDArray) -> tuple[NDArray, NDArray]:
         e_mats[k, 0, 0], e_mats[k, 1, 0] = cp * s1, sp * s1
         e_mats[k, 0, 1], e_mats[k, 1, 1] = -sp * s0, cp * s0
     return ok, e_mats
+
+
+# ------------------------------------------- cross fit: each line's bar kept
+# (cross_checks reads the fitted lines' bars one by one over the disc: the cross fit's
+# model has them already)
+
+@njit(cache=True)
+def _lines_and_bars_at(pix: NDArray, rq: NDArray, reach_q: float, cx: float, cy: float,
+                      thetas: NDArray, half_widths: NDArray, sigma: float
+                      ) -> tuple[NDArray, NDArray]:
+    """`_lines_at`'s lines' brightness (to the bit: `_bars_light`'s products) and each
+    line's bar in it, 1 - (1 - bar) as `_bar` takes it ((n, lines), 0 beyond reach_q)."""
+    n = pix.shape[0]
+    n_lines = thetas.shape[0]
+    k = 1.0 / (math.sqrt(2.0) * sigma)
+    sins, coss = np.sin(thetas), np.cos(thetas)
+    out = np.zeros(n)
+    bars = np.zeros((n, n_lines))
+    for i in range(n):
+        if rq[i] <= reach_q:
+            dx, dy = pix[i, 0] - cx, pix[i, 1] - cy
+            miss = 1.0
+            for b in range(n_lines):
+                dist = -sins[b] * dx + coss[b] * dy
+                hw = half_widths[b]
+                miss_b = 1.0 - 0.5 * (_erf((hw - dist) * k) + _erf((hw + dist) * k))
+                bars[i, b] = 1.0 - miss_b
+                miss *= miss_b
+            out[i] = 1.0 - miss
+    return out, bars

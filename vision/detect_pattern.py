@@ -653,7 +653,10 @@ def _check_rim(rim: RimFit, lv: _Levels, cfg: PatternConfig, trace: list[str] | 
 @dataclass(frozen=True)
 class _CrossFit:
     """The lines: the centre they give ("lines": their crossing, else the rim's centre,
-    "ellipse"), their image angles and half-widths, and their model over the window."""
+    "ellipse"), their image angles and half-widths, and their model over the window;
+    `bars`, the compiled fit's where it was taken, each line's bar in that model where
+    |q| <= the spec's line_reach (window pixels x lines: `_cross_check_values` reads
+    them, not again), else None or no rows."""
 
     center_px: NDArray
     method: str
@@ -661,6 +664,7 @@ class _CrossFit:
     half_widths: NDArray
     lines: NDArray
     ncc_template: float  # eq. 4.7 of the template before the fit
+    bars: NDArray | None = None
 
 
 def _fit_cross(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, spec: TargetSpec,
@@ -677,7 +681,7 @@ def _fit_cross(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, spec: Targe
     (a, b), (c, d) = e_mat
     if not a * d - b * c != 0.0:
         return _fit_cross_numpy(win, q, rq, rim, spec, cfg, blur)
-    status, ncc_t, thetas, half_widths, c_fit, th_fit, lines = kn.cross_fit(
+    status, ncc_t, thetas, half_widths, c_fit, th_fit, lines, bars = kn.cross_fit(
         win.pix, win.g, np.ascontiguousarray(q, dtype=np.float64),
         np.ascontiguousarray(rq, dtype=np.float64), float(ctr[0]), float(ctr[1]),
         np.ascontiguousarray(e_mat, dtype=np.float64), spec.line_count,
@@ -689,8 +693,8 @@ def _fit_cross(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, spec: Targe
     if status == 0:
         return f"cross ncc {ncc_t:.2f} (before the fit)"
     if status == 2:
-        return _CrossFit(c_fit, "lines", th_fit, half_widths, lines, ncc_t)
-    return _CrossFit(ctr, "ellipse", thetas, half_widths, lines, ncc_t)
+        return _CrossFit(c_fit, "lines", th_fit, half_widths, lines, ncc_t, bars)
+    return _CrossFit(ctr, "ellipse", thetas, half_widths, lines, ncc_t, bars)
 
 
 def _fit_cross_numpy(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, spec: TargetSpec,
@@ -959,8 +963,10 @@ def _cross_check_values(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv
     at the wide width), from one compiled call (vision.detect_kernels.cross_check_shares:
     kn.cross_checks' pass, the sectors' bounds (`_sector_bounds`) and the two fits from
     their normal equations (`_outer_arm_share`, `_sector_darkness`); the numpy forms'
-    values, their fits' but for the last bits: they are only compared with their bounds)."""
+    values, their fits' but for the last bits: they are only compared with their bounds).
+    The lines' bars are the cross fit's (`cross.bars`), else computed there."""
     (e00, e01), (e10, e11) = rim.e_mat
+    bars = cross.bars if cross.bars is not None else _NO_BARS
     return kn.cross_check_shares(
         win.pix, win.g, np.ascontiguousarray(q, dtype=np.float64),
         np.ascontiguousarray(rq, dtype=np.float64),
@@ -970,7 +976,10 @@ def _cross_check_values(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit, lv
         lv.disc_dn, _ARM_Q[0], _ARM_Q[1], _ARM_HALF_WIDTH[0], _ARM_HALF_WIDTH[1],
         _MIN_ARM_PX, _OUTER_ARM_Q, pf.CORE_Q, float(e00), float(e01), float(e10), float(e11),
         spec.line_reach, _WIDE_LINES_FACTOR, _OUTER_ARM_MAX_COND, _SECTOR_MAX_COND,
-        lv.background_dn, lv.contrast_dn)
+        lv.background_dn, lv.contrast_dn, bars)
+
+
+_NO_BARS = np.zeros((0, 0))  # (kn.cross_check_shares' `bars` when the cross fit has none)
 
 
 def _cross_check_values_numpy(win: pf.Window, q: NDArray, rq: NDArray, rim: RimFit,

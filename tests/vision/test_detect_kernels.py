@@ -1385,3 +1385,54 @@ def test_the_region_frames_kernel_is_its_numpy_form(seed, k, major, ratio, angle
         np.testing.assert_allclose(e @ e.T, e_r @ e_r.T, rtol=0.0, atol=1e-9 * 4.0 * l1)
         assert abs(e[:, 0] @ e[:, 1]) <= 1e-9 * 4.0 * l1
         assert np.hypot(*e[:, 0]) >= np.hypot(*e[:, 1])
+
+
+@settings(max_examples=60, deadline=None)
+@given(n_lines=st.integers(1, 3), seed=st.integers(0, 100_000), sigma=st.floats(0.3, 2.5),
+       reach_q=st.sampled_from([1.0, 0.6]))
+def test_the_cross_fits_bars_are_its_lines_model(n_lines, seed, sigma, reach_q) -> None:
+    """The cross fit's lines with each line's bar kept: the lines' brightness is
+    `_lines_at`'s (lines_brightness's) to the bit, each bar is that line's alone
+    (detect_fit.lines_within of one line) and 0 past the reach, and 1 - prod(1 - bar) is
+    the lines' brightness."""
+    rng = np.random.default_rng(seed)
+    pix = rng.uniform(-20.0, 20.0, (400, 2))
+    rq = rng.uniform(0.0, 1.4, 400)
+    c = rng.uniform(-2.0, 2.0, 2)
+    thetas = rng.uniform(0.0, math.pi, n_lines)
+    hws = rng.uniform(0.3, 3.0, n_lines)
+    lines, bars = kn._lines_and_bars_at(pix, rq, reach_q, c[0], c[1], thetas, hws, sigma)
+    assert np.array_equal(lines, kn._lines_at(pix, rq, reach_q, c[0], c[1], thetas, hws,
+                                              sigma))
+    inside = rq <= reach_q
+    assert np.array_equal(lines[inside], kn.lines_brightness(pix[inside], c[0], c[1], thetas,
+                                                             hws, sigma))
+    assert bars.shape == (400, n_lines) and not np.any(bars[~inside])
+    for b in range(n_lines):
+        one = pf.lines_within(pix, rq, reach_q, c, thetas[b:b + 1], hws[b:b + 1], sigma)
+        np.testing.assert_allclose(bars[:, b], one, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(1.0 - np.prod(1.0 - bars, axis=1), lines, rtol=0.0, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 100_000), semi_px=st.floats(3.0, 30.0), ratio=st.floats(0.3, 1.0),
+       angle=st.floats(0.0, math.pi), n_lines=st.integers(1, 3), noise=st.floats(0.0, 40.0),
+       offset_px=st.floats(0.0, 3.0), background=st.sampled_from([160.0, 45.0]))
+def test_the_cross_checks_read_from_the_cross_fits_bars_are_the_same(
+        seed, semi_px, ratio, angle, n_lines, noise, offset_px, background) -> None:
+    """The cross checks' four values with the lines' bars the compiled cross fit kept are,
+    to the bit, those with the bars computed in the checks' own pass (a cross fitted on
+    the kernels' scene: the fit taken, with bars, or not, without)."""
+    from dataclasses import replace
+
+    from vision import detect_pattern as dp
+    win, q, rq, rim, lv, _, spec, cfg = _cross_checks_scene(
+        seed, semi_px, ratio, angle, n_lines, noise, offset_px, background)
+    cross = dp._fit_cross(win, q, rq, rim, spec, cfg, pf.blur(cfg))
+    if isinstance(cross, str):
+        return
+    assert cross.bars is not None
+    assert cross.bars.shape == ((len(rq), n_lines) if cross.method == "lines" else (0, n_lines))
+    got = dp._cross_check_values(win, q, rq, rim, lv, cross, spec, cfg)
+    assert got == dp._cross_check_values(win, q, rq, rim, lv, replace(cross, bars=None), spec,
+                                         cfg)
