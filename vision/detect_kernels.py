@@ -1974,8 +1974,8 @@ def sector_medians(values: NDArray, sector: NDArray, default: float, min_count: 
     """Each sector's median of `values` (its sector index 0..n_sectors-1 in `sector`):
     the middle value, or the mean of the middle two, as np.median gives them (order
     statistics: the same numbers whatever the sort); `default` where a sector has fewer
-    than `min_count`. One counting pass and a sort a sector, where numpy's lexsort,
-    bincount and a loop cost ~10 calls."""
+    than `min_count`. One counting pass and a selection a sector (`_median`), where
+    numpy's lexsort, bincount and a loop cost ~10 calls."""
     counts = np.zeros(n_sectors, np.int64)
     for i in range(sector.shape[0]):
         counts[sector[i]] += 1
@@ -1991,9 +1991,7 @@ def sector_medians(values: NDArray, sector: NDArray, default: float, min_count: 
     for k in range(n_sectors):
         n = counts[k]
         if n >= min_count and n > 0:
-            part = np.sort(grouped[starts[k]:starts[k + 1]])
-            lo, hi = part[(n - 1) // 2], part[n // 2]
-            levels[k] = lo if n % 2 else (lo + hi) / 2.0
+            levels[k] = _median(grouped[starts[k]:starts[k + 1]])
     return levels
 
 
@@ -2572,9 +2570,31 @@ def off_lines_contrast(pix: NDArray, g: NDArray, rq: NDArray, cx: float, cy: flo
 # (vision.detect_square: a detection's outline, disc or square; numpy forms there)
 
 
+# _side_of's eight sides from q's signs and its larger coordinate, without atan2, where
+# q is farther from every side's bound (the axes, the diagonals) than this share of |q0|
+# + |q1| (an angle of ~1e-9 rad): atan2's and the formula's rounding (~1e-15 of a side)
+# cannot carry the angle across a bound there, so both give the same side; nearer, atan2
+# decides
+_OCTANT_MARGIN = 1e-9
+
+
 @njit(cache=True)
 def _side_of(q0: float, q1: float, n_sides: int) -> int:
-    """The side (sector 0..n_sides-1) of a point q of the ellipse's frame, by its angle."""
+    """The side (sector 0..n_sides-1) of a point q of the ellipse's frame, by its angle:
+    int((atan2(q1, q0) + pi) / 2 pi n_sides), at most n_sides - 1; for eight sides by
+    comparisons off the sides' bounds (`_OCTANT_MARGIN`: the same side)."""
+    if n_sides == 8:
+        a0, a1 = abs(q0), abs(q1)
+        margin = _OCTANT_MARGIN * (a0 + a1)
+        if a0 > margin and a1 > margin and abs(a0 - a1) > margin:
+            steep = a1 > a0  # (within 45 deg of the q1 axis)
+            if q1 > 0.0:
+                if q0 > 0.0:
+                    return 5 if steep else 4
+                return 6 if steep else 7
+            if q0 > 0.0:
+                return 2 if steep else 3
+            return 1 if steep else 0
     k = int((math.atan2(q1, q0) + math.pi) / (2.0 * math.pi) * n_sides)
     return min(k, n_sides - 1)
 
@@ -2608,9 +2628,7 @@ def outline_sides(g: NDArray, q: NDArray, rq: NDArray, ring_lo: float, ring_hi: 
         return n_ring, n_core, seen
     levels = sector_medians(ring[:n_ring], side[:n_ring], -math.inf, min_side_px, n_sides)
     disc_dn = _nearest_rank_quantiles(core[:n_core], np.array([disc_p]))[0]
-    part = np.sort(ring[:n_ring])
-    ring_dn = part[(n_ring - 1) // 2] if n_ring % 2 else \
-        (part[(n_ring - 1) // 2] + part[n_ring // 2]) / 2.0
+    ring_dn = _median(ring[:n_ring])  # (np.median's, by selection)
     bound = min_side_contrast * max(ring_dn - disc_dn, 1.0)
     for k in range(n_sides):
         seen[k] = levels[k] - disc_dn >= bound

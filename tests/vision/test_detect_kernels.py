@@ -1387,6 +1387,40 @@ def test_the_region_frames_kernel_is_its_numpy_form(seed, k, major, ratio, angle
         assert np.hypot(*e[:, 0]) >= np.hypot(*e[:, 1])
 
 
+def _side_by_angle(q0: float, q1: float, n_sides: int) -> int:
+    """kn._side_of's formula: the side by q's angle (math.atan2, libm's as numba's)."""
+    return min(int((math.atan2(q1, q0) + math.pi) / (2.0 * math.pi) * n_sides), n_sides - 1)
+
+
+@settings(max_examples=300, deadline=None)
+@given(turn=st.floats(-4.0, 4.0), radius=st.floats(1e-6, 1e3),
+       bound=st.integers(-4, 4), off=st.sampled_from([0.0, 1e-15, -1e-15, 1e-11, -1e-11,
+                                                      1e-9, -1e-9, 1e-6, -1e-6, None]),
+       n_sides=st.sampled_from([8, 8, 8, 6, 12]))
+def test_the_side_of_kernel_is_the_angle_formula(turn, radius, bound, off, n_sides) -> None:
+    """_side_of's eight sides by comparisons are the atan2 formula's to the side: any
+    angle, and angles on a side's bound (the axes, the diagonals) or a hair either side of
+    it (within _OCTANT_MARGIN, where atan2 decides, and just past it); other side counts
+    by the formula itself."""
+    t = turn if off is None else bound * 0.25 * math.pi + off
+    q0, q1 = radius * math.cos(t), radius * math.sin(t)
+    assert kn._side_of(q0, q1, n_sides) == _side_by_angle(q0, q1, n_sides)
+
+
+def test_the_side_of_kernel_on_the_sides_bounds_is_the_angle_formula() -> None:
+    """On the bounds themselves (|q0| = |q1|, a coordinate 0 or -0, q = 0), next to them
+    by one ulp, and at q's largest and smallest values: the formula's side."""
+    pts = [(0.0, 0.0), (-0.0, 0.0), (0.0, -0.0), (-0.0, -0.0)]
+    for a in (1.0, 3.7, 1e-300, 1e300, 5e-324):
+        for s0 in (1.0, -1.0):
+            for s1 in (1.0, -1.0):
+                b = np.nextafter(a, np.inf)
+                pts += [(s0 * a, s1 * a), (s0 * a, s1 * b), (s0 * b, s1 * a), (s0 * a, 0.0),
+                        (s0 * a, -0.0), (0.0, s1 * a), (-0.0, s1 * a)]
+    for q0, q1 in pts:
+        assert kn._side_of(q0, q1, 8) == _side_by_angle(q0, q1, 8), (q0, q1)
+
+
 @settings(max_examples=60, deadline=None)
 @given(n_lines=st.integers(1, 3), seed=st.integers(0, 100_000), sigma=st.floats(0.3, 2.5),
        reach_q=st.sampled_from([1.0, 0.6]))
