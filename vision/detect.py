@@ -251,6 +251,11 @@ def warm_up(config: DetectConfig | None = None, target: TargetSpec | None = None
     # cv2.fitEllipse)
     detect_kernels.rim_inliers(np.zeros((8, 2)), 0.0, 0.0, 1.0, 1.0, 0.0, np.ones(8, bool))
     detect_kernels.rim_squareness(np.zeros((8, 2)), np.zeros(8), 0.35, 8)
+    # the line fit (the small path's and the lines-end look's crossing: these frames'
+    # targets, on textured ground, may all be found by the region path first)
+    detect_kernels.lines_fit_lm(np.column_stack((np.arange(8.0), np.arange(8.0) % 3)),
+                                np.arange(8.0) - 3.5, np.array([3.0, 1.0, 0.3, 1.9]),
+                                np.ones(2), 1.0, 2, 1e-6, 1e-3, 1e-3)
     # the background's reduced image (these frames are too small to be reduced: ~160 px)
     detect_kernels.area_mean(np.zeros((4, 4), np.uint8), 4)
     # the flood form of a region's filled moments (mask_regions computes them from the

@@ -216,15 +216,16 @@ def _half_way_dn(disc_dn: float, background_dn: float | NDArray, gamma: float
 
 
 def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_mat: NDArray,
-                 level: float, disc_dn: float | None = None, gamma: float = 1.0
-                 ) -> RimFit | None:
+                 level: float, disc_dn: float | None = None, gamma: float = 1.0,
+                 hidden_out: bool = False) -> RimFit | None:
     """The rim as an ellipse through the points where rays from `ctr` (spread through the
     current ellipse `e_mat`) first cross `level` going out of the dark disc; rays that
     start bright (on a line) or never cross are dropped, and points far from the fitted
     ellipse are rejected twice (grass or clutter touching the disc). `disc_dn` given: each
     ray's level is the lower of `level` and the level half-way (in light, `gamma`) from the
     disc's to its sector's background, the median of the sector's rays' samples from
-    _SECTOR_RING_Q[0] radii out."""
+    _SECTOR_RING_Q[0] radii out. `hidden_out`: the points past the rim not counted against
+    it (`_rim_fit_hidden_out`: a background as dark as the disc touching it)."""
     dirs = np.ascontiguousarray((e_mat @ _RIM_RAY_UNIT).T)  # px per unit of q along each ray
     s = _RIM_RAY_STEPS
     # (the maps compiled: kn.ray_maps, numpy's ctr + dirs s - x0 and astype to the bit)
@@ -256,6 +257,8 @@ def _rim_ellipse(patch: NDArray[np.float32], x0: int, y0: int, ctr: NDArray, e_m
                           float(ctr[1]), dirs)
     if len(p) < 8:
         return None
+    if hidden_out:
+        return _rim_fit_hidden_out(p)
     # the ellipse through them, the points far off it rejected twice, and the rim's
     # squareness: a square's outline swells on its diagonals (corners ~41 % further than
     # the sides): the 4th angular harmonic of the rim's radius about the fitted ellipse,
@@ -307,6 +310,59 @@ def _rim_fit_numpy(p: NDArray) -> tuple[float, float, float, float, float, int, 
 
 _RIM_NEAR = 0.35     # the squareness from the rim points within this many radii ...
 _RIM_NEAR_MIN = 8    # ... at least this many (else 0)
+
+# The rim where a background as dark as the disc touches it (dark grass blotches, clutter):
+# a ray there stays dark past the disc's edge and first crosses the half-way level out in
+# the dark patch, beyond the ellipse: that point says where the patch ends, not where the
+# rim is, and is not counted against the ellipse (points inside it, where a ray turns light
+# before the rim, still are). 20-30 m targets at 1280 x 960 on dark grass, high noise,
+# clutter (dev seeds 2376, 3021, 3027: 96, 38 and 64 px) read 0.62-0.74 of their points on
+# the ellipse, under min_rim_inliers; 0.75 and more without those. The rejection runs until
+# the points kept stay the same (kn.rim_fit's three rounds left the ellipse pulled out
+# towards the patch), at most _RIM_HIDDEN_ROUNDS, and at least _RIM_HIDDEN_MIN_ON of all
+# the points must be on the ellipse (most of the rim seen).
+_RIM_HIDDEN_ROUNDS = 10
+_RIM_HIDDEN_MIN_ON = 0.5
+_RIM_HIDDEN_FIRST_KEPT = 0.75  # the rounds start from the fit through the points up to this
+# quantile of their residuals about the fit through all (the outer quarter out)
+
+
+def _rim_fit_hidden_out(p: NDArray) -> RimFit | None:
+    """`_rim_ellipse`'s fit of rim points `p` (px) where a dark background may hide the
+    rim: cv2.fitEllipse, from the points but the outer ones (_RIM_HIDDEN_FIRST_KEPT), then
+    the rejection of the points off it (`kn.rim_inliers`) until the points kept stay the
+    same; its inlier fraction over the points on the ellipse and
+    inside it (those beyond it, whose rays were still dark there, left out); the squareness
+    as `_rim_fit_numpy`'s, about that ellipse. None for no ellipse or under
+    _RIM_HIDDEN_MIN_ON of the points on it."""
+    # (the first fit through all points is pulled out towards the patch, and the points
+    # about it, the patch's among them, hold it there: its outer points left out first)
+    (ecx, ecy), (w_ax, h_ax), ang = cv2.fitEllipse(p.astype(np.float32))
+    if not (w_ax > 0 and h_ax > 0):
+        return None
+    _, resid, *_ = kn.rim_inliers(p, ecx, ecy, w_ax, h_ax, math.radians(ang),
+                                  np.ones(len(p), dtype=bool))
+    keep = resid <= np.quantile(resid, _RIM_HIDDEN_FIRST_KEPT)
+    pts = p[keep].astype(np.float32)
+    n_kept = int(np.count_nonzero(keep))
+    for _ in range(_RIM_HIDDEN_ROUNDS):
+        (ecx, ecy), (w_ax, h_ax), ang = cv2.fitEllipse(pts)
+        if not (w_ax > 0 and h_ax > 0):
+            return None
+        q, resid, new_keep, n_new, same, pts = kn.rim_inliers(p, ecx, ecy, w_ax, h_ax,
+                                                              math.radians(ang), keep)
+        if same:
+            break
+        keep, n_kept = new_keep, n_new
+        if n_kept < 6:
+            return None
+    if n_kept < _RIM_HIDDEN_MIN_ON * len(p):
+        return None
+    n_inside = int(np.count_nonzero(~keep & (resid < 0.0)))
+    rim_phi, rim_resid, squareness = kn.rim_squareness(q, resid, _RIM_NEAR, _RIM_NEAR_MIN)
+    c, e_new, major, minor, angle = _ellipse_frame_axes(np.array([ecx, ecy]), w_ax, h_ax, ang)
+    return RimFit(c, e_new, major, minor, angle, n_kept / (n_kept + n_inside),
+                  float(squareness), rim_phi, rim_resid)
 
 
 def _rim_squareness_numpy(q: NDArray, resid: NDArray) -> tuple[NDArray, NDArray, float]:
@@ -555,27 +611,47 @@ def _fit_rim(gray: NDArray[np.uint8], win: pf.Window, c0: NDArray, e_mat: NDArra
     `disc_dn`), taken if more of its points are on its ellipse. Under the horizon the sky
     over part of the ring lifts the ring's one level above the ground's blotches by the
     disc's lower rim (30 m targets at 1280 x 960). Only then: a rim that fits is the
-    diameter fit's start, whose sigma model was fitted with one level."""
+    diameter fit's start, whose sigma model was fitted with one level. Where the better of
+    the two is still off its ellipse on textured ground (`_textured`): that one again with
+    the points past the rim left out of the count (`_rim_fit_hidden_out`), taken if it
+    passes the rim's checks (`_check_rim`)."""
     fitted = _fit_rim_levels(win, c0, e_mat, spec, cfg, False)
     if isinstance(fitted, str) and fitted != _NO_RIM:
         return fitted
     if not isinstance(fitted, str) and fitted[0].inlier_fraction >= cfg.min_rim_inliers:
         return fitted
     by_sector = _fit_rim_levels(win, c0, e_mat, spec, cfg, True)
-    if isinstance(by_sector, str):
+    if not isinstance(by_sector, str) and (
+            isinstance(fitted, str) or by_sector[0].inlier_fraction > fitted[0].inlier_fraction):
+        fitted = by_sector
+    if isinstance(fitted, str) or fitted[0].inlier_fraction >= cfg.min_rim_inliers \
+            or not _textured(fitted[1]):
         return fitted
-    if isinstance(fitted, str) or by_sector[0].inlier_fraction > fitted[0].inlier_fraction:
-        return by_sector
-    return fitted
+    # (on textured ground, the better of the two again without the points past the rim:
+    # `_rim_fit_hidden_out`; taken only if it passes the rim's checks: a fit that leaves
+    # points out may find a disc, not rule a place out - its points past the rim may be a
+    # square's corners, or a target's beside a shape that read as a square beyond doubt,
+    # held-out seed 3125)
+    hidden = _fit_rim_levels(win, c0, e_mat, spec, cfg, fitted is by_sector, True)
+    if isinstance(hidden, str) or _check_rim(hidden[0], hidden[1], cfg, None) is not None:
+        return fitted
+    return hidden
+
+
+def _textured(lv: _Levels) -> bool:
+    """Whether the background's spread is over _UNIFORM_BACKGROUND_SPREAD of the disc's
+    contrast (`_check_rim`'s test: a disc's rim broken by it is no verdict on the place)."""
+    return lv.background_spread_dn / max(lv.contrast_dn, 1.0) > _UNIFORM_BACKGROUND_SPREAD
 
 
 _NO_RIM = "no rim found"
 
 
 def _fit_rim_levels(win: pf.Window, c0: NDArray, e_mat: NDArray, spec: TargetSpec,
-                    cfg: PatternConfig, by_sector: bool) -> tuple[RimFit, _Levels] | str:
+                    cfg: PatternConfig, by_sector: bool, hidden_out: bool = False
+                    ) -> tuple[RimFit, _Levels] | str:
     """`_fit_rim`'s two passes, each ray at the ring's level or (`by_sector`) at its
-    sector's."""
+    sector's; `hidden_out`: `_rim_ellipse`'s, the points past the rim not counted."""
     patch = win.g.reshape(win.y1 - win.y0, win.x1 - win.x0).astype(np.float32)
     _, rq = pf.q_coords(win.pix, c0, e_mat)
     ctr, rim = c0, None
@@ -586,7 +662,7 @@ def _fit_rim_levels(win: pf.Window, c0: NDArray, e_mat: NDArray, spec: TargetSpe
         gam = cfg.camera_gamma
         mid = _half_way_dn(lv.disc_dn, lv.background_dn, gam)
         rim = _rim_ellipse(patch, win.x0, win.y0, ctr, e_mat, mid,
-                           lv.disc_dn if by_sector else None, gam)
+                           lv.disc_dn if by_sector else None, gam, hidden_out)
         if rim is None:
             return _NO_RIM
         ctr, e_mat = rim.center_px, rim.e_mat
@@ -604,7 +680,7 @@ def _check_rim(rim: RimFit, lv: _Levels, cfg: PatternConfig, trace: list[str] | 
     mean_px = math.sqrt(rim.major_px * rim.minor_px)
     if rim.inlier_fraction < cfg.min_rim_inliers:
         spread = lv.background_spread_dn / max(lv.contrast_dn, 1.0)
-        if mean_px < pf.SQUARE_TEST_MIN_PX or spread > _UNIFORM_BACKGROUND_SPREAD:
+        if mean_px < pf.SQUARE_TEST_MIN_PX or _textured(lv):
             # (a rim under ~14 px has rim noise of about the ~1 px inlier tolerance, as
             # for the squareness test below; and on a background whose own spread is a
             # good part of the disc's contrast, a disc's rim is broken by it: a target's

@@ -13,9 +13,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numpy.typing import NDArray
 from scipy import ndimage
 
 from vision import detect_fit as pf
+from vision import detect_kernels as kn
 from vision import detect_pattern as dp
 from vision import detect_regions as rg
 from vision import detect_small as sp
@@ -537,6 +539,41 @@ def test_a_rim_off_its_ellipse_on_a_varied_background_does_not_rule_the_place_ou
         why = dp._check_rim(rim, dp._Levels(100.0, 80.0, 200.0, spread_dn), cfg, None)
         assert why is not None
         assert why.startswith(dp._NOT_A_TARGET) == ruled_out
+
+
+def test_rim_points_out_in_a_dark_patch_do_not_count_against_the_ellipse() -> None:
+    """A rim whose points beyond the ellipse are a dark patch touching it (the rays still
+    dark past the rim: dark grass at 20-30 m, 1280 x 960) is on its ellipse without them
+    (`_rim_fit_hidden_out`), and the ellipse is the disc's (the fit through all points,
+    `kn.rim_fit`'s, is pulled out towards the patch); points inside it still count (a ray
+    that turns light before the rim), and under half of all the points on it is no fit."""
+    centre = np.array([60.0, 50.0])
+
+    def points(n_on: int, n_off: int, off_radius_px: float) -> NDArray:
+        on = np.linspace(0.0, 2.0 * math.pi, n_on, endpoint=False)
+        off = np.linspace(0.2, 1.2, n_off)  # (a patch over a sixth of the rim)
+        r = np.concatenate((np.full(n_on, 20.0), np.full(n_off, off_radius_px)))
+        phi = np.concatenate((on, off))
+        return centre + np.column_stack((r * np.cos(phi), r * np.sin(phi)))
+
+    patch = points(40, 15, 26.0)
+    status, *_, n_kept, _, _, _ = kn.rim_fit(patch, dp._RIM_NEAR, dp._RIM_NEAR_MIN)
+    assert status == 0 and n_kept / len(patch) < PatternConfig().min_rim_inliers
+    fit = dp._rim_fit_hidden_out(patch)
+    assert fit is not None and fit.inlier_fraction == 1.0
+    np.testing.assert_allclose(fit.center_px, centre, atol=0.05)
+    assert fit.major_px == pytest.approx(40.0, abs=0.1)
+    assert fit.minor_px == pytest.approx(40.0, abs=0.1)
+    # every 4th point a fifth of the radius inside (a rim broken from inside): still off
+    phi = np.linspace(0.0, 2.0 * math.pi, 55, endpoint=False)
+    r = np.where(np.arange(55) % 4 == 0, 16.0, 20.0)
+    inward = dp._rim_fit_hidden_out(centre + np.column_stack((r * np.cos(phi),
+                                                               r * np.sin(phi))))
+    assert inward is not None and inward.inlier_fraction < PatternConfig().min_rim_inliers
+    # points all over (no rim): under half on any ellipse
+    r = np.random.default_rng(0).uniform(12.0, 30.0, 55)
+    assert dp._rim_fit_hidden_out(centre + np.column_stack((r * np.cos(phi),
+                                                            r * np.sin(phi)))) is None
 
 
 def test_a_target_turned_60_degrees_at_the_edge_of_the_view_is_found() -> None:
