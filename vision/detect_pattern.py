@@ -288,9 +288,25 @@ def _rim_fit_numpy(p: NDArray) -> tuple[float, float, float, float, float, int, 
     rejection steps (kn.rim_fit's numpy form): the ellipse as cv2.fitEllipse gives it
     (centre x, y, full axes, angle deg), the points kept, the near points' angles and
     residuals and the squareness; None for no ellipse."""
-    keep = np.ones(len(p), dtype=bool)
-    n_kept, pts = len(p), p.astype(np.float32)
-    for i in range(3):
+    fitted = _ellipse_rejecting(p, np.ones(len(p), dtype=bool), 3, 2)
+    if fitted is None:
+        return None
+    (ecx, ecy, w_ax, h_ax, ang), q, resid, _, n_kept = fitted
+    # (compiled: kn.rim_squareness, `_rim_squareness_numpy`'s value but for its last bits)
+    rim_phi, rim_resid, squareness = kn.rim_squareness(q, resid, _RIM_NEAR, _RIM_NEAR_MIN)
+    return ecx, ecy, w_ax, h_ax, ang, n_kept, rim_phi, rim_resid, float(squareness)
+
+
+def _ellipse_rejecting(p: NDArray, keep: NDArray, rounds: int, guarded_rounds: int
+                       ) -> tuple[tuple[float, float, float, float, float], NDArray, NDArray,
+                                  NDArray, int] | None:
+    """cv2.fitEllipse through the rim points `p` (px) that `keep` holds, then the points
+    within ~1 px of it kept, until they stay the same or for `rounds`: the ellipse (centre
+    x, y, full axes, angle deg), q and the residuals of every point about it, the points
+    kept and their count; None for no ellipse, or under 6 points kept after any of the
+    first `guarded_rounds` rounds."""
+    n_kept, pts = int(np.count_nonzero(keep)), p[keep].astype(np.float32)
+    for i in range(rounds):
         (ecx, ecy), (w_ax, h_ax), ang = cv2.fitEllipse(pts)
         if not (w_ax > 0 and h_ax > 0):
             return None
@@ -301,11 +317,9 @@ def _rim_fit_numpy(p: NDArray) -> tuple[float, float, float, float, float, int, 
         if same:
             break
         keep, n_kept = new_keep, n_new
-        if i < 2 and n_kept < 6:
+        if i < guarded_rounds and n_kept < 6:
             return None
-    # (compiled: kn.rim_squareness, `_rim_squareness_numpy`'s value but for its last bits)
-    rim_phi, rim_resid, squareness = kn.rim_squareness(q, resid, _RIM_NEAR, _RIM_NEAR_MIN)
-    return ecx, ecy, w_ax, h_ax, ang, n_kept, rim_phi, rim_resid, float(squareness)
+    return (ecx, ecy, w_ax, h_ax, ang), q, resid, keep, n_kept
 
 
 _RIM_NEAR = 0.35     # the squareness from the rim points within this many radii ...
@@ -342,20 +356,11 @@ def _rim_fit_hidden_out(p: NDArray) -> RimFit | None:
         return None
     _, resid, *_ = kn.rim_inliers(p, ecx, ecy, w_ax, h_ax, math.radians(ang),
                                   np.ones(len(p), dtype=bool))
-    keep = resid <= np.quantile(resid, _RIM_HIDDEN_FIRST_KEPT)
-    pts = p[keep].astype(np.float32)
-    n_kept = int(np.count_nonzero(keep))
-    for _ in range(_RIM_HIDDEN_ROUNDS):
-        (ecx, ecy), (w_ax, h_ax), ang = cv2.fitEllipse(pts)
-        if not (w_ax > 0 and h_ax > 0):
-            return None
-        q, resid, new_keep, n_new, same, pts = kn.rim_inliers(p, ecx, ecy, w_ax, h_ax,
-                                                              math.radians(ang), keep)
-        if same:
-            break
-        keep, n_kept = new_keep, n_new
-        if n_kept < 6:
-            return None
+    fitted = _ellipse_rejecting(p, resid <= np.quantile(resid, _RIM_HIDDEN_FIRST_KEPT),
+                                _RIM_HIDDEN_ROUNDS, _RIM_HIDDEN_ROUNDS)
+    if fitted is None:
+        return None
+    (ecx, ecy, w_ax, h_ax, ang), q, resid, keep, n_kept = fitted
     if n_kept < _RIM_HIDDEN_MIN_ON * len(p):
         return None
     n_inside = int(np.count_nonzero(~keep & (resid < 0.0)))
