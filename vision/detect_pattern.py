@@ -643,10 +643,15 @@ def _fit_rim(gray: NDArray[np.uint8], win: pf.Window, c0: NDArray, e_mat: NDArra
     return hidden
 
 
+def _spread_share(lv: _Levels) -> float:
+    """The background's spread as a share of the disc's contrast (DN over DN)."""
+    return lv.background_spread_dn / max(lv.contrast_dn, 1.0)
+
+
 def _textured(lv: _Levels) -> bool:
     """Whether the background's spread is over _UNIFORM_BACKGROUND_SPREAD of the disc's
     contrast (`_check_rim`'s test: a disc's rim broken by it is no verdict on the place)."""
-    return lv.background_spread_dn / max(lv.contrast_dn, 1.0) > _UNIFORM_BACKGROUND_SPREAD
+    return _spread_share(lv) > _UNIFORM_BACKGROUND_SPREAD
 
 
 _NO_RIM = "no rim found"
@@ -684,7 +689,6 @@ def _check_rim(rim: RimFit, lv: _Levels, cfg: PatternConfig, trace: list[str] | 
         return f"too small ({rim.major_px:.1f} px)"
     mean_px = math.sqrt(rim.major_px * rim.minor_px)
     if rim.inlier_fraction < cfg.min_rim_inliers:
-        spread = lv.background_spread_dn / max(lv.contrast_dn, 1.0)
         if mean_px < pf.SQUARE_TEST_MIN_PX or _textured(lv):
             # (a rim under ~14 px has rim noise of about the ~1 px inlier tolerance, as
             # for the squareness test below; and on a background whose own spread is a
@@ -692,7 +696,8 @@ def _check_rim(rim: RimFit, lv: _Levels, cfg: PatternConfig, trace: list[str] | 
             # rim fails now and then, 80 m in high noise or on dark grass, so the place
             # is not ruled out for the small-disc path)
             return (f"rim off its ellipse ({rim.inlier_fraction:.2f} of its points on it, "
-                    f"{mean_px:.1f} px, background spread {spread:.2f} of the contrast)")
+                    f"{mean_px:.1f} px, background spread {_spread_share(lv):.2f} of the "
+                    "contrast)")
         return f"{_NOT_ELLIPTICAL} ({rim.inlier_fraction:.2f} of its points on the ellipse)"
     pf.note(trace, f"squareness {rim.squareness:.3f} axes {rim.major_px:.1f} {rim.minor_px:.1f}")
     # a square's corners (below a mean diameter of ~14 px, e.g. a 19 px disc seen at 60
